@@ -1,0 +1,1 @@
+# Benchmark programs: each prints its figures (see docs/BENCHMARKS.md for the commands).

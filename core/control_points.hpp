@@ -1,0 +1,54 @@
+#pragma once
+// Automatic control points (paper 2.2): inner Voronoi points, outer offset points, a master.
+
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+#include "inside_test.hpp"
+#include "mesh.hpp"
+
+namespace deformd {
+
+enum class ControlPointKind : std::uint8_t { inner, outer, master };
+
+/// Settings for place_control_points(); the defaults are the paper's where it gives one.
+struct ControlPointOptions {
+  std::size_t inner_count = 64;   ///< inner points wanted (fewer if fewer Voronoi points lie inside)
+  std::size_t outer_count = 128;  ///< outer points wanted (at most one per vertex)
+  /// Offset of an outer point along its vertex normal, as a fraction of the bounding-box
+  /// diagonal (paper: 10%).
+  double outer_offset = 0.1;
+  /// Influence radius = radius_factor x distance to the nearest other control point (paper: 1.5).
+  double radius_factor = 1.5;
+  InsideTest inside_test = InsideTest::robust;
+  bool parallel = true;  ///< use both cores where it helps (Delaunay, inside test)
+};
+
+/// The control points of a mesh. Ids are indices: inner points first, then outer, then the
+/// master point last. positions: 3*N floats; radii: N (influence radius, mesh units).
+struct ControlPoints {
+  std::vector<float> positions;
+  std::vector<float> radii;
+  std::vector<ControlPointKind> kinds;
+
+  std::size_t size() const { return radii.size(); }
+  std::size_t count(ControlPointKind kind) const;
+};
+
+/// How long each stage took, and how many points it saw.
+struct PlacementStats {
+  double voronoi_ms = 0, inside_ms = 0, prune_ms = 0;
+  std::size_t voronoi_vertices = 0;  ///< before the inside test
+  std::size_t inside_vertices = 0;   ///< after it, before pruning
+};
+
+/// Places control points for `mesh` (paper 2.2.1 steps 1-8, plus the master point of 2.2.2:
+/// centred on the bounding box, its radius reaching every vertex).
+/// Pre-condition: mesh has vertices and normals. Throws std::invalid_argument for bad options
+/// (radius_factor <= 0, outer_offset < 0, both counts 0). The same mesh and options give the
+/// same control points, bit for bit.
+ControlPoints place_control_points(const Mesh& mesh, const ControlPointOptions& options = {},
+                                   PlacementStats* stats = nullptr);
+
+}  // namespace deformd

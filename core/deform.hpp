@@ -1,0 +1,78 @@
+#pragma once
+// PB-FFD deformation (paper eq. 3 and 4): full evaluation and incremental updates.
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "control_points.hpp"
+#include "weights.hpp"
+
+namespace deformd {
+
+/// Row-major 3x3 matrix.
+using Mat3f = std::array<float, 9>;
+inline constexpr Mat3f identity3f{1, 0, 0, 0, 1, 0, 0, 0, 1};
+
+/// A control point's current pose: its position p'_j and its frame map M_j = F'_j F_j^-1 (the
+/// current frame (a', b', c') of eq. 3 relative to the rest frame c*I). At rest: p'_j = p_j and
+/// M_j = identity.
+struct PointPose {
+  Vec3f position{0, 0, 0};
+  Mat3f frame = identity3f;
+};
+
+/// One control point's new pose.
+struct PoseChange {
+  std::uint32_t point = 0;
+  PointPose pose;
+};
+
+/// Evaluates eq. (3) over the rest positions for the current poses:
+///   v'_i = sum_j w_ij (p'_j + M_j (v_i - p_j)),
+/// which with identity frames is v_i + sum_j w_ij (p'_j - p_j). Holds the poses and a scratch
+/// marker per vertex so that updates allocate nothing once `touched` has grown.
+class ControlPointDeformer {
+ public:
+  /// rest_positions: 3*weights.vertex_count floats. Throws std::invalid_argument when the
+  /// sizes of positions, points and weights disagree.
+  ControlPointDeformer(std::vector<float> rest_positions, ControlPoints points, Weights weights);
+
+  std::size_t vertex_count() const { return rest_.size() / 3; }
+  std::size_t point_count() const { return points_.size(); }
+  const std::vector<float>& rest_positions() const { return rest_; }
+  const ControlPoints& rest_points() const { return points_; }
+  const Weights& weights() const { return weights_; }
+  const PointPose& pose(std::uint32_t point) const { return poses_[point]; }
+  /// True when any pose differs from rest.
+  bool moved() const;
+
+  /// Writes eq. (3) for every vertex to out (3*vertex_count floats), on up to `threads` threads.
+  void evaluate(float* out, unsigned threads = 2) const;
+
+  /// Sets the poses in `changes` (later entries win) and adds the resulting change of eq. (3)
+  /// to `positions` (3*vertex_count floats) for the vertices in those points' columns only
+  /// (eq. 4: cost in proportion to the vertices touched). Appends every touched vertex once to
+  /// `touched`. Throws std::out_of_range for a point id >= point_count() before changing
+  /// anything.
+  void update(std::span<const PoseChange> changes, float* positions,
+              std::vector<std::uint32_t>& touched);
+
+  /// Sets every pose back to rest (does not touch any positions array).
+  void reset_poses();
+  /// Sets all poses at once (e.g. restoring history); does not touch positions.
+  void set_poses(std::vector<PointPose> poses);
+  const std::vector<PointPose>& poses() const { return poses_; }
+
+ private:
+  std::vector<float> rest_;
+  ControlPoints points_;
+  Weights weights_;
+  std::vector<PointPose> poses_;
+  std::vector<std::uint32_t> mark_;  // per vertex: the epoch that last touched it
+  std::uint32_t epoch_ = 0;
+};
+
+}  // namespace deformd

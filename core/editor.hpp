@@ -1,0 +1,79 @@
+#pragma once
+// A mesh being edited: current positions, control point poses, and the per-mesh history
+// (undo, redo, reset, gestures). The one place where commands change a mesh.
+
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "commands.hpp"
+#include "deform.hpp"
+#include "model.hpp"
+
+namespace deformd {
+
+/// A command that cannot be applied; nothing changed. code() is one of the protocol's stable
+/// error codes: "bad_argument", "unknown_control_point", "nothing_to_undo", "nothing_to_redo".
+class CommandError : public std::runtime_error {
+ public:
+  CommandError(std::string code, const std::string& message)
+      : std::runtime_error(message), code_(std::move(code)) {}
+  const std::string& code() const { return code_; }
+
+ private:
+  std::string code_;
+};
+
+struct EditorOptions {
+  std::size_t max_history_entries = 1000;            ///< oldest entries are dropped past this
+  std::size_t max_history_bytes = std::size_t{256} << 20;  ///< ... or past this many bytes
+};
+
+/// What a command changed.
+struct EditResult {
+  std::uint64_t revision = 0;  ///< the editor's revision after the command
+  bool all_changed = false;    ///< every vertex may have changed (reset, undo of a reset, ...)
+  std::vector<std::uint32_t> changed;  ///< otherwise: the vertices that changed, each once
+};
+
+/// Applies commands to one mesh. Order of combination (deterministic): every command acts on
+/// the mesh as it is now. A move/rotate/scale adds the change of eq. (3) that its new poses
+/// cause (computed on the rest mesh); a twist turns the current positions about its axis.
+/// History entries store the before and after state of what they touched, so undo and redo
+/// restore positions exactly (bit for bit), at a cost in proportion to what the entry touched.
+class MeshEditor {
+ public:
+  explicit MeshEditor(DeformationModel model, const EditorOptions& options = {});
+  ~MeshEditor();
+  MeshEditor(MeshEditor&&) noexcept;
+  MeshEditor& operator=(MeshEditor&&) noexcept;
+
+  const Mesh& rest_mesh() const;
+  const ControlPoints& control_points() const;
+  const Weights& weights() const;
+  const PrecomputeTimings& timings() const;
+  /// Current positions, 3*V floats.
+  const std::vector<float>& positions() const;
+  const PointPose& pose(std::uint32_t point) const;
+  std::uint64_t revision() const;
+  bool can_undo() const;
+  bool can_redo() const;
+
+  /// Applies `command`. Throws CommandError (nothing changed) for a command that does not fit
+  /// this mesh: unknown control point, zero-length axis, nothing to undo, ...
+  /// Commands carrying the same gesture id as the open entry join it (a drag, a twist scrub):
+  /// within a gesture a twist replaces the gesture's earlier twist (its angle is absolute).
+  EditResult apply(const Command& command);
+
+  /// Closes the open gesture, if any (a later command with the same id starts a new entry).
+  void end_gesture();
+
+ private:
+  struct State;
+  std::unique_ptr<State> state_;
+};
+
+}  // namespace deformd

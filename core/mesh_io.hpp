@@ -1,0 +1,70 @@
+#pragma once
+// Reading and writing meshes (OBJ, OFF, PLY ascii/binary, STL read; OBJ, OFF, PLY write).
+// OpenMesh stays behind these functions: callers see plain Mesh arrays only.
+
+#include <cstddef>
+#include <cstdint>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+
+#include "mesh.hpp"
+
+namespace deformd {
+
+enum class MeshFormat { obj, off, ply, stl };
+
+/// "obj", "off", "ply", "stl" (case-insensitive) -> format; anything else -> nullopt.
+std::optional<MeshFormat> parse_mesh_format(std::string_view name);
+/// Format from a file name's extension; nullopt when unknown.
+std::optional<MeshFormat> mesh_format_from_path(std::string_view path);
+/// Lower-case extension without the dot ("obj", ...).
+std::string_view mesh_format_name(MeshFormat format);
+
+/// Limits applied while reading; over a limit is a MeshError, never an allocation attempt.
+struct MeshLimits {
+  std::uintmax_t max_bytes = std::uintmax_t{1} << 30;  ///< file or buffer size, bytes
+  std::size_t max_vertices = 10'000'000;
+  std::size_t max_faces = 20'000'000;  ///< triangles after triangulation
+};
+
+/// What reading changed or noticed. Vertex order and count are always kept as in the file.
+struct MeshReadReport {
+  std::size_t polygons_triangulated = 0;     ///< faces with more than 3 corners, fan-split
+  std::size_t degenerate_faces_removed = 0;  ///< repeated corner or zero area
+  std::size_t unreferenced_vertices = 0;     ///< kept, with zero normals
+};
+
+/// A mesh that cannot be read or written. what() is "SOURCE: PROBLEM".
+class MeshError : public std::runtime_error {
+ public:
+  MeshError(std::string source, std::string problem);
+  const std::string& source() const { return source_; }
+  const std::string& problem() const { return problem_; }
+
+ private:
+  std::string source_;
+  std::string problem_;
+};
+
+/// Reads a mesh file; the format comes from the extension. Normals are computed.
+/// Throws MeshError for: a missing or unreadable file, an unknown extension, content that is
+/// not a mesh of that format, no vertices or no faces, NaN/Inf coordinates, a face indexing a
+/// missing vertex, or a size over `limits`.
+Mesh read_mesh(const std::string& path, const MeshLimits& limits = {},
+               MeshReadReport* report = nullptr);
+
+/// Same, from bytes in memory (an upload). `source` names the data in error messages.
+Mesh read_mesh(std::string_view bytes, MeshFormat format, std::string_view source,
+               const MeshLimits& limits = {}, MeshReadReport* report = nullptr);
+
+/// Writes `mesh` to `path` (format from the extension: obj, off or ply; ply is binary
+/// little-endian). Writes a temporary file beside it and renames it, so no partial file is
+/// ever left at `path`. Throws MeshError.
+void write_mesh(const Mesh& mesh, const std::string& path);
+
+/// Serialises `mesh` (obj, off or ply) to bytes. Throws MeshError for stl.
+std::string write_mesh(const Mesh& mesh, MeshFormat format);
+
+}  // namespace deformd

@@ -1,0 +1,1 @@
+#include "octree_prune.hpp"

@@ -1,0 +1,56 @@
+#pragma once
+// Normalised control-point weights hat-phi_ij (paper eq. 2 and 3), stored sparse.
+
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+#include "control_points.hpp"
+
+namespace deformd {
+
+enum class Falloff {
+  /// eq. (2) as printed, cut off at the influence radius (a step at the region's edge).
+  paper,
+  /// eq. (2) times (1 - (d/r)^2)^2: the same Gaussian inside, fading to zero at the radius, so a
+  /// moved control point leaves no crease where its region ends.
+  smooth,
+};
+
+struct WeightOptions {
+  /// sigma_j = sigma_factor x radius_j in eq. (2). With tau*sigma*sqrt(2 pi) = 1, phi peaks at 1.
+  double sigma_factor = 0.5;
+  Falloff falloff = Falloff::smooth;
+  /// phi of the master point, constant over the mesh: small, so that it holds every vertex
+  /// (2.2.2) yet takes almost nothing from local points where they cover.
+  double master_phi = 1e-4;
+};
+
+/// Sparse W, rows = vertices, columns = control points; every row sums to 1.
+/// CSR: the weights of vertex i are row_weights[row_offsets[i] .. row_offsets[i+1]) for the
+///      control points row_points[...] (ascending).
+/// CSC: the vertices of control point j are column_vertices[column_offsets[j] ..
+///      column_offsets[j+1]) (ascending) with weights column_weights[...].
+struct Weights {
+  std::uint32_t vertex_count = 0;
+  std::uint32_t point_count = 0;
+  std::vector<std::uint32_t> row_offsets;
+  std::vector<std::uint32_t> row_points;
+  std::vector<float> row_weights;
+  std::vector<std::uint32_t> column_offsets;
+  std::vector<std::uint32_t> column_vertices;
+  std::vector<float> column_weights;
+
+  std::size_t nnz() const { return row_weights.size(); }
+  /// Bytes held by the arrays.
+  std::size_t bytes() const;
+};
+
+/// For each vertex, the control points whose region holds it (distance <= radius, FLANN radius
+/// search), phi by eq. (2) with `options`, normalised over those points (hat-phi, eq. 3).
+/// positions: 3*vertex_count floats. Pre-condition: points contains a master point (so every
+/// row has an entry). Throws std::invalid_argument for sigma_factor <= 0 or master_phi <= 0.
+Weights compute_weights(const float* positions, std::size_t vertex_count,
+                        const ControlPoints& points, const WeightOptions& options = {});
+
+}  // namespace deformd

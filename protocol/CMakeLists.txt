@@ -1,0 +1,7 @@
+# deformd::protocol: commands and messages on the wire. Never throws on wire data.
+add_library(deformd_protocol STATIC
+  command_json.cpp
+)
+add_library(deformd::protocol ALIAS deformd_protocol)
+target_include_directories(deformd_protocol PUBLIC ${CMAKE_SOURCE_DIR})
+target_link_libraries(deformd_protocol PUBLIC deformd::core nlohmann_json::nlohmann_json)

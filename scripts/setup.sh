@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# Installs what deformd needs on Debian 12 (idempotent: quick when everything is present).
+#   scripts/setup.sh            build dependencies, the web client's npm packages, test data
+#   scripts/setup.sh --browser  also Chromium for the browser tests
+# Package lists live here only; the Dockerfile calls this script too.
+set -euo pipefail
+here=$(cd "$(dirname "$0")/.." && pwd)
+
+packages=(
+  build-essential cmake pkg-config git ca-certificates
+  libboost-dev libboost-system-dev
+  libopenmesh-dev nlohmann-json3-dev libflann-dev liblz4-dev
+  libcgal-dev libgmp-dev libmpfr-dev libeigen3-dev libtbb-dev
+  libgtest-dev libgmock-dev libbenchmark-dev
+  nodejs npm python3
+)
+if [[ ${1:-} == --browser ]]; then
+  packages+=(chromium chromium-driver)
+fi
+
+missing=()
+for p in "${packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if ((${#missing[@]})); then
+  echo "setup: installing ${missing[*]}"
+  sudo_cmd=()
+  [[ $(id -u) -ne 0 ]] && sudo_cmd=(sudo)
+  export DEBIAN_FRONTEND=noninteractive
+  "${sudo_cmd[@]}" apt-get update -qq
+  "${sudo_cmd[@]}" apt-get install -y -qq --no-install-recommends "${missing[@]}"
+fi
+
+# npm packages: the web client and the test data (Stanford bunny from the `bunny` package).
+install_npm() {
+  local dir=$1
+  [[ -f $dir/package.json ]] || return 0
+  if [[ ! -d $dir/node_modules || $dir/package-lock.json -nt $dir/node_modules/.package-lock.json ]]; then
+    echo "setup: npm install in ${dir#"$here"/}"
+    (cd "$dir" && npm ci --no-audit --no-fund --loglevel=error)
+  fi
+}
+install_npm "$here/tools/testdata"
+install_npm "$here/web_client"

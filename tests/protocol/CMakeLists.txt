@@ -1,0 +1,1 @@
+deformd_add_test(test_protocol_command_json command_json_test.cpp LIBS deformd::protocol)
