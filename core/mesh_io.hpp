@@ -1,6 +1,18 @@
 #pragma once
 // Reading and writing meshes (OBJ, OFF, PLY ascii/binary, STL read; OBJ, OFF, PLY write).
 // OpenMesh stays behind these functions: callers see plain Mesh arrays only.
+//
+// OpenMesh's parsers read into plain arrays (not its half-edge mesh), so non-manifold faces
+// are kept and no vertex is added, merged or reordered. Before OpenMesh sees the data it is
+// checked where OpenMesh would crash, loop or silently misread (PLY header, OBJ vertex lines,
+// ascii STL corners, binary STL size); OpenMesh reads from a stream that throws at the first
+// malformed or missing value. Supported: OBJ (v/f, relative indices, mtllib ignored); ascii OFF
+// with its variants (COFF, NOFF, ..., comments, counts on the header line; not OFF BINARY, and
+// no face colours in plain OFF); PLY ascii and binary little-endian (any scalar vertex or face
+// properties, face corner list "vertex_indices" before other face properties; not big-endian);
+// STL ascii and binary (binary when the size is 84 + 50 x the header's triangle count).
+// OpenMesh calls are serialised by a mutex (its reader and writer modules are singletons with
+// per-call state); everything else runs in parallel. OpenMesh's console output is disabled.
 
 #include <cstddef>
 #include <cstdint>
@@ -49,6 +61,10 @@ class MeshError : public std::runtime_error {
 };
 
 /// Reads a mesh file; the format comes from the extension. Normals are computed.
+/// Vertices are the file's, in its order. STL has no shared vertices: they are the distinct
+/// corner positions in order of first appearance (OpenMesh's STL reader merges equal ones).
+/// Polygons are fan-split (corner 0 with each pair of neighbours). Degenerate triangles (a
+/// repeated corner, or exactly zero area) are removed; unreferenced vertices are kept.
 /// Throws MeshError for: a missing or unreadable file, an unknown extension, content that is
 /// not a mesh of that format, no vertices or no faces, NaN/Inf coordinates, a face indexing a
 /// missing vertex, or a size over `limits`.
@@ -60,8 +76,10 @@ Mesh read_mesh(std::string_view bytes, MeshFormat format, std::string_view sourc
                const MeshLimits& limits = {}, MeshReadReport* report = nullptr);
 
 /// Writes `mesh` to `path` (format from the extension: obj, off or ply; ply is binary
-/// little-endian). Writes a temporary file beside it and renames it, so no partial file is
-/// ever left at `path`. Throws MeshError.
+/// little-endian; text keeps 9 significant digits, so float32 positions read back exactly).
+/// Writes a temporary file beside it, flushes it to disk and renames it, so no partial file is
+/// ever left at `path`. Throws MeshError for an unknown extension or stl, a mesh with an index
+/// out of range or a NaN/Inf position, or a file system error.
 void write_mesh(const Mesh& mesh, const std::string& path);
 
 /// Serialises `mesh` (obj, off or ply) to bytes. Throws MeshError for stl.
