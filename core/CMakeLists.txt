@@ -18,4 +18,4 @@ add_library(deformd::core ALIAS deformd_core)
 target_include_directories(deformd_core PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(deformd_core
   PUBLIC Threads::Threads
-  PRIVATE OpenMeshCore CGAL::CGAL flann::flann_cpp TBB::tbb Eigen3::Eigen)
+  PRIVATE OpenMeshCore CGAL::CGAL flann::flann_cpp TBB::tbb TBB::tbbmalloc Eigen3::Eigen)

@@ -13,16 +13,25 @@ namespace deformd {
 enum class ControlPointKind : std::uint8_t { inner, outer, master };
 
 /// Settings for place_control_points(); the defaults are the paper's where it gives one.
+/// The counts (the paper leaves them to the user) are chosen so that a vertex lies in about 6-7
+/// local regions: 6.6 on the bunny, 7.3 on the default pillar, 6.3 on the torus, 5.9 on a
+/// sphere, and no vertex is held by the master alone. More outer points than inner ones lower
+/// that overlap: their radii shrink while their offset from the surface stays.
 struct ControlPointOptions {
-  std::size_t inner_count = 64;   ///< inner points wanted (fewer if fewer Voronoi points lie inside)
-  std::size_t outer_count = 128;  ///< outer points wanted (at most one per vertex)
+  std::size_t inner_count = 64;  ///< inner points wanted (fewer if fewer Voronoi points lie inside)
+  std::size_t outer_count = 64;  ///< outer points wanted (at most one per vertex)
   /// Offset of an outer point along its vertex normal, as a fraction of the bounding-box
   /// diagonal (paper: 10%).
   double outer_offset = 0.1;
   /// Influence radius = radius_factor x distance to the nearest other control point (paper: 1.5).
   double radius_factor = 1.5;
   InsideTest inside_test = InsideTest::robust;
-  bool parallel = true;  ///< use both cores where it helps (Delaunay, inside test)
+  /// Use all cores (TBB) for the inside test; false runs every stage on the calling thread.
+  /// The result is the same either way.
+  bool parallel = true;
+  /// Also build the Delaunay triangulation in parallel (see VoronoiOptions::parallel; only
+  /// with `parallel`). The result is the same either way.
+  bool parallel_delaunay = false;
 };
 
 /// The control points of a mesh. Ids are indices: inner points first, then outer, then the
@@ -36,15 +45,23 @@ struct ControlPoints {
   std::size_t count(ControlPointKind kind) const;
 };
 
-/// How long each stage took, and how many points it saw.
+/// How long each stage took (ms), and how many points it saw. prune_ms also covers making the
+/// outer points, the radii and the master point.
 struct PlacementStats {
   double voronoi_ms = 0, inside_ms = 0, prune_ms = 0;
   std::size_t voronoi_vertices = 0;  ///< before the inside test
   std::size_t inside_vertices = 0;   ///< after it, before pruning
 };
 
-/// Places control points for `mesh` (paper 2.2.1 steps 1-8, plus the master point of 2.2.2:
-/// centred on the bounding box, its radius reaching every vertex).
+/// Places control points for `mesh` (paper 2.2.1 steps 1-8, plus the master point of 2.2.2).
+/// - inner: the Voronoi vertices of the mesh vertices that lie inside (options.inside_test),
+///   pruned to inner_count by prune_points_octree (inner_count 0 skips the Voronoi stage);
+/// - outer: v_i + outer_offset * bbox diagonal * n_i for every vertex with a nonzero normal,
+///   pruned to outer_count;
+/// - radius of a local point: radius_factor x the distance to the nearest other local point at a
+///   nonzero distance (the master radius if there is none);
+/// - master: the bounding-box centre; radius = (1 + 1e-6) x the largest vertex distance, rounded
+///   up to float, so |v_i - p_master| <= radius in double for every vertex.
 /// Pre-condition: mesh has vertices and normals. Throws std::invalid_argument for bad options
 /// (radius_factor <= 0, outer_offset < 0, both counts 0). The same mesh and options give the
 /// same control points, bit for bit.

@@ -10,16 +10,21 @@
 namespace deformd {
 
 enum class InsideTest {
-  /// Ray parity against an AABB tree of the triangles (CGAL Side_of_triangle_mesh): exact for
-  /// closed meshes whatever their shape.
+  /// Ray parity along +x, exact: the triangles are bucketed in a uniform grid over their (y, z)
+  /// projection, crossings decided by exact orientation predicates (CGAL Epick) with the ray's
+  /// (y, z) symbolically perturbed, so a ray through an edge or vertex crosses exactly one of
+  /// the triangles there. Exact for every point off the surface of a closed (watertight) mesh;
+  /// points on the surface may go either way.
   robust,
-  /// The paper's heuristic: outside if any of (a) n.(q-r) > 0 for the nearest vertex r and its
-  /// normal n, (b) q outside the bounding box, (c) q-r on the outer side of a face around r.
+  /// The paper's heuristic: outside if any of (a) n.(q-r) > 0 for the nearest vertex r (FLANN
+  /// kd-tree) and its normal n, (b) q outside the bounding box, (c) q-r on the outer side of a
+  /// face around r (face normal . (q-r) > 0; the paper writes "cross product").
   paper,
 };
 
-/// result[k] = 1 when point k (points[3k..3k+3), doubles) is inside `mesh`, else 0.
-/// Pre-condition: mesh.normals filled (compute_vertex_normals).
+/// result[k] = 1 when point k (points[3k..3k+3), doubles) is inside `mesh`, else 0. Runs on all
+/// cores (TBB; limit with a tbb::task_arena). A mesh without triangles holds no point.
+/// Pre-condition: mesh.normals filled (compute_vertex_normals) for InsideTest::paper.
 std::vector<std::uint8_t> points_inside_mesh(const Mesh& mesh, const double* points,
                                              std::size_t count, InsideTest test);
 

@@ -1,1 +1,177 @@
 #include "octree_prune.hpp"
+
+#include <algorithm>
+#include <array>
+#include <bit>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <queue>
+#include <stdexcept>
+#include <tuple>
+#include <utility>
+
+namespace deformd {
+namespace {
+
+using Vec = std::array<double, 3>;
+
+struct Coded {
+  std::uint64_t code;
+  std::uint32_t index;
+};
+
+/// Spreads the low 21 bits of v so that bit k lands at bit 3k.
+std::uint64_t spread_bits(std::uint64_t v) {
+  v &= 0x1fffff;
+  v = (v | v << 32) & 0x1f00000000ffffULL;
+  v = (v | v << 16) & 0x1f0000ff0000ffULL;
+  v = (v | v << 8) & 0x100f00f00f00f00fULL;
+  v = (v | v << 4) & 0x10c30c30c30c30c3ULL;
+  v = (v | v << 2) & 0x1249249249249249ULL;
+  return v;
+}
+
+/// Stable LSD radix sort by code, 16 bits a pass; passes where every code has the same digit
+/// are skipped.
+void radix_sort(std::vector<Coded>& items, int bits) {
+  std::vector<Coded> buffer(items.size());
+  std::vector<std::size_t> counts(1 << 16);
+  for (int shift = 0; shift < bits; shift += 16) {
+    std::fill(counts.begin(), counts.end(), 0);
+    for (const Coded& item : items) ++counts[(item.code >> shift) & 0xffff];
+    if (counts[(items.front().code >> shift) & 0xffff] == items.size()) continue;
+    std::size_t sum = 0;
+    for (std::size_t& c : counts) sum += std::exchange(c, sum);
+    for (const Coded& item : items) buffer[counts[(item.code >> shift) & 0xffff]++] = item;
+    items.swap(buffer);
+  }
+}
+
+double distance_squared(const Vec& a, const Vec& b) {
+  const double dx = a[0] - b[0], dy = a[1] - b[1], dz = a[2] - b[2];
+  return dx * dx + dy * dy + dz * dz;
+}
+
+/// The pair a group merges next and its squared distance.
+struct Pair {
+  double distance_squared;
+  std::size_t first, second;
+};
+
+Pair next_pair(const std::vector<Vec>& group) {
+  const std::size_t k = group.size();
+  if (k > 8) return {distance_squared(group[k - 2], group[k - 1]), k - 2, k - 1};
+  Pair best{std::numeric_limits<double>::infinity(), 0, 1};
+  for (std::size_t i = 0; i < k; ++i) {
+    for (std::size_t j = i + 1; j < k; ++j) {
+      const double d = distance_squared(group[i], group[j]);
+      if (d < best.distance_squared) best = {d, i, j};
+    }
+  }
+  return best;
+}
+
+}  // namespace
+
+std::vector<double> prune_points_octree(std::vector<double> points, std::size_t target,
+                                        const PruneOptions& options) {
+  if (options.max_depth < 1 || options.max_depth > 21) {
+    throw std::invalid_argument("prune_points_octree: max_depth must be in 1..21");
+  }
+  const std::size_t n = points.size() / 3;
+  Vec lo{std::numeric_limits<double>::infinity(), std::numeric_limits<double>::infinity(),
+         std::numeric_limits<double>::infinity()};
+  Vec hi{-lo[0], -lo[1], -lo[2]};
+  for (std::size_t i = 0; i < 3 * n; ++i) {
+    if (!std::isfinite(points[i])) {
+      throw std::invalid_argument("prune_points_octree: non-finite coordinate");
+    }
+    lo[i % 3] = std::min(lo[i % 3], points[i]);
+    hi[i % 3] = std::max(hi[i % 3], points[i]);
+  }
+  if (n <= target) return points;
+  if (target == 0) return {};
+
+  // Morton codes in the bounding cube, sorted (stable, so equal codes keep input order).
+  const int depth = options.max_depth;
+  const double side = std::max({hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]});
+  const double cells_per_side = static_cast<double>(std::uint64_t{1} << depth);
+  const double scale = side > 0 ? cells_per_side / side : 0.0;
+  std::vector<Coded> coded(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    std::uint64_t code = 0;
+    for (int k = 0; k < 3; ++k) {
+      const double cell =
+          std::min(std::floor((points[3 * i + k] - lo[k]) * scale), cells_per_side - 1);
+      code |= spread_bits(static_cast<std::uint64_t>(cell)) << k;
+    }
+    coded[i] = {code, static_cast<std::uint32_t>(i)};
+  }
+  radix_sort(coded, 3 * depth);
+
+  // first_split[L]: consecutive sorted points first in different cells at level L
+  // (level depth + 1 separates equal codes). cells(L) = 1 + splits at levels <= L.
+  std::vector<std::size_t> first_split(depth + 2, 0);
+  for (std::size_t k = 1; k < n; ++k) {
+    const std::uint64_t diff = coded[k].code ^ coded[k - 1].code;
+    const int level = diff == 0 ? depth + 1 : depth - (63 - std::countl_zero(diff)) / 3;
+    ++first_split[level];
+  }
+  int level = 0;
+  std::size_t cells = 1;
+  while (cells < target) cells += first_split[++level];
+
+  // Level-L cells become their centroid; they are grouped by their level-(L-1) parent.
+  auto prefix = [&](std::uint64_t code, int at_level) {
+    return at_level > depth ? code : code >> (3 * (depth - at_level));
+  };
+  std::vector<std::vector<Vec>> groups;
+  std::size_t begin = 0;
+  while (begin < n) {
+    std::size_t end = begin + 1;
+    if (level <= depth) {
+      while (end < n && prefix(coded[end].code, level) == prefix(coded[begin].code, level)) ++end;
+    }
+    Vec sum{0, 0, 0};
+    for (std::size_t k = begin; k < end; ++k) {
+      for (int c = 0; c < 3; ++c) sum[c] += points[3 * std::size_t{coded[k].index} + c];
+    }
+    const double count = static_cast<double>(end - begin);
+    const Vec centroid{sum[0] / count, sum[1] / count, sum[2] / count};
+    if (level == 0) return {centroid[0], centroid[1], centroid[2]};
+    if (begin == 0 ||
+        prefix(coded[begin].code, level - 1) != prefix(coded[begin - 1].code, level - 1)) {
+      groups.emplace_back();
+    }
+    groups.back().push_back(centroid);
+    begin = end;
+  }
+
+  // Closest pairs within a parent cell merge first; ties go to the lower group.
+  using Entry = std::tuple<double, std::size_t>;
+  std::priority_queue<Entry, std::vector<Entry>, std::greater<>> heap;
+  for (std::size_t g = 0; g < groups.size(); ++g) {
+    if (groups[g].size() > 1) heap.emplace(next_pair(groups[g]).distance_squared, g);
+  }
+  for (std::size_t merges = cells - target; merges > 0; --merges) {
+    const std::size_t g = std::get<1>(heap.top());
+    heap.pop();
+    std::vector<Vec>& group = groups[g];
+    const Pair pair = next_pair(group);
+    Vec& kept = group[pair.first];
+    const Vec& removed = group[pair.second];
+    kept = {(kept[0] + removed[0]) / 2, (kept[1] + removed[1]) / 2, (kept[2] + removed[2]) / 2};
+    group.erase(group.begin() + static_cast<std::ptrdiff_t>(pair.second));
+    if (group.size() > 1) heap.emplace(next_pair(group).distance_squared, g);
+  }
+
+  std::vector<double> result;
+  result.reserve(3 * target);
+  for (const std::vector<Vec>& group : groups) {
+    for (const Vec& p : group) result.insert(result.end(), p.begin(), p.end());
+  }
+  return result;
+}
+
+}  // namespace deformd

@@ -7,14 +7,21 @@
 namespace deformd {
 
 struct VoronoiOptions {
-  /// Build the Delaunay triangulation with CGAL's parallel (TBB) algorithm.
-  bool parallel = true;
+  /// Build the Delaunay triangulation with CGAL's parallel (TBB, Parallel_tag) algorithm. Off by
+  /// default: on this 2-core machine while other work ran (load 6-10) it took 2-5x longer than
+  /// the sequential build (100k-vertex meshes: 1.8-4.6 s against 0.8-1.6 s; the bunny 99 ms
+  /// against 9 ms), as its lock-based insertion spins when the cores are busy. The lead measured
+  /// 1.6 s against 3.2 s for 437k points on an idle machine.
+  bool parallel = false;
 };
 
 /// Voronoi vertices of the points = circumcentres of the finite cells of their 3D Delaunay
-/// triangulation (CGAL, exact predicates). `points` is 3*n floats. Returns 3*k doubles in a
-/// deterministic order (the same input gives the same output, bit for bit, also in parallel).
-/// Duplicate input points are allowed. Fewer than 4 affinely independent points give none.
+/// triangulation (CGAL Epick, exact predicates; its symbolic perturbation makes the triangulation
+/// unique for cospherical points). `points` is 3*n floats. Returns 3*k doubles, one per finite
+/// cell (cospherical points give repeated vertices), ordered by the cell's vertices' ranks in the
+/// lexicographic order of the distinct points: the same point set gives the same output, bit for
+/// bit, whatever its order, its duplicates, or `parallel`. Fewer than 4 affinely independent
+/// points give none. With `parallel` the circumcentres are computed on all cores too.
 std::vector<double> voronoi_vertices(const float* points, std::size_t n,
                                      const VoronoiOptions& options = {});
 

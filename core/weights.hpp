@@ -22,7 +22,8 @@ struct WeightOptions {
   double sigma_factor = 0.5;
   Falloff falloff = Falloff::smooth;
   /// phi of the master point, constant over the mesh: small, so that it holds every vertex
-  /// (2.2.2) yet takes almost nothing from local points where they cover.
+  /// (2.2.2) yet takes almost nothing from local points where they cover: within half a local
+  /// radius phi >= exp(-0.5) * 0.5625 = 0.34 (smooth), so the master's share is below 3e-4.
   double master_phi = 1e-4;
 };
 
@@ -46,10 +47,13 @@ struct Weights {
   std::size_t bytes() const;
 };
 
-/// For each vertex, the control points whose region holds it (distance <= radius, FLANN radius
-/// search), phi by eq. (2) with `options`, normalised over those points (hat-phi, eq. 3).
-/// positions: 3*vertex_count floats. Pre-condition: points contains a master point (so every
-/// row has an entry). Throws std::invalid_argument for sigma_factor <= 0 or master_phi <= 0.
+/// For each vertex, the control points whose region holds it (|v - p|^2 <= radius^2 in double
+/// from the float coordinates; found per control point in a uniform grid over the vertices), phi
+/// by eq. (2) with `options`, normalised over those points (hat-phi, eq. 3). Entries whose phi is
+/// 0 (Falloff::smooth exactly at the radius) are left out. Deterministic, multithreaded (TBB)
+/// over control points. positions: 3*vertex_count floats.
+/// Pre-condition: points contains a master point holding every vertex. Throws
+/// std::invalid_argument for sigma_factor <= 0, master_phi <= 0, or a vertex in no region.
 Weights compute_weights(const float* positions, std::size_t vertex_count,
                         const ControlPoints& points, const WeightOptions& options = {});
 

@@ -1,0 +1,113 @@
+// Precompute figures (paper 2.2 and eq. 2/3): per stage (load, Delaunay/Voronoi, inside test,
+// pruning, weights) for the bunny and generated meshes, next to the time CGAL alone takes for a
+// sequential Delaunay triangulation of the same vertices (the yardstick: the whole precompute
+// should stay within 3x of it).
+//
+// Usage: bench_precompute [--sizes N,N,...] [--sequential]
+//   --sizes: generated mesh sizes in vertices (default 25000,100000,400000; --sizes 25000 for a
+//            quick run); --sequential: precompute on one thread (ControlPointOptions::parallel).
+
+#include <CGAL/Delaunay_triangulation_3.h>
+#include <CGAL/Exact_predicates_inexact_constructions_kernel.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <string>
+#include <vector>
+
+#include "core/generate.hpp"
+#include "core/mesh_io.hpp"
+#include "core/model.hpp"
+
+namespace {
+
+using namespace deformd;
+using Clock = std::chrono::steady_clock;
+
+double ms_since(Clock::time_point start) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+}
+
+[[noreturn]] void usage() {
+  std::fprintf(stderr, "usage: bench_precompute [--sizes N,N,...] [--sequential]\n");
+  std::exit(2);
+}
+
+double sequential_delaunay_ms(const Mesh& mesh) {
+  using Kernel = CGAL::Exact_predicates_inexact_constructions_kernel;
+  std::vector<Kernel::Point_3> points;
+  points.reserve(mesh.vertex_count());
+  for (std::size_t i = 0; i < mesh.vertex_count(); ++i) {
+    points.emplace_back(mesh.positions[3 * i], mesh.positions[3 * i + 1],
+                        mesh.positions[3 * i + 2]);
+  }
+  const auto start = Clock::now();
+  CGAL::Delaunay_triangulation_3<Kernel> dt(points.begin(), points.end());
+  const double ms = ms_since(start);
+  if (dt.number_of_vertices() == 0) std::printf("(empty triangulation)\n");
+  return ms;
+}
+
+void run(const char* name, const Mesh& mesh, double load_ms, const ModelOptions& options) {
+  const double cgal_ms = sequential_delaunay_ms(mesh);
+  const auto start = Clock::now();
+  const DeformationModel model = precompute_model(mesh, options);
+  const double total_ms = ms_since(start);
+  const PrecomputeTimings& t = model.timings;
+  const std::size_t vertices = mesh.vertex_count();
+  const double per_vertex =
+      static_cast<double>(model.weights.nnz()) / static_cast<double>(vertices);
+  char load[32] = "-";
+  if (load_ms >= 0) std::snprintf(load, sizeof load, "%.0f", load_ms);
+  std::printf("%-8s %8zu %6s %8.0f %7.0f %6.1f %7.0f %7.0f %6.2f %6.1f %5zu %8zu %8.0f %5.2f\n",
+              name, vertices, load, t.voronoi_ms, t.inside_ms, t.prune_ms, t.weights_ms, total_ms,
+              per_vertex - 1.0,
+              static_cast<double>(model.weights.bytes()) / static_cast<double>(vertices),
+              model.points.size(), t.voronoi_vertices, cgal_ms, total_ms / cgal_ms);
+  std::fflush(stdout);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::vector<std::size_t> sizes = {25000, 100000, 400000};
+  ModelOptions options;
+  for (int k = 1; k < argc; ++k) {
+    if (std::strcmp(argv[k], "--sequential") == 0) {
+      options.control_points.parallel = false;
+      continue;
+    }
+    if (std::strcmp(argv[k], "--sizes") == 0 && k + 1 < argc) {
+      sizes.clear();
+      for (char* item = std::strtok(argv[++k], ","); item; item = std::strtok(nullptr, ",")) {
+        sizes.push_back(std::strtoull(item, nullptr, 10));
+      }
+    } else {
+      usage();
+    }
+  }
+  std::printf(
+      "Times in ms. local/v: local (non-master) control points per vertex; B/v: weight\n"
+      "bytes per vertex; pts: control points; voronoi: Voronoi vertices; cgal: CGAL\n"
+      "sequential Delaunay of the vertices alone; ratio: total / cgal.\n");
+  std::printf("%-8s %8s %6s %8s %7s %6s %7s %7s %6s %6s %5s %8s %8s %5s\n", "mesh", "vertices",
+              "load", "voronoi", "inside", "prune", "weights", "total", "local/v", "B/v", "pts",
+              "voronoi#", "cgal", "ratio");
+
+  const auto load_start = Clock::now();
+  const Mesh bunny = read_mesh(std::string(DEFORMD_TESTDATA_DIR) + "/bunny.off");
+  run("bunny", bunny, ms_since(load_start), options);
+  for (std::size_t size : sizes) {
+    const int across = std::max(1, static_cast<int>(std::lround(std::sqrt(size / 18.0))));
+    run("pillar", make_square_pillar({.across = across, .along = 4 * across}), -1, options);
+    const int minor = std::max(3, static_cast<int>(std::lround(std::sqrt(size / 4.0))));
+    run("torus", make_torus({.major_segments = 4 * minor, .minor_segments = minor}), -1, options);
+    int subdivisions = 0;
+    while (subdivisions < 10 && 10.0 * std::pow(4.0, subdivisions + 0.5) + 2 < size) ++subdivisions;
+    run("sphere", make_sphere({.subdivisions = subdivisions}), -1, options);
+  }
+  return 0;
+}
