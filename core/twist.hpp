@@ -1,6 +1,10 @@
 #pragma once
 // Twist deformation about a user-given axis (paper section 3), with the paper's influence
 // region as a mode and a default region that follows the part of the mesh the axis runs through.
+//
+// Usage: compute the region once per axis and options (twist_region), then apply any angle to
+// it (apply_twist); scrubbing the angle never needs a new region. docs/TWIST.md describes every
+// option for users.
 
 #include <cstddef>
 #include <cstdint>
@@ -19,53 +23,85 @@ struct TwistAxis {
 
 enum class TwistRegionMode {
   /// The part of the mesh the axis runs through, found without a distance to tune, with a
-  /// smooth falloff where twisted and untwisted vertices meet (see twist.cpp for the rule).
+  /// smooth falloff where twisted and untwisted vertices meet. The rule (t_i as in TwistOptions):
+  ///  1. candidates: vertices with t_i >= lower_limit that pass the masks;
+  ///  2. a candidate is seen when the segment from its foot on the axis, from +
+  ///     clamp(t_i, 0.001, 0.999) (to - from) (a little inside the ends, which may lie on the
+  ///     surface), to the vertex crosses no triangle (exact-enough segment/triangle tests over
+  ///     the triangles of the candidate part only, in a uniform grid) and arrives at the vertex
+  ///     from the inside (segment . vertex normal > 0), so a foot outside the mesh sees nothing;
+  ///  3. the part past `to`: candidates with t_i > 1 joined by mesh edges to a seen vertex
+  ///     through candidates with t_i > 1 (that part turns rigidly even where `to` cannot see it);
+  ///  4. seen and joined vertices have weight exactly 1; the others that pass the masks get
+  ///     1 - smoothstep(g / falloff), g their geodesic (Dijkstra along edges) distance to the
+  ///     nearest weight-1 vertex, while g < falloff.
+  /// An axis outside the mesh therefore gives an empty region.
   automatic,
-  /// Section 3.1 literally: vertices within `paper_distance` of the M_e influence points.
+  /// Section 3.1 literally: M_e = ceil(d_l / (0.8 d)) - 1 influence points (none if that is
+  /// <= 0, so a short axis gives an empty region) spaced d_l / (M_e + 1) from p_s; the region is
+  /// every vertex within d (inclusive) of one of them, weight 1; theta_i =
+  /// start + (end - start) (alpha_i + 0.5) for every region vertex, alpha_i unclamped (eq. 1
+  /// about the axis midpoint). Limits, smooth_ramp and falloff do not apply; masks intersect.
   paper,
 };
 
 struct TwistSphereMask {
   Vec3d centre{0, 0, 0};
-  double radius = 0;
+  double radius = 0;  ///< >= 0; a vertex at distance <= radius passes
 };
 
 /// Everything a twist can be told besides its axis. Angles in radians; t is the axis
-/// parameter, 0 at `from` and 1 at `to` (the paper's alpha + 0.5).
+/// parameter, t_i = (v_i - from) . (to - from) / |to - from|^2: 0 at `from` and 1 at `to`
+/// (the paper's alpha + 0.5).
 struct TwistOptions {
   TwistRegionMode mode = TwistRegionMode::automatic;
   double paper_distance = 0;  ///< d of section 3.1 (paper mode; > 0)
-  double start_angle = 0;     ///< angle at t = lower_limit (paper: 0)
-  double end_angle = 0;       ///< angle at t = upper_limit (paper: theta)
-  double lower_limit = 0;     ///< automatic mode: the ramp runs over [lower, upper] and is
-  double upper_limit = 1;     ///< held constant beyond (Blender/Maya limits)
-  bool smooth_ramp = false;   ///< smoothstep instead of a linear ramp between the limits
-  /// Automatic mode: width (mesh units) of the band beyond the region's edge over which the
-  /// twist fades to zero; negative = chosen from the region's size.
+  double start_angle = 0;     ///< angle at t = lower_limit (paper: 0, at t = 0)
+  double end_angle = 0;       ///< angle at t = upper_limit (paper: theta, at t = 1)
+  /// Automatic mode: the angle ramps from start to end over t in [lower, upper] and is held
+  /// constant beyond (Blender/Maya limits); lower < upper always (any finite values).
+  double lower_limit = 0;
+  double upper_limit = 1;
+  bool smooth_ramp = false;  ///< smoothstep instead of a linear ramp between the limits
+  /// Automatic mode: width (mesh units, geodesic) of the band beyond the region's edge over
+  /// which the twist fades to zero; negative = the mean distance of the region's vertices with
+  /// t in [0, 1] to the axis; 0 = a hard edge.
   double falloff = -1;
-  std::vector<std::uint32_t> mask_vertices;     ///< if not empty: only these vertices twist
-  std::optional<TwistSphereMask> mask_sphere;   ///< if set: only vertices inside it twist
+  std::vector<std::uint32_t> mask_vertices;    ///< if not empty: only these vertices twist
+  std::optional<TwistSphereMask> mask_sphere;  ///< if set: only vertices inside it twist
 };
 
-/// A twist's region, computed once per axis and options: the vertices that move, each with its
-/// axis parameter t_i and its weight in [0, 1] (the share of the profile angle it turns by).
+/// A twist's region, computed once per axis and options: the vertices that move (ascending
+/// ids), each with its axis parameter t_i and its weight in (0, 1] (the share of the profile
+/// angle it turns by). The three arrays have the same length.
 struct TwistRegion {
   std::vector<std::uint32_t> vertices;
   std::vector<double> t;
   std::vector<double> weight;
 };
 
-/// Finds the region of a twist on the mesh with the given current positions.
-/// Throws std::invalid_argument for a zero-length axis, a non-finite value, paper mode with
-/// distance <= 0, limits with lower >= upper, a mask id out of range or a negative radius.
+/// The angle a vertex at axis parameter t with weight 1 turns by (before the weight):
+/// automatic mode start + (end - start) ramp(t), ramp = clamp((t - lower) / (upper - lower),
+/// 0, 1), smoothstepped if smooth_ramp; paper mode start + (end - start) t for every t.
+double twist_profile(const TwistOptions& options, double t);
+
+/// Finds the region of a twist on the mesh with the given current positions (3 * vertex_count
+/// floats; triangles 3 per face, indices < vertex_count).
+/// Cost: one O(V + F) scan of t plus work in proportion to the candidate part (automatic mode).
+/// Throws std::invalid_argument for a zero-length axis, a non-finite value (positions, axis,
+/// options), an unknown mode, paper mode with distance <= 0, limits with lower >= upper, a mask
+/// id out of range, a negative or non-finite mask radius or a triangle index out of range.
 /// An axis that runs outside the mesh gives an empty region (nothing moves), not an error.
 TwistRegion twist_region(const float* positions, std::size_t vertex_count,
                          const std::vector<std::uint32_t>& triangles, const TwistAxis& axis,
                          const TwistOptions& options);
 
-/// Turns each region vertex about the axis by theta_i = weight_i * profile(t_i): reads
-/// source[3v..3v+3) and writes out[3v..3v+3) for region vertices only (source may equal out).
-/// Paper mode: profile(t) = start + (end - start) * t, for every t (section 3.1, step 5).
+/// Turns each region vertex about the axis line (through `from`, direction from -> to,
+/// right-hand rule) by theta_i = weight_i * twist_profile(t_i), computed in double in an
+/// orthonormal frame of the axis (section 3.1 steps 4-6): reads source[3v..3v+3) and writes
+/// out[3v..3v+3) for region vertices only (source may equal out). Allocates nothing; splits big
+/// regions over threads. Throws std::invalid_argument for a zero-length or non-finite axis,
+/// non-finite angles or limits, or region arrays of different lengths.
 void apply_twist(const TwistRegion& region, const TwistAxis& axis, const TwistOptions& options,
                  const float* source, float* out);
 
