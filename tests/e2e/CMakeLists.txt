@@ -1,0 +1,36 @@
+# Tests of the web client (web_client/):
+#   web_client_unit  its pure parts (frames, normals), no server
+#   e2e_client       its protocol client from Node against a real `deformd serve`
+#   e2e_browser      the editor in headless Chromium (Debian's, driven by playwright-core from
+#                    web_client/node_modules) against a real `deformd serve` on 127.0.0.1; it
+#                    builds web_client/dist first when that is missing or older than its
+#                    sources, and saves screenshots in test-artifacts/ at the repository root.
+find_program(DEFORMD_NODE node)
+if(NOT DEFORMD_NODE)
+  message(WARNING "web client tests not added: they need node (scripts/setup.sh)")
+  return()
+endif()
+
+add_test(NAME web_client_unit
+  COMMAND ${DEFORMD_NODE} --test ${CMAKE_SOURCE_DIR}/web_client/test/unit.test.js)
+set_tests_properties(web_client_unit PROPERTIES TIMEOUT 60)
+
+# Node 20 has a global WebSocket behind this flag.
+add_test(NAME e2e_client
+  COMMAND ${DEFORMD_NODE} --experimental-websocket --test ${CMAKE_CURRENT_SOURCE_DIR}/client.test.js)
+set_tests_properties(e2e_client PROPERTIES
+  ENVIRONMENT "DEFORMD_BINARY=$<TARGET_FILE:deformd>"
+  TIMEOUT 120)
+
+find_program(DEFORMD_CHROMIUM NAMES chromium chromium-browser PATHS /usr/bin)
+if(NOT DEFORMD_CHROMIUM)
+  message(WARNING "e2e_browser test not added: it needs chromium (scripts/setup.sh --browser)")
+  return()
+endif()
+add_test(NAME e2e_browser
+  COMMAND ${DEFORMD_NODE} --test ${CMAKE_CURRENT_SOURCE_DIR}/editor.test.js
+  WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
+set_tests_properties(e2e_browser PROPERTIES
+  ENVIRONMENT "DEFORMD_BINARY=$<TARGET_FILE:deformd>;DEFORMD_CHROMIUM=${DEFORMD_CHROMIUM}"
+  TIMEOUT 300
+  PROCESSORS 2)

@@ -1,0 +1,257 @@
+// Shared pieces of the browser tests: building the web client, a real `deformd serve` on
+// 127.0.0.1, headless Chromium (Debian's, through playwright-core), and reading meshes back
+// over the HTTP API. Every wait is bounded.
+
+import { execFileSync, spawn } from 'node:child_process';
+import fs from 'node:fs';
+import { createRequire } from 'node:module';
+import os from 'node:os';
+import path from 'node:path';
+import { fileURLToPath } from 'node:url';
+
+export const repoDir = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '../..');
+export const webClientDir = path.join(repoDir, 'web_client');
+export const webRoot = process.env.DEFORMD_WEB_ROOT ?? path.join(webClientDir, 'dist');
+export const artifactsDir = process.env.DEFORMD_TEST_ARTIFACTS ?? path.join(repoDir, 'test-artifacts');
+
+const requireFromClient = createRequire(path.join(webClientDir, 'package.json'));
+const { chromium } = (() => {
+  try {
+    return requireFromClient('playwright-core');
+  } catch {
+    throw new Error('playwright-core is missing: run `npm ci` in web_client/ (scripts/setup.sh does)');
+  }
+})();
+
+const CHROMIUM = process.env.DEFORMD_CHROMIUM ?? '/usr/bin/chromium';
+const CHROMIUM_ARGS = [
+  '--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
+  '--disable-background-networking', '--disable-component-update', '--disable-sync',
+  '--use-gl=swiftshader', '--enable-unsafe-swiftshader',
+];
+
+/** Builds web_client/dist when it is missing or older than a source file. */
+export function ensureClientBuilt() {
+  if (process.env.DEFORMD_WEB_ROOT) return; // the caller brings its own build
+  const built = path.join(webRoot, 'index.html');
+  const sources = [path.join(webClientDir, 'index.html'), path.join(webClientDir, 'vite.config.js'),
+    path.join(webClientDir, 'package.json'), ...listFiles(path.join(webClientDir, 'src'))];
+  const builtAt = fs.existsSync(built) ? fs.statSync(built).mtimeMs : 0;
+  if (sources.every((file) => fs.statSync(file).mtimeMs <= builtAt)) return;
+  execFileSync('npm', ['run', '--silent', 'build'], { cwd: webClientDir, stdio: ['ignore', 'ignore', 'inherit'], timeout: 180_000 });
+}
+
+function listFiles(dir) {
+  return fs.readdirSync(dir, { withFileTypes: true }).flatMap((entry) =>
+    entry.isDirectory() ? listFiles(path.join(dir, entry.name)) : [path.join(dir, entry.name)]);
+}
+
+/**
+ * Starts `deformd serve` on 127.0.0.1 (port 0: a free one) and resolves once it logs its URL.
+ * @returns {Promise<{url: string, port: number, log: () => string, stop: () => Promise<void>}>}
+ */
+export function startServer({ port = 0, args = [], timeoutMs = 30_000 } = {}) {
+  const binary = process.env.DEFORMD_BINARY ?? path.join(repoDir, 'build', 'app', 'deformd');
+  if (!fs.existsSync(binary)) throw new Error(`no deformd at ${binary}: build it, or set DEFORMD_BINARY`);
+  const child = spawn(binary, ['serve', '--host', '127.0.0.1', '--port', String(port), '--web-root', webRoot, ...args],
+    { stdio: ['ignore', 'pipe', 'pipe'] });
+  let output = '';
+  return new Promise((resolve, reject) => {
+    const timer = setTimeout(() => {
+      child.kill('SIGKILL');
+      reject(new Error(`deformd serve did not report its port within ${timeoutMs} ms:\n${output}`));
+    }, timeoutMs);
+    const onData = (chunk) => {
+      output += chunk;
+      const match = /listening on http:\/\/127\.0\.0\.1:(\d+)\//.exec(output);
+      if (!match) return;
+      clearTimeout(timer);
+      const boundPort = Number(match[1]);
+      resolve({
+        url: `http://127.0.0.1:${boundPort}`,
+        port: boundPort,
+        log: () => output,
+        stop: () => stopProcess(child),
+      });
+    };
+    child.stdout.setEncoding('utf8').on('data', onData);
+    child.stderr.setEncoding('utf8').on('data', onData);
+    child.on('exit', (code, signal) => {
+      clearTimeout(timer);
+      reject(new Error(`deformd serve exited (${code ?? signal}) before listening:\n${output}`));
+    });
+  });
+}
+
+function stopProcess(child, graceMs = 5000) {
+  if (child.exitCode !== null || child.signalCode !== null) return Promise.resolve();
+  return new Promise((resolve) => {
+    const timer = setTimeout(() => child.kill('SIGKILL'), graceMs);
+    child.once('exit', () => {
+      clearTimeout(timer);
+      resolve();
+    });
+    child.kill('SIGTERM');
+  });
+}
+
+/** Headless Chromium with a fresh profile. close() removes the profile. */
+export async function launchBrowser() {
+  const profile = fs.mkdtempSync(path.join(os.tmpdir(), 'deformd-e2e-chromium-'));
+  const context = await chromium.launchPersistentContext(profile, {
+    executablePath: CHROMIUM,
+    headless: true,
+    args: CHROMIUM_ARGS,
+    viewport: { width: 1100, height: 720 },
+    timeout: 30_000,
+  });
+  return {
+    context,
+    async close() {
+      await context.close();
+      fs.rmSync(profile, { recursive: true, force: true });
+    },
+  };
+}
+
+/** A new tab that records console errors and uncaught exceptions in `errors`. */
+export async function newPage(context) {
+  const page = await context.newPage();
+  page.errors = [];
+  page.on('console', (message) => {
+    if (message.type() === 'error') page.errors.push(`console: ${message.text()}`);
+  });
+  page.on('pageerror', (error) => page.errors.push(`pageerror: ${error.message}`));
+  page.setDefaultTimeout(15_000);
+  return page;
+}
+
+/** Opens /?mesh=ID and waits until the mesh is drawn. */
+export async function openEditor(page, server, mesh) {
+  await page.goto(`${server.url}/?mesh=${encodeURIComponent(mesh)}`);
+  await waitForEditorReady(page);
+}
+
+export async function waitForEditorReady(page) {
+  await page.waitForFunction(() => window.deformd?.page === 'editor' && window.deformd.status() === 'open' &&
+    window.deformd.meshState() === 'ready' && window.deformd.revision() !== null && !document.querySelector('#overlay:not([hidden])'));
+}
+
+/** Waits until the page answered all it sent and holds the revision the server reports. */
+export async function settle(page, server, mesh) {
+  if (!(await page.evaluate(() => window.deformd.idle()))) throw new Error('the page still waits for replies after 10 s');
+  const deadline = Date.now() + 10_000;
+  for (;;) {
+    const serverRevision = (await getJson(server, `/api/meshes/${mesh}`)).revision;
+    const pageRevision = await page.evaluate(() => window.deformd.revision());
+    if (pageRevision === serverRevision) return serverRevision;
+    if (Date.now() > deadline) throw new Error(`page at revision ${pageRevision}, server at ${serverRevision}`);
+    await new Promise((resolve) => setTimeout(resolve, 50));
+  }
+}
+
+export async function getJson(server, urlPath, init) {
+  const response = await fetch(`${server.url}${urlPath}`, init);
+  const text = await response.text();
+  if (!response.ok) throw new Error(`${init?.method ?? 'GET'} ${urlPath}: ${response.status} ${text}`);
+  return text ? JSON.parse(text) : null;
+}
+
+/** The server's current vertex positions of a mesh, from its binary PLY download. */
+export async function serverPositions(server, mesh) {
+  const response = await fetch(`${server.url}/api/meshes/${mesh}/mesh?format=ply`);
+  if (!response.ok) throw new Error(`mesh download: ${response.status}`);
+  return parseBinaryPlyPositions(Buffer.from(await response.arrayBuffer()));
+}
+
+const PLY_SIZES = { char: 1, uchar: 1, int8: 1, uint8: 1, short: 2, ushort: 2, int16: 2, uint16: 2,
+  int: 4, uint: 4, int32: 4, uint32: 4, float: 4, float32: 4, double: 8, float64: 8 };
+
+/** x, y, z of every vertex of a binary little-endian PLY (vertex element first). */
+export function parseBinaryPlyPositions(bytes) {
+  const end = bytes.indexOf('end_header\n');
+  if (end < 0) throw new Error('PLY: no end_header');
+  const header = bytes.subarray(0, end).toString('latin1').split('\n').map((l) => l.trim());
+  if (!header.includes('format binary_little_endian 1.0')) throw new Error('PLY: not binary little-endian');
+  let vertexCount = -1;
+  const properties = [];
+  let inVertex = false;
+  for (const line of header) {
+    const words = line.split(/\s+/);
+    if (words[0] === 'element') {
+      inVertex = words[1] === 'vertex';
+      if (inVertex) vertexCount = Number(words[2]);
+      else if (vertexCount < 0) throw new Error('PLY: the vertex element must come first');
+    } else if (words[0] === 'property' && inVertex) {
+      if (words[1] === 'list') throw new Error('PLY: list property in vertices');
+      properties.push({ type: words[1], name: words[2] });
+    }
+  }
+  let stride = 0;
+  const offsets = {};
+  for (const p of properties) {
+    offsets[p.name] = { offset: stride, type: p.type };
+    stride += PLY_SIZES[p.type];
+  }
+  const body = end + 'end_header\n'.length;
+  const positions = new Float32Array(3 * vertexCount);
+  const read = ({ offset, type }, base) => (type === 'double' || type === 'float64'
+    ? bytes.readDoubleLE(base + offset) : bytes.readFloatLE(base + offset));
+  for (let i = 0; i < vertexCount; ++i) {
+    const base = body + i * stride;
+    positions[3 * i] = read(offsets.x, base);
+    positions[3 * i + 1] = read(offsets.y, base);
+    positions[3 * i + 2] = read(offsets.z, base);
+  }
+  return positions;
+}
+
+/** Largest |a[i] - b[i]| (Infinity when the lengths differ). */
+export function maxDifference(a, b) {
+  if (a.length !== b.length) return Infinity;
+  let max = 0;
+  for (let i = 0; i < a.length; ++i) max = Math.max(max, Math.abs(a[i] - b[i]));
+  return max;
+}
+
+/** A page's positions (a Float32Array copy, through evaluate). */
+export async function pagePositions(page) {
+  const values = await page.evaluate(() => Array.from(window.deformd.positions()));
+  return Float32Array.from(values);
+}
+
+export async function screenshot(page, name) {
+  fs.mkdirSync(artifactsDir, { recursive: true });
+  await page.screenshot({ path: path.join(artifactsDir, name) });
+}
+
+/** A UV sphere as OBJ text (rings x segments vertices plus the poles). */
+export function sphereObj(rings, segments, radius = 1) {
+  const lines = ['# sphere for the deformd upload test', `v 0 ${radius} 0`];
+  for (let r = 1; r < rings; ++r) {
+    const phi = (Math.PI * r) / rings;
+    for (let s = 0; s < segments; ++s) {
+      const theta = (2 * Math.PI * s) / segments;
+      lines.push(`v ${radius * Math.sin(phi) * Math.cos(theta)} ${radius * Math.cos(phi)} ${radius * Math.sin(phi) * Math.sin(theta)}`);
+    }
+  }
+  lines.push(`v 0 ${-radius} 0`);
+  const ring = (r, s) => 2 + (r - 1) * segments + (s % segments);
+  const last = 2 + (rings - 1) * segments;
+  for (let s = 0; s < segments; ++s) lines.push(`f 1 ${ring(1, s + 1)} ${ring(1, s)}`);
+  for (let r = 1; r < rings - 1; ++r) {
+    for (let s = 0; s < segments; ++s) {
+      lines.push(`f ${ring(r, s)} ${ring(r, s + 1)} ${ring(r + 1, s + 1)}`, `f ${ring(r, s)} ${ring(r + 1, s + 1)} ${ring(r + 1, s)}`);
+    }
+  }
+  for (let s = 0; s < segments; ++s) lines.push(`f ${last} ${ring(rings - 1, s)} ${ring(rings - 1, s + 1)}`);
+  return `${lines.join('\n')}\n`;
+}
+
+/** The same mesh as OFF text, from OBJ text with only `v x y z` and `f a b c` lines. */
+export function objToOff(obj) {
+  const lines = obj.split('\n');
+  const vertices = lines.filter((l) => l.startsWith('v ')).map((l) => l.slice(2));
+  const faces = lines.filter((l) => l.startsWith('f ')).map((l) => `3 ${l.slice(2).split(' ').map((i) => Number(i) - 1).join(' ')}`);
+  return `OFF\n${vertices.length} ${faces.length} 0\n${vertices.join('\n')}\n${faces.join('\n')}\n`;
+}

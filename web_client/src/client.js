@@ -1,0 +1,587 @@
+// A client for the deformd wire protocol (protocol/PROTOCOL.md): one WebSocket bound to one
+// mesh (`/ws?mesh=ID`), the mesh's current state (positions, triangles, control points,
+// revision) kept exactly as the server's, automatic reconnection, and requests as promises.
+// Works in browsers and in Node (pass a WebSocket constructor, e.g. from the `ws` package or
+// Node 22's global one). The page uses it; other tools may import it.
+
+import { decodeFrame, FRAME_DELTA, FRAME_POSITIONS, FRAME_TRIANGLES } from './frames.js';
+
+export { decodeFrame, FrameError, FRAME_DELTA, FRAME_POSITIONS, FRAME_TRIANGLES } from './frames.js';
+
+export const PROTOCOL_VERSION = 1;
+
+/** A request the server rejected (`code` is one of PROTOCOL.md 1.4), or `disconnected`. */
+export class ProtocolError extends Error {
+  constructor(code, message) {
+    super(message);
+    this.name = 'ProtocolError';
+    this.code = code;
+  }
+}
+
+const EDIT_OPS = new Set(['move', 'rotate', 'scale', 'twist', 'undo', 'redo', 'reset']);
+const UNSOLICITED_OPS = new Set(['metadata', 'update', 'state', 'mesh_state']);
+// rotate and scale use "id" for the control point: their replies carry no request id.
+const OPS_WITHOUT_REQUEST_ID = new Set(['rotate', 'scale']);
+const LATENCY_SAMPLES = 64;
+const MAX_JOURNAL_ENTRIES = 10000;
+const REPLAY_WINDOW = 32; // commands in flight while replaying (well under --max-pending-commands)
+
+/**
+ * Events (CustomEvent, payload in `detail`):
+ * - `status`     {status: 'connecting'|'open'|'reconnecting'|'closed', retryInMs?, reason?}
+ * - `meshstate`  {state: 'precomputing'|'ready'|'failed'|'deleted'|'missing', stage?, progress?, error?}
+ * - `metadata`   {mesh}                  new METADATA (after every open, reconnects included)
+ * - `triangles`  {mesh}                  the triangles changed (first open, or another mesh)
+ * - `positions`  {revision, ids}         positions applied in place; ids: Uint32Array of the
+ *                                        changed vertices (DELTA), or null (all: POSITIONS)
+ * - `points`     {points, revision, by}  control point poses changed (by: session id, 'http', or 'self')
+ * - `update`     {message}               another client's edit (PROTOCOL.md 1.2)
+ * - `notice`     {message, level}        something the user should know (words, not codes)
+ * - `protocolerror` {error}              a server message this client could not use
+ */
+export class DeformdClient extends EventTarget {
+  /**
+   * @param {object} options
+   * @param {string} options.url  WebSocket URL of the server's /ws endpoint (e.g. ws://127.0.0.1:8080/ws)
+   * @param {string} options.mesh the mesh to open (bound in the URL: /ws?mesh=ID)
+   * @param {Function} [options.WebSocket] WebSocket constructor (default: globalThis.WebSocket)
+   * @param {boolean} [options.reconnect=true] reconnect with backoff when the connection drops
+   * @param {boolean} [options.restoreLostEdits=true] when the server comes back without this
+   *   client's edits (a restart) and every edit since revision 0 was this client's, replay them
+   * @param {number} [options.minRetryMs=200] @param {number} [options.maxRetryMs=5000]
+   */
+  constructor({ url, mesh, WebSocket: WebSocketImpl = globalThis.WebSocket, reconnect = true,
+    restoreLostEdits = true, minRetryMs = 200, maxRetryMs = 5000 } = {}) {
+    super();
+    if (!url) throw new TypeError('DeformdClient: options.url is required');
+    if (!mesh) throw new TypeError('DeformdClient: options.mesh is required');
+    if (!WebSocketImpl) throw new TypeError('DeformdClient: no WebSocket implementation');
+    this.url = url;
+    this.meshId = mesh;
+    this.WebSocketImpl = WebSocketImpl;
+    this.reconnect = reconnect;
+    this.restoreLostEdits = restoreLostEdits;
+    this.minRetryMs = minRetryMs;
+    this.maxRetryMs = maxRetryMs;
+
+    /** 'idle' | 'connecting' | 'open' | 'reconnecting' | 'closed' */
+    this.status = 'idle';
+    /** Server session id (from hello), null when not connected. */
+    this.session = null;
+    /** Server limits (from hello). */
+    this.limits = {};
+    /** Mesh state: null until the first METADATA; see the `metadata` event. */
+    this.mesh = null;
+    /** 'unknown' | 'precomputing' | 'ready' | 'failed' | 'deleted' | 'missing' */
+    this.meshState = 'unknown';
+
+    this.socket_ = null;
+    this.pending_ = []; // FIFO of {message, sentAt, resolve, reject}: replies come in order
+    this.nextRequestId_ = 1;
+    this.retries_ = 0;
+    this.retryTimer_ = null;
+    this.stopped_ = false;
+    this.latencies_ = [];
+    this.frameTimes_ = [];
+    this.journal_ = { valid: false, revision: 0, entries: [] };
+    this.everReady_ = false;
+    this.everConnected_ = false;
+    this.metadataRevision_ = null;
+    this.pendingRestore_ = null;
+  }
+
+  /** Connects (and keeps reconnecting until close()). Resolves once the mesh is ready. */
+  connect() {
+    this.stopped_ = false;
+    this.openSocket_();
+    return this.whenReady();
+  }
+
+  /** Resolves when the mesh is ready and its positions are loaded (rejects if it cannot be). */
+  whenReady() {
+    if (this.meshState === 'ready' && this.mesh?.positions) return Promise.resolve(this.mesh);
+    return new Promise((resolve, reject) => {
+      const onPositions = () => {
+        if (this.meshState !== 'ready' || !this.mesh?.positions) return;
+        cleanup();
+        resolve(this.mesh);
+      };
+      const onState = (event) => {
+        const { state, error } = event.detail;
+        if (state === 'failed' || state === 'missing' || state === 'deleted') {
+          cleanup();
+          reject(new ProtocolError(error?.code ?? state, error?.message ?? `mesh ${this.meshId}: ${state}`));
+        }
+      };
+      const onStatus = (event) => {
+        if (event.detail.status === 'closed') {
+          cleanup();
+          reject(new ProtocolError('disconnected', 'the client was closed'));
+        }
+      };
+      const cleanup = () => {
+        this.removeEventListener('positions', onPositions);
+        this.removeEventListener('meshstate', onState);
+        this.removeEventListener('status', onStatus);
+      };
+      this.addEventListener('positions', onPositions);
+      this.addEventListener('meshstate', onState);
+      this.addEventListener('status', onStatus);
+    });
+  }
+
+  /** Closes the connection for good (no reconnect). */
+  close() {
+    this.stopped_ = true;
+    clearTimeout(this.retryTimer_);
+    this.retryTimer_ = null;
+    if (this.socket_) {
+      const socket = this.socket_;
+      this.socket_ = null;
+      detach(socket);
+      socket.close(1000, 'client closed');
+    }
+    this.failPending_('the client was closed');
+    this.setStatus_('closed');
+  }
+
+  /**
+   * Sends one request and resolves with its reply (rejects with ProtocolError on an error
+   * reply or a lost connection). A request id is added unless the op uses "id" otherwise.
+   */
+  request(message) {
+    const socket = this.socket_;
+    if (!socket || socket.readyState !== 1 || this.status !== 'open') {
+      return Promise.reject(new ProtocolError('disconnected', 'not connected to the server'));
+    }
+    const outgoing = { ...message };
+    if (!OPS_WITHOUT_REQUEST_ID.has(outgoing.op) && outgoing.id === undefined) outgoing.id = this.nextRequestId_++;
+    return new Promise((resolve, reject) => {
+      this.pending_.push({ message: outgoing, sentAt: now(), resolve, reject });
+      socket.send(JSON.stringify(outgoing));
+    });
+  }
+
+  /** Moves control points: points = [{id, to:[x,y,z]} | {id, by:[dx,dy,dz]}]. */
+  move(points, { gesture } = {}) {
+    return this.request(withGesture({ op: 'move', points }, gesture));
+  }
+
+  /** Turns control point `id`'s frame by `angle` radians about `axis` (through the point). */
+  rotate(id, axis, angle, { gesture } = {}) {
+    return this.request(withGesture({ op: 'rotate', id, axis, angle }, gesture));
+  }
+
+  /** Scales control point `id`'s frame by `factor` (a number or [fx, fy, fz]). */
+  scale(id, factor, { gesture } = {}) {
+    return this.request(withGesture({ op: 'scale', id, factor }, gesture));
+  }
+
+  /**
+   * Twists about the axis from -> to by `angle` radians (PROTOCOL.md 1.2; `options` may hold
+   * start_angle/end_angle instead of angle, region, limits, ramp, falloff, mask). Within one
+   * gesture a twist is absolute: scrub the angle with the same gesture id.
+   */
+  twist(from, to, angle, { gesture, ...options } = {}) {
+    const message = { op: 'twist', from, to, ...options };
+    if (angle !== undefined && angle !== null) message.angle = angle;
+    return this.request(withGesture(message, gesture));
+  }
+
+  undo() { return this.request({ op: 'undo' }); }
+  redo() { return this.request({ op: 'redo' }); }
+  reset() { return this.request({ op: 'reset' }); }
+
+  /** Number of requests sent and not answered yet. */
+  get pendingCount() { return this.pending_.length; }
+
+  /** Median command round trip over the last replies, in ms (null before the first). */
+  latencyMs() {
+    if (this.latencies_.length === 0) return null;
+    const sorted = [...this.latencies_].sort((a, b) => a - b);
+    return sorted[Math.floor(sorted.length / 2)];
+  }
+
+  /** Position frames (POSITIONS or DELTA) applied during the last second. */
+  framesPerSecond() {
+    const cutoff = now() - 1000;
+    while (this.frameTimes_.length && this.frameTimes_[0] < cutoff) this.frameTimes_.shift();
+    return this.frameTimes_.length;
+  }
+
+  // ---- connection ---------------------------------------------------------------------------
+
+  openSocket_() {
+    clearTimeout(this.retryTimer_);
+    this.retryTimer_ = null;
+    const separator = this.url.includes('?') ? '&' : '?';
+    let socket;
+    try {
+      socket = new this.WebSocketImpl(`${this.url}${separator}mesh=${encodeURIComponent(this.meshId)}`);
+    } catch (error) {
+      this.scheduleReconnect_(String(error?.message ?? error));
+      return;
+    }
+    this.socket_ = socket;
+    socket.binaryType = 'arraybuffer';
+    this.setStatus_(this.everConnected_ ? 'reconnecting' : 'connecting');
+    socket.onopen = () => this.onOpen_();
+    socket.onmessage = (event) => this.onMessage_(event.data);
+    socket.onerror = () => {}; // the close event that follows carries what we need
+    socket.onclose = (event) => this.onClose_(event);
+  }
+
+  async onOpen_() {
+    this.everConnected_ = true;
+    this.retries_ = 0;
+    this.status = 'open';
+    try {
+      const hello = await this.request({ op: 'hello', version: PROTOCOL_VERSION });
+      this.session = hello.session ?? null;
+      this.limits = hello.limits ?? {};
+      this.setStatus_('open', { server: hello.server });
+      const reply = await this.request({ op: 'open', mesh: this.meshId });
+      this.setMeshState_({ state: reply.state ?? 'ready', progress: reply.state === 'ready' ? 1 : 0 });
+    } catch (error) {
+      if (error.code === 'disconnected') return;
+      if (error.code === 'unknown_mesh') {
+        this.setMeshState_({ state: 'missing', error: { code: error.code, message: error.message } });
+      } else if (error.code === 'not_ready') {
+        this.setMeshState_({ state: 'failed', error: { code: error.code, message: error.message } });
+      } else {
+        this.emit_('protocolerror', { error });
+      }
+    }
+  }
+
+  onClose_(event) {
+    if (this.socket_ === null) return;
+    this.socket_ = null;
+    this.session = null;
+    this.failPending_('the connection to the server was lost');
+    if (this.stopped_) return;
+    const reason = event?.code === 1001 ? 'the server closed the idle connection'
+      : event?.code === 1009 ? 'a message was too large' : 'connection lost';
+    this.scheduleReconnect_(reason);
+  }
+
+  scheduleReconnect_(reason) {
+    if (!this.reconnect || this.stopped_) {
+      this.setStatus_('closed', { reason });
+      return;
+    }
+    const base = Math.min(this.maxRetryMs, this.minRetryMs * 2 ** this.retries_);
+    const delay = Math.round(base * (0.75 + 0.5 * Math.random()));
+    this.retries_ = Math.min(this.retries_ + 1, 16);
+    this.setStatus_('reconnecting', { retryInMs: delay, reason });
+    this.retryTimer_ = setTimeout(() => this.openSocket_(), delay);
+  }
+
+  failPending_(why) {
+    const pending = this.pending_;
+    this.pending_ = [];
+    for (const entry of pending) entry.reject(new ProtocolError('disconnected', why));
+  }
+
+  // ---- incoming -----------------------------------------------------------------------------
+
+  onMessage_(data) {
+    if (typeof data === 'string') {
+      let message;
+      try {
+        message = JSON.parse(data);
+      } catch {
+        this.emit_('protocolerror', { error: new Error('server sent text that is not JSON') });
+        return;
+      }
+      this.onText_(message);
+    } else {
+      this.onBinary_(data instanceof ArrayBuffer ? data : toArrayBuffer(data));
+    }
+  }
+
+  onText_(message) {
+    if (message && typeof message === 'object' && UNSOLICITED_OPS.has(message.op)) {
+      switch (message.op) {
+        case 'metadata': this.onMetadata_(message); break;
+        case 'update': this.onUpdate_(message); break;
+        case 'state': this.onState_(message); break;
+        case 'mesh_state': this.onMeshState_(message); break;
+      }
+      return;
+    }
+    const entry = this.pending_.shift();
+    if (!entry) {
+      this.emit_('protocolerror', { error: new Error(`unexpected reply: ${JSON.stringify(message).slice(0, 200)}`) });
+      return;
+    }
+    if (message.error) {
+      entry.reject(new ProtocolError(message.error.code ?? 'internal', message.error.message ?? 'error'));
+      return;
+    }
+    if (EDIT_OPS.has(entry.message.op)) this.onEditReply_(entry, message);
+    entry.resolve(message);
+  }
+
+  onEditReply_(entry, reply) {
+    this.latencies_.push(now() - entry.sentAt);
+    if (this.latencies_.length > LATENCY_SAMPLES) this.latencies_.shift();
+    this.recordInJournal_(entry.message, reply.revision);
+    if (this.mesh && Array.isArray(reply.points) && reply.points.length) {
+      this.applyPoses_(reply.points);
+      this.emit_('points', { points: reply.points, revision: reply.revision, by: 'self' });
+    }
+  }
+
+  onMetadata_(message) {
+    if (message.mesh !== this.meshId) return;
+    const previous = this.mesh;
+    const vertexCount = message.vertices;
+    const keepPositions = previous?.vertexCount === vertexCount;
+    const mesh = {
+      id: message.mesh,
+      // The revision of `positions`: set by the POSITIONS frame that follows.
+      revision: keepPositions ? previous.revision : null,
+      vertexCount,
+      faceCount: message.faces,
+      bbox: message.bbox,
+      controlPointCounts: message.control_point_counts,
+      controlPoints: message.control_points.map((p) => ({
+        id: p.id,
+        kind: p.kind,
+        restPosition: p.rest_position,
+        position: p.position,
+        frame: p.frame,
+        radius: p.radius,
+      })),
+      timingsMs: message.timings_ms,
+      // Kept across reconnects when the shape is the same, so views can keep their buffers.
+      positions: keepPositions ? previous.positions : null,
+      triangles: previous?.faceCount === message.faces ? previous.triangles : null,
+    };
+    const lostRevision = previous && this.everReady_ ? previous.revision : null;
+    this.mesh = mesh;
+    this.metadataRevision_ = message.revision;
+    this.pendingRestore_ = lostRevision !== null && message.revision < lostRevision
+      ? { lostRevision, serverRevision: message.revision } : null;
+    this.emit_('metadata', { mesh });
+  }
+
+  onBinary_(buffer) {
+    let frame;
+    try {
+      frame = decodeFrame(buffer);
+    } catch (error) {
+      this.emit_('protocolerror', { error });
+      return;
+    }
+    const mesh = this.mesh;
+    if (!mesh || frame.mesh !== mesh.id) return;
+    if (frame.vertexCount !== mesh.vertexCount) {
+      this.emit_('protocolerror', { error: new Error(`frame for ${frame.vertexCount} vertices, mesh has ${mesh.vertexCount}`) });
+      return;
+    }
+    if (frame.type === FRAME_TRIANGLES) {
+      const changed = !mesh.triangles || !equalArrays(mesh.triangles, frame.indices);
+      if (changed) mesh.triangles = frame.indices.slice();
+      if (changed) this.emit_('triangles', { mesh });
+      return;
+    }
+    if (frame.type === FRAME_POSITIONS) {
+      if (!mesh.positions) mesh.positions = new Float32Array(3 * mesh.vertexCount);
+      mesh.positions.set(frame.positions);
+      mesh.revision = frame.revision;
+      this.frameApplied_(frame.revision, null);
+      return;
+    }
+    if (frame.type === FRAME_DELTA) {
+      if (!mesh.positions || frame.baseRevision !== mesh.revision) {
+        // PROTOCOL.md 1.2: a gap is a bug. Get a clean state by opening again.
+        this.emit_('protocolerror', { error: new Error(`DELTA from revision ${frame.baseRevision} while at ${mesh.revision}: reopening`) });
+        this.request({ op: 'open', mesh: this.meshId }).catch(() => {});
+        return;
+      }
+      const { ids, positions } = frame;
+      const target = mesh.positions;
+      for (let k = 0; k < ids.length; ++k) {
+        const i = 3 * ids[k];
+        target[i] = positions[3 * k];
+        target[i + 1] = positions[3 * k + 1];
+        target[i + 2] = positions[3 * k + 2];
+      }
+      mesh.revision = frame.revision;
+      this.frameApplied_(frame.revision, ids);
+    }
+  }
+
+  frameApplied_(revision, ids) {
+    this.frameTimes_.push(now());
+    if (this.frameTimes_.length > 1000) this.frameTimes_.shift();
+    if (this.meshState !== 'ready') this.setMeshState_({ state: 'ready', progress: 1 });
+    this.emit_('positions', { revision, ids });
+    if (ids === null && this.metadataRevision_ === revision) {
+      this.metadataRevision_ = null;
+      this.afterOpen_();
+    }
+  }
+
+  /** After the POSITIONS that follows METADATA: start or check the journal, maybe replay. */
+  afterOpen_() {
+    const restore = this.pendingRestore_;
+    this.pendingRestore_ = null;
+    if (!this.everReady_) {
+      this.everReady_ = true;
+      this.journal_ = { valid: this.mesh.revision === 0, revision: this.mesh.revision, entries: [] };
+      return;
+    }
+    const journal = this.journal_;
+    if (!restore) {
+      // Same revision: nothing was lost. A higher one: others edited while we were away.
+      if (this.mesh.revision !== journal.revision) journal.valid = false;
+      return;
+    }
+    const canReplay = this.restoreLostEdits && journal.valid && restore.serverRevision === 0 &&
+      journal.entries.length > 0;
+    if (!canReplay) {
+      journal.valid = this.mesh.revision === 0;
+      journal.revision = this.mesh.revision;
+      journal.entries = [];
+      this.emit_('notice', {
+        level: 'warning',
+        message: `The server lost edits up to revision ${restore.lostRevision} (it restarted?); showing its current state.`,
+      });
+      return;
+    }
+    this.replay_(journal.entries);
+  }
+
+  async replay_(entries) {
+    this.journal_ = { valid: true, revision: 0, entries: [] };
+    this.emit_('notice', { level: 'info', message: `The server restarted: restoring ${plural(entries.length, 'edit')}…` });
+    let failed = null;
+    const inFlight = [];
+    for (const command of entries) {
+      if (failed) break;
+      inFlight.push(this.request(command).catch((error) => { failed ??= error; }));
+      if (inFlight.length >= REPLAY_WINDOW) await inFlight.shift();
+    }
+    await Promise.all(inFlight);
+    if (failed) {
+      this.journal_.valid = false;
+      this.emit_('notice', { level: 'error', message: `Could not restore the edits: ${failed.message}` });
+    } else {
+      this.emit_('notice', { level: 'info', message: `Restored ${plural(entries.length, 'edit')} after the server restarted.` });
+    }
+  }
+
+  /** Keeps a compact list of this client's edits since revision 0 (for replay after a restart). */
+  recordInJournal_(command, revision) {
+    const journal = this.journal_;
+    if (!journal.valid) return;
+    if (revision !== journal.revision + 1 || journal.entries.length >= MAX_JOURNAL_ENTRIES) {
+      journal.valid = false;
+      return;
+    }
+    journal.revision = revision;
+    const { id, ...stored } = command;
+    if (OPS_WITHOUT_REQUEST_ID.has(stored.op) && id !== undefined) stored.id = id; // the control point
+    const last = journal.entries[journal.entries.length - 1];
+    if (last && stored.gesture !== undefined && last.gesture === stored.gesture) {
+      // Within a gesture a twist is absolute: the last one stands for all.
+      if (stored.op === 'twist' && last.op === 'twist') {
+        journal.entries[journal.entries.length - 1] = stored;
+        return;
+      }
+      // Absolute moves merge: the last target of each point stands.
+      if (stored.op === 'move' && last.op === 'move' && isAbsoluteMove(stored) && isAbsoluteMove(last)) {
+        const byId = new Map(last.points.map((p) => [p.id, p]));
+        for (const p of stored.points) byId.set(p.id, p);
+        last.points = [...byId.values()];
+        return;
+      }
+    }
+    journal.entries.push(stored);
+  }
+
+  onUpdate_(message) {
+    if (message.mesh !== this.meshId || !this.mesh) return;
+    this.journal_.valid = false;
+    if (Array.isArray(message.points) && message.points.length) {
+      this.applyPoses_(message.points);
+      this.emit_('points', { points: message.points, revision: message.revision, by: message.by });
+    }
+    this.emit_('update', { message });
+  }
+
+  onState_(message) {
+    if (message.mesh !== this.meshId || !this.mesh) return;
+    // Coalesced: others' updates may have been dropped, and our own replies do not say which.
+    if (message.revision !== this.journal_.revision) this.journal_.valid = false;
+    this.applyPoses_(message.points ?? []);
+    this.emit_('points', { points: message.points ?? [], revision: message.revision, by: 'state' });
+  }
+
+  onMeshState_(message) {
+    if (message.mesh !== this.meshId) return;
+    this.setMeshState_({ state: message.state, stage: message.stage, progress: message.progress, error: message.error });
+  }
+
+  applyPoses_(points) {
+    const list = this.mesh.controlPoints;
+    for (const p of points) {
+      const cp = list[p.id];
+      if (!cp) continue;
+      if (p.position) cp.position = p.position;
+      if (p.frame) cp.frame = p.frame;
+    }
+  }
+
+  setMeshState_(detail) {
+    this.meshState = detail.state;
+    this.emit_('meshstate', detail);
+  }
+
+  setStatus_(status, extra = {}) {
+    this.status = status;
+    this.emit_('status', { status, ...extra });
+  }
+
+  emit_(type, detail) {
+    this.dispatchEvent(new CustomEvent(type, { detail }));
+  }
+}
+
+function withGesture(message, gesture) {
+  if (gesture !== undefined && gesture !== null) message.gesture = gesture;
+  return message;
+}
+
+function plural(count, noun) {
+  return `${count} ${noun}${count === 1 ? '' : 's'}`;
+}
+
+function isAbsoluteMove(command) {
+  return command.points.every((p) => p.to !== undefined && p.by === undefined);
+}
+
+function equalArrays(a, b) {
+  if (a.length !== b.length) return false;
+  for (let i = 0; i < a.length; ++i) if (a[i] !== b[i]) return false;
+  return true;
+}
+
+function detach(socket) {
+  socket.onopen = socket.onmessage = socket.onclose = null;
+  socket.onerror = () => {};
+}
+
+function toArrayBuffer(data) {
+  // Node's `ws` delivers Buffers (or arrays of them) unless binaryType is 'arraybuffer'.
+  if (ArrayBuffer.isView(data)) return data.buffer.slice(data.byteOffset, data.byteOffset + data.byteLength);
+  return data;
+}
+
+function now() {
+  return globalThis.performance?.now() ?? Date.now();
+}

@@ -1,0 +1,248 @@
+// The mesh list: every mesh on the server with its state, and uploads (file picker or drop)
+// with a progress bar through the upload and the server's precomputation.
+
+import { describeError } from './messages.js';
+import { formatOfFileName, meshIdFromFileName } from './http_api.js';
+
+const POLL_BUSY_MS = 300;
+const POLL_IDLE_MS = 3000;
+const STAGE_WORDS = { queued: 'waiting', control_points: 'placing control points', weights: 'computing weights' };
+
+export class ListPage {
+  constructor({ api, hooks, open }) {
+    this.api = api;
+    this.hooks = hooks;
+    this.open = open;
+    this.section = document.getElementById('list-page');
+    this.rows = document.getElementById('mesh-rows');
+    this.empty = document.getElementById('mesh-empty');
+    this.error = document.getElementById('list-error');
+    this.uploadList = document.getElementById('uploads');
+    this.abort = new AbortController();
+    this.meshes = [];
+    this.activeUploads = 0;
+    this.pollTimer = null;
+    this.disposed = false;
+  }
+
+  start() {
+    this.section.hidden = false;
+    document.title = 'deformd: meshes';
+    document.getElementById('mesh-title').textContent = '';
+    document.getElementById('readout').textContent = '';
+    const status = document.getElementById('connection');
+    status.textContent = '';
+    status.dataset.status = 'idle';
+    this.hooks.page = 'list';
+    this.hooks.meshes = () => this.meshes;
+
+    const signal = this.abort.signal;
+    const input = document.getElementById('file-input');
+    input.addEventListener('change', () => {
+      for (const file of input.files) this.upload(file);
+      input.value = '';
+    }, { signal });
+    const zone = document.getElementById('drop-zone');
+    const stop = (event) => { event.preventDefault(); event.stopPropagation(); };
+    zone.addEventListener('dragenter', (e) => { stop(e); zone.classList.add('dragging'); }, { signal });
+    zone.addEventListener('dragover', (e) => { stop(e); e.dataTransfer.dropEffect = 'copy'; }, { signal });
+    zone.addEventListener('dragleave', (e) => { stop(e); if (!zone.contains(e.relatedTarget)) zone.classList.remove('dragging'); }, { signal });
+    zone.addEventListener('drop', (e) => {
+      stop(e);
+      zone.classList.remove('dragging');
+      for (const file of e.dataTransfer.files) this.upload(file);
+    }, { signal });
+    // A file dropped next to the zone should not replace the page.
+    window.addEventListener('dragover', (e) => e.preventDefault(), { signal });
+    window.addEventListener('drop', (e) => e.preventDefault(), { signal });
+    this.refresh();
+  }
+
+  dispose() {
+    this.disposed = true;
+    this.abort.abort();
+    clearTimeout(this.pollTimer);
+    this.section.hidden = true;
+    this.rows.replaceChildren();
+    this.uploadList.replaceChildren();
+  }
+
+  async refresh() {
+    clearTimeout(this.pollTimer);
+    try {
+      this.meshes = await this.api.listMeshes();
+      this.error.hidden = true;
+      this.render_();
+    } catch (error) {
+      this.error.textContent = `Could not get the list of meshes: ${describeError(error)}`;
+      this.error.hidden = false;
+    }
+    if (this.disposed) return;
+    const busy = this.activeUploads > 0 || this.meshes.some((m) => m.state === 'precomputing');
+    this.pollTimer = setTimeout(() => this.refresh(), busy ? POLL_BUSY_MS : POLL_IDLE_MS);
+  }
+
+  render_() {
+    this.empty.hidden = this.meshes.length > 0;
+    const rows = this.meshes.map((mesh) => {
+      const tr = document.createElement('tr');
+      tr.dataset.mesh = mesh.id;
+      tr.dataset.state = mesh.state;
+      const name = document.createElement('td');
+      if (mesh.state === 'failed') {
+        name.textContent = mesh.id;
+      } else {
+        const link = document.createElement('a');
+        link.href = `?mesh=${encodeURIComponent(mesh.id)}`;
+        link.textContent = mesh.id;
+        link.addEventListener('click', (event) => {
+          if (event.button !== 0 || event.ctrlKey || event.metaKey || event.shiftKey) return;
+          event.preventDefault();
+          this.open(mesh.id);
+        });
+        name.appendChild(link);
+      }
+      const state = document.createElement('td');
+      if (mesh.state === 'precomputing') {
+        const bar = document.createElement('progress');
+        bar.max = 1;
+        bar.value = mesh.progress ?? 0;
+        bar.setAttribute('aria-label', `Preparing ${mesh.id}`);
+        state.append(bar);
+      } else if (mesh.state === 'failed') {
+        state.className = 'state-failed';
+        state.textContent = `failed: ${describeError(mesh.error)}`;
+      } else {
+        state.textContent = mesh.state;
+      }
+      const cells = [mesh.vertices, mesh.faces, mesh.control_points, mesh.revision, mesh.clients].map((value) => {
+        const td = document.createElement('td');
+        td.className = 'number';
+        td.textContent = value === undefined || value === null ? '–' : String(value);
+        return td;
+      });
+      const actions = document.createElement('td');
+      const remove = document.createElement('button');
+      remove.type = 'button';
+      remove.textContent = 'Delete';
+      remove.setAttribute('aria-label', `Delete ${mesh.id}`);
+      remove.addEventListener('click', () => this.remove_(mesh.id));
+      actions.append(remove);
+      tr.append(name, state, ...cells, actions);
+      return tr;
+    });
+    this.rows.replaceChildren(...rows);
+  }
+
+  async remove_(id) {
+    if (!confirm(`Delete the mesh "${id}" from the server? Everyone editing it loses it.`)) return;
+    try {
+      await this.api.deleteMesh(id);
+    } catch (error) {
+      this.error.textContent = `Could not delete ${id}: ${describeError(error)}`;
+      this.error.hidden = false;
+    }
+    this.refresh();
+  }
+
+  /** Uploads one file and follows its precomputation until it is ready or failed. */
+  async upload(file) {
+    const record = { name: file.name, id: null, state: 'uploading', phases: [], error: null };
+    this.hooks.uploads.push(record);
+    const item = document.createElement('li');
+    const label = document.createElement('span');
+    label.textContent = file.name;
+    const bar = document.createElement('progress');
+    bar.max = 1;
+    bar.value = 0;
+    bar.setAttribute('aria-label', `Upload of ${file.name}`);
+    const message = document.createElement('span');
+    message.className = 'message';
+    message.setAttribute('role', 'status');
+    item.append(label, bar, message);
+    this.uploadList.prepend(item);
+    const show = (state, text, progress) => {
+      record.state = state;
+      record.phases.push({ state, progress, at: performance.now() });
+      message.textContent = text;
+      if (progress === null) bar.removeAttribute('value');
+      else bar.value = progress;
+    };
+    const fail = (text) => {
+      record.state = 'failed';
+      record.error = text;
+      item.classList.add('failed');
+      bar.hidden = true;
+      message.textContent = text;
+      message.setAttribute('role', 'alert');
+    };
+
+    const format = formatOfFileName(file.name);
+    if (!format) {
+      fail(`"${file.name}" is not an OBJ, OFF, PLY or STL file (by its name), so it was not uploaded.`);
+      return record;
+    }
+    this.activeUploads++;
+    try {
+      const taken = new Set(this.meshes.map((m) => m.id));
+      const base = meshIdFromFileName(file.name);
+      let id = base;
+      for (let n = 2; taken.has(id) && n < 1000; ++n) id = `${base}-${n}`;
+      const modelOptions = {
+        inner: document.getElementById('upload-inner').value,
+        outer: document.getElementById('upload-outer').value,
+      };
+      show('uploading', 'Uploading… 0%', 0);
+      let summary;
+      const onProgress = (fraction) => show('uploading', `Uploading… ${Math.round(100 * fraction)}%`, fraction);
+      try {
+        summary = await this.api.upload(file, { format, id, modelOptions, onProgress });
+      } catch (error) {
+        if (error.code !== 'mesh_exists') throw error;
+        summary = await this.api.upload(file, { format, modelOptions, onProgress }); // server picks the id
+      }
+      record.id = summary.id;
+      label.textContent = `${file.name} → ${summary.id}`;
+      this.refresh();
+      const final = await this.follow_(summary, show);
+      if (final.state === 'ready') {
+        bar.hidden = true;
+        const open = document.createElement('a');
+        open.className = 'button';
+        open.href = `?mesh=${encodeURIComponent(summary.id)}`;
+        open.textContent = `Open ${summary.id}`;
+        open.addEventListener('click', (event) => {
+          if (event.button !== 0 || event.ctrlKey || event.metaKey || event.shiftKey) return;
+          event.preventDefault();
+          this.open(summary.id);
+        });
+        message.replaceChildren('Ready. ', open);
+      } else if (final.state === 'failed') {
+        fail(`The server could not prepare "${file.name}": ${describeError(final.error)}`);
+      }
+    } catch (error) {
+      fail(`Upload of "${file.name}" failed: ${describeError(error)}`);
+    } finally {
+      this.activeUploads--;
+      this.refresh();
+    }
+    return record;
+  }
+
+  async follow_(summary, show) {
+    let current = summary;
+    for (;;) {
+      if (current.state === 'ready') {
+        show('ready', 'Ready.', 1);
+        return current;
+      }
+      if (current.state === 'failed') return current;
+      const stage = STAGE_WORDS[current.stage] ?? 'preparing';
+      const progress = current.progress ?? 0;
+      show('precomputing', `Server is ${stage}… ${Math.round(100 * progress)}%`, progress);
+      if (this.disposed) return current;
+      await new Promise((resolve) => setTimeout(resolve, POLL_BUSY_MS / 3));
+      current = await this.api.getMesh(summary.id);
+    }
+  }
+}
