@@ -937,23 +937,67 @@ void validate_for_writing(const Mesh& mesh, const std::string& target) {
   }
 }
 
+void append_float(std::string& out, float value) {
+  char buffer[32];
+  const auto result = std::to_chars(buffer, buffer + sizeof buffer, value);
+  out.append(buffer, result.ptr);
+}
+
+void append_index(std::string& out, std::uint64_t value) {
+  char buffer[24];
+  const auto result = std::to_chars(buffer, buffer + sizeof buffer, value);
+  out.append(buffer, result.ptr);
+}
+
+/// OBJ and OFF as text. Coordinates are printed as the shortest decimal that reads back as the
+/// same float32 (std::to_chars), so "1.301895" stays "1.301895" and every value round-trips.
+std::string serialise_text(const Mesh& mesh, MeshFormat format) {
+  std::string out;
+  out.reserve(mesh.positions.size() * 10 + mesh.triangles.size() * 8 + 64);
+  const bool obj = format == MeshFormat::obj;
+  if (obj) {
+    out += "# deformd\n";
+  } else {
+    out += "OFF\n";
+    append_index(out, mesh.vertex_count());
+    out += ' ';
+    append_index(out, mesh.face_count());
+    out += " 0\n";
+  }
+  for (std::size_t i = 0; i < mesh.vertex_count(); ++i) {
+    if (obj) out += "v ";
+    for (int k = 0; k < 3; ++k) {
+      if (k) out += ' ';
+      append_float(out, mesh.positions[3 * i + k]);
+    }
+    out += '\n';
+  }
+  for (std::size_t f = 0; f < mesh.face_count(); ++f) {
+    out += obj ? "f" : "3";
+    for (int k = 0; k < 3; ++k) {
+      out += ' ';
+      append_index(out, std::uint64_t{mesh.triangles[3 * f + k]} + (obj ? 1 : 0));
+    }
+    out += '\n';
+  }
+  return out;
+}
+
 std::string serialise(const Mesh& mesh, MeshFormat format, const std::string& target) {
   if (format == MeshFormat::stl) {
     throw MeshError(target, "writing STL is not supported (write obj, off or ply)");
   }
   validate_for_writing(mesh, target);
+  if (format != MeshFormat::ply) return serialise_text(mesh, format);
   ArrayExporter exporter(mesh);
   omio::Options options;
-  if (format == MeshFormat::ply) options += omio::Options::Binary;  // little-endian
+  options += omio::Options::Binary;  // little-endian
   std::ostringstream out(std::ios_base::out | std::ios_base::binary);
-  // Nine significant digits give every float32 back exactly.
-  constexpr std::streamsize float_round_trip_digits = 9;
   bool ok = false;
   {
     const auto lock = lock_openmesh();
     try {
-      ok = omio::IOManager().write(out, openmesh_extension(format), exporter, options,
-                                   float_round_trip_digits);
+      ok = omio::IOManager().write(out, openmesh_extension(format), exporter, options);
     } catch (const std::exception& e) {
       throw MeshError(target, std::string("OpenMesh failed: ") + e.what());
     }

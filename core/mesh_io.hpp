@@ -76,7 +76,9 @@ Mesh read_mesh(std::string_view bytes, MeshFormat format, std::string_view sourc
                const MeshLimits& limits = {}, MeshReadReport* report = nullptr);
 
 /// Writes `mesh` to `path` (format from the extension: obj, off or ply; ply is binary
-/// little-endian; text keeps 9 significant digits, so float32 positions read back exactly).
+/// little-endian, written by OpenMesh; obj and off text print each coordinate as the shortest
+/// decimal that reads back as the same float32, so positions round-trip exactly and values read
+/// from a file are written as they were).
 /// Writes a temporary file beside it, flushes it to disk and renames it, so no partial file is
 /// ever left at `path`. Throws MeshError for an unknown extension or stl, a mesh with an index
 /// out of range or a NaN/Inf position, or a file system error.
