@@ -27,9 +27,10 @@ class CommandError : public std::runtime_error {
   std::string code_;
 };
 
+/// History bounds: past either, the oldest entries are dropped (the newest is always kept).
 struct EditorOptions {
-  std::size_t max_history_entries = 1000;            ///< oldest entries are dropped past this
-  std::size_t max_history_bytes = std::size_t{256} << 20;  ///< ... or past this many bytes
+  std::size_t max_history_entries = 1000;
+  std::size_t max_history_bytes = std::size_t{256} << 20;  ///< before + after values held
 };
 
 /// What a command changed.
@@ -62,10 +63,22 @@ class MeshEditor {
   bool can_undo() const;
   bool can_redo() const;
 
-  /// Applies `command`. Throws CommandError (nothing changed) for a command that does not fit
-  /// this mesh: unknown control point, zero-length axis, nothing to undo, ...
-  /// Commands carrying the same gesture id as the open entry join it (a drag, a twist scrub):
-  /// within a gesture a twist replaces the gesture's earlier twist (its angle is absolute).
+  /// Applies `command`. Throws CommandError for a command that does not fit this mesh
+  /// (unknown control point, zero-length axis, nothing to undo, ...); then nothing changed:
+  /// positions, poses, revision and history (an open gesture stays open).
+  /// - move: pose position = old + by, or = to (entries in order, a point may repeat);
+  ///   rotate: frame M <- R(axis, angle) M; scale: M <- diag(f) M. Costs in proportion to the
+  ///   vertices in the changed points' columns.
+  /// - twist: region (twist_region) on the current positions, then apply_twist.
+  /// - Commands carrying the same gesture id as the open entry join it (a drag, a twist scrub;
+  ///   before values are recorded at first touch). Within a gesture a twist is absolute: a
+  ///   later twist with the same axis and the same options except start/end angle re-applies
+  ///   from the positions before the gesture's first twist with the region kept (cost in
+  ///   proportion to the region); another axis or options restores those positions and twists
+  ///   anew. A move/rotate/scale in the gesture ends that: a later twist starts from there.
+  /// - A command without gesture or with another gesture id, undo, redo and reset close the
+  ///   open gesture. reset is an undoable entry (every vertex, all_changed).
+  /// Not thread-safe: one caller at a time per editor.
   EditResult apply(const Command& command);
 
   /// Closes the open gesture, if any (a later command with the same id starts a new entry).

@@ -1,1 +1,450 @@
-// placeholder
+#include "protocol/command_json.hpp"
+
+#include <cmath>
+#include <cstdint>
+#include <exception>
+#include <initializer_list>
+#include <limits>
+#include <optional>
+#include <utility>
+
+namespace deformd::protocol {
+namespace {
+
+using nlohmann::json;
+
+/// nullopt when a step succeeded, else the error that ends the parse.
+using Status = std::optional<Error>;
+
+Status bad_argument(const std::string& path, std::string_view what) {
+  return make_error(error_code::bad_argument, path + ": " + std::string(what));
+}
+
+std::string join(const std::string& path, std::string_view key) {
+  return path.empty() ? std::string(key) : path + "." + std::string(key);
+}
+
+std::string indexed(const std::string& path, std::size_t index) {
+  return path + "[" + std::to_string(index) + "]";
+}
+
+/// Text from the wire echoed in a message: at most 64 bytes, cut at a UTF-8 code point
+/// boundary so that the message stays valid UTF-8 (json::dump throws on invalid UTF-8).
+std::string echoed(std::string_view text) {
+  constexpr std::size_t max_bytes = 64;
+  std::size_t cut = text.size();
+  if (cut > max_bytes) {
+    cut = max_bytes;
+    while (cut > 0 && (static_cast<unsigned char>(text[cut]) & 0xC0) == 0x80) --cut;
+  }
+  std::string result(1, '"');
+  result.append(text.substr(0, cut));
+  if (cut < text.size()) result.append("...");
+  result.push_back('"');
+  return result;
+}
+
+const json* find(const json& object, std::string_view key) {
+  const auto it = object.find(std::string(key));
+  return it == object.end() ? nullptr : &*it;
+}
+
+/// Rejects any field of `object` not in `allowed`.
+Status check_fields(const json& object, const std::string& path,
+                    std::initializer_list<std::string_view> allowed) {
+  for (const auto& [key, value] : object.items()) {
+    bool known = false;
+    for (const std::string_view name : allowed) known = known || key == name;
+    if (!known) {
+      return make_error(error_code::bad_argument,
+                        (path.empty() ? "" : path + ": ") + "unknown field " + echoed(key));
+    }
+  }
+  return std::nullopt;
+}
+
+Status expect_object(const json& value, const std::string& path) {
+  if (!value.is_object()) return bad_argument(path, "expected an object");
+  return std::nullopt;
+}
+
+Status read_number(const json& value, const std::string& path, double& out) {
+  if (!value.is_number()) return bad_argument(path, "expected a number");
+  out = value.get<double>();
+  if (!std::isfinite(out)) return bad_argument(path, "expected a finite number");
+  return std::nullopt;
+}
+
+Status read_positive(const json& value, const std::string& path, double& out) {
+  if (auto error = read_number(value, path, out)) return error;
+  if (!(out > 0)) return bad_argument(path, "expected a number > 0");
+  return std::nullopt;
+}
+
+Status read_vec3(const json& value, const std::string& path, Vec3d& out) {
+  if (!value.is_array() || value.size() != 3) {
+    return bad_argument(path, "expected an array of 3 numbers");
+  }
+  for (std::size_t k = 0; k < 3; ++k) {
+    if (!value[k].is_number()) return bad_argument(path, "expected an array of 3 numbers");
+    out[k] = value[k].get<double>();
+    if (!std::isfinite(out[k])) return bad_argument(path, "expected finite numbers");
+  }
+  return std::nullopt;
+}
+
+Status read_id(const json& value, const std::string& path, std::uint32_t& out) {
+  if (!value.is_number_integer()) return bad_argument(path, "expected an integer id");
+  // A json built in code holds small non-negative ids as signed integers.
+  if (!value.is_number_unsigned() && value.get<std::int64_t>() < 0) {
+    return bad_argument(path, "expected an id >= 0");
+  }
+  const auto id = value.get<std::uint64_t>();
+  if (id > std::numeric_limits<std::uint32_t>::max()) {
+    return bad_argument(path, "id out of range (at most 4294967295)");
+  }
+  out = static_cast<std::uint32_t>(id);
+  return std::nullopt;
+}
+
+/// The required field `key` of `object`, or an error naming it.
+Status require(const json& object, const std::string& path, std::string_view key,
+               const json*& out) {
+  out = find(object, key);
+  if (out == nullptr) return bad_argument(join(path, key), "missing");
+  return std::nullopt;
+}
+
+bool is_scalar(const json& value) {
+  return value.is_null() || value.is_boolean() || value.is_number() || value.is_string();
+}
+
+Status read_move(const json& message, const CommandLimits& limits, MoveCommand& move) {
+  if (auto error = check_fields(message, "", {"op", "gesture", "id", "points"})) return error;
+  const json* points = nullptr;
+  if (auto error = require(message, "", "points", points)) return error;
+  if (!points->is_array()) return bad_argument("points", "expected an array");
+  if (points->empty()) return bad_argument("points", "expected at least one point");
+  if (points->size() > limits.max_points) {
+    return make_error(error_code::too_large,
+                      "points: more than " + std::to_string(limits.max_points) + " points");
+  }
+  move.points.resize(points->size());
+  for (std::size_t i = 0; i < points->size(); ++i) {
+    const json& point = (*points)[i];
+    const std::string path = indexed("points", i);
+    if (auto error = expect_object(point, path)) return error;
+    if (auto error = check_fields(point, path, {"id", "to", "by"})) return error;
+    const json* id = nullptr;
+    if (auto error = require(point, path, "id", id)) return error;
+    if (auto error = read_id(*id, join(path, "id"), move.points[i].id)) return error;
+    const json* to = find(point, "to");
+    const json* by = find(point, "by");
+    if ((to == nullptr) == (by == nullptr)) {
+      return bad_argument(path, "expected exactly one of \"to\" and \"by\"");
+    }
+    move.points[i].relative = by != nullptr;
+    if (auto error = read_vec3(by != nullptr ? *by : *to, join(path, by != nullptr ? "by" : "to"),
+                               move.points[i].value)) {
+      return error;
+    }
+  }
+  return std::nullopt;
+}
+
+Status read_rotate(const json& message, RotateCommand& rotate) {
+  if (auto error = check_fields(message, "", {"op", "gesture", "id", "axis", "angle"})) {
+    return error;
+  }
+  const json *id = nullptr, *axis = nullptr, *angle = nullptr;
+  if (auto error = require(message, "", "id", id)) return error;
+  if (auto error = read_id(*id, "id", rotate.id)) return error;
+  if (auto error = require(message, "", "axis", axis)) return error;
+  if (auto error = read_vec3(*axis, "axis", rotate.axis)) return error;
+  if (rotate.axis[0] == 0 && rotate.axis[1] == 0 && rotate.axis[2] == 0) {
+    return bad_argument("axis", "must not be zero");
+  }
+  if (auto error = require(message, "", "angle", angle)) return error;
+  return read_number(*angle, "angle", rotate.angle);
+}
+
+Status read_scale(const json& message, ScaleCommand& scale) {
+  if (auto error = check_fields(message, "", {"op", "gesture", "id", "factor"})) return error;
+  const json *id = nullptr, *factor = nullptr;
+  if (auto error = require(message, "", "id", id)) return error;
+  if (auto error = read_id(*id, "id", scale.id)) return error;
+  if (auto error = require(message, "", "factor", factor)) return error;
+  if (factor->is_number()) {
+    double uniform = 1;
+    if (auto error = read_positive(*factor, "factor", uniform)) return error;
+    scale.factors = {uniform, uniform, uniform};
+    return std::nullopt;
+  }
+  if (!factor->is_array()) return bad_argument("factor", "expected a number or 3 numbers");
+  if (auto error = read_vec3(*factor, "factor", scale.factors)) return error;
+  for (const double f : scale.factors) {
+    if (!(f > 0)) return bad_argument("factor", "expected numbers > 0");
+  }
+  return std::nullopt;
+}
+
+Status read_mask(const json& mask, const CommandLimits& limits, TwistOptions& options) {
+  if (auto error = expect_object(mask, "mask")) return error;
+  if (auto error = check_fields(mask, "mask", {"vertices", "sphere"})) return error;
+  const json* vertices = find(mask, "vertices");
+  const json* sphere = find(mask, "sphere");
+  if (vertices == nullptr && sphere == nullptr) {
+    return bad_argument("mask", "expected \"vertices\" or \"sphere\"");
+  }
+  if (vertices != nullptr) {
+    if (!vertices->is_array()) return bad_argument("mask.vertices", "expected an array of ids");
+    if (vertices->empty()) return bad_argument("mask.vertices", "expected at least one id");
+    if (vertices->size() > limits.max_mask_vertices) {
+      return make_error(
+          error_code::too_large,
+          "mask.vertices: more than " + std::to_string(limits.max_mask_vertices) + " ids");
+    }
+    options.mask_vertices.resize(vertices->size());
+    for (std::size_t i = 0; i < vertices->size(); ++i) {
+      if (auto error =
+              read_id((*vertices)[i], indexed("mask.vertices", i), options.mask_vertices[i])) {
+        return error;
+      }
+    }
+  }
+  if (sphere != nullptr) {
+    if (auto error = expect_object(*sphere, "mask.sphere")) return error;
+    if (auto error = check_fields(*sphere, "mask.sphere", {"centre", "radius"})) return error;
+    const json *centre = nullptr, *radius = nullptr;
+    TwistSphereMask value;
+    if (auto error = require(*sphere, "mask.sphere", "centre", centre)) return error;
+    if (auto error = read_vec3(*centre, "mask.sphere.centre", value.centre)) return error;
+    if (auto error = require(*sphere, "mask.sphere", "radius", radius)) return error;
+    if (auto error = read_positive(*radius, "mask.sphere.radius", value.radius)) return error;
+    options.mask_sphere = value;
+  }
+  return std::nullopt;
+}
+
+Status read_region(const json& region, TwistOptions& options) {
+  if (auto error = expect_object(region, "region")) return error;
+  if (auto error = check_fields(region, "region", {"mode", "distance"})) return error;
+  const json* mode = nullptr;
+  if (auto error = require(region, "region", "mode", mode)) return error;
+  const json* distance = find(region, "distance");
+  if (mode->is_string() && mode->get_ref<const std::string&>() == "auto") {
+    options.mode = TwistRegionMode::automatic;
+    if (distance != nullptr) return bad_argument("region.distance", "only in paper mode");
+    return std::nullopt;
+  }
+  if (mode->is_string() && mode->get_ref<const std::string&>() == "paper") {
+    options.mode = TwistRegionMode::paper;
+    if (distance == nullptr) return bad_argument("region.distance", "missing (paper mode)");
+    return read_positive(*distance, "region.distance", options.paper_distance);
+  }
+  return bad_argument("region.mode", "expected \"auto\" or \"paper\"");
+}
+
+Status read_twist(const json& message, const CommandLimits& limits, TwistCommand& twist) {
+  if (auto error = check_fields(message, "",
+                                {"op", "gesture", "id", "from", "to", "angle", "start_angle",
+                                 "end_angle", "limits", "ramp", "falloff", "mask", "region"})) {
+    return error;
+  }
+  const json *from = nullptr, *to = nullptr;
+  if (auto error = require(message, "", "from", from)) return error;
+  if (auto error = read_vec3(*from, "from", twist.axis.from)) return error;
+  if (auto error = require(message, "", "to", to)) return error;
+  if (auto error = read_vec3(*to, "to", twist.axis.to)) return error;
+  if (twist.axis.from == twist.axis.to) return bad_argument("to", "must differ from \"from\"");
+
+  TwistOptions& options = twist.options;
+  const json* angle = find(message, "angle");
+  const json* start_angle = find(message, "start_angle");
+  const json* end_angle = find(message, "end_angle");
+  if (angle != nullptr) {
+    if (start_angle != nullptr || end_angle != nullptr) {
+      return bad_argument("angle", "not together with \"start_angle\" or \"end_angle\"");
+    }
+    if (auto error = read_number(*angle, "angle", options.end_angle)) return error;
+  } else if (start_angle == nullptr && end_angle == nullptr) {
+    return bad_argument("angle", "missing (or \"start_angle\" / \"end_angle\")");
+  }
+  if (start_angle != nullptr) {
+    if (auto error = read_number(*start_angle, "start_angle", options.start_angle)) return error;
+  }
+  if (end_angle != nullptr) {
+    if (auto error = read_number(*end_angle, "end_angle", options.end_angle)) return error;
+  }
+
+  if (const json* region = find(message, "region")) {
+    if (auto error = read_region(*region, options)) return error;
+  }
+  const bool paper = options.mode == TwistRegionMode::paper;
+  if (const json* range = find(message, "limits")) {
+    if (paper) return bad_argument("limits", "only in auto region mode");
+    if (!range->is_array() || range->size() != 2) {
+      return bad_argument("limits", "expected an array of 2 numbers");
+    }
+    if (auto error = read_number((*range)[0], "limits[0]", options.lower_limit)) return error;
+    if (auto error = read_number((*range)[1], "limits[1]", options.upper_limit)) return error;
+    if (!(options.lower_limit < options.upper_limit)) {
+      return bad_argument("limits", "expected lo < hi");
+    }
+  }
+  if (const json* ramp = find(message, "ramp")) {
+    if (paper) return bad_argument("ramp", "only in auto region mode");
+    const bool linear = ramp->is_string() && ramp->get_ref<const std::string&>() == "linear";
+    const bool smooth = ramp->is_string() && ramp->get_ref<const std::string&>() == "smooth";
+    if (!linear && !smooth) return bad_argument("ramp", "expected \"linear\" or \"smooth\"");
+    options.smooth_ramp = smooth;
+  }
+  if (const json* falloff = find(message, "falloff")) {
+    if (paper) return bad_argument("falloff", "only in auto region mode");
+    if (auto error = read_number(*falloff, "falloff", options.falloff)) return error;
+    if (options.falloff < 0) return bad_argument("falloff", "expected a number >= 0");
+  }
+  if (const json* mask = find(message, "mask")) {
+    if (auto error = read_mask(*mask, limits, options)) return error;
+  }
+  return std::nullopt;
+}
+
+/// rotate and scale name their control point with "id" (the issue's format), so for them "id"
+/// is not a request id.
+bool id_is_request_id(const json& message) {
+  const json* op = find(message, "op");
+  return op == nullptr || !op->is_string() ||
+         (op->get_ref<const std::string&>() != "rotate" &&
+          op->get_ref<const std::string&>() != "scale");
+}
+
+Status read_body(const json& message, const CommandLimits& limits, CommandBody& body) {
+  const json* op = find(message, "op");
+  if (op == nullptr) return make_error(error_code::unknown_op, "op: missing");
+  if (!op->is_string()) return make_error(error_code::unknown_op, "op: expected a string");
+  const auto& name = op->get_ref<const std::string&>();
+  if (name == "move") return read_move(message, limits, body.emplace<MoveCommand>());
+  if (name == "rotate") return read_rotate(message, body.emplace<RotateCommand>());
+  if (name == "scale") return read_scale(message, body.emplace<ScaleCommand>());
+  if (name == "twist") return read_twist(message, limits, body.emplace<TwistCommand>());
+  if (name == "undo") {
+    body.emplace<UndoCommand>();
+  } else if (name == "redo") {
+    body.emplace<RedoCommand>();
+  } else if (name == "reset") {
+    body.emplace<ResetCommand>();
+  } else {
+    return make_error(error_code::unknown_op,
+                      "op: unknown " + echoed(name) +
+                          " (expected move, rotate, scale, twist, undo, redo or reset)");
+  }
+  return check_fields(message, "", {"op", "gesture", "id"});
+}
+
+Status read_command(const json& message, const CommandLimits& limits, ParsedCommand& parsed) {
+  if (!message.is_object()) return make_error(error_code::bad_json, "expected a JSON object");
+  if (auto error = read_body(message, limits, parsed.command.body)) return error;
+
+  if (const json* id = find(message, "id"); id != nullptr && id_is_request_id(message)) {
+    if (!is_scalar(*id)) return bad_argument("id", "expected a string, number, boolean or null");
+    if (id->dump(-1, ' ', false, json::error_handler_t::replace).size() >
+        limits.max_request_id_bytes) {
+      return make_error(
+          error_code::too_large,
+          "id: longer than " + std::to_string(limits.max_request_id_bytes) + " bytes of JSON");
+    }
+    parsed.request_id = *id;
+  }
+  if (const json* gesture = find(message, "gesture"); gesture != nullptr && !gesture->is_null()) {
+    if (!gesture->is_string()) return bad_argument("gesture", "expected a string");
+    const auto& text = gesture->get_ref<const std::string&>();
+    if (text.empty()) return bad_argument("gesture", "expected a non-empty string");
+    if (text.size() > limits.max_gesture_bytes) {
+      return make_error(
+          error_code::too_large,
+          "gesture: longer than " + std::to_string(limits.max_gesture_bytes) + " bytes");
+    }
+    parsed.command.gesture = text;
+  }
+  return std::nullopt;
+}
+
+/// Records where nlohmann's parser stopped; builds nothing.
+class SyntaxErrorLocator final : public nlohmann::json_sax<json> {
+ public:
+  const std::string& message() const { return message_; }
+
+  bool null() override { return true; }
+  bool boolean(bool) override { return true; }
+  bool number_integer(number_integer_t) override { return true; }
+  bool number_unsigned(number_unsigned_t) override { return true; }
+  bool number_float(number_float_t, const string_t&) override { return true; }
+  bool string(string_t&) override { return true; }
+  bool binary(binary_t&) override { return true; }
+  bool start_object(std::size_t) override { return true; }
+  bool key(string_t&) override { return true; }
+  bool end_object() override { return true; }
+  bool start_array(std::size_t) override { return true; }
+  bool end_array() override { return true; }
+  bool parse_error(std::size_t, const std::string&,
+                   const nlohmann::detail::exception& error) override {
+    // what() is "[json.exception.parse_error.101] parse error at line 1, column 5: ...".
+    const std::string_view what = error.what();
+    const std::size_t tag_end = what.find("] ");
+    message_ = std::string(tag_end == std::string_view::npos ? what : what.substr(tag_end + 2));
+    return false;
+  }
+
+ private:
+  std::string message_ = "not valid JSON";
+};
+
+Error internal_error(const std::exception& error) {
+  return make_error(error_code::internal,
+                    std::string("parsing the command failed: ") + error.what());
+}
+
+}  // namespace
+
+Result<ParsedCommand> parse_command(const nlohmann::json& message, const CommandLimits& limits) {
+  try {
+    ParsedCommand parsed;
+    if (Status error = read_command(message, limits, parsed)) return std::move(*error);
+    return parsed;
+  } catch (const std::exception& error) {
+    return internal_error(error);
+  }
+}
+
+Result<ParsedCommand> parse_command(std::string_view text, const CommandLimits& limits) {
+  try {
+    if (text.size() > limits.max_text_bytes) {
+      return make_error(error_code::too_large, "command of " + std::to_string(text.size()) +
+                                                   " bytes (at most " +
+                                                   std::to_string(limits.max_text_bytes) + ")");
+    }
+    const json message = json::parse(text, nullptr, false);
+    if (message.is_discarded()) {
+      SyntaxErrorLocator locator;
+      json::sax_parse(text, &locator);
+      return make_error(error_code::bad_json, locator.message());
+    }
+    return parse_command(message, limits);
+  } catch (const std::exception& error) {
+    return internal_error(error);
+  }
+}
+
+nlohmann::json request_id_of(const nlohmann::json& message) {
+  if (!message.is_object() || !id_is_request_id(message)) return nullptr;
+  const json* id = find(message, "id");
+  if (id == nullptr || !is_scalar(*id)) return nullptr;
+  return *id;
+}
+
+nlohmann::json error_json(const Error& error, const nlohmann::json& request_id) {
+  return {{"id", request_id}, {"error", {{"code", error.code}, {"message", error.message}}}};
+}
+
+}  // namespace deformd::protocol

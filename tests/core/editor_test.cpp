@@ -1,1 +1,520 @@
+#include "core/editor.hpp"
+
 #include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <random>
+#include <set>
+#include <vector>
+
+#include "core/generate.hpp"
+
+namespace deformd {
+namespace {
+
+/// The paper's square pillar (1 x 1 x 4, z up) with hand-made control points: `rings` inner
+/// points on the axis, one outer point beside each, and the master; weights by a Gaussian of
+/// the distance, cut at each point's radius, master phi 1e-4, normalised (rows sum to 1).
+DeformationModel pillar_model(int rings = 5) {
+  DeformationModel model;
+  model.mesh = make_square_pillar();
+  ControlPoints& points = model.points;
+  for (int i = 0; i < rings; ++i) {
+    points.positions.insert(points.positions.end(), {0.0f, 0.0f, 0.4f + 0.8f * i});
+    points.radii.push_back(1.2f);
+    points.kinds.push_back(ControlPointKind::inner);
+  }
+  for (int i = 0; i < rings; ++i) {
+    points.positions.insert(points.positions.end(), {0.9f, 0.0f, 0.4f + 0.8f * i});
+    points.radii.push_back(1.0f);
+    points.kinds.push_back(ControlPointKind::outer);
+  }
+  points.positions.insert(points.positions.end(), {0.0f, 0.0f, 2.0f});
+  points.radii.push_back(10.0f);
+  points.kinds.push_back(ControlPointKind::master);
+
+  const std::size_t n = points.size();
+  const std::size_t vertex_count = model.mesh.vertex_count();
+  Weights& w = model.weights;
+  w.vertex_count = static_cast<std::uint32_t>(vertex_count);
+  w.point_count = static_cast<std::uint32_t>(n);
+  w.row_offsets.push_back(0);
+  std::vector<std::vector<std::pair<std::uint32_t, float>>> columns(n);
+  for (std::uint32_t v = 0; v < vertex_count; ++v) {
+    const float* p = &model.mesh.positions[3 * v];
+    std::vector<std::pair<std::uint32_t, double>> row;
+    double sum = 0;
+    for (std::uint32_t j = 0; j < n; ++j) {
+      const float* c = &points.positions[3 * j];
+      const double d = std::hypot(p[0] - c[0], p[1] - c[1], p[2] - c[2]);
+      if (d > points.radii[j]) continue;
+      const double sigma = 0.5 * points.radii[j];
+      const double phi = points.kinds[j] == ControlPointKind::master
+                             ? 1e-4
+                             : std::exp(-d * d / (2 * sigma * sigma));
+      row.emplace_back(j, phi);
+      sum += phi;
+    }
+    for (const auto& [j, phi] : row) {
+      w.row_points.push_back(j);
+      w.row_weights.push_back(static_cast<float>(phi / sum));
+      columns[j].emplace_back(v, static_cast<float>(phi / sum));
+    }
+    w.row_offsets.push_back(static_cast<std::uint32_t>(w.row_points.size()));
+  }
+  w.column_offsets.push_back(0);
+  for (const auto& column : columns) {
+    for (const auto& [v, weight] : column) {
+      w.column_vertices.push_back(v);
+      w.column_weights.push_back(weight);
+    }
+    w.column_offsets.push_back(static_cast<std::uint32_t>(w.column_vertices.size()));
+  }
+  return model;
+}
+
+constexpr std::uint32_t master_point = 10;  // pillar_model(5): 5 inner, 5 outer, then master
+
+Command move_by(std::uint32_t id, Vec3d by, std::optional<std::string> gesture = {}) {
+  return Command{MoveCommand{{PointMove{id, true, by}}}, std::move(gesture)};
+}
+Command move_to(std::uint32_t id, Vec3d to, std::optional<std::string> gesture = {}) {
+  return Command{MoveCommand{{PointMove{id, false, to}}}, std::move(gesture)};
+}
+Command rotate(std::uint32_t id, Vec3d axis, double angle) {
+  return Command{RotateCommand{id, axis, angle}, {}};
+}
+Command scale(std::uint32_t id, Vec3d factors) {
+  return Command{ScaleCommand{id, factors}, {}};
+}
+Command twist(Vec3d from, Vec3d to, double angle, std::optional<std::string> gesture = {},
+              TwistOptions options = {}) {
+  options.end_angle = angle;
+  return Command{TwistCommand{TwistAxis{from, to}, options}, std::move(gesture)};
+}
+Command undo() {
+  return Command{UndoCommand{}, {}};
+}
+Command redo() {
+  return Command{RedoCommand{}, {}};
+}
+Command reset() {
+  return Command{ResetCommand{}, {}};
+}
+
+bool same_bits(const std::vector<float>& a, const std::vector<float>& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0;
+}
+
+/// Positions and every pose, for exact comparison.
+struct Snapshot {
+  std::vector<float> positions;
+  std::vector<float> poses;
+};
+
+Snapshot snapshot(const MeshEditor& editor) {
+  Snapshot s{editor.positions(), {}};
+  for (std::uint32_t j = 0; j < editor.control_points().size(); ++j) {
+    const PointPose& pose = editor.pose(j);
+    s.poses.insert(s.poses.end(), pose.position.begin(), pose.position.end());
+    s.poses.insert(s.poses.end(), pose.frame.begin(), pose.frame.end());
+  }
+  return s;
+}
+
+void expect_same(const Snapshot& a, const Snapshot& b, const std::string& what) {
+  EXPECT_TRUE(same_bits(a.positions, b.positions)) << what << ": positions differ";
+  EXPECT_TRUE(same_bits(a.poses, b.poses)) << what << ": poses differ";
+}
+
+/// Every vertex whose position differs between `before` and `after` is listed; none twice.
+void expect_changed_covers(const EditResult& result, const std::vector<float>& before,
+                           const std::vector<float>& after, const std::string& what) {
+  if (result.all_changed) return;
+  std::vector<char> listed(before.size() / 3, 0);
+  for (const std::uint32_t v : result.changed) {
+    ASSERT_LT(v, listed.size()) << what;
+    EXPECT_FALSE(listed[v]) << what << ": vertex " << v << " listed twice";
+    listed[v] = 1;
+  }
+  for (std::size_t v = 0; v < listed.size(); ++v) {
+    if (listed[v]) continue;
+    EXPECT_EQ(std::memcmp(&before[3 * v], &after[3 * v], 3 * sizeof(float)), 0)
+        << what << ": vertex " << v << " moved but is not in changed";
+  }
+}
+
+/// A mix of every kind of edit, each touching part of the pillar.
+std::vector<Command> mixed_commands() {
+  return {
+      move_by(0, {0.1, 0, 0}),
+      rotate(2, {0, 0, 1}, 0.4),
+      twist({0, 0, 0.5}, {0, 0, 3.5}, 1.2),
+      Command{MoveCommand{{PointMove{4, false, {0.2, 0.1, 3.5}}, PointMove{6, true, {0, 0.3, 0}},
+                           PointMove{4, true, {0, 0, 0.1}}}},
+              {}},
+      scale(3, {1.5, 1, 0.8}),
+      twist({0, 0, 2}, {0, 0, 4.5}, -0.7),
+      scale(1, {2, 2, 2}),
+      move_by(master_point, {0.05, -0.05, 0.02}),
+      rotate(7, {1, 1, 0}, -0.9),
+  };
+}
+
+TEST(MeshEditor, StartsAtRest) {
+  const DeformationModel model = pillar_model();
+  MeshEditor editor(model);
+  EXPECT_TRUE(same_bits(editor.positions(), model.mesh.positions));
+  EXPECT_EQ(editor.revision(), 0u);
+  EXPECT_FALSE(editor.can_undo());
+  EXPECT_FALSE(editor.can_redo());
+  EXPECT_EQ(editor.control_points().size(), 11u);
+  EXPECT_EQ(editor.rest_mesh().vertex_count(), model.mesh.vertex_count());
+}
+
+TEST(MeshEditor, UndoRestoresEveryStepExactlyAndRedoReplays) {
+  MeshEditor editor(pillar_model());
+  std::vector<Snapshot> states{snapshot(editor)};
+  for (const Command& command : mixed_commands()) {
+    const std::vector<float> before = editor.positions();
+    const EditResult result = editor.apply(command);
+    expect_changed_covers(result, before, editor.positions(), "apply");
+    EXPECT_EQ(result.revision, editor.revision());
+    states.push_back(snapshot(editor));
+  }
+  EXPECT_FALSE(same_bits(states.front().positions, states.back().positions));
+  for (std::size_t i = states.size() - 1; i > 0; --i) {
+    const std::vector<float> before = editor.positions();
+    const EditResult result = editor.apply(undo());
+    expect_changed_covers(result, before, editor.positions(), "undo");
+    expect_same(snapshot(editor), states[i - 1], "undo to step " + std::to_string(i - 1));
+  }
+  EXPECT_FALSE(editor.can_undo());
+  for (std::size_t i = 1; i < states.size(); ++i) {
+    const std::vector<float> before = editor.positions();
+    const EditResult result = editor.apply(redo());
+    expect_changed_covers(result, before, editor.positions(), "redo");
+    expect_same(snapshot(editor), states[i], "redo to step " + std::to_string(i));
+  }
+  EXPECT_FALSE(editor.can_redo());
+}
+
+TEST(MeshEditor, MoveRotateScaleSetThePoses) {
+  MeshEditor editor(pillar_model());
+  const Vec3f rest = editor.pose(0).position;
+  editor.apply(move_by(0, {0.25, 0, -0.5}));
+  EXPECT_FLOAT_EQ(editor.pose(0).position[0], rest[0] + 0.25f);
+  EXPECT_FLOAT_EQ(editor.pose(0).position[2], rest[2] - 0.5f);
+  editor.apply(move_to(0, {1, 2, 3}));
+  EXPECT_EQ(editor.pose(0).position, (Vec3f{1, 2, 3}));
+
+  editor.apply(rotate(1, {0, 0, 2}, M_PI / 2));  // the axis need not be unit
+  const Mat3f& r = editor.pose(1).frame;
+  const Mat3f quarter_turn{0, -1, 0, 1, 0, 0, 0, 0, 1};
+  for (int k = 0; k < 9; ++k) EXPECT_NEAR(r[k], quarter_turn[k], 1e-6) << k;
+  editor.apply(scale(1, {2, 3, 4}));  // diag(f) * M
+  const Mat3f expected{0, -2, 0, 3, 0, 0, 0, 0, 4};
+  for (int k = 0; k < 9; ++k) EXPECT_NEAR(editor.pose(1).frame[k], expected[k], 1e-6) << k;
+  const float* rest_position = &editor.control_points().positions[3];
+  EXPECT_EQ(editor.pose(1).position, (Vec3f{rest_position[0], rest_position[1], rest_position[2]}))
+      << "rotate and scale keep the point where it is";
+}
+
+TEST(MeshEditor, MovingEveryPointTranslatesTheMesh) {
+  const DeformationModel model = pillar_model();
+  MeshEditor editor(model);
+  MoveCommand all;
+  for (std::uint32_t j = 0; j < model.points.size(); ++j) {
+    all.points.push_back(PointMove{j, true, {0.5, -0.25, 1}});
+  }
+  editor.apply(Command{all, {}});
+  for (std::size_t i = 0; i < model.mesh.positions.size(); ++i) {
+    const double d = i % 3 == 0 ? 0.5 : i % 3 == 1 ? -0.25 : 1;
+    EXPECT_NEAR(editor.positions()[i], model.mesh.positions[i] + d, 1e-5) << i;
+  }
+}
+
+TEST(MeshEditor, GestureOfFiftyDragsIsOneEntry) {
+  const DeformationModel model = pillar_model();
+  MeshEditor editor(model);
+  for (int i = 0; i < 50; ++i) {
+    const EditResult result = editor.apply(move_by(3, {0.01, 0.002 * i, 0}, "drag-1"));
+    EXPECT_EQ(result.revision, static_cast<std::uint64_t>(i + 1));
+  }
+  EXPECT_FALSE(same_bits(editor.positions(), model.mesh.positions));
+  const Snapshot dragged = snapshot(editor);
+  editor.apply(undo());
+  EXPECT_TRUE(same_bits(editor.positions(), model.mesh.positions));
+  EXPECT_FALSE(editor.can_undo()) << "the 50 drags must be one entry";
+  editor.apply(redo());
+  expect_same(snapshot(editor), dragged, "redo of the drag");
+}
+
+TEST(MeshEditor, GestureEndsOnOtherIdPlainCommandAndEndGesture) {
+  const DeformationModel model = pillar_model();
+  MeshEditor editor(model);
+  editor.apply(move_by(3, {0.1, 0, 0}, "a"));
+  editor.apply(move_by(3, {0.1, 0, 0}, "a"));
+  const Snapshot after_a = snapshot(editor);
+  editor.apply(move_by(3, {0.1, 0, 0}, "b"));
+  const Snapshot after_b = snapshot(editor);
+  editor.apply(move_by(2, {0, 0.1, 0}));
+  editor.apply(move_by(2, {0, 0.1, 0}, "b"));  // "b" was closed by the plain move
+  editor.end_gesture();
+  editor.apply(move_by(2, {0, 0.1, 0}, "b"));  // ... and by end_gesture()
+
+  for (int i = 0; i < 3; ++i) editor.apply(undo());
+  expect_same(snapshot(editor), after_b, "three undos");
+  editor.apply(undo());
+  expect_same(snapshot(editor), after_a, "four undos");
+  editor.apply(undo());
+  EXPECT_TRUE(same_bits(editor.positions(), model.mesh.positions));
+  EXPECT_FALSE(editor.can_undo());
+}
+
+TEST(MeshEditor, TwistScrubEndsAtTheSingleTwistAndIsOneEntry) {
+  const DeformationModel model = pillar_model();
+  for (const bool paper : {false, true}) {
+    TwistOptions options;
+    if (paper) {
+      options.mode = TwistRegionMode::paper;
+      options.paper_distance = 0.8;
+    }
+    MeshEditor single(model);
+    single.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 1.5, {}, options));
+    ASSERT_FALSE(same_bits(single.positions(), model.mesh.positions)) << "paper " << paper;
+
+    MeshEditor scrub(model);
+    std::size_t region_size = 0;
+    for (int i = 1; i <= 30; ++i) {
+      const EditResult result =
+          scrub.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 0.05 * i, "scrub", options));
+      if (i == 1) region_size = result.changed.size();
+      EXPECT_EQ(result.changed.size(), region_size) << "the region is kept while scrubbing";
+    }
+    EXPECT_TRUE(same_bits(scrub.positions(), single.positions())) << "paper " << paper;
+
+    // Another axis within the gesture, then back: still exactly the single twist.
+    scrub.apply(twist({0, 0, 1}, {0, 0.1, 3}, 0.7, "scrub", options));
+    EXPECT_FALSE(same_bits(scrub.positions(), single.positions()));
+    scrub.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 1.5, "scrub", options));
+    EXPECT_TRUE(same_bits(scrub.positions(), single.positions())) << "paper " << paper;
+
+    scrub.apply(undo());
+    EXPECT_TRUE(same_bits(scrub.positions(), model.mesh.positions));
+    EXPECT_FALSE(scrub.can_undo()) << "the scrub must be one entry";
+  }
+}
+
+TEST(MeshEditor, TwistAfterAMoveInAGestureStartsFromTheMovedMesh) {
+  const DeformationModel model = pillar_model();
+  MeshEditor gesture(model);
+  gesture.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 0.5, "g"));
+  gesture.apply(move_by(2, {0.1, 0, 0}, "g"));
+  gesture.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 0.5, "g"));
+
+  MeshEditor plain(model);
+  plain.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 0.5));
+  plain.apply(move_by(2, {0.1, 0, 0}));
+  plain.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 0.5));
+  EXPECT_TRUE(same_bits(gesture.positions(), plain.positions()));
+  gesture.apply(undo());
+  EXPECT_TRUE(same_bits(gesture.positions(), model.mesh.positions));
+}
+
+TEST(MeshEditor, SameCommandsGiveBitIdenticalResults) {
+  const DeformationModel model = pillar_model();
+  MeshEditor a(model), b(model);
+  for (const Command& command : mixed_commands()) {
+    a.apply(command);
+    b.apply(command);
+  }
+  a.apply(undo());
+  b.apply(undo());
+  expect_same(snapshot(a), snapshot(b), "two editors");
+  EXPECT_EQ(a.revision(), b.revision());
+}
+
+TEST(MeshEditor, RejectedCommandsChangeNothing) {
+  MeshEditor editor(pillar_model());
+  editor.apply(move_by(1, {0.1, 0, 0}));
+  editor.apply(move_by(2, {0.1, 0, 0}, "open"));
+  const Snapshot before = snapshot(editor);
+  const std::uint64_t revision = editor.revision();
+
+  const auto expect_rejected = [&](const Command& command, const std::string& code) {
+    try {
+      editor.apply(command);
+      ADD_FAILURE() << "accepted; expected " << code;
+    } catch (const CommandError& error) {
+      EXPECT_EQ(error.code(), code) << error.what();
+    }
+    expect_same(snapshot(editor), before, code);
+    EXPECT_EQ(editor.revision(), revision);
+  };
+  expect_rejected(
+      Command{MoveCommand{{PointMove{0, true, {1, 0, 0}}, PointMove{99, true, {}}}}, {}},
+      "unknown_control_point");
+  expect_rejected(rotate(99, {0, 0, 1}, 1), "unknown_control_point");
+  expect_rejected(scale(11, {1, 1, 1}), "unknown_control_point");
+  expect_rejected(rotate(0, {0, 0, 0}, 1), "bad_argument");
+  expect_rejected(rotate(0, {0, 0, 1}, NAN), "bad_argument");
+  expect_rejected(scale(0, {1, 0, 1}), "bad_argument");
+  expect_rejected(scale(0, {1, -1, 1}), "bad_argument");
+  expect_rejected(move_to(0, {1e39, 0, 0}), "bad_argument");
+  expect_rejected(twist({1, 1, 1}, {1, 1, 1}, 1), "bad_argument");
+  TwistOptions paper;
+  paper.mode = TwistRegionMode::paper;
+  paper.paper_distance = 0;
+  expect_rejected(twist({0, 0, 0}, {0, 0, 1}, 1, {}, paper), "bad_argument");
+  TwistOptions mask;
+  mask.mask_vertices = {1u << 30};
+  expect_rejected(twist({0, 0, 0}, {0, 0, 1}, 1, "open", mask), "bad_argument");
+  expect_rejected(redo(), "nothing_to_redo");
+
+  // The gesture stayed open through the rejections: this drag joins it.
+  editor.apply(move_by(2, {0.1, 0, 0}, "open"));
+  editor.apply(undo());
+  editor.apply(undo());
+  EXPECT_FALSE(editor.can_undo());
+}
+
+TEST(MeshEditor, RejectedTwistWithinAScrubKeepsTheScrub) {
+  const DeformationModel model = pillar_model();
+  MeshEditor editor(model);
+  editor.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 0.8, "s"));
+  const Snapshot before = snapshot(editor);
+  TwistOptions mask;
+  mask.mask_vertices = {1u << 30};
+  EXPECT_THROW(editor.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 0.8, "s", mask)), CommandError);
+  expect_same(snapshot(editor), before, "after the rejected twist");
+  editor.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 1.5, "s"));
+  MeshEditor single(model);
+  single.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 1.5));
+  EXPECT_TRUE(same_bits(editor.positions(), single.positions()));
+}
+
+TEST(MeshEditor, ResetIsUndoable) {
+  const DeformationModel model = pillar_model();
+  MeshEditor editor(model);
+  for (const Command& command : mixed_commands()) editor.apply(command);
+  const Snapshot edited = snapshot(editor);
+  const EditResult reset_result = editor.apply(reset());
+  EXPECT_TRUE(reset_result.all_changed);
+  EXPECT_TRUE(same_bits(editor.positions(), model.mesh.positions));
+  for (std::uint32_t j = 0; j < model.points.size(); ++j) {
+    EXPECT_EQ(editor.pose(j).frame, identity3f);
+    EXPECT_EQ(editor.pose(j).position[2], model.points.positions[3 * j + 2]);
+  }
+  const EditResult undone = editor.apply(undo());
+  EXPECT_TRUE(undone.all_changed);
+  expect_same(snapshot(editor), edited, "undo of reset");
+  EXPECT_TRUE(editor.apply(redo()).all_changed);
+  EXPECT_TRUE(same_bits(editor.positions(), model.mesh.positions));
+  // After the reset the poses are at rest, so a move acts as on a fresh editor.
+  editor.apply(move_by(0, {0.1, 0.2, 0.3}));
+  MeshEditor fresh(model);
+  fresh.apply(move_by(0, {0.1, 0.2, 0.3}));
+  expect_same(snapshot(editor), snapshot(fresh), "move after reset");
+}
+
+TEST(MeshEditor, NothingToUndoOrRedo) {
+  MeshEditor editor(pillar_model());
+  try {
+    editor.apply(undo());
+    ADD_FAILURE() << "undo accepted";
+  } catch (const CommandError& error) {
+    EXPECT_EQ(error.code(), "nothing_to_undo");
+  }
+  try {
+    editor.apply(redo());
+    ADD_FAILURE() << "redo accepted";
+  } catch (const CommandError& error) {
+    EXPECT_EQ(error.code(), "nothing_to_redo");
+  }
+  EXPECT_EQ(editor.revision(), 0u);
+}
+
+TEST(MeshEditor, NewEditClearsRedo) {
+  MeshEditor editor(pillar_model());
+  editor.apply(move_by(0, {0.1, 0, 0}));
+  editor.apply(move_by(1, {0.1, 0, 0}));
+  editor.apply(undo());
+  EXPECT_TRUE(editor.can_redo());
+  editor.apply(move_by(2, {0.1, 0, 0}));
+  EXPECT_FALSE(editor.can_redo());
+  EXPECT_THROW(editor.apply(redo()), CommandError);
+}
+
+TEST(MeshEditor, HistoryLimitDropsTheOldest) {
+  const DeformationModel model = pillar_model();
+  MeshEditor editor(model, EditorOptions{3, std::size_t{1} << 30});
+  std::vector<Snapshot> states{snapshot(editor)};
+  for (std::uint32_t i = 0; i < 5; ++i) {
+    editor.apply(move_by(i, {0.1, 0, 0}));
+    states.push_back(snapshot(editor));
+  }
+  for (int i = 0; i < 3; ++i) editor.apply(undo());
+  expect_same(snapshot(editor), states[2], "three undos with a limit of three");
+  EXPECT_FALSE(editor.can_undo());
+  EXPECT_THROW(editor.apply(undo()), CommandError);
+
+  // A byte limit below one entry keeps only the newest.
+  MeshEditor tight(model, EditorOptions{1000, 1});
+  tight.apply(move_by(0, {0.1, 0, 0}));
+  const Snapshot one = snapshot(tight);
+  tight.apply(move_by(1, {0.1, 0, 0}));
+  tight.apply(undo());
+  expect_same(snapshot(tight), one, "byte limit");
+  EXPECT_FALSE(tight.can_undo());
+}
+
+TEST(MeshEditor, RevisionCountsSuccessfulChanges) {
+  MeshEditor editor(pillar_model());
+  EXPECT_EQ(editor.apply(move_by(0, {0.1, 0, 0})).revision, 1u);
+  EXPECT_EQ(editor.apply(reset()).revision, 2u);
+  EXPECT_EQ(editor.apply(undo()).revision, 3u);
+  EXPECT_EQ(editor.apply(redo()).revision, 4u);
+  EXPECT_THROW(editor.apply(redo()), CommandError);
+  EXPECT_EQ(editor.revision(), 4u);
+}
+
+TEST(MeshEditor, RandomEditsUndoToRest) {
+  const DeformationModel model = pillar_model();
+  MeshEditor editor(model);
+  std::mt19937 random(7);
+  std::uniform_real_distribution<double> unit(-1, 1);
+  std::vector<Snapshot> states{snapshot(editor)};
+  const char* gestures[] = {"g1", "g2"};
+  for (int step = 0; step < 120; ++step) {
+    const std::uint32_t id = random() % 11;
+    const int kind = random() % 5;
+    std::optional<std::string> gesture;
+    if (random() % 3 == 0) gesture = gestures[random() % 2];
+    Command command;
+    if (kind == 0) command = move_by(id, {0.1 * unit(random), 0.1 * unit(random), 0}, gesture);
+    if (kind == 1)
+      command = move_to(id, {0.5 * unit(random), 0.5 * unit(random), 2 + unit(random)}, gesture);
+    if (kind == 2)
+      command = Command{RotateCommand{id, {unit(random), 1, 0}, unit(random)}, gesture};
+    if (kind == 3) command = Command{ScaleCommand{id, {1 + 0.2 * unit(random), 1, 1}}, gesture};
+    if (kind == 4) command = twist({0, 0, 1 + unit(random)}, {0, 0, 3}, unit(random), gesture);
+    const std::vector<float> before = editor.positions();
+    const EditResult result = editor.apply(command);
+    expect_changed_covers(result, before, editor.positions(), "step " + std::to_string(step));
+    editor.end_gesture();
+    states.push_back(snapshot(editor));
+  }
+  while (editor.can_undo()) {
+    editor.apply(undo());
+    states.pop_back();
+    expect_same(snapshot(editor), states.back(), "undo");
+  }
+  EXPECT_EQ(states.size(), 1u);
+  EXPECT_TRUE(same_bits(editor.positions(), model.mesh.positions));
+}
+
+}  // namespace
+}  // namespace deformd

@@ -1,0 +1,124 @@
+// deformd apply MESH --commands FILE --out OUT: replay a file of edit commands headless.
+
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <iostream>
+#include <string>
+#include <vector>
+
+#include "app/arguments.hpp"
+#include "app/cli_model.hpp"
+#include "app/model_options.hpp"
+#include "app/subcommand.hpp"
+#include "core/editor.hpp"
+#include "core/mesh_io.hpp"
+#include "protocol/command_json.hpp"
+
+namespace deformd::app {
+namespace {
+
+/// Parse errors reported before giving up on a commands file.
+constexpr std::size_t max_reported_errors = 20;
+
+struct CommandLine {
+  std::size_t line = 0;  ///< 1-based line number in the file
+  Command command;
+};
+
+bool blank(std::string_view text) {
+  return text.find_first_not_of(" \t\r\n") == std::string_view::npos;
+}
+
+/// Reads and parses every line of `path` ("-": standard input). Returns false after reporting
+/// the bad lines as "FILE:LINE: CODE: message".
+bool read_commands(const std::string& path, std::vector<CommandLine>& commands) {
+  std::ifstream file;
+  if (path != "-") {
+    file.open(path, std::ios::binary);
+    if (!file) {
+      throw std::runtime_error("cannot read the commands file " + path + ": " +
+                               std::strerror(errno));
+    }
+  }
+  std::istream& in = path == "-" ? std::cin : file;
+  std::size_t errors = 0;
+  std::string text;
+  for (std::size_t line = 1; std::getline(in, text); ++line) {
+    if (blank(text)) continue;
+    auto parsed = protocol::parse_command(text);
+    if (parsed.ok()) {
+      commands.push_back(CommandLine{line, std::move(parsed.value().command)});
+      continue;
+    }
+    if (++errors <= max_reported_errors) {
+      std::fprintf(stderr, "%s:%zu: %s: %s\n", path.c_str(), line, parsed.error().code.c_str(),
+                   parsed.error().message.c_str());
+    }
+  }
+  if (in.bad()) throw std::runtime_error("reading the commands file " + path + " failed");
+  if (errors > max_reported_errors) {
+    std::fprintf(stderr, "%s: %zu more bad lines\n", path.c_str(), errors - max_reported_errors);
+  }
+  return errors == 0;
+}
+
+}  // namespace
+
+std::string apply_usage() {
+  return "usage: deformd apply MESH --commands FILE --out OUT [options]\n"
+         "\n"
+         "Applies the edit commands in FILE (one JSON command a line, as on the WebSocket; blank\n"
+         "lines skipped; '-' reads standard input) to MESH and writes the deformed mesh to OUT\n"
+         "(obj, off or ply by its extension; vertex order and count as in MESH). A bad line is\n"
+         "reported as FILE:LINE: CODE: message and nothing is written.\n"
+         "\n"
+         "  --commands FILE             the commands\n"
+         "  --out OUT                   the output mesh\n" +
+         model_options_help();
+}
+
+int run_apply(std::span<const std::string_view> args) {
+  std::vector<std::string_view> valued = model_option_flags();
+  valued.insert(valued.end(), {"--commands", "--out"});
+  const Arguments parsed = parse_arguments(args, ArgumentSpec{{}, valued});
+  if (parsed.positional.size() != 1) throw UsageError("expected one MESH file");
+  const auto commands_path = parsed.value("--commands");
+  const auto out_path = parsed.value("--out");
+  if (!commands_path) throw UsageError("--commands FILE is required");
+  if (!out_path) throw UsageError("--out OUT is required");
+  const auto out_format = mesh_format_from_path(*out_path);
+  if (!out_format || *out_format == MeshFormat::stl) {
+    throw UsageError("--out " + std::string(*out_path) +
+                     ": the extension must be .obj, .off or .ply");
+  }
+  const ModelOptions options = model_options_from(parsed);
+  const std::string commands_file(*commands_path);
+
+  std::vector<CommandLine> commands;
+  if (!read_commands(commands_file, commands)) return 1;
+
+  MeshEditor editor(load_model(std::string(parsed.positional[0]), options).model);
+  for (const CommandLine& line : commands) {
+    try {
+      editor.apply(line.command);
+    } catch (const CommandError& error) {
+      std::fprintf(stderr, "%s:%zu: %s: %s\n", commands_file.c_str(), line.line,
+                   error.code().c_str(), error.what());
+      return 1;
+    }
+  }
+
+  Mesh deformed;
+  deformed.positions = editor.positions();
+  deformed.triangles = editor.rest_mesh().triangles;
+  compute_vertex_normals(deformed);
+  write_mesh(deformed, std::string(*out_path));
+  std::printf("%s: %zu vertices, %zu commands applied (revision %llu)\n",
+              std::string(*out_path).c_str(), deformed.vertex_count(), commands.size(),
+              static_cast<unsigned long long>(editor.revision()));
+  return 0;
+}
+
+}  // namespace deformd::app

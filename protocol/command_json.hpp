@@ -1,0 +1,74 @@
+#pragma once
+// Edit commands as JSON: parsing and validation (never throws on wire data), and error replies.
+//
+// One command is one JSON object with an "op" and, for every op, the optional fields
+// "gesture" (a string: consecutive commands with the same gesture form one history entry) and
+// "id" (the request id: any JSON scalar, echoed in the reply; except for rotate and scale,
+// whose "id" names the control point as the issues define it, so they carry no request id).
+// Vectors are arrays of 3 numbers, angles radians.
+//   {"op":"move","points":[{"id":3,"to":[x,y,z]},{"id":5,"by":[dx,dy,dz]}]}
+//       each point has exactly one of "to" (absolute) and "by" (relative); applied in order.
+//   {"op":"rotate","id":3,"axis":[x,y,z],"angle":a}
+//       turns the point's frame about the axis (through the point); axis not zero.
+//   {"op":"scale","id":3,"factor":f}   or   "factor":[fx,fy,fz]      factors > 0.
+//   {"op":"twist","from":[x,y,z],"to":[x,y,z],"angle":a, ...}
+//       "angle" a = start 0, end a (the paper's theta); or "start_angle"/"end_angle" (a missing
+//       one is 0; not together with "angle"). Optional:
+//       "region":{"mode":"auto"} (default) or {"mode":"paper","distance":d>0} (section 3.1);
+//       auto mode only: "limits":[lo,hi] (lo < hi; default [0,1]), "ramp":"linear"|"smooth",
+//       "falloff":f>=0 (mesh units; default: chosen from the region's size);
+//       "mask":{"vertices":[ids...]} and/or {"sphere":{"centre":[x,y,z],"radius":r>0}}.
+//   {"op":"undo"}   {"op":"redo"}   {"op":"reset"}
+// "gesture": null is the same as no gesture. Control point and vertex ids are integers in
+// [0, 2^32). Unknown fields are rejected (bad_argument naming the field), so a typo never
+// passes silently.
+
+#include <cstddef>
+#include <string>
+#include <string_view>
+
+#include <nlohmann/json.hpp>
+
+#include "core/commands.hpp"
+#include "protocol/error.hpp"
+
+namespace deformd::protocol {
+
+/// Bounds on one command; over a bound is a too_large error.
+struct CommandLimits {
+  std::size_t max_text_bytes = std::size_t{4} << 20;  ///< length of the JSON text
+  std::size_t max_points = 65536;                     ///< entries of a move's "points"
+  std::size_t max_mask_vertices = 1'000'000;          ///< entries of a twist's mask
+  std::size_t max_gesture_bytes = 256;                ///< length of "gesture"
+  std::size_t max_request_id_bytes = 128;             ///< length of "id" as JSON text
+};
+
+struct ParsedCommand {
+  Command command;
+  nlohmann::json request_id;  ///< the command's "id" (a JSON scalar), null when absent
+};
+
+/// Parses and validates one command. Errors: bad_json (syntax, with nlohmann's line and
+/// column; or not an object), unknown_op, bad_argument (message names the field, e.g.
+/// "points[1].by: expected an array of 3 numbers"), too_large. Never throws.
+Result<ParsedCommand> parse_command(std::string_view text, const CommandLimits& limits = {});
+Result<ParsedCommand> parse_command(const nlohmann::json& message,
+                                    const CommandLimits& limits = {});
+/// Text overloads, so that a string is never taken for a JSON string value.
+inline Result<ParsedCommand> parse_command(const std::string& text,
+                                           const CommandLimits& limits = {}) {
+  return parse_command(std::string_view(text), limits);
+}
+inline Result<ParsedCommand> parse_command(const char* text, const CommandLimits& limits = {}) {
+  return parse_command(std::string_view(text), limits);
+}
+
+/// The request id of a message (its "id" when that is a JSON scalar and the op is not rotate or
+/// scale), else null: lets a reply to a command that failed validation still carry the
+/// client's request id. Never throws.
+nlohmann::json request_id_of(const nlohmann::json& message);
+
+/// {"id": request_id, "error": {"code": ..., "message": ...}} (throws only std::bad_alloc).
+nlohmann::json error_json(const Error& error, const nlohmann::json& request_id);
+
+}  // namespace deformd::protocol
