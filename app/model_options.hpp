@@ -14,7 +14,7 @@ namespace deformd::app {
 struct ModelOptionInfo {
   std::string_view name;        ///< without dashes: "inner"
   std::string_view value_name;  ///< for help: "N"
-  std::string_view help;        ///< one line, with the default
+  std::string_view help;        ///< one line; the help adds the default from ModelOptions{}
 };
 
 /// inner, outer, radius-factor, offset, inside, sigma-factor, falloff.
