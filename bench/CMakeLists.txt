@@ -1,1 +1,20 @@
 # Benchmark programs: each prints its figures (see docs/BENCHMARKS.md for the commands).
+
+add_executable(bench_deform bench_deform.cpp)
+target_link_libraries(bench_deform PRIVATE deformd::core Eigen3::Eigen)
+
+add_executable(bench_precompute bench_precompute.cpp)
+target_link_libraries(bench_precompute PRIVATE deformd::core CGAL::CGAL)
+target_compile_definitions(bench_precompute PRIVATE DEFORMD_TESTDATA_DIR="${DEFORMD_TESTDATA_DIR}")
+add_dependencies(bench_precompute deformd_testdata)
+
+add_executable(bench_twist bench_twist.cpp)
+target_link_libraries(bench_twist PRIVATE deformd::core TBB::tbb)
+target_compile_definitions(bench_twist PRIVATE DEFORMD_TESTDATA_DIR="${DEFORMD_TESTDATA_DIR}"
+                                               DEFORMD_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+add_dependencies(bench_twist deformd_testdata)
+
+add_executable(bench_editor bench_editor.cpp)
+target_link_libraries(bench_editor PRIVATE deformd::core)
+target_compile_definitions(bench_editor PRIVATE DEFORMD_TESTDATA_DIR="${DEFORMD_TESTDATA_DIR}")
+add_dependencies(bench_editor deformd_testdata)

@@ -1,1 +1,280 @@
 #include "deform.hpp"
+
+#include <algorithm>
+#include <cstring>
+#include <stdexcept>
+#include <string>
+#include <thread>
+
+namespace deformd {
+namespace {
+
+// Below this many rows per thread, starting a thread costs more than it saves.
+constexpr std::size_t min_rows_per_thread = 16384;
+
+// Four floats in one SSE register (GCC/Clang vector extension): one load per control point.
+using Float4 = float __attribute__((vector_size(16)));
+
+// Lane is 16-byte aligned: the load can fold into the multiplication that uses it.
+template <typename Lane>
+Float4 load4(const Lane& lane) {
+  Float4 value;
+  std::memcpy(&value, __builtin_assume_aligned(lane.v, 16), sizeof value);
+  return value;
+}
+
+bool is_identity(const Mat3f& frame) {
+  return frame == identity3f;
+}
+
+bool same_pose(const PointPose& a, const PointPose& b) {
+  return a.position == b.position && a.frame == b.frame;
+}
+
+void check_offsets(const std::vector<std::uint32_t>& offsets, std::size_t count, std::size_t nnz,
+                   const char* name) {
+  if (offsets.size() != count + 1 || offsets.front() != 0 || offsets.back() != nnz ||
+      !std::is_sorted(offsets.begin(), offsets.end())) {
+    throw std::invalid_argument(std::string("ControlPointDeformer: bad ") + name);
+  }
+}
+
+void check_weights(const Weights& weights) {
+  const std::size_t nnz = weights.row_weights.size();
+  if (weights.row_points.size() != nnz || weights.column_vertices.size() != nnz ||
+      weights.column_weights.size() != nnz) {
+    throw std::invalid_argument("ControlPointDeformer: CSR and CSC sizes disagree");
+  }
+  check_offsets(weights.row_offsets, weights.vertex_count, nnz, "row_offsets");
+  check_offsets(weights.column_offsets, weights.point_count, nnz, "column_offsets");
+  const auto point_out_of_range = [&](std::uint32_t j) { return j >= weights.point_count; };
+  const auto vertex_out_of_range = [&](std::uint32_t i) { return i >= weights.vertex_count; };
+  if (std::any_of(weights.row_points.begin(), weights.row_points.end(), point_out_of_range) ||
+      std::any_of(weights.column_vertices.begin(), weights.column_vertices.end(),
+                  vertex_out_of_range)) {
+    throw std::invalid_argument("ControlPointDeformer: weight index out of range");
+  }
+}
+
+}  // namespace
+
+ControlPointDeformer::ControlPointDeformer(std::vector<float> rest_positions, ControlPoints points,
+                                           Weights weights)
+    : rest_(std::move(rest_positions)), points_(std::move(points)), weights_(std::move(weights)) {
+  if (rest_.size() != std::size_t{3} * weights_.vertex_count ||
+      points_.size() != weights_.point_count || points_.positions.size() != 3 * points_.size()) {
+    throw std::invalid_argument(
+        "ControlPointDeformer: positions, control points and weights disagree in size");
+  }
+  check_weights(weights_);
+  poses_.resize(points_.size());
+  displacements_.resize(points_.size());
+  affines_.resize(points_.size());
+  reset_poses();
+  mark_.assign(weights_.vertex_count, 0);
+}
+
+bool ControlPointDeformer::moved() const {
+  for (std::size_t j = 0; j < poses_.size(); ++j) {
+    const float* rest = &points_.positions[3 * j];
+    const PointPose& pose = poses_[j];
+    if (!is_identity(pose.frame) || pose.position[0] != rest[0] || pose.position[1] != rest[1] ||
+        pose.position[2] != rest[2]) {
+      return true;
+    }
+  }
+  return false;
+}
+
+void ControlPointDeformer::reset_poses() {
+  for (std::size_t j = 0; j < poses_.size(); ++j) {
+    const float* rest = &points_.positions[3 * j];
+    poses_[j] = PointPose{{rest[0], rest[1], rest[2]}, identity3f};
+    displacements_[j] = Lane4{};
+    affines_[j] = PointAffine{};
+  }
+  framed_points_ = 0;
+}
+
+void ControlPointDeformer::set_poses(std::vector<PointPose> poses) {
+  if (poses.size() != point_count()) {
+    throw std::invalid_argument("ControlPointDeformer::set_poses: one pose per control point");
+  }
+  poses_ = std::move(poses);
+  framed_points_ = 0;
+  for (std::uint32_t j = 0; j < poses_.size(); ++j) refresh_point(j);
+}
+
+// Recomputes the evaluation data of `point` from poses_[point] and counts it if framed.
+// Pre-condition for keeping framed_points_ right: the point was not counted before, or the
+// caller uncounted it.
+void ControlPointDeformer::refresh_point(std::uint32_t point) {
+  const PointPose& pose = poses_[point];
+  const float* rest = &points_.positions[3 * point];
+  const double d[3] = {double(pose.position[0]) - rest[0], double(pose.position[1]) - rest[1],
+                       double(pose.position[2]) - rest[2]};
+  displacements_[point] = Lane4{{float(d[0]), float(d[1]), float(d[2]), 0.0f}};
+  PointAffine& affine = affines_[point];
+  for (int row = 0; row < 3; ++row) {
+    double a_times_p = 0;
+    for (int column = 0; column < 3; ++column) {
+      const double a = double(pose.frame[3 * row + column]) - (row == column ? 1.0 : 0.0);
+      affine.a_columns[column].v[row] = float(a);
+      a_times_p += a * rest[column];
+    }
+    affine.offset.v[row] = float(d[row] - a_times_p);
+  }
+  if (!is_identity(pose.frame)) ++framed_points_;
+}
+
+void ControlPointDeformer::evaluate_rows(float* out, std::size_t begin, std::size_t end) const {
+  const std::uint32_t* offsets = weights_.row_offsets.data();
+  const std::uint32_t* points = weights_.row_points.data();
+  const float* weights = weights_.row_weights.data();
+  const float* rest = rest_.data();
+  if (framed_points_ == 0) {
+    const Lane4* displacements = displacements_.data();
+    for (std::size_t i = begin; i < end; ++i) {
+      // Weights are loaded four at a time and broadcast by shuffles; two accumulators halve
+      // the chain of dependent additions.
+      Float4 even = {0, 0, 0, 0}, odd = {0, 0, 0, 0};
+      std::size_t k = offsets[i];
+      const std::size_t row_end = offsets[i + 1];
+      for (; k + 4 <= row_end; k += 4) {
+        Float4 w;
+        std::memcpy(&w, weights + k, sizeof w);
+        even += Float4{w[0], w[0], w[0], w[0]} * load4(displacements[points[k]]);
+        odd += Float4{w[1], w[1], w[1], w[1]} * load4(displacements[points[k + 1]]);
+        even += Float4{w[2], w[2], w[2], w[2]} * load4(displacements[points[k + 2]]);
+        odd += Float4{w[3], w[3], w[3], w[3]} * load4(displacements[points[k + 3]]);
+      }
+      for (; k < row_end; ++k) even += weights[k] * load4(displacements[points[k]]);
+      const Float4 sum = even + odd;
+      out[3 * i] = rest[3 * i] + sum[0];
+      out[3 * i + 1] = rest[3 * i + 1] + sum[1];
+      out[3 * i + 2] = rest[3 * i + 2] + sum[2];
+    }
+    return;
+  }
+  const PointAffine* affines = affines_.data();
+  for (std::size_t i = begin; i < end; ++i) {
+    Float4 ax = {0, 0, 0, 0}, ay = {0, 0, 0, 0}, az = {0, 0, 0, 0}, offset = {0, 0, 0, 0};
+    for (std::uint32_t k = offsets[i], row_end = offsets[i + 1]; k < row_end; ++k) {
+      const PointAffine& affine = affines[points[k]];
+      const float w = weights[k];
+      ax += w * load4(affine.a_columns[0]);
+      ay += w * load4(affine.a_columns[1]);
+      az += w * load4(affine.a_columns[2]);
+      offset += w * load4(affine.offset);
+    }
+    const float* v = rest + 3 * i;
+    const Float4 change = ax * v[0] + ay * v[1] + az * v[2] + offset;
+    out[3 * i] = v[0] + change[0];
+    out[3 * i + 1] = v[1] + change[1];
+    out[3 * i + 2] = v[2] + change[2];
+  }
+}
+
+void ControlPointDeformer::evaluate(float* out, unsigned threads) const {
+  const std::size_t rows = vertex_count();
+  const std::size_t parts =
+      std::clamp<std::size_t>(threads, 1, std::max<std::size_t>(1, rows / min_rows_per_thread));
+  if (parts == 1) {
+    evaluate_rows(out, 0, rows);
+    return;
+  }
+  // Split by weights rather than rows: rows near many control points cost more.
+  const auto& offsets = weights_.row_offsets;
+  std::vector<std::jthread> workers;
+  workers.reserve(parts - 1);
+  std::size_t begin = 0;
+  for (std::size_t part = 1; part < parts; ++part) {
+    const std::size_t target = weights_.nnz() * part / parts;
+    const std::size_t end = std::clamp<std::size_t>(
+        std::lower_bound(offsets.begin(), offsets.end(), target) - offsets.begin(), begin, rows);
+    workers.emplace_back([this, out, begin, end] { evaluate_rows(out, begin, end); });
+    begin = end;
+  }
+  evaluate_rows(out, begin, rows);
+}
+
+void ControlPointDeformer::add_point_change(std::uint32_t point, const PointPose& from,
+                                            const PointPose& to, float* positions,
+                                            std::uint32_t* touched_out, bool use_marks,
+                                            std::size_t& touched_count) {
+  const std::uint32_t* vertices = weights_.column_vertices.data();
+  const float* weights = weights_.column_weights.data();
+  const std::uint32_t begin = weights_.column_offsets[point];
+  const std::uint32_t end = weights_.column_offsets[point + 1];
+  const float t[3] = {to.position[0] - from.position[0], to.position[1] - from.position[1],
+                      to.position[2] - from.position[2]};
+  if (to.frame == from.frame) {
+    for (std::uint32_t k = begin; k < end; ++k) {
+      float* p = positions + 3 * std::size_t{vertices[k]};
+      const float w = weights[k];
+      p[0] += w * t[0];
+      p[1] += w * t[1];
+      p[2] += w * t[2];
+    }
+  } else {
+    float m[9];
+    for (int e = 0; e < 9; ++e) m[e] = to.frame[e] - from.frame[e];
+    const float* centre = &points_.positions[3 * point];
+    for (std::uint32_t k = begin; k < end; ++k) {
+      const std::size_t i = vertices[k];
+      const float* v = &rest_[3 * i];
+      const float x = v[0] - centre[0], y = v[1] - centre[1], z = v[2] - centre[2];
+      float* p = positions + 3 * i;
+      const float w = weights[k];
+      p[0] += w * (m[0] * x + m[1] * y + m[2] * z + t[0]);
+      p[1] += w * (m[3] * x + m[4] * y + m[5] * z + t[1]);
+      p[2] += w * (m[6] * x + m[7] * y + m[8] * z + t[2]);
+    }
+  }
+  if (!use_marks) {
+    // A single column lists each vertex once: no marks needed.
+    std::copy(vertices + begin, vertices + end, touched_out + touched_count);
+    touched_count += end - begin;
+    return;
+  }
+  for (std::uint32_t k = begin; k < end; ++k) {
+    const std::uint32_t i = vertices[k];
+    if (mark_[i] != epoch_) {
+      mark_[i] = epoch_;
+      touched_out[touched_count++] = i;
+    }
+  }
+}
+
+void ControlPointDeformer::update(std::span<const PoseChange> changes, float* positions,
+                                  std::vector<std::uint32_t>& touched) {
+  std::size_t most_touched = 0;
+  for (const PoseChange& change : changes) {
+    if (change.point >= point_count()) {
+      throw std::out_of_range("ControlPointDeformer::update: control point " +
+                              std::to_string(change.point) + " of " +
+                              std::to_string(point_count()));
+    }
+    most_touched +=
+        weights_.column_offsets[change.point + 1] - weights_.column_offsets[change.point];
+  }
+  const bool use_marks = changes.size() > 1;
+  if (use_marks && ++epoch_ == 0) {
+    std::fill(mark_.begin(), mark_.end(), 0);
+    epoch_ = 1;
+  }
+  std::size_t touched_count = touched.size();
+  touched.resize(touched_count + most_touched);
+  for (const PoseChange& change : changes) {
+    const PointPose from = poses_[change.point];
+    if (same_pose(from, change.pose)) continue;
+    if (!is_identity(from.frame)) --framed_points_;
+    poses_[change.point] = change.pose;
+    refresh_point(change.point);
+    add_point_change(change.point, from, change.pose, positions, touched.data(), use_marks,
+                     touched_count);
+  }
+  touched.resize(touched_count);
+}
+
+}  // namespace deformd

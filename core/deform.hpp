@@ -34,10 +34,14 @@ struct PoseChange {
 ///   v'_i = sum_j w_ij (p'_j + M_j (v_i - p_j)),
 /// which with identity frames is v_i + sum_j w_ij (p'_j - p_j). Holds the poses and a scratch
 /// marker per vertex so that updates allocate nothing once `touched` has grown.
+///
+/// Both paths assume the rows of W sum to 1 (partition of unity): they add the weighted change
+/// to v_i rather than weighting v_i itself, so that nothing moved gives v_i bit for bit.
+/// Const members may be called from several threads at once; non-const ones need exclusive use.
 class ControlPointDeformer {
  public:
   /// rest_positions: 3*weights.vertex_count floats. Throws std::invalid_argument when the
-  /// sizes of positions, points and weights disagree.
+  /// sizes of positions, points and weights disagree, or a weight index is out of range.
   ControlPointDeformer(std::vector<float> rest_positions, ControlPoints points, Weights weights);
 
   std::size_t vertex_count() const { return rest_.size() / 3; }
@@ -49,29 +53,55 @@ class ControlPointDeformer {
   /// True when any pose differs from rest.
   bool moved() const;
 
-  /// Writes eq. (3) for every vertex to out (3*vertex_count floats), on up to `threads` threads.
+  /// Writes eq. (3) for every vertex to out (3*vertex_count floats), on up to `threads` threads
+  /// (0 counts as 1; small meshes use fewer, so that each thread has enough rows to pay for
+  /// its start). The result does not depend on the thread count, bit for bit. When every
+  /// frame is the identity this is v_i + sum_j w_ij d_j with d_j = p'_j - p_j; otherwise
+  /// v_i + (sum_j w_ij A_j) v_i + sum_j w_ij (d_j - A_j p_j) with A_j = M_j - I.
   void evaluate(float* out, unsigned threads = 2) const;
 
   /// Sets the poses in `changes` (later entries win) and adds the resulting change of eq. (3)
   /// to `positions` (3*vertex_count floats) for the vertices in those points' columns only
-  /// (eq. 4: cost in proportion to the vertices touched). Appends every touched vertex once to
-  /// `touched`. Throws std::out_of_range for a point id >= point_count() before changing
-  /// anything.
+  /// (eq. 4: cost in proportion to the vertices touched):
+  ///   positions_i += w_ij ((M''_j - M'_j)(v_i - p_j) + (p''_j - p'_j)).
+  /// Appends every touched vertex once to `touched` (a change equal to the current pose
+  /// touches nothing). Throws std::out_of_range for a point id >= point_count() before
+  /// changing anything.
   void update(std::span<const PoseChange> changes, float* positions,
               std::vector<std::uint32_t>& touched);
 
   /// Sets every pose back to rest (does not touch any positions array).
   void reset_poses();
   /// Sets all poses at once (e.g. restoring history); does not touch positions.
+  /// Throws std::invalid_argument unless poses.size() == point_count().
   void set_poses(std::vector<PointPose> poses);
   const std::vector<PointPose>& poses() const { return poses_; }
 
  private:
+  /// Four floats, the fourth padding, so that a point's data loads as one vector.
+  struct alignas(16) Lane4 {
+    float v[4];
+  };
+  /// A pose as v -> v + A v + b (A = M - I in columns, b = d - A p): what evaluate() blends.
+  struct PointAffine {
+    Lane4 a_columns[3];
+    Lane4 offset;
+  };
+
+  void refresh_point(std::uint32_t point);
+  void evaluate_rows(float* out, std::size_t begin, std::size_t end) const;
+  void add_point_change(std::uint32_t point, const PointPose& from, const PointPose& to,
+                        float* positions, std::uint32_t* touched_out, bool use_marks,
+                        std::size_t& touched_count);
+
   std::vector<float> rest_;
   ControlPoints points_;
   Weights weights_;
   std::vector<PointPose> poses_;
-  std::vector<std::uint32_t> mark_;  // per vertex: the epoch that last touched it
+  std::vector<Lane4> displacements_;  // per point: p'_j - p_j
+  std::vector<PointAffine> affines_;  // per point: the pose for the general path
+  std::size_t framed_points_ = 0;     // points whose frame is not the identity
+  std::vector<std::uint32_t> mark_;   // per vertex: the epoch that last touched it
   std::uint32_t epoch_ = 0;
 };
 
