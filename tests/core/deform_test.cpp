@@ -15,6 +15,7 @@
 #include "core/generate.hpp"
 #include "core/mesh.hpp"
 #include "core/model.hpp"
+#include "core/weights.hpp"
 #include "test_meshes.hpp"
 
 namespace deformd {
@@ -374,6 +375,28 @@ TEST(DeformUpdate, UnchangedPoseTouchesNothing) {
   deformer.update({&same, 1}, positions.data(), touched);
   EXPECT_TRUE(touched.empty());
   EXPECT_EQ(positions, deformer.rest_positions());
+}
+
+// The master point holds every vertex but must not dilute local control: a vertex near the
+// centre of the only local point covering it follows that point almost fully.
+TEST(DeformLocality, VertexNearALocalCentreFollowsItNearlyFully) {
+  ControlPoints points;
+  points.positions = {0, 0, 0, 0, 0, 0};
+  points.radii = {1.0f, 10.0f};
+  points.kinds = {ControlPointKind::inner, ControlPointKind::master};
+  std::vector<float> vertices = {0.0f, 0.0f,  0.0f, 0.1f, 0.0f, 0.0f,
+                                 0.0f, 0.25f, 0.0f, 3.0f, 0.0f, 0.0f};
+  Weights weights = compute_weights(vertices.data(), 4, points);
+  ControlPointDeformer deformer(vertices, points, std::move(weights));
+  std::vector<float> positions = vertices;
+  std::vector<std::uint32_t> touched;
+  const PoseChange lift{0, {.position = {0, 0, 1}}};
+  deformer.update({&lift, 1}, positions.data(), touched);
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_GT(positions[3 * i + 2], 0.999f) << "vertex " << i;
+    EXPECT_LE(positions[3 * i + 2], 1.0f) << "vertex " << i;
+  }
+  EXPECT_EQ(positions[3 * 3 + 2], 0.0f) << "a vertex outside the region stays";
 }
 
 }  // namespace
