@@ -48,6 +48,7 @@ add_custom_target(deformd_testdata ALL DEPENDS ${DEFORMD_TESTDATA_DIR}/bunny.off
 
 add_subdirectory(core)
 add_subdirectory(protocol)
+add_subdirectory(server)
 add_subdirectory(app)
 
 if(DEFORMD_BUILD_BENCHMARKS)

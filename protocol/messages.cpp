@@ -1,0 +1,210 @@
+#include "protocol/messages.hpp"
+
+#include <charconv>
+#include <cmath>
+
+#include "protocol/frames.hpp"
+
+namespace deformd::protocol {
+namespace {
+
+using nlohmann::json;
+
+constexpr std::size_t max_request_id_bytes = 128;
+constexpr std::size_t max_model_count = 10'000'000;
+
+/// Wire text shown in a message: printable ASCII only (others become '?'), at most 64 bytes, so
+/// the message is valid UTF-8 whatever the input.
+std::string shown(std::string_view text) {
+  std::string out;
+  for (char c : text.substr(0, 64)) out += (c >= 0x20 && c <= 0x7e) ? c : '?';
+  if (text.size() > 64) out += "...";
+  return out;
+}
+
+Error bad_argument(std::string message) {
+  return make_error("bad_argument", std::move(message));
+}
+
+std::optional<Error> check_fields(const json& message,
+                                  std::initializer_list<std::string_view> allowed) {
+  for (const auto& [key, value] : message.items()) {
+    bool known = false;
+    for (std::string_view name : allowed) known = known || key == name;
+    if (!known) {
+      return bad_argument("unknown field \"" + shown(key) + "\"");
+    }
+  }
+  return std::nullopt;
+}
+
+const char* kind_name(ControlPointKind kind) {
+  switch (kind) {
+    case ControlPointKind::inner:
+      return "inner";
+    case ControlPointKind::outer:
+      return "outer";
+    case ControlPointKind::master:
+      return "master";
+  }
+  return "inner";
+}
+
+json vec3(const float* v) {
+  return json::array({v[0], v[1], v[2]});
+}
+json vec3(const Vec3d& v) {
+  return json::array({v[0], v[1], v[2]});
+}
+
+std::optional<double> to_number(const std::string& text) {
+  double value = 0;
+  const char* end = text.data() + text.size();
+  const auto [ptr, ec] = std::from_chars(text.data(), end, value);
+  if (ec != std::errc() || ptr != end || !std::isfinite(value)) return std::nullopt;
+  return value;
+}
+
+std::optional<std::size_t> to_count(const std::string& text) {
+  std::size_t value = 0;
+  const char* end = text.data() + text.size();
+  const auto [ptr, ec] = std::from_chars(text.data(), end, value);
+  if (ec != std::errc() || ptr != end || text.empty()) return std::nullopt;
+  return value;
+}
+
+}  // namespace
+
+bool is_session_op(std::string_view op) {
+  return op == "hello" || op == "list" || op == "open" || op == "close";
+}
+
+Result<SessionRequest> parse_session_request(const json& message) {
+  SessionRequest request;
+  if (const auto it = message.find("id"); it != message.end()) {
+    if (!it->is_primitive() || it->is_null())
+      return bad_argument("id: expected a string or number");
+    if (it->dump().size() > max_request_id_bytes) return bad_argument("id: longer than 128 bytes");
+    request.request_id = *it;
+  }
+  const std::string op = message.at("op").get<std::string>();
+  if (op == "hello") {
+    if (auto error = check_fields(message, {"op", "id", "version"})) return *error;
+    const auto it = message.find("version");
+    if (it != message.end()) {
+      if (!it->is_number_integer()) return bad_argument("version: expected an integer");
+      if (it->get<std::int64_t>() != protocol_version) {
+        return make_error(session_error_code::unsupported_version,
+                          "version " + it->dump() + " not supported (this server speaks 1)");
+      }
+    }
+    request.body = HelloRequest{};
+  } else if (op == "list") {
+    if (auto error = check_fields(message, {"op", "id"})) return *error;
+    request.body = ListRequest{};
+  } else if (op == "open") {
+    if (auto error = check_fields(message, {"op", "id", "mesh"})) return *error;
+    OpenRequest open;
+    if (const auto it = message.find("mesh"); it != message.end()) {
+      if (!it->is_string() || !is_valid_mesh_id(it->get_ref<const std::string&>())) {
+        return bad_argument("mesh: expected a mesh id (1-64 of A-Z a-z 0-9 . _ -)");
+      }
+      open.mesh = it->get<std::string>();
+    }
+    request.body = std::move(open);
+  } else {
+    if (auto error = check_fields(message, {"op", "id"})) return *error;
+    request.body = CloseRequest{};
+  }
+  return request;
+}
+
+json pose_json(std::uint32_t id, const PointPose& pose) {
+  json frame = json::array();
+  for (float v : pose.frame) frame.push_back(v);
+  return json{{"id", id}, {"position", vec3(pose.position.data())}, {"frame", std::move(frame)}};
+}
+
+json mesh_metadata_json(const Mesh& rest_mesh, const ControlPoints& points,
+                        const std::vector<PointPose>& poses, const PrecomputeTimings& timings,
+                        double load_ms, std::uint64_t revision) {
+  const Box3 box = bounding_box(rest_mesh);
+  json list = json::array();
+  for (std::uint32_t j = 0; j < points.size(); ++j) {
+    json entry = pose_json(j, poses[j]);
+    entry["kind"] = kind_name(points.kinds[j]);
+    entry["rest_position"] = vec3(points.positions.data() + 3 * std::size_t{j});
+    entry["radius"] = points.radii[j];
+    list.push_back(std::move(entry));
+  }
+  return json{{"revision", revision},
+              {"vertices", rest_mesh.vertex_count()},
+              {"faces", rest_mesh.face_count()},
+              {"bbox", {{"min", vec3(box.min)}, {"max", vec3(box.max)}}},
+              {"control_point_counts",
+               {{"inner", points.count(ControlPointKind::inner)},
+                {"outer", points.count(ControlPointKind::outer)},
+                {"master", points.count(ControlPointKind::master)}}},
+              {"control_points", std::move(list)},
+              {"timings_ms",
+               {{"load", load_ms},
+                {"voronoi", timings.voronoi_ms},
+                {"inside", timings.inside_ms},
+                {"prune", timings.prune_ms},
+                {"weights", timings.weights_ms},
+                {"total", load_ms + timings.total_ms()}}}};
+}
+
+std::optional<std::string> set_model_option(ModelOptions& options, std::string_view name,
+                                            std::string_view value) {
+  const std::string text(value);
+  const std::string shown_name = shown(name);
+  auto invalid = [&](std::string_view expected) {
+    return shown_name + ": invalid value \"" + shown(value) + "\" (expected " +
+           std::string(expected) + ")";
+  };
+  if (name == "inner" || name == "outer") {
+    const auto count = to_count(text);
+    if (!count || *count > max_model_count) return invalid("an integer from 0 to 10000000");
+    (name == "inner" ? options.control_points.inner_count : options.control_points.outer_count) =
+        *count;
+  } else if (name == "radius-factor" || name == "sigma-factor") {
+    const auto number = to_number(text);
+    if (!number || !(*number > 0)) return invalid("a number > 0");
+    (name == "radius-factor" ? options.control_points.radius_factor
+                             : options.weights.sigma_factor) = *number;
+  } else if (name == "offset") {
+    const auto number = to_number(text);
+    if (!number || !(*number >= 0)) return invalid("a number >= 0");
+    options.control_points.outer_offset = *number;
+  } else if (name == "inside") {
+    if (value != "robust" && value != "paper") return invalid("robust or paper");
+    options.control_points.inside_test = value == "robust" ? InsideTest::robust : InsideTest::paper;
+  } else if (name == "falloff") {
+    if (value != "smooth" && value != "paper") return invalid("smooth or paper");
+    options.weights.falloff = value == "smooth" ? Falloff::smooth : Falloff::paper;
+  } else {
+    return "unknown model option " + shown_name;
+  }
+  return std::nullopt;
+}
+
+Result<ModelOptions> parse_model_query(
+    const std::vector<std::pair<std::string, std::string>>& parameters,
+    const std::vector<std::string_view>& ignored) {
+  ModelOptions options;
+  for (const auto& [name, value] : parameters) {
+    bool skip = false;
+    for (std::string_view i : ignored) skip = skip || name == i;
+    if (skip) continue;
+    if (auto problem = set_model_option(options, name, value)) {
+      return bad_argument("query parameter " + *problem);
+    }
+  }
+  if (options.control_points.inner_count == 0 && options.control_points.outer_count == 0) {
+    return bad_argument("query parameters inner and outer: not both 0");
+  }
+  return options;
+}
+
+}  // namespace deformd::protocol

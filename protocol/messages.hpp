@@ -1,0 +1,92 @@
+#pragma once
+// Session messages of the WebSocket protocol (PROTOCOL.md section 1): hello, list, open, close
+// requests, and the JSON the server sends (metadata, poses, mesh state). Edit commands are in
+// command_json.hpp.
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <utility>
+#include <variant>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "core/control_points.hpp"
+#include "core/deform.hpp"
+#include "core/mesh.hpp"
+#include "core/model.hpp"
+#include "protocol/error.hpp"
+
+namespace deformd::protocol {
+
+inline constexpr int protocol_version = 1;
+
+/// Codes of PROTOCOL.md 1.4 that only the server uses (command_json.hpp's error_code has the
+/// others).
+namespace session_error_code {
+inline constexpr std::string_view unsupported_version = "unsupported_version";
+inline constexpr std::string_view binary_not_expected = "binary_not_expected";
+inline constexpr std::string_view no_mesh_open = "no_mesh_open";
+inline constexpr std::string_view mesh_mismatch = "mesh_mismatch";
+inline constexpr std::string_view not_ready = "not_ready";
+inline constexpr std::string_view mesh_exists = "mesh_exists";
+inline constexpr std::string_view bad_mesh = "bad_mesh";
+inline constexpr std::string_view bad_format = "bad_format";
+inline constexpr std::string_view too_many_meshes = "too_many_meshes";
+inline constexpr std::string_view too_many_connections = "too_many_connections";
+inline constexpr std::string_view not_found = "not_found";
+inline constexpr std::string_view method_not_allowed = "method_not_allowed";
+inline constexpr std::string_view bad_request = "bad_request";
+}  // namespace session_error_code
+
+struct HelloRequest {
+  int version = protocol_version;
+};
+struct ListRequest {};
+struct OpenRequest {
+  std::optional<std::string> mesh;  ///< absent: the mesh named in the connection's URL
+};
+struct CloseRequest {};
+
+using SessionRequestBody = std::variant<HelloRequest, ListRequest, OpenRequest, CloseRequest>;
+
+struct SessionRequest {
+  SessionRequestBody body;
+  nlohmann::json request_id;  ///< null when absent
+};
+
+/// True when `op` is hello, list, open or close.
+bool is_session_op(std::string_view op);
+
+/// Parses a session request (pre-condition: message is an object whose "op" is a session op).
+/// Errors: bad_argument (unknown field, wrong type, bad mesh id, id not a scalar or over 128
+/// bytes), unsupported_version. Never throws.
+Result<SessionRequest> parse_session_request(const nlohmann::json& message);
+
+/// {"id":..,"position":[x,y,z],"frame":[9 numbers]}.
+nlohmann::json pose_json(std::uint32_t id, const PointPose& pose);
+
+/// Everything about a ready mesh that a client needs before the binary frames: METADATA of
+/// PROTOCOL.md 1.1 without "op" and "mesh" (the caller adds them). poses: one per control point.
+nlohmann::json mesh_metadata_json(const Mesh& rest_mesh, const ControlPoints& points,
+                                  const std::vector<PointPose>& poses,
+                                  const PrecomputeTimings& timings, double load_ms,
+                                  std::uint64_t revision);
+
+/// Sets one model option from text, with the names and checks of `deformd`'s flags (without
+/// the dashes): inner, outer (counts 0..10^7), radius-factor, sigma-factor (> 0), offset (>= 0),
+/// inside (robust|paper), falloff (smooth|paper). Returns nullopt, or a message naming the
+/// option and what it accepts (then `options` is unchanged). Never throws.
+std::optional<std::string> set_model_option(ModelOptions& options, std::string_view name,
+                                            std::string_view value);
+
+/// Model options from upload query parameters (PROTOCOL.md section 3), by set_model_option.
+/// Parameters named in `ignored` (e.g. "format") are skipped. Errors: bad_argument naming the
+/// parameter (also for inner = outer = 0).
+Result<ModelOptions> parse_model_query(
+    const std::vector<std::pair<std::string, std::string>>& parameters,
+    const std::vector<std::string_view>& ignored = {});
+
+}  // namespace deformd::protocol

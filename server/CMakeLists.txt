@@ -1,0 +1,32 @@
+# deformd::server: `deformd serve`, the Boost.Beast HTTP + WebSocket server.
+set(DEFORMD_DEMO_BUNNY_CPP ${CMAKE_CURRENT_BINARY_DIR}/demo_bunny_off.cpp)
+add_custom_command(
+  OUTPUT ${DEFORMD_DEMO_BUNNY_CPP}
+  COMMAND ${CMAKE_COMMAND} -DINPUT=${DEFORMD_TESTDATA_DIR}/bunny.off
+          -DOUTPUT=${DEFORMD_DEMO_BUNNY_CPP} -DFUNCTION=demo_bunny_off
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/embed_text.cmake
+  DEPENDS ${DEFORMD_TESTDATA_DIR}/bunny.off ${CMAKE_CURRENT_SOURCE_DIR}/embed_text.cmake
+  COMMENT "Embedding the demo bunny")
+
+add_library(deformd_server STATIC
+  context.cpp
+  demo_meshes.cpp
+  http_api.cpp
+  http_session.cpp
+  mesh_registry.cpp
+  metrics.cpp
+  options.cpp
+  serve_command.cpp
+  server.cpp
+  ws_session.cpp
+  ${DEFORMD_DEMO_BUNNY_CPP}
+)
+add_library(deformd::server ALIAS deformd_server)
+add_dependencies(deformd_server deformd_testdata)
+target_include_directories(deformd_server PUBLIC ${CMAKE_SOURCE_DIR})
+target_link_libraries(deformd_server PUBLIC deformd::protocol deformd::core Boost::system Threads::Threads)
+target_compile_definitions(deformd_server PRIVATE
+  DEFORMD_VERSION="${PROJECT_VERSION}"
+  DEFORMD_DEFAULT_WEB_ROOT="${CMAKE_SOURCE_DIR}/web_client/dist")
+# Beast's string_view is std::string_view for everything built against the server.
+target_compile_definitions(deformd_server PUBLIC BOOST_BEAST_USE_STD_STRING_VIEW)

@@ -1,0 +1,32 @@
+#include "server/context.hpp"
+
+#include <cstdio>
+
+namespace deformd::server {
+
+void log_line(const std::string& line) {
+  static std::mutex mutex;
+  const std::string text = "deformd: " + line + "\n";
+  std::lock_guard lock(mutex);
+  std::fwrite(text.data(), 1, text.size(), stderr);
+  std::fflush(stderr);
+}
+
+void ServerContext::track(const std::shared_ptr<Closable>& connection) {
+  std::lock_guard lock(connections_mutex_);
+  std::erase_if(connections_, [](const std::weak_ptr<Closable>& c) { return c.expired(); });
+  connections_.push_back(connection);
+}
+
+void ServerContext::close_all(bool hard) {
+  std::vector<std::shared_ptr<Closable>> live;
+  {
+    std::lock_guard lock(connections_mutex_);
+    for (const auto& weak : connections_) {
+      if (auto c = weak.lock()) live.push_back(std::move(c));
+    }
+  }
+  for (const auto& c : live) c->close_for_shutdown(hard);
+}
+
+}  // namespace deformd::server

@@ -1,0 +1,492 @@
+#include "server/http_api.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <fstream>
+#include <map>
+
+#include <boost/asio/post.hpp>
+#include <nlohmann/json.hpp>
+
+#include "core/mesh_io.hpp"
+#include "protocol/command_json.hpp"
+#include "protocol/frames.hpp"
+#include "protocol/messages.hpp"
+#include "server/json_limits.hpp"
+
+namespace deformd::server {
+namespace {
+
+using nlohmann::json;
+namespace http = boost::beast::http;
+namespace net = boost::asio;
+namespace fs = std::filesystem;
+namespace ec = protocol::error_code;
+namespace sc = protocol::session_error_code;
+
+constexpr std::size_t max_batch_commands = 1000;
+constexpr std::uintmax_t max_static_file_bytes = std::uintmax_t{64} << 20;
+
+const char* builtin_page = R"(<!doctype html>
+<html lang="en"><head><meta charset="utf-8"><title>deformd</title></head>
+<body style="font-family: sans-serif; max-width: 40em; margin: 2em auto">
+<h1>deformd</h1>
+<p>The browser editor is not built (run <code>npm run build</code> in <code>web_client/</code>,
+or start the server with <code>--web-root DIR</code>).</p>
+<p>HTTP API: <a href="/api/meshes">/api/meshes</a>, <a href="/healthz">/healthz</a>,
+<a href="/metrics">/metrics</a>. WebSocket: <code>/ws</code>. See
+<code>protocol/PROTOCOL.md</code>.</p>
+</body></html>
+)";
+
+HttpResponse text_response(unsigned status, std::string body, std::string_view content_type,
+                           unsigned version) {
+  HttpResponse res{static_cast<http::status>(status), version};
+  res.set(http::field::server, "deformd " DEFORMD_VERSION);
+  res.set(http::field::content_type, content_type);
+  res.body() = std::move(body);
+  res.prepare_payload();
+  return res;
+}
+
+HttpResponse json_response(unsigned status, const json& body, unsigned version) {
+  return text_response(status, body.dump(-1, ' ', false, json::error_handler_t::replace),
+                       "application/json", version);
+}
+
+HttpResponse method_not_allowed(std::string_view allow, unsigned version) {
+  HttpResponse res = error_response(
+      protocol::make_error(sc::method_not_allowed, "allowed: " + std::string(allow)), version);
+  res.set(http::field::allow, allow);
+  return res;
+}
+
+std::string lower(std::string_view text) {
+  std::string out(text);
+  std::transform(out.begin(), out.end(), out.begin(),
+                 [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  return out;
+}
+
+std::optional<MeshFormat> format_of_content_type(std::string_view content_type) {
+  const std::string type = lower(content_type.substr(0, content_type.find(';')));
+  static const std::map<std::string, MeshFormat, std::less<>> types{
+      {"model/obj", MeshFormat::obj},         {"text/x-obj", MeshFormat::obj},
+      {"model/x-off", MeshFormat::off},       {"model/off", MeshFormat::off},
+      {"application/x-off", MeshFormat::off}, {"model/x-ply", MeshFormat::ply},
+      {"model/ply", MeshFormat::ply},         {"application/x-ply", MeshFormat::ply},
+      {"model/stl", MeshFormat::stl},         {"application/sla", MeshFormat::stl},
+      {"model/x.stl-binary", MeshFormat::stl}};
+  std::string trimmed = type;
+  while (!trimmed.empty() && trimmed.back() == ' ') trimmed.pop_back();
+  const auto it = types.find(trimmed);
+  if (it == types.end()) return std::nullopt;
+  return it->second;
+}
+
+std::string_view content_type_of_file(const fs::path& path) {
+  static const std::map<std::string, std::string_view, std::less<>> types{
+      {".html", "text/html; charset=utf-8"},
+      {".js", "text/javascript; charset=utf-8"},
+      {".mjs", "text/javascript; charset=utf-8"},
+      {".css", "text/css; charset=utf-8"},
+      {".json", "application/json"},
+      {".map", "application/json"},
+      {".svg", "image/svg+xml"},
+      {".png", "image/png"},
+      {".jpg", "image/jpeg"},
+      {".ico", "image/x-icon"},
+      {".wasm", "application/wasm"},
+      {".txt", "text/plain; charset=utf-8"},
+      {".obj", "model/obj"},
+      {".off", "model/x-off"},
+      {".ply", "model/x-ply"},
+      {".stl", "model/stl"}};
+  const auto it = types.find(lower(path.extension().string()));
+  return it == types.end() ? std::string_view("application/octet-stream") : it->second;
+}
+
+/// 64-bit FNV-1a.
+std::uint64_t fnv1a(std::string_view bytes, std::uint64_t hash = 0xcbf29ce484222325ULL) {
+  for (unsigned char c : bytes) hash = (hash ^ c) * 0x100000001b3ULL;
+  return hash;
+}
+
+/// True when `path` lies inside `root` (both canonical).
+bool is_within(const fs::path& root, const fs::path& path) {
+  auto r = root.begin();
+  auto p = path.begin();
+  for (; r != root.end(); ++r, ++p) {
+    if (p == path.end() || *r != *p) return false;
+  }
+  return true;
+}
+
+void serve_static(ServerContext& context, const HttpRequest& req, std::string_view path,
+                  const Respond& respond) {
+  const unsigned v = req.version();
+  const auto not_found = [&] {
+    respond(error_response(protocol::make_error(sc::not_found, "no such path"), v));
+  };
+  const auto decoded = percent_decode(path, false);
+  if (!decoded || decoded->find('\0') != std::string::npos ||
+      decoded->find('\\') != std::string::npos || decoded->empty() || decoded->front() != '/') {
+    return not_found();
+  }
+  for (std::size_t start = 1; start <= decoded->size();) {
+    const std::size_t end = std::min(decoded->find('/', start), decoded->size());
+    const std::string_view segment = std::string_view(*decoded).substr(start, end - start);
+    if (segment == ".." || segment == ".") return not_found();
+    start = end + 1;
+  }
+  const bool root_page = *decoded == "/" || *decoded == "/index.html";
+  if (context.web_root.empty()) {
+    if (root_page) return respond(text_response(200, builtin_page, "text/html; charset=utf-8", v));
+    return not_found();
+  }
+  std::string relative = decoded->substr(1);
+  if (relative.empty() || relative.back() == '/') relative += "index.html";
+  std::error_code error;
+  const fs::path root = fs::weakly_canonical(context.web_root, error);
+  const fs::path file = fs::weakly_canonical(context.web_root / relative, error);
+  if (error || !is_within(root, file) || !fs::is_regular_file(file, error)) {
+    if (root_page) return respond(text_response(200, builtin_page, "text/html; charset=utf-8", v));
+    return not_found();
+  }
+  const auto size = fs::file_size(file, error);
+  if (error || size > max_static_file_bytes) return not_found();
+  std::ifstream in(file, std::ios::binary);
+  std::string body(static_cast<std::size_t>(size), '\0');
+  if (!in.read(body.data(), static_cast<std::streamsize>(size))) return not_found();
+  respond(text_response(200, std::move(body), content_type_of_file(file), v));
+}
+
+void upload(ServerContext& context, HttpRequest&& req, std::optional<std::string> put_id,
+            const std::vector<std::pair<std::string, std::string>>& query, Respond respond) {
+  const unsigned v = req.version();
+  auto fail = [&](std::string_view code, std::string message) {
+    respond(error_response(protocol::make_error(code, std::move(message)), v));
+  };
+  std::optional<MeshFormat> format;
+  std::string format_param;
+  for (const auto& [name, value] : query) {
+    if (name == "format") format_param = value;
+  }
+  if (!format_param.empty()) {
+    format = parse_mesh_format(format_param);
+    if (!format) return fail(sc::bad_format, "format: expected obj, off, ply or stl");
+  } else {
+    format = format_of_content_type(req[http::field::content_type]);
+    if (!format) {
+      return fail(sc::bad_format,
+                  "mesh format: give ?format=obj|off|ply|stl or a mesh Content-Type");
+    }
+  }
+  auto options = protocol::parse_model_query(query, {"format"});
+  if (!options.ok()) return fail(options.error().code, options.error().message);
+
+  std::vector<std::pair<std::string, std::string>> sorted = query;
+  std::sort(sorted.begin(), sorted.end());
+  std::string canonical(mesh_format_name(*format));
+  for (const auto& [name, value] : sorted) {
+    if (name != "format") canonical += "&" + name + "=" + value;
+  }
+  const std::uint64_t fingerprint = fnv1a(req.body(), fnv1a(canonical));
+  if (put_id) {
+    if (auto existing = context.registry.find(*put_id)) {
+      if (existing->fingerprint() == fingerprint) {
+        return respond(json_response(200, existing->summary(), v));
+      }
+      return fail(sc::mesh_exists,
+                  "mesh " + *put_id + " exists with other content; DELETE it first");
+    }
+  }
+  if (context.registry.list().size() >= context.options.max_meshes) {
+    return fail(sc::too_many_meshes,
+                "the server holds --max-meshes " + std::to_string(context.options.max_meshes));
+  }
+  const std::string id = put_id ? *put_id : context.registry.new_id();
+  net::post(context.compute, [&context, id, format = *format, options = std::move(options).value(),
+                              fingerprint, body = std::move(req.body()), v,
+                              respond = std::move(respond)]() mutable {
+    const auto start = std::chrono::steady_clock::now();
+    MeshLimits limits;
+    limits.max_bytes = context.options.max_upload_bytes;
+    limits.max_vertices = context.options.max_vertices;
+    Mesh mesh;
+    try {
+      mesh = read_mesh(body, format, "upload " + id, limits);
+    } catch (const MeshError& e) {
+      // mesh_io's messages for a MeshLimits breach say "... over the (vertex|face) limit ..."
+      // (tests/server/http_test.cpp checks that an upload over the limits gets too_large).
+      const bool over = e.problem().find("limit") != std::string::npos;
+      respond(error_response(
+          protocol::make_error(over ? std::string_view(ec::too_large) : sc::bad_mesh, e.what()),
+          v));
+      return;
+    }
+    const double load_ms =
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+    auto entry = std::make_shared<MeshEntry>(context, id, "upload", fingerprint,
+                                             mesh.vertex_count(), mesh.face_count());
+    if (auto error = context.registry.insert(entry)) {
+      // Another upload took the id meanwhile: same content answers 200, as above.
+      auto existing = context.registry.find(id);
+      if (existing && existing->fingerprint() == fingerprint) {
+        respond(json_response(200, existing->summary(), v));
+      } else {
+        respond(error_response(*error, v));
+      }
+      return;
+    }
+    log_line("mesh " + id + " uploaded: " + std::to_string(mesh.vertex_count()) + " vertices, " +
+             std::to_string(mesh.face_count()) + " faces (" +
+             std::string(mesh_format_name(format)) + ", " + std::to_string(body.size()) +
+             " bytes); precomputing");
+    entry->start_precompute(std::move(mesh), options, load_ms);
+    HttpResponse res = json_response(201, entry->summary(), v);
+    res.set(http::field::location, "/api/meshes/" + id);
+    respond(std::move(res));
+  });
+}
+
+void post_commands(ServerContext& context, const std::shared_ptr<MeshEntry>& entry,
+                   const HttpRequest& req, Respond respond) {
+  const auto received = std::chrono::steady_clock::now();
+  const unsigned v = req.version();
+  if (auto error = check_json_nesting(req.body())) return respond(error_response(*error, v));
+  json body;
+  try {
+    body = json::parse(req.body());
+  } catch (const json::parse_error& e) {
+    return respond(error_response(protocol::make_error(ec::bad_json, e.what()), v));
+  }
+  const bool batch = body.is_array();
+  if (batch && body.size() > max_batch_commands) {
+    return respond(error_response(
+        protocol::make_error(ec::too_large, "more than 1000 commands in one request"), v));
+  }
+  if (batch && body.empty()) return respond(json_response(200, json::array(), v));
+  std::vector<protocol::ParsedCommand> commands;
+  protocol::CommandLimits limits;
+  limits.max_text_bytes = context.options.max_upload_bytes;
+  for (std::size_t k = 0; k < (batch ? body.size() : 1); ++k) {
+    const json& element = batch ? body[k] : body;
+    auto parsed = protocol::parse_command(element, limits);
+    if (!parsed.ok()) {
+      json error = protocol::error_json(parsed.error(), protocol::request_id_of(element));
+      if (batch) error["error"]["index"] = k;
+      return respond(json_response(http_status_of(parsed.error().code), error, v));
+    }
+    commands.push_back(std::move(parsed).value());
+  }
+  auto done = [batch, v, respond](std::vector<json> replies) {
+    if (batch) return respond(json_response(200, json(std::move(replies)), v));
+    const json& reply = replies.front();
+    const unsigned status =
+        reply.contains("error") ? http_status_of(reply["error"]["code"].get<std::string>()) : 200;
+    respond(json_response(status, reply, v));
+  };
+  if (auto error = entry->submit(std::move(commands), nullptr, std::move(done), received)) {
+    context.metrics.commands_error.fetch_add(1);
+    respond(error_response(*error, v));
+  }
+}
+
+void export_mesh(const std::shared_ptr<MeshEntry>& entry,
+                 const std::vector<std::pair<std::string, std::string>>& query, unsigned v,
+                 Respond respond) {
+  std::string name = "obj";
+  for (const auto& [key, value] : query) {
+    if (key == "format") {
+      name = value;
+    } else {
+      return respond(error_response(
+          protocol::make_error(ec::bad_argument, "unknown query parameter (only format)"), v));
+    }
+  }
+  const auto format = parse_mesh_format(name);
+  if (!format || *format == MeshFormat::stl) {
+    return respond(error_response(
+        protocol::make_error(ec::bad_argument, "format: expected obj, ply or off"), v));
+  }
+  entry->export_mesh(*format, [v, format = *format, respond](protocol::Result<std::string> bytes) {
+    if (!bytes.ok()) return respond(error_response(bytes.error(), v));
+    const char* type = format == MeshFormat::obj   ? "model/obj"
+                       : format == MeshFormat::ply ? "model/x-ply"
+                                                   : "model/x-off";
+    respond(text_response(200, std::move(bytes).value(), type, v));
+  });
+}
+
+}  // namespace
+
+unsigned http_status_of(std::string_view code) {
+  static const std::map<std::string, unsigned, std::less<>> statuses{{"bad_json", 400},
+                                                                     {"unknown_op", 400},
+                                                                     {"bad_argument", 400},
+                                                                     {"unsupported_version", 400},
+                                                                     {"bad_request", 400},
+                                                                     {"unknown_control_point", 400},
+                                                                     {"unknown_mesh", 404},
+                                                                     {"not_found", 404},
+                                                                     {"nothing_to_undo", 409},
+                                                                     {"nothing_to_redo", 409},
+                                                                     {"not_ready", 409},
+                                                                     {"mesh_exists", 409},
+                                                                     {"bad_mesh", 422},
+                                                                     {"bad_format", 415},
+                                                                     {"too_large", 413},
+                                                                     {"too_many_meshes", 503},
+                                                                     {"too_many_connections", 503},
+                                                                     {"busy", 503},
+                                                                     {"method_not_allowed", 405},
+                                                                     {"internal", 500}};
+  const auto it = statuses.find(code);
+  return it == statuses.end() ? 400 : it->second;
+}
+
+HttpResponse error_response(const protocol::Error& error, unsigned version) {
+  return json_response(http_status_of(error.code), protocol::error_json(error, nullptr), version);
+}
+
+std::optional<std::string> percent_decode(std::string_view text, bool plus_is_space) {
+  std::string out;
+  out.reserve(text.size());
+  auto hex = [](char c) -> int {
+    if (c >= '0' && c <= '9') return c - '0';
+    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+    if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+    return -1;
+  };
+  for (std::size_t i = 0; i < text.size(); ++i) {
+    if (text[i] == '%') {
+      if (i + 2 >= text.size()) return std::nullopt;
+      const int hi = hex(text[i + 1]), lo = hex(text[i + 2]);
+      if (hi < 0 || lo < 0) return std::nullopt;
+      out += static_cast<char>(hi * 16 + lo);
+      i += 2;
+    } else if (plus_is_space && text[i] == '+') {
+      out += ' ';
+    } else {
+      out += text[i];
+    }
+  }
+  return out;
+}
+
+std::optional<std::vector<std::pair<std::string, std::string>>> parse_query(
+    std::string_view query) {
+  std::vector<std::pair<std::string, std::string>> out;
+  while (!query.empty()) {
+    const std::size_t amp = query.find('&');
+    const std::string_view part = query.substr(0, amp);
+    query = amp == std::string_view::npos ? std::string_view() : query.substr(amp + 1);
+    if (part.empty()) continue;
+    const std::size_t eq = part.find('=');
+    auto name = percent_decode(part.substr(0, eq), true);
+    auto value = percent_decode(eq == std::string_view::npos ? "" : part.substr(eq + 1), true);
+    if (!name || !value || name->empty()) return std::nullopt;
+    out.emplace_back(std::move(*name), std::move(*value));
+  }
+  return out;
+}
+
+void handle_http_request(ServerContext& context, HttpRequest&& req, Respond respond) {
+  const unsigned v = req.version();
+  const std::string_view target = req.target();
+  const std::size_t question = target.find('?');
+  const std::string_view path = target.substr(0, question);
+  const auto query = parse_query(question == std::string_view::npos ? std::string_view()
+                                                                    : target.substr(question + 1));
+  if (!query) {
+    return respond(
+        error_response(protocol::make_error(sc::bad_request, "malformed query string"), v));
+  }
+  const http::verb method = req.method();
+  const auto error = [&](std::string_view code, std::string message) {
+    respond(error_response(protocol::make_error(code, std::move(message)), v));
+  };
+
+  if (path == "/healthz") {
+    if (method != http::verb::get) return respond(method_not_allowed("GET", v));
+    return respond(json_response(200,
+                                 {{"status", "ok"},
+                                  {"meshes", context.registry.list().size()},
+                                  {"connections", context.metrics.connections.load()}},
+                                 v));
+  }
+  if (path == "/metrics") {
+    if (method != http::verb::get) return respond(method_not_allowed("GET", v));
+    return respond(text_response(200, context.metrics.render(context.registry.count_by_state()),
+                                 "text/plain; version=0.0.4", v));
+  }
+  if (path == "/ws") {
+    HttpResponse res =
+        error_response(protocol::make_error(sc::bad_request, "/ws takes a WebSocket upgrade"), v);
+    res.result(http::status::upgrade_required);
+    res.set(http::field::upgrade, "websocket");
+    return respond(std::move(res));
+  }
+  if (path == "/api/meshes") {
+    if (method == http::verb::get) {
+      json meshes = json::array();
+      for (const auto& entry : context.registry.list()) meshes.push_back(entry->summary());
+      return respond(json_response(200, {{"meshes", std::move(meshes)}}, v));
+    }
+    if (method == http::verb::post) {
+      return upload(context, std::move(req), std::nullopt, *query, std::move(respond));
+    }
+    return respond(method_not_allowed("GET, POST", v));
+  }
+  constexpr std::string_view prefix = "/api/meshes/";
+  if (path.substr(0, prefix.size()) == prefix) {
+    const std::string_view rest = path.substr(prefix.size());
+    const std::size_t slash = rest.find('/');
+    const std::string id(rest.substr(0, slash));
+    const std::string_view sub =
+        slash == std::string_view::npos ? std::string_view() : rest.substr(slash + 1);
+    if (sub.find('/') != std::string_view::npos ||
+        (slash != std::string_view::npos && sub.empty()) ||
+        (!sub.empty() && sub != "mesh" && sub != "commands")) {
+      return error(sc::not_found, "no such path");
+    }
+    if (!protocol::is_valid_mesh_id(id)) {
+      return error(sc::bad_request, "mesh id: 1-64 of A-Z a-z 0-9 . _ - (not starting with .)");
+    }
+    if (sub.empty()) {
+      if (method == http::verb::put)
+        return upload(context, std::move(req), id, *query, std::move(respond));
+      if (method != http::verb::get && method != http::verb::delete_) {
+        return respond(method_not_allowed("GET, PUT, DELETE", v));
+      }
+    } else if (sub == "mesh" && method != http::verb::get) {
+      return respond(method_not_allowed("GET", v));
+    } else if (sub == "commands" && method != http::verb::post) {
+      return respond(method_not_allowed("POST", v));
+    }
+    if (method == http::verb::delete_) {
+      auto entry = context.registry.remove(id);
+      if (!entry) return error(ec::unknown_mesh, "no mesh " + id);
+      entry->mark_deleted();
+      log_line("mesh " + id + " deleted");
+      HttpResponse res{http::status::no_content, v};
+      res.set(http::field::server, "deformd " DEFORMD_VERSION);
+      return respond(std::move(res));
+    }
+    auto entry = context.registry.find(id);
+    if (!entry) return error(ec::unknown_mesh, "no mesh " + id);
+    if (sub.empty()) {
+      return entry->details([v, respond = std::move(respond)](json details) {
+        respond(json_response(200, details, v));
+      });
+    }
+    if (sub == "mesh") return export_mesh(entry, *query, v, std::move(respond));
+    return post_commands(context, entry, req, std::move(respond));
+  }
+  if (path.substr(0, 5) == "/api/" || path == "/api") return error(sc::not_found, "no such path");
+  if (method != http::verb::get) return respond(method_not_allowed("GET", v));
+  serve_static(context, req, path, respond);
+}
+
+}  // namespace deformd::server

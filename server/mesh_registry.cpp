@@ -1,0 +1,537 @@
+#include "server/mesh_registry.hpp"
+
+#include <algorithm>
+#include <cstdio>
+#include <random>
+
+#include <boost/asio/post.hpp>
+
+#include "protocol/frames.hpp"
+#include "protocol/messages.hpp"
+#include "server/context.hpp"
+#include "server/ws_session.hpp"
+
+namespace deformd::server {
+namespace {
+
+using nlohmann::json;
+namespace net = boost::asio;
+
+const char* state_name(MeshState state) {
+  switch (state) {
+    case MeshState::precomputing:
+      return "precomputing";
+    case MeshState::ready:
+      return "ready";
+    case MeshState::failed:
+      return "failed";
+  }
+  return "failed";
+}
+
+SharedText shared_json(const json& value) {
+  return std::make_shared<const std::string>(
+      value.dump(-1, ' ', false, json::error_handler_t::replace));
+}
+
+SharedText shared_bytes(std::string bytes) {
+  return std::make_shared<const std::string>(std::move(bytes));
+}
+
+const char* op_name(const CommandBody& body) {
+  static constexpr const char* names[] = {"move", "rotate", "scale", "twist",
+                                          "undo", "redo",   "reset"};
+  static_assert(std::variant_size_v<CommandBody> == std::size(names));
+  return names[body.index()];
+}
+
+bool same_pose(const PointPose& a, const PointPose& b) {
+  return a.position == b.position && a.frame == b.frame;
+}
+
+json with_id(json reply, const json& request_id) {
+  if (!request_id.is_null()) reply["id"] = request_id;
+  return reply;
+}
+
+Delivery plain(std::shared_ptr<MeshEntry> mesh, const json& message, bool completes) {
+  Delivery d;
+  d.kind = Delivery::Kind::plain;
+  d.mesh = std::move(mesh);
+  d.items.push_back({shared_json(message), false, false});
+  d.completes_request = completes;
+  return d;
+}
+
+}  // namespace
+
+MeshEntry::MeshEntry(ServerContext& context, std::string id, std::string source,
+                     std::uint64_t fingerprint, std::size_t vertices, std::size_t faces)
+    : context_(context),
+      id_(std::move(id)),
+      source_(std::move(source)),
+      fingerprint_(fingerprint),
+      strand_(net::make_strand(context.compute.get_executor())),
+      vertices_(vertices),
+      faces_(faces) {}
+
+MeshState MeshEntry::state() const {
+  std::lock_guard lock(mutex_);
+  return state_;
+}
+
+json MeshEntry::summary() const {
+  std::lock_guard lock(mutex_);
+  std::size_t clients = 0;
+  for (const auto& s : sessions_) clients += s.expired() ? 0 : 1;
+  json j{{"id", id_},
+         {"state", state_name(state_)},
+         {"progress", state_ == MeshState::precomputing ? 0.0 : 1.0},
+         {"vertices", vertices_},
+         {"faces", faces_},
+         {"control_points", control_points_},
+         {"revision", revision_},
+         {"clients", clients},
+         {"source", source_}};
+  if (failure_) j["error"] = {{"code", failure_->code}, {"message", failure_->message}};
+  return j;
+}
+
+json MeshEntry::state_json() const {
+  json j = summary();
+  json out{{"op", "mesh_state"}, {"mesh", id_}, {"state", j["state"]}, {"progress", j["progress"]}};
+  if (j.contains("error")) out["error"] = j["error"];
+  return out;
+}
+
+std::vector<std::shared_ptr<WsSession>> MeshEntry::subscribers() const {
+  std::lock_guard lock(mutex_);
+  std::vector<std::shared_ptr<WsSession>> live;
+  for (const auto& weak : sessions_) {
+    if (auto s = weak.lock()) live.push_back(std::move(s));
+  }
+  return live;
+}
+
+void MeshEntry::start_precompute(Mesh mesh, const ModelOptions& options, double load_ms) {
+  net::post(
+      strand_, [self = shared_from_this(), mesh = std::move(mesh), options, load_ms]() mutable {
+        if (self->context_.stopping) return;
+        try {
+          auto editor = std::make_unique<MeshEditor>(precompute_model(std::move(mesh), options));
+          self->editor_ = std::move(editor);
+        } catch (const std::exception& e) {
+          {
+            std::lock_guard lock(self->mutex_);
+            self->state_ = MeshState::failed;
+            self->failure_ = protocol::make_error(protocol::session_error_code::bad_mesh, e.what());
+          }
+          log_line("error: mesh " + self->id_ + " failed to precompute: " + e.what());
+          const json notice = self->state_json();
+          const auto subs = self->subscribers();
+          {
+            std::lock_guard lock(self->mutex_);
+            self->sessions_.clear();
+          }
+          for (const auto& s : subs) {
+            Delivery d = plain(self, notice, false);
+            d.kind = Delivery::Kind::deleted;  // the session no longer has it open
+            s->deliver(std::move(d));
+          }
+          return;
+        }
+        MeshEditor& editor = *self->editor_;
+        self->load_ms_ = load_ms;
+        const ControlPoints& points = editor.control_points();
+        self->last_poses_.clear();
+        for (std::uint32_t j = 0; j < points.size(); ++j)
+          self->last_poses_.push_back(editor.pose(j));
+        const Mesh& rest = editor.rest_mesh();
+        self->triangles_frame_ = shared_bytes(protocol::encode_triangles_frame(
+            self->id_, 0, static_cast<std::uint32_t>(rest.vertex_count()), rest.triangles));
+        {
+          std::lock_guard lock(self->mutex_);
+          self->state_ = MeshState::ready;
+          self->control_points_ = points.size();
+          self->vertices_ = rest.vertex_count();
+          self->faces_ = rest.face_count();
+        }
+        const PrecomputeTimings& t = editor.timings();
+        char line[512];
+        std::snprintf(line, sizeof line,
+                      "mesh %s ready: %zu vertices, %zu faces, %zu control points (%zu inner, %zu "
+                      "outer), %zu weights; load %.1f ms, voronoi %.1f ms, inside %.1f ms, prune "
+                      "%.1f ms, weights %.1f ms, total %.1f ms",
+                      self->id_.c_str(), rest.vertex_count(), rest.face_count(), points.size(),
+                      points.count(ControlPointKind::inner), points.count(ControlPointKind::outer),
+                      editor.weights().nnz(), load_ms, t.voronoi_ms, t.inside_ms, t.prune_ms,
+                      t.weights_ms, load_ms + t.total_ms());
+        log_line(line);
+        const json notice = self->state_json();
+        for (const auto& s : self->subscribers()) {
+          s->deliver(plain(self, notice, false));
+          self->send_opened(s, Delivery{});
+        }
+      });
+}
+
+json MeshEntry::metadata_json() const {
+  json j = protocol::mesh_metadata_json(editor_->rest_mesh(), editor_->control_points(),
+                                        last_poses_, editor_->timings(), load_ms_, revision_);
+  j["op"] = "metadata";
+  j["mesh"] = id_;
+  return j;
+}
+
+void MeshEntry::send_opened(const std::shared_ptr<WsSession>& session, Delivery reply_first) {
+  if (!full_frame_ || full_frame_revision_ != revision_) {
+    full_frame_ =
+        shared_bytes(protocol::encode_positions_frame(id_, revision_, editor_->positions()));
+    full_frame_revision_ = revision_;
+  }
+  Delivery d = std::move(reply_first);
+  d.kind = Delivery::Kind::opened;
+  d.mesh = shared_from_this();
+  d.revision = d.base_revision = revision_;
+  d.items.push_back({shared_json(metadata_json()), false, false});
+  d.items.push_back({triangles_frame_, true, false});
+  d.items.push_back({full_frame_, true, false});
+  session->deliver(std::move(d));
+}
+
+void MeshEntry::open(std::shared_ptr<WsSession> session, json request_id) {
+  net::post(strand_, [self = shared_from_this(), session = std::move(session),
+                      request_id = std::move(request_id)] {
+    MeshState state;
+    bool deleted;
+    {
+      std::lock_guard lock(self->mutex_);
+      state = self->state_;
+      deleted = self->deleted_;
+      if (!deleted && state != MeshState::failed) {
+        const bool known = std::any_of(self->sessions_.begin(), self->sessions_.end(),
+                                       [&](const auto& w) { return w.lock() == session; });
+        if (!known) self->sessions_.push_back(session);
+      }
+    }
+    if (deleted || state == MeshState::failed) {
+      Delivery d =
+          plain(self,
+                protocol::error_json(
+                    deleted ? protocol::make_error(protocol::error_code::unknown_mesh,
+                                                   "mesh " + self->id_ + " was deleted")
+                            : protocol::make_error(protocol::session_error_code::not_ready,
+                                                   "mesh " + self->id_ + " failed to precompute"),
+                    request_id),
+                true);
+      d.kind = Delivery::Kind::deleted;
+      session->deliver(std::move(d));
+      return;
+    }
+    const json reply = with_id(
+        json{{"op", "open"}, {"ok", true}, {"mesh", self->id_}, {"state", state_name(state)}},
+        request_id);
+    Delivery first = plain(self, reply, true);
+    if (state == MeshState::ready) {
+      self->send_opened(session, std::move(first));
+    } else {
+      session->deliver(std::move(first));
+    }
+  });
+}
+
+void MeshEntry::unsubscribe(const WsSession* session) {
+  std::lock_guard lock(mutex_);
+  std::erase_if(sessions_, [&](const std::weak_ptr<WsSession>& w) {
+    const auto s = w.lock();
+    return !s || s.get() == session;
+  });
+}
+
+void MeshEntry::request_full_state(std::shared_ptr<WsSession> session) {
+  net::post(strand_, [self = shared_from_this(), session = std::move(session)] {
+    if (!self->editor_) return;
+    if (!self->full_frame_ || self->full_frame_revision_ != self->revision_) {
+      self->full_frame_ = shared_bytes(
+          protocol::encode_positions_frame(self->id_, self->revision_, self->editor_->positions()));
+      self->full_frame_revision_ = self->revision_;
+    }
+    json points = json::array();
+    for (std::uint32_t j = 0; j < self->last_poses_.size(); ++j) {
+      points.push_back(protocol::pose_json(j, self->last_poses_[j]));
+    }
+    Delivery d;
+    d.kind = Delivery::Kind::full_state;
+    d.mesh = self;
+    d.revision = d.base_revision = self->revision_;
+    d.items.push_back({shared_json(json{{"op", "state"},
+                                        {"mesh", self->id_},
+                                        {"revision", self->revision_},
+                                        {"points", std::move(points)}}),
+                       false, true});
+    d.items.push_back({self->full_frame_, true, true});
+    session->deliver(std::move(d));
+  });
+}
+
+std::optional<protocol::Error> MeshEntry::submit(std::vector<protocol::ParsedCommand> commands,
+                                                 std::shared_ptr<WsSession> origin, BatchDone done,
+                                                 std::chrono::steady_clock::time_point received) {
+  {
+    std::lock_guard lock(mutex_);
+    if (deleted_) {
+      return protocol::make_error(protocol::error_code::unknown_mesh,
+                                  "mesh " + id_ + " was deleted");
+    }
+    if (context_.stopping)
+      return protocol::make_error(protocol::error_code::busy, "the server is stopping");
+    if (state_ != MeshState::ready) {
+      return protocol::make_error(
+          protocol::session_error_code::not_ready,
+          "mesh " + id_ +
+              (state_ == MeshState::precomputing ? " is still precomputing"
+                                                 : " failed to precompute"));
+    }
+    if (pending_ + commands.size() > context_.options.max_pending_commands) {
+      return protocol::make_error(protocol::error_code::busy,
+                                  "mesh " + id_ + " has " + std::to_string(pending_) +
+                                      " commands queued (limit " +
+                                      std::to_string(context_.options.max_pending_commands) + ")");
+    }
+    pending_ += commands.size();
+  }
+  net::post(strand_, [self = shared_from_this(), commands = std::move(commands),
+                      origin = std::move(origin), done = std::move(done), received] {
+    std::vector<json> replies;
+    for (std::size_t i = 0; i < commands.size(); ++i) {
+      self->finish_command(commands[i], origin.get(), origin, i + 1 == commands.size(),
+                           done ? &replies : nullptr, received);
+    }
+    if (done) done(std::move(replies));
+  });
+  return std::nullopt;
+}
+
+void MeshEntry::finish_command(const protocol::ParsedCommand& parsed, WsSession* origin_raw,
+                               const std::shared_ptr<WsSession>& origin, bool last,
+                               std::vector<json>* replies,
+                               std::chrono::steady_clock::time_point received) {
+  bool deleted;
+  {
+    std::lock_guard lock(mutex_);
+    --pending_;
+    deleted = deleted_;
+  }
+  const auto self = shared_from_this();
+  auto fail = [&](const protocol::Error& error) {
+    context_.metrics.commands_error.fetch_add(1);
+    const json reply = protocol::error_json(error, parsed.request_id);
+    if (origin) origin->deliver(plain(self, reply, last));
+    if (replies) replies->push_back(reply);
+  };
+  if (deleted || !editor_) {
+    fail(protocol::make_error(protocol::error_code::unknown_mesh, "mesh " + id_ + " was deleted"));
+    return;
+  }
+  EditResult result;
+  try {
+    result = editor_->apply(parsed.command);
+  } catch (const CommandError& e) {
+    fail(protocol::make_error(e.code(), e.what()));
+    return;
+  } catch (const std::exception& e) {
+    log_line("error: mesh " + id_ + ": command failed: " + e.what());
+    fail(protocol::make_error(protocol::error_code::internal, e.what()));
+    return;
+  }
+  std::uint64_t revision;
+  {
+    std::lock_guard lock(mutex_);
+    revision = ++revision_;
+  }
+  const std::vector<float>& positions = editor_->positions();
+  const std::size_t vertex_count = positions.size() / 3;
+  json points = json::array();
+  for (std::uint32_t j = 0; j < last_poses_.size(); ++j) {
+    const PointPose& pose = editor_->pose(j);
+    if (!same_pose(pose, last_poses_[j])) {
+      last_poses_[j] = pose;
+      points.push_back(protocol::pose_json(j, pose));
+    }
+  }
+  const std::size_t changed = result.all_changed ? vertex_count : result.changed.size();
+  const char* op = op_name(parsed.command.body);
+  const json reply = with_id(json{{"ok", true},
+                                  {"op", op},
+                                  {"mesh", id_},
+                                  {"revision", revision},
+                                  {"changed", changed},
+                                  {"points", points}},
+                             parsed.request_id);
+  const auto subs = subscribers();
+  bool origin_subscribed = false;
+  if (!subs.empty()) {
+    const bool delta = !result.all_changed && protocol::delta_is_smaller(changed, vertex_count);
+    SharedText frame;
+    if (delta) {
+      std::vector<std::uint32_t> ids = result.changed;
+      std::sort(ids.begin(), ids.end());
+      frame =
+          shared_bytes(protocol::encode_delta_frame(id_, revision, revision - 1, positions, ids));
+    } else {
+      frame = shared_bytes(protocol::encode_positions_frame(id_, revision, positions));
+      full_frame_ = frame;
+      full_frame_revision_ = revision;
+    }
+    SharedText update;
+    const SharedText reply_text = shared_json(reply);
+    for (const auto& s : subs) {
+      Delivery d;
+      d.kind = Delivery::Kind::change;
+      d.mesh = self;
+      d.revision = revision;
+      d.base_revision = delta ? revision - 1 : revision;
+      if (s.get() == origin_raw) {
+        origin_subscribed = true;
+        d.items.push_back({reply_text, false, false});
+        d.completes_request = last;
+      } else {
+        if (!update) {
+          update = shared_json(json{{"op", "update"},
+                                    {"mesh", id_},
+                                    {"revision", revision},
+                                    {"command", op},
+                                    {"by", origin ? origin->session_id() : std::string("http")},
+                                    {"changed", changed},
+                                    {"points", points}});
+        }
+        d.items.push_back({update, false, true});
+      }
+      d.items.push_back({frame, true, true});
+      s->deliver(std::move(d));
+    }
+  }
+  if (origin && !origin_subscribed) origin->deliver(plain(self, reply, last));
+  if (replies) replies->push_back(reply);
+  context_.metrics.commands_ok.fetch_add(1);
+  context_.metrics.observe_command(
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - received).count());
+}
+
+void MeshEntry::details(std::function<void(json)> done) {
+  net::post(strand_, [self = shared_from_this(), done = std::move(done)] {
+    json j = self->summary();
+    if (self->editor_ && j["state"] == "ready") {
+      json meta = self->metadata_json();
+      meta.erase("op");
+      meta.erase("mesh");
+      j.update(meta);
+    }
+    done(std::move(j));
+  });
+}
+
+void MeshEntry::export_mesh(MeshFormat format,
+                            std::function<void(protocol::Result<std::string>)> done) {
+  net::post(strand_, [self = shared_from_this(), format, done = std::move(done)] {
+    if (!self->editor_) {
+      done(protocol::make_error(protocol::session_error_code::not_ready,
+                                "mesh " + self->id_ + " is not ready"));
+      return;
+    }
+    Mesh mesh;
+    mesh.positions = self->editor_->positions();
+    mesh.triangles = self->editor_->rest_mesh().triangles;
+    compute_vertex_normals(mesh);
+    try {
+      done(write_mesh(mesh, format));
+    } catch (const std::exception& e) {
+      done(protocol::make_error(protocol::error_code::internal, e.what()));
+    }
+  });
+}
+
+void MeshEntry::mark_deleted() {
+  {
+    std::lock_guard lock(mutex_);
+    deleted_ = true;
+  }
+  net::post(strand_, [self = shared_from_this()] {
+    const auto subs = self->subscribers();
+    {
+      std::lock_guard lock(self->mutex_);
+      self->sessions_.clear();
+    }
+    const json notice{{"op", "mesh_state"}, {"mesh", self->id_}, {"state", "deleted"}};
+    for (const auto& s : subs) {
+      Delivery d = plain(self, notice, false);
+      d.kind = Delivery::Kind::deleted;
+      s->deliver(std::move(d));
+    }
+    self->editor_.reset();
+    self->full_frame_.reset();
+    self->triangles_frame_.reset();
+  });
+}
+
+std::shared_ptr<MeshEntry> MeshRegistry::find(const std::string& id) const {
+  std::lock_guard lock(mutex_);
+  const auto it = meshes_.find(id);
+  return it == meshes_.end() ? nullptr : it->second;
+}
+
+std::vector<std::shared_ptr<MeshEntry>> MeshRegistry::list() const {
+  std::lock_guard lock(mutex_);
+  std::vector<std::shared_ptr<MeshEntry>> out;
+  for (const auto& [id, entry] : meshes_) out.push_back(entry);
+  return out;
+}
+
+std::optional<protocol::Error> MeshRegistry::insert(std::shared_ptr<MeshEntry> entry) {
+  std::lock_guard lock(mutex_);
+  if (meshes_.count(entry->id())) {
+    return protocol::make_error(protocol::session_error_code::mesh_exists,
+                                "mesh " + entry->id() + " exists");
+  }
+  if (meshes_.size() >= max_meshes_) {
+    return protocol::make_error(protocol::session_error_code::too_many_meshes,
+                                "the server holds " + std::to_string(meshes_.size()) +
+                                    " meshes (--max-meshes " + std::to_string(max_meshes_) + ")");
+  }
+  meshes_.emplace(entry->id(), std::move(entry));
+  return std::nullopt;
+}
+
+std::shared_ptr<MeshEntry> MeshRegistry::remove(const std::string& id) {
+  std::lock_guard lock(mutex_);
+  const auto it = meshes_.find(id);
+  if (it == meshes_.end()) return nullptr;
+  auto entry = std::move(it->second);
+  meshes_.erase(it);
+  return entry;
+}
+
+std::string MeshRegistry::new_id() const {
+  static std::mutex rng_mutex;
+  static std::mt19937_64 rng{std::random_device{}()};
+  for (;;) {
+    std::uint64_t bits;
+    {
+      std::lock_guard lock(rng_mutex);
+      bits = rng();
+    }
+    char id[32];
+    std::snprintf(id, sizeof id, "m-%012llx",
+                  static_cast<unsigned long long>(bits & 0xffffffffffffULL));
+    std::lock_guard lock(mutex_);
+    if (!meshes_.count(id)) return id;
+  }
+}
+
+std::map<std::string, std::size_t> MeshRegistry::count_by_state() const {
+  std::map<std::string, std::size_t> counts;
+  for (const auto& entry : list()) ++counts[state_name(entry->state())];
+  return counts;
+}
+
+}  // namespace deformd::server

@@ -1,0 +1,150 @@
+#pragma once
+// The meshes a server holds: each with its editor, its place on the compute pool (a strand, so
+// that its commands apply one at a time in order) and the WebSocket sessions that have it open.
+
+#include <chrono>
+#include <cstddef>
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <boost/asio/strand.hpp>
+#include <boost/asio/thread_pool.hpp>
+#include <nlohmann/json.hpp>
+
+#include "core/editor.hpp"
+#include "core/mesh_io.hpp"
+#include "protocol/command_json.hpp"
+#include "protocol/error.hpp"
+
+namespace deformd::server {
+
+struct ServerContext;
+class WsSession;
+class MeshEntry;
+
+using SharedText = std::shared_ptr<const std::string>;
+
+/// One message to a WebSocket client, shared by every client it goes to.
+struct Outgoing {
+  SharedText data;
+  bool binary = false;
+  bool droppable = false;  ///< an update or position frame: may be replaced by a full state
+};
+
+/// What a mesh hands a session. `mesh` is the mesh it is about (null: about no mesh).
+struct Delivery {
+  enum class Kind {
+    plain,       ///< replies and notices: always sent
+    opened,      ///< metadata + triangles + positions: the session now has positions
+    change,      ///< a command's result: DELTA (base_revision = revision - 1) or POSITIONS
+    full_state,  ///< STATE + POSITIONS answering the session's request
+    deleted,     ///< the mesh is gone: the session closes it
+  };
+  Kind kind = Kind::plain;
+  std::shared_ptr<MeshEntry> mesh;
+  std::vector<Outgoing> items;
+  std::uint64_t revision = 0;
+  std::uint64_t base_revision = 0;
+  bool completes_request = false;  ///< answers the session's outstanding request
+};
+
+enum class MeshState { precomputing, ready, failed };
+
+/// Replies of an HTTP command batch, one per command, in order.
+using BatchDone = std::function<void(std::vector<nlohmann::json>)>;
+
+class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
+ public:
+  /// source: "demo", "file" or "upload"; fingerprint identifies an upload's body and options
+  /// (0 for others).
+  MeshEntry(ServerContext& context, std::string id, std::string source, std::uint64_t fingerprint,
+            std::size_t vertices, std::size_t faces);
+
+  const std::string& id() const { return id_; }
+  std::uint64_t fingerprint() const { return fingerprint_; }
+  MeshState state() const;
+  /// SUMMARY of PROTOCOL.md 3 (thread-safe).
+  nlohmann::json summary() const;
+
+  /// Runs precompute_model on the compute pool, then tells the sessions that have it open.
+  void start_precompute(Mesh mesh, const ModelOptions& options, double load_ms);
+
+  /// Queues commands (they apply in order, on the compute pool). origin: the WebSocket session
+  /// that sent them (its reply goes to it), or null for HTTP (replies go to `done`). Returns an
+  /// error (nothing queued) when the mesh is not ready, deleted, or its queue is full.
+  std::optional<protocol::Error> submit(std::vector<protocol::ParsedCommand> commands,
+                                        std::shared_ptr<WsSession> origin, BatchDone done,
+                                        std::chrono::steady_clock::time_point received);
+
+  /// Subscribes `session` and sends it the open reply, then (when ready) the mesh's state.
+  void open(std::shared_ptr<WsSession> session, nlohmann::json request_id);
+  void unsubscribe(const WsSession* session);
+  /// Sends `session` STATE + POSITIONS of the current revision (for a session that coalesced).
+  void request_full_state(std::shared_ptr<WsSession> session);
+  /// GET /api/meshes/{id}: the summary plus metadata when ready; `done` runs on the pool.
+  void details(std::function<void(nlohmann::json)> done);
+  /// The current deformed mesh as a file; `done` runs on the pool.
+  void export_mesh(MeshFormat format, std::function<void(protocol::Result<std::string>)> done);
+  /// Marks the mesh deleted: refuses new work and tells its sessions.
+  void mark_deleted();
+
+ private:
+  void finish_command(const protocol::ParsedCommand& command, WsSession* origin_raw,
+                      const std::shared_ptr<WsSession>& origin, bool last,
+                      std::vector<nlohmann::json>* replies,
+                      std::chrono::steady_clock::time_point received);
+  std::vector<std::shared_ptr<WsSession>> subscribers() const;
+  void send_opened(const std::shared_ptr<WsSession>& session, Delivery reply_first);
+  nlohmann::json metadata_json() const;
+  nlohmann::json state_json() const;
+
+  ServerContext& context_;
+  const std::string id_;
+  const std::string source_;
+  const std::uint64_t fingerprint_;
+  boost::asio::strand<boost::asio::thread_pool::executor_type> strand_;
+
+  mutable std::mutex mutex_;  // guards the fields below up to the strand-only ones
+  MeshState state_ = MeshState::precomputing;
+  bool deleted_ = false;
+  std::size_t vertices_ = 0, faces_ = 0, control_points_ = 0;
+  std::uint64_t revision_ = 0;
+  std::size_t pending_ = 0;
+  std::optional<protocol::Error> failure_;
+  std::vector<std::weak_ptr<WsSession>> sessions_;
+
+  // Touched on strand_ only.
+  std::unique_ptr<MeshEditor> editor_;
+  std::vector<PointPose> last_poses_;
+  double load_ms_ = 0;
+  SharedText triangles_frame_;
+  SharedText full_frame_;  ///< POSITIONS of full_frame_revision_, built on demand
+  std::uint64_t full_frame_revision_ = 0;
+};
+
+/// The meshes by id (thread-safe).
+class MeshRegistry {
+ public:
+  explicit MeshRegistry(std::size_t max_meshes) : max_meshes_(max_meshes) {}
+  std::shared_ptr<MeshEntry> find(const std::string& id) const;
+  std::vector<std::shared_ptr<MeshEntry>> list() const;
+  /// Adds `entry`; fails with mesh_exists / too_many_meshes.
+  std::optional<protocol::Error> insert(std::shared_ptr<MeshEntry> entry);
+  std::shared_ptr<MeshEntry> remove(const std::string& id);
+  /// An id not in use, e.g. "m-3fa91c2b0d11".
+  std::string new_id() const;
+  std::map<std::string, std::size_t> count_by_state() const;
+
+ private:
+  const std::size_t max_meshes_;
+  mutable std::mutex mutex_;
+  std::map<std::string, std::shared_ptr<MeshEntry>> meshes_;
+};
+
+}  // namespace deformd::server

@@ -1,0 +1,126 @@
+#include "server/options.hpp"
+
+#include <charconv>
+#include <cmath>
+#include <stdexcept>
+
+#include "protocol/messages.hpp"
+
+namespace deformd::server {
+namespace {
+
+std::size_t to_size(const std::string& flag, const std::string& text, std::size_t min,
+                    std::size_t max) {
+  std::size_t value = 0;
+  const char* end = text.data() + text.size();
+  const auto [ptr, ec] = std::from_chars(text.data(), end, value);
+  if (text.empty() || ec != std::errc() || ptr != end || value < min || value > max) {
+    throw std::invalid_argument(flag + ": expected an integer in [" + std::to_string(min) + ", " +
+                                std::to_string(max) + "], got \"" + text + "\"");
+  }
+  return value;
+}
+
+double to_double(const std::string& flag, const std::string& text, double min) {
+  double value = 0;
+  const char* end = text.data() + text.size();
+  const auto [ptr, ec] = std::from_chars(text.data(), end, value);
+  if (text.empty() || ec != std::errc() || ptr != end || !std::isfinite(value) || value < min) {
+    throw std::invalid_argument(flag + ": expected a number >= " + std::to_string(min) +
+                                ", got \"" + text + "\"");
+  }
+  return value;
+}
+
+bool is_model_option(const std::string& flag) {
+  for (const char* name : {"--inner", "--outer", "--radius-factor", "--offset", "--inside",
+                           "--sigma-factor", "--falloff"}) {
+    if (flag == name) return true;
+  }
+  return false;
+}
+
+}  // namespace
+
+std::string serve_usage() {
+  return R"(usage: deformd serve [options]
+  --host ADDR               address to bind (default 127.0.0.1; 0.0.0.0 for all)
+  --port N                  port (default 8080; 0 picks a free one)
+  --mesh FILE               serve this mesh (repeatable; default: the demo bunny and pillar)
+  --web-root DIR            static files at / (default: the built web client)
+  --inner N --outer N       control points wanted (defaults 64, 128)
+  --radius-factor F         influence radius = F x distance to the nearest point (1.5)
+  --offset F                outer points' offset along the normal, x bbox diagonal (0.1)
+  --inside robust|paper     inside test for Voronoi points (robust)
+  --sigma-factor F          Gaussian sigma = F x influence radius (0.5)
+  --falloff smooth|paper    weight falloff at the influence radius (smooth)
+  --io-threads N --compute-threads N              (2, 2)
+  --max-message-bytes N     WebSocket text message (1048576)
+  --max-upload-bytes N      HTTP body (67108864)
+  --max-vertices N          uploaded mesh (2000000)
+  --max-meshes N            (32)
+  --max-connections N       (256)
+  --max-pending-commands N  per mesh (256)
+  --max-send-queue-bytes N  per connection before coalescing (16777216)
+  --idle-timeout SECONDS    (300)
+)";
+}
+
+ServerOptions parse_serve_options(const std::vector<std::string>& args) {
+  ServerOptions o;
+  constexpr std::size_t big = std::size_t{1} << 40;
+  for (std::size_t i = 0; i < args.size(); ++i) {
+    // "--flag=value" is "--flag value".
+    const std::size_t equals = args[i].find('=');
+    const bool joined = args[i].rfind("--", 0) == 0 && equals != std::string::npos;
+    const std::string flag = joined ? args[i].substr(0, equals) : args[i];
+    std::string joined_value = joined ? args[i].substr(equals + 1) : std::string();
+    auto value = [&]() -> const std::string& {
+      if (joined) return joined_value;
+      if (i + 1 >= args.size()) throw std::invalid_argument(flag + ": missing value");
+      return args[++i];
+    };
+    if (flag == "--host") {
+      o.host = value();
+    } else if (flag == "--port") {
+      o.port = static_cast<std::uint16_t>(to_size(flag, value(), 0, 65535));
+    } else if (flag == "--mesh") {
+      o.mesh_files.push_back(value());
+    } else if (flag == "--web-root") {
+      o.web_root = value();
+    } else if (is_model_option(flag)) {
+      const std::string& v = value();
+      if (auto problem = protocol::set_model_option(o.model, std::string_view(flag).substr(2), v)) {
+        throw std::invalid_argument("--" + *problem);
+      }
+    } else if (flag == "--io-threads") {
+      o.io_threads = static_cast<unsigned>(to_size(flag, value(), 1, 64));
+    } else if (flag == "--compute-threads") {
+      o.compute_threads = static_cast<unsigned>(to_size(flag, value(), 1, 64));
+    } else if (flag == "--max-message-bytes") {
+      o.max_message_bytes = to_size(flag, value(), 256, big);
+    } else if (flag == "--max-upload-bytes") {
+      o.max_upload_bytes = to_size(flag, value(), 256, big);
+    } else if (flag == "--max-vertices") {
+      o.max_vertices = to_size(flag, value(), 3, 1'000'000'000);
+    } else if (flag == "--max-meshes") {
+      o.max_meshes = to_size(flag, value(), 1, 1'000'000);
+    } else if (flag == "--max-connections") {
+      o.max_connections = to_size(flag, value(), 1, 1'000'000);
+    } else if (flag == "--max-pending-commands") {
+      o.max_pending_commands = to_size(flag, value(), 1, 1'000'000);
+    } else if (flag == "--max-send-queue-bytes") {
+      o.max_send_queue_bytes = to_size(flag, value(), 1024, big);
+    } else if (flag == "--idle-timeout") {
+      o.idle_timeout_seconds = to_double(flag, value(), 0.1);
+    } else {
+      throw std::invalid_argument("unknown option \"" + flag + "\"");
+    }
+  }
+  if (o.model.control_points.inner_count == 0 && o.model.control_points.outer_count == 0) {
+    throw std::invalid_argument("--inner and --outer cannot both be 0");
+  }
+  return o;
+}
+
+}  // namespace deformd::server

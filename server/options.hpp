@@ -1,0 +1,38 @@
+#pragma once
+// Settings of `deformd serve` and their command-line flags.
+
+#include <cstddef>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "core/model.hpp"
+
+namespace deformd::server {
+
+/// Everything `deformd serve` can be told. Defaults are the documented ones (PROTOCOL.md 4).
+struct ServerOptions {
+  std::string host = "127.0.0.1";
+  std::uint16_t port = 8080;            ///< 0: the OS picks a free port (logged)
+  std::vector<std::string> mesh_files;  ///< empty: the built-in demo meshes
+  ModelOptions model;                   ///< control points and weights of served meshes
+  std::string web_root;                 ///< empty: the built web client if present
+  unsigned io_threads = 2;              ///< threads running sockets
+  unsigned compute_threads = 2;         ///< threads running precomputation and commands
+  std::size_t max_message_bytes = std::size_t{1} << 20;      ///< one WebSocket text message
+  std::size_t max_upload_bytes = std::size_t{64} << 20;      ///< one HTTP request body
+  std::size_t max_vertices = 2'000'000;                      ///< vertices of an uploaded mesh
+  std::size_t max_meshes = 32;                               ///< meshes held at once
+  std::size_t max_connections = 256;                         ///< open TCP connections
+  std::size_t max_pending_commands = 256;                    ///< queued commands per mesh
+  std::size_t max_send_queue_bytes = std::size_t{16} << 20;  ///< per connection, then coalesce
+  double idle_timeout_seconds = 300;                         ///< nothing received for this long
+};
+
+/// Usage text of `deformd serve`.
+std::string serve_usage();
+
+/// Parses the arguments after "serve". Throws std::invalid_argument naming the bad flag.
+ServerOptions parse_serve_options(const std::vector<std::string>& args);
+
+}  // namespace deformd::server

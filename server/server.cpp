@@ -1,0 +1,152 @@
+#include "server/server.hpp"
+
+#include <csignal>
+#include <filesystem>
+#include <stdexcept>
+#include <thread>
+
+#include <boost/asio/signal_set.hpp>
+#include <boost/asio/steady_timer.hpp>
+
+#include "core/mesh_io.hpp"
+#include "protocol/frames.hpp"
+#include "server/context.hpp"
+#include "server/demo_meshes.hpp"
+#include "server/http_session.hpp"
+
+namespace deformd::server {
+namespace {
+
+namespace net = boost::asio;
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+/// A valid, unused mesh id from a file name: its stem with other characters replaced by '_'.
+std::string mesh_id_for(const std::string& path, const MeshRegistry& registry) {
+  std::string id = fs::path(path).stem().string().substr(0, 56);
+  for (char& c : id) {
+    if (!protocol::is_valid_mesh_id(std::string(1, c))) c = '_';
+  }
+  if (id.empty() || id.front() == '.') id.insert(id.begin(), 'm');
+  std::string unique = id;
+  for (int n = 2; registry.find(unique); ++n) unique = id + "-" + std::to_string(n);
+  return unique;
+}
+
+}  // namespace
+
+Server::Server(ServerOptions options)
+    : context_(std::make_unique<ServerContext>(std::move(options))) {}
+
+Server::~Server() = default;
+
+void Server::start() {
+  ServerContext& c = *context_;
+  const ServerOptions& o = c.options;
+  if (!o.web_root.empty()) {
+    if (!fs::is_directory(o.web_root)) {
+      throw std::runtime_error("--web-root " + o.web_root + ": not a directory");
+    }
+    c.web_root = o.web_root;
+  } else if (fs::is_regular_file(fs::path(DEFORMD_DEFAULT_WEB_ROOT) / "index.html")) {
+    c.web_root = DEFORMD_DEFAULT_WEB_ROOT;
+  }
+
+  struct Loaded {
+    std::string id, source;
+    Mesh mesh;
+    double load_ms = 0;
+  };
+  std::vector<Loaded> loaded;
+  if (o.mesh_files.empty()) {
+    for (auto& demo : demo_meshes()) loaded.push_back({demo.id, "demo", std::move(demo.mesh), 0});
+  } else {
+    for (const std::string& path : o.mesh_files) {
+      const auto start = Clock::now();
+      MeshLimits limits;
+      limits.max_vertices = o.max_vertices;
+      Mesh mesh = read_mesh(path, limits);
+      const double ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+      std::string id = mesh_id_for(path, c.registry);
+      for (const auto& l : loaded) {
+        if (l.id == id) id += "-" + std::to_string(loaded.size() + 1);
+      }
+      loaded.push_back({id, "file", std::move(mesh), ms});
+    }
+  }
+  for (auto& l : loaded) {
+    auto entry = std::make_shared<MeshEntry>(c, l.id, l.source, 0, l.mesh.vertex_count(),
+                                             l.mesh.face_count());
+    if (auto error = c.registry.insert(entry)) throw std::runtime_error(error->message);
+    log_line("mesh " + l.id + ": " + std::to_string(l.mesh.vertex_count()) + " vertices, " +
+             std::to_string(l.mesh.face_count()) + " faces (" + l.source + "); precomputing");
+    entry->start_precompute(std::move(l.mesh), o.model, l.load_ms);
+  }
+
+  net::ip::tcp::endpoint endpoint;
+  try {
+    endpoint = {net::ip::make_address(o.host), o.port};
+    listener_ = std::make_shared<Listener>(c, endpoint);
+  } catch (const boost::system::system_error& e) {
+    throw std::runtime_error("cannot listen on " + o.host + ":" + std::to_string(o.port) + ": " +
+                             e.code().message());
+  }
+  listener_->start();
+  const auto bound = listener_->local_endpoint();
+  const std::string host = bound.address().is_v6() ? "[" + bound.address().to_string() + "]"
+                                                   : bound.address().to_string();
+  log_line("listening on http://" + host + ":" + std::to_string(bound.port()) + "/");
+  log_line(c.web_root.empty() ? std::string("web client not built: a plain page at /")
+                              : "web client: " + c.web_root.string());
+}
+
+std::uint16_t Server::port() const {
+  return listener_->local_endpoint().port();
+}
+
+int Server::run() {
+  ServerContext& c = *context_;
+  net::signal_set signals(c.io, SIGINT, SIGTERM);
+  net::steady_timer watch_timer(c.io);
+  Clock::time_point began;
+  bool hard = false;
+  std::function<void()> watch = [&] {
+    watch_timer.expires_after(std::chrono::milliseconds(50));
+    watch_timer.async_wait([&](boost::system::error_code ec) {
+      if (ec || c.tcp_connections.load() == 0) return;
+      const auto waited = Clock::now() - began;
+      if (waited > std::chrono::seconds(3) && !hard) {
+        hard = true;
+        c.close_all(true);
+      }
+      if (waited > std::chrono::seconds(8)) {
+        log_line("error: connections did not close; stopping anyway");
+        c.io.stop();
+        return;
+      }
+      watch();
+    });
+  };
+  signals.async_wait([&](boost::system::error_code ec, int signal) {
+    if (ec) return;
+    log_line(std::string("stopping (") + (signal == SIGINT ? "SIGINT" : "SIGTERM") + ")");
+    c.stopping = true;
+    listener_->stop();
+    c.close_all(false);
+    began = Clock::now();
+    watch();
+  });
+  std::vector<std::thread> threads;
+  for (unsigned i = 1; i < c.options.io_threads; ++i) threads.emplace_back([&c] { c.io.run(); });
+  c.io.run();
+  for (auto& t : threads) t.join();
+  // Queued jobs refuse to start (stopping); a running one finishes. What they post to the
+  // closed sessions is run (and ignored) below.
+  c.compute.join();
+  c.io.restart();
+  c.io.run_for(std::chrono::seconds(2));
+  log_line("stopped");
+  return 0;
+}
+
+}  // namespace deformd::server

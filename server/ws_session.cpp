@@ -1,0 +1,427 @@
+#include "server/ws_session.hpp"
+
+#include <boost/asio/post.hpp>
+
+#include "protocol/frames.hpp"
+#include "protocol/messages.hpp"
+#include "server/json_limits.hpp"
+
+namespace deformd::server {
+namespace {
+
+using nlohmann::json;
+namespace beast = boost::beast;
+namespace websocket = beast::websocket;
+namespace net = boost::asio;
+
+SharedText shared_json(const json& value) {
+  return std::make_shared<const std::string>(
+      value.dump(-1, ' ', false, json::error_handler_t::replace));
+}
+
+/// Replies waiting for a client that does not read: stop reading its requests past this.
+constexpr std::size_t max_queued_replies = 1024;
+
+}  // namespace
+
+WsSession::WsSession(ServerContext& context, net::ip::tcp::socket socket,
+                     std::optional<std::string> url_mesh, std::string peer)
+    : context_(context),
+      ws_(std::move(socket)),
+      url_mesh_(std::move(url_mesh)),
+      peer_(std::move(peer)),
+      id_("s" + std::to_string(context.next_session.fetch_add(1))) {
+  context_.tcp_connections.fetch_add(1);
+}
+
+WsSession::~WsSession() {
+  if (open_mesh_) open_mesh_->unsubscribe(this);
+  context_.tcp_connections.fetch_sub(1);
+  if (accepted_) {
+    context_.metrics.connections.fetch_sub(1);
+    log_line("connection " + id_ + " closed (" +
+             (close_reason_.empty() ? "closed" : close_reason_) + ")");
+  }
+}
+
+void WsSession::start(beast::http::request<beast::http::string_body> upgrade) {
+  beast::get_lowest_layer(ws_).expires_never();
+  websocket::stream_base::timeout timeout{};
+  timeout.handshake_timeout = std::chrono::seconds(30);
+  timeout.idle_timeout = std::chrono::milliseconds(
+      static_cast<std::int64_t>(context_.options.idle_timeout_seconds * 1000));
+  timeout.keep_alive_pings = true;
+  ws_.set_option(timeout);
+  ws_.set_option(websocket::stream_base::decorator([](websocket::response_type& res) {
+    res.set(beast::http::field::server, "deformd " DEFORMD_VERSION);
+  }));
+  ws_.read_message_max(16 * context_.options.max_message_bytes);
+  ws_.write_buffer_bytes(64 * 1024);
+  context_.track(shared_from_this());
+  ws_.async_accept(upgrade, [self = shared_from_this()](beast::error_code ec) {
+    if (ec) {
+      self->fail("handshake: " + ec.message());
+      return;
+    }
+    self->accepted_ = true;
+    self->context_.metrics.connections.fetch_add(1);
+    self->context_.metrics.connections_total.fetch_add(1);
+    log_line("connection " + self->id_ + " from " + self->peer_ + " opened" +
+             (self->url_mesh_ ? " (mesh " + *self->url_mesh_ + ")" : std::string()));
+    self->read_next();
+  });
+}
+
+void WsSession::deliver(Delivery delivery) {
+  net::post(ws_.get_executor(), [self = shared_from_this(), d = std::move(delivery)]() mutable {
+    self->on_delivery(std::move(d));
+  });
+}
+
+void WsSession::close_for_shutdown(bool hard) {
+  net::post(ws_.get_executor(), [self = shared_from_this(), hard] {
+    if (hard) {
+      beast::error_code ignored;
+      beast::get_lowest_layer(self->ws_).socket().close(ignored);
+    }
+    if (self->closed_) return;
+    self->closed_ = true;
+    self->close_reason_ = "server stopping";
+    if (!hard)
+      self->ws_.async_close(websocket::close_code::going_away, [self](beast::error_code) {});
+  });
+}
+
+bool WsSession::replies_backlogged() const {
+  return queued_reply_bytes_ > context_.options.max_send_queue_bytes ||
+         queue_.size() > max_queued_replies;
+}
+
+void WsSession::read_next() {
+  if (reading_ || awaiting_reply_ || closed_ || replies_backlogged()) return;
+  reading_ = true;
+  ws_.async_read_some(buffer_, 64 * 1024,
+                      [self = shared_from_this()](beast::error_code ec, std::size_t bytes) {
+                        self->on_read(ec, bytes);
+                      });
+}
+
+void WsSession::on_read(beast::error_code ec, std::size_t) {
+  reading_ = false;
+  if (ec) {
+    if (ec == websocket::error::closed) {
+      if (close_reason_.empty()) close_reason_ = "closed by client";
+      closed_ = true;
+    } else if (ec == beast::error::timeout) {
+      fail("idle timeout");
+    } else if (ec == websocket::error::message_too_big) {
+      fail("message over 16 x --max-message-bytes");
+    } else {
+      fail(ec.message());
+    }
+    return;
+  }
+  const std::size_t limit = context_.options.max_message_bytes;
+  if (!message_oversize_) {
+    if (message_.size() + buffer_.size() > limit) {
+      message_oversize_ = true;
+      std::string().swap(message_);
+    } else {
+      message_.append(static_cast<const char*>(buffer_.data().data()), buffer_.size());
+    }
+  }
+  buffer_.consume(buffer_.size());
+  if (ws_.is_message_done()) {
+    const bool oversize = message_oversize_;
+    const bool binary = ws_.got_binary();
+    std::string text = std::move(message_);
+    message_.clear();
+    message_oversize_ = false;
+    if (oversize) {
+      reply_error(protocol::error_code::too_large,
+                  "message over --max-message-bytes " + std::to_string(limit), nullptr);
+    } else if (binary) {
+      reply_error(protocol::session_error_code::binary_not_expected,
+                  "binary messages are not requests; send JSON text", nullptr);
+    } else {
+      handle_message(text);
+    }
+  }
+  read_next();
+}
+
+void WsSession::handle_message(std::string_view text) {
+  json message;
+  if (auto error = check_json_nesting(text)) {
+    reply_error(error->code, error->message, nullptr);
+    return;
+  }
+  try {
+    message = json::parse(text);
+  } catch (const json::parse_error& e) {
+    reply_error(protocol::error_code::bad_json, e.what(), nullptr);
+    return;
+  }
+  if (!message.is_object()) {
+    reply_error(protocol::error_code::bad_json, "expected a JSON object", nullptr);
+    return;
+  }
+  const json request_id = protocol::request_id_of(message);
+  const auto op = message.find("op");
+  if (op == message.end() || !op->is_string()) {
+    reply_error(protocol::error_code::unknown_op, "op: expected a string", request_id);
+    return;
+  }
+  if (protocol::is_session_op(op->get_ref<const std::string&>())) {
+    handle_session_request(message);
+  } else {
+    handle_command(std::move(message));
+  }
+}
+
+void WsSession::handle_session_request(const json& message) {
+  auto parsed = protocol::parse_session_request(message);
+  if (!parsed.ok()) {
+    reply_error(parsed.error().code, parsed.error().message, protocol::request_id_of(message));
+    return;
+  }
+  const json& request_id = parsed.value().request_id;
+  auto with_id = [&](json reply) {
+    if (!request_id.is_null()) reply["id"] = request_id;
+    return reply;
+  };
+  const ServerOptions& o = context_.options;
+  if (std::holds_alternative<protocol::HelloRequest>(parsed.value().body)) {
+    reply_now(with_id({{"op", "hello"},
+                       {"version", protocol::protocol_version},
+                       {"server", "deformd " DEFORMD_VERSION},
+                       {"session", id_},
+                       {"limits",
+                        {{"max_message_bytes", o.max_message_bytes},
+                         {"max_upload_bytes", o.max_upload_bytes},
+                         {"max_vertices", o.max_vertices},
+                         {"max_meshes", o.max_meshes},
+                         {"max_connections", o.max_connections},
+                         {"max_pending_commands", o.max_pending_commands},
+                         {"max_send_queue_bytes", o.max_send_queue_bytes},
+                         {"idle_timeout", o.idle_timeout_seconds}}}}));
+  } else if (std::holds_alternative<protocol::ListRequest>(parsed.value().body)) {
+    json meshes = json::array();
+    for (const auto& entry : context_.registry.list()) meshes.push_back(entry->summary());
+    reply_now(with_id({{"op", "list"}, {"meshes", std::move(meshes)}}));
+  } else if (const auto* open = std::get_if<protocol::OpenRequest>(&parsed.value().body)) {
+    const std::optional<std::string> name = open->mesh ? open->mesh : url_mesh_;
+    if (!name) {
+      reply_error(protocol::error_code::bad_argument, "mesh: missing", request_id);
+      return;
+    }
+    if (url_mesh_ && *name != *url_mesh_) {
+      reply_error(protocol::session_error_code::mesh_mismatch,
+                  "this connection is bound to mesh " + *url_mesh_ + " by its URL", request_id);
+      return;
+    }
+    auto entry = context_.registry.find(*name);
+    if (!entry) {
+      reply_error(protocol::error_code::unknown_mesh, "no mesh " + *name, request_id);
+      return;
+    }
+    if (entry->state() == MeshState::failed) {
+      reply_error(protocol::session_error_code::not_ready,
+                  "mesh " + *name + " failed to precompute", request_id);
+      return;
+    }
+    close_open_mesh();
+    open_mesh_ = entry;
+    awaiting_reply_ = true;
+    entry->open(shared_from_this(), request_id);
+  } else {
+    json name = open_mesh_ ? json(open_mesh_->id()) : json(nullptr);
+    close_open_mesh();
+    reply_now(with_id({{"op", "close"}, {"ok", true}, {"mesh", std::move(name)}}));
+  }
+}
+
+void WsSession::handle_command(json message) {
+  const auto received = std::chrono::steady_clock::now();
+  const json request_id = protocol::request_id_of(message);
+  std::optional<std::string> name;
+  if (const auto it = message.find("mesh"); it != message.end()) {
+    if (!it->is_string() || !protocol::is_valid_mesh_id(it->get_ref<const std::string&>())) {
+      reply_error(protocol::error_code::bad_argument,
+                  "mesh: expected a mesh id (1-64 of A-Z a-z 0-9 . _ -)", request_id);
+      return;
+    }
+    name = it->get<std::string>();
+    message.erase(it);
+  }
+  protocol::CommandLimits limits;
+  limits.max_text_bytes = context_.options.max_message_bytes;
+  auto parsed = protocol::parse_command(message, limits);
+  if (!parsed.ok()) {
+    reply_error(parsed.error().code, parsed.error().message, request_id);
+    return;
+  }
+  if (name && url_mesh_ && *name != *url_mesh_) {
+    reply_error(protocol::session_error_code::mesh_mismatch,
+                "this connection is bound to mesh " + *url_mesh_ + " by its URL", request_id);
+    return;
+  }
+  std::shared_ptr<MeshEntry> target = name ? context_.registry.find(*name) : open_mesh_;
+  if (!name && !target) {
+    reply_error(protocol::session_error_code::no_mesh_open,
+                "no mesh open: send open first or name the mesh in \"mesh\"", request_id);
+    return;
+  }
+  if (!target) {
+    reply_error(protocol::error_code::unknown_mesh, "no mesh " + *name, request_id);
+    return;
+  }
+  std::vector<protocol::ParsedCommand> commands;
+  commands.push_back(std::move(parsed).value());
+  if (auto error = target->submit(std::move(commands), shared_from_this(), nullptr, received)) {
+    context_.metrics.commands_error.fetch_add(1);
+    reply_error(error->code, error->message, request_id);
+    return;
+  }
+  awaiting_reply_ = true;
+}
+
+void WsSession::reply_now(json reply) {
+  enqueue({shared_json(reply), false, false});
+}
+
+void WsSession::reply_error(std::string_view code, std::string message, const json& request_id) {
+  reply_now(protocol::error_json(protocol::make_error(code, std::move(message)), request_id));
+}
+
+void WsSession::close_open_mesh() {
+  if (open_mesh_) open_mesh_->unsubscribe(this);
+  open_mesh_.reset();
+  have_positions_ = false;
+  need_full_state_ = false;
+  full_state_requested_ = false;
+}
+
+void WsSession::on_delivery(Delivery d) {
+  if (closed_) return;
+  const bool about_open = d.mesh && d.mesh == open_mesh_;
+  switch (d.kind) {
+    case Delivery::Kind::plain:
+      for (auto& item : d.items) enqueue(std::move(item));
+      break;
+    case Delivery::Kind::opened:
+      if (about_open) {
+        have_positions_ = true;
+        sent_revision_ = d.revision;
+        need_full_state_ = full_state_requested_ = false;
+        for (auto& item : d.items) enqueue(std::move(item));
+      } else if (d.completes_request && !d.items.empty()) {
+        enqueue(std::move(d.items.front()));  // the reply; the mesh was closed meanwhile
+      }
+      break;
+    case Delivery::Kind::change: {
+      std::size_t droppable_bytes = 0;
+      for (const auto& item : d.items) droppable_bytes += item.droppable ? item.data->size() : 0;
+      bool send_droppable = about_open && have_positions_ && !need_full_state_;
+      if (send_droppable && d.base_revision != d.revision && d.base_revision != sent_revision_) {
+        need_full_state_ = true;  // a gap: never expected, but recover rather than corrupt
+        send_droppable = false;
+      }
+      if (send_droppable &&
+          queued_bytes_ + droppable_bytes > context_.options.max_send_queue_bytes) {
+        coalesce();
+        send_droppable = false;
+      }
+      if (about_open && need_full_state_) context_.metrics.frames_coalesced.fetch_add(1);
+      for (auto& item : d.items) {
+        if (!item.droppable || send_droppable) enqueue(std::move(item));
+      }
+      if (send_droppable) sent_revision_ = d.revision;
+      break;
+    }
+    case Delivery::Kind::full_state:
+      if (about_open) {
+        have_positions_ = true;
+        need_full_state_ = full_state_requested_ = false;
+        sent_revision_ = d.revision;
+        for (auto& item : d.items) enqueue(std::move(item));
+      }
+      break;
+    case Delivery::Kind::deleted:
+      if (about_open) close_open_mesh();
+      for (auto& item : d.items) enqueue(std::move(item));
+      break;
+  }
+  if (d.completes_request) awaiting_reply_ = false;
+  maybe_request_full_state();
+  read_next();
+}
+
+void WsSession::enqueue(Outgoing item) {
+  queued_bytes_ += item.data->size();
+  if (!item.droppable) queued_reply_bytes_ += item.data->size();
+  queue_.push_back(std::move(item));
+  write_next();
+}
+
+void WsSession::coalesce() {
+  need_full_state_ = true;
+  // The front item may be being written: it stays.
+  const std::size_t keep = writing_ ? 1 : 0;
+  std::deque<Outgoing> kept;
+  for (std::size_t i = 0; i < queue_.size(); ++i) {
+    if (i < keep || !queue_[i].droppable) {
+      kept.push_back(std::move(queue_[i]));
+    } else {
+      queued_bytes_ -= queue_[i].data->size();
+      context_.metrics.frames_coalesced.fetch_add(queue_[i].binary ? 1 : 0);
+    }
+  }
+  queue_ = std::move(kept);
+}
+
+void WsSession::maybe_request_full_state() {
+  if (!need_full_state_ || full_state_requested_ || !open_mesh_ || closed_) return;
+  for (const auto& item : queue_) {
+    if (item.droppable) return;  // the socket is still busy with position data
+  }
+  full_state_requested_ = true;
+  open_mesh_->request_full_state(shared_from_this());
+}
+
+void WsSession::write_next() {
+  if (writing_ || queue_.empty() || closed_) return;
+  writing_ = true;
+  const Outgoing& item = queue_.front();
+  ws_.binary(item.binary);
+  ws_.async_write(net::buffer(*item.data),
+                  [self = shared_from_this()](beast::error_code ec, std::size_t bytes) {
+                    self->on_write(ec, bytes);
+                  });
+}
+
+void WsSession::on_write(beast::error_code ec, std::size_t bytes) {
+  writing_ = false;
+  if (ec) {
+    fail("write: " + ec.message());
+    return;
+  }
+  context_.metrics.bytes_sent.fetch_add(bytes);
+  const Outgoing& done = queue_.front();
+  queued_bytes_ -= done.data->size();
+  if (!done.droppable) queued_reply_bytes_ -= done.data->size();
+  queue_.pop_front();
+  write_next();
+  maybe_request_full_state();
+  read_next();
+}
+
+void WsSession::fail(const std::string& why) {
+  if (closed_) return;
+  closed_ = true;
+  close_reason_ = why;
+  beast::error_code ignored;
+  beast::get_lowest_layer(ws_).socket().close(ignored);
+}
+
+}  // namespace deformd::server

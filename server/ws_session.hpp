@@ -1,0 +1,85 @@
+#pragma once
+// One WebSocket connection (PROTOCOL.md section 1): reads requests one at a time, keeps a
+// bounded send queue, and coalesces position updates to a full state when the client is slow.
+
+#include <cstddef>
+#include <cstdint>
+#include <deque>
+#include <memory>
+#include <optional>
+#include <string>
+
+#include <boost/asio/ip/tcp.hpp>
+#include <boost/asio/strand.hpp>
+#include <boost/beast/core.hpp>
+#include <boost/beast/http.hpp>
+#include <boost/beast/websocket.hpp>
+#include <nlohmann/json.hpp>
+
+#include "server/context.hpp"
+
+namespace deformd::server {
+
+class WsSession : public Closable, public std::enable_shared_from_this<WsSession> {
+ public:
+  /// url_mesh: the mesh named by /ws?mesh=ID, if any (already validated).
+  WsSession(ServerContext& context, boost::asio::ip::tcp::socket socket,
+            std::optional<std::string> url_mesh, std::string peer);
+  ~WsSession() override;
+
+  /// Accepts the upgrade request and starts reading.
+  void start(boost::beast::http::request<boost::beast::http::string_body> upgrade);
+  /// Thread-safe: queues what a mesh sends this session.
+  void deliver(Delivery delivery);
+  void close_for_shutdown(bool hard) override;
+  const std::string& session_id() const { return id_; }
+
+ private:
+  using Stream = boost::beast::websocket::stream<boost::beast::tcp_stream>;
+
+  void read_next();
+  void on_read(boost::beast::error_code ec, std::size_t bytes);
+  void handle_message(std::string_view text);
+  void handle_session_request(const nlohmann::json& message);
+  void handle_command(nlohmann::json message);
+  void reply_now(nlohmann::json reply);
+  void reply_error(std::string_view code, std::string message, const nlohmann::json& request_id);
+  void close_open_mesh();
+
+  void on_delivery(Delivery delivery);
+  void enqueue(Outgoing item);
+  void coalesce();
+  void maybe_request_full_state();
+  void write_next();
+  void on_write(boost::beast::error_code ec, std::size_t bytes);
+  bool replies_backlogged() const;
+  void fail(const std::string& why);
+
+  ServerContext& context_;
+  Stream ws_;
+  const std::optional<std::string> url_mesh_;
+  const std::string peer_;
+  const std::string id_;
+
+  boost::beast::flat_buffer buffer_;
+  std::string message_;  // the text message being read
+  bool message_oversize_ = false;
+  bool reading_ = false;
+  bool awaiting_reply_ = false;  // a request went to a mesh; read the next after its reply
+  bool closed_ = false;
+  bool accepted_ = false;
+  std::string close_reason_;
+
+  std::deque<Outgoing> queue_;
+  std::size_t queued_bytes_ = 0;
+  std::size_t queued_reply_bytes_ = 0;  // non-droppable bytes queued
+  bool writing_ = false;
+
+  std::shared_ptr<MeshEntry> open_mesh_;
+  bool have_positions_ = false;      // the client has the open mesh's positions
+  std::uint64_t sent_revision_ = 0;  // revision of the positions the queue brings it to
+  bool need_full_state_ = false;     // position frames were dropped
+  bool full_state_requested_ = false;
+};
+
+}  // namespace deformd::server

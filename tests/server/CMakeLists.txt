@@ -1,0 +1,8 @@
+# Integration tests: the real `deformd serve` on 127.0.0.1, driven by Beast clients.
+set(DEFORMD_SERVER_TEST_LIBS deformd::core deformd::protocol Boost::system Threads::Threads)
+deformd_add_test(test_server_ws ws_test.cpp LIBS ${DEFORMD_SERVER_TEST_LIBS})
+deformd_add_test(test_server_http http_test.cpp LIBS ${DEFORMD_SERVER_TEST_LIBS})
+deformd_add_test(test_server_bad_inputs bad_inputs_test.cpp LIBS ${DEFORMD_SERVER_TEST_LIBS})
+foreach(test test_server_ws test_server_http test_server_bad_inputs)
+  target_compile_definitions(${test} PRIVATE BOOST_BEAST_USE_STD_STRING_VIEW)
+endforeach()

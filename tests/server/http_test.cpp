@@ -1,0 +1,228 @@
+// `deformd serve` over HTTP: uploads (PUT idempotent, POST), background precomputation seen
+// over WebSocket and GET, export, command batches, delete, health, metrics, static files, limits.
+
+#include "server_harness.hpp"
+
+namespace deformd::test {
+namespace {
+
+std::string pillar_off(int along = 12) {
+  PillarOptions options;
+  options.across = 4;
+  options.along = along;
+  return write_mesh(make_square_pillar(options), MeshFormat::off);
+}
+
+/// Polls GET /api/meshes/ID until it is no longer precomputing (bounded).
+json wait_ready(std::uint16_t port, const std::string& id) {
+  json summary;
+  for (int k = 0; k < 200; ++k) {
+    summary = http_get(port, "/api/meshes/" + id).parsed();
+    if (summary["state"] != "precomputing") break;
+    std::this_thread::sleep_for(50ms);
+  }
+  return summary;
+}
+
+class HttpTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    web_ = std::filesystem::path(dir_.file("web"));
+    std::filesystem::create_directories(web_ / "assets");
+    std::ofstream(web_ / "index.html") << "<!doctype html><title>editor</title>";
+    std::ofstream(web_ / "assets" / "app.js") << "console.log(1);";
+    std::ofstream(dir_.file("secret.txt")) << "secret";
+    server_ = std::make_unique<ServerProcess>(
+        std::vector<std::string>{"--mesh", write_small_pillar(dir_), "--inner", "16", "--outer",
+                                 "32", "--web-root", web_.string(), "--max-upload-bytes", "200000",
+                                 "--max-vertices", "2000", "--max-meshes", "4"});
+    ASSERT_TRUE(server_->wait_for_line("mesh pillar ready")) << server_->log();
+    port_ = server_->port();
+  }
+
+  TempDir dir_;
+  std::filesystem::path web_;
+  std::unique_ptr<ServerProcess> server_;
+  std::uint16_t port_ = 0;
+};
+
+TEST_F(HttpTest, HealthAndMetrics) {
+  const HttpResult health = http_get(port_, "/healthz");
+  EXPECT_EQ(health.status, 200u);
+  EXPECT_EQ(health.parsed()["status"], "ok");
+  const HttpResult metrics = http_get(port_, "/metrics");
+  EXPECT_EQ(metrics.status, 200u);
+  EXPECT_NE(metrics.content_type.find("text/plain"), std::string::npos);
+  for (const char* name :
+       {"deformd_connections", "deformd_commands_total{result=\"ok\"}",
+        "deformd_command_seconds_bucket{le=\"+Inf\"}", "deformd_bytes_sent_total",
+        "deformd_meshes{state=\"ready\"}", "deformd_memory_bytes"}) {
+    EXPECT_GE(metric_value(metrics.body, name), 0) << name << "\n" << metrics.body;
+  }
+  EXPECT_EQ(metric_value(metrics.body, "deformd_meshes{state=\"ready\"}"), 1);
+  EXPECT_GT(metric_value(metrics.body, "deformd_memory_bytes"), 1e6);
+}
+
+TEST_F(HttpTest, PutIsIdempotentPostPicksAnIdAndProgressIsVisible) {
+  const std::string body = pillar_off(8);
+  // A WebSocket client opens the mesh before it exists? No: it must exist. Upload first.
+  const HttpResult put =
+      http_request(port_, http::verb::put, "/api/meshes/up1?inner=8&outer=16", body, "model/x-off");
+  ASSERT_EQ(put.status, 201u) << put.body;
+  EXPECT_EQ(put.parsed()["id"], "up1");
+  EXPECT_EQ(put.location, "/api/meshes/up1");
+  // Open it over WebSocket at once: precomputing or ready, and ready with data in the end.
+  WsClient client(port_);
+  const json opened = client.request({{"op", "open"}, {"mesh", "up1"}});
+  ASSERT_EQ(opened["ok"], true) << opened.dump();
+  if (opened["state"] == "precomputing") {
+    const json state = client.read_json(20s);
+    EXPECT_EQ(state["op"], "mesh_state");
+    EXPECT_EQ(state["state"], "ready");
+  }
+  const json metadata = client.read_json(20s);
+  EXPECT_EQ(metadata["op"], "metadata");
+  EXPECT_EQ(metadata["control_point_counts"]["master"], 1);
+  MeshView view;
+  for (int k = 0; k < 2; ++k) view.apply(client.read()->data);
+  EXPECT_EQ(view.positions.size(), 3 * metadata["vertices"].get<std::size_t>());
+
+  const json summary = wait_ready(port_, "up1");
+  EXPECT_EQ(summary["state"], "ready");
+  EXPECT_EQ(summary["source"], "upload");
+  EXPECT_EQ(summary["progress"], 1.0);
+  EXPECT_TRUE(summary.contains("control_points"));
+
+  // The same body and options again: 200, nothing changes. Other content: 409.
+  const HttpResult again =
+      http_request(port_, http::verb::put, "/api/meshes/up1?inner=8&outer=16", body, "model/x-off");
+  EXPECT_EQ(again.status, 200u) << again.body;
+  const HttpResult other =
+      http_request(port_, http::verb::put, "/api/meshes/up1?inner=9&outer=16", body, "model/x-off");
+  EXPECT_EQ(other.status, 409u);
+  EXPECT_EQ(other.parsed()["error"]["code"], "mesh_exists");
+
+  // POST: a server-chosen id; the format from the query.
+  const HttpResult post =
+      http_request(port_, http::verb::post, "/api/meshes?format=off&inner=8&outer=16", body);
+  ASSERT_EQ(post.status, 201u) << post.body;
+  const std::string id = post.parsed()["id"];
+  EXPECT_NE(id, "up1");
+  EXPECT_EQ(wait_ready(port_, id)["state"], "ready");
+  const json list = http_get(port_, "/api/meshes").parsed();
+  EXPECT_EQ(list["meshes"].size(), 3u);
+
+  // DELETE: gone for HTTP, and the WebSocket client is told.
+  EXPECT_EQ(http_request(port_, http::verb::delete_, "/api/meshes/up1").status, 204u);
+  EXPECT_EQ(http_get(port_, "/api/meshes/up1").status, 404u);
+  const json gone = client.read_json();
+  EXPECT_EQ(gone["op"], "mesh_state");
+  EXPECT_EQ(gone["state"], "deleted");
+  EXPECT_EQ(client.request({{"op", "undo"}})["error"]["code"], "no_mesh_open");
+  EXPECT_EQ(http_request(port_, http::verb::delete_, "/api/meshes/up1").status, 404u);
+}
+
+TEST_F(HttpTest, CommandsSingleAndBatchAndExport) {
+  const HttpResult one = http_request(port_, http::verb::post, "/api/meshes/pillar/commands",
+                                      R"({"op":"move","points":[{"id":2,"by":[0,0,0.2]}],"id":7})");
+  ASSERT_EQ(one.status, 200u) << one.body;
+  EXPECT_EQ(one.parsed()["id"], 7);
+  EXPECT_EQ(one.parsed()["revision"], 1);
+
+  const HttpResult batch =
+      http_request(port_, http::verb::post, "/api/meshes/pillar/commands",
+                   R"([{"op":"undo","id":"a"},{"op":"undo","id":"b"},{"op":"redo","id":"c"}])");
+  ASSERT_EQ(batch.status, 200u) << batch.body;
+  const json replies = batch.parsed();
+  ASSERT_EQ(replies.size(), 3u);
+  EXPECT_EQ(replies[0]["revision"], 2);
+  EXPECT_EQ(replies[1]["error"]["code"], "nothing_to_undo");  // rejected, the rest still runs
+  EXPECT_EQ(replies[1]["id"], "b");
+  EXPECT_EQ(replies[2]["revision"], 3);
+
+  const HttpResult undo_error =
+      http_request(port_, http::verb::post, "/api/meshes/pillar/commands", R"({"op":"redo"})");
+  EXPECT_EQ(undo_error.status, 409u);
+  EXPECT_EQ(undo_error.parsed()["error"]["code"], "nothing_to_redo");
+
+  for (const char* format : {"obj", "off", "ply"}) {
+    const HttpResult exported =
+        http_get(port_, std::string("/api/meshes/pillar/mesh?format=") + format);
+    ASSERT_EQ(exported.status, 200u) << format;
+    std::ofstream(dir_.file(std::string("e.") + format), std::ios::binary) << exported.body;
+    EXPECT_EQ(read_mesh(dir_.file(std::string("e.") + format)).vertex_count(),
+              http_get(port_, "/api/meshes/pillar").parsed()["vertices"].get<std::size_t>());
+  }
+}
+
+TEST_F(HttpTest, StaticFilesAndNoTraversal) {
+  const HttpResult index = http_get(port_, "/");
+  EXPECT_EQ(index.status, 200u);
+  EXPECT_NE(index.body.find("editor"), std::string::npos);
+  EXPECT_NE(index.content_type.find("text/html"), std::string::npos);
+  const HttpResult js = http_get(port_, "/assets/app.js");
+  EXPECT_EQ(js.status, 200u);
+  EXPECT_NE(js.content_type.find("javascript"), std::string::npos);
+  for (const char* target :
+       {"/../secret.txt", "/%2e%2e/secret.txt", "/assets/../../secret.txt",
+        "/assets/%2E%2E/%2E%2E/secret.txt", "/..%2fsecret.txt", "/missing.js"}) {
+    const HttpResult r = http_get(port_, target);
+    EXPECT_EQ(r.status, 404u) << target;
+    EXPECT_EQ(r.body.find("secret"), std::string::npos) << target;
+  }
+}
+
+TEST_F(HttpTest, LimitsAnswerClearlyAndLoseNothing) {
+  // Over --max-upload-bytes (200000).
+  const HttpResult big =
+      http_request(port_, http::verb::put, "/api/meshes/big?format=off", std::string(300000, ' '));
+  EXPECT_EQ(big.status, 413u);
+  EXPECT_EQ(big.parsed()["error"]["code"], "too_large");
+  // Over --max-vertices (2000): a pillar with more vertices.
+  PillarOptions options;
+  options.across = 8;
+  options.along = 64;
+  const std::string many = write_mesh(make_square_pillar(options), MeshFormat::off);
+  ASSERT_LT(many.size(), 200000u);
+  ASSERT_GT(make_square_pillar(options).vertex_count(), 2000u);
+  const HttpResult too_many =
+      http_request(port_, http::verb::put, "/api/meshes/many?format=off", many);
+  EXPECT_EQ(too_many.status, 413u) << too_many.body;
+  EXPECT_EQ(too_many.parsed()["error"]["code"], "too_large");
+  // --max-meshes 4: the pillar plus three uploads fit, the fifth does not.
+  const std::string small = pillar_off(4);
+  for (int k = 0; k < 3; ++k) {
+    EXPECT_EQ(
+        http_request(port_, http::verb::put,
+                     "/api/meshes/s" + std::to_string(k) + "?format=off&inner=4&outer=8", small)
+            .status,
+        201u);
+  }
+  const HttpResult full =
+      http_request(port_, http::verb::put, "/api/meshes/s9?format=off&inner=4&outer=8", small);
+  EXPECT_EQ(full.status, 503u);
+  EXPECT_EQ(full.parsed()["error"]["code"], "too_many_meshes");
+  EXPECT_EQ(http_get(port_, "/api/meshes").parsed()["meshes"].size(), 4u);
+  EXPECT_EQ(http_get(port_, "/healthz").status, 200u);
+}
+
+TEST(HttpDemo, ServesTheDemoMeshesAndAPlainPageWithoutAWebClient) {
+  TempDir dir;
+  std::filesystem::create_directories(dir.file("empty"));
+  ServerProcess server({"--inner", "8", "--outer", "16", "--web-root", dir.file("empty")});
+  ASSERT_TRUE(server.wait_for_line("mesh bunny ready", 20s)) << server.log();
+  ASSERT_TRUE(server.wait_for_line("mesh pillar ready", 20s)) << server.log();
+  const json list = http_get(server.port(), "/api/meshes").parsed();
+  ASSERT_EQ(list["meshes"].size(), 2u);
+  EXPECT_EQ(list["meshes"][0]["id"], "bunny");
+  EXPECT_EQ(list["meshes"][0]["vertices"], 1839);
+  EXPECT_EQ(list["meshes"][1]["id"], "pillar");
+  const HttpResult page = http_get(server.port(), "/");
+  EXPECT_EQ(page.status, 200u);
+  EXPECT_NE(page.body.find("deformd"), std::string::npos);
+  EXPECT_EQ(server.terminate(SIGINT), 0);
+  EXPECT_NE(server.log().find("stopping (SIGINT)"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace deformd::test

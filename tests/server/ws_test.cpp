@@ -1,0 +1,271 @@
+// `deformd serve` over WebSocket: session messages, edits checked against the offline tool,
+// broadcasts between clients, late joiners, and a slow client that must not stall a fast one.
+
+#include <cstdlib>
+
+#include "server_harness.hpp"
+
+namespace deformd::test {
+namespace {
+
+const std::vector<std::string> small_model{"--inner", "16", "--outer", "32"};
+
+class WsTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    pillar_ = write_small_pillar(dir_);
+    std::vector<std::string> args{"--mesh", pillar_};
+    args.insert(args.end(), small_model.begin(), small_model.end());
+    server_ = std::make_unique<ServerProcess>(args);
+    ASSERT_TRUE(server_->wait_for_line("mesh pillar ready")) << server_->log();
+  }
+
+  TempDir dir_;
+  std::string pillar_;
+  std::unique_ptr<ServerProcess> server_;
+};
+
+TEST_F(WsTest, HelloListOpenClose) {
+  WsClient client(server_->port());
+  const json hello = client.request({{"op", "hello"}, {"version", 1}, {"id", 1}});
+  EXPECT_EQ(hello["op"], "hello");
+  EXPECT_EQ(hello["version"], 1);
+  EXPECT_EQ(hello["id"], 1);
+  EXPECT_EQ(hello["server"].get<std::string>().rfind("deformd ", 0), 0u);
+  EXPECT_TRUE(hello["limits"].contains("max_message_bytes"));
+
+  const json list = client.request({{"op", "list"}, {"id", "l"}});
+  ASSERT_EQ(list["meshes"].size(), 1u);
+  EXPECT_EQ(list["meshes"][0]["id"], "pillar");
+  EXPECT_EQ(list["meshes"][0]["state"], "ready");
+
+  MeshView view;
+  const json metadata = open_mesh(client, view, "pillar");
+  const Mesh rest = read_mesh(pillar_);
+  EXPECT_EQ(metadata["vertices"], rest.vertex_count());
+  EXPECT_EQ(metadata["faces"], rest.face_count());
+  EXPECT_EQ(metadata["revision"], 0);
+  EXPECT_EQ(view.positions, rest.positions);
+  EXPECT_EQ(view.triangles, rest.triangles);
+  const json& points = metadata["control_points"];
+  ASSERT_GT(points.size(), 2u);
+  EXPECT_EQ(points.back()["kind"], "master");
+  for (std::size_t j = 0; j < points.size(); ++j) {
+    EXPECT_EQ(points[j]["id"], j);
+    EXPECT_EQ(points[j]["position"], points[j]["rest_position"]);
+    EXPECT_GT(points[j]["radius"].get<double>(), 0);
+  }
+
+  const json closed = client.request({{"op", "close"}});
+  EXPECT_EQ(closed["ok"], true);
+  EXPECT_EQ(closed["mesh"], "pillar");
+  // With the mesh closed, a command needs a mesh.
+  const json no_mesh = client.request({{"op", "undo"}, {"id", 9}});
+  EXPECT_EQ(no_mesh["error"]["code"], "no_mesh_open");
+  EXPECT_EQ(no_mesh["id"], 9);
+}
+
+TEST_F(WsTest, EditsMatchTheOfflineToolBitForBit) {
+  WsClient client(server_->port());
+  MeshView view;
+  const json metadata = open_mesh(client, view, "pillar");
+  const json& points = metadata["control_points"];
+  // An inner point near the middle, and the pillar's axis for the twist.
+  const std::uint32_t inner = points[points.size() / 4]["id"];
+  const std::vector<json> commands{
+      {{"op", "move"}, {"points", {{{"id", inner}, {"by", {0.05, -0.1, 0.2}}}}}},
+      {{"op", "twist"}, {"from", {0, 0, 0.5}}, {"to", {0, 0, 3.5}}, {"angle", 1.2}},
+      {{"op", "move"}, {"points", {{{"id", inner}, {"to", {0.0, 0.1, 1.0}}}}}},
+      {{"op", "undo"}},
+      {{"op", "rotate"}, {"id", inner}, {"axis", {0, 1, 0}}, {"angle", 0.3}},
+  };
+  std::ofstream file(dir_.file("commands.jsonl"));
+  std::uint64_t revision = 0;
+  for (std::size_t k = 0; k < commands.size(); ++k) {
+    json request = commands[k];
+    if (request["op"] != "rotate") request["id"] = k;
+    const json reply = command(client, view, request);
+    ASSERT_EQ(reply.value("ok", false), true) << reply.dump();
+    if (request["op"] != "rotate") {
+      EXPECT_EQ(reply["id"], k);
+    }
+    EXPECT_EQ(reply["revision"], ++revision);
+    EXPECT_EQ(reply["mesh"], "pillar");
+    file << commands[k].dump() << '\n';
+  }
+  file.close();
+  const std::string out = dir_.file("offline.ply");
+  std::string cmd = std::string(DEFORMD_BINARY) + " apply " + pillar_ + " --commands " +
+                    dir_.file("commands.jsonl") + " --out " + out;
+  for (const auto& a : small_model) cmd += " " + a;
+  ASSERT_EQ(std::system((cmd + " > /dev/null").c_str()), 0) << cmd;
+  const std::vector<float> offline = read_positions(out);
+  ASSERT_EQ(offline.size(), view.positions.size());
+  std::size_t differing = 0;
+  for (std::size_t i = 0; i < offline.size(); ++i) differing += offline[i] != view.positions[i];
+  EXPECT_EQ(differing, 0u) << "positions differ from `deformd apply` (binary PLY, exact floats)";
+  // The HTTP export is the same state.
+  const HttpResult exported = http_get(server_->port(), "/api/meshes/pillar/mesh?format=ply");
+  ASSERT_EQ(exported.status, 200u);
+  std::ofstream(dir_.file("exported.ply"), std::ios::binary) << exported.body;
+  EXPECT_EQ(read_positions(dir_.file("exported.ply")), view.positions);
+}
+
+TEST_F(WsTest, TwoClientsSeeEachOthersEditsAndALateJoinerGetsTheCurrentState) {
+  WsClient a(server_->port());
+  WsClient b(server_->port(), "/ws?mesh=pillar");
+  const std::string b_session = b.request({{"op", "hello"}})["session"];
+  MeshView va, vb;
+  open_mesh(a, va, "pillar");
+  const json b_open = b.request({{"op", "open"}});  // the URL names the mesh
+  ASSERT_EQ(b_open["mesh"], "pillar");
+  b.read_json();
+  for (int k = 0; k < 2; ++k) vb.apply(b.read()->data);
+
+  // a edits: b receives update + the same frame.
+  const json reply =
+      command(a, va, {{"op", "move"}, {"points", {{{"id", 3}, {"by", {0, 0, 0.3}}}}}});
+  ASSERT_EQ(reply["ok"], true);
+  const json update = b.read_json();
+  EXPECT_EQ(update["op"], "update");
+  EXPECT_EQ(update["revision"], 1);
+  EXPECT_EQ(update["command"], "move");
+  EXPECT_EQ(update["points"], reply["points"]);
+  vb.apply(b.read()->data);
+  EXPECT_EQ(vb.positions, va.positions);
+
+  // b edits: a receives it, by b's session.
+  ASSERT_EQ(
+      command(b, vb,
+              {{"op", "twist"}, {"from", {0, 0, 0}}, {"to", {0, 0, 4}}, {"angle", 0.8}})["ok"],
+      true);
+  const json update_a = a.read_json();
+  EXPECT_EQ(update_a["by"], b_session);
+  va.apply(a.read()->data);
+  EXPECT_EQ(va.positions, vb.positions);
+  EXPECT_EQ(va.revision, 2u);
+
+  // HTTP edits reach both, by "http".
+  const HttpResult http = http_request(server_->port(), http::verb::post,
+                                       "/api/meshes/pillar/commands", R"({"op":"undo","id":"u"})");
+  ASSERT_EQ(http.status, 200u) << http.body;
+  EXPECT_EQ(http.parsed()["revision"], 3);
+  for (auto* pair : {&a, &b}) {
+    const json u = pair->read_json();
+    EXPECT_EQ(u["by"], "http");
+  }
+  va.apply(a.read()->data);
+  vb.apply(b.read()->data);
+  EXPECT_EQ(va.positions, vb.positions);
+
+  // A late joiner starts at the current state and revision.
+  WsClient c(server_->port());
+  MeshView vc;
+  const json metadata = open_mesh(c, vc, "pillar");
+  EXPECT_EQ(metadata["revision"], 3);
+  EXPECT_EQ(vc.revision, 3u);
+  EXPECT_EQ(vc.positions, va.positions);
+
+  // A connection bound to a mesh by its URL cannot name another.
+  const json mismatch = b.request({{"op", "open"}, {"mesh", "other"}});
+  EXPECT_EQ(mismatch["error"]["code"], "mesh_mismatch");
+}
+
+TEST(WsSlowClient, DoesNotStallAFastClientAndEndsWithTheServersState) {
+  TempDir dir;
+  SphereOptions sphere;
+  sphere.subdivisions = 5;  // 10242 vertices: a full frame is 123 KB
+  const std::string path = dir.file("sphere.off");
+  write_mesh(make_sphere(sphere), path);
+  ServerProcess server(
+      {"--mesh", path, "--inner", "8", "--outer", "16", "--max-send-queue-bytes", "262144"});
+  ASSERT_TRUE(server.wait_for_line("mesh sphere ready", 20s)) << server.log();
+
+  WsClient slow(server.port(), "/ws", 4096);
+  MeshView slow_view;
+  const json metadata = open_mesh(slow, slow_view, "sphere");
+  const std::uint32_t master = metadata["control_points"].back()["id"];
+
+  WsClient fast(server.port());
+  MeshView fast_view;
+  open_mesh(fast, fast_view, "sphere");
+  // Each move of the master point changes every vertex: a full frame to every client. The slow
+  // client reads nothing meanwhile.
+  constexpr int commands = 120;
+  const auto start = std::chrono::steady_clock::now();
+  for (int k = 0; k < commands; ++k) {
+    const json reply = command(
+        fast, fast_view, {{"op", "move"}, {"points", {{{"id", master}, {"by", {0, 0, 0.001}}}}}});
+    ASSERT_EQ(reply["ok"], true) << reply.dump();
+  }
+  const double fast_seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  EXPECT_LT(fast_seconds, 15.0) << "the fast client was held up";
+  const std::string metrics = http_get(server.port(), "/metrics").body;
+  EXPECT_GT(metric_value(metrics, "deformd_frames_coalesced_total"), 0) << metrics;
+
+  // The slow client now reads: it must end at the newest revision with the same positions.
+  const auto deadline = std::chrono::steady_clock::now() + 15s;
+  bool saw_state = false;
+  while (slow_view.revision < static_cast<std::uint64_t>(commands) &&
+         std::chrono::steady_clock::now() < deadline) {
+    auto m = slow.read(5s);
+    ASSERT_TRUE(m.has_value()) << "the slow client stopped receiving at revision "
+                               << slow_view.revision;
+    if (m->binary) {
+      slow_view.apply(m->data);
+    } else {
+      saw_state = saw_state || m->parsed()["op"] == "state";
+    }
+  }
+  EXPECT_TRUE(saw_state) << "the slow client should have been sent a coalesced STATE";
+  EXPECT_EQ(slow_view.revision, static_cast<std::uint64_t>(commands));
+  EXPECT_EQ(slow_view.positions, fast_view.positions);
+  EXPECT_TRUE(slow.request({{"op", "hello"}}).contains("session"));
+}
+
+TEST(WsLimits, IdleConnectionsAreDroppedAndConnectionsAreCapped) {
+  TempDir dir;
+  ServerProcess server({"--mesh", write_small_pillar(dir), "--inner", "16", "--outer", "32",
+                        "--idle-timeout", "1", "--max-connections", "2"});
+  ASSERT_TRUE(server.wait_for_line("mesh pillar ready")) << server.log();
+  {
+    WsClient a(server.port());
+    WsClient b(server.port());
+    EXPECT_TRUE(b.request({{"op", "hello"}}).contains("session"));
+    // A third connection is refused with a clear error.
+    const HttpResult refused = http_get(server.port(), "/healthz");
+    EXPECT_EQ(refused.status, 503u);
+    EXPECT_EQ(refused.parsed()["error"]["code"], "too_many_connections");
+    // a sends and reads nothing (so answers no ping) for longer than the idle timeout.
+    std::this_thread::sleep_for(2500ms);
+    EXPECT_FALSE(a.read(2s).has_value()) << "an idle connection was kept";
+    EXPECT_TRUE(server.wait_for_line("closed (idle timeout)", 5s)) << server.log();
+  }
+  // Both gone: the server accepts again.
+  bool healthy = false;
+  for (int k = 0; k < 50 && !healthy; ++k) {
+    healthy = http_get(server.port(), "/healthz").status == 200;
+    if (!healthy) std::this_thread::sleep_for(50ms);
+  }
+  EXPECT_TRUE(healthy);
+}
+
+TEST(WsShutdown, SigtermClosesClientsAndExitsCleanly) {
+  TempDir dir;
+  const std::string pillar = write_small_pillar(dir);
+  ServerProcess server({"--mesh", pillar, "--inner", "16", "--outer", "32"});
+  ASSERT_TRUE(server.wait_for_line("mesh pillar ready")) << server.log();
+  WsClient client(server.port());
+  MeshView view;
+  open_mesh(client, view, "pillar");
+  EXPECT_EQ(server.terminate(SIGTERM), 0) << server.log();
+  EXPECT_FALSE(client.read(3s).has_value());  // the close frame ends the connection
+  const std::string log = server.log();
+  EXPECT_NE(log.find("stopping (SIGTERM)"), std::string::npos) << log;
+  EXPECT_NE(log.find("stopped"), std::string::npos) << log;
+  EXPECT_NE(log.find("closed (server stopping)"), std::string::npos) << log;
+}
+
+}  // namespace
+}  // namespace deformd::test
