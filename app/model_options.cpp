@@ -2,8 +2,8 @@
 
 #include <algorithm>
 #include <charconv>
-#include <cmath>
-#include <cstdint>
+
+#include "protocol/messages.hpp"
 
 namespace deformd::app {
 namespace {
@@ -18,31 +18,6 @@ constexpr ModelOptionInfo table[] = {
     {"falloff", "smooth|paper", "weight falloff at the influence radius"},
 };
 
-constexpr std::uint64_t max_count = 10'000'000;
-
-std::optional<std::uint64_t> parse_count(std::string_view text) {
-  std::uint64_t value = 0;
-  const auto [end, error] = std::from_chars(text.data(), text.data() + text.size(), value);
-  if (error != std::errc() || end != text.data() + text.size() || value > max_count) {
-    return std::nullopt;
-  }
-  return value;
-}
-
-std::optional<double> parse_number(std::string_view text) {
-  double value = 0;
-  const auto [end, error] = std::from_chars(text.data(), text.data() + text.size(), value);
-  if (error != std::errc() || end != text.data() + text.size() || !std::isfinite(value)) {
-    return std::nullopt;
-  }
-  return value;
-}
-
-std::string invalid(std::string_view name, std::string_view value, std::string_view expected) {
-  return "--" + std::string(name) + ": invalid value '" + std::string(value) + "' (expected " +
-         std::string(expected) + ")";
-}
-
 }  // namespace
 
 std::span<const ModelOptionInfo> model_option_table() {
@@ -51,29 +26,7 @@ std::span<const ModelOptionInfo> model_option_table() {
 
 std::optional<std::string> set_model_option(ModelOptions& options, std::string_view name,
                                             std::string_view value) {
-  if (name == "inner" || name == "outer") {
-    const auto count = parse_count(value);
-    if (!count) return invalid(name, value, "an integer from 0 to 10000000");
-    (name == "inner" ? options.control_points.inner_count : options.control_points.outer_count) =
-        static_cast<std::size_t>(*count);
-  } else if (name == "radius-factor" || name == "sigma-factor") {
-    const auto number = parse_number(value);
-    if (!number || !(*number > 0)) return invalid(name, value, "a number > 0");
-    (name == "radius-factor" ? options.control_points.radius_factor
-                             : options.weights.sigma_factor) = *number;
-  } else if (name == "offset") {
-    const auto number = parse_number(value);
-    if (!number || !(*number >= 0)) return invalid(name, value, "a number >= 0");
-    options.control_points.outer_offset = *number;
-  } else if (name == "inside") {
-    if (value != "robust" && value != "paper") return invalid(name, value, "robust or paper");
-    options.control_points.inside_test = value == "robust" ? InsideTest::robust : InsideTest::paper;
-  } else if (name == "falloff") {
-    if (value != "smooth" && value != "paper") return invalid(name, value, "smooth or paper");
-    options.weights.falloff = value == "smooth" ? Falloff::smooth : Falloff::paper;
-  } else {
-    return "unknown model option --" + std::string(name);
-  }
+  if (auto problem = protocol::set_model_option(options, name, value)) return "--" + *problem;
   return std::nullopt;
 }
 

@@ -20,8 +20,9 @@ struct ModelOptionInfo {
 /// inner, outer, radius-factor, offset, inside, sigma-factor, falloff.
 std::span<const ModelOptionInfo> model_option_table();
 
-/// Sets option `name` (as in the table) from `value`. Returns nullopt, or a message naming the
-/// option and what it accepts (then `options` is unchanged). Never throws.
+/// Sets option `name` (as in the table) from `value` with protocol::set_model_option (the same
+/// names and checks as the server's upload parameters). Returns nullopt, or a message naming
+/// the flag and what it accepts (then `options` is unchanged). Never throws.
 std::optional<std::string> set_model_option(ModelOptions& options, std::string_view name,
                                             std::string_view value);
 
