@@ -15,18 +15,6 @@
 namespace deformd::app {
 namespace {
 
-const char* kind_name(ControlPointKind kind) {
-  switch (kind) {
-    case ControlPointKind::inner:
-      return "inner";
-    case ControlPointKind::outer:
-      return "outer";
-    case ControlPointKind::master:
-      return "master";
-  }
-  return "unknown";
-}
-
 /// A float as the shortest decimal that reads back as the same float (0.1f prints 0.1).
 double shortest(float value) {
   char text[32];
@@ -66,7 +54,7 @@ nlohmann::ordered_json info_json(const LoadedModel& loaded, bool list_points) {
     for (std::size_t j = 0; j < points.size(); ++j) {
       const float* p = &points.positions[3 * j];
       list.push_back({{"id", j},
-                      {"kind", kind_name(points.kinds[j])},
+                      {"kind", control_point_kind_name(points.kinds[j])},
                       {"position", {shortest(p[0]), shortest(p[1]), shortest(p[2])}},
                       {"radius", shortest(points.radii[j])}});
     }
@@ -101,7 +89,7 @@ void print_summary(const std::string& path, const LoadedModel& loaded, bool list
   if (!list_points) return;
   for (std::size_t j = 0; j < points.size(); ++j) {
     const float* p = &points.positions[3 * j];
-    std::printf("  %4zu %-6s (%g, %g, %g) radius %g\n", j, kind_name(points.kinds[j]), p[0], p[1],
+    std::printf("  %4zu %-6s (%g, %g, %g) radius %g\n", j, control_point_kind_name(points.kinds[j]), p[0], p[1],
                 p[2], points.radii[j]);
   }
 }

@@ -160,4 +160,16 @@ ControlPoints place_control_points(const Mesh& mesh, const ControlPointOptions& 
   return points;
 }
 
+const char* control_point_kind_name(ControlPointKind kind) {
+  switch (kind) {
+    case ControlPointKind::inner:
+      return "inner";
+    case ControlPointKind::outer:
+      return "outer";
+    case ControlPointKind::master:
+      return "master";
+  }
+  return "unknown";
+}
+
 }  // namespace deformd

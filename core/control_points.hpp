@@ -12,6 +12,9 @@ namespace deformd {
 
 enum class ControlPointKind : std::uint8_t { inner, outer, master };
 
+/// "inner", "outer" or "master" (the names used on the wire and by `deformd info`).
+const char* control_point_kind_name(ControlPointKind kind);
+
 /// Settings for place_control_points(); the defaults are the paper's where it gives one.
 /// The counts (the paper leaves them to the user) are chosen so that a vertex lies in about 6-7
 /// local regions: 6.6 on the bunny, 7.3 on the default pillar, 6.3 on the torus, 5.9 on a

@@ -38,18 +38,6 @@ std::optional<Error> check_fields(const json& message,
   return std::nullopt;
 }
 
-const char* kind_name(ControlPointKind kind) {
-  switch (kind) {
-    case ControlPointKind::inner:
-      return "inner";
-    case ControlPointKind::outer:
-      return "outer";
-    case ControlPointKind::master:
-      return "master";
-  }
-  return "inner";
-}
-
 json vec3(const float* v) {
   return json::array({v[0], v[1], v[2]});
 }
@@ -132,7 +120,7 @@ json mesh_metadata_json(const Mesh& rest_mesh, const ControlPoints& points,
   json list = json::array();
   for (std::uint32_t j = 0; j < points.size(); ++j) {
     json entry = pose_json(j, poses[j]);
-    entry["kind"] = kind_name(points.kinds[j]);
+    entry["kind"] = control_point_kind_name(points.kinds[j]);
     entry["rest_position"] = vec3(points.positions.data() + 3 * std::size_t{j});
     entry["radius"] = points.radii[j];
     list.push_back(std::move(entry));
