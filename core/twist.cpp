@@ -4,9 +4,10 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
+#include <array>
+#include <bit>
 #include <cmath>
 #include <limits>
-#include <numbers>
 #include <queue>
 #include <stdexcept>
 #include <string>
@@ -164,35 +165,49 @@ class TriangleGrid {
       hi_[k] = lo_[k] + count_[k] * cell_;
     }
     const std::size_t n_cells = std::size_t(count_[0]) * count_[1] * count_[2];
+    // The coarse level: blocks of block_size^3 cells, marked when any cell in them holds a
+    // triangle, so that a walk crosses empty space a block at a time.
+    for (int k = 0; k < 3; ++k) block_count_[k] = (count_[k] + block_size - 1) / block_size;
+    occupied_.assign(std::size_t(block_count_[0]) * block_count_[1] * block_count_[2], 0);
+    // Each face's cell range (its bounding box), counted per cell, then filled in.
+    std::vector<std::array<int, 6>> ranges(faces.size());
     offsets_.assign(n_cells + 1, 0);
-    for (int pass = 0; pass < 2; ++pass) {
-      for (const std::uint32_t f : faces) {
-        const auto [a, b, c] = corners(f);
-        int c0[3], c1[3];
-        for (int k = 0; k < 3; ++k) {
-          c0[k] = cell_of(std::min({a[k], b[k], c[k]}), k);
-          c1[k] = cell_of(std::max({a[k], b[k], c[k]}), k);
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, faces.size(), 4096),
+                      [&](const tbb::blocked_range<std::size_t>& part) {
+                        for (std::size_t i = part.begin(); i < part.end(); ++i) {
+                          const auto [a, b, c] = corners(faces[i]);
+                          for (int k = 0; k < 3; ++k) {
+                            ranges[i][k] = cell_of(std::min({a[k], b[k], c[k]}), k);
+                            ranges[i][3 + k] = cell_of(std::max({a[k], b[k], c[k]}), k);
+                          }
+                        }
+                      });
+    for (std::size_t i = 0; i < faces.size(); ++i) {
+      const std::array<int, 6>& r = ranges[i];
+      for (int z = r[2]; z <= r[5]; ++z) {
+        for (int y = r[1]; y <= r[4]; ++y) {
+          for (int x = r[0]; x <= r[3]; ++x) ++offsets_[index(x, y, z) + 1];
         }
-        for (int x = c0[0]; x <= c1[0]; ++x) {
-          for (int y = c0[1]; y <= c1[1]; ++y) {
-            for (int z = c0[2]; z <= c1[2]; ++z) {
-              const std::size_t cell = index(x, y, z);
-              if (pass == 0) {
-                ++offsets_[cell + 1];
-              } else {
-                cell_faces_[fill_[cell]++] = f;
-              }
-            }
+      }
+      for (int z = r[2] / block_size; z <= r[5] / block_size; ++z) {
+        for (int y = r[1] / block_size; y <= r[4] / block_size; ++y) {
+          for (int x = r[0] / block_size; x <= r[3] / block_size; ++x) {
+            occupied_[(std::size_t(z) * block_count_[1] + y) * block_count_[0] + x] = 1;
           }
         }
       }
-      if (pass == 0) {
-        for (std::size_t i = 0; i < n_cells; ++i) offsets_[i + 1] += offsets_[i];
-        cell_faces_.resize(offsets_.back());
-        fill_.assign(offsets_.begin(), offsets_.end() - 1);
+    }
+    for (std::size_t i = 0; i < n_cells; ++i) offsets_[i + 1] += offsets_[i];
+    cell_faces_.resize(offsets_.back());
+    std::vector<std::uint32_t> fill(offsets_.begin(), offsets_.end() - 1);
+    for (std::size_t i = 0; i < faces.size(); ++i) {
+      const std::array<int, 6>& r = ranges[i];
+      for (int z = r[2]; z <= r[5]; ++z) {
+        for (int y = r[1]; y <= r[4]; ++y) {
+          for (int x = r[0]; x <= r[3]; ++x) cell_faces_[fill[index(x, y, z)]++] = faces[i];
+        }
       }
     }
-    fill_ = {};
   }
 
   /// True when the segment p -> q crosses a triangle of the grid before q, leaving out the
@@ -213,40 +228,82 @@ class TriangleGrid {
       s1 = std::min(s1, b);
     }
     if (s0 > s1) return false;
-    // Amanatides-Woo walk through the cells from s0 to s1.
-    int cell[3], step[3];
-    double next[3], delta[3];
-    for (int k = 0; k < 3; ++k) {
-      const double x = p[k] + d[k] * s0;
-      cell[k] = cell_of(x, k);
-      if (d[k] > 0) {
-        step[k] = 1;
-        next[k] = (lo_[k] + (cell[k] + 1) * cell_ - p[k]) / d[k];
-        delta[k] = cell_ / d[k];
-      } else if (d[k] < 0) {
-        step[k] = -1;
-        next[k] = (lo_[k] + cell[k] * cell_ - p[k]) / d[k];
-        delta[k] = -cell_ / d[k];
-      } else {
-        step[k] = 0;
-        next[k] = std::numeric_limits<double>::infinity();
-        delta[k] = std::numeric_limits<double>::infinity();
-      }
-    }
+    // Amanatides-Woo walk through the blocks from s0 to s1, and through the cells of each
+    // occupied block over the stretch of the segment inside it.
+    Walk coarse = start_walk(p, d, s0, block_size * cell_, block_count_);
+    double s_in = s0;
     for (;;) {
-      const std::size_t c = index(cell[0], cell[1], cell[2]);
-      for (std::uint32_t i = offsets_[c]; i < offsets_[c + 1]; ++i) {
-        if (crosses(p, d, cell_faces_[i], endpoint)) return true;
+      const int k = coarse.axis();
+      const double s_out = std::min(coarse.next[k], s1);
+      if (occupied_[(std::size_t(coarse.cell[2]) * block_count_[1] + coarse.cell[1]) *
+                        block_count_[0] +
+                    coarse.cell[0]] &&
+          cells_blocked(p, d, s_in, s_out, endpoint)) {
+        return true;
       }
-      const int k = next[0] < next[1] ? (next[0] < next[2] ? 0 : 2) : (next[1] < next[2] ? 1 : 2);
-      if (next[k] > s1) return false;
-      cell[k] += step[k];
-      if (cell[k] < 0 || cell[k] >= count_[k]) return false;
-      next[k] += delta[k];
+      if (coarse.next[k] > s1) return false;
+      s_in = coarse.next[k];
+      if (!coarse.advance(k, block_count_)) return false;
     }
   }
 
  private:
+  static constexpr int block_size = 8;
+
+  /// The state of a walk through a grid of cubes of side `size` from lo_.
+  struct Walk {
+    int cell[3], step[3];
+    double next[3], delta[3];  ///< segment parameters of the next face crossing, and per cell
+    int axis() const {
+      return next[0] < next[1] ? (next[0] < next[2] ? 0 : 2) : (next[1] < next[2] ? 1 : 2);
+    }
+    /// Steps across the face crossed next (along `axis`); false when that leaves the grid.
+    bool advance(int k, const int counts[3]) {
+      cell[k] += step[k];
+      next[k] += delta[k];
+      return cell[k] >= 0 && cell[k] < counts[k];
+    }
+  };
+
+  Walk start_walk(const Vec3d& p, const Vec3d& d, double s, double size,
+                  const int counts[3]) const {
+    Walk w;
+    for (int k = 0; k < 3; ++k) {
+      const double x = p[k] + d[k] * s;
+      w.cell[k] = std::clamp(static_cast<int>(std::floor((x - lo_[k]) / size)), 0, counts[k] - 1);
+      if (d[k] > 0) {
+        w.step[k] = 1;
+        w.next[k] = (lo_[k] + (w.cell[k] + 1) * size - p[k]) / d[k];
+        w.delta[k] = size / d[k];
+      } else if (d[k] < 0) {
+        w.step[k] = -1;
+        w.next[k] = (lo_[k] + w.cell[k] * size - p[k]) / d[k];
+        w.delta[k] = -size / d[k];
+      } else {
+        w.step[k] = 0;
+        w.next[k] = std::numeric_limits<double>::infinity();
+        w.delta[k] = std::numeric_limits<double>::infinity();
+      }
+    }
+    return w;
+  }
+
+  /// The cell walk over [s_in, s_out]. It ends by parameter, not at the block's faces, so
+  /// rounding where block and cell faces meet can only add a cell, never skip one.
+  bool cells_blocked(const Vec3d& p, const Vec3d& d, double s_in, double s_out,
+                     std::uint32_t endpoint) const {
+    Walk w = start_walk(p, d, s_in, cell_, count_);
+    for (;;) {
+      const std::size_t c = index(w.cell[0], w.cell[1], w.cell[2]);
+      for (std::uint32_t i = offsets_[c]; i < offsets_[c + 1]; ++i) {
+        if (crosses(p, d, cell_faces_[i], endpoint)) return true;
+      }
+      const int k = w.axis();
+      if (w.next[k] > s_out) return false;
+      if (!w.advance(k, count_)) return false;
+    }
+  }
+
   std::array<Vec3d, 3> corners(std::uint32_t f) const {
     const std::uint32_t* t = triangles_.data() + 3 * std::size_t{f};
     return {point(positions_, t[0]), point(positions_, t[1]), point(positions_, t[2])};
@@ -267,7 +324,8 @@ class TriangleGrid {
     const Vec3d e1 = sub(b, a), e2 = sub(c, a);
     const Vec3d pv = cross(d, e2);
     const double det = dot(e1, pv);
-    if (std::abs(det) <= 1e-14 * norm(e1) * norm(e2) * norm(d)) return false;  // parallel
+    // Parallel: |det| <= 1e-14 |e1| |e2| |d|, squared (no square roots per test).
+    if (det * det <= 1e-28 * dot(e1, e1) * dot(e2, e2) * dot(d, d)) return false;
     const double inv = 1 / det;
     const Vec3d tv = sub(p, a);
     const double bu = dot(tv, pv) * inv;
@@ -285,7 +343,9 @@ class TriangleGrid {
   Vec3d lo_{}, hi_{};
   double cell_ = 1;
   int count_[3] = {1, 1, 1};
-  std::vector<std::uint32_t> offsets_, cell_faces_, fill_;
+  int block_count_[3] = {1, 1, 1};
+  std::vector<std::uint32_t> offsets_, cell_faces_;
+  std::vector<char> occupied_;
 };
 
 TwistRegion paper_region(const float* positions, std::size_t vertex_count, const TwistAxis& axis,
@@ -487,104 +547,166 @@ TwistRegion automatic_region(const float* positions, std::size_t vertex_count,
   return region;
 }
 
-/// Orthonormal frame of the axis (section 3.1 step 2): A_alpha along the axis, A_beta =
-/// A_alpha x h with a helper h never parallel to it (the coordinate axis least aligned with
-/// it), A_gamma = A_alpha x A_beta; A_beta x A_gamma = A_alpha, so turning beta towards gamma
-/// is the right-hand rule about the axis.
-struct AxisFrame {
-  Vec3d origin, alpha, beta, gamma;
-};
+/// The angle profile of apply_twist in a form the per-frame loop inlines: theta(t) = start +
+/// span * x(t), x = t (paper mode) or clamp((t - lower) * scale, 0, 1), smoothstepped or not.
+enum class Ramp { unclamped, linear, smooth };
 
-AxisFrame axis_frame(const AxisLine& line, const Vec3d& origin) {
-  const Vec3d& u = line.u;
-  int least = 0;
-  for (int k = 1; k < 3; ++k) {
-    if (std::abs(u[k]) < std::abs(u[least])) least = k;
-  }
-  Vec3d helper{0, 0, 0};
-  helper[least] = 1;
-  Vec3d beta = cross(u, helper);
-  beta = scaled(beta, 1 / norm(beta));
-  Vec3d gamma = cross(u, beta);
-  gamma = scaled(gamma, 1 / norm(gamma));
-  return {origin, u, beta, gamma};
+/// mask ? a : b for a mask of all ones or all zeros, as bit operations the vectoriser keeps.
+inline double select(std::uint64_t mask, double a, double b) {
+  return std::bit_cast<double>((std::bit_cast<std::uint64_t>(a) & mask) |
+                               (std::bit_cast<std::uint64_t>(b) & ~mask));
 }
 
-/// sin and cos to about 1e-16 without a libm call: theta = k * step + r with a 1024-entry
-/// table of sin/cos(k * step) and |r| <= step / 2 ~ 3.1e-3, where Taylor terms to r^7 (sin) and
-/// r^6 (cos) leave an error below 1e-21. Angles beyond +-1e4 rad go to std::sin/std::cos.
-class SinCosTable {
- public:
-  static constexpr int size = 1024;
-  SinCosTable() {
-    for (int k = 0; k < size; ++k) {
-      sin_[k] = std::sin(k * step);
-      cos_[k] = std::cos(k * step);
-    }
+template <Ramp ramp>
+double ramp_value(double t, double lower, double scale) {
+  if constexpr (ramp == Ramp::unclamped) {
+    return t;
+  } else {
+    // clamp(x, 0, 1) as integer operations on the bits (compare-and-select or min/max on
+    // doubles would keep the loop from vectorising): a set sign bit gives 0, and for x >= 0
+    // the bits order like the values, so bits(1) - bits(x) < 0 means x > 1.
+    const std::uint64_t bits = std::bit_cast<std::uint64_t>((t - lower) * scale);
+    const std::uint64_t positive = bits & ((bits >> 63) - 1);
+    const std::uint64_t one = std::bit_cast<std::uint64_t>(1.0);
+    const double x = select(0 - ((one - positive) >> 63), 1.0, std::bit_cast<double>(positive));
+    if constexpr (ramp == Ramp::smooth) return smoothstep(x);
+    return x;
   }
-  void operator()(double theta, double& s, double& c) const {
-    if (!(std::abs(theta) < 1e4)) {
-      s = std::sin(theta);
-      c = std::cos(theta);
-      return;
-    }
-    // Round to nearest by the 1.5 * 2^52 trick (std::nearbyint is a libm call on baseline
-    // x86-64); exact for |theta / step| < 2^51.
-    constexpr double round_magic = 6755399441055744.0;
-    const double k = (theta * (1 / step) + round_magic) - round_magic;
-    const double r = theta - k * step, r2 = r * r;
-    const double sr = r * (1 - r2 / 6 * (1 - r2 / 20 * (1 - r2 / 42)));
-    const double cr = 1 - r2 / 2 * (1 - r2 / 12 * (1 - r2 / 30));
-    const int i = static_cast<int>(static_cast<long>(k) & (size - 1));
-    s = sin_[i] * cr + cos_[i] * sr;
-    c = cos_[i] * cr - sin_[i] * sr;
-  }
+}
 
- private:
-  static constexpr double step = 2 * std::numbers::pi / size;
-  double sin_[size], cos_[size];
+/// sin and cos in double without a libm call, branch-free so the loop vectorises: theta = k
+/// pi/2 + r with |r| <= pi/4 (Cody-Waite reduction, k pio2_1 exact for |k| < 2^20), then
+/// polynomials in r^2 interpolated at Chebyshev nodes on [-pi/4, pi/4] (largest error 1.4e-11
+/// for sin, 9e-13 for cos: far below the 6e-8 relative rounding of the float output) and the
+/// quadrant k mod 4 by bit selects. Valid for |theta| < big_angle (reduction error below
+/// 1e-15 there); the caller sends larger angles to std::sin/std::cos.
+constexpr double big_angle = 1e5;
+
+inline void sincos_reduced(double theta, double& s, double& c) {
+  constexpr double two_over_pi = 6.36619772367581382433e-01;
+  constexpr double pio2_1 = 1.57079632673412561417e+00;   // the first 33 bits of pi/2
+  constexpr double pio2_1t = 6.07710050650619224932e-11;  // pi/2 - pio2_1
+  constexpr double round_magic = 6755399441055744.0;      // 1.5 * 2^52: rounds to an integer
+  const double shifted = theta * two_over_pi + round_magic;
+  const double k = shifted - round_magic;
+  // The low bits of `shifted` hold k in two's complement, so bits & 3 = k mod 4.
+  const std::uint64_t quadrant = std::bit_cast<std::uint64_t>(shifted) & 3;
+  const double r = (theta - k * pio2_1) - k * pio2_1t;
+  const double z = r * r;
+  const double sr =
+      r + r * z *
+              (-0.1666666666385576 + z * (0.008333331874756465 + z * (-0.00019840086748061026 +
+                                                                      z * 2.724992684987475e-06)));
+  const double cr =
+      1 - 0.5 * z +
+      z * z *
+          (0.041666666664441944 + z * (-0.0013888887683388767 +
+                                       z * (2.4800603483121483e-05 + z * -2.730121747388183e-07)));
+  // Quadrant q: sin = (sr, cr, -sr, -cr)[q], cos = (cr, -sr, -cr, sr)[q].
+  const std::uint64_t swap = 0 - (quadrant & 1);
+  s = std::bit_cast<double>(std::bit_cast<std::uint64_t>(select(swap, cr, sr)) ^
+                            ((quadrant & 2) << 62));
+  c = std::bit_cast<double>(std::bit_cast<std::uint64_t>(select(swap, sr, cr)) ^
+                            (((quadrant + 1) & 2) << 62));
+}
+
+/// What the per-frame loop needs besides the region: the axis as a point on it and a unit
+/// direction, and the profile's numbers.
+struct TurnSetup {
+  Vec3d origin, u;
+  double start, span, lower, scale;
 };
 
-/// The per-frame loop. `angle(t)` is the profile; everything else is plain arithmetic over the
-/// region's arrays (no allocation; big regions split over threads).
-template <class Angle>
-void turn_vertices(const TwistRegion& region, const AxisFrame& f, Angle angle, const float* source,
-                   float* out) {
-  static const SinCosTable sincos;
+/// Turns region vertices [begin, end) in blocks: gather the block's positions, turn them in a
+/// loop the compiler vectorises (theta, sin/cos and Rodrigues' formula q = p + (cos(theta) - 1)
+/// (w - (w.u) u) + sin(theta) u x w, w = p - o, which is section 3.1 steps 4-6 in any
+/// orthonormal frame of the axis; theta == 0 gives q = p exactly), then scatter, redoing angles
+/// of big_angle or more with std::sin/std::cos.
+template <Ramp ramp>
+void turn_range(const TwistRegion& region, const TurnSetup& f, const float* source, float* out,
+                std::size_t begin, std::size_t end) {
+  constexpr std::size_t block = 256;
   const std::uint32_t* ids = region.vertices.data();
   const double* ts = region.t.data();
   const double* ws = region.weight.data();
-  auto turn = [&](std::size_t begin, std::size_t end) {
-    for (std::size_t i = begin; i < end; ++i) {
-      const std::size_t v = ids[i];
-      const double theta = ws[i] * angle(ts[i]);
-      const float* p = source + 3 * v;
-      float* q = out + 3 * v;
-      if (theta == 0) {  // exactly unmoved (e.g. the falloff band before `from`)
-        q[0] = p[0];
-        q[1] = p[1];
-        q[2] = p[2];
-        continue;
+  const double ox = f.origin[0], oy = f.origin[1], oz = f.origin[2];
+  const double ux = f.u[0], uy = f.u[1], uz = f.u[2];
+  float px[block], py[block], pz[block];
+  float qx[block], qy[block], qz[block];
+  double thetas[block], sines[block], cosines[block];
+  auto turn = [&](std::size_t j, double s, double c) {
+    const double x = px[j], y = py[j], z = pz[j];
+    const double wx = x - ox, wy = y - oy, wz = z - oz;
+    const double a = wx * ux + wy * uy + wz * uz;
+    const double cm1 = c - 1;
+    qx[j] = static_cast<float>(x + cm1 * (wx - a * ux) + s * (uy * wz - uz * wy));
+    qy[j] = static_cast<float>(y + cm1 * (wy - a * uy) + s * (uz * wx - ux * wz));
+    qz[j] = static_cast<float>(z + cm1 * (wz - a * uz) + s * (ux * wy - uy * wx));
+  };
+  for (std::size_t first = begin; first < end; first += block) {
+    const std::size_t n = std::min(block, end - first);
+    // Ascending distinct ids: a block is a run of consecutive vertices when its ends say so,
+    // and then the gather and scatter below are plain strided copies that vectorise.
+    const bool run = ids[first + n - 1] - ids[first] == n - 1;
+    const float* run_source = source + 3 * std::size_t{ids[first]};
+    float* run_out = out + 3 * std::size_t{ids[first]};
+    if (run) {
+      for (std::size_t j = 0; j < n; ++j) {
+        px[j] = run_source[3 * j];
+        py[j] = run_source[3 * j + 1];
+        pz[j] = run_source[3 * j + 2];
       }
-      double s, c;
-      sincos(theta, s, c);
-      const double w0 = p[0] - f.origin[0], w1 = p[1] - f.origin[1], w2 = p[2] - f.origin[2];
-      const double a = w0 * f.alpha[0] + w1 * f.alpha[1] + w2 * f.alpha[2];
-      const double b = w0 * f.beta[0] + w1 * f.beta[1] + w2 * f.beta[2];
-      const double g = w0 * f.gamma[0] + w1 * f.gamma[1] + w2 * f.gamma[2];
-      const double b2 = b * c - g * s, g2 = b * s + g * c;
-      for (int k = 0; k < 3; ++k) {
-        q[k] = static_cast<float>(f.origin[k] + a * f.alpha[k] + b2 * f.beta[k] + g2 * f.gamma[k]);
+    } else {
+      for (std::size_t j = 0; j < n; ++j) {
+        const float* p = source + 3 * std::size_t{ids[first + j]};
+        px[j] = p[0];
+        py[j] = p[1];
+        pz[j] = p[2];
       }
     }
-  };
-  constexpr std::size_t parallel_from = 32768;
-  if (region.vertices.size() < parallel_from) {
-    turn(0, region.vertices.size());
-  } else {
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, region.vertices.size(), 16384),
-                      [&](const tbb::blocked_range<std::size_t>& r) { turn(r.begin(), r.end()); });
+    for (std::size_t j = 0; j < n; ++j) {
+      const double theta =
+          ws[first + j] * (f.start + f.span * ramp_value<ramp>(ts[first + j], f.lower, f.scale));
+      thetas[j] = theta;
+      sincos_reduced(theta, sines[j], cosines[j]);
+    }
+    for (std::size_t j = 0; j < n; ++j) turn(j, sines[j], cosines[j]);
+    for (std::size_t j = 0; j < n; ++j) {
+      if (!(std::abs(thetas[j]) < big_angle)) {
+        turn(j, std::sin(thetas[j]), std::cos(thetas[j]));
+      }
+    }
+    if (run) {
+      for (std::size_t j = 0; j < n; ++j) {
+        run_out[3 * j] = qx[j];
+        run_out[3 * j + 1] = qy[j];
+        run_out[3 * j + 2] = qz[j];
+      }
+    } else {
+      for (std::size_t j = 0; j < n; ++j) {
+        float* q = out + 3 * std::size_t{ids[first + j]};
+        q[0] = qx[j];
+        q[1] = qy[j];
+        q[2] = qz[j];
+      }
+    }
   }
+}
+
+/// The per-frame loop over the whole region; regions of parallel_from vertices or more are
+/// split over threads.
+template <Ramp ramp>
+void turn_vertices(const TwistRegion& region, const TurnSetup& f, const float* source, float* out) {
+  const std::size_t n = region.vertices.size();
+  constexpr std::size_t parallel_from = 65536;
+  if (n < parallel_from) {
+    turn_range<ramp>(region, f, source, out, 0, n);
+    return;
+  }
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 32768),
+                    [&](const tbb::blocked_range<std::size_t>& r) {
+                      turn_range<ramp>(region, f, source, out, r.begin(), r.end());
+                    });
 }
 
 }  // namespace
@@ -625,30 +747,18 @@ void apply_twist(const TwistRegion& region, const TwistAxis& axis, const TwistOp
   require(
       region.t.size() == region.vertices.size() && region.weight.size() == region.vertices.size(),
       "region arrays differ in length");
+  TurnSetup setup{line.from,           line.u,
+                  options.start_angle, options.end_angle - options.start_angle,
+                  options.lower_limit, 1 / (options.upper_limit - options.lower_limit)};
   if (options.mode == TwistRegionMode::paper) {
     // Section 3.1: the local frame's origin is the axis midpoint.
-    const Vec3d mid{(axis.from[0] + axis.to[0]) / 2, (axis.from[1] + axis.to[1]) / 2,
+    setup.origin = {(axis.from[0] + axis.to[0]) / 2, (axis.from[1] + axis.to[1]) / 2,
                     (axis.from[2] + axis.to[2]) / 2};
-    const double start = options.start_angle, span = options.end_angle - options.start_angle;
-    turn_vertices(
-        region, axis_frame(line, mid), [=](double t) { return start + span * t; }, source, out);
-    return;
-  }
-  const double start = options.start_angle, span = options.end_angle - options.start_angle;
-  const double lower = options.lower_limit, scale = 1 / (options.upper_limit - options.lower_limit);
-  const AxisFrame frame = axis_frame(line, line.from);
-  if (options.smooth_ramp) {
-    turn_vertices(
-        region, frame,
-        [=](double t) {
-          return start + span * smoothstep(std::clamp((t - lower) * scale, 0.0, 1.0));
-        },
-        source, out);
+    turn_vertices<Ramp::unclamped>(region, setup, source, out);
+  } else if (options.smooth_ramp) {
+    turn_vertices<Ramp::smooth>(region, setup, source, out);
   } else {
-    turn_vertices(
-        region, frame,
-        [=](double t) { return start + span * std::clamp((t - lower) * scale, 0.0, 1.0); }, source,
-        out);
+    turn_vertices<Ramp::linear>(region, setup, source, out);
   }
 }
 

@@ -97,11 +97,13 @@ TwistRegion twist_region(const float* positions, std::size_t vertex_count,
                          const TwistOptions& options);
 
 /// Turns each region vertex about the axis line (through `from`, direction from -> to,
-/// right-hand rule) by theta_i = weight_i * twist_profile(t_i), computed in double in an
-/// orthonormal frame of the axis (section 3.1 steps 4-6): reads source[3v..3v+3) and writes
-/// out[3v..3v+3) for region vertices only (source may equal out). Allocates nothing; splits big
-/// regions over threads. Throws std::invalid_argument for a zero-length or non-finite axis,
-/// non-finite angles or limits, or region arrays of different lengths.
+/// right-hand rule) by theta_i = weight_i * twist_profile(t_i), computed in double by
+/// Rodrigues' formula (section 3.1 steps 4-6 in any orthonormal frame of the axis; sin/cos to
+/// 1.4e-11 for |theta| < 1e5, libm beyond; theta_i == 0 leaves the vertex exactly): reads
+/// source[3v..3v+3) and writes out[3v..3v+3) for region vertices only (source may equal out).
+/// Allocates nothing; vectorised; splits regions of 64k vertices or more over threads. Throws
+/// std::invalid_argument for a zero-length or non-finite axis, non-finite angles or limits, or
+/// region arrays of different lengths.
 void apply_twist(const TwistRegion& region, const TwistAxis& axis, const TwistOptions& options,
                  const float* source, float* out);
 

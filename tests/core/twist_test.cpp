@@ -609,5 +609,53 @@ TEST(TwistAutomatic, ScrubbingReusesTheRegion) {
   }
 }
 
+TEST(TwistApply, MatchesRodriguesFormulaAtAnyAngle) {
+  // Every region vertex ends where the textbook rotation (libm sin/cos in double) by theta_i =
+  // weight_i profile(t_i) puts it, for angles in every quadrant, past the fast sin/cos range
+  // and huge; on a region of consecutive ids and on one with gaps (every other vertex masked
+  // out), with a tilted axis and a smooth falloff (weights below 1).
+  const Mesh pillar = make_square_pillar();
+  const TwistAxis axis{{0.05, -0.1, 0.3}, {-0.1, 0.15, 3.6}};
+  std::vector<std::uint32_t> every_other;
+  for (std::uint32_t v = 0; v < pillar.vertex_count(); v += 2) every_other.push_back(v);
+  for (const bool gaps : {false, true}) {
+    TwistOptions o;
+    o.smooth_ramp = gaps;
+    o.falloff = 0.5;
+    if (gaps) o.mask_vertices = every_other;
+    const TwistRegion region =
+        twist_region(pillar.positions.data(), pillar.vertex_count(), pillar.triangles, axis, o);
+    ASSERT_FALSE(region.vertices.empty());
+    const Vec3d la = sub(axis.to, axis.from);
+    const double length = norm(la);
+    const Vec3d u{la[0] / length, la[1] / length, la[2] / length};
+    for (const double angle :
+         {-7.3, -quarter_turn, 0.3, 2.5, 4.0, 2 * std::numbers::pi + 0.1, 1e4 + 0.5, 3e5, 1e12}) {
+      o.end_angle = angle;
+      o.start_angle = -0.25 * angle;
+      std::vector<float> out = pillar.positions;
+      apply_twist(region, axis, o, pillar.positions.data(), out.data());
+      double worst = 0;
+      for (std::size_t i = 0; i < region.vertices.size(); ++i) {
+        const std::uint32_t v = region.vertices[i];
+        const Vec3d p = vertex(pillar.positions, v);
+        const double theta = region.weight[i] * twist_profile(o, region.t[i]);
+        const Vec3d w = sub(p, axis.from);
+        const double a = dot(w, u);
+        const Vec3d c = cross(u, w);
+        for (int k = 0; k < 3; ++k) {
+          const double perp = w[k] - a * u[k];
+          const double expected =
+              axis.from[k] + a * u[k] + perp * std::cos(theta) + c[k] * std::sin(theta);
+          worst = std::max(worst, std::abs(out[3 * v + k] - expected));
+        }
+      }
+      // Float output of coordinates up to about 4: a few units in the last place. Huge angles
+      // lose accuracy in any double reduction (1e12 has ulp 1.2e-4), so they get more room.
+      EXPECT_LT(worst, std::abs(angle) < 1e6 ? 2e-6 : 1e-3) << angle << (gaps ? " gaps" : "");
+    }
+  }
+}
+
 }  // namespace
 }  // namespace deformd
