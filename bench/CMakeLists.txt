@@ -10,6 +10,8 @@ add_dependencies(bench_precompute deformd_testdata)
 
 add_executable(bench_twist bench_twist.cpp)
 target_link_libraries(bench_twist PRIVATE deformd::core TBB::tbb)
+# Shares the bunny-ear axis with the twist tests.
+target_include_directories(bench_twist PRIVATE ${CMAKE_SOURCE_DIR}/tests)
 target_compile_definitions(bench_twist PRIVATE DEFORMD_TESTDATA_DIR="${DEFORMD_TESTDATA_DIR}"
                                                DEFORMD_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 add_dependencies(bench_twist deformd_testdata)

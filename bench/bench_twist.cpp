@@ -20,6 +20,7 @@
 #include "core/mesh_io.hpp"
 #include "core/mesh_metrics.hpp"
 #include "core/twist.hpp"
+#include "test_meshes.hpp"
 
 namespace {
 
@@ -35,42 +36,6 @@ double median_ms(int runs, const std::function<void()>& body) {
   }
   std::nth_element(ms.begin(), ms.begin() + ms.size() / 2, ms.end());
   return ms[ms.size() / 2];
-}
-
-/// An axis along the bunny's highest ear: from the centroid of the ear's slice 1.7 below the
-/// tip to the one 0.4 below it (as in tests/core/twist_test.cpp).
-TwistAxis bunny_ear_axis(const Mesh& bunny) {
-  const std::size_t n = bunny.vertex_count();
-  std::size_t tip = 0;
-  for (std::size_t v = 1; v < n; ++v) {
-    if (bunny.positions[3 * v + 1] > bunny.positions[3 * tip + 1]) tip = v;
-  }
-  const double top = bunny.positions[3 * tip + 1];
-  const VertexAdjacency adjacency = vertex_adjacency(bunny.triangles, n);
-  auto slice_centre = [&](double depth) {
-    std::vector<char> reached(n, 0);
-    std::vector<std::size_t> stack{tip};
-    reached[tip] = 1;
-    Vec3d sum{0, 0, 0};
-    int count = 0;
-    while (!stack.empty()) {
-      const std::size_t v = stack.back();
-      stack.pop_back();
-      if (bunny.positions[3 * v + 1] < top - depth + 0.25) {
-        for (int k = 0; k < 3; ++k) sum[k] += bunny.positions[3 * v + k];
-        ++count;
-      }
-      for (std::uint32_t j = adjacency.offsets[v]; j < adjacency.offsets[v + 1]; ++j) {
-        const std::uint32_t w = adjacency.neighbours[j];
-        if (!reached[w] && bunny.positions[3 * w + 1] > top - depth) {
-          reached[w] = 1;
-          stack.push_back(w);
-        }
-      }
-    }
-    return Vec3d{sum[0] / count, sum[1] / count, sum[2] / count};
-  };
-  return {slice_centre(1.7), slice_centre(0.4)};
 }
 
 void measure(const char* name, const Mesh& mesh, const TwistAxis& axis, TwistOptions options,
@@ -123,8 +88,8 @@ int main(int argc, char** argv) {
   paper.paper_distance = 0.8;
   measure("pillar, default", pillar, pillar_axis, automatic, 41);
   measure("pillar, paper d=0.8", pillar, pillar_axis, paper, 41);
-  const Mesh bunny = read_mesh(std::string(DEFORMD_TESTDATA_DIR) + "/bunny.off");
-  const TwistAxis ear = bunny_ear_axis(bunny);
+  const Mesh bunny = test::bunny();
+  const TwistAxis ear = test::bunny_ear_axis(bunny);
   measure("bunny ear, default", bunny, ear, automatic, 201);
   measure("bunny ear, paper d=0.8", bunny, ear, paper, 201);
   if (with_blender) {

@@ -8,25 +8,10 @@
 #include <stdexcept>
 
 #include "mesh.hpp"
+#include "vec3.hpp"
 
 namespace deformd {
 namespace {
-
-Vec3d at(const std::vector<float>& p, std::uint32_t v) {
-  return {p[3 * std::size_t{v}], p[3 * std::size_t{v} + 1], p[3 * std::size_t{v} + 2]};
-}
-Vec3d sub(const Vec3d& a, const Vec3d& b) {
-  return {a[0] - b[0], a[1] - b[1], a[2] - b[2]};
-}
-double dot(const Vec3d& a, const Vec3d& b) {
-  return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-}
-Vec3d cross(const Vec3d& a, const Vec3d& b) {
-  return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
-}
-double length(const Vec3d& a) {
-  return std::sqrt(dot(a, a));
-}
 
 void check(const std::vector<float>& rest, const std::vector<float>& deformed,
            const std::vector<std::uint32_t>& triangles) {
@@ -43,11 +28,11 @@ void check(const std::vector<float>& rest, const std::vector<float>& deformed,
 /// between their normals, signed about the edge direction; NaN for a face of zero area.
 double dihedral(const std::vector<float>& p, std::uint32_t a, std::uint32_t b, std::uint32_t c,
                 std::uint32_t d) {
-  const Vec3d pa = at(p, a), pb = at(p, b);
+  const Vec3d pa = vertex_at(p.data(), a), pb = vertex_at(p.data(), b);
   const Vec3d e = sub(pb, pa);
-  const Vec3d n1 = cross(e, sub(at(p, c), pa));
-  const Vec3d n2 = cross(sub(at(p, d), pa), e);
-  const double l1 = length(n1), l2 = length(n2), le = length(e);
+  const Vec3d n1 = cross(e, sub(vertex_at(p.data(), c), pa));
+  const Vec3d n2 = cross(sub(vertex_at(p.data(), d), pa), e);
+  const double l1 = norm(n1), l2 = norm(n2), le = norm(e);
   if (l1 == 0 || l2 == 0 || le == 0) return std::numeric_limits<double>::quiet_NaN();
   return std::atan2(dot(cross(n1, n2), e) / le, dot(n1, n2));
 }
@@ -59,8 +44,8 @@ double max_edge_stretch(const std::vector<float>& rest, const std::vector<float>
   check(rest, deformed, triangles);
   double worst = 1;
   for (const auto& [a, b] : mesh_edges(triangles)) {
-    const double l0 = length(sub(at(rest, a), at(rest, b)));
-    const double l1 = length(sub(at(deformed, a), at(deformed, b)));
+    const double l0 = norm(sub(vertex_at(rest.data(), a), vertex_at(rest.data(), b)));
+    const double l1 = norm(sub(vertex_at(deformed.data(), a), vertex_at(deformed.data(), b)));
     if (l0 == 0) continue;
     if (l1 == 0) return std::numeric_limits<double>::infinity();
     worst = std::max({worst, l1 / l0, l0 / l1});

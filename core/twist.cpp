@@ -13,33 +13,13 @@
 #include <string>
 #include <utility>
 
+#include "vec3.hpp"
+
 namespace deformd {
 namespace {
 
 constexpr std::uint32_t no_index = std::numeric_limits<std::uint32_t>::max();
 
-Vec3d sub(const Vec3d& a, const Vec3d& b) {
-  return {a[0] - b[0], a[1] - b[1], a[2] - b[2]};
-}
-double dot(const Vec3d& a, const Vec3d& b) {
-  return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-}
-Vec3d cross(const Vec3d& a, const Vec3d& b) {
-  return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
-}
-double norm(const Vec3d& a) {
-  return std::sqrt(dot(a, a));
-}
-Vec3d scaled(const Vec3d& a, double s) {
-  return {a[0] * s, a[1] * s, a[2] * s};
-}
-bool finite(const Vec3d& a) {
-  return std::isfinite(a[0]) && std::isfinite(a[1]) && std::isfinite(a[2]);
-}
-Vec3d point(const float* positions, std::uint32_t v) {
-  const float* p = positions + 3 * std::size_t{v};
-  return {p[0], p[1], p[2]};
-}
 double smoothstep(double x) {
   return x * x * (3 - 2 * x);
 }
@@ -96,7 +76,8 @@ std::vector<char> mask_flags(const float* positions, std::size_t vertex_count,
   if (o.mask_sphere) {
     const double r2 = o.mask_sphere->radius * o.mask_sphere->radius;
     for (std::size_t v = 0; v < vertex_count; ++v) {
-      const Vec3d d = sub(point(positions, static_cast<std::uint32_t>(v)), o.mask_sphere->centre);
+      const Vec3d d =
+          sub(vertex_at(positions, static_cast<std::uint32_t>(v)), o.mask_sphere->centre);
       if (dot(d, d) > r2) pass[v] = 0;
     }
   }
@@ -306,7 +287,7 @@ class TriangleGrid {
 
   std::array<Vec3d, 3> corners(std::uint32_t f) const {
     const std::uint32_t* t = triangles_.data() + 3 * std::size_t{f};
-    return {point(positions_, t[0]), point(positions_, t[1]), point(positions_, t[2])};
+    return {vertex_at(positions_, t[0]), vertex_at(positions_, t[1]), vertex_at(positions_, t[2])};
   }
   int cell_of(double x, int k) const {
     return std::clamp(static_cast<int>(std::floor((x - lo_[k]) / cell_)), 0, count_[k] - 1);
@@ -362,7 +343,7 @@ TwistRegion paper_region(const float* positions, std::size_t vertex_count, const
   for (std::size_t i = 0; i < vertex_count; ++i) {
     if (!pass.empty() && !pass[i]) continue;
     const auto v = static_cast<std::uint32_t>(i);
-    const Vec3d p = point(positions, v);
+    const Vec3d p = vertex_at(positions, v);
     const Vec3d w = sub(p, axis.from);
     const double s = dot(w, u);
     // Influence points k = 1..M_e at s = k * step; only those with |s - k step| <= d can hold
@@ -390,8 +371,8 @@ TwistRegion automatic_region(const float* positions, std::size_t vertex_count,
   auto passes = [&](std::uint32_t v) { return pass.empty() || pass[v] != 0; };
   std::vector<double> t(vertex_count);
   for (std::size_t v = 0; v < vertex_count; ++v) {
-    t[v] =
-        dot(sub(point(positions, static_cast<std::uint32_t>(v)), line.from), line.u) / line.length;
+    t[v] = dot(sub(vertex_at(positions, static_cast<std::uint32_t>(v)), line.from), line.u) /
+           line.length;
   }
   // Every segment foot -> candidate lies in t >= min(lower, 1); only triangles reaching into
   // that half-space can block one.
@@ -424,8 +405,8 @@ TwistRegion automatic_region(const float* positions, std::size_t vertex_count,
   std::vector<Vec3d> normal(candidates.size(), Vec3d{0, 0, 0});
   for (const std::uint32_t f : candidate_faces) {
     const std::uint32_t* c = triangles.data() + 3 * std::size_t{f};
-    const Vec3d a = point(positions, c[0]);
-    const Vec3d n = cross(sub(point(positions, c[1]), a), sub(point(positions, c[2]), a));
+    const Vec3d a = vertex_at(positions, c[0]);
+    const Vec3d n = cross(sub(vertex_at(positions, c[1]), a), sub(vertex_at(positions, c[2]), a));
     for (int k = 0; k < 3; ++k) {
       const std::uint32_t l = local[c[k]];
       if (l == no_index) continue;
@@ -442,7 +423,7 @@ TwistRegion automatic_region(const float* positions, std::size_t vertex_count,
       [&](const tbb::blocked_range<std::size_t>& r) {
         for (std::size_t i = r.begin(); i < r.end(); ++i) {
           const std::uint32_t v = candidates[i];
-          const Vec3d q = point(positions, v);
+          const Vec3d q = vertex_at(positions, v);
           const double foot_t = std::clamp(t[v], foot_margin, 1 - foot_margin) * line.length;
           const Vec3d foot{line.from[0] + line.u[0] * foot_t, line.from[1] + line.u[1] * foot_t,
                            line.from[2] + line.u[2] * foot_t};
@@ -463,7 +444,7 @@ TwistRegion automatic_region(const float* positions, std::size_t vertex_count,
     for (std::size_t i = 0; i < candidates.size(); ++i) {
       if (!seen[i]) continue;
       const std::uint32_t v = candidates[i];
-      const Vec3d w = sub(point(positions, v), line.from);
+      const Vec3d w = sub(vertex_at(positions, v), line.from);
       const double s = dot(w, line.u);
       const double r = std::sqrt(std::max(0.0, dot(w, w) - s * s));
       sum_all += r;
@@ -508,13 +489,13 @@ TwistRegion automatic_region(const float* positions, std::size_t vertex_count,
     using Entry = std::pair<double, std::uint32_t>;
     std::priority_queue<Entry, std::vector<Entry>, std::greater<>> heap;
     auto relax = [&](std::uint32_t from, double base) {
-      const Vec3d p = point(positions, from);
+      const Vec3d p = vertex_at(positions, from);
       for (std::uint32_t j = inc.offsets[from]; j < inc.offsets[from + 1]; ++j) {
         const std::uint32_t* c = triangles.data() + 3 * std::size_t{inc.faces[j]};
         for (int k = 0; k < 3; ++k) {
           const std::uint32_t n = c[k];
           if (weight[n] == 1 || !passes(n)) continue;
-          const double g = base + norm(sub(point(positions, n), p));
+          const double g = base + norm(sub(vertex_at(positions, n), p));
           if (g < dist[n] && g < falloff) {
             if (dist[n] == std::numeric_limits<double>::infinity()) band.push_back(n);
             dist[n] = g;

@@ -11,6 +11,7 @@
 
 #include "core/generate.hpp"
 #include "core/mesh_metrics.hpp"
+#include "core/vec3.hpp"
 #include "test_meshes.hpp"
 
 namespace deformd {
@@ -18,18 +19,6 @@ namespace {
 
 constexpr double quarter_turn = std::numbers::pi / 2;
 
-Vec3d sub(const Vec3d& a, const Vec3d& b) {
-  return {a[0] - b[0], a[1] - b[1], a[2] - b[2]};
-}
-double dot(const Vec3d& a, const Vec3d& b) {
-  return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-}
-Vec3d cross(const Vec3d& a, const Vec3d& b) {
-  return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
-}
-double norm(const Vec3d& a) {
-  return std::sqrt(dot(a, a));
-}
 Vec3d vertex(const std::vector<float>& p, std::size_t v) {
   return {p[3 * v], p[3 * v + 1], p[3 * v + 2]};
 }
@@ -133,43 +122,6 @@ double winding_number(const Mesh& mesh, const Vec3d& q) {
                           la * lb * lc + dot(a, b) * lc + dot(b, c) * la + dot(c, a) * lb);
   }
   return sum / (4 * std::numbers::pi);
-}
-
-/// An axis along one bunny ear, from the data: the ear tip is the highest vertex (y up); the
-/// part of the ear above a height is the set of vertices joined to the tip through vertices
-/// above it, and the centroid of its lowest slice lies inside the ear.
-TwistAxis bunny_ear_axis(const Mesh& bunny) {
-  const std::size_t n = bunny.vertex_count();
-  std::size_t tip = 0;
-  for (std::size_t v = 1; v < n; ++v) {
-    if (bunny.positions[3 * v + 1] > bunny.positions[3 * tip + 1]) tip = v;
-  }
-  const double top = bunny.positions[3 * tip + 1];
-  const VertexAdjacency adjacency = vertex_adjacency(bunny.triangles, n);
-  auto slice_centre = [&](double depth) {
-    std::vector<char> reached(n, 0);
-    std::vector<std::size_t> stack{tip};
-    reached[tip] = 1;
-    Vec3d sum{0, 0, 0};
-    int count = 0;
-    while (!stack.empty()) {
-      const std::size_t v = stack.back();
-      stack.pop_back();
-      if (bunny.positions[3 * v + 1] < top - depth + 0.25) {
-        for (int k = 0; k < 3; ++k) sum[k] += bunny.positions[3 * v + k];
-        ++count;
-      }
-      for (std::uint32_t j = adjacency.offsets[v]; j < adjacency.offsets[v + 1]; ++j) {
-        const std::uint32_t w = adjacency.neighbours[j];
-        if (!reached[w] && bunny.positions[3 * w + 1] > top - depth) {
-          reached[w] = 1;
-          stack.push_back(w);
-        }
-      }
-    }
-    return Vec3d{sum[0] / count, sum[1] / count, sum[2] / count};
-  };
-  return {slice_centre(1.7), slice_centre(0.4)};
 }
 
 // ---- paper mode -------------------------------------------------------------------------
@@ -328,7 +280,7 @@ TEST(TwistAutomatic, PositiveAngleFollowsTheRightHandRule) {
 
 TEST(TwistAutomatic, ZeroAngleIsTheIdentity) {
   const Mesh bunny = test::bunny();
-  const TwistAxis axis = bunny_ear_axis(bunny);
+  const TwistAxis axis = test::bunny_ear_axis(bunny);
   EXPECT_EQ(twisted(bunny, axis, angle_options(0)), bunny.positions);
   const Mesh pillar = make_square_pillar();
   TwistOptions paper = angle_options(0);
@@ -432,7 +384,7 @@ TEST(TwistAutomatic, AxisOutsideTheMeshGivesAnEmptyRegion) {
 
 TEST(TwistAutomatic, BunnyEarTwistsTheEarOnly) {
   const Mesh bunny = test::bunny();
-  const TwistAxis axis = bunny_ear_axis(bunny);
+  const TwistAxis axis = test::bunny_ear_axis(bunny);
   for (const double s : {0.0, 0.25, 0.5, 0.75, 1.0}) {
     const Vec3d q{axis.from[0] + (axis.to[0] - axis.from[0]) * s,
                   axis.from[1] + (axis.to[1] - axis.from[1]) * s,
@@ -486,7 +438,7 @@ TEST(TwistSeam, DefaultKeepsStretchBelowOneAndAHalfWherePaperModeTears) {
   // Paper distances: the contract's 0.8 on the pillar; on the ear, about the ear's width, so
   // that the balls hold the ear's cross-section but not its tip (the paper's Fig. 7 problem).
   const Case cases[] = {{"pillar", pillar, {{0, 0, 0.5}, {0, 0, 3.5}}, 0.8},
-                        {"bunny ear", bunny, bunny_ear_axis(bunny), 0.8}};
+                        {"bunny ear", bunny, test::bunny_ear_axis(bunny), 0.8}};
   for (const Case& c : cases) {
     const TwistOptions automatic = angle_options(quarter_turn);
     TwistOptions paper = automatic;
@@ -599,7 +551,7 @@ TEST(TwistRobustness, BadInputThrows) {
 TEST(TwistAutomatic, ScrubbingReusesTheRegion) {
   // One region, several angles, applied from the same source: each equals a fresh twist.
   const Mesh bunny = test::bunny();
-  const TwistAxis axis = bunny_ear_axis(bunny);
+  const TwistAxis axis = test::bunny_ear_axis(bunny);
   const TwistRegion region = twist_region(bunny.positions.data(), bunny.vertex_count(),
                                           bunny.triangles, axis, angle_options(0));
   std::vector<float> out = bunny.positions;

@@ -227,7 +227,7 @@ TEST(WsSlowClient, DoesNotStallAFastClientAndEndsWithTheServersState) {
 TEST(WsLimits, IdleConnectionsAreDroppedAndConnectionsAreCapped) {
   TempDir dir;
   ServerProcess server({"--mesh", write_small_pillar(dir), "--inner", "16", "--outer", "32",
-                        "--idle-timeout", "1", "--max-connections", "2"});
+                        "--idle-timeout", "2", "--max-connections", "2"});
   ASSERT_TRUE(server.wait_for_line("mesh pillar ready")) << server.log();
   {
     WsClient a(server.port());
@@ -238,7 +238,7 @@ TEST(WsLimits, IdleConnectionsAreDroppedAndConnectionsAreCapped) {
     EXPECT_EQ(refused.status, 503u);
     EXPECT_EQ(refused.parsed()["error"]["code"], "too_many_connections");
     // a sends and reads nothing (so answers no ping) for longer than the idle timeout.
-    std::this_thread::sleep_for(2500ms);
+    std::this_thread::sleep_for(3500ms);
     EXPECT_FALSE(a.read(2s).has_value()) << "an idle connection was kept";
     EXPECT_TRUE(server.wait_for_line("closed (idle timeout)", 5s)) << server.log();
   }
