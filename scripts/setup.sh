@@ -12,8 +12,11 @@ packages=(
   libopenmesh-dev nlohmann-json3-dev libflann-dev liblz4-dev
   libcgal-dev libgmp-dev libmpfr-dev libeigen3-dev libtbb-dev
   libgtest-dev libgmock-dev libbenchmark-dev
-  nodejs npm python3
 )
+# Node.js (>= 20 for the web client's build tools): Debian's packages only where none is installed
+# (an existing Node.js from another source brings its own npm, which Debian's npm conflicts with).
+command -v node >/dev/null || packages+=(nodejs)
+command -v npm >/dev/null || packages+=(npm)
 if [[ ${1:-} == --browser ]]; then
   packages+=(chromium chromium-driver)
 fi
