@@ -3,13 +3,20 @@
 #   e2e_client       its protocol client from Node against a real `deformd serve`
 #   e2e_browser      the editor in headless Chromium (Debian's, driven by playwright-core from
 #                    web_client/node_modules) against a real `deformd serve` on 127.0.0.1; it
-#                    builds web_client/dist first when that is missing or older than its
-#                    sources, and saves screenshots in test-artifacts/ at the repository root.
+#                    saves screenshots in test-artifacts/ at the repository root.
+# web_client_build (npm run build) runs first: both e2e tests serve web_client/dist.
 find_program(DEFORMD_NODE node)
 if(NOT DEFORMD_NODE)
   message(WARNING "web client tests not added: they need node (scripts/setup.sh)")
   return()
 endif()
+
+# Builds web_client/dist once, before the tests that serve it (they may run in parallel).
+find_program(DEFORMD_NPM npm)
+add_test(NAME web_client_build
+  COMMAND ${DEFORMD_NPM} run --silent build
+  WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}/web_client)
+set_tests_properties(web_client_build PROPERTIES TIMEOUT 300 FIXTURES_SETUP web_client_dist)
 
 add_test(NAME web_client_unit
   COMMAND ${DEFORMD_NODE} --test ${CMAKE_SOURCE_DIR}/web_client/test/unit.test.js)
@@ -20,6 +27,7 @@ add_test(NAME e2e_client
   COMMAND ${DEFORMD_NODE} --experimental-websocket --test ${CMAKE_CURRENT_SOURCE_DIR}/client.test.js)
 set_tests_properties(e2e_client PROPERTIES
   ENVIRONMENT "DEFORMD_BINARY=$<TARGET_FILE:deformd>"
+  FIXTURES_REQUIRED web_client_dist
   TIMEOUT 120)
 
 find_program(DEFORMD_CHROMIUM NAMES chromium chromium-browser PATHS /usr/bin)
@@ -32,5 +40,6 @@ add_test(NAME e2e_browser
   WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
 set_tests_properties(e2e_browser PROPERTIES
   ENVIRONMENT "DEFORMD_BINARY=$<TARGET_FILE:deformd>;DEFORMD_CHROMIUM=${DEFORMD_CHROMIUM}"
+  FIXTURES_REQUIRED web_client_dist
   TIMEOUT 300
   PROCESSORS 2)
