@@ -21,6 +21,7 @@
 #include "core/deform.hpp"
 #include "core/generate.hpp"
 #include "core/model.hpp"
+#include "core/weights.hpp"
 
 namespace {
 
@@ -137,19 +138,7 @@ DeformationModel synthetic_model(Mesh mesh, std::uint32_t local_points) {
     }
     w.row_offsets.push_back(std::uint32_t(w.row_points.size()));
   }
-  w.column_offsets.assign(w.point_count + 1, 0);
-  for (std::uint32_t j : w.row_points) ++w.column_offsets[j + 1];
-  for (std::uint32_t j = 0; j < w.point_count; ++j) w.column_offsets[j + 1] += w.column_offsets[j];
-  w.column_vertices.resize(w.nnz());
-  w.column_weights.resize(w.nnz());
-  std::vector<std::uint32_t> next(w.column_offsets.begin(), w.column_offsets.end() - 1);
-  for (std::uint32_t i = 0; i < w.vertex_count; ++i) {
-    for (std::uint32_t k = w.row_offsets[i]; k < w.row_offsets[i + 1]; ++k) {
-      const std::uint32_t slot = next[w.row_points[k]]++;
-      w.column_vertices[slot] = i;
-      w.column_weights[slot] = w.row_weights[k];
-    }
-  }
+  fill_columns_from_rows(w);
   model.mesh = std::move(mesh);
   return model;
 }

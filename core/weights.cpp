@@ -90,6 +90,24 @@ std::size_t Weights::bytes() const {
          (row_weights.size() + column_weights.size()) * sizeof(float);
 }
 
+void fill_columns_from_rows(Weights& weights) {
+  weights.column_offsets.assign(weights.point_count + 1, 0);
+  for (std::uint32_t j : weights.row_points) ++weights.column_offsets[j + 1];
+  for (std::uint32_t j = 0; j < weights.point_count; ++j) {
+    weights.column_offsets[j + 1] += weights.column_offsets[j];
+  }
+  weights.column_vertices.resize(weights.nnz());
+  weights.column_weights.resize(weights.nnz());
+  std::vector<std::uint32_t> next(weights.column_offsets.begin(), weights.column_offsets.end() - 1);
+  for (std::uint32_t i = 0; i < weights.vertex_count; ++i) {
+    for (std::uint32_t k = weights.row_offsets[i]; k < weights.row_offsets[i + 1]; ++k) {
+      const std::uint32_t slot = next[weights.row_points[k]]++;
+      weights.column_vertices[slot] = i;
+      weights.column_weights[slot] = weights.row_weights[k];
+    }
+  }
+}
+
 Weights compute_weights(const float* positions, std::size_t vertex_count,
                         const ControlPoints& points, const WeightOptions& options) {
   if (!(options.sigma_factor > 0)) {

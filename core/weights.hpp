@@ -47,6 +47,11 @@ struct Weights {
   std::size_t bytes() const;
 };
 
+/// Fills the CSC arrays of `weights` from its CSR arrays (row_offsets, row_points,
+/// row_weights, vertex_count, point_count), e.g. for weights built by hand. Pre-condition: the
+/// CSR arrays are consistent and every point id < point_count.
+void fill_columns_from_rows(Weights& weights);
+
 /// For each vertex, the control points whose region holds it (|v - p|^2 <= radius^2 in double
 /// from the float coordinates; found per control point in a uniform grid over the vertices), phi
 /// by eq. (2) with `options`, normalised over those points (hat-phi, eq. 3). Entries whose phi is

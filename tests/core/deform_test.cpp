@@ -30,25 +30,6 @@ struct DeformSetup {
   bool real = false;  // weights from compute_weights (radii mean something)
 };
 
-// Fills the CSC half of `weights` from its CSR half.
-void fill_columns(Weights& weights) {
-  weights.column_offsets.assign(weights.point_count + 1, 0);
-  for (std::uint32_t j : weights.row_points) ++weights.column_offsets[j + 1];
-  for (std::uint32_t j = 0; j < weights.point_count; ++j) {
-    weights.column_offsets[j + 1] += weights.column_offsets[j];
-  }
-  weights.column_vertices.resize(weights.nnz());
-  weights.column_weights.resize(weights.nnz());
-  std::vector<std::uint32_t> next(weights.column_offsets.begin(), weights.column_offsets.end() - 1);
-  for (std::uint32_t i = 0; i < weights.vertex_count; ++i) {
-    for (std::uint32_t k = weights.row_offsets[i]; k < weights.row_offsets[i + 1]; ++k) {
-      const std::uint32_t slot = next[weights.row_points[k]]++;
-      weights.column_vertices[slot] = i;
-      weights.column_weights[slot] = weights.row_weights[k];
-    }
-  }
-}
-
 // Hand-built weights: every row has the master point (id local_points) and up to 7 random local
 // points, positive weights summing to 1.
 DeformSetup synthetic_setup(const Mesh& mesh, std::uint32_t local_points, std::uint32_t seed) {
@@ -89,7 +70,7 @@ DeformSetup synthetic_setup(const Mesh& mesh, std::uint32_t local_points, std::u
     }
     weights.row_offsets.push_back(std::uint32_t(weights.row_points.size()));
   }
-  fill_columns(weights);
+  fill_columns_from_rows(weights);
   return setup;
 }
 
