@@ -5,7 +5,7 @@
 import assert from 'node:assert/strict';
 import { after, before, describe, test } from 'node:test';
 import {
-  ensureClientBuilt, launchBrowser, maxDifference, newPage, openEditor, pagePositions,
+  ensureClientBuilt, getJson, launchBrowser, maxDifference, newPage, openEditor, pagePositions,
   objToOff, screenshot, serverPositions, settle, sphereObj, startServer, waitForEditorReady,
 } from './harness.js';
 
@@ -270,6 +270,13 @@ describe('browser editor', { timeout: 170_000 }, () => {
     await page.waitForFunction(() => window.deformd.status() === 'reconnecting');
     server = await startServer({ port });
     await page.waitForFunction(() => window.deformd.status() === 'open' && window.deformd.revision() > 0, null, { timeout: 30_000 });
+    // The page can still show its old revision while it replays: wait for the replay to reach
+    // the restarted server before comparing.
+    const deadline = Date.now() + 30_000;
+    while ((await getJson(server, `/api/meshes/${PILLAR}`)).revision === 0) {
+      assert.ok(Date.now() < deadline, 'the page replayed its edits on the restarted server');
+      await new Promise((resolve) => setTimeout(resolve, 50));
+    }
     const restored = await assertPageMatchesServer(page, PILLAR);
     assert.ok(maxDifference(restored.positions, edited.positions) < 1e-4, 'the edit is back on the restarted server');
     await screenshot(page, 'editor-after-restart.png');
