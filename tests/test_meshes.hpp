@@ -1,6 +1,7 @@
 #pragma once
 // Meshes shared by the tests: the Stanford bunny (converted by the build) and generated ones.
 
+#include <cmath>
 #include <cstddef>
 #include <string>
 #include <vector>
@@ -16,6 +17,12 @@ inline std::string testdata_path(const std::string& name) {
 }
 
 /// The Stanford bunny (1839 vertices), read through read_mesh.
+/// Distance between two points given as 3 floats each, in double.
+inline double distance(const float* a, const float* b) {
+  const double dx = double{a[0]} - b[0], dy = double{a[1]} - b[1], dz = double{a[2]} - b[2];
+  return std::sqrt(dx * dx + dy * dy + dz * dz);
+}
+
 inline Mesh bunny() {
   return read_mesh(testdata_path("bunny.off"));
 }

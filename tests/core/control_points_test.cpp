@@ -14,11 +14,6 @@
 namespace deformd {
 namespace {
 
-double distance(const float* a, const float* b) {
-  const double dx = double{a[0]} - b[0], dy = double{a[1]} - b[1], dz = double{a[2]} - b[2];
-  return std::sqrt(dx * dx + dy * dy + dz * dz);
-}
-
 void check_invariants(const Mesh& mesh, const ControlPointOptions& options) {
   PlacementStats stats;
   const ControlPoints points = place_control_points(mesh, options, &stats);
@@ -40,14 +35,15 @@ void check_invariants(const Mesh& mesh, const ControlPointOptions& options) {
   // The master region holds every vertex.
   const float* master = &points.positions[3 * (n - 1)];
   for (std::size_t i = 0; i < mesh.vertex_count(); ++i) {
-    ASSERT_LE(distance(master, &mesh.positions[3 * i]), points.radii.back()) << "vertex " << i;
+    ASSERT_LE(test::distance(master, &mesh.positions[3 * i]), points.radii.back())
+        << "vertex " << i;
   }
 
   // radius_j = radius_factor x distance to the nearest other local point.
   for (std::size_t j = 0; j + 1 < n; ++j) {
     double nearest = std::numeric_limits<double>::infinity();
     for (std::size_t k = 0; k + 1 < n; ++k) {
-      const double d = distance(&points.positions[3 * j], &points.positions[3 * k]);
+      const double d = test::distance(&points.positions[3 * j], &points.positions[3 * k]);
       if (k != j && d > 0) nearest = std::min(nearest, d);
     }
     EXPECT_FLOAT_EQ(points.radii[j], static_cast<float>(options.radius_factor * nearest));

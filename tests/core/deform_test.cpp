@@ -130,11 +130,6 @@ Vec3f apply(const Mat3f& m, const Vec3f& v) {
           m[6] * v[0] + m[7] * v[1] + m[8] * v[2]};
 }
 
-double distance(const float* a, const float* b) {
-  const double dx = a[0] - b[0], dy = a[1] - b[1], dz = a[2] - b[2];
-  return std::sqrt(dx * dx + dy * dy + dz * dz);
-}
-
 double max_difference(const std::vector<float>& a, const std::vector<float>& b) {
   double most = 0;
   for (std::size_t k = 0; k < a.size(); ++k) most = std::max(most, double(std::abs(a[k] - b[k])));
@@ -207,7 +202,7 @@ TEST_P(DeformTest, RotatingEveryPointAboutACentreRotatesTheMesh) {
     const float* v = &setup().positions[3 * i];
     const Vec3f r = apply(turn, {float(v[0] - c[0]), float(v[1] - c[1]), float(v[2] - c[2])});
     const float expected[3] = {float(c[0] + r[0]), float(c[1] + r[1]), float(c[2] + r[2])};
-    ASSERT_LE(distance(&full[3 * i], expected), tolerance) << "vertex " << i;
+    ASSERT_LE(test::distance(&full[3 * i], expected), tolerance) << "vertex " << i;
   }
 }
 
@@ -230,13 +225,13 @@ TEST_P(DeformTest, MovingOnePointMovesOnlyItsColumnAndNoFartherThanThePoint) {
     const double moved_by = std::sqrt(2.0) * step;
     for (std::size_t i = 0; i < deformer.vertex_count(); ++i) {
       const float* rest = &setup().positions[3 * i];
-      const double moved_full = distance(&full[3 * i], rest);
+      const double moved_full = test::distance(&full[3 * i], rest);
       ASSERT_LE(moved_full, moved_by * (1 + 1e-5)) << "point " << j << " vertex " << i;
       if (!in_column[i]) {
         ASSERT_EQ(moved_full, 0) << "point " << j << " vertex " << i;
-        ASSERT_EQ(distance(&positions[3 * i], rest), 0) << "point " << j << " vertex " << i;
+        ASSERT_EQ(test::distance(&positions[3 * i], rest), 0) << "point " << j << " vertex " << i;
       } else if (setup().real && moved_full > 0) {
-        ASSERT_LE(distance(rest, p.data()), deformer.rest_points().radii[j] * (1 + 1e-5))
+        ASSERT_LE(test::distance(rest, p.data()), deformer.rest_points().radii[j] * (1 + 1e-5))
             << "point " << j << " vertex " << i;
       }
     }

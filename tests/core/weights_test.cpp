@@ -13,11 +13,6 @@
 namespace deformd {
 namespace {
 
-double distance(const float* a, const float* b) {
-  const double dx = double{a[0]} - b[0], dy = double{a[1]} - b[1], dz = double{a[2]} - b[2];
-  return std::sqrt(dx * dx + dy * dy + dz * dz);
-}
-
 /// Checks the invariants of W. `max_master_share` bounds the master's weight at vertices within
 /// half the radius of a local point: master_phi / phi(r/2).
 void check_invariants(const Mesh& mesh, const WeightOptions& options) {
@@ -47,7 +42,7 @@ void check_invariants(const Mesh& mesh, const WeightOptions& options) {
         EXPECT_LT(w.row_points[k - 1], j);
       }
       EXPECT_GE(w.row_weights[k], 0.0f);
-      const double d = distance(&mesh.positions[3 * i], &points.positions[3 * j]);
+      const double d = test::distance(&mesh.positions[3 * i], &points.positions[3 * j]);
       EXPECT_LE(d, points.radii[j]);
       if (j == master) master_share = w.row_weights[k];
       if (j != master && d < 0.5 * points.radii[j]) deep_inside_local = true;
