@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cstring>
+#include <limits>
 #include <stdexcept>
 #include <string>
 #include <thread>
@@ -11,6 +12,8 @@ namespace {
 
 // Below this many rows per thread, starting a thread costs more than it saves.
 constexpr std::size_t min_rows_per_thread = 16384;
+// Vertices per slice of the evaluation layout (RowSlices): the four lanes of one weight load.
+constexpr std::size_t slice_rows = 4;
 
 // Four floats in one SSE register (GCC/Clang vector extension): one load per control point.
 using Float4 = float __attribute__((vector_size(16)));
@@ -72,6 +75,7 @@ ControlPointDeformer::ControlPointDeformer(std::vector<float> rest_positions, Co
   affines_.resize(points_.size());
   reset_poses();
   mark_.assign(weights_.vertex_count, 0);
+  build_slices();
 }
 
 bool ControlPointDeformer::moved() const {
@@ -127,75 +131,158 @@ void ControlPointDeformer::refresh_point(std::uint32_t point) {
   if (!is_identity(pose.frame)) ++framed_points_;
 }
 
-void ControlPointDeformer::evaluate_rows(float* out, std::size_t begin, std::size_t end) const {
-  const std::uint32_t* offsets = weights_.row_offsets.data();
-  const std::uint32_t* points = weights_.row_points.data();
-  const float* weights = weights_.row_weights.data();
-  const float* rest = rest_.data();
-  if (framed_points_ == 0) {
-    const Lane4* displacements = displacements_.data();
-    for (std::size_t i = begin; i < end; ++i) {
-      // Weights are loaded four at a time and broadcast by shuffles; two accumulators halve
-      // the chain of dependent additions.
-      Float4 even = {0, 0, 0, 0}, odd = {0, 0, 0, 0};
-      std::size_t k = offsets[i];
-      const std::size_t row_end = offsets[i + 1];
-      for (; k + 4 <= row_end; k += 4) {
-        Float4 w;
-        std::memcpy(&w, weights + k, sizeof w);
-        even += Float4{w[0], w[0], w[0], w[0]} * load4(displacements[points[k]]);
-        odd += Float4{w[1], w[1], w[1], w[1]} * load4(displacements[points[k + 1]]);
-        even += Float4{w[2], w[2], w[2], w[2]} * load4(displacements[points[k + 2]]);
-        odd += Float4{w[3], w[3], w[3], w[3]} * load4(displacements[points[k + 3]]);
-      }
-      for (; k < row_end; ++k) even += weights[k] * load4(displacements[points[k]]);
-      const Float4 sum = even + odd;
-      out[3 * i] = rest[3 * i] + sum[0];
-      out[3 * i + 1] = rest[3 * i + 1] + sum[1];
-      out[3 * i + 2] = rest[3 * i + 2] + sum[2];
+std::size_t ControlPointDeformer::RowSlices::bytes() const {
+  return offsets.size() * sizeof(std::uint32_t) + weights.size() * sizeof(float) +
+         points16.size() * sizeof(std::uint16_t) + points32.size() * sizeof(std::uint32_t);
+}
+
+void ControlPointDeformer::build_slices() {
+  const std::size_t rows = weights_.vertex_count;
+  const std::size_t slice_count = (rows + slice_rows - 1) / slice_rows;
+  const std::uint32_t* row_offsets = weights_.row_offsets.data();
+  const auto row_length = [&](std::size_t i) {
+    return i < rows ? std::size_t{row_offsets[i + 1] - row_offsets[i]} : std::size_t{0};
+  };
+  std::vector<std::uint32_t>& offsets = slices_.offsets;
+  offsets.resize(slice_count + 1);
+  offsets[0] = 0;
+  for (std::size_t s = 0; s < slice_count; ++s) {
+    std::size_t longest = 0;
+    for (std::size_t c = 0; c < slice_rows; ++c) {
+      longest = std::max(longest, row_length(slice_rows * s + c));
     }
-    return;
+    if (offsets[s] + slice_rows * longest > std::numeric_limits<std::uint32_t>::max()) {
+      throw std::length_error("ControlPointDeformer: too many weights");
+    }
+    offsets[s + 1] = std::uint32_t(offsets[s] + slice_rows * longest);
   }
-  const PointAffine* affines = affines_.data();
-  for (std::size_t i = begin; i < end; ++i) {
-    Float4 ax = {0, 0, 0, 0}, ay = {0, 0, 0, 0}, az = {0, 0, 0, 0}, offset = {0, 0, 0, 0};
-    for (std::uint32_t k = offsets[i], row_end = offsets[i + 1]; k < row_end; ++k) {
-      const PointAffine& affine = affines[points[k]];
-      const float w = weights[k];
-      ax += w * load4(affine.a_columns[0]);
-      ay += w * load4(affine.a_columns[1]);
-      az += w * load4(affine.a_columns[2]);
-      offset += w * load4(affine.offset);
+  const bool narrow = weights_.point_count <= std::size_t{1} << 16;
+  slices_.weights.assign(offsets.back(), 0.0f);
+  if (narrow) {
+    slices_.points16.assign(offsets.back(), 0);
+  } else {
+    slices_.points32.assign(offsets.back(), 0);
+  }
+  for (std::size_t s = 0; s < slice_count; ++s) {
+    for (std::size_t c = 0; c < slice_rows; ++c) {
+      const std::size_t i = slice_rows * s + c;
+      for (std::size_t t = 0; t < row_length(i); ++t) {
+        const std::size_t from = row_offsets[i] + t, to = offsets[s] + slice_rows * t + c;
+        slices_.weights[to] = weights_.row_weights[from];
+        if (narrow) {
+          slices_.points16[to] = std::uint16_t(weights_.row_points[from]);
+        } else {
+          slices_.points32[to] = weights_.row_points[from];
+        }
+      }
     }
-    const float* v = rest + 3 * i;
-    const Float4 change = ax * v[0] + ay * v[1] + az * v[2] + offset;
-    out[3 * i] = v[0] + change[0];
-    out[3 * i + 1] = v[1] + change[1];
-    out[3 * i + 2] = v[2] + change[2];
+  }
+}
+
+template <typename PointId>
+void ControlPointDeformer::evaluate_translated(const PointId* points, float* out, std::size_t begin,
+                                               std::size_t end) const {
+  const std::uint32_t* offsets = slices_.offsets.data();
+  const float* weights = slices_.weights.data();
+  const Lane4* displacements = displacements_.data();
+  const float* rest = rest_.data();
+  const std::size_t rows = vertex_count();
+  for (std::size_t s = begin; s < end; ++s) {
+    // Named sums, not an array indexed in the loop: they must stay in registers.
+    Float4 sum0 = {0, 0, 0, 0}, sum1 = sum0, sum2 = sum0, sum3 = sum0;
+    for (std::size_t k = offsets[s], slice_end = offsets[s + 1]; k < slice_end; k += slice_rows) {
+      Float4 w;
+      std::memcpy(&w, weights + k, sizeof w);
+      sum0 += Float4{w[0], w[0], w[0], w[0]} * load4(displacements[points[k]]);
+      sum1 += Float4{w[1], w[1], w[1], w[1]} * load4(displacements[points[k + 1]]);
+      sum2 += Float4{w[2], w[2], w[2], w[2]} * load4(displacements[points[k + 2]]);
+      sum3 += Float4{w[3], w[3], w[3], w[3]} * load4(displacements[points[k + 3]]);
+    }
+    const Float4 sums[slice_rows] = {sum0, sum1, sum2, sum3};
+    const std::size_t first = slice_rows * s;
+    const std::size_t count = std::min(slice_rows, rows - first);
+    for (std::size_t c = 0; c < count; ++c) {
+      const std::size_t i = 3 * (first + c);
+      out[i] = rest[i] + sums[c][0];
+      out[i + 1] = rest[i + 1] + sums[c][1];
+      out[i + 2] = rest[i + 2] + sums[c][2];
+    }
+  }
+}
+
+template <typename PointId>
+void ControlPointDeformer::evaluate_framed(const PointId* points, float* out, std::size_t begin,
+                                           std::size_t end) const {
+  const std::uint32_t* offsets = slices_.offsets.data();
+  const float* weights = slices_.weights.data();
+  const PointAffine* affines = affines_.data();
+  const float* rest = rest_.data();
+  const std::size_t rows = vertex_count();
+  for (std::size_t s = begin; s < end; ++s) {
+    // Two rows of the slice at a time: four sums a row would not fit in the registers.
+    for (std::size_t pair = 0; pair < slice_rows; pair += 2) {
+      Float4 ax[2] = {}, ay[2] = {}, az[2] = {}, offset[2] = {};
+      for (std::size_t k = offsets[s] + pair, slice_end = offsets[s + 1]; k < slice_end;
+           k += slice_rows) {
+        for (std::size_t c = 0; c < 2; ++c) {
+          const PointAffine& affine = affines[points[k + c]];
+          const float w = weights[k + c];
+          ax[c] += w * load4(affine.a_columns[0]);
+          ay[c] += w * load4(affine.a_columns[1]);
+          az[c] += w * load4(affine.a_columns[2]);
+          offset[c] += w * load4(affine.offset);
+        }
+      }
+      for (std::size_t c = 0; c < 2; ++c) {
+        const std::size_t vertex = slice_rows * s + pair + c;
+        if (vertex >= rows) break;
+        const float* v = rest + 3 * vertex;
+        const Float4 change = ax[c] * v[0] + ay[c] * v[1] + az[c] * v[2] + offset[c];
+        out[3 * vertex] = v[0] + change[0];
+        out[3 * vertex + 1] = v[1] + change[1];
+        out[3 * vertex + 2] = v[2] + change[2];
+      }
+    }
+  }
+}
+
+void ControlPointDeformer::evaluate_slices(float* out, std::size_t begin, std::size_t end) const {
+  const bool narrow = slices_.points32.empty();
+  if (framed_points_ == 0) {
+    if (narrow) {
+      evaluate_translated(slices_.points16.data(), out, begin, end);
+    } else {
+      evaluate_translated(slices_.points32.data(), out, begin, end);
+    }
+  } else if (narrow) {
+    evaluate_framed(slices_.points16.data(), out, begin, end);
+  } else {
+    evaluate_framed(slices_.points32.data(), out, begin, end);
   }
 }
 
 void ControlPointDeformer::evaluate(float* out, unsigned threads) const {
-  const std::size_t rows = vertex_count();
-  const std::size_t parts =
-      std::clamp<std::size_t>(threads, 1, std::max<std::size_t>(1, rows / min_rows_per_thread));
+  const std::size_t slice_count = slices_.offsets.size() - 1;
+  const std::size_t parts = std::clamp<std::size_t>(
+      threads, 1, std::max<std::size_t>(1, vertex_count() / min_rows_per_thread));
   if (parts == 1) {
-    evaluate_rows(out, 0, rows);
+    evaluate_slices(out, 0, slice_count);
     return;
   }
   // Split by weights rather than rows: rows near many control points cost more.
-  const auto& offsets = weights_.row_offsets;
+  const auto& offsets = slices_.offsets;
   std::vector<std::jthread> workers;
   workers.reserve(parts - 1);
   std::size_t begin = 0;
   for (std::size_t part = 1; part < parts; ++part) {
-    const std::size_t target = weights_.nnz() * part / parts;
+    const std::size_t target = std::size_t{offsets.back()} * part / parts;
     const std::size_t end = std::clamp<std::size_t>(
-        std::lower_bound(offsets.begin(), offsets.end(), target) - offsets.begin(), begin, rows);
-    workers.emplace_back([this, out, begin, end] { evaluate_rows(out, begin, end); });
+        std::lower_bound(offsets.begin(), offsets.end(), target) - offsets.begin(), begin,
+        slice_count);
+    workers.emplace_back([this, out, begin, end] { evaluate_slices(out, begin, end); });
     begin = end;
   }
-  evaluate_rows(out, begin, rows);
+  evaluate_slices(out, begin, slice_count);
 }
 
 void ControlPointDeformer::add_point_change(std::uint32_t point, const PointPose& from,

@@ -49,6 +49,8 @@ class ControlPointDeformer {
   const std::vector<float>& rest_positions() const { return rest_; }
   const ControlPoints& rest_points() const { return points_; }
   const Weights& weights() const { return weights_; }
+  /// Bytes of the row layout evaluate() reads (besides weights() and the positions).
+  std::size_t evaluation_bytes() const { return slices_.bytes(); }
   const PointPose& pose(std::uint32_t point) const { return poses_[point]; }
   /// True when any pose differs from rest.
   bool moved() const;
@@ -88,8 +90,29 @@ class ControlPointDeformer {
     Lane4 offset;
   };
 
+  /// W's rows in slices of four consecutive vertices (the SELL-4 layout), what evaluate()
+  /// reads: entry 4t + c of slice s, in [offsets[s], offsets[s + 1]), is the t-th weight of
+  /// vertex 4s + c; rows shorter than the slice's longest are padded with weight 0 on point 0.
+  /// Each slice is one loop with four independent sums, where a row-by-row loop runs a short
+  /// loop of unpredictable length per vertex. Point ids take 16 bits when point_count() <=
+  /// 65536 (points16, else points32), which spares a quarter of the bytes read per weight.
+  struct RowSlices {
+    std::vector<std::uint32_t> offsets;
+    std::vector<float> weights;
+    std::vector<std::uint16_t> points16;
+    std::vector<std::uint32_t> points32;
+
+    std::size_t bytes() const;
+  };
+
+  void build_slices();
   void refresh_point(std::uint32_t point);
-  void evaluate_rows(float* out, std::size_t begin, std::size_t end) const;
+  void evaluate_slices(float* out, std::size_t begin, std::size_t end) const;
+  template <typename PointId>
+  void evaluate_translated(const PointId* points, float* out, std::size_t begin,
+                           std::size_t end) const;
+  template <typename PointId>
+  void evaluate_framed(const PointId* points, float* out, std::size_t begin, std::size_t end) const;
   void add_point_change(std::uint32_t point, const PointPose& from, const PointPose& to,
                         float* positions, std::uint32_t* touched_out, bool use_marks,
                         std::size_t& touched_count);
@@ -97,6 +120,7 @@ class ControlPointDeformer {
   std::vector<float> rest_;
   ControlPoints points_;
   Weights weights_;
+  RowSlices slices_;
   std::vector<PointPose> poses_;
   std::vector<Lane4> displacements_;  // per point: p'_j - p_j
   std::vector<PointAffine> affines_;  // per point: the pose for the general path

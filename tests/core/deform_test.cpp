@@ -321,6 +321,63 @@ TEST(DeformThreads, OneAndTwoThreadsGiveIdenticalResults) {
   EXPECT_EQ(evaluated(deformer, 0), framed);
 }
 
+// eq. (3) summed in double straight from the CSR rows: v'_i = sum_j w_ij (p'_j + M_j (v_i - p_j)).
+std::vector<double> reference_evaluation(const DeformSetup& setup,
+                                         const std::vector<PointPose>& poses) {
+  const Weights& weights = setup.weights;
+  std::vector<double> out(3 * std::size_t{weights.vertex_count}, 0.0);
+  for (std::uint32_t i = 0; i < weights.vertex_count; ++i) {
+    const float* v = &setup.positions[3 * i];
+    for (std::uint32_t k = weights.row_offsets[i]; k < weights.row_offsets[i + 1]; ++k) {
+      const std::uint32_t j = weights.row_points[k];
+      const float* p = &setup.points.positions[3 * j];
+      const PointPose& pose = poses[j];
+      for (int row = 0; row < 3; ++row) {
+        double moved = pose.position[row];
+        for (int column = 0; column < 3; ++column) {
+          moved += double(pose.frame[3 * row + column]) * (double(v[column]) - p[column]);
+        }
+        out[3 * i + row] += double(weights.row_weights[k]) * moved;
+      }
+    }
+  }
+  return out;
+}
+
+// Every vertex count modulo the four rows of an evaluation slice, point ids that fit 16 bits
+// and ones that do not, translations alone and with frames: evaluate() gives eq. (3).
+TEST(DeformEvaluation, MatchesEquationThreeForEveryRowLayout) {
+  for (const std::uint32_t local_points : {30u, 70000u}) {
+    for (std::size_t vertex_count = 21; vertex_count <= 24; ++vertex_count) {
+      std::mt19937 random{std::uint32_t(vertex_count)};
+      std::uniform_real_distribution<float> unit(-1, 1);
+      Mesh cloud;
+      for (std::size_t k = 0; k < 3 * vertex_count; ++k) cloud.positions.push_back(unit(random));
+      const DeformSetup setup = synthetic_setup(cloud, local_points, 7);
+      ControlPointDeformer deformer = make_deformer(setup);
+      std::vector<PointPose> poses = deformer.poses();
+      for (PointPose& pose : poses) {
+        for (float& x : pose.position) x += 0.2f * unit(random);
+      }
+      for (const bool framed : {false, true}) {
+        if (framed) {
+          for (std::uint32_t j = 0; j < poses.size(); j += 3) {
+            poses[j].frame = rotation(unit(random), {unit(random), 1, unit(random)});
+          }
+        }
+        deformer.set_poses(poses);
+        const std::vector<double> expected = reference_evaluation(setup, poses);
+        const std::vector<float> full = evaluated(deformer, 1);
+        for (std::size_t k = 0; k < expected.size(); ++k) {
+          ASSERT_NEAR(full[k], expected[k], 1e-5)
+              << local_points << " points, " << vertex_count << " vertices, "
+              << (framed ? "framed" : "translated") << ", coordinate " << k;
+        }
+      }
+    }
+  }
+}
+
 TEST(DeformConstruction, RejectsSizesThatDisagree) {
   const DeformSetup& setup = setup_named("synthetic_sphere");
   std::vector<float> short_positions(setup.positions.begin(), setup.positions.end() - 3);
