@@ -5,76 +5,58 @@
 
 #include <algorithm>
 #include <cmath>
+#include <flann/flann.hpp>
 #include <numeric>
 #include <stdexcept>
 
 namespace deformd {
 namespace {
 
-/// The vertices bucketed in a uniform grid (cell lists ascending by vertex id).
-class VertexGrid {
+/// Radius queries over the vertices: a FLANN k-d tree finds the candidates, and the distance
+/// test itself is exact in double, so that which vertices a region holds does not depend on
+/// FLANN's float arithmetic.
+class VertexSearch {
  public:
-  VertexGrid(const float* positions, std::size_t vertex_count, double cell)
-      : positions_(positions) {
-    const Box3 box = bounding_box(positions, vertex_count);
-    origin_ = box.min;
-    inv_cell_ = 1.0 / cell;
-    for (int k = 0; k < 3; ++k) {
-      size_[k] = static_cast<long>((box.max[k] - box.min[k]) * inv_cell_) + 1;
-    }
-    offsets_.assign(static_cast<std::size_t>(size_[0] * size_[1] * size_[2]) + 1, 0);
-    std::vector<std::uint32_t> cell_of(vertex_count);
-    for (std::size_t i = 0; i < vertex_count; ++i) {
-      const float* v = positions + 3 * i;
-      cell_of[i] = static_cast<std::uint32_t>(
-          (index(v[0], 0) * size_[1] + index(v[1], 1)) * size_[2] + index(v[2], 2));
-      ++offsets_[cell_of[i] + 1];
-    }
-    std::partial_sum(offsets_.begin(), offsets_.end(), offsets_.begin());
-    vertices_.resize(vertex_count);
-    std::vector<std::uint32_t> fill(offsets_.begin(), offsets_.end() - 1);
-    for (std::size_t i = 0; i < vertex_count; ++i) {
-      vertices_[fill[cell_of[i]]++] = static_cast<std::uint32_t>(i);
-    }
+  VertexSearch(const float* positions, std::size_t vertex_count)
+      : positions_(positions),
+        vertex_count_(vertex_count),
+        data_(const_cast<float*>(positions), vertex_count, 3),
+        index_(data_, flann::KDTreeSingleIndexParams(leaf_size)) {
+    if (vertex_count > 0) index_.buildIndex();
   }
 
   /// Calls visit(vertex, squared distance) for every vertex with |v - centre|^2 <= radius^2
-  /// (doubles from the float coordinates).
+  /// (doubles from the float coordinates), in no particular order. Thread-safe.
   template <typename Visit>
   void for_each_within(const float* centre, double radius, Visit&& visit) const {
-    long lo[3], hi[3];
-    for (int k = 0; k < 3; ++k) {
-      lo[k] = index(centre[k] - radius, k);
-      hi[k] = index(centre[k] + radius, k);
-    }
     const double radius_squared = radius * radius;
-    for (long x = lo[0]; x <= hi[0]; ++x) {
-      for (long y = lo[1]; y <= hi[1]; ++y) {
-        const std::size_t row = static_cast<std::size_t>((x * size_[1] + y) * size_[2]);
-        for (std::uint32_t k = offsets_[row + lo[2]]; k < offsets_[row + hi[2] + 1]; ++k) {
-          const std::uint32_t vertex = vertices_[k];
-          const float* v = positions_ + 3 * std::size_t{vertex};
-          const double dx = double{v[0]} - centre[0], dy = double{v[1]} - centre[1],
-                       dz = double{v[2]} - centre[2];
-          const double d = dx * dx + dy * dy + dz * dz;
-          if (d <= radius_squared) visit(vertex, d);
-        }
-      }
-    }
+    const auto test = [&](std::size_t vertex) {
+      const float* v = positions_ + 3 * vertex;
+      const double dx = double{v[0]} - centre[0], dy = double{v[1]} - centre[1],
+                   dz = double{v[2]} - centre[2];
+      const double d = dx * dx + dy * dy + dz * dz;
+      if (d <= radius_squared) visit(static_cast<std::uint32_t>(vertex), d);
+    };
+    if (vertex_count_ == 0) return;
+    // FLANN compares float squared distances: a slightly larger radius lets no vertex on the
+    // boundary slip through its rounding, and the exact test above decides.
+    const float search_radius = static_cast<float>(radius_squared * (1 + 1e-5)) + 1e-30f;
+    std::vector<std::vector<std::size_t>> found;
+    std::vector<std::vector<float>> distances;
+    flann::SearchParams params(flann::FLANN_CHECKS_UNLIMITED);
+    params.sorted = false;
+    const flann::Matrix<float> query(const_cast<float*>(centre), 1, 3);
+    index_.radiusSearch(query, found, distances, search_radius, params);
+    for (const std::size_t vertex : found[0]) test(vertex);
   }
 
  private:
-  long index(double coordinate, int axis) const {
-    const double cell = std::floor((coordinate - origin_[axis]) * inv_cell_);
-    return static_cast<long>(std::clamp(cell, 0.0, static_cast<double>(size_[axis] - 1)));
-  }
+  static constexpr int leaf_size = 12;
 
   const float* positions_;
-  Vec3d origin_{};
-  double inv_cell_ = 1;
-  long size_[3] = {1, 1, 1};
-  std::vector<std::uint32_t> offsets_;
-  std::vector<std::uint32_t> vertices_;
+  std::size_t vertex_count_;
+  flann::Matrix<float> data_;
+  flann::KDTreeSingleIndex<flann::L2_Simple<float>> index_;
 };
 
 struct Entry {
@@ -118,22 +100,7 @@ Weights compute_weights(const float* positions, std::size_t vertex_count,
   }
   const std::size_t point_count = points.size();
 
-  // Cells of about half the median local radius: a query visits a few hundred cells at most,
-  // and the grid stays below ~4M cells.
-  std::vector<float> local_radii;
-  for (std::size_t j = 0; j < point_count; ++j) {
-    if (points.kinds[j] != ControlPointKind::master) local_radii.push_back(points.radii[j]);
-  }
-  const Box3 box = bounding_box(positions, vertex_count);
-  const double extent =
-      std::max({box.max[0] - box.min[0], box.max[1] - box.min[1], box.max[2] - box.min[2], 1e-30});
-  double cell = extent / 32;
-  if (!local_radii.empty()) {
-    std::nth_element(local_radii.begin(), local_radii.begin() + local_radii.size() / 2,
-                     local_radii.end());
-    cell = local_radii[local_radii.size() / 2] / 2.0;
-  }
-  const VertexGrid grid(positions, vertex_count, std::max(cell, extent / 160));
+  const VertexSearch search(positions, vertex_count);
 
   std::vector<std::vector<Entry>> columns(point_count);
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, point_count, 1),
@@ -143,14 +110,14 @@ Weights compute_weights(const float* positions, std::size_t vertex_count,
                         const double radius = points.radii[j];
                         std::vector<Entry>& column = columns[j];
                         if (points.kinds[j] == ControlPointKind::master) {
-                          grid.for_each_within(centre, radius, [&](std::uint32_t v, double) {
+                          search.for_each_within(centre, radius, [&](std::uint32_t v, double) {
                             column.push_back({v, options.master_phi});
                           });
                         } else {
                           const double sigma = options.sigma_factor * radius;
                           const double gauss = -0.5 / (sigma * sigma);
                           const double inv_r2 = 1.0 / (radius * radius);
-                          grid.for_each_within(centre, radius, [&](std::uint32_t v, double d2) {
+                          search.for_each_within(centre, radius, [&](std::uint32_t v, double d2) {
                             double phi = std::exp(gauss * d2);  // eq. (2), tau sigma sqrt(2pi) = 1
                             if (options.falloff == Falloff::smooth) {
                               const double fade = 1.0 - d2 * inv_r2;

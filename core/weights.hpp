@@ -53,10 +53,11 @@ struct Weights {
 void fill_columns_from_rows(Weights& weights);
 
 /// For each vertex, the control points whose region holds it (|v - p|^2 <= radius^2 in double
-/// from the float coordinates; found per control point in a uniform grid over the vertices), phi
-/// by eq. (2) with `options`, normalised over those points (hat-phi, eq. 3). Entries whose phi is
-/// 0 (Falloff::smooth exactly at the radius) are left out. Deterministic, multithreaded (TBB)
-/// over control points. positions: 3*vertex_count floats.
+/// from the float coordinates; the candidates of each control point come from a FLANN k-d tree
+/// radius search over the vertices, the test itself is exact), phi by eq. (2) with `options`,
+/// normalised over those points (hat-phi, eq. 3). Entries whose phi is 0 (Falloff::smooth
+/// exactly at the radius) are left out. Deterministic, multithreaded (TBB) over control points.
+/// positions: 3*vertex_count floats.
 /// Pre-condition: points contains a master point holding every vertex. Throws
 /// std::invalid_argument for sigma_factor <= 0, master_phi <= 0, or a vertex in no region.
 Weights compute_weights(const float* positions, std::size_t vertex_count,

@@ -66,6 +66,20 @@ void check_invariants(const Mesh& mesh, const WeightOptions& options) {
     }
   }
   EXPECT_EQ(w.column_offsets[master + 1] - w.column_offsets[master], v_count);
+
+  // Complete: every vertex strictly inside a region is in that point's column (by brute force).
+  for (std::size_t j = 0; j < p_count; ++j) {
+    std::vector<bool> listed(v_count, false);
+    for (std::uint32_t k = w.column_offsets[j]; k < w.column_offsets[j + 1]; ++k) {
+      listed[w.column_vertices[k]] = true;
+    }
+    for (std::size_t i = 0; i < v_count; ++i) {
+      const double d = test::distance(&mesh.positions[3 * i], &points.positions[3 * j]);
+      if (d < points.radii[j] * (1 - 1e-9)) {
+        ASSERT_TRUE(listed[i]) << "point " << j << " misses vertex " << i;
+      }
+    }
+  }
 }
 
 TEST(Weights, DefaultMasterShareIsTinyWhereLocalPointsCover) {
@@ -124,6 +138,19 @@ TEST(Weights, SmoothFalloffFadesToZeroAtTheRadiusThePaperOneSteps) {
   EXPECT_EQ(smooth[1901], 0.0f);
   // At the point itself (x = 0) it holds almost everything.
   EXPECT_GT(smooth[900], 0.99f);
+}
+
+TEST(Weights, AVertexExactlyOnTheRadiusBelongsToTheRegion) {
+  // Distances 3, 4 and 5 are exact in float and double: 3-4-5 puts a vertex on the radius.
+  const std::vector<float> vertices = {3, 4, 0, 3, 4.0001f, 0, 0, 0, 0};
+  ControlPoints points;
+  points.positions = {0, 0, 0, 0, 0, 0};
+  points.radii = {5, 100};
+  points.kinds = {ControlPointKind::inner, ControlPointKind::master};
+  const Weights w = compute_weights(vertices.data(), 3, points, {.falloff = Falloff::paper});
+  const std::vector<std::uint32_t> first_column(w.column_vertices.begin() + w.column_offsets[0],
+                                                w.column_vertices.begin() + w.column_offsets[1]);
+  EXPECT_EQ(first_column, (std::vector<std::uint32_t>{0, 2}));
 }
 
 TEST(Weights, RejectsBadOptionsAndUncoveredVertices) {
