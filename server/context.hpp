@@ -8,6 +8,7 @@
 #include <memory>
 #include <mutex>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <boost/asio/io_context.hpp>
@@ -29,6 +30,26 @@ class Closable {
   /// Thread-safe: asks the connection to close soon (finishing what it is writing).
   /// hard: close the socket now instead of closing the protocol politely.
   virtual void close_for_shutdown(bool hard) = 0;
+};
+
+/// One open TCP connection, counted in `counter` while held. The HTTP session hands it to the
+/// WebSocket session on upgrade, so that the count never sees one connection twice.
+class ConnectionSlot {
+ public:
+  explicit ConnectionSlot(std::atomic<std::size_t>& counter) : counter_(&counter) {
+    counter_->fetch_add(1);
+  }
+  ConnectionSlot(ConnectionSlot&& other) noexcept
+      : counter_(std::exchange(other.counter_, nullptr)) {}
+  ConnectionSlot(const ConnectionSlot&) = delete;
+  ConnectionSlot& operator=(const ConnectionSlot&) = delete;
+  ConnectionSlot& operator=(ConnectionSlot&&) = delete;
+  ~ConnectionSlot() {
+    if (counter_) counter_->fetch_sub(1);
+  }
+
+ private:
+  std::atomic<std::size_t>* counter_;
 };
 
 struct ServerContext {

@@ -28,15 +28,13 @@ std::chrono::milliseconds idle_timeout(const ServerContext& context) {
 }  // namespace
 
 HttpSession::HttpSession(ServerContext& context, tcp::socket socket, bool reject)
-    : context_(context), stream_(std::move(socket)), reject_(reject) {
-  context_.tcp_connections.fetch_add(1);
+    : context_(context),
+      slot_(context.tcp_connections),
+      stream_(std::move(socket)),
+      reject_(reject) {
   beast::error_code ec;
   const auto remote = stream_.socket().remote_endpoint(ec);
   if (!ec) peer_ = remote.address().to_string() + ":" + std::to_string(remote.port());
-}
-
-HttpSession::~HttpSession() {
-  context_.tcp_connections.fetch_sub(1);
 }
 
 void HttpSession::start() {
@@ -141,8 +139,8 @@ void HttpSession::upgrade(HttpRequest&& request) {
     mesh = value;
   }
   stream_.expires_never();
-  auto session =
-      std::make_shared<WsSession>(context_, stream_.release_socket(), std::move(mesh), peer_);
+  auto session = std::make_shared<WsSession>(context_, std::move(slot_), stream_.release_socket(),
+                                             std::move(mesh), peer_);
   session->start(std::move(request));
 }
 

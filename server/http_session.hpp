@@ -19,7 +19,6 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
  public:
   /// reject: the connection limit is reached; answer 503 too_many_connections and close.
   HttpSession(ServerContext& context, boost::asio::ip::tcp::socket socket, bool reject);
-  ~HttpSession() override;
 
   void start();
   void close_for_shutdown(bool hard) override;
@@ -32,6 +31,7 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
   void drain();
 
   ServerContext& context_;
+  ConnectionSlot slot_;
   boost::beast::tcp_stream stream_;
   boost::beast::flat_buffer buffer_;
   std::optional<boost::beast::http::request_parser<boost::beast::http::string_body>> parser_;

@@ -24,19 +24,17 @@ constexpr std::size_t max_queued_replies = 1024;
 
 }  // namespace
 
-WsSession::WsSession(ServerContext& context, net::ip::tcp::socket socket,
+WsSession::WsSession(ServerContext& context, ConnectionSlot slot, net::ip::tcp::socket socket,
                      std::optional<std::string> url_mesh, std::string peer)
     : context_(context),
+      slot_(std::move(slot)),
       ws_(std::move(socket)),
       url_mesh_(std::move(url_mesh)),
       peer_(std::move(peer)),
-      id_("s" + std::to_string(context.next_session.fetch_add(1))) {
-  context_.tcp_connections.fetch_add(1);
-}
+      id_("s" + std::to_string(context.next_session.fetch_add(1))) {}
 
 WsSession::~WsSession() {
   if (open_mesh_) open_mesh_->unsubscribe(this);
-  context_.tcp_connections.fetch_sub(1);
   if (accepted_) {
     context_.metrics.connections.fetch_sub(1);
     log_line("connection " + id_ + " closed (" +

@@ -23,7 +23,8 @@ namespace deformd::server {
 class WsSession : public Closable, public std::enable_shared_from_this<WsSession> {
  public:
   /// url_mesh: the mesh named by /ws?mesh=ID, if any (already validated).
-  WsSession(ServerContext& context, boost::asio::ip::tcp::socket socket,
+  /// slot: the connection's count, handed over by the HTTP session it upgrades.
+  WsSession(ServerContext& context, ConnectionSlot slot, boost::asio::ip::tcp::socket socket,
             std::optional<std::string> url_mesh, std::string peer);
   ~WsSession() override;
 
@@ -56,6 +57,7 @@ class WsSession : public Closable, public std::enable_shared_from_this<WsSession
   void fail(const std::string& why);
 
   ServerContext& context_;
+  ConnectionSlot slot_;
   Stream ws_;
   const std::optional<std::string> url_mesh_;
   const std::string peer_;
