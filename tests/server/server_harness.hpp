@@ -4,6 +4,7 @@
 // wait is bounded in time; the child is killed when the harness goes.
 
 #include <signal.h>
+#include <sys/prctl.h>
 #include <sys/types.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -86,6 +87,9 @@ class ServerProcess {
     pid_ = fork();
     if (pid_ < 0) throw std::runtime_error("fork failed");
     if (pid_ == 0) {
+      // Dies with the test process, even when that one aborts: an orphaned server would keep
+      // the test's output open and ctest waiting.
+      prctl(PR_SET_PDEATHSIG, SIGKILL);
       dup2(fds[1], STDERR_FILENO);
       close(fds[0]);
       close(fds[1]);
@@ -110,15 +114,18 @@ class ServerProcess {
       eof_ = true;
       changed_.notify_all();
     });
+    // The port is read while the log is locked: the reader thread may grow the log after.
     const std::regex listening(R"(listening on http://127\.0\.0\.1:(\d+)/)");
-    std::smatch match;
-    if (!wait_for_log(
-            [&](const std::string& log) { return std::regex_search(log, match, listening); },
-            20s)) {
+    const auto read_port = [&](const std::string& log) {
+      std::smatch match;
+      if (!std::regex_search(log, match, listening)) return false;
+      port_ = static_cast<std::uint16_t>(std::stoi(match[1].str()));
+      return true;
+    };
+    if (!wait_for_log(read_port, 20s)) {
       stop_child(SIGKILL);
       throw std::runtime_error("the server did not start; its log:\n" + log());
     }
-    port_ = static_cast<std::uint16_t>(std::stoi(match[1].str()));
   }
 
   ~ServerProcess() {
