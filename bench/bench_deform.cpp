@@ -154,6 +154,7 @@ int main(int argc, char** argv) {
   const Settings settings = parse(argc, argv);
   Mesh mesh = make_mesh(settings.vertices);
   const std::size_t vertex_count = mesh.vertex_count();
+  std::printf("evaluation loops: %s\n", evaluation_kernel());
   std::printf("mesh: torus split twice at edge midpoints, %zu vertices, %zu triangles\n",
               vertex_count, mesh.face_count());
 

@@ -1,16 +1,21 @@
 #include "deform.hpp"
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/partitioner.h>
+
 #include <algorithm>
+#include <cstdlib>
 #include <cstring>
 #include <limits>
 #include <stdexcept>
 #include <string>
-#include <thread>
+#include <string_view>
 
 namespace deformd {
 namespace {
 
-// Below this many rows per thread, starting a thread costs more than it saves.
+// Below this many rows per thread, handing rows to another thread costs more than it saves.
 constexpr std::size_t min_rows_per_thread = 16384;
 // Vertices per slice of the evaluation layout (RowSlices): the four lanes of one weight load.
 constexpr std::size_t slice_rows = 4;
@@ -20,11 +25,135 @@ using Float4 = float __attribute__((vector_size(16)));
 
 // Lane is 16-byte aligned: the load can fold into the multiplication that uses it.
 template <typename Lane>
-Float4 load4(const Lane& lane) {
+[[gnu::always_inline]] inline Float4 load4(const Lane& lane) {
   Float4 value;
   std::memcpy(&value, __builtin_assume_aligned(lane.v, 16), sizeof value);
   return value;
 }
+
+// The evaluation layout of RowSlices as plain arrays.
+template <typename PointId>
+struct SliceRows {
+  const std::uint32_t* offsets;
+  const float* weights;
+  const PointId* points;
+  const float* rest;
+  std::size_t vertex_count;
+};
+
+// v + sum_j w_ij d_j for the vertices of slices [begin, end). Lane: four floats, the
+// translation d_j and a zero. Always inlined, so that each caller's target compiles it.
+template <typename PointId, typename Lane>
+[[gnu::always_inline]] inline void translate_slices(const SliceRows<PointId>& rows,
+                                                    const Lane* displacements, float* out,
+                                                    std::size_t begin, std::size_t end) {
+  const PointId* points = rows.points;
+  for (std::size_t s = begin; s < end; ++s) {
+    // Named sums, not an array indexed in the loop: they must stay in registers.
+    Float4 sum0 = {0, 0, 0, 0}, sum1 = sum0, sum2 = sum0, sum3 = sum0;
+    for (std::size_t k = rows.offsets[s], slice_end = rows.offsets[s + 1]; k < slice_end;
+         k += slice_rows) {
+      const float* w = rows.weights + k;
+      sum0 += w[0] * load4(displacements[points[k]]);
+      sum1 += w[1] * load4(displacements[points[k + 1]]);
+      sum2 += w[2] * load4(displacements[points[k + 2]]);
+      sum3 += w[3] * load4(displacements[points[k + 3]]);
+    }
+    const Float4 sums[slice_rows] = {sum0, sum1, sum2, sum3};
+    const std::size_t first = slice_rows * s;
+    const std::size_t count = std::min(slice_rows, rows.vertex_count - first);
+    for (std::size_t c = 0; c < count; ++c) {
+      const std::size_t i = 3 * (first + c);
+      out[i] = rows.rest[i] + sums[c][0];
+      out[i + 1] = rows.rest[i + 1] + sums[c][1];
+      out[i + 2] = rows.rest[i + 2] + sums[c][2];
+    }
+  }
+}
+
+// v + (sum_j w_ij A_j) v + sum_j w_ij b_j for the vertices of slices [begin, end). Affine:
+// A_j's three columns and b_j, four floats each.
+template <typename PointId, typename Affine>
+[[gnu::always_inline]] inline void transform_slices(const SliceRows<PointId>& rows,
+                                                    const Affine* affines, float* out,
+                                                    std::size_t begin, std::size_t end) {
+  for (std::size_t s = begin; s < end; ++s) {
+    // Two rows of the slice at a time: four sums a row would not fit in the registers.
+    for (std::size_t pair = 0; pair < slice_rows; pair += 2) {
+      Float4 ax[2] = {}, ay[2] = {}, az[2] = {}, offset[2] = {};
+      for (std::size_t k = rows.offsets[s] + pair, slice_end = rows.offsets[s + 1]; k < slice_end;
+           k += slice_rows) {
+        for (std::size_t c = 0; c < 2; ++c) {
+          const Affine& affine = affines[rows.points[k + c]];
+          const float w = rows.weights[k + c];
+          ax[c] += w * load4(affine.a_columns[0]);
+          ay[c] += w * load4(affine.a_columns[1]);
+          az[c] += w * load4(affine.a_columns[2]);
+          offset[c] += w * load4(affine.offset);
+        }
+      }
+      for (std::size_t c = 0; c < 2; ++c) {
+        const std::size_t vertex = slice_rows * s + pair + c;
+        if (vertex >= rows.vertex_count) break;
+        const float* v = rows.rest + 3 * vertex;
+        const Float4 change = ax[c] * v[0] + ay[c] * v[1] + az[c] * v[2] + offset[c];
+        out[3 * vertex] = v[0] + change[0];
+        out[3 * vertex + 1] = v[1] + change[1];
+        out[3 * vertex + 2] = v[2] + change[2];
+      }
+    }
+  }
+}
+
+template <typename PointId, typename Lane, typename Affine>
+[[gnu::always_inline]] inline void evaluate_rows(const SliceRows<PointId>& rows,
+                                                 const Lane* displacements, const Affine* affines,
+                                                 bool framed, float* out, std::size_t begin,
+                                                 std::size_t end) {
+  if (framed) {
+    transform_slices(rows, affines, out, begin, end);
+  } else {
+    translate_slices(rows, displacements, out, begin, end);
+  }
+}
+
+template <typename PointId, typename Lane, typename Affine>
+void evaluate_portable(const SliceRows<PointId>& rows, const Lane* displacements,
+                       const Affine* affines, bool framed, float* out, std::size_t begin,
+                       std::size_t end) {
+  evaluate_rows(rows, displacements, affines, framed, out, begin, end);
+}
+
+#if defined(__x86_64__) && defined(__GNUC__)
+// The same loops compiled for AVX2 with FMA: VEX broadcasts and fused multiply-adds take a
+// third fewer instructions per weight. Fused rounding differs from the portable build's in the
+// last bit: results are the same bit for bit on one machine, not across machines.
+template <typename PointId, typename Lane, typename Affine>
+__attribute__((target("avx2,fma"))) void evaluate_avx2_fma(const SliceRows<PointId>& rows,
+                                                           const Lane* displacements,
+                                                           const Affine* affines, bool framed,
+                                                           float* out, std::size_t begin,
+                                                           std::size_t end) {
+  evaluate_rows(rows, displacements, affines, framed, out, begin, end);
+}
+
+bool use_avx2_fma() {
+  static const bool chosen = [] {
+    const char* choice = std::getenv("DEFORMD_SIMD");
+    if (choice != nullptr && std::string_view(choice) == "portable") return false;
+    return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+  }();
+  return chosen;
+}
+#else
+template <typename PointId, typename Lane, typename Affine>
+void evaluate_avx2_fma(const SliceRows<PointId>&, const Lane*, const Affine*, bool, float*,
+                       std::size_t, std::size_t) {}
+
+constexpr bool use_avx2_fma() {
+  return false;
+}
+#endif
 
 bool is_identity(const Mat3f& frame) {
   return frame == identity3f;
@@ -60,6 +189,10 @@ void check_weights(const Weights& weights) {
 }
 
 }  // namespace
+
+const char* evaluation_kernel() {
+  return use_avx2_fma() ? "avx2+fma" : "portable";
+}
 
 ControlPointDeformer::ControlPointDeformer(std::vector<float> rest_positions, ControlPoints points,
                                            Weights weights)
@@ -179,85 +312,22 @@ void ControlPointDeformer::build_slices() {
   }
 }
 
-template <typename PointId>
-void ControlPointDeformer::evaluate_translated(const PointId* points, float* out, std::size_t begin,
-                                               std::size_t end) const {
-  const std::uint32_t* offsets = slices_.offsets.data();
-  const float* weights = slices_.weights.data();
-  const Lane4* displacements = displacements_.data();
-  const float* rest = rest_.data();
-  const std::size_t rows = vertex_count();
-  for (std::size_t s = begin; s < end; ++s) {
-    // Named sums, not an array indexed in the loop: they must stay in registers.
-    Float4 sum0 = {0, 0, 0, 0}, sum1 = sum0, sum2 = sum0, sum3 = sum0;
-    for (std::size_t k = offsets[s], slice_end = offsets[s + 1]; k < slice_end; k += slice_rows) {
-      Float4 w;
-      std::memcpy(&w, weights + k, sizeof w);
-      sum0 += Float4{w[0], w[0], w[0], w[0]} * load4(displacements[points[k]]);
-      sum1 += Float4{w[1], w[1], w[1], w[1]} * load4(displacements[points[k + 1]]);
-      sum2 += Float4{w[2], w[2], w[2], w[2]} * load4(displacements[points[k + 2]]);
-      sum3 += Float4{w[3], w[3], w[3], w[3]} * load4(displacements[points[k + 3]]);
-    }
-    const Float4 sums[slice_rows] = {sum0, sum1, sum2, sum3};
-    const std::size_t first = slice_rows * s;
-    const std::size_t count = std::min(slice_rows, rows - first);
-    for (std::size_t c = 0; c < count; ++c) {
-      const std::size_t i = 3 * (first + c);
-      out[i] = rest[i] + sums[c][0];
-      out[i + 1] = rest[i + 1] + sums[c][1];
-      out[i + 2] = rest[i + 2] + sums[c][2];
-    }
-  }
-}
-
-template <typename PointId>
-void ControlPointDeformer::evaluate_framed(const PointId* points, float* out, std::size_t begin,
-                                           std::size_t end) const {
-  const std::uint32_t* offsets = slices_.offsets.data();
-  const float* weights = slices_.weights.data();
-  const PointAffine* affines = affines_.data();
-  const float* rest = rest_.data();
-  const std::size_t rows = vertex_count();
-  for (std::size_t s = begin; s < end; ++s) {
-    // Two rows of the slice at a time: four sums a row would not fit in the registers.
-    for (std::size_t pair = 0; pair < slice_rows; pair += 2) {
-      Float4 ax[2] = {}, ay[2] = {}, az[2] = {}, offset[2] = {};
-      for (std::size_t k = offsets[s] + pair, slice_end = offsets[s + 1]; k < slice_end;
-           k += slice_rows) {
-        for (std::size_t c = 0; c < 2; ++c) {
-          const PointAffine& affine = affines[points[k + c]];
-          const float w = weights[k + c];
-          ax[c] += w * load4(affine.a_columns[0]);
-          ay[c] += w * load4(affine.a_columns[1]);
-          az[c] += w * load4(affine.a_columns[2]);
-          offset[c] += w * load4(affine.offset);
-        }
-      }
-      for (std::size_t c = 0; c < 2; ++c) {
-        const std::size_t vertex = slice_rows * s + pair + c;
-        if (vertex >= rows) break;
-        const float* v = rest + 3 * vertex;
-        const Float4 change = ax[c] * v[0] + ay[c] * v[1] + az[c] * v[2] + offset[c];
-        out[3 * vertex] = v[0] + change[0];
-        out[3 * vertex + 1] = v[1] + change[1];
-        out[3 * vertex + 2] = v[2] + change[2];
-      }
-    }
-  }
-}
-
 void ControlPointDeformer::evaluate_slices(float* out, std::size_t begin, std::size_t end) const {
-  const bool narrow = slices_.points32.empty();
-  if (framed_points_ == 0) {
-    if (narrow) {
-      evaluate_translated(slices_.points16.data(), out, begin, end);
+  const auto run = [&](const auto* points) {
+    const SliceRows rows{slices_.offsets.data(), slices_.weights.data(), points, rest_.data(),
+                         vertex_count()};
+    if (use_avx2_fma()) {
+      evaluate_avx2_fma(rows, displacements_.data(), affines_.data(), framed_points_ != 0, out,
+                        begin, end);
     } else {
-      evaluate_translated(slices_.points32.data(), out, begin, end);
+      evaluate_portable(rows, displacements_.data(), affines_.data(), framed_points_ != 0, out,
+                        begin, end);
     }
-  } else if (narrow) {
-    evaluate_framed(slices_.points16.data(), out, begin, end);
+  };
+  if (slices_.points32.empty()) {
+    run(slices_.points16.data());
   } else {
-    evaluate_framed(slices_.points32.data(), out, begin, end);
+    run(slices_.points32.data());
   }
 }
 
@@ -269,20 +339,25 @@ void ControlPointDeformer::evaluate(float* out, unsigned threads) const {
     evaluate_slices(out, 0, slice_count);
     return;
   }
-  // Split by weights rather than rows: rows near many control points cost more.
+  // Split by weights rather than rows: rows near many control points cost more. TBB's threads
+  // are already running: starting a thread per call would cost about 70 us.
   const auto& offsets = slices_.offsets;
-  std::vector<std::jthread> workers;
-  workers.reserve(parts - 1);
-  std::size_t begin = 0;
+  std::vector<std::size_t> bounds(parts + 1, slice_count);
+  bounds[0] = 0;
   for (std::size_t part = 1; part < parts; ++part) {
     const std::size_t target = std::size_t{offsets.back()} * part / parts;
-    const std::size_t end = std::clamp<std::size_t>(
-        std::lower_bound(offsets.begin(), offsets.end(), target) - offsets.begin(), begin,
-        slice_count);
-    workers.emplace_back([this, out, begin, end] { evaluate_slices(out, begin, end); });
-    begin = end;
+    bounds[part] = std::clamp<std::size_t>(
+        std::lower_bound(offsets.begin(), offsets.end(), target) - offsets.begin(),
+        bounds[part - 1], slice_count);
   }
-  evaluate_slices(out, begin, slice_count);
+  tbb::parallel_for(
+      tbb::blocked_range<std::size_t>(0, parts, 1),
+      [&](const tbb::blocked_range<std::size_t>& range) {
+        for (std::size_t part = range.begin(); part != range.end(); ++part) {
+          evaluate_slices(out, bounds[part], bounds[part + 1]);
+        }
+      },
+      tbb::static_partitioner());
 }
 
 void ControlPointDeformer::add_point_change(std::uint32_t point, const PointPose& from,

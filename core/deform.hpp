@@ -30,6 +30,11 @@ struct PoseChange {
   PointPose pose;
 };
 
+/// The loops ControlPointDeformer::evaluate() runs: "avx2+fma" on x86-64 CPUs that have both
+/// (fused multiply-adds, so the last bit of a result can differ from the other build's), else
+/// "portable". DEFORMD_SIMD=portable in the environment chooses "portable" everywhere.
+const char* evaluation_kernel();
+
 /// Evaluates eq. (3) over the rest positions for the current poses:
 ///   v'_i = sum_j w_ij (p'_j + M_j (v_i - p_j)),
 /// which with identity frames is v_i + sum_j w_ij (p'_j - p_j). Holds the poses and a scratch
@@ -57,7 +62,8 @@ class ControlPointDeformer {
 
   /// Writes eq. (3) for every vertex to out (3*vertex_count floats), on up to `threads` threads
   /// (0 counts as 1; small meshes use fewer, so that each thread has enough rows to pay for
-  /// its start). The result does not depend on the thread count, bit for bit. When every
+  /// its part). The result does not depend on the thread count, bit for bit; it may differ in
+  /// the last bit between machines (see evaluation_kernel()). When every
   /// frame is the identity this is v_i + sum_j w_ij d_j with d_j = p'_j - p_j; otherwise
   /// v_i + (sum_j w_ij A_j) v_i + sum_j w_ij (d_j - A_j p_j) with A_j = M_j - I.
   void evaluate(float* out, unsigned threads = 2) const;

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <map>
 #include <random>
@@ -376,6 +377,20 @@ TEST(DeformEvaluation, MatchesEquationThreeForEveryRowLayout) {
       }
     }
   }
+}
+
+TEST(DeformEvaluation, KernelFollowsTheCpuAndTheEnvironment) {
+  const char* choice = std::getenv("DEFORMD_SIMD");
+  if (choice != nullptr && std::string(choice) == "portable") {
+    EXPECT_STREQ(evaluation_kernel(), "portable");
+    return;
+  }
+#if defined(__x86_64__)
+  const bool avx2_fma = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+  EXPECT_STREQ(evaluation_kernel(), avx2_fma ? "avx2+fma" : "portable");
+#else
+  EXPECT_STREQ(evaluation_kernel(), "portable");
+#endif
 }
 
 TEST(DeformConstruction, RejectsSizesThatDisagree) {
