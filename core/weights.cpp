@@ -20,6 +20,7 @@ class VertexSearch {
   VertexSearch(const float* positions, std::size_t vertex_count)
       : positions_(positions),
         vertex_count_(vertex_count),
+        box_(bounding_box(positions, vertex_count)),
         data_(const_cast<float*>(positions), vertex_count, 3),
         index_(data_, flann::KDTreeSingleIndexParams(leaf_size)) {
     if (vertex_count > 0) index_.buildIndex();
@@ -38,6 +39,11 @@ class VertexSearch {
       if (d <= radius_squared) visit(static_cast<std::uint32_t>(vertex), d);
     };
     if (vertex_count_ == 0) return;
+    if (holds_box(centre, radius_squared)) {
+      // A region holding the whole bounding box (the master's): no tree walk needed.
+      for (std::size_t vertex = 0; vertex < vertex_count_; ++vertex) test(vertex);
+      return;
+    }
     // FLANN compares float squared distances: a slightly larger radius lets no vertex on the
     // boundary slip through its rounding, and the exact test above decides.
     const float search_radius = static_cast<float>(radius_squared * (1 + 1e-5)) + 1e-30f;
@@ -51,10 +57,21 @@ class VertexSearch {
   }
 
  private:
-  static constexpr int leaf_size = 12;
+  // Large leaves: a region holds thousands of vertices, so fewer nodes to walk pays.
+  static constexpr int leaf_size = 48;
+
+  bool holds_box(const float* centre, double radius_squared) const {
+    double farthest = 0;
+    for (int k = 0; k < 3; ++k) {
+      const double reach = std::max(centre[k] - box_.min[k], box_.max[k] - centre[k]);
+      farthest += reach * reach;
+    }
+    return farthest <= radius_squared;
+  }
 
   const float* positions_;
   std::size_t vertex_count_;
+  Box3 box_;
   flann::Matrix<float> data_;
   flann::KDTreeSingleIndex<flann::L2_Simple<float>> index_;
 };
