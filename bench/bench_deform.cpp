@@ -293,23 +293,15 @@ int main(int argc, char** argv) {
 
   const double v = double(vertex_count);
   const double rest_bytes = double(bytes_of(deformer.rest_positions())) / v;
-  const double csr_bytes = double(bytes_of(weights.row_offsets) + bytes_of(weights.row_points) +
-                                  bytes_of(weights.row_weights)) /
-                           v;
-  const double csc_bytes =
-      double(bytes_of(weights.column_offsets) + bytes_of(weights.column_vertices) +
-             bytes_of(weights.column_weights)) /
-      v;
-  const double slice_bytes = double(deformer.evaluation_bytes()) / v;
+  const double weight_bytes = double(deformer.weight_bytes()) / v;
   const double marker_bytes = double(sizeof(std::uint32_t));
   const double current_bytes = 3 * sizeof(float);
   const double index_bytes = double(bytes_of(model.mesh.triangles)) / v;
   std::printf(
       "\nmemory per vertex (bytes): rest positions %.1f, current positions %.1f,"
-      " weights CSR %.1f + CSC %.1f + evaluation slices %.1f, triangle indices %.1f,"
-      " touch markers %.1f; total %.1f\n",
-      rest_bytes, current_bytes, csr_bytes, csc_bytes, slice_bytes, index_bytes, marker_bytes,
-      rest_bytes + current_bytes + csr_bytes + csc_bytes + slice_bytes + index_bytes +
-          marker_bytes);
+      " weights (CSC and evaluation slices) %.1f, triangle indices %.1f, touch markers %.1f;"
+      " total %.1f\n",
+      rest_bytes, current_bytes, weight_bytes, index_bytes, marker_bytes,
+      rest_bytes + current_bytes + weight_bytes + index_bytes + marker_bytes);
   return 0;
 }

@@ -209,6 +209,17 @@ ControlPointDeformer::ControlPointDeformer(std::vector<float> rest_positions, Co
   reset_poses();
   mark_.assign(weights_.vertex_count, 0);
   build_slices();
+  weights_.row_offsets = {};
+  weights_.row_points = {};
+  weights_.row_weights = {};
+}
+
+ControlPointDeformer::Columns ControlPointDeformer::columns() const {
+  return {weights_.column_offsets, weights_.column_vertices, weights_.column_weights};
+}
+
+std::size_t ControlPointDeformer::weight_bytes() const {
+  return weights_.bytes() + slices_.bytes();
 }
 
 bool ControlPointDeformer::moved() const {

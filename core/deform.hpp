@@ -45,17 +45,28 @@ const char* evaluation_kernel();
 /// Const members may be called from several threads at once; non-const ones need exclusive use.
 class ControlPointDeformer {
  public:
-  /// rest_positions: 3*weights.vertex_count floats. Throws std::invalid_argument when the
-  /// sizes of positions, points and weights disagree, or a weight index is out of range.
+  /// rest_positions: 3*weights.vertex_count floats. Keeps W's columns as given and its rows
+  /// only in the evaluation layout. Throws std::invalid_argument when the sizes of positions,
+  /// points and weights disagree, or a weight index is out of range.
   ControlPointDeformer(std::vector<float> rest_positions, ControlPoints points, Weights weights);
 
   std::size_t vertex_count() const { return rest_.size() / 3; }
   std::size_t point_count() const { return points_.size(); }
   const std::vector<float>& rest_positions() const { return rest_; }
   const ControlPoints& rest_points() const { return points_; }
-  const Weights& weights() const { return weights_; }
-  /// Bytes of the row layout evaluate() reads (besides weights() and the positions).
-  std::size_t evaluation_bytes() const { return slices_.bytes(); }
+  /// W by control point, as in Weights (CSC): the vertices of point j are
+  /// vertices[offsets[j] .. offsets[j + 1]) (ascending) with weights weights[...]. W by vertex
+  /// is held only in the layout evaluate() reads.
+  struct Columns {
+    std::span<const std::uint32_t> offsets;
+    std::span<const std::uint32_t> vertices;
+    std::span<const float> weights;
+  };
+  Columns columns() const;
+  /// Nonzeros of W.
+  std::size_t weight_count() const { return weights_.column_weights.size(); }
+  /// Bytes held for W: its columns and its rows in the evaluation layout.
+  std::size_t weight_bytes() const;
   const PointPose& pose(std::uint32_t point) const { return poses_[point]; }
   /// True when any pose differs from rest.
   bool moved() const;
@@ -125,7 +136,7 @@ class ControlPointDeformer {
 
   std::vector<float> rest_;
   ControlPoints points_;
-  Weights weights_;
+  Weights weights_;  // the CSC arrays only: the rows move into slices_ at construction
   RowSlices slices_;
   std::vector<PointPose> poses_;
   std::vector<Lane4> displacements_;  // per point: p'_j - p_j

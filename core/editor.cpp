@@ -254,12 +254,12 @@ struct MeshEditor::State {
     }
     Entry& entry = begin_entry(gesture);
     twist.active = false;  // a later twist of the gesture starts from the moved positions
-    const Weights& weights = deformer.weights();
+    const ControlPointDeformer::Columns columns = deformer.columns();
     for (const PoseChange& change : changes) {
       record_point(entry, change.point);
-      for (std::uint32_t k = weights.column_offsets[change.point];
-           k < weights.column_offsets[change.point + 1]; ++k) {
-        record_vertex(entry, weights.column_vertices[k]);
+      for (std::uint32_t k = columns.offsets[change.point]; k < columns.offsets[change.point + 1];
+           ++k) {
+        record_vertex(entry, columns.vertices[k]);
       }
     }
     std::vector<std::uint32_t> touched;
@@ -452,8 +452,8 @@ const Mesh& MeshEditor::rest_mesh() const {
 const ControlPoints& MeshEditor::control_points() const {
   return state_->deformer.rest_points();
 }
-const Weights& MeshEditor::weights() const {
-  return state_->deformer.weights();
+std::size_t MeshEditor::weight_count() const {
+  return state_->deformer.weight_count();
 }
 const PrecomputeTimings& MeshEditor::timings() const {
   return state_->timings;

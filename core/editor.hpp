@@ -54,7 +54,8 @@ class MeshEditor {
 
   const Mesh& rest_mesh() const;
   const ControlPoints& control_points() const;
-  const Weights& weights() const;
+  /// Nonzeros of the weights W.
+  std::size_t weight_count() const;
   const PrecomputeTimings& timings() const;
   /// Current positions, 3*V floats.
   const std::vector<float>& positions() const;

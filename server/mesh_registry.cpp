@@ -164,7 +164,7 @@ void MeshEntry::start_precompute(Mesh mesh, const ModelOptions& options, double 
                       "%.1f ms, weights %.1f ms, total %.1f ms",
                       self->id_.c_str(), rest.vertex_count(), rest.face_count(), points.size(),
                       points.count(ControlPointKind::inner), points.count(ControlPointKind::outer),
-                      editor.weights().nnz(), load_ms, t.voronoi_ms, t.inside_ms, t.prune_ms,
+                      editor.weight_count(), load_ms, t.voronoi_ms, t.inside_ms, t.prune_ms,
                       t.weights_ms, load_ms + t.total_ms());
         log_line(line);
         const json notice = self->state_json();

@@ -209,13 +209,13 @@ TEST_P(DeformTest, RotatingEveryPointAboutACentreRotatesTheMesh) {
 
 TEST_P(DeformTest, MovingOnePointMovesOnlyItsColumnAndNoFartherThanThePoint) {
   ControlPointDeformer deformer = make_deformer(setup());
-  const Weights& weights = deformer.weights();
+  const ControlPointDeformer::Columns columns = deformer.columns();
   const float step = float(0.1 * setup().scale);
   for (std::uint32_t j = 0; j < deformer.point_count(); j += 7) {
     deformer.reset_poses();
     std::vector<bool> in_column(deformer.vertex_count(), false);
-    for (std::uint32_t k = weights.column_offsets[j]; k < weights.column_offsets[j + 1]; ++k) {
-      in_column[weights.column_vertices[k]] = true;
+    for (std::uint32_t k = columns.offsets[j]; k < columns.offsets[j + 1]; ++k) {
+      in_column[columns.vertices[k]] = true;
     }
     const Vec3f p = rest_point(deformer, j);
     const PoseChange change{j, {{p[0] + step, p[1] - step, p[2]}, identity3f}};
@@ -236,9 +236,8 @@ TEST_P(DeformTest, MovingOnePointMovesOnlyItsColumnAndNoFartherThanThePoint) {
             << "point " << j << " vertex " << i;
       }
     }
-    std::vector<std::uint32_t> column(
-        weights.column_vertices.begin() + weights.column_offsets[j],
-        weights.column_vertices.begin() + weights.column_offsets[j + 1]);
+    const std::vector<std::uint32_t> column(columns.vertices.begin() + columns.offsets[j],
+                                            columns.vertices.begin() + columns.offsets[j + 1]);
     EXPECT_EQ(touched, column) << "point " << j;
   }
 }
