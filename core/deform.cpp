@@ -125,6 +125,7 @@ void evaluate_portable(const SliceRows<PointId>& rows, const Lane* displacements
 }
 
 #if defined(__x86_64__) && defined(__GNUC__)
+#define DEFORMD_AVX2_FMA_BUILD 1
 // The same loops compiled for AVX2 with FMA: VEX broadcasts and fused multiply-adds take a
 // third fewer instructions per weight. Fused rounding differs from the portable build's in the
 // last bit: results are the same bit for bit on one machine, not across machines.
@@ -136,24 +137,20 @@ __attribute__((target("avx2,fma"))) void evaluate_avx2_fma(const SliceRows<Point
                                                            std::size_t end) {
   evaluate_rows(rows, displacements, affines, framed, out, begin, end);
 }
+#endif
 
 bool use_avx2_fma() {
+#ifdef DEFORMD_AVX2_FMA_BUILD
   static const bool chosen = [] {
     const char* choice = std::getenv("DEFORMD_SIMD");
     if (choice != nullptr && std::string_view(choice) == "portable") return false;
     return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
   }();
   return chosen;
-}
 #else
-template <typename PointId, typename Lane, typename Affine>
-void evaluate_avx2_fma(const SliceRows<PointId>&, const Lane*, const Affine*, bool, float*,
-                       std::size_t, std::size_t) {}
-
-constexpr bool use_avx2_fma() {
   return false;
-}
 #endif
+}
 
 bool is_identity(const Mat3f& frame) {
   return frame == identity3f;
@@ -327,13 +324,15 @@ void ControlPointDeformer::evaluate_slices(float* out, std::size_t begin, std::s
   const auto run = [&](const auto* points) {
     const SliceRows rows{slices_.offsets.data(), slices_.weights.data(), points, rest_.data(),
                          vertex_count()};
+#ifdef DEFORMD_AVX2_FMA_BUILD
     if (use_avx2_fma()) {
       evaluate_avx2_fma(rows, displacements_.data(), affines_.data(), framed_points_ != 0, out,
                         begin, end);
-    } else {
-      evaluate_portable(rows, displacements_.data(), affines_.data(), framed_points_ != 0, out,
-                        begin, end);
+      return;
     }
+#endif
+    evaluate_portable(rows, displacements_.data(), affines_.data(), framed_points_ != 0, out, begin,
+                      end);
   };
   if (slices_.points32.empty()) {
     run(slices_.points16.data());
