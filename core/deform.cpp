@@ -117,13 +117,6 @@ template <typename PointId, typename Lane, typename Affine>
   }
 }
 
-template <typename PointId, typename Lane, typename Affine>
-void evaluate_portable(const SliceRows<PointId>& rows, const Lane* displacements,
-                       const Affine* affines, bool framed, float* out, std::size_t begin,
-                       std::size_t end) {
-  evaluate_rows(rows, displacements, affines, framed, out, begin, end);
-}
-
 #if defined(__x86_64__) && defined(__GNUC__)
 #define DEFORMD_AVX2_FMA_BUILD 1
 // The same loops compiled for AVX2 with FMA: VEX broadcasts and fused multiply-adds take a
@@ -331,8 +324,8 @@ void ControlPointDeformer::evaluate_slices(float* out, std::size_t begin, std::s
       return;
     }
 #endif
-    evaluate_portable(rows, displacements_.data(), affines_.data(), framed_points_ != 0, out, begin,
-                      end);
+    evaluate_rows(rows, displacements_.data(), affines_.data(), framed_points_ != 0, out, begin,
+                  end);
   };
   if (slices_.points32.empty()) {
     run(slices_.points16.data());
@@ -352,19 +345,16 @@ void ControlPointDeformer::evaluate(float* out, unsigned threads) const {
   // Split by weights rather than rows: rows near many control points cost more. TBB's threads
   // are already running: starting a thread per call would cost about 70 us.
   const auto& offsets = slices_.offsets;
-  std::vector<std::size_t> bounds(parts + 1, slice_count);
-  bounds[0] = 0;
-  for (std::size_t part = 1; part < parts; ++part) {
+  const auto bound = [&](std::size_t part) -> std::size_t {
+    if (part == parts) return slice_count;
     const std::size_t target = std::size_t{offsets.back()} * part / parts;
-    bounds[part] = std::clamp<std::size_t>(
-        std::lower_bound(offsets.begin(), offsets.end(), target) - offsets.begin(),
-        bounds[part - 1], slice_count);
-  }
+    return std::lower_bound(offsets.begin(), offsets.end(), target) - offsets.begin();
+  };
   tbb::parallel_for(
       tbb::blocked_range<std::size_t>(0, parts, 1),
       [&](const tbb::blocked_range<std::size_t>& range) {
         for (std::size_t part = range.begin(); part != range.end(); ++part) {
-          evaluate_slices(out, bounds[part], bounds[part + 1]);
+          evaluate_slices(out, bound(part), bound(part + 1));
         }
       },
       tbb::static_partitioner());

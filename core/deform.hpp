@@ -125,11 +125,6 @@ class ControlPointDeformer {
   void build_slices();
   void refresh_point(std::uint32_t point);
   void evaluate_slices(float* out, std::size_t begin, std::size_t end) const;
-  template <typename PointId>
-  void evaluate_translated(const PointId* points, float* out, std::size_t begin,
-                           std::size_t end) const;
-  template <typename PointId>
-  void evaluate_framed(const PointId* points, float* out, std::size_t begin, std::size_t end) const;
   void add_point_change(std::uint32_t point, const PointPose& from, const PointPose& to,
                         float* positions, std::uint32_t* touched_out, bool use_marks,
                         std::size_t& touched_count);
