@@ -83,7 +83,8 @@ ControlPoints place(const Mesh& mesh, const ControlPointOptions& options, Placem
     stats.inside_vertices = inner.size() / 3;
 
     start = std::chrono::steady_clock::now();
-    append_points(points, prune_points_octree(std::move(inner), options.inner_count),
+    append_points(points,
+                  prune_points_octree(std::move(inner), std::min(options.inner_count, vertex_count)),
                   ControlPointKind::inner);
     stats.prune_ms += elapsed_ms(start);
   }
@@ -141,8 +142,8 @@ std::size_t ControlPoints::count(ControlPointKind kind) const {
 
 ControlPoints place_control_points(const Mesh& mesh, const ControlPointOptions& options,
                                    PlacementStats* stats) {
-  if (!(options.radius_factor > 0)) {
-    throw std::invalid_argument("place_control_points: radius_factor must be > 0");
+  if (!(options.radius_factor > 0 && options.radius_factor <= max_radius_factor)) {
+    throw std::invalid_argument("place_control_points: radius_factor must be in (0, 10]");
   }
   if (!(options.outer_offset >= 0)) {
     throw std::invalid_argument("place_control_points: outer_offset must be >= 0");

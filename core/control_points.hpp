@@ -20,13 +20,20 @@ const char* control_point_kind_name(ControlPointKind kind);
 /// local regions: 6.6 on the bunny, 7.3 on the default pillar, 6.3 on the torus, 5.9 on a
 /// sphere, and no vertex is held by the master alone. More outer points than inner ones lower
 /// that overlap: their radii shrink while their offset from the surface stays.
+/// The largest radius_factor accepted: 10 x the distance to the nearest other point already
+/// makes most regions hold most of a mesh (the weights grow with its cube).
+inline constexpr double max_radius_factor = 10;
+
 struct ControlPointOptions {
-  std::size_t inner_count = 64;  ///< inner points wanted (fewer if fewer Voronoi points lie inside)
+  /// Inner points wanted (fewer if fewer Voronoi points lie inside; more than the mesh's vertex
+  /// count counts as the vertex count).
+  std::size_t inner_count = 64;
   std::size_t outer_count = 64;  ///< outer points wanted (at most one per vertex)
   /// Offset of an outer point along its vertex normal, as a fraction of the bounding-box
   /// diagonal (paper: 10%).
   double outer_offset = 0.1;
-  /// Influence radius = radius_factor x distance to the nearest other control point (paper: 1.5).
+  /// Influence radius = radius_factor x distance to the nearest other control point (paper: 1.5);
+  /// in (0, max_radius_factor].
   double radius_factor = 1.5;
   InsideTest inside_test = InsideTest::robust;
   /// Use all cores (TBB) for the inside test; false runs every stage on the calling thread.
@@ -66,7 +73,7 @@ struct PlacementStats {
 /// - master: the bounding-box centre; radius = (1 + 1e-6) x the largest vertex distance, rounded
 ///   up to float, so |v_i - p_master| <= radius in double for every vertex.
 /// Pre-condition: mesh has vertices and normals. Throws std::invalid_argument for bad options
-/// (radius_factor <= 0, outer_offset < 0, both counts 0). The same mesh and options give the
+/// (radius_factor outside (0, max_radius_factor], outer_offset < 0, both counts 0). The same mesh and options give the
 /// same control points, bit for bit.
 ControlPoints place_control_points(const Mesh& mesh, const ControlPointOptions& options = {},
                                    PlacementStats* stats = nullptr);

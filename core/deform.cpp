@@ -8,9 +8,11 @@
 #include <cstdlib>
 #include <cstring>
 #include <limits>
+#include <memory>
 #include <stdexcept>
 #include <string>
 #include <string_view>
+#include <type_traits>
 
 namespace deformd {
 namespace {
@@ -24,10 +26,12 @@ constexpr std::size_t slice_rows = 4;
 using Float4 = float __attribute__((vector_size(16)));
 
 // Lane is 16-byte aligned: the load can fold into the multiplication that uses it.
+// (std::assume_aligned: clang 14 crashes on __builtin_assume_aligned as memcpy's argument when
+// UBSan checks alignment.)
 template <typename Lane>
 [[gnu::always_inline]] inline Float4 load4(const Lane& lane) {
   Float4 value;
-  std::memcpy(&value, __builtin_assume_aligned(lane.v, 16), sizeof value);
+  std::memcpy(&value, std::assume_aligned<16>(lane.v), sizeof value);
   return value;
 }
 
@@ -212,6 +216,14 @@ std::size_t ControlPointDeformer::weight_bytes() const {
   return weights_.bytes() + slices_.bytes();
 }
 
+std::size_t ControlPointDeformer::memory_bytes() const {
+  return weight_bytes() + rest_.capacity() * sizeof(float) +
+         points_.positions.capacity() * sizeof(float) + points_.radii.capacity() * sizeof(float) +
+         points_.kinds.capacity() * sizeof(ControlPointKind) +
+         poses_.capacity() * sizeof(PointPose) + displacements_.capacity() * sizeof(Lane4) +
+         affines_.capacity() * sizeof(PointAffine) + mark_.capacity() * sizeof(std::uint32_t);
+}
+
 bool ControlPointDeformer::moved() const {
   for (std::size_t j = 0; j < poses_.size(); ++j) {
     const float* rest = &points_.positions[3 * j];
@@ -315,8 +327,10 @@ void ControlPointDeformer::build_slices() {
 
 void ControlPointDeformer::evaluate_slices(float* out, std::size_t begin, std::size_t end) const {
   const auto run = [&](const auto* points) {
-    const SliceRows rows{slices_.offsets.data(), slices_.weights.data(), points, rest_.data(),
-                         vertex_count()};
+    // Template argument spelt out: clang before 17 deduces none for an aggregate.
+    using PointId = std::remove_cvref_t<decltype(*points)>;
+    const SliceRows<PointId> rows{slices_.offsets.data(), slices_.weights.data(), points,
+                                  rest_.data(), vertex_count()};
 #ifdef DEFORMD_AVX2_FMA_BUILD
     if (use_avx2_fma()) {
       evaluate_avx2_fma(rows, displacements_.data(), affines_.data(), framed_points_ != 0, out,

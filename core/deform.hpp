@@ -67,6 +67,8 @@ class ControlPointDeformer {
   std::size_t weight_count() const { return weights_.column_weights.size(); }
   /// Bytes held for W: its columns and its rows in the evaluation layout.
   std::size_t weight_bytes() const;
+  /// Bytes held in all: W, the rest positions, the points and their poses, the markers.
+  std::size_t memory_bytes() const;
   const PointPose& pose(std::uint32_t point) const { return poses_[point]; }
   /// True when any pose differs from rest.
   bool moved() const;

@@ -116,6 +116,7 @@ struct MeshEditor::State {
 
   std::deque<Entry> history;      ///< oldest first; back() is the open entry while entry_open
   std::size_t history_bytes = 0;  ///< of the closed entries in `history`
+  std::size_t redo_bytes = 0;     ///< of the entries in `redo`
   std::vector<Entry> redo;        ///< next redo at back()
 
   bool entry_open = false;    ///< history.back() is still collecting changes
@@ -138,6 +139,18 @@ struct MeshEditor::State {
   std::vector<std::uint32_t> slot_index;
   std::uint32_t slot_epoch = 0;
   std::vector<PoseChange> changes;
+
+  /// Positions saved before a command writes them, so that a refused result is put back.
+  struct Saved {
+    std::vector<std::uint32_t> vertices;
+    std::vector<float> values;  ///< 3 per entry of `vertices`
+    void clear() {
+      vertices.clear();
+      values.clear();
+    }
+  };
+  Saved saved_first, saved_second;
+  std::vector<PoseChange> saved_poses;
 
   /// `field` names where the unknown id came from in the command.
   [[noreturn]] void unknown_point(const std::string& field, std::uint32_t point) const {
@@ -169,6 +182,7 @@ struct MeshEditor::State {
     if (gesture_open && gesture && *gesture == gesture_id) return history.back();
     close_entry();
     redo.clear();
+    redo_bytes = 0;
     history.emplace_back();
     entry_open = true;
     next_epoch(vertex_mark, vertex_epoch);
@@ -210,19 +224,74 @@ struct MeshEditor::State {
     twist.active = false;
   }
 
-  void record_vertex(Entry& entry, std::uint32_t v) {
-    if (vertex_mark[v] == vertex_epoch) return;
-    vertex_mark[v] = vertex_epoch;
-    entry.vertices.push_back(v);
-    entry.before.insert(entry.before.end(), positions.begin() + 3 * std::size_t{v},
-                        positions.begin() + 3 * std::size_t{v} + 3);
-  }
-
   void record_point(Entry& entry, std::uint32_t point) {
     if (point_mark[point] == point_epoch) return;
     point_mark[point] = point_epoch;
     entry.points.push_back(point);
     entry.poses_before.push_back(deformer.pose(point));
+  }
+
+  /// record_vertex with the value v had before the command (`before`: 3 floats).
+  void record_vertex_value(Entry& entry, std::uint32_t v, const float* before) {
+    if (vertex_mark[v] == vertex_epoch) return;
+    vertex_mark[v] = vertex_epoch;
+    entry.vertices.push_back(v);
+    entry.before.insert(entry.before.end(), before, before + 3);
+  }
+
+  void record_point_pose(Entry& entry, std::uint32_t point, const PointPose& before) {
+    if (point_mark[point] == point_epoch) return;
+    point_mark[point] = point_epoch;
+    entry.points.push_back(point);
+    entry.poses_before.push_back(before);
+  }
+
+  void save(std::span<const std::uint32_t> vertices, Saved& saved) const {
+    for (const std::uint32_t v : vertices) {
+      saved.vertices.push_back(v);
+      saved.values.insert(saved.values.end(), positions.begin() + 3 * std::size_t{v},
+                          positions.begin() + 3 * std::size_t{v} + 3);
+    }
+  }
+
+  void restore(const Saved& saved) {
+    write_positions(saved.vertices, saved.values);
+  }
+
+  /// Swaps the saved values with the positions (forward), or back (reverse order, so that a
+  /// vertex saved twice ends where it was).
+  void swap_saved(Saved& saved, bool back) {
+    const std::size_t n = saved.vertices.size();
+    for (std::size_t k = 0; k < n; ++k) {
+      const std::size_t i = back ? n - 1 - k : k;
+      float* p = positions.data() + 3 * std::size_t{saved.vertices[i]};
+      std::swap_ranges(p, p + 3, saved.values.begin() + 3 * i);
+    }
+  }
+
+  /// begin_entry for a command already applied, whose vertices' earlier values are in `saved`:
+  /// an entry it closes records its after values as they were before the command.
+  Entry& begin_entry_after(const std::optional<std::string>& gesture, Saved& saved) {
+    const bool joins = gesture_open && gesture && *gesture == gesture_id;
+    if (!entry_open || joins) return begin_entry(gesture);
+    swap_saved(saved, false);
+    close_entry();
+    swap_saved(saved, true);
+    return begin_entry(gesture);
+  }
+
+  bool all_finite(std::span<const std::uint32_t> vertices) const {
+    for (const std::uint32_t v : vertices) {
+      const float* p = positions.data() + 3 * std::size_t{v};
+      if (!std::isfinite(p[0]) || !std::isfinite(p[1]) || !std::isfinite(p[2])) return false;
+    }
+    return true;
+  }
+
+  [[noreturn]] static void non_finite_result(const char* op) {
+    throw CommandError("bad_argument", std::string(op) +
+                                           ": the result would put a vertex at a non-finite "
+                                           "position (beyond the float range); nothing changed");
   }
 
   /// Sets the poses of `points` to `poses` without touching positions.
@@ -252,18 +321,33 @@ struct MeshEditor::State {
                                                ": the new pose is not finite in float");
       }
     }
-    Entry& entry = begin_entry(gesture);
-    twist.active = false;  // a later twist of the gesture starts from the moved positions
+    // Update first, keeping what it overwrites; a result beyond the float range is put back
+    // before anything else (history, redo stack, gesture) changes.
     const ControlPointDeformer::Columns columns = deformer.columns();
+    saved_first.clear();
+    saved_poses.clear();
     for (const PoseChange& change : changes) {
-      record_point(entry, change.point);
-      for (std::uint32_t k = columns.offsets[change.point]; k < columns.offsets[change.point + 1];
-           ++k) {
-        record_vertex(entry, columns.vertices[k]);
-      }
+      saved_poses.push_back(PoseChange{change.point, deformer.pose(change.point)});
+      save(columns.vertices.subspan(columns.offsets[change.point],
+                                    columns.offsets[change.point + 1] -
+                                        columns.offsets[change.point]),
+           saved_first);
     }
     std::vector<std::uint32_t> touched;
     deformer.update(changes, positions.data(), touched);
+    if (!all_finite(touched)) {
+      restore(saved_first);
+      std::vector<PointPose> poses = deformer.poses();
+      for (const PoseChange& old : saved_poses) poses[old.point] = old.pose;
+      deformer.set_poses(std::move(poses));
+      non_finite_result("control point edit");
+    }
+    Entry& entry = begin_entry_after(gesture, saved_first);
+    twist.active = false;  // a later twist of the gesture starts from the moved positions
+    for (const PoseChange& old : saved_poses) record_point_pose(entry, old.point, old.pose);
+    for (std::size_t i = 0; i < saved_first.vertices.size(); ++i) {
+      record_vertex_value(entry, saved_first.vertices[i], saved_first.values.data() + 3 * i);
+    }
     finish_command(gesture);
     return changed(std::move(touched));
   }
@@ -323,6 +407,8 @@ struct MeshEditor::State {
                           command.options);
     } catch (const std::invalid_argument& error) {
       throw CommandError("bad_argument", std::string("twist: ") + error.what());
+    } catch (const std::length_error& error) {
+      throw CommandError("too_large", std::string("twist: ") + error.what());
     }
   }
 
@@ -334,33 +420,65 @@ struct MeshEditor::State {
     if (joins && same_axis(command.axis, twist.axis) &&
         same_region_options(command.options, twist.options)) {
       // An angle scrub: the region stays, the twist restarts from the saved positions.
+      saved_first.clear();
+      save(twist.region.vertices, saved_first);
       apply_twist(twist.region, command.axis, command.options, twist_source.data(),
                   positions.data());
+      if (!all_finite(twist.region.vertices)) {
+        restore(saved_first);
+        non_finite_result("twist");
+      }
       twist.options = command.options;
       return changed(twist.region.vertices);
     }
+    // saved_first: the gesture's twisted vertices before this command; saved_second: the new
+    // region's vertices before it is twisted. Writing back second, then first, restores all.
+    saved_first.clear();
+    saved_second.clear();
     std::vector<std::uint32_t> restored;
     if (joins) {
       // Another axis or region within the gesture: undo the gesture's twist, then twist anew.
+      save(twist.region.vertices, saved_first);
       for (const std::uint32_t v : twist.region.vertices) {
         std::copy_n(twist_source.begin() + 3 * std::size_t{v}, 3,
                     positions.begin() + 3 * std::size_t{v});
       }
       restored = std::move(twist.region.vertices);
     }
+    auto put_back = [&] {
+      restore(saved_second);
+      restore(saved_first);
+      if (joins) twist.region.vertices = std::move(restored);
+    };
     TwistRegion region;
     try {
       region = region_of(command);
     } catch (const CommandError&) {
-      if (joins) {
-        twist.region.vertices = std::move(restored);
-        apply_twist(twist.region, twist.axis, twist.options, twist_source.data(), positions.data());
-      }
+      put_back();
       throw;
     }
+    save(region.vertices, saved_second);
+    if (gesture) {
+      if (twist_source.empty()) twist_source.resize(positions.size());
+      for (const std::uint32_t v : region.vertices) {
+        std::copy_n(positions.begin() + 3 * std::size_t{v}, 3,
+                    twist_source.begin() + 3 * std::size_t{v});
+      }
+      apply_twist(region, command.axis, command.options, twist_source.data(), positions.data());
+    } else {
+      apply_twist(region, command.axis, command.options, positions.data(), positions.data());
+    }
+    if (!all_finite(region.vertices)) {
+      put_back();
+      non_finite_result("twist");
+    }
 
-    Entry& entry = begin_entry(gesture);
-    for (const std::uint32_t v : region.vertices) record_vertex(entry, v);
+    // Vertices of the gesture's earlier twist are in its entry already; the others' values
+    // before this command are in saved_second.
+    Entry& entry = begin_entry_after(gesture, saved_second);
+    for (std::size_t i = 0; i < saved_second.vertices.size(); ++i) {
+      record_vertex_value(entry, saved_second.vertices[i], saved_second.values.data() + 3 * i);
+    }
     std::vector<std::uint32_t> changed_vertices = region.vertices;
     if (!restored.empty()) {
       next_epoch(changed_mark, changed_epoch);
@@ -369,17 +487,7 @@ struct MeshEditor::State {
         if (changed_mark[v] != changed_epoch) changed_vertices.push_back(v);
       }
     }
-    if (gesture) {
-      if (twist_source.empty()) twist_source.resize(positions.size());
-      for (const std::uint32_t v : region.vertices) {
-        std::copy_n(positions.begin() + 3 * std::size_t{v}, 3,
-                    twist_source.begin() + 3 * std::size_t{v});
-      }
-      apply_twist(region, command.axis, command.options, twist_source.data(), positions.data());
-      twist = GestureTwist{true, command.axis, command.options, std::move(region)};
-    } else {
-      apply_twist(region, command.axis, command.options, positions.data(), positions.data());
-    }
+    if (gesture) twist = GestureTwist{true, command.axis, command.options, std::move(region)};
     finish_command(gesture);
     return changed(std::move(changed_vertices));
   }
@@ -396,6 +504,7 @@ struct MeshEditor::State {
       write_positions(entry.vertices, entry.before);
     }
     set_poses(entry.points, entry.poses_before);
+    redo_bytes += entry.bytes();
     redo.push_back(std::move(entry));
     return redo.back().all_vertices ? all_changed() : changed(redo.back().vertices);
   }
@@ -406,6 +515,7 @@ struct MeshEditor::State {
     close_entry();
     Entry entry = std::move(redo.back());
     redo.pop_back();
+    redo_bytes -= entry.bytes();
     if (entry.all_vertices) {
       positions = deformer.rest_positions();
     } else {
@@ -490,6 +600,34 @@ EditResult MeshEditor::apply(const Command& command) {
   if (std::holds_alternative<UndoCommand>(command.body)) return s.undo();
   if (std::holds_alternative<RedoCommand>(command.body)) return s.redo_command();
   return s.reset();
+}
+
+std::size_t MeshEditor::history_bytes() const {
+  const State& s = *state_;
+  return s.history_bytes + s.redo_bytes + (s.entry_open ? s.history.back().bytes() : 0);
+}
+
+std::size_t MeshEditor::drop_oldest_history(std::size_t bytes) {
+  State& s = *state_;
+  std::size_t freed = 0;
+  // The open entry (the newest) is never dropped; nor is the newest closed one.
+  const std::size_t keep = s.entry_open ? 2 : 1;
+  while (freed < bytes && s.history.size() > keep) {
+    const std::size_t entry_bytes = s.history.front().bytes();
+    s.history_bytes -= entry_bytes;
+    freed += entry_bytes;
+    s.history.pop_front();
+  }
+  return freed;
+}
+
+std::size_t MeshEditor::memory_bytes() const {
+  const State& s = *state_;
+  auto held = [](const auto& v) { return v.capacity() * sizeof(v[0]); };
+  return sizeof(State) + held(s.mesh.positions) + held(s.mesh.normals) +
+         held(s.mesh.triangles) + held(s.positions) + held(s.twist_source) +
+         held(s.vertex_mark) + held(s.changed_mark) + held(s.point_mark) + held(s.slot_mark) +
+         held(s.slot_index) + s.deformer.memory_bytes() + history_bytes();
 }
 
 void MeshEditor::end_gesture() {

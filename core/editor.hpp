@@ -16,7 +16,8 @@
 namespace deformd {
 
 /// A command that cannot be applied; nothing changed. code() is one of the protocol's stable
-/// error codes: "bad_argument", "unknown_control_point", "nothing_to_undo", "nothing_to_redo".
+/// error codes: "bad_argument", "unknown_control_point", "nothing_to_undo", "nothing_to_redo",
+/// "too_large" (a paper-mode twist region over max_paper_influence_points).
 class CommandError : public std::runtime_error {
  public:
   CommandError(std::string code, const std::string& message)
@@ -65,8 +66,9 @@ class MeshEditor {
   bool can_redo() const;
 
   /// Applies `command`. Throws CommandError for a command that does not fit this mesh
-  /// (unknown control point, zero-length axis, nothing to undo, ...); then nothing changed:
-  /// positions, poses, revision and history (an open gesture stays open).
+  /// (unknown control point, zero-length axis, nothing to undo, ...) or whose result would put a
+  /// vertex at a non-finite position (a pose or twist beyond the float range: "bad_argument");
+  /// then nothing changed: positions, poses, revision and history (an open gesture stays open).
   /// - move: pose position = old + by, or = to (entries in order, a point may repeat);
   ///   rotate: frame M <- R(axis, angle) M; scale: M <- diag(f) M. Costs in proportion to the
   ///   vertices in the changed points' columns.
@@ -84,6 +86,14 @@ class MeshEditor {
 
   /// Closes the open gesture, if any (a later command with the same id starts a new entry).
   void end_gesture();
+
+  /// Bytes held by the history: undo entries (the open one included) and the redo stack.
+  std::size_t history_bytes() const;
+  /// Drops the oldest undo entries until at least `bytes` are freed or only the newest closed
+  /// entry (and the open one) is left; returns the bytes freed. For a memory budget.
+  std::size_t drop_oldest_history(std::size_t bytes);
+  /// Bytes held in all: the mesh, positions, weights and deformer, markers and history.
+  std::size_t memory_bytes() const;
 
  private:
   struct State;

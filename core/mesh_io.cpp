@@ -14,6 +14,8 @@
 #include <charconv>
 #include <climits>
 #include <cmath>
+#include <cstdint>
+#include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
@@ -456,11 +458,17 @@ ObjScan scan_obj(std::string_view text, std::string_view source, const MeshLimit
         const std::string_view index = corner.substr(0, corner.find('/'));
         long value = 0;
         const auto [end, ec] = std::from_chars(index.data(), index.data() + index.size(), value);
-        if (index.empty() || ec != std::errc() || end != index.data() + index.size() ||
-            value == 0) {
+        if (index.empty() || end != index.data() + index.size() ||
+            (ec != std::errc() && ec != std::errc::result_out_of_range) || value == 0) {
           throw MeshError(std::string(source), "bad face corner " + quoted(corner) + " at line " +
                                                    std::to_string(number) +
                                                    " (OBJ indices count from 1)");
+        }
+        // OpenMesh reads an index as an int and drops a face whose index overflows it.
+        if (ec == std::errc::result_out_of_range || value > INT_MAX || value < -INT_MAX) {
+          throw MeshError(std::string(source), "face corner " + quoted(corner) + " at line " +
+                                                   std::to_string(number) +
+                                                   " is out of range (|index| <= 2147483647)");
         }
       }
       ++scan.face_lines;
@@ -531,6 +539,19 @@ OffText prepare_off(std::string_view bytes, std::string_view source) {
     }
     if (off.patched.back() != '\n') off.patched.push_back('\n');
     off.text = off.patched;
+  }
+  // The counts: OpenMesh reads them as unsigned, so "-3" would become 4294967293.
+  std::string_view counts = off.text.substr(keyword_end);
+  for (const char* what : {"vertex", "face", "edge"}) {
+    const std::string_view token = next_token(counts);
+    std::uint64_t value = 0;
+    const auto [end, ec] = std::from_chars(token.data(), token.data() + token.size(), value);
+    if (token.empty() || ec != std::errc() || end != token.data() + token.size()) {
+      throw MeshError(std::string(source), std::string("the ") + what + " count " +
+                                               quoted(token) +
+                                               " after the OFF header is not a count (an "
+                                               "integer >= 0)");
+    }
   }
   return off;
 }
@@ -1135,6 +1156,18 @@ Mesh read_mesh(std::string_view bytes, MeshFormat format, std::string_view sourc
   }
 
   if (importer.vertex_count() == 0) throw MeshError(source_name, "no vertices");
+  for (std::size_t i = 0; i < importer.positions.size(); ++i) {
+    if (std::abs(importer.positions[i]) > limits.max_coordinate) {
+      char value[32];
+      std::snprintf(value, sizeof value, "%.9g", double(importer.positions[i]));
+      char bound[32];
+      std::snprintf(bound, sizeof bound, "%g", limits.max_coordinate);
+      throw MeshError(source_name, "vertex " + std::to_string(i / 3) + " has the coordinate " +
+                                       value + ", beyond +-" + bound +
+                                       " (scale the mesh down: the weights are computed in "
+                                       "float)");
+    }
+  }
   Mesh mesh;
   mesh.positions = std::move(importer.positions);
   mesh.triangles = std::move(importer.triangles);

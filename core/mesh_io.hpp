@@ -15,6 +15,7 @@
 // per-call state); everything else runs in parallel. OpenMesh's console output is disabled.
 
 #include <cstddef>
+#include <limits>
 #include <cstdint>
 #include <optional>
 #include <stdexcept>
@@ -39,6 +40,10 @@ struct MeshLimits {
   std::uintmax_t max_bytes = std::uintmax_t{1} << 30;  ///< file or buffer size, bytes
   std::size_t max_vertices = 10'000'000;
   std::size_t max_faces = 20'000'000;  ///< triangles after triangulation
+  /// Largest |coordinate| accepted (every float by default). A server reading uploads sets
+  /// max_model_coordinate (core/model.hpp), so that a mesh the precompute would refuse is
+  /// refused when read, naming the vertex.
+  double max_coordinate = std::numeric_limits<float>::max();
 };
 
 /// What reading changed or noticed. Vertex order and count are always kept as in the file.
@@ -66,8 +71,9 @@ class MeshError : public std::runtime_error {
 /// Polygons are fan-split (corner 0 with each pair of neighbours). Degenerate triangles (a
 /// repeated corner, or exactly zero area) are removed; unreferenced vertices are kept.
 /// Throws MeshError for: a missing or unreadable file, an unknown extension, content that is
-/// not a mesh of that format, no vertices or no faces, NaN/Inf coordinates, a face indexing a
-/// missing vertex, or a size over `limits`.
+/// not a mesh of that format, no vertices or no faces, NaN/Inf coordinates or coordinates
+/// beyond limits.max_coordinate, a face indexing a missing vertex (or an OBJ index that does
+/// not fit 32 bits), a negative or non-numeric OFF count, or a size over `limits`.
 Mesh read_mesh(const std::string& path, const MeshLimits& limits = {},
                MeshReadReport* report = nullptr);
 

@@ -7,6 +7,7 @@
 #include <array>
 #include <bit>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <queue>
 #include <stdexcept>
@@ -336,10 +337,20 @@ TwistRegion paper_region(const float* positions, std::size_t vertex_count, const
   const double dl = norm(la);
   const Vec3d u = scaled(la, 1 / dl);
   const double d = o.paper_distance;
-  const double me = std::max(std::ceil(dl / (d * 0.8)) - 1, 0.0);
+  const double me_real = std::max(std::ceil(dl / (d * 0.8)) - 1, 0.0);
+  // Bounded before any loop runs: past 2^53 a double counter stops counting.
+  if (!(me_real <= static_cast<double>(max_paper_influence_points))) {
+    char needed[32];
+    std::snprintf(needed, sizeof needed, "%.3g", me_real);
+    throw std::length_error("paper region: the axis needs " + std::string(needed) +
+                            " influence points (ceil(d_l / 0.8 d) - 1), more than " +
+                            std::to_string(max_paper_influence_points) +
+                            "; give a larger distance");
+  }
+  const auto me = static_cast<std::int64_t>(me_real);
   TwistRegion region;
   if (me == 0) return region;
-  const double step = dl / (me + 1);
+  const double step = dl / static_cast<double>(me + 1);
   for (std::size_t i = 0; i < vertex_count; ++i) {
     if (!pass.empty() && !pass[i]) continue;
     const auto v = static_cast<std::uint32_t>(i);
@@ -348,12 +359,16 @@ TwistRegion paper_region(const float* positions, std::size_t vertex_count, const
     const double s = dot(w, u);
     // Influence points k = 1..M_e at s = k * step; only those with |s - k step| <= d can hold
     // the vertex (one extra on each side against rounding).
-    const double k_lo = std::max(1.0, std::floor((s - d) / step) - 1);
-    const double k_hi = std::min(me, std::ceil((s + d) / step) + 1);
+    const double k_lo_real = std::floor((s - d) / step) - 1;
+    const double k_hi_real = std::ceil((s + d) / step) + 1;
+    if (!(k_hi_real >= 1) || !(k_lo_real <= static_cast<double>(me))) continue;
+    const std::int64_t k_lo = std::max<std::int64_t>(1, static_cast<std::int64_t>(k_lo_real));
+    const std::int64_t k_hi = std::min(me, static_cast<std::int64_t>(k_hi_real));
     bool inside = false;
-    for (double k = k_lo; k <= k_hi && !inside; ++k) {
-      const Vec3d c{axis.from[0] + u[0] * step * k, axis.from[1] + u[1] * step * k,
-                    axis.from[2] + u[2] * step * k};
+    for (std::int64_t k = k_lo; k <= k_hi && !inside; ++k) {
+      const double kd = static_cast<double>(k);
+      const Vec3d c{axis.from[0] + u[0] * step * kd, axis.from[1] + u[1] * step * kd,
+                    axis.from[2] + u[2] * step * kd};
       inside = norm(sub(p, c)) <= d;
     }
     if (!inside) continue;

@@ -45,6 +45,11 @@ enum class TwistRegionMode {
   paper,
 };
 
+/// The most influence points a paper-mode region may have (M_e of section 3.1): d_l / (0.8 d)
+/// beyond this is refused (std::length_error) before any work, as a tiny distance against a
+/// long axis would otherwise loop for ever.
+inline constexpr std::int64_t max_paper_influence_points = 1'000'000;
+
 struct TwistSphereMask {
   Vec3d centre{0, 0, 0};
   double radius = 0;  ///< >= 0; a vertex at distance <= radius passes
@@ -90,7 +95,8 @@ double twist_profile(const TwistOptions& options, double t);
 /// Cost: one O(V + F) scan of t plus work in proportion to the candidate part (automatic mode).
 /// Throws std::invalid_argument for a zero-length axis, a non-finite value (positions, axis,
 /// options), an unknown mode, paper mode with distance <= 0, limits with lower >= upper, a mask
-/// id out of range, a negative or non-finite mask radius or a triangle index out of range.
+/// id out of range, a negative or non-finite mask radius or a triangle index out of range;
+/// std::length_error for a paper region of more than max_paper_influence_points points.
 /// An axis that runs outside the mesh gives an empty region (nothing moves), not an error.
 TwistRegion twist_region(const float* positions, std::size_t vertex_count,
                          const std::vector<std::uint32_t>& triangles, const TwistAxis& axis,

@@ -4,6 +4,10 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
+#include <atomic>
+#include <cstdint>
+#include <limits>
+#include <string>
 #include <cmath>
 #include <flann/flann.hpp>
 #include <numeric>
@@ -119,10 +123,16 @@ Weights compute_weights(const float* positions, std::size_t vertex_count,
 
   const VertexSearch search(positions, vertex_count);
 
+  const std::size_t max_nonzeros =
+      std::min<std::size_t>(options.max_nonzeros == 0 ? SIZE_MAX : options.max_nonzeros,
+                            std::numeric_limits<std::uint32_t>::max());
+  std::atomic<std::size_t> found{0};
+  std::atomic<bool> over{false};
   std::vector<std::vector<Entry>> columns(point_count);
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, point_count, 1),
                     [&](const tbb::blocked_range<std::size_t>& range) {
                       for (std::size_t j = range.begin(); j != range.end(); ++j) {
+                        if (over.load(std::memory_order_relaxed)) return;
                         const float* centre = points.positions.data() + 3 * j;
                         const double radius = points.radii[j];
                         std::vector<Entry>& column = columns[j];
@@ -143,11 +153,21 @@ Weights compute_weights(const float* positions, std::size_t vertex_count,
                             if (phi > 0) column.push_back({v, phi});
                           });
                         }
+                        if (found.fetch_add(column.size()) + column.size() > max_nonzeros) {
+                          over = true;
+                          std::vector<Entry>().swap(column);
+                          return;
+                        }
                         std::sort(column.begin(), column.end(), [](const Entry& a, const Entry& b) {
                           return a.vertex < b.vertex;
                         });
                       }
                     });
+  if (over) {
+    throw std::length_error("compute_weights: the control points' regions hold more than " +
+                            std::to_string(max_nonzeros) +
+                            " weights (lower radius-factor or the point counts)");
+  }
 
   // Row sums in column order (deterministic), then hat-phi (eq. 3).
   std::vector<double> row_sum(vertex_count, 0.0);

@@ -25,6 +25,10 @@ struct WeightOptions {
   /// (2.2.2) yet takes almost nothing from local points where they cover: within half a local
   /// radius phi >= exp(-0.5) * 0.5625 = 0.34 (smooth), so the master's share is below 3e-4.
   double master_phi = 1e-4;
+  /// The most nonzeros W may have; 0: only the format's bound (2^32 - 1). compute_weights stops
+  /// and throws std::length_error as soon as the regions found hold more, so a bound chosen
+  /// from a memory budget is kept to while the weights are computed.
+  std::size_t max_nonzeros = 0;
 };
 
 /// Sparse W, rows = vertices, columns = control points; every row sums to 1.
@@ -59,7 +63,8 @@ void fill_columns_from_rows(Weights& weights);
 /// exactly at the radius) are left out. Deterministic, multithreaded (TBB) over control points.
 /// positions: 3*vertex_count floats.
 /// Pre-condition: points contains a master point holding every vertex. Throws
-/// std::invalid_argument for sigma_factor <= 0, master_phi <= 0, or a vertex in no region.
+/// std::invalid_argument for sigma_factor <= 0, master_phi <= 0, or a vertex in no region;
+/// std::length_error when the regions hold more than options.max_nonzeros (or 2^32 - 1) entries.
 Weights compute_weights(const float* positions, std::size_t vertex_count,
                         const ControlPoints& points, const WeightOptions& options = {});
 

@@ -1,8 +1,10 @@
 # deformd::protocol: commands and messages on the wire. Never throws on wire data.
 add_library(deformd_protocol STATIC
+  client_message.cpp
   command_json.cpp
   frames.cpp
   messages.cpp
+  wire_json.cpp
 )
 add_library(deformd::protocol ALIAS deformd_protocol)
 target_include_directories(deformd_protocol PUBLIC ${CMAKE_SOURCE_DIR})

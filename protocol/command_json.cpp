@@ -8,6 +8,8 @@
 #include <optional>
 #include <utility>
 
+#include "protocol/wire_json.hpp"
+
 namespace deformd::protocol {
 namespace {
 
@@ -68,10 +70,17 @@ Status expect_object(const json& value, const std::string& path) {
   return std::nullopt;
 }
 
+/// Every number of a command lies within the range of a float (positions are float32).
+bool in_float_range(double value) {
+  return std::isfinite(value) && std::abs(value) <= std::numeric_limits<float>::max();
+}
+
 Status read_number(const json& value, const std::string& path, double& out) {
   if (!value.is_number()) return bad_argument(path, "expected a number");
   out = value.get<double>();
-  if (!std::isfinite(out)) return bad_argument(path, "expected a finite number");
+  if (!in_float_range(out)) {
+    return bad_argument(path, "expected a finite number within the float range (|x| <= 3.4e38)");
+  }
   return std::nullopt;
 }
 
@@ -88,7 +97,9 @@ Status read_vec3(const json& value, const std::string& path, Vec3d& out) {
   for (std::size_t k = 0; k < 3; ++k) {
     if (!value[k].is_number()) return bad_argument(path, "expected an array of 3 numbers");
     out[k] = value[k].get<double>();
-    if (!std::isfinite(out[k])) return bad_argument(path, "expected finite numbers");
+    if (!in_float_range(out[k])) {
+      return bad_argument(path, "expected finite numbers within the float range (|x| <= 3.4e38)");
+    }
   }
   return std::nullopt;
 }
@@ -370,36 +381,6 @@ Status read_command(const json& message, const CommandLimits& limits, ParsedComm
   return std::nullopt;
 }
 
-/// Records where nlohmann's parser stopped; builds nothing.
-class SyntaxErrorLocator final : public nlohmann::json_sax<json> {
- public:
-  const std::string& message() const { return message_; }
-
-  bool null() override { return true; }
-  bool boolean(bool) override { return true; }
-  bool number_integer(number_integer_t) override { return true; }
-  bool number_unsigned(number_unsigned_t) override { return true; }
-  bool number_float(number_float_t, const string_t&) override { return true; }
-  bool string(string_t&) override { return true; }
-  bool binary(binary_t&) override { return true; }
-  bool start_object(std::size_t) override { return true; }
-  bool key(string_t&) override { return true; }
-  bool end_object() override { return true; }
-  bool start_array(std::size_t) override { return true; }
-  bool end_array() override { return true; }
-  bool parse_error(std::size_t, const std::string&,
-                   const nlohmann::detail::exception& error) override {
-    // what() is "[json.exception.parse_error.101] parse error at line 1, column 5: ...".
-    const std::string_view what = error.what();
-    const std::size_t tag_end = what.find("] ");
-    message_ = std::string(tag_end == std::string_view::npos ? what : what.substr(tag_end + 2));
-    return false;
-  }
-
- private:
-  std::string message_ = "not valid JSON";
-};
-
 Error internal_error(const std::exception& error) {
   return make_error(error_code::internal,
                     std::string("parsing the command failed: ") + error.what());
@@ -414,6 +395,8 @@ Result<ParsedCommand> parse_command(const nlohmann::json& message, const Command
     return parsed;
   } catch (const std::exception& error) {
     return internal_error(error);
+  } catch (...) {
+    return make_error(error_code::internal, "parsing the command failed");
   }
 }
 
@@ -424,15 +407,15 @@ Result<ParsedCommand> parse_command(std::string_view text, const CommandLimits& 
                                                    " bytes (at most " +
                                                    std::to_string(limits.max_text_bytes) + ")");
     }
-    const json message = json::parse(text, nullptr, false);
-    if (message.is_discarded()) {
-      SyntaxErrorLocator locator;
-      json::sax_parse(text, &locator);
-      return make_error(error_code::bad_json, locator.message());
-    }
-    return parse_command(message, limits);
+    WireJsonLimits json_limits;
+    json_limits.max_bytes = limits.max_text_bytes;
+    auto message = parse_wire_json(text, json_limits);
+    if (!message.ok()) return message.error();
+    return parse_command(message.value(), limits);
   } catch (const std::exception& error) {
     return internal_error(error);
+  } catch (...) {
+    return make_error(error_code::internal, "parsing the command failed");
   }
 }
 

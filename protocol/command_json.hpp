@@ -48,9 +48,11 @@ struct ParsedCommand {
   nlohmann::json request_id;  ///< the command's "id" (a JSON scalar), null when absent
 };
 
-/// Parses and validates one command. Errors: bad_json (syntax, with nlohmann's line and
-/// column; or not an object), unknown_op, bad_argument (message names the field, e.g.
-/// "points[1].by: expected an array of 3 numbers"), too_large. Never throws.
+/// Parses and validates one command; text goes through parse_wire_json (wire_json.hpp: size,
+/// nesting, numbers beyond a double). Errors: bad_json (syntax, with nlohmann's line and
+/// column; nested too deep; or not an object), unknown_op, bad_argument (message names the
+/// field, e.g. "points[1].by: expected an array of 3 numbers"; every number must be finite and
+/// within the float range, |x| <= 3.4e38), too_large. Never throws.
 Result<ParsedCommand> parse_command(std::string_view text, const CommandLimits& limits = {});
 Result<ParsedCommand> parse_command(const nlohmann::json& message,
                                     const CommandLimits& limits = {});

@@ -12,6 +12,8 @@ using nlohmann::json;
 
 constexpr std::size_t max_request_id_bytes = 128;
 constexpr std::size_t max_model_count = 10'000'000;
+constexpr double max_sigma_factor = 100;  // sigma beyond 100 radii: phi is flat, as at 100
+constexpr double max_outer_offset = 10;   // x the bounding-box diagonal
 
 /// Wire text shown in a message: printable ASCII only (others become '?'), at most 64 bytes, so
 /// the message is valid UTF-8 whatever the input.
@@ -156,14 +158,23 @@ std::optional<std::string> set_model_option(ModelOptions& options, std::string_v
     if (!count || *count > max_model_count) return invalid("an integer from 0 to 10000000");
     (name == "inner" ? options.control_points.inner_count : options.control_points.outer_count) =
         *count;
-  } else if (name == "radius-factor" || name == "sigma-factor") {
+  } else if (name == "radius-factor") {
     const auto number = to_number(text);
-    if (!number || !(*number > 0)) return invalid("a number > 0");
-    (name == "radius-factor" ? options.control_points.radius_factor
-                             : options.weights.sigma_factor) = *number;
+    if (!number || !(*number > 0 && *number <= max_radius_factor)) {
+      return invalid("a number > 0 and <= 10");
+    }
+    options.control_points.radius_factor = *number;
+  } else if (name == "sigma-factor") {
+    const auto number = to_number(text);
+    if (!number || !(*number > 0 && *number <= max_sigma_factor)) {
+      return invalid("a number > 0 and <= 100");
+    }
+    options.weights.sigma_factor = *number;
   } else if (name == "offset") {
     const auto number = to_number(text);
-    if (!number || !(*number >= 0)) return invalid("a number >= 0");
+    if (!number || !(*number >= 0 && *number <= max_outer_offset)) {
+      return invalid("a number >= 0 and <= 10");
+    }
     options.control_points.outer_offset = *number;
   } else if (name == "inside") {
     if (value != "robust" && value != "paper") return invalid("robust or paper");

@@ -76,8 +76,9 @@ nlohmann::json mesh_metadata_json(const Mesh& rest_mesh, const ControlPoints& po
                                   std::uint64_t revision);
 
 /// Sets one model option from text, with the names and checks of `deformd`'s flags (without
-/// the dashes): inner, outer (counts 0..10^7), radius-factor, sigma-factor (> 0), offset (>= 0),
-/// inside (robust|paper), falloff (smooth|paper). Returns nullopt, or a message naming the
+/// the dashes): inner, outer (counts 0..10^7; a precompute uses at most the vertex count of
+/// each), radius-factor (0 < F <= max_radius_factor = 10), sigma-factor (0 < F <= 100), offset
+/// (0 <= F <= 10), inside (robust|paper), falloff (smooth|paper). Returns nullopt, or a message naming the
 /// option and what it accepts (then `options` is unchanged). Never throws.
 std::optional<std::string> set_model_option(ModelOptions& options, std::string_view name,
                                             std::string_view value);

@@ -13,11 +13,14 @@ add_library(deformd_server STATIC
   demo_meshes.cpp
   http_api.cpp
   http_session.cpp
+  memory_budget.cpp
   mesh_registry.cpp
   metrics.cpp
   options.cpp
+  run_command.cpp
   serve_command.cpp
   server.cpp
+  watchdog.cpp
   ws_session.cpp
   ${DEFORMD_DEMO_BUNNY_CPP}
 )

@@ -12,6 +12,23 @@ void log_line(const std::string& line) {
   std::fflush(stderr);
 }
 
+bool AddressCounts::try_acquire(const std::string& address, std::size_t limit) {
+  std::lock_guard lock(mutex_);
+  std::size_t& count = counts_[address];
+  if (count >= limit) {
+    if (count == 0) counts_.erase(address);
+    return false;
+  }
+  ++count;
+  return true;
+}
+
+void AddressCounts::release(const std::string& address) {
+  std::lock_guard lock(mutex_);
+  const auto it = counts_.find(address);
+  if (it != counts_.end() && --it->second == 0) counts_.erase(it);
+}
+
 void ServerContext::track(const std::shared_ptr<Closable>& connection) {
   std::lock_guard lock(connections_mutex_);
   std::erase_if(connections_, [](const std::weak_ptr<Closable>& c) { return c.expired(); });

@@ -8,15 +8,18 @@
 #include <memory>
 #include <mutex>
 #include <string>
+#include <unordered_map>
 #include <utility>
 #include <vector>
 
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/thread_pool.hpp>
 
+#include "server/memory_budget.hpp"
 #include "server/mesh_registry.hpp"
 #include "server/metrics.hpp"
 #include "server/options.hpp"
+#include "server/watchdog.hpp"
 
 namespace deformd::server {
 
@@ -32,29 +35,60 @@ class Closable {
   virtual void close_for_shutdown(bool hard) = 0;
 };
 
-/// One open TCP connection, counted in `counter` while held. The HTTP session hands it to the
-/// WebSocket session on upgrade, so that the count never sees one connection twice.
+/// Open connections per remote IP address (--max-connections-per-address). Thread-safe.
+class AddressCounts {
+ public:
+  /// Counts one more connection from `address` and returns true, or returns false and counts
+  /// nothing when `address` already has `limit` connections counted.
+  bool try_acquire(const std::string& address, std::size_t limit);
+  /// Uncounts one connection that try_acquire counted for `address`.
+  void release(const std::string& address);
+
+ private:
+  std::mutex mutex_;
+  std::unordered_map<std::string, std::size_t> counts_;  ///< no zero counts
+};
+
+/// One open TCP connection, counted in `counter` while held and, optionally, in its remote
+/// address's count. The HTTP session hands it to the WebSocket session on upgrade, so that the
+/// counts never see one connection twice and are released exactly once, when its last holder
+/// goes.
 class ConnectionSlot {
  public:
   explicit ConnectionSlot(std::atomic<std::size_t>& counter) : counter_(&counter) {
     counter_->fetch_add(1);
   }
+  /// Also holds the count of `address` in `per_address` that the caller acquired with
+  /// AddressCounts::try_acquire, and releases it when it goes.
+  ConnectionSlot(std::atomic<std::size_t>& counter, AddressCounts& per_address, std::string address)
+      : ConnectionSlot(counter) {
+    per_address_ = &per_address;
+    address_ = std::move(address);
+  }
   ConnectionSlot(ConnectionSlot&& other) noexcept
-      : counter_(std::exchange(other.counter_, nullptr)) {}
+      : counter_(std::exchange(other.counter_, nullptr)),
+        per_address_(std::exchange(other.per_address_, nullptr)),
+        address_(std::move(other.address_)) {}
   ConnectionSlot(const ConnectionSlot&) = delete;
   ConnectionSlot& operator=(const ConnectionSlot&) = delete;
   ConnectionSlot& operator=(ConnectionSlot&&) = delete;
   ~ConnectionSlot() {
     if (counter_) counter_->fetch_sub(1);
+    if (per_address_) per_address_->release(address_);
   }
 
  private:
   std::atomic<std::size_t>* counter_;
+  AddressCounts* per_address_ = nullptr;
+  std::string address_;
 };
 
 struct ServerContext {
   explicit ServerContext(ServerOptions opts)
-      : options(std::move(opts)), compute(options.compute_threads), registry(options.max_meshes) {}
+      : options(std::move(opts)),
+        compute(options.compute_threads),
+        registry(options.max_meshes),
+        memory(options.max_memory_bytes) {}
 
   ServerOptions options;
   boost::asio::thread_pool compute;
@@ -63,7 +97,13 @@ struct ServerContext {
   std::filesystem::path web_root;  ///< empty: the built-in page
   std::atomic<bool> stopping{false};
   std::atomic<std::size_t> tcp_connections{0};  ///< open HTTP and WebSocket connections
+  AddressCounts connections_per_address;        ///< admitted ones, by remote IP address
   std::atomic<std::uint64_t> next_session{1};
+  MemoryBudget memory;  ///< --max-memory: meshes, history, send queues
+  Watchdog watchdog;    ///< commands running on the compute pool
+  /// Test hook (DEFORMD_TEST_COMMAND_DELAY_MS): every command first sleeps this long on its
+  /// compute thread, to make a command "stuck" on purpose. 0 in normal use.
+  unsigned test_command_delay_ms = 0;
 
   /// Registers a live connection (kept weakly) so shutdown can close it.
   void track(const std::shared_ptr<Closable>& connection);

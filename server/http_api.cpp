@@ -9,10 +9,10 @@
 #include <nlohmann/json.hpp>
 
 #include "core/mesh_io.hpp"
+#include "protocol/client_message.hpp"
 #include "protocol/command_json.hpp"
 #include "protocol/frames.hpp"
 #include "protocol/messages.hpp"
-#include "server/json_limits.hpp"
 
 namespace deformd::server {
 namespace {
@@ -24,7 +24,6 @@ namespace fs = std::filesystem;
 namespace ec = protocol::error_code;
 namespace sc = protocol::session_error_code;
 
-constexpr std::size_t max_batch_commands = 1000;
 constexpr std::uintmax_t max_static_file_bytes = std::uintmax_t{64} << 20;
 
 const char* builtin_page = R"(<!doctype html>
@@ -136,7 +135,8 @@ void serve_static(ServerContext& context, const HttpRequest& req, std::string_vi
   for (std::size_t start = 1; start <= decoded->size();) {
     const std::size_t end = std::min(decoded->find('/', start), decoded->size());
     const std::string_view segment = std::string_view(*decoded).substr(start, end - start);
-    if (segment == ".." || segment == ".") return not_found();
+    // No dot files or folders (.env, .git/...), and so no "." or ".." either.
+    if (!segment.empty() && segment.front() == '.') return not_found();
     start = end + 1;
   }
   const bool root_page = *decoded == "/" || *decoded == "/index.html";
@@ -159,6 +159,69 @@ void serve_static(ServerContext& context, const HttpRequest& req, std::string_vi
   std::string body(static_cast<std::size_t>(size), '\0');
   if (!in.read(body.data(), static_cast<std::streamsize>(size))) return not_found();
   respond(text_response(200, std::move(body), content_type_of_file(file), v));
+}
+
+/// Reads an upload's mesh and starts its precompute (on the compute pool).
+void store_upload(ServerContext& context, const std::string& id, MeshFormat format,
+                  const ModelOptions& options, std::uint64_t fingerprint, const std::string& body,
+                  unsigned v, const Respond& respond) {
+  const auto start = std::chrono::steady_clock::now();
+  MeshLimits limits;
+  limits.max_bytes = context.options.max_upload_bytes;
+  limits.max_vertices = context.options.max_vertices;
+  limits.max_coordinate = max_model_coordinate;
+  // Reading holds the mesh's arrays and the reader's: at most this many bytes per byte read.
+  constexpr std::size_t read_bytes_per_byte = 4;
+  const std::size_t read_bytes = read_bytes_per_byte * body.size();
+  if (!context.memory.try_reserve(MemoryUse::meshes, read_bytes)) {
+    return respond(error_response(
+        protocol::make_error(ec::too_large, "reading an upload of " + std::to_string(body.size()) +
+                                                " bytes does not fit in --max-memory now"),
+        v));
+  }
+  struct Release {
+    MemoryBudget& memory;
+    std::size_t bytes;
+    ~Release() { memory.release(MemoryUse::meshes, bytes); }
+  } release_read{context.memory, read_bytes};
+  Mesh mesh;
+  try {
+    mesh = read_mesh(body, format, "upload " + id, limits);
+  } catch (const MeshError& e) {
+    // mesh_io's messages for a MeshLimits breach say "... over the (vertex|face) limit ..."
+    // (tests/server/http_test.cpp checks that an upload over the limits gets too_large).
+    const bool over = e.problem().find("limit") != std::string::npos;
+    respond(error_response(
+        protocol::make_error(over ? std::string_view(ec::too_large) : sc::bad_mesh, e.what()),
+        v));
+    return;
+  }
+  const double load_ms =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  auto entry = std::make_shared<MeshEntry>(context, id, "upload", fingerprint,
+                                           mesh.vertex_count(), mesh.face_count());
+  if (auto error = entry->reserve_memory(options)) {
+    log_line("upload " + id + " refused: " + error->message);
+    return respond(error_response(*error, v));
+  }
+  if (auto error = context.registry.insert(entry)) {
+    // Another upload took the id meanwhile: same content answers 200, as above.
+    auto existing = context.registry.find(id);
+    if (existing && existing->fingerprint() == fingerprint) {
+      respond(json_response(200, existing->summary(), v));
+    } else {
+      respond(error_response(*error, v));
+    }
+    return;
+  }
+  log_line("mesh " + id + " uploaded: " + std::to_string(mesh.vertex_count()) + " vertices, " +
+           std::to_string(mesh.face_count()) + " faces (" +
+           std::string(mesh_format_name(format)) + ", " + std::to_string(body.size()) +
+           " bytes); precomputing");
+  entry->start_precompute(std::move(mesh), options, load_ms);
+  HttpResponse res = json_response(201, entry->summary(), v);
+  res.set(http::field::location, "/api/meshes/" + id);
+  respond(std::move(res));
 }
 
 void upload(ServerContext& context, HttpRequest&& req, std::optional<std::string> put_id,
@@ -208,45 +271,14 @@ void upload(ServerContext& context, HttpRequest&& req, std::optional<std::string
   const std::string id = put_id ? *put_id : context.registry.new_id();
   net::post(context.compute, [&context, id, format = *format, options = std::move(options).value(),
                               fingerprint, body = std::move(req.body()), v,
-                              respond = std::move(respond)]() mutable {
-    const auto start = std::chrono::steady_clock::now();
-    MeshLimits limits;
-    limits.max_bytes = context.options.max_upload_bytes;
-    limits.max_vertices = context.options.max_vertices;
-    Mesh mesh;
+                              respond = std::move(respond)] {
     try {
-      mesh = read_mesh(body, format, "upload " + id, limits);
-    } catch (const MeshError& e) {
-      // mesh_io's messages for a MeshLimits breach say "... over the (vertex|face) limit ..."
-      // (tests/server/http_test.cpp checks that an upload over the limits gets too_large).
-      const bool over = e.problem().find("limit") != std::string::npos;
+      store_upload(context, id, format, options, fingerprint, body, v, respond);
+    } catch (const std::exception& e) {
+      log_line("error: upload " + id + " failed: " + e.what());
       respond(error_response(
-          protocol::make_error(over ? std::string_view(ec::too_large) : sc::bad_mesh, e.what()),
-          v));
-      return;
+          protocol::make_error(std::string_view(ec::internal), "the upload could not be stored"), v));
     }
-    const double load_ms =
-        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
-    auto entry = std::make_shared<MeshEntry>(context, id, "upload", fingerprint,
-                                             mesh.vertex_count(), mesh.face_count());
-    if (auto error = context.registry.insert(entry)) {
-      // Another upload took the id meanwhile: same content answers 200, as above.
-      auto existing = context.registry.find(id);
-      if (existing && existing->fingerprint() == fingerprint) {
-        respond(json_response(200, existing->summary(), v));
-      } else {
-        respond(error_response(*error, v));
-      }
-      return;
-    }
-    log_line("mesh " + id + " uploaded: " + std::to_string(mesh.vertex_count()) + " vertices, " +
-             std::to_string(mesh.face_count()) + " faces (" +
-             std::string(mesh_format_name(format)) + ", " + std::to_string(body.size()) +
-             " bytes); precomputing");
-    entry->start_precompute(std::move(mesh), options, load_ms);
-    HttpResponse res = json_response(201, entry->summary(), v);
-    res.set(http::field::location, "/api/meshes/" + id);
-    respond(std::move(res));
   });
 }
 
@@ -254,32 +286,17 @@ void post_commands(ServerContext& context, const std::shared_ptr<MeshEntry>& ent
                    const HttpRequest& req, Respond respond) {
   const auto received = std::chrono::steady_clock::now();
   const unsigned v = req.version();
-  if (auto error = check_json_nesting(req.body())) return respond(error_response(*error, v));
-  json body;
-  try {
-    body = json::parse(req.body());
-  } catch (const json::parse_error& e) {
-    return respond(error_response(protocol::make_error(ec::bad_json, e.what()), v));
-  }
-  const bool batch = body.is_array();
-  if (batch && body.size() > max_batch_commands) {
-    return respond(error_response(
-        protocol::make_error(ec::too_large, "more than 1000 commands in one request"), v));
-  }
-  if (batch && body.empty()) return respond(json_response(200, json::array(), v));
-  std::vector<protocol::ParsedCommand> commands;
   protocol::CommandLimits limits;
   limits.max_text_bytes = context.options.max_upload_bytes;
-  for (std::size_t k = 0; k < (batch ? body.size() : 1); ++k) {
-    const json& element = batch ? body[k] : body;
-    auto parsed = protocol::parse_command(element, limits);
-    if (!parsed.ok()) {
-      json error = protocol::error_json(parsed.error(), protocol::request_id_of(element));
-      if (batch) error["error"]["index"] = k;
-      return respond(json_response(http_status_of(parsed.error().code), error, v));
-    }
-    commands.push_back(std::move(parsed).value());
+  protocol::CommandBatch parsed = protocol::parse_command_body(req.body(), limits);
+  if (parsed.error) {
+    json error = protocol::error_json(*parsed.error, parsed.request_id);
+    if (parsed.error_index) error["error"]["index"] = *parsed.error_index;
+    return respond(json_response(http_status_of(parsed.error->code), error, v));
   }
+  const bool batch = parsed.batch;
+  if (batch && parsed.commands.empty()) return respond(json_response(200, json::array(), v));
+  std::vector<protocol::ParsedCommand> commands = std::move(parsed.commands);
   auto done = [batch, v, respond](std::vector<json> replies) {
     if (batch) return respond(json_response(200, json(std::move(replies)), v));
     const json& reply = replies.front();
@@ -392,7 +409,9 @@ std::optional<std::vector<std::pair<std::string, std::string>>> parse_query(
   return out;
 }
 
-void handle_http_request(ServerContext& context, HttpRequest&& req, Respond respond) {
+namespace {
+
+void route_http_request(ServerContext& context, HttpRequest&& req, Respond respond) {
   const unsigned v = req.version();
   const std::string_view target = req.target();
   const std::size_t question = target.find('?');
@@ -410,16 +429,42 @@ void handle_http_request(ServerContext& context, HttpRequest&& req, Respond resp
 
   if (path == "/healthz") {
     if (method != http::verb::get) return respond(method_not_allowed("GET", v));
-    return respond(json_response(200,
-                                 {{"status", "ok"},
-                                  {"meshes", context.registry.list().size()},
-                                  {"connections", context.metrics.connections.load()}},
-                                 v));
+    // Unhealthy (503) while work on a compute thread runs past --command-time-budget.
+    const auto stuck =
+        context.watchdog.running_longer_than(context.options.command_time_budget_seconds);
+    json health{{"status", stuck.empty() ? "ok" : "stuck"},
+                {"meshes", context.registry.list().size()},
+                {"connections", context.metrics.connections.load()},
+                {"memory",
+                 {{"budget_bytes", context.memory.limit()},
+                  {"used_bytes", context.memory.used()}}}};
+    if (!stuck.empty()) {
+      json list = json::array();
+      for (const auto& work : stuck) list.push_back({{"work", work.what}, {"seconds", work.seconds}});
+      health["stuck"] = std::move(list);
+    }
+    return respond(json_response(stuck.empty() ? 200 : 503, health, v));
   }
   if (path == "/metrics") {
     if (method != http::verb::get) return respond(method_not_allowed("GET", v));
-    return respond(text_response(200, context.metrics.render(context.registry.count_by_state()),
-                                 "text/plain; version=0.0.4", v));
+    std::string text = context.metrics.render(context.registry.count_by_state());
+    text += "# HELP deformd_memory_budget_bytes --max-memory: what meshes, history and send "
+            "queues may use.\n# TYPE deformd_memory_budget_bytes gauge\n";
+    text += "deformd_memory_budget_bytes " + std::to_string(context.memory.limit()) + "\n";
+    text += "# HELP deformd_memory_budget_used_bytes Drawn from the memory budget, by use.\n"
+            "# TYPE deformd_memory_budget_used_bytes gauge\n";
+    for (const MemoryUse use : {MemoryUse::meshes, MemoryUse::history, MemoryUse::send_queues}) {
+      text += std::string("deformd_memory_budget_used_bytes{use=\"") + memory_use_name(use) +
+              "\"} " + std::to_string(context.memory.used(use)) + "\n";
+    }
+    text += "# HELP deformd_stuck_work Work running past --command-time-budget.\n"
+            "# TYPE deformd_stuck_work gauge\n";
+    text += "deformd_stuck_work " +
+            std::to_string(context.watchdog
+                               .running_longer_than(context.options.command_time_budget_seconds)
+                               .size()) +
+            "\n";
+    return respond(text_response(200, std::move(text), "text/plain; version=0.0.4", v));
   }
   if (path == "/ws") {
     HttpResponse res =
@@ -487,6 +532,32 @@ void handle_http_request(ServerContext& context, HttpRequest&& req, Respond resp
   if (path.substr(0, 5) == "/api/" || path == "/api") return error(sc::not_found, "no such path");
   if (method != http::verb::get) return respond(method_not_allowed("GET", v));
   serve_static(context, req, path, respond);
+}
+
+}  // namespace
+
+void handle_http_request(ServerContext& context, HttpRequest&& req, Respond respond) {
+  // `respond` is called exactly once: by the route, or here when the route throws before it.
+  auto responded = std::make_shared<std::atomic<bool>>(false);
+  Respond once = [responded, respond = std::move(respond)](HttpResponse response) {
+    if (!responded->exchange(true)) respond(std::move(response));
+  };
+  const unsigned v = req.version();
+  try {
+    route_http_request(context, std::move(req), once);
+  } catch (const std::exception& e) {
+    log_line(std::string("error: HTTP request failed: ") + e.what());
+    if (!responded->load()) {
+      once(error_response(
+          protocol::make_error(ec::internal, "the request could not be handled"), v));
+    }
+  } catch (...) {
+    log_line("error: HTTP request failed");
+    if (!responded->load()) {
+      once(error_response(
+          protocol::make_error(ec::internal, "the request could not be handled"), v));
+    }
+  }
 }
 
 }  // namespace deformd::server

@@ -1,5 +1,9 @@
 #include "server/http_session.hpp"
 
+#include <algorithm>
+#include <cstdint>
+#include <utility>
+
 #include <boost/asio/post.hpp>
 #include <boost/asio/strand.hpp>
 #include <boost/beast/websocket.hpp>
@@ -19,19 +23,61 @@ namespace sc = protocol::session_error_code;
 
 constexpr std::size_t max_header_bytes = 16 * 1024;
 constexpr std::size_t max_drain_bytes = std::size_t{256} << 20;
+/// A refused connection: its 503 is written and the client's request read and dropped within
+/// this, then it is closed (so that the close does not reset the answer away).
+constexpr auto refused_linger = std::chrono::seconds(1);
+constexpr std::size_t refused_drain_bytes = 64 * 1024;
+constexpr auto first_accept_backoff = std::chrono::milliseconds(10);
+constexpr auto max_accept_backoff = std::chrono::milliseconds(1000);
 
-std::chrono::milliseconds idle_timeout(const ServerContext& context) {
-  return std::chrono::milliseconds(
-      static_cast<std::int64_t>(context.options.idle_timeout_seconds * 1000));
+std::chrono::milliseconds seconds_option(double seconds) {
+  return std::chrono::milliseconds(static_cast<std::int64_t>(seconds * 1000));
+}
+
+/// The remote address as counted per address: an IPv4-mapped IPv6 address as the IPv4 one.
+std::string address_key(const net::ip::address& address) {
+  if (address.is_v6() && address.to_v6().is_v4_mapped()) {
+    return net::ip::make_address_v4(net::ip::v4_mapped, address.to_v6()).to_string();
+  }
+  return address.to_string();
+}
+
+struct Admission {
+  ConnectionSlot slot;
+  Refusal refusal;
+};
+
+/// Counts `socket` (a refused connection only in the total, for the short time it stays open)
+/// and says whether it is over a limit. Runs on the listener's strand, so the total never goes
+/// over --max-connections by admitted connections.
+Admission admit(ServerContext& context, const tcp::socket& socket) {
+  const ServerOptions& o = context.options;
+  if (context.tcp_connections.load() >= o.max_connections) {
+    return {ConnectionSlot(context.tcp_connections), Refusal::max_connections};
+  }
+  beast::error_code ec;
+  const auto remote = socket.remote_endpoint(ec);
+  if (o.max_connections_per_address == 0 || ec) {
+    // No limit, or a peer already gone (its first read fails).
+    return {ConnectionSlot(context.tcp_connections), Refusal::none};
+  }
+  std::string key = address_key(remote.address());
+  if (!context.connections_per_address.try_acquire(key, o.max_connections_per_address)) {
+    return {ConnectionSlot(context.tcp_connections), Refusal::max_connections_per_address};
+  }
+  return {ConnectionSlot(context.tcp_connections, context.connections_per_address, std::move(key)),
+          Refusal::none};
 }
 
 }  // namespace
 
-HttpSession::HttpSession(ServerContext& context, tcp::socket socket, bool reject)
+HttpSession::HttpSession(ServerContext& context, tcp::socket socket, ConnectionSlot slot,
+                         Refusal refusal)
     : context_(context),
-      slot_(context.tcp_connections),
+      slot_(std::move(slot)),
       stream_(std::move(socket)),
-      reject_(reject) {
+      refusal_(refusal),
+      accepted_(std::chrono::steady_clock::now()) {
   beast::error_code ec;
   const auto remote = stream_.socket().remote_endpoint(ec);
   if (!ec) peer_ = remote.address().to_string() + ":" + std::to_string(remote.port());
@@ -39,7 +85,13 @@ HttpSession::HttpSession(ServerContext& context, tcp::socket socket, bool reject
 
 void HttpSession::start() {
   context_.track(shared_from_this());
-  net::dispatch(stream_.get_executor(), [self = shared_from_this()] { self->read_request(); });
+  net::dispatch(stream_.get_executor(), [self = shared_from_this()] {
+    if (self->refusal_ != Refusal::none) {
+      self->refuse();
+    } else {
+      self->read_request();
+    }
+  });
 }
 
 void HttpSession::close_for_shutdown(bool) {
@@ -50,14 +102,59 @@ void HttpSession::close_for_shutdown(bool) {
   });
 }
 
+void HttpSession::refuse() {
+  const ServerOptions& o = context_.options;
+  const std::string message =
+      refusal_ == Refusal::max_connections
+          ? "--max-connections " + std::to_string(o.max_connections) + " reached"
+          : "--max-connections-per-address " + std::to_string(o.max_connections_per_address) +
+                " reached for this address";
+  // HTTP/1.1: no request was read, and a 1.0 client reads a 1.1 answer.
+  send(error_response(protocol::make_error(sc::too_many_connections, message), 11), true);
+}
+
 void HttpSession::read_request() {
   parser_.emplace();
   parser_->header_limit(max_header_bytes);
   parser_->body_limit(context_.options.max_upload_bytes);
-  stream_.expires_after(idle_timeout(context_));
-  http::async_read(
+  const auto header_timeout = seconds_option(context_.options.first_request_timeout_seconds);
+  if (requests_ == 0) return read_header(accepted_ + header_timeout);
+  if (buffer_.size() > 0) return read_header(std::chrono::steady_clock::now() + header_timeout);
+  // Keep-alive: the next request may take --idle-timeout to begin.
+  stream_.expires_after(seconds_option(context_.options.idle_timeout_seconds));
+  stream_.async_read_some(
+      buffer_.prepare(4096), [self = shared_from_this()](beast::error_code ec, std::size_t bytes) {
+        self->buffer_.commit(bytes);
+        if (ec) return self->on_read(ec == net::error::eof ? http::error::end_of_stream : ec);
+        self->read_header(std::chrono::steady_clock::now() +
+                          seconds_option(self->context_.options.first_request_timeout_seconds));
+      });
+}
+
+void HttpSession::read_header(std::chrono::steady_clock::time_point deadline) {
+  stream_.expires_at(deadline);
+  http::async_read_header(
       stream_, buffer_, *parser_,
-      [self = shared_from_this()](beast::error_code ec, std::size_t) { self->on_read(ec); });
+      [self = shared_from_this()](beast::error_code ec, std::size_t) { self->on_header(ec); });
+}
+
+void HttpSession::on_header(beast::error_code ec) {
+  if (ec) return on_read(ec);
+  ++requests_;
+  if (parser_->is_done()) return on_read({});
+  body_started_ = std::chrono::steady_clock::now();
+  read_body();
+}
+
+void HttpSession::read_body() {
+  const std::size_t received = parser_->get().body().size();
+  stream_.expires_at(body_started_ + body_grace +
+                     std::chrono::milliseconds(received * 1000 / body_min_rate));
+  http::async_read_some(stream_, buffer_, *parser_,
+                        [self = shared_from_this()](beast::error_code ec, std::size_t) {
+                          if (ec || self->parser_->is_done()) return self->on_read(ec);
+                          self->read_body();
+                        });
 }
 
 void HttpSession::on_read(beast::error_code ec) {
@@ -91,17 +188,10 @@ void HttpSession::on_read(beast::error_code ec) {
     return;
   }
   HttpRequest request = parser_->release();
-  if (reject_ || context_.stopping) {
-    send(
-        error_response(protocol::make_error(
-                           context_.stopping ? std::string_view(protocol::error_code::busy)
-                                             : sc::too_many_connections,
-                           context_.stopping
-                               ? "the server is stopping"
-                               : "--max-connections " +
-                                     std::to_string(context_.options.max_connections) + " reached"),
-                       request.version()),
-        true);
+  if (context_.stopping) {
+    send(error_response(protocol::make_error(protocol::error_code::busy, "the server is stopping"),
+                        request.version()),
+         true);
     return;
   }
   if (beast::websocket::is_upgrade(request)) return upgrade(std::move(request));
@@ -148,7 +238,11 @@ void HttpSession::send(HttpResponse response, bool close) {
   context_.metrics.count_http(response.result_int());
   response.keep_alive(!close);
   auto shared = std::make_shared<HttpResponse>(std::move(response));
-  stream_.expires_after(std::chrono::seconds(30));
+  if (refusal_ != Refusal::none) {
+    stream_.expires_after(refused_linger);
+  } else {
+    stream_.expires_after(std::chrono::seconds(30));
+  }
   http::async_write(stream_, *shared,
                     [self = shared_from_this(), shared](beast::error_code ec, std::size_t) {
                       if (ec) return;
@@ -163,19 +257,25 @@ void HttpSession::send(HttpResponse response, bool close) {
 }
 
 // After an answer that ends the connection, read and discard what the client still sends (an
-// over-limit body) until it closes, so that closing does not reset the connection before the
-// client has read the answer.
+// over-limit body, or the request of a refused connection) until it closes, so that closing
+// does not reset the connection before the client has read the answer. A refused connection
+// lingers at most refused_linger from its answer on, in all.
 void HttpSession::drain() {
-  stream_.expires_after(std::chrono::seconds(5));
-  stream_.async_read_some(net::buffer(drain_buffer_),
-                          [self = shared_from_this()](beast::error_code ec, std::size_t bytes) {
-                            self->drained_ += bytes;
-                            if (!ec && self->drained_ < max_drain_bytes) self->drain();
-                          });
+  const bool refused = refusal_ != Refusal::none;
+  if (!refused) stream_.expires_after(std::chrono::seconds(5));
+  stream_.async_read_some(net::buffer(drain_buffer_), [self = shared_from_this(), refused](
+                                                          beast::error_code ec, std::size_t bytes) {
+    self->drained_ += bytes;
+    if (!ec && self->drained_ < (refused ? refused_drain_bytes : max_drain_bytes)) {
+      self->drain();
+    }
+  });
 }
 
 Listener::Listener(ServerContext& context, const tcp::endpoint& endpoint)
-    : context_(context), acceptor_(net::make_strand(context.io)) {
+    : context_(context),
+      acceptor_(net::make_strand(context.io)),
+      retry_timer_(acceptor_.get_executor()) {
   acceptor_.open(endpoint.protocol());
   acceptor_.set_option(net::socket_base::reuse_address(true));
   acceptor_.bind(endpoint);
@@ -190,6 +290,7 @@ void Listener::stop() {
   net::post(acceptor_.get_executor(), [self = shared_from_this()] {
     beast::error_code ignored;
     self->acceptor_.close(ignored);
+    self->retry_timer_.cancel();
   });
 }
 
@@ -197,18 +298,36 @@ void Listener::accept_next() {
   acceptor_.async_accept(
       net::make_strand(context_.io),
       [self = shared_from_this()](beast::error_code ec, tcp::socket socket) {
-        if (ec) {
-          if (ec == net::error::operation_aborted) return;
-          log_line("error: accept: " + ec.message());
-        } else {
-          beast::error_code ignored;
-          socket.set_option(tcp::no_delay(true), ignored);
-          const bool reject =
-              self->context_.tcp_connections.load() >= self->context_.options.max_connections;
-          std::make_shared<HttpSession>(self->context_, std::move(socket), reject)->start();
+        if (ec == net::error::operation_aborted) return;
+        if (ec) return self->back_off(ec);
+        if (self->accept_errors_ > 0) {
+          log_line("accept: resumed after " + std::to_string(self->accept_errors_) +
+                   (self->accept_errors_ == 1 ? " error" : " errors"));
+          self->accept_errors_ = 0;
+          self->backoff_ = std::chrono::milliseconds(0);
         }
+        beast::error_code ignored;
+        socket.set_option(tcp::no_delay(true), ignored);
+        auto [slot, refusal] = admit(self->context_, socket);
+        std::make_shared<HttpSession>(self->context_, std::move(socket), std::move(slot), refusal)
+            ->start();
         if (self->acceptor_.is_open()) self->accept_next();
       });
+}
+
+// EMFILE and the like persist until connections close: accepting again at once would spin and
+// flood the log.
+void Listener::back_off(beast::error_code ec) {
+  backoff_ =
+      backoff_.count() == 0 ? first_accept_backoff : std::min(2 * backoff_, max_accept_backoff);
+  ++accept_errors_;
+  log_line("error: accept: " + ec.message() + "; retrying in " + std::to_string(backoff_.count()) +
+           " ms");
+  retry_timer_.expires_after(backoff_);
+  retry_timer_.async_wait([self = shared_from_this()](beast::error_code wait_ec) {
+    if (wait_ec || !self->acceptor_.is_open()) return;
+    self->accept_next();
+  });
 }
 
 }  // namespace deformd::server

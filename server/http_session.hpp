@@ -1,12 +1,17 @@
 #pragma once
-// One HTTP connection: reads requests (bounded header and body, timed out), answers them through
-// http_api, and hands WebSocket upgrades of /ws to a WsSession. Also the listener.
+// One HTTP connection: reads requests (bounded header and body, each within a deadline),
+// answers them through http_api, and hands WebSocket upgrades of /ws to a WsSession. Also the
+// listener, which admits connections under the connection limits (PROTOCOL.md 4).
 
 #include <array>
+#include <chrono>
+#include <cstddef>
 #include <memory>
 #include <optional>
+#include <string>
 
 #include <boost/asio/ip/tcp.hpp>
+#include <boost/asio/steady_timer.hpp>
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
 
@@ -15,16 +20,35 @@
 
 namespace deformd::server {
 
+/// The limit a connection is over when it is accepted, if any.
+enum class Refusal { none, max_connections, max_connections_per_address };
+
+/// Deadlines of one HTTP connection (PROTOCOL.md 4):
+/// - the first request's header must be complete within --first-request-timeout of the accept;
+/// - a later request on a keep-alive connection may wait --idle-timeout for its first byte, and
+///   its header must then be complete within --first-request-timeout of that byte;
+/// - a body must arrive within body_grace plus one second per body_min_rate bytes received so
+///   far, counted from the end of its header (an average of body_min_rate after the grace).
+/// A connection past a deadline is closed without an answer.
 class HttpSession : public Closable, public std::enable_shared_from_this<HttpSession> {
  public:
-  /// reject: the connection limit is reached; answer 503 too_many_connections and close.
-  HttpSession(ServerContext& context, boost::asio::ip::tcp::socket socket, bool reject);
+  static constexpr std::chrono::seconds body_grace{30};
+  static constexpr std::size_t body_min_rate = 32 * 1024;  ///< bytes per second
+
+  /// slot: the connection's counts. refusal other than none: answer 503 too_many_connections
+  /// at once, without reading a request, and close within about a second.
+  HttpSession(ServerContext& context, boost::asio::ip::tcp::socket socket, ConnectionSlot slot,
+              Refusal refusal);
 
   void start();
   void close_for_shutdown(bool hard) override;
 
  private:
+  void refuse();
   void read_request();
+  void read_header(std::chrono::steady_clock::time_point deadline);
+  void on_header(boost::beast::error_code ec);
+  void read_body();
   void on_read(boost::beast::error_code ec);
   void upgrade(HttpRequest&& request);
   void send(HttpResponse response, bool close);
@@ -35,26 +59,37 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
   boost::beast::tcp_stream stream_;
   boost::beast::flat_buffer buffer_;
   std::optional<boost::beast::http::request_parser<boost::beast::http::string_body>> parser_;
-  const bool reject_;
+  const Refusal refusal_;
+  const std::chrono::steady_clock::time_point accepted_;
+  std::chrono::steady_clock::time_point body_started_;
+  std::size_t requests_ = 0;  ///< requests whose header was read
   std::string peer_;
   std::array<char, 16 * 1024> drain_buffer_{};
   std::size_t drained_ = 0;
 };
 
-/// Accepts connections and starts an HttpSession for each.
+/// Accepts connections, admits each under --max-connections and --max-connections-per-address
+/// (counting it in a ConnectionSlot) or refuses it, and starts an HttpSession for it. After an
+/// accept error it waits before accepting again: 10 ms, doubling up to 1 s, reset by a success;
+/// it logs each error once, with the wait.
 class Listener : public std::enable_shared_from_this<Listener> {
  public:
   /// Binds and listens; throws boost::system::system_error when it cannot.
   Listener(ServerContext& context, const boost::asio::ip::tcp::endpoint& endpoint);
   void start();
+  /// Thread-safe: stops accepting (and any wait after an error).
   void stop();
   boost::asio::ip::tcp::endpoint local_endpoint() const { return acceptor_.local_endpoint(); }
 
  private:
   void accept_next();
+  void back_off(boost::beast::error_code ec);
 
   ServerContext& context_;
   boost::asio::ip::tcp::acceptor acceptor_;
+  boost::asio::steady_timer retry_timer_;
+  std::chrono::milliseconds backoff_{0};  ///< the wait after the last error; 0 after a success
+  std::size_t accept_errors_ = 0;         ///< since the last success
 };
 
 }  // namespace deformd::server

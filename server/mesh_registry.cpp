@@ -2,13 +2,20 @@
 
 #include <algorithm>
 #include <cstdio>
+#include <new>
 #include <random>
+#include <stdexcept>
+#include <thread>
+#include <utility>
+
+#include <malloc.h>
 
 #include <boost/asio/post.hpp>
 
 #include "protocol/frames.hpp"
 #include "protocol/messages.hpp"
 #include "server/context.hpp"
+#include "server/run_command.hpp"
 #include "server/ws_session.hpp"
 
 namespace deformd::server {
@@ -38,17 +45,6 @@ SharedText shared_bytes(std::string bytes) {
   return std::make_shared<const std::string>(std::move(bytes));
 }
 
-const char* op_name(const CommandBody& body) {
-  static constexpr const char* names[] = {"move", "rotate", "scale", "twist",
-                                          "undo", "redo",   "reset"};
-  static_assert(std::variant_size_v<CommandBody> == std::size(names));
-  return names[body.index()];
-}
-
-bool same_pose(const PointPose& a, const PointPose& b) {
-  return a.position == b.position && a.frame == b.frame;
-}
-
 json with_id(json reply, const json& request_id) {
   if (!request_id.is_null()) reply["id"] = request_id;
   return reply;
@@ -74,6 +70,53 @@ MeshEntry::MeshEntry(ServerContext& context, std::string id, std::string source,
       strand_(net::make_strand(context.compute.get_executor())),
       vertices_(vertices),
       faces_(faces) {}
+
+MeshEntry::~MeshEntry() {
+  release_memory();
+}
+
+std::optional<protocol::Error> MeshEntry::reserve_memory(const ModelOptions& options) {
+  const PrecomputeEstimate estimate = estimate_precompute(vertices_, faces_, options);
+  const std::size_t bytes = std::max(estimate.peak_bytes, estimate.model_bytes);
+  if (!context_.memory.try_reserve(MemoryUse::meshes, bytes)) {
+    constexpr double mib = 1 << 20;
+    char text[256];
+    std::snprintf(text, sizeof text,
+                  "mesh %s: precomputing %zu vertices with these options needs about %.0f MiB; "
+                  "%.0f MiB of --max-memory %.0f MiB are free",
+                  id_.c_str(), vertices_, static_cast<double>(bytes) / mib,
+                  static_cast<double>(context_.memory.available()) / mib,
+                  static_cast<double>(context_.memory.limit()) / mib);
+    return protocol::make_error(protocol::error_code::too_large, text);
+  }
+  reserved_bytes_ = bytes;
+  max_weights_ = estimate.weights;
+  return std::nullopt;
+}
+
+void MeshEntry::release_memory() {
+  context_.memory.release(MemoryUse::meshes, std::exchange(reserved_bytes_, 0));
+  context_.memory.release(MemoryUse::history, std::exchange(history_charged_, 0));
+}
+
+void MeshEntry::charge_history() {
+  if (!editor_) return;
+  auto charge = [&] {
+    const std::size_t bytes = editor_->history_bytes();
+    if (bytes > history_charged_) {
+      context_.memory.add(MemoryUse::history, bytes - history_charged_);
+    } else {
+      context_.memory.release(MemoryUse::history, history_charged_ - bytes);
+    }
+    history_charged_ = bytes;
+  };
+  charge();
+  const std::size_t used = context_.memory.used();
+  if (used > context_.memory.limit()) {
+    editor_->drop_oldest_history(used - context_.memory.limit());
+    charge();
+  }
+}
 
 MeshState MeshEntry::state() const {
   std::lock_guard lock(mutex_);
@@ -118,13 +161,23 @@ void MeshEntry::start_precompute(Mesh mesh, const ModelOptions& options, double 
       strand_, [self = shared_from_this(), mesh = std::move(mesh), options, load_ms]() mutable {
         if (self->context_.stopping) return;
         try {
-          auto editor = std::make_unique<MeshEditor>(precompute_model(std::move(mesh), options));
+          auto editor = std::make_unique<MeshEditor>(
+              precompute_model(std::move(mesh), options, self->max_weights_));
           self->editor_ = std::move(editor);
         } catch (const std::exception& e) {
+          self->editor_.reset();
+          self->release_memory();
+          malloc_trim(0);  // give what the failed precompute freed back to the system
+          // Over the estimate (weights) or out of memory: too_large; else the mesh is at fault.
+          const bool over = dynamic_cast<const std::length_error*>(&e) != nullptr ||
+                            dynamic_cast<const std::bad_alloc*>(&e) != nullptr;
           {
             std::lock_guard lock(self->mutex_);
             self->state_ = MeshState::failed;
-            self->failure_ = protocol::make_error(protocol::session_error_code::bad_mesh, e.what());
+            self->failure_ = protocol::make_error(
+                over ? std::string_view(protocol::error_code::too_large)
+                     : protocol::session_error_code::bad_mesh,
+                e.what());
           }
           log_line("error: mesh " + self->id_ + " failed to precompute: " + e.what());
           const json notice = self->state_json();
@@ -140,6 +193,7 @@ void MeshEntry::start_precompute(Mesh mesh, const ModelOptions& options, double 
           }
           return;
         }
+        malloc_trim(0);  // the precompute's temporary arrays, back to the system
         MeshEditor& editor = *self->editor_;
         self->load_ms_ = load_ms;
         const ControlPoints& points = editor.control_points();
@@ -149,6 +203,12 @@ void MeshEntry::start_precompute(Mesh mesh, const ModelOptions& options, double 
         const Mesh& rest = editor.rest_mesh();
         self->triangles_frame_ = shared_bytes(protocol::encode_triangles_frame(
             self->id_, 0, static_cast<std::uint32_t>(rest.vertex_count()), rest.triangles));
+        // From the estimate to what the model holds (and a full frame, built on demand).
+        const std::size_t held = editor.memory_bytes() + self->triangles_frame_->size() +
+                                 12 * rest.vertex_count();
+        self->context_.memory.release(MemoryUse::meshes, self->reserved_bytes_);
+        self->context_.memory.add(MemoryUse::meshes, held);
+        self->reserved_bytes_ = held;
         {
           std::lock_guard lock(self->mutex_);
           self->state_ = MeshState::ready;
@@ -304,8 +364,20 @@ std::optional<protocol::Error> MeshEntry::submit(std::vector<protocol::ParsedCom
                       origin = std::move(origin), done = std::move(done), received] {
     std::vector<json> replies;
     for (std::size_t i = 0; i < commands.size(); ++i) {
-      self->finish_command(commands[i], origin.get(), origin, i + 1 == commands.size(),
-                           done ? &replies : nullptr, received);
+      const bool last = i + 1 == commands.size();
+      const std::size_t answered = replies.size();
+      try {
+        self->finish_command(commands[i], origin.get(), origin, last, done ? &replies : nullptr,
+                             received);
+      } catch (const std::exception& e) {
+        // finish_command catches what a command throws; this is what sending its result threw.
+        log_line("error: mesh " + self->id_ + ": " + e.what());
+        const json reply = protocol::error_json(
+            protocol::make_error(protocol::error_code::internal, "the command failed"),
+            commands[i].request_id);
+        if (origin) origin->deliver(plain(self, reply, last));
+        if (done && replies.size() == answered) replies.push_back(reply);
+      }
     }
     if (done) done(std::move(replies));
   });
@@ -333,41 +405,34 @@ void MeshEntry::finish_command(const protocol::ParsedCommand& parsed, WsSession*
     fail(protocol::make_error(protocol::error_code::unknown_mesh, "mesh " + id_ + " was deleted"));
     return;
   }
-  EditResult result;
-  try {
-    result = editor_->apply(parsed.command);
-  } catch (const CommandError& e) {
-    fail(protocol::make_error(e.code(), e.what()));
-    return;
-  } catch (const std::exception& e) {
-    log_line("error: mesh " + id_ + ": command failed: " + e.what());
-    fail(protocol::make_error(protocol::error_code::internal, e.what()));
+  const Watchdog::Scope watching(context_.watchdog,
+                                 "mesh " + id_ + ": " + op_name(parsed.command.body));
+  if (context_.test_command_delay_ms > 0) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(context_.test_command_delay_ms));
+  }
+  CommandOutcome outcome = run_command(*editor_, parsed, id_, last_poses_);
+  charge_history();
+  if (!outcome.ok) {
+    if (outcome.reply["error"]["code"] == protocol::error_code::internal) {
+      log_line("error: mesh " + id_ + ": " + outcome.reply["error"]["message"].get<std::string>());
+    }
+    context_.metrics.commands_error.fetch_add(1);
+    if (origin) origin->deliver(plain(self, outcome.reply, last));
+    if (replies) replies->push_back(std::move(outcome.reply));
     return;
   }
-  std::uint64_t revision;
+  const EditResult& result = outcome.result;
+  const std::uint64_t revision = editor_->revision();
   {
     std::lock_guard lock(mutex_);
-    revision = ++revision_;
+    revision_ = revision;
   }
   const std::vector<float>& positions = editor_->positions();
   const std::size_t vertex_count = positions.size() / 3;
-  json points = json::array();
-  for (std::uint32_t j = 0; j < last_poses_.size(); ++j) {
-    const PointPose& pose = editor_->pose(j);
-    if (!same_pose(pose, last_poses_[j])) {
-      last_poses_[j] = pose;
-      points.push_back(protocol::pose_json(j, pose));
-    }
-  }
-  const std::size_t changed = result.all_changed ? vertex_count : result.changed.size();
+  const json& points = outcome.points;
+  const std::size_t changed = outcome.changed;
   const char* op = op_name(parsed.command.body);
-  const json reply = with_id(json{{"ok", true},
-                                  {"op", op},
-                                  {"mesh", id_},
-                                  {"revision", revision},
-                                  {"changed", changed},
-                                  {"points", points}},
-                             parsed.request_id);
+  const json& reply = outcome.reply;
   const auto subs = subscribers();
   bool origin_subscribed = false;
   if (!subs.empty()) {
@@ -421,11 +486,15 @@ void MeshEntry::finish_command(const protocol::ParsedCommand& parsed, WsSession*
 void MeshEntry::details(std::function<void(json)> done) {
   net::post(strand_, [self = shared_from_this(), done = std::move(done)] {
     json j = self->summary();
-    if (self->editor_ && j["state"] == "ready") {
-      json meta = self->metadata_json();
-      meta.erase("op");
-      meta.erase("mesh");
-      j.update(meta);
+    try {
+      if (self->editor_ && j["state"] == "ready") {
+        json meta = self->metadata_json();
+        meta.erase("op");
+        meta.erase("mesh");
+        j.update(meta);
+      }
+    } catch (const std::exception& e) {
+      log_line("error: mesh " + self->id_ + ": details failed: " + e.what());
     }
     done(std::move(j));
   });
@@ -439,15 +508,19 @@ void MeshEntry::export_mesh(MeshFormat format,
                                 "mesh " + self->id_ + " is not ready"));
       return;
     }
-    Mesh mesh;
-    mesh.positions = self->editor_->positions();
-    mesh.triangles = self->editor_->rest_mesh().triangles;
-    compute_vertex_normals(mesh);
+    protocol::Result<std::string> bytes = std::string();
     try {
-      done(write_mesh(mesh, format));
+      const Watchdog::Scope watching(self->context_.watchdog, "mesh " + self->id_ + ": export");
+      Mesh mesh;
+      mesh.positions = self->editor_->positions();
+      mesh.triangles = self->editor_->rest_mesh().triangles;
+      compute_vertex_normals(mesh);
+      bytes = write_mesh(mesh, format);
     } catch (const std::exception& e) {
-      done(protocol::make_error(protocol::error_code::internal, e.what()));
+      log_line("error: mesh " + self->id_ + ": export failed: " + e.what());
+      bytes = protocol::make_error(protocol::error_code::internal, e.what());
     }
+    done(std::move(bytes));
   });
 }
 
@@ -471,6 +544,8 @@ void MeshEntry::mark_deleted() {
     self->editor_.reset();
     self->full_frame_.reset();
     self->triangles_frame_.reset();
+    self->release_memory();
+    malloc_trim(0);
   });
 }
 

@@ -65,6 +65,16 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   /// (0 for others).
   MeshEntry(ServerContext& context, std::string id, std::string source, std::uint64_t fingerprint,
             std::size_t vertices, std::size_t faces);
+  /// Gives back what the mesh still holds of the memory budget.
+  ~MeshEntry();
+  MeshEntry(const MeshEntry&) = delete;
+  MeshEntry& operator=(const MeshEntry&) = delete;
+
+  /// Reserves from the server's memory budget what precomputing this mesh (its vertex and face
+  /// counts) with `options` needs (estimate_precompute: the larger of its peak and of the
+  /// finished model), before anything is allocated. Error too_large (nothing reserved) when it
+  /// does not fit. Call once, before start_precompute.
+  std::optional<protocol::Error> reserve_memory(const ModelOptions& options);
 
   const std::string& id() const { return id_; }
   std::uint64_t fingerprint() const { return fingerprint_; }
@@ -100,6 +110,10 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
                       std::vector<nlohmann::json>* replies,
                       std::chrono::steady_clock::time_point received);
   std::vector<std::shared_ptr<WsSession>> subscribers() const;
+  /// Charges the editor's history to the budget; over the budget, drops its oldest entries.
+  void charge_history();
+  /// Gives back the mesh's reservation and history charge (the editor is gone).
+  void release_memory();
   void send_opened(const std::shared_ptr<WsSession>& session, Delivery reply_first);
   nlohmann::json metadata_json() const;
   nlohmann::json state_json() const;
@@ -118,6 +132,12 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   std::size_t pending_ = 0;
   std::optional<protocol::Error> failure_;
   std::vector<std::weak_ptr<WsSession>> sessions_;
+
+  // The memory budget: the mesh's reservation (precompute estimate, then what the finished
+  // model holds) and the history's charge; set before the precompute, then on strand_ only.
+  std::size_t reserved_bytes_ = 0;
+  std::size_t history_charged_ = 0;
+  std::size_t max_weights_ = 0;
 
   // Touched on strand_ only.
   std::unique_ptr<MeshEditor> editor_;

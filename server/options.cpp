@@ -2,6 +2,7 @@
 
 #include <charconv>
 #include <cmath>
+#include <cstdio>
 #include <stdexcept>
 
 #include "protocol/messages.hpp"
@@ -43,27 +44,58 @@ bool is_model_option(const std::string& flag) {
 }  // namespace
 
 std::string serve_usage() {
-  return R"(usage: deformd serve [options]
-  --host ADDR               address to bind (default 127.0.0.1; 0.0.0.0 for all)
-  --port N                  port (default 8080; 0 picks a free one)
-  --mesh FILE               serve this mesh (repeatable; default: the demo bunny and pillar)
-  --web-root DIR            static files at / (default: the built web client)
-  --inner N --outer N       control points wanted (defaults 64, 128)
-  --radius-factor F         influence radius = F x distance to the nearest point (1.5)
-  --offset F                outer points' offset along the normal, x bbox diagonal (0.1)
-  --inside robust|paper     inside test for Voronoi points (robust)
-  --sigma-factor F          Gaussian sigma = F x influence radius (0.5)
-  --falloff smooth|paper    weight falloff at the influence radius (smooth)
-  --io-threads N --compute-threads N              (2, 2)
-  --max-message-bytes N     WebSocket text message (1048576)
-  --max-upload-bytes N      HTTP body (67108864)
-  --max-vertices N          uploaded mesh (2000000)
-  --max-meshes N            (32)
-  --max-connections N       (256)
-  --max-pending-commands N  per mesh (256)
-  --max-send-queue-bytes N  per connection before coalescing (16777216)
-  --idle-timeout SECONDS    (300)
-)";
+  // Every default shown is read from ServerOptions and ModelOptions, so help cannot drift.
+  const ServerOptions d;
+  const ControlPointOptions& c = d.model.control_points;
+  const WeightOptions& w = d.model.weights;
+  auto n = [](auto value) { return std::to_string(value); };
+  auto f = [](double value) {
+    char text[32];
+    std::snprintf(text, sizeof text, "%g", value);
+    return std::string(text);
+  };
+  return "usage: deformd serve [options]\n"
+         "  --host ADDR               address to bind (default " + d.host +
+         "; 0.0.0.0 for all)\n"
+         "  --port N                  port (default " + n(d.port) +
+         "; 0 picks a free one)\n"
+         "  --mesh FILE               serve this mesh (repeatable; default: the demo bunny and "
+         "pillar)\n"
+         "  --web-root DIR            static files at / (default: the built web client)\n"
+         "  --inner N --outer N       control points wanted (defaults " + n(c.inner_count) + ", " +
+         n(c.outer_count) + "; at most the vertex count)\n"
+         "  --radius-factor F         influence radius = F x distance to the nearest point (" +
+         f(c.radius_factor) + "; <= " + f(max_radius_factor) + ")\n"
+         "  --offset F                outer points' offset along the normal, x bbox diagonal (" +
+         f(c.outer_offset) + ")\n"
+         "  --inside robust|paper     inside test for Voronoi points (" +
+         (c.inside_test == InsideTest::robust ? "robust" : "paper") + ")\n"
+         "  --sigma-factor F          Gaussian sigma = F x influence radius (" +
+         f(w.sigma_factor) + ")\n"
+         "  --falloff smooth|paper    weight falloff at the influence radius (" +
+         (w.falloff == Falloff::smooth ? "smooth" : "paper") + ")\n"
+         "  --io-threads N --compute-threads N              (" + n(d.io_threads) + ", " +
+         n(d.compute_threads) + ")\n"
+         "  --max-message-bytes N     WebSocket text message (" + n(d.max_message_bytes) + ")\n"
+         "  --max-upload-bytes N      HTTP body (" + n(d.max_upload_bytes) + ")\n"
+         "  --max-vertices N          uploaded mesh (" + n(d.max_vertices) + ")\n"
+         "  --max-meshes N            (" + n(d.max_meshes) + ")\n"
+         "  --max-connections N       (" + n(d.max_connections) + ")\n"
+         "  --max-connections-per-address N  from one IP address (" +
+         n(d.max_connections_per_address) + "; 0: no limit)\n"
+         "  --max-pending-commands N  per mesh (" + n(d.max_pending_commands) + ")\n"
+         "  --max-send-queue-bytes N  per connection before coalescing (" +
+         n(d.max_send_queue_bytes) + ")\n"
+         "  --idle-timeout SECONDS    (" + f(d.idle_timeout_seconds) + ")\n"
+         "  --first-request-timeout SECONDS  accept to the first request's header; also any\n"
+         "                            request's header from its first byte (" +
+         f(d.first_request_timeout_seconds) + ")\n"
+         "  --max-memory BYTES        meshes, weights, history and send queues together; work\n"
+         "                            that would not fit is refused (default: half the\n"
+         "                            physical memory, here " + n(d.max_memory_bytes) + ")\n"
+         "  --command-time-budget SECONDS  work on a mesh running longer makes /healthz\n"
+         "                            report the server stuck (" +
+         f(d.command_time_budget_seconds) + ")\n";
 }
 
 ServerOptions parse_serve_options(const std::vector<std::string>& args) {
@@ -107,12 +139,20 @@ ServerOptions parse_serve_options(const std::vector<std::string>& args) {
       o.max_meshes = to_size(flag, value(), 1, 1'000'000);
     } else if (flag == "--max-connections") {
       o.max_connections = to_size(flag, value(), 1, 1'000'000);
+    } else if (flag == "--max-connections-per-address") {
+      o.max_connections_per_address = to_size(flag, value(), 0, 1'000'000);
     } else if (flag == "--max-pending-commands") {
       o.max_pending_commands = to_size(flag, value(), 1, 1'000'000);
     } else if (flag == "--max-send-queue-bytes") {
       o.max_send_queue_bytes = to_size(flag, value(), 1024, big);
     } else if (flag == "--idle-timeout") {
       o.idle_timeout_seconds = to_double(flag, value(), 0.1);
+    } else if (flag == "--max-memory") {
+      o.max_memory_bytes = to_size(flag, value(), std::size_t{1} << 20, std::size_t{1} << 50);
+    } else if (flag == "--command-time-budget") {
+      o.command_time_budget_seconds = to_double(flag, value(), 0.001);
+    } else if (flag == "--first-request-timeout") {
+      o.first_request_timeout_seconds = to_double(flag, value(), 0.1);
     } else {
       throw std::invalid_argument("unknown option \"" + flag + "\"");
     }

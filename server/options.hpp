@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "core/model.hpp"
+#include "server/memory_budget.hpp"
 
 namespace deformd::server {
 
@@ -24,9 +25,16 @@ struct ServerOptions {
   std::size_t max_vertices = 2'000'000;                      ///< vertices of an uploaded mesh
   std::size_t max_meshes = 32;                               ///< meshes held at once
   std::size_t max_connections = 256;                         ///< open TCP connections
+  std::size_t max_connections_per_address = 64;              ///< from one IP address (0: no limit)
   std::size_t max_pending_commands = 256;                    ///< queued commands per mesh
   std::size_t max_send_queue_bytes = std::size_t{16} << 20;  ///< per connection, then coalesce
   double idle_timeout_seconds = 300;                         ///< nothing received for this long
+  double first_request_timeout_seconds = 10;                 ///< accept to first request's header
+  /// Memory meshes (with weights and editor state), history and send queues may use: work that
+  /// would not fit is refused (too_large). Default: half the machine's physical memory.
+  std::size_t max_memory_bytes = default_memory_budget();
+  /// A command (or other work on a mesh) running longer is reported stuck by /healthz (503).
+  double command_time_budget_seconds = 10;
 };
 
 /// Usage text of `deformd serve`.

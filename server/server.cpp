@@ -1,6 +1,9 @@
 #include "server/server.hpp"
 
 #include <csignal>
+#include <cstdlib>
+#include <functional>
+#include <future>
 #include <filesystem>
 #include <stdexcept>
 #include <thread>
@@ -20,6 +23,9 @@ namespace {
 namespace net = boost::asio;
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
+
+/// How long a stop waits for work running on the compute threads.
+constexpr std::chrono::seconds compute_stop_deadline{5};
 
 /// A valid, unused mesh id from a file name: its stem with other characters replaced by '_'.
 std::string mesh_id_for(const std::string& path, const MeshRegistry& registry) {
@@ -43,6 +49,11 @@ Server::~Server() = default;
 void Server::start() {
   ServerContext& c = *context_;
   const ServerOptions& o = c.options;
+  if (const char* delay = std::getenv("DEFORMD_TEST_COMMAND_DELAY_MS"); delay && *delay) {
+    c.test_command_delay_ms = static_cast<unsigned>(std::strtoul(delay, nullptr, 10));
+    log_line("warning: test hook DEFORMD_TEST_COMMAND_DELAY_MS: every command sleeps " +
+             std::to_string(c.test_command_delay_ms) + " ms first");
+  }
   if (!o.web_root.empty()) {
     if (!fs::is_directory(o.web_root)) {
       throw std::runtime_error("--web-root " + o.web_root + ": not a directory");
@@ -65,6 +76,7 @@ void Server::start() {
       const auto start = Clock::now();
       MeshLimits limits;
       limits.max_vertices = o.max_vertices;
+      limits.max_coordinate = max_model_coordinate;
       Mesh mesh = read_mesh(path, limits);
       const double ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
       std::string id = mesh_id_for(path, c.registry);
@@ -77,6 +89,7 @@ void Server::start() {
   for (auto& l : loaded) {
     auto entry = std::make_shared<MeshEntry>(c, l.id, l.source, 0, l.mesh.vertex_count(),
                                              l.mesh.face_count());
+    if (auto error = entry->reserve_memory(o.model)) throw std::runtime_error(error->message);
     if (auto error = c.registry.insert(entry)) throw std::runtime_error(error->message);
     log_line("mesh " + l.id + ": " + std::to_string(l.mesh.vertex_count()) + " vertices, " +
              std::to_string(l.mesh.face_count()) + " faces (" + l.source + "); precomputing");
@@ -136,13 +149,62 @@ int Server::run() {
     began = Clock::now();
     watch();
   });
+  // The watchdog: work on the compute pool running past --command-time-budget is logged once
+  // (and /healthz reports it while it runs).
+  net::steady_timer stuck_timer(c.io);
+  std::size_t stuck_reported = 0;
+  std::function<void()> check_stuck = [&] {
+    stuck_timer.expires_after(std::chrono::milliseconds(250));
+    stuck_timer.async_wait([&](boost::system::error_code ec) {
+      if (ec || c.stopping) return;
+      const auto stuck = c.watchdog.running_longer_than(c.options.command_time_budget_seconds);
+      if (stuck.size() > stuck_reported) {
+        log_line("error: stuck: " + stuck.front().what + " has run for " +
+                 std::to_string(static_cast<long>(stuck.front().seconds)) +
+                 " s (--command-time-budget " +
+                 std::to_string(c.options.command_time_budget_seconds) + " s)");
+      }
+      stuck_reported = stuck.size();
+      check_stuck();
+    });
+  };
+  check_stuck();
+
+  // A handler that throws must not end the server: it is logged and the thread runs on.
+  auto run_io = [&c] {
+    for (;;) {
+      try {
+        c.io.run();
+        return;
+      } catch (const std::exception& e) {
+        log_line(std::string("error: uncaught in an I/O handler: ") + e.what());
+      } catch (...) {
+        log_line("error: uncaught in an I/O handler");
+      }
+    }
+  };
   std::vector<std::thread> threads;
-  for (unsigned i = 1; i < c.options.io_threads; ++i) threads.emplace_back([&c] { c.io.run(); });
-  c.io.run();
+  for (unsigned i = 1; i < c.options.io_threads; ++i) threads.emplace_back(run_io);
+  run_io();
   for (auto& t : threads) t.join();
-  // Queued jobs refuse to start (stopping); a running one finishes. What they post to the
-  // closed sessions is run (and ignored) below.
-  c.compute.join();
+  // Queued jobs refuse to start (stopping); a running one finishes, within a deadline: a
+  // command stuck in a compute thread must not keep the process from stopping.
+  std::promise<void> drained;
+  std::future<void> compute_done = drained.get_future();
+  std::thread joiner([&c, &drained] {
+    c.compute.join();
+    drained.set_value();
+  });
+  if (compute_done.wait_for(compute_stop_deadline) == std::future_status::timeout) {
+    const auto running = c.watchdog.running_longer_than(0);
+    log_line("error: " +
+             (running.empty() ? std::string("work") : running.front().what) +
+             " still running " + std::to_string(compute_stop_deadline.count()) +
+             " s after the stop; exiting without it");
+    std::_Exit(1);
+  }
+  joiner.join();
+  // What the jobs posted to the closed sessions is run (and ignored) here.
   c.io.restart();
   c.io.run_for(std::chrono::seconds(2));
   log_line("stopped");

@@ -2,9 +2,9 @@
 
 #include <boost/asio/post.hpp>
 
+#include "protocol/client_message.hpp"
 #include "protocol/frames.hpp"
 #include "protocol/messages.hpp"
-#include "server/json_limits.hpp"
 
 namespace deformd::server {
 namespace {
@@ -34,6 +34,7 @@ WsSession::WsSession(ServerContext& context, ConnectionSlot slot, net::ip::tcp::
       id_("s" + std::to_string(context.next_session.fetch_add(1))) {}
 
 WsSession::~WsSession() {
+  context_.memory.release(MemoryUse::send_queues, queued_bytes_);
   if (open_mesh_) open_mesh_->unsubscribe(this);
   if (accepted_) {
     context_.metrics.connections.fetch_sub(1);
@@ -142,54 +143,42 @@ void WsSession::on_read(beast::error_code ec, std::size_t) {
       reply_error(protocol::session_error_code::binary_not_expected,
                   "binary messages are not requests; send JSON text", nullptr);
     } else {
-      handle_message(text);
+      try {
+        handle_message(text);
+      } catch (const std::exception& e) {
+        // Everything on the wire is answered; nothing a message does may end the server.
+        log_line("error: connection " + id_ + ": message failed: " + e.what());
+        reply_error(protocol::error_code::internal, "the message could not be handled", nullptr);
+      }
     }
   }
   read_next();
 }
 
 void WsSession::handle_message(std::string_view text) {
-  json message;
-  if (auto error = check_json_nesting(text)) {
-    reply_error(error->code, error->message, nullptr);
+  const auto received = std::chrono::steady_clock::now();
+  protocol::CommandLimits limits;
+  limits.max_text_bytes = context_.options.max_message_bytes;
+  protocol::ClientMessage message = protocol::parse_client_message(text, limits);
+  if (message.error) {
+    reply_error(message.error->code, std::move(message.error->message), message.request_id);
     return;
   }
-  try {
-    message = json::parse(text);
-  } catch (const json::parse_error& e) {
-    reply_error(protocol::error_code::bad_json, e.what(), nullptr);
-    return;
-  }
-  if (!message.is_object()) {
-    reply_error(protocol::error_code::bad_json, "expected a JSON object", nullptr);
-    return;
-  }
-  const json request_id = protocol::request_id_of(message);
-  const auto op = message.find("op");
-  if (op == message.end() || !op->is_string()) {
-    reply_error(protocol::error_code::unknown_op, "op: expected a string", request_id);
-    return;
-  }
-  if (protocol::is_session_op(op->get_ref<const std::string&>())) {
-    handle_session_request(message);
+  if (auto* request = std::get_if<protocol::SessionRequest>(&message.body)) {
+    handle_session_request(*request);
   } else {
-    handle_command(std::move(message));
+    handle_command(std::get<protocol::CommandMessage>(std::move(message.body)), received);
   }
 }
 
-void WsSession::handle_session_request(const json& message) {
-  auto parsed = protocol::parse_session_request(message);
-  if (!parsed.ok()) {
-    reply_error(parsed.error().code, parsed.error().message, protocol::request_id_of(message));
-    return;
-  }
-  const json& request_id = parsed.value().request_id;
+void WsSession::handle_session_request(const protocol::SessionRequest& request) {
+  const json& request_id = request.request_id;
   auto with_id = [&](json reply) {
     if (!request_id.is_null()) reply["id"] = request_id;
     return reply;
   };
   const ServerOptions& o = context_.options;
-  if (std::holds_alternative<protocol::HelloRequest>(parsed.value().body)) {
+  if (std::holds_alternative<protocol::HelloRequest>(request.body)) {
     reply_now(with_id({{"op", "hello"},
                        {"version", protocol::protocol_version},
                        {"server", "deformd " DEFORMD_VERSION},
@@ -200,14 +189,16 @@ void WsSession::handle_session_request(const json& message) {
                          {"max_vertices", o.max_vertices},
                          {"max_meshes", o.max_meshes},
                          {"max_connections", o.max_connections},
+                         {"max_connections_per_address", o.max_connections_per_address},
                          {"max_pending_commands", o.max_pending_commands},
                          {"max_send_queue_bytes", o.max_send_queue_bytes},
-                         {"idle_timeout", o.idle_timeout_seconds}}}}));
-  } else if (std::holds_alternative<protocol::ListRequest>(parsed.value().body)) {
+                         {"idle_timeout", o.idle_timeout_seconds},
+                         {"first_request_timeout", o.first_request_timeout_seconds}}}}));
+  } else if (std::holds_alternative<protocol::ListRequest>(request.body)) {
     json meshes = json::array();
     for (const auto& entry : context_.registry.list()) meshes.push_back(entry->summary());
     reply_now(with_id({{"op", "list"}, {"meshes", std::move(meshes)}}));
-  } else if (const auto* open = std::get_if<protocol::OpenRequest>(&parsed.value().body)) {
+  } else if (const auto* open = std::get_if<protocol::OpenRequest>(&request.body)) {
     const std::optional<std::string> name = open->mesh ? open->mesh : url_mesh_;
     if (!name) {
       reply_error(protocol::error_code::bad_argument, "mesh: missing", request_id);
@@ -239,26 +230,10 @@ void WsSession::handle_session_request(const json& message) {
   }
 }
 
-void WsSession::handle_command(json message) {
-  const auto received = std::chrono::steady_clock::now();
-  const json request_id = protocol::request_id_of(message);
-  std::optional<std::string> name;
-  if (const auto it = message.find("mesh"); it != message.end()) {
-    if (!it->is_string() || !protocol::is_valid_mesh_id(it->get_ref<const std::string&>())) {
-      reply_error(protocol::error_code::bad_argument,
-                  "mesh: expected a mesh id (1-64 of A-Z a-z 0-9 . _ -)", request_id);
-      return;
-    }
-    name = it->get<std::string>();
-    message.erase(it);
-  }
-  protocol::CommandLimits limits;
-  limits.max_text_bytes = context_.options.max_message_bytes;
-  auto parsed = protocol::parse_command(message, limits);
-  if (!parsed.ok()) {
-    reply_error(parsed.error().code, parsed.error().message, request_id);
-    return;
-  }
+void WsSession::handle_command(protocol::CommandMessage message,
+                               std::chrono::steady_clock::time_point received) {
+  const json request_id = message.command.request_id;
+  const std::optional<std::string>& name = message.mesh;
   if (name && url_mesh_ && *name != *url_mesh_) {
     reply_error(protocol::session_error_code::mesh_mismatch,
                 "this connection is bound to mesh " + *url_mesh_ + " by its URL", request_id);
@@ -275,7 +250,7 @@ void WsSession::handle_command(json message) {
     return;
   }
   std::vector<protocol::ParsedCommand> commands;
-  commands.push_back(std::move(parsed).value());
+  commands.push_back(std::move(message.command));
   if (auto error = target->submit(std::move(commands), shared_from_this(), nullptr, received)) {
     context_.metrics.commands_error.fetch_add(1);
     reply_error(error->code, error->message, request_id);
@@ -325,8 +300,10 @@ void WsSession::on_delivery(Delivery d) {
         need_full_state_ = true;  // a gap: never expected, but recover rather than corrupt
         send_droppable = false;
       }
+      // Over the connection's queue bound, or over the server's memory budget: coalesce.
       if (send_droppable &&
-          queued_bytes_ + droppable_bytes > context_.options.max_send_queue_bytes) {
+          (queued_bytes_ + droppable_bytes > context_.options.max_send_queue_bytes ||
+           droppable_bytes > context_.memory.available())) {
         coalesce();
         send_droppable = false;
       }
@@ -357,6 +334,7 @@ void WsSession::on_delivery(Delivery d) {
 
 void WsSession::enqueue(Outgoing item) {
   queued_bytes_ += item.data->size();
+  context_.memory.add(MemoryUse::send_queues, item.data->size());
   if (!item.droppable) queued_reply_bytes_ += item.data->size();
   queue_.push_back(std::move(item));
   write_next();
@@ -372,6 +350,7 @@ void WsSession::coalesce() {
       kept.push_back(std::move(queue_[i]));
     } else {
       queued_bytes_ -= queue_[i].data->size();
+      context_.memory.release(MemoryUse::send_queues, queue_[i].data->size());
       context_.metrics.frames_coalesced.fetch_add(queue_[i].binary ? 1 : 0);
     }
   }
@@ -407,6 +386,7 @@ void WsSession::on_write(beast::error_code ec, std::size_t bytes) {
   context_.metrics.bytes_sent.fetch_add(bytes);
   const Outgoing& done = queue_.front();
   queued_bytes_ -= done.data->size();
+  context_.memory.release(MemoryUse::send_queues, done.data->size());
   if (!done.droppable) queued_reply_bytes_ -= done.data->size();
   queue_.pop_front();
   write_next();

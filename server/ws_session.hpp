@@ -16,6 +16,7 @@
 #include <boost/beast/websocket.hpp>
 #include <nlohmann/json.hpp>
 
+#include "protocol/client_message.hpp"
 #include "server/context.hpp"
 
 namespace deformd::server {
@@ -41,8 +42,9 @@ class WsSession : public Closable, public std::enable_shared_from_this<WsSession
   void read_next();
   void on_read(boost::beast::error_code ec, std::size_t bytes);
   void handle_message(std::string_view text);
-  void handle_session_request(const nlohmann::json& message);
-  void handle_command(nlohmann::json message);
+  void handle_session_request(const protocol::SessionRequest& request);
+  void handle_command(protocol::CommandMessage message,
+                      std::chrono::steady_clock::time_point received);
   void reply_now(nlohmann::json reply);
   void reply_error(std::string_view code, std::string message, const nlohmann::json& request_id);
   void close_open_mesh();

@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include <cstdlib>
+#include <chrono>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -191,6 +192,30 @@ TEST_F(CliTest, BadLineIsNamedAndNothingIsWritten) {
                 path("undo.off").string()});
   EXPECT_NE(result.err.find("undo.jsonl:1: nothing_to_undo"), std::string::npos) << result.err;
   EXPECT_FALSE(fs::exists(path("undo.off")));
+}
+
+/// The offline tool shares the server's defence: numbers beyond a double, nesting, bounded work.
+TEST_F(CliTest, HostileLinesAreReportedNotFatal) {
+  const std::pair<std::string, std::string> cases[] = {
+      {"[1e400]", "1: bad_argument: [0]: number out of range"},
+      {R"({"op":"move","points":[{"id":1,"by":[0,1e400,0]}]})",
+       "1: bad_argument: points[0].by[1]: number out of range"},
+      {std::string(100, '[') + std::string(100, ']'), "1: bad_json"},
+      {R"({"op":"twist","from":[0,0,0],"to":[0,1,0],"angle":1,"region":{"mode":"paper","distance":1e-17}})",
+       "1: too_large: twist: paper region"},
+  };
+  for (const auto& [line, expected] : cases) {
+    SCOPED_TRACE(line.substr(0, 60));
+    write_text(path("hostile.jsonl"), line + "\n");
+    const auto started = std::chrono::steady_clock::now();
+    const RunResult result = run({"apply", bunny_path(), "--commands",
+                                  path("hostile.jsonl").string(), "--out",
+                                  path("hostile.off").string()});
+    EXPECT_EQ(result.exit_code, 1) << result.err;
+    EXPECT_NE(result.err.find("hostile.jsonl:" + expected), std::string::npos) << result.err;
+    EXPECT_LT(std::chrono::steady_clock::now() - started, std::chrono::seconds(20));
+    EXPECT_FALSE(fs::exists(path("hostile.off")));
+  }
 }
 
 TEST_F(CliTest, UsageErrorsExitTwo) {

@@ -516,5 +516,94 @@ TEST(MeshEditor, RandomEditsUndoToRest) {
   EXPECT_TRUE(same_bits(editor.positions(), model.mesh.positions));
 }
 
+
+/// A command whose result leaves the float range is refused and changes nothing: positions,
+/// poses, revision, and the undo and redo stacks.
+TEST(MeshEditor, ResultsBeyondTheFloatRangeAreRefusedAndChangeNothing) {
+  MeshEditor editor(pillar_model());
+  const std::uint32_t master = static_cast<std::uint32_t>(editor.control_points().size() - 1);
+  editor.apply(Command{MoveCommand{{PointMove{0, true, {0, 0, 0.25}}}}, std::nullopt});
+  editor.apply(Command{MoveCommand{{PointMove{1, true, {0.1, 0, 0}}}}, std::nullopt});
+  editor.apply(Command{UndoCommand{}, std::nullopt});  // one entry to redo
+  const std::vector<float> positions = editor.positions();
+  const std::uint64_t revision = editor.revision();
+  std::vector<PointPose> poses;
+  for (std::uint32_t j = 0; j <= master; ++j) poses.push_back(editor.pose(j));
+
+  const std::vector<Command> refused{
+      Command{ScaleCommand{master, {3e38, 3e38, 3e38}}, std::nullopt},
+      Command{ScaleCommand{master, {1, 1, 3e38}}, std::string("drag")},
+  };
+  for (const Command& command : refused) {
+    try {
+      editor.apply(command);
+      ADD_FAILURE() << "accepted";
+    } catch (const CommandError& e) {
+      EXPECT_EQ(e.code(), "bad_argument");
+      EXPECT_NE(std::string(e.what()).find("non-finite"), std::string::npos) << e.what();
+    }
+    EXPECT_EQ(editor.positions(), positions);
+    EXPECT_EQ(editor.revision(), revision);
+    for (std::uint32_t j = 0; j <= master; ++j) {
+      EXPECT_EQ(editor.pose(j).position, poses[j].position);
+      EXPECT_EQ(editor.pose(j).frame, poses[j].frame);
+    }
+    EXPECT_TRUE(editor.can_redo()) << "a refused command cleared the redo stack";
+  }
+  // The history still works: redo, then undo twice back to rest.
+  editor.apply(Command{RedoCommand{}, std::nullopt});
+  editor.apply(Command{UndoCommand{}, std::nullopt});
+  editor.apply(Command{UndoCommand{}, std::nullopt});
+  EXPECT_EQ(editor.positions(), pillar_model().mesh.positions);
+}
+
+TEST(MeshEditor, HistoryBytesAreCountedAndTheOldestCanBeDropped) {
+  MeshEditor editor(pillar_model());
+  EXPECT_EQ(editor.history_bytes(), 0u);
+  for (int i = 0; i < 10; ++i) {
+    editor.apply(Command{MoveCommand{{PointMove{0, true, {0, 0, 0.01}}}}, std::nullopt});
+  }
+  const std::size_t ten = editor.history_bytes();
+  EXPECT_GT(ten, 0u);
+  editor.apply(Command{UndoCommand{}, std::nullopt});
+  EXPECT_EQ(editor.history_bytes(), ten) << "an undone entry moves to the redo stack";
+  editor.apply(Command{RedoCommand{}, std::nullopt});
+  const std::size_t freed = editor.drop_oldest_history(ten / 2);
+  EXPECT_GE(freed, ten / 2);
+  EXPECT_EQ(editor.history_bytes(), ten - freed);
+  EXPECT_EQ(editor.drop_oldest_history(std::size_t{1} << 40) + freed, ten - ten / 10)
+      << "the newest entry is kept";
+  EXPECT_TRUE(editor.can_undo());
+  EXPECT_GT(editor.memory_bytes(), editor.positions().size() * sizeof(float));
+}
+
+
+/// An entry that a new command closes keeps the positions from before that command as its
+/// "after" state: redo after undoing across a gesture boundary restores each step exactly.
+TEST(MeshEditor, ClosedEntriesKeepTheirOwnAfterStateAcrossGestures) {
+  MeshEditor editor(pillar_model());
+  const std::vector<float> rest = editor.positions();
+  editor.apply(Command{MoveCommand{{PointMove{2, true, {0, 0.1, 0}}}}, std::string("drag")});
+  editor.apply(Command{MoveCommand{{PointMove{2, true, {0, 0.1, 0}}}}, std::string("drag")});
+  const std::vector<float> dragged = editor.positions();
+  TwistCommand twist;
+  twist.axis = {{0, 0, 0.5}, {0, 0, 3.5}};
+  twist.options.end_angle = 0.5;
+  editor.apply(Command{twist, std::string("scrub")});
+  twist.options.end_angle = 1.0;
+  editor.apply(Command{twist, std::string("scrub")});
+  const std::vector<float> twisted = editor.positions();
+  editor.apply(Command{MoveCommand{{PointMove{4, true, {0.2, 0, 0}}}}, std::nullopt});
+  const std::vector<float> moved = editor.positions();
+  for (int k = 0; k < 3; ++k) editor.apply(Command{UndoCommand{}, std::nullopt});
+  EXPECT_EQ(editor.positions(), rest);
+  editor.apply(Command{RedoCommand{}, std::nullopt});
+  EXPECT_EQ(editor.positions(), dragged);
+  editor.apply(Command{RedoCommand{}, std::nullopt});
+  EXPECT_EQ(editor.positions(), twisted);
+  editor.apply(Command{RedoCommand{}, std::nullopt});
+  EXPECT_EQ(editor.positions(), moved);
+}
+
 }  // namespace
 }  // namespace deformd

@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "core/generate.hpp"
+#include "core/model.hpp"
 #include "test_meshes.hpp"
 
 namespace deformd {
@@ -589,6 +590,42 @@ TEST(MeshIo, ConcurrentReadsAgree) {
   }
   for (auto& thread : threads) thread.join();
   EXPECT_EQ(agreed, (std::vector<int>{5, 5, 5, 5}));
+}
+
+
+TEST(MeshIo, IndicesAndCountsThatDoNotFitAreRefusedNamingTheLine) {
+  const std::string obj_head = "v 0 0 0\nv 1 0 0\nv 0 1 0\n";
+  for (const std::string corner : {"2147483648", "-2147483648", "99999999999999999999", "4294967297"}) {
+    SCOPED_TRACE(corner);
+    const std::string text = obj_head + "f 1 2 " + corner + "\n";
+    expect_mesh_error([&] { read_mesh(text, MeshFormat::obj, "upload"); }, "upload", "line 4");
+  }
+  EXPECT_NO_THROW(read_mesh(obj_head + "f 1 2 -1\n", MeshFormat::obj, "upload"));
+
+  for (const std::string counts : {"-3 1 0", "3 -1 0", "3 1 -1", "3 x 0", "3 1.5 0"}) {
+    SCOPED_TRACE(counts);
+    const std::string text = "OFF\n" + counts + "\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
+    expect_mesh_error([&] { read_mesh(text, MeshFormat::off, "upload"); }, "upload", "count");
+  }
+  EXPECT_NO_THROW(read_mesh("OFF 3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n", MeshFormat::off, "u"));
+}
+
+TEST(MeshIo, CoordinatesBeyondTheLimitAreRefused) {
+  MeshLimits limits;
+  limits.max_coordinate = max_model_coordinate;
+  for (const std::string value : {"1e30", "-1e16", "3e38"}) {
+    SCOPED_TRACE(value);
+    const std::string obj = "v 0 0 0\nv " + value + " 0 0\nv 0 1 0\nf 1 2 3\n";
+    expect_mesh_error([&] { read_mesh(obj, MeshFormat::obj, "upload", limits); }, "upload",
+                      "vertex 1");
+    const std::string off = "OFF\n3 1 0\n0 0 0\n0 " + value + " 0\n0 1 0\n3 0 1 2\n";
+    expect_mesh_error([&] { read_mesh(off, MeshFormat::off, "upload", limits); }, "upload",
+                      "beyond");
+  }
+  EXPECT_NO_THROW(read_mesh("v 0 0 0\nv 1e15 0 0\nv 0 1 0\nf 1 2 3\n", MeshFormat::obj, "u",
+                            limits));
+  // Without the bound every float is read (the round trips of extreme values rely on it).
+  EXPECT_NO_THROW(read_mesh("v 0 0 0\nv 1e30 0 0\nv 0 1 0\nf 1 2 3\n", MeshFormat::obj, "u"));
 }
 
 }  // namespace

@@ -3,6 +3,9 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <chrono>
+#include <stdexcept>
+#include <utility>
 #include <cmath>
 #include <limits>
 #include <numbers>
@@ -607,6 +610,32 @@ TEST(TwistApply, MatchesRodriguesFormulaAtAnyAngle) {
       EXPECT_LT(worst, std::abs(angle) < 1e6 ? 2e-6 : 1e-3) << angle << (gaps ? " gaps" : "");
     }
   }
+}
+
+
+TEST(TwistPaper, InfluencePointsAreBoundedBeforeAnyWork) {
+  // A distance tiny against the axis: M_e would pass 2^53 (a double counter stops counting).
+  const Mesh pillar = make_square_pillar();
+  for (const auto& [axis, distance] :
+       {std::pair{TwistAxis{{0, 0, 0}, {0, 0, 3}}, 1e-17},
+        std::pair{TwistAxis{{0, 0, 0}, {0, 0, 3}}, 5e-324},
+        std::pair{TwistAxis{{0, 0, 0}, {0, 0, 1e15}}, 0.1},
+        std::pair{TwistAxis{{0, 0, 0}, {0, 0, 3}}, 3.0 / (0.8 * 2e6)}}) {
+    TwistOptions o = angle_options(quarter_turn);
+    o.mode = TwistRegionMode::paper;
+    o.paper_distance = distance;
+    const auto started = std::chrono::steady_clock::now();
+    EXPECT_THROW(twist_region(pillar.positions.data(), pillar.vertex_count(), pillar.triangles,
+                              axis, o),
+                 std::length_error);
+    EXPECT_LT(std::chrono::steady_clock::now() - started, std::chrono::seconds(1));
+  }
+  // Just under the bound is still computed.
+  TwistOptions o = angle_options(quarter_turn);
+  o.mode = TwistRegionMode::paper;
+  o.paper_distance = 3.0 / (0.8 * 0.9e6);
+  EXPECT_NO_THROW(twist_region(pillar.positions.data(), pillar.vertex_count(), pillar.triangles,
+                               TwistAxis{{0, 0, 0}, {0, 0, 3}}, o));
 }
 
 }  // namespace

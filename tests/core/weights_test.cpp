@@ -170,5 +170,19 @@ TEST(Weights, RejectsBadOptionsAndUncoveredVertices) {
   EXPECT_THROW(compute_weights(vertices.data(), n + 1, no_master), std::invalid_argument);
 }
 
+
+TEST(Weights, TheNonzeroBoundStopsTheWeightsStage) {
+  const Mesh mesh = test::bunny();
+  const ControlPoints points = place_control_points(mesh);
+  const Weights all = compute_weights(mesh.positions.data(), mesh.vertex_count(), points);
+  WeightOptions bounded;
+  bounded.max_nonzeros = all.nnz();
+  EXPECT_EQ(compute_weights(mesh.positions.data(), mesh.vertex_count(), points, bounded).nnz(),
+            all.nnz());
+  bounded.max_nonzeros = all.nnz() - 1;
+  EXPECT_THROW(compute_weights(mesh.positions.data(), mesh.vertex_count(), points, bounded),
+               std::length_error);
+}
+
 }  // namespace
 }  // namespace deformd

@@ -144,9 +144,14 @@ TEST(CommandJson, RejectsBadJsonWithPosition) {
   EXPECT_EQ(parse_error("[1,2]").code, error_code::bad_json);
   EXPECT_EQ(parse_error("\"move\"").code, error_code::bad_json);
   EXPECT_EQ(parse_error(R"({"op":"undo"} {"op":"redo"})").code, error_code::bad_json);
-  // Numbers past double's range: nlohmann refuses them, so no Inf reaches the checks.
-  EXPECT_EQ(parse_error(R"({"op":"rotate","id":1,"axis":[0,0,1],"angle":1e400})").code,
-            error_code::bad_json);
+  // Numbers past double's range: refused while parsing, naming the field, so no Inf reaches
+  // the checks; past float's range: refused by the checks, naming the field too.
+  expect_error(R"({"op":"rotate","id":1,"axis":[0,0,1],"angle":1e400})",
+               error_code::bad_argument, "angle: number out of range");
+  expect_error(R"({"op":"rotate","id":1,"axis":[0,0,1],"angle":1e300})",
+               error_code::bad_argument, "angle: expected a finite number within the float");
+  expect_error(R"({"op":"scale","id":1,"factor":[1,1,-1e39]})", error_code::bad_argument,
+               "factor: expected finite numbers within the float range");
   EXPECT_EQ(parse_error("{\"op\":\"undo\",\"gesture\":\"\xff\"}").code, error_code::bad_json);
 }
 

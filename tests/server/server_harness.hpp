@@ -134,6 +134,7 @@ class ServerProcess {
   }
 
   std::uint16_t port() const { return port_; }
+  pid_t pid() const { return pid_; }
 
   std::string log() const {
     std::lock_guard lock(mutex_);

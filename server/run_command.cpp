@@ -1,0 +1,75 @@
+#include "server/run_command.hpp"
+
+#include <exception>
+#include <iterator>
+#include <new>
+#include <string>
+
+#include "protocol/messages.hpp"
+
+namespace deformd::server {
+namespace {
+
+using nlohmann::json;
+
+bool same_pose(const PointPose& a, const PointPose& b) {
+  return a.position == b.position && a.frame == b.frame;
+}
+
+CommandOutcome failed(const protocol::ParsedCommand& command, std::string_view code,
+                      std::string message) {
+  CommandOutcome outcome;
+  outcome.reply =
+      protocol::error_json(protocol::make_error(code, std::move(message)), command.request_id);
+  return outcome;
+}
+
+}  // namespace
+
+const char* op_name(const CommandBody& body) {
+  static constexpr const char* names[] = {"move", "rotate", "scale", "twist",
+                                          "undo", "redo",   "reset"};
+  static_assert(std::variant_size_v<CommandBody> == std::size(names));
+  return names[body.index()];
+}
+
+CommandOutcome run_command(MeshEditor& editor, const protocol::ParsedCommand& command,
+                           std::string_view mesh_id, std::vector<PointPose>& last_poses) {
+  try {
+    CommandOutcome outcome;
+    try {
+      outcome.result = editor.apply(command.command);
+    } catch (const CommandError& e) {
+      return failed(command, e.code(), e.what());
+    } catch (const std::bad_alloc&) {
+      return failed(command, protocol::error_code::too_large,
+                    "out of memory applying the command");
+    }
+    outcome.ok = true;
+    outcome.points = json::array();
+    for (std::uint32_t j = 0; j < last_poses.size(); ++j) {
+      const PointPose& pose = editor.pose(j);
+      if (!same_pose(pose, last_poses[j])) {
+        last_poses[j] = pose;
+        outcome.points.push_back(protocol::pose_json(j, pose));
+      }
+    }
+    outcome.changed = outcome.result.all_changed ? editor.positions().size() / 3
+                                                 : outcome.result.changed.size();
+    outcome.reply = json{{"ok", true},
+                         {"op", op_name(command.command.body)},
+                         {"mesh", mesh_id},
+                         {"revision", editor.revision()},
+                         {"changed", outcome.changed},
+                         {"points", outcome.points}};
+    if (!command.request_id.is_null()) outcome.reply["id"] = command.request_id;
+    return outcome;
+  } catch (const std::exception& e) {
+    return failed(command, protocol::error_code::internal,
+                  std::string("the command failed: ") + e.what());
+  } catch (...) {
+    return failed(command, protocol::error_code::internal, "the command failed");
+  }
+}
+
+}  // namespace deformd::server

@@ -1,0 +1,58 @@
+// `deformd serve`'s flags: the help shows the defaults the code uses, and every flag it lists
+// parses (so help and parser cannot drift apart).
+
+#include <gtest/gtest.h>
+
+#include <regex>
+#include <set>
+#include <string>
+#include <vector>
+
+#include "server/options.hpp"
+
+namespace deformd::server {
+namespace {
+
+TEST(ServeOptions, HelpListsEveryFlagWithTheDefaultsTheCodeUses) {
+  const std::string usage = serve_usage();
+  const ServerOptions d;
+  for (const std::string shown :
+       {"(defaults 64, 64;", "(1.5; <= 10)", "(0.1)", "(robust)", "(0.5)", "(smooth)", "(2, 2)",
+        "(1048576)", "(67108864)", "(2000000)", "(32)", "(256)", "(64; 0: no limit)", "(300)",
+        "(16777216)", "first byte (10)", "stuck (10)"}) {
+    EXPECT_NE(usage.find(shown), std::string::npos) << shown << "\n" << usage;
+  }
+  EXPECT_EQ(d.model.control_points.inner_count, 64u);
+  EXPECT_EQ(d.model.control_points.outer_count, 64u);
+  EXPECT_NE(usage.find("here " + std::to_string(d.max_memory_bytes)), std::string::npos);
+
+  // Every flag in the help is accepted by the parser with a value of its kind.
+  const std::regex flag(R"(--[a-z-]+)");
+  std::set<std::string> flags;
+  for (auto it = std::sregex_iterator(usage.begin(), usage.end(), flag);
+       it != std::sregex_iterator(); ++it) {
+    flags.insert(it->str());
+  }
+  EXPECT_GE(flags.size(), 24u);
+  for (const std::string& name : flags) {
+    SCOPED_TRACE(name);
+    std::string value = "4";
+    if (name == "--host") value = "127.0.0.1";
+    if (name == "--mesh" || name == "--web-root") value = "x";
+    if (name == "--inside") value = "paper";
+    if (name == "--falloff") value = "paper";
+    if (name == "--max-message-bytes" || name == "--max-upload-bytes" ||
+        name == "--max-send-queue-bytes" || name == "--max-memory") {
+      value = "67108864";
+    }
+    EXPECT_NO_THROW(parse_serve_options({name, value}));
+  }
+  EXPECT_THROW(parse_serve_options({"--radius-factor", "11"}), std::invalid_argument);
+  EXPECT_THROW(parse_serve_options({"--max-memory", "12"}), std::invalid_argument);
+  EXPECT_THROW(parse_serve_options({"--command-time-budget", "0"}), std::invalid_argument);
+  EXPECT_EQ(parse_serve_options({"--max-memory", "1073741824"}).max_memory_bytes,
+            std::size_t{1} << 30);
+}
+
+}  // namespace
+}  // namespace deformd::server
