@@ -14,6 +14,7 @@ namespace {
 
 // Bytes per item, from the data structures each stage holds (a CGAL Delaunay vertex and its
 // ~6.5 cells, an AABB tree node per triangle, a column entry and the CSR/CSC copies per weight).
+constexpr std::size_t fixed_bytes = std::size_t{8} << 20;  // arenas and thread stacks of a run
 constexpr std::size_t mesh_bytes_per_vertex = 24;     // positions + normals
 constexpr std::size_t mesh_bytes_per_face = 12;       // three indices
 constexpr std::size_t delaunay_bytes_per_vertex = 900;
@@ -60,7 +61,8 @@ PrecomputeEstimate estimate_precompute(std::size_t vertices, std::size_t faces,
   const std::size_t weights_stage =
       saturating_add(saturating_multiply(vertices, search_bytes_per_vertex),
                      saturating_multiply(e.weights, build_bytes_per_weight));
-  e.peak_bytes = saturating_add(mesh, std::max(placement, weights_stage));
+  e.peak_bytes = saturating_add(saturating_add(mesh, std::max(placement, weights_stage)),
+                                fixed_bytes);
   e.model_bytes = saturating_add(
       saturating_add(saturating_multiply(vertices, held_bytes_per_vertex),
                      saturating_multiply(faces, held_bytes_per_face)),

@@ -4,6 +4,7 @@
 #include <chrono>
 #include <fstream>
 #include <map>
+#include <utility>
 
 #include <boost/asio/post.hpp>
 #include <nlohmann/json.hpp>
@@ -179,15 +180,19 @@ void store_upload(ServerContext& context, const std::string& id, MeshFormat form
                                                 " bytes does not fit in --max-memory now"),
         v));
   }
+  // Given back once reading ends (before any answer), or if reading throws.
   struct Release {
     MemoryBudget& memory;
     std::size_t bytes;
-    ~Release() { memory.release(MemoryUse::meshes, bytes); }
+    void now() { memory.release(MemoryUse::meshes, std::exchange(bytes, 0)); }
+    ~Release() { now(); }
   } release_read{context.memory, read_bytes};
   Mesh mesh;
   try {
     mesh = read_mesh(body, format, "upload " + id, limits);
+    release_read.now();
   } catch (const MeshError& e) {
+    release_read.now();
     // mesh_io's messages for a MeshLimits breach say "... over the (vertex|face) limit ..."
     // (tests/server/http_test.cpp checks that an upload over the limits gets too_large).
     const bool over = e.problem().find("limit") != std::string::npos;

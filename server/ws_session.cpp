@@ -193,7 +193,9 @@ void WsSession::handle_session_request(const protocol::SessionRequest& request) 
                          {"max_pending_commands", o.max_pending_commands},
                          {"max_send_queue_bytes", o.max_send_queue_bytes},
                          {"idle_timeout", o.idle_timeout_seconds},
-                         {"first_request_timeout", o.first_request_timeout_seconds}}}}));
+                         {"first_request_timeout", o.first_request_timeout_seconds},
+                         {"max_memory", o.max_memory_bytes},
+                         {"command_time_budget", o.command_time_budget_seconds}}}}));
   } else if (std::holds_alternative<protocol::ListRequest>(request.body)) {
     json meshes = json::array();
     for (const auto& entry : context_.registry.list()) meshes.push_back(entry->summary());

@@ -151,6 +151,22 @@ TEST_F(Hardening, HostileCommandsOverHttpAnsweredNothingChanged) {
       "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n");
   EXPECT_EQ(huge_factor.status, 400u) << huge_factor.body;
   EXPECT_NE(huge_factor.body.find("radius-factor"), std::string::npos) << huge_factor.body;
+  // Uploads the readers refuse, naming the place.
+  const std::pair<std::string, std::string> meshes[] = {
+      {"OFF\n3 1 0\n0 0 0\n1e30 0 0\n0 1 0\n3 0 1 2\n", "vertex 1"},
+      {"OFF\n-3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n", "vertex count"},
+  };
+  for (const auto& [off, named] : meshes) {
+    const HttpResult r =
+        http_request(server_->port(), http::verb::put, "/api/meshes/x?format=off", off);
+    EXPECT_EQ(r.status, 422u) << r.body;
+    EXPECT_NE(r.body.find(named), std::string::npos) << r.body;
+  }
+  const HttpResult obj = http_request(server_->port(), http::verb::put, "/api/meshes/x?format=obj",
+                                      "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 2147483649\n");
+  EXPECT_EQ(obj.status, 422u) << obj.body;
+  EXPECT_NE(obj.body.find("line 4"), std::string::npos) << obj.body;
+  EXPECT_EQ(http_get(server_->port(), "/api/meshes/x").status, 404u);
   EXPECT_EQ(state().second, before.second) << "a refused command changed the mesh";
   expect_alive();
 }
