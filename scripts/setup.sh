@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # Installs what deformd needs on Debian 12 (idempotent: quick when everything is present).
-#   scripts/setup.sh            build dependencies, the web client's npm packages, test data
-#   scripts/setup.sh --browser  also Chromium for the browser tests
+#   scripts/setup.sh             build dependencies, the web client's npm packages, test data
+#   scripts/setup.sh --browser   also Chromium for the browser tests
+#   scripts/setup.sh --sanitize  also clang, its sanitizer and libFuzzer runtimes and
+#                                llvm-symbolizer (the sanitized build and the fuzz targets)
+# The options combine.
 # Package lists live here only; the Dockerfile calls this script too.
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
@@ -17,9 +20,16 @@ packages=(
 # (an existing Node.js from another source brings its own npm, which Debian's npm conflicts with).
 command -v node >/dev/null || packages+=(nodejs)
 command -v npm >/dev/null || packages+=(npm)
-if [[ ${1:-} == --browser ]]; then
-  packages+=(chromium chromium-driver)
-fi
+for option in "$@"; do
+  case $option in
+    --browser) packages+=(chromium chromium-driver) ;;
+    --sanitize) packages+=(clang libclang-rt-14-dev llvm) ;;
+    *)
+      echo "usage: scripts/setup.sh [--browser] [--sanitize]" >&2
+      exit 2
+      ;;
+  esac
+done
 
 missing=()
 for p in "${packages[@]}"; do

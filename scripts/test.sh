@@ -1,17 +1,36 @@
 #!/usr/bin/env bash
-# Installs what is missing, builds deformd and runs every test.
-#   scripts/test.sh [BUILD_DIR]      (default: build)
-# Environment: DEFORMD_SANITIZE=1 builds with ASan/UBSan instead (in build-sanitize).
+# Installs what is missing, builds deformd and runs every test, in two builds:
+#   1. Release with g++ in build/: ctest runs every test (GoogleTest programs, the server's
+#      integration tests, the web client's and browser tests);
+#   2. sanitized with clang++ in build-fuzz/ (AddressSanitizer and UndefinedBehaviorSanitizer on
+#      everything, scripts/sanitized_build.sh): ctest runs the same tests (but the web client's own
+#      and browser tests, see tests/e2e/CMakeLists.txt) and the fuzz targets of fuzz/: each one
+#      over its seeds and regression inputs, then fuzzing for a few seconds.
+#   scripts/test.sh [--quick]      --quick: the Release build and its tests only
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
-"$here/scripts/setup.sh" --browser
+quick=0
+for arg in "$@"; do
+  case $arg in
+    --quick) quick=1 ;;
+    *)
+      echo "usage: scripts/test.sh [--quick]" >&2
+      exit 2
+      ;;
+  esac
+done
+setup_options=(--browser)
+((quick)) || setup_options+=(--sanitize)
+"$here/scripts/setup.sh" "${setup_options[@]}"
+jobs=$(nproc)
 
-build=${1:-$here/build}
-cmake_args=(-DCMAKE_BUILD_TYPE=Release)
-if [[ ${DEFORMD_SANITIZE:-0} == 1 ]]; then
-  build=${1:-$here/build-sanitize}
-  cmake_args=(-DCMAKE_BUILD_TYPE=RelWithDebInfo -DDEFORMD_SANITIZE=ON -DDEFORMD_BUILD_BENCHMARKS=OFF)
-fi
-cmake -S "$here" -B "$build" "${cmake_args[@]}"
-cmake --build "$build" -j "$(nproc)"
-ctest --test-dir "$build" --output-on-failure -j "$(nproc)"
+echo "test: Release build (g++) in build/"
+cmake -S "$here" -B "$here/build" -DCMAKE_BUILD_TYPE=Release >/dev/null
+cmake --build "$here/build" -j "$jobs"
+ctest --test-dir "$here/build" --output-on-failure -j "$jobs"
+((quick)) && exit 0
+
+echo "test: sanitized build (clang++, ASan + UBSan, fuzz targets) in build-fuzz/"
+"$here/scripts/sanitized_build.sh"
+export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
+ctest --test-dir "$here/build-fuzz" --output-on-failure -j "$jobs"

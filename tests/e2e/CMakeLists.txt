@@ -18,9 +18,16 @@ add_test(NAME web_client_build
   WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}/web_client)
 set_tests_properties(web_client_build PROPERTIES TIMEOUT 300 FIXTURES_SETUP web_client_dist)
 
-add_test(NAME web_client_unit
-  COMMAND ${DEFORMD_NODE} --test ${CMAKE_SOURCE_DIR}/web_client/test/unit.test.js)
-set_tests_properties(web_client_unit PROPERTIES TIMEOUT 60)
+# The sanitized build (DEFORMD_SANITIZE) keeps only e2e_client, which runs the sanitized
+# `deformd serve`: web_client_unit runs no native code, and e2e_browser drives the same server
+# paths as e2e_client through a browser, at many times its cost. Both run in the Release build.
+if(DEFORMD_SANITIZE)
+  message(STATUS "web_client_unit and e2e_browser not added: sanitized build (they run in Release)")
+else()
+  add_test(NAME web_client_unit
+    COMMAND ${DEFORMD_NODE} --test ${CMAKE_SOURCE_DIR}/web_client/test/unit.test.js)
+  set_tests_properties(web_client_unit PROPERTIES TIMEOUT 60)
+endif()
 
 # Node 20 has a global WebSocket behind this flag.
 add_test(NAME e2e_client
@@ -30,6 +37,9 @@ set_tests_properties(e2e_client PROPERTIES
   FIXTURES_REQUIRED web_client_dist
   TIMEOUT 120)
 
+if(DEFORMD_SANITIZE)
+  return()
+endif()
 find_program(DEFORMD_CHROMIUM NAMES chromium chromium-browser PATHS /usr/bin)
 if(NOT DEFORMD_CHROMIUM)
   message(WARNING "e2e_browser test not added: it needs chromium (scripts/setup.sh --browser)")
