@@ -27,7 +27,11 @@ endif()
 
 add_compile_options(-Wall -Wextra)
 if(DEFORMD_SANITIZE)
-  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  # All of -fsanitize=undefined but vptr: its runtime reads memory through a pipe, so in a process
+  # out of file descriptors (tests/server exhausts the server's on purpose) every dynamic type
+  # looks invalid.
+  add_compile_options(-fsanitize=address,undefined -fno-sanitize=vptr -fno-omit-frame-pointer
+                      -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
 endif()
 

@@ -105,7 +105,7 @@ void restore_meshes(ServerContext& c) {
   if (pillar()->state() != deformd::server::MeshState::ready) fail("the mesh failed to precompute");
 }
 
-/// {"code": string, "message": string} at error_holder["error"].
+/// holder["error"] is {"code": string, "message": string}.
 void check_error_object(const json& holder, const std::string& where) {
   const auto it = holder.find("error");
   if (it == holder.end() || !it->is_object()) fail(where + ": no error object");

@@ -1,9 +1,10 @@
 // libFuzzer target: the WebSocket command path. One text message is classified by
 // protocol::parse_client_message; a command is applied by server::run_command to a fresh editor
 // of a small mesh (its model precomputed once per process, so that every input starts from the
-// same state). Every reply must dump as strict UTF-8 JSON and hold "ok" or "error"; a refusal or
-// an "internal" error means an exception escaped where none should. After a command that
-// succeeded the positions must be finite, and undo then redo must restore them bit for bit.
+// same state). Every reply, and the error reply to a refused message, must dump as strict UTF-8
+// JSON and hold "ok" or "error"; an "internal" error means an exception escaped where none
+// should. After a command that succeeded the positions must be finite, and undo then redo must
+// restore them bit for bit.
 
 #include <cmath>
 #include <cstddef>

@@ -42,12 +42,15 @@ class WireJsonBuilder final : public nlohmann::json_sax<json> {
       error_ = make_error(error_code::bad_argument, path() + ": number out of range");
     } else {
       // what() is "[json.exception.parse_error.101] parse error at line 1, column 5: ...".
+      // Its "last read: '...'" quotes the input, which may not be UTF-8: the message keeps
+      // printable ASCII only ('?' for the rest), so a reply always dumps as valid JSON.
       const std::string_view what = error.what();
       const std::size_t tag_end = what.find("] ");
-      error_ = make_error(error_code::bad_json,
-                          std::string(tag_end == std::string_view::npos
-                                          ? what
-                                          : what.substr(tag_end + 2)));
+      std::string message(tag_end == std::string_view::npos ? what : what.substr(tag_end + 2));
+      for (char& c : message) {
+        if (c < 0x20 || c > 0x7e) c = '?';
+      }
+      error_ = make_error(error_code::bad_json, std::move(message));
     }
     return false;
   }

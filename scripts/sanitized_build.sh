@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Configures and builds the sanitized build in build-fuzz/: clang++, AddressSanitizer and
-# UndefinedBehaviorSanitizer on everything, and the libFuzzer targets of fuzz/ (DEFORMD_FUZZ).
+# UndefinedBehaviorSanitizer (all of it but vptr, see CMakeLists.txt) on everything, and the
+# libFuzzer targets of fuzz/ (DEFORMD_FUZZ).
 #   scripts/sanitized_build.sh [CMAKE_TARGET...]     (default: all)
 # scripts/test.sh and scripts/fuzz.sh use it; run scripts/setup.sh --sanitize first.
 set -euo pipefail

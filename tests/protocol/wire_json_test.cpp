@@ -80,6 +80,19 @@ TEST(WireJson, NestingSizeAndSyntaxAreBounded) {
   }
 }
 
+TEST(WireJson, SyntaxErrorMessagesAreValidUtf8WhateverTheInput) {
+  // nlohmann's message quotes what it last read: here bytes that are not UTF-8.
+  for (const std::string text : {"{\"op\":\"mo\xffve\",\"id\":\"\xc3\"}", "[\"\xc3\x28\"]",
+                                 "\xfe\xff", "{\"a\":\"\xed\xa0\x80\"}"}) {
+    const auto parsed = parse_wire_json(text);
+    ASSERT_FALSE(parsed.ok());
+    EXPECT_EQ(parsed.error().code, "bad_json");
+    const json reply{{"error", {{"message", parsed.error().message}}}};
+    EXPECT_NO_THROW(reply.dump(-1, ' ', false, json::error_handler_t::strict))
+        << parsed.error().message;
+  }
+}
+
 TEST(WireJson, EveryTruncationAndEveryByteFlipIsAnsweredWithoutThrowing) {
   const std::string text =
       R"({"op":"twist","from":[0,0,0.5],"to":[0,0,3.5],"angle":1.5e2,"mask":{"vertices":[1,2]},"id":"a\"b"})";
