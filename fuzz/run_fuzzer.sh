@@ -49,8 +49,11 @@ case $mode in
         break
       fi
     done
-    exec "$fuzzer" "${options[@]}" -max_total_time="$seconds" -print_final_stats=1 \
-      -artifact_prefix="$artifacts/" "$work" "$seeds"
+    status=0
+    "$fuzzer" "${options[@]}" -max_total_time="$seconds" -print_final_stats=1 \
+      -artifact_prefix="$artifacts/" "$work" "$seeds" || status=$?
+    rmdir --ignore-fail-on-non-empty "$artifacts"  # no empty folder left in regressions/
+    exit "$status"
     ;;
   *)
     echo "usage: run_fuzzer.sh inputs|fuzz|explore FUZZER NAME [SECONDS WORK_DIR]" >&2
