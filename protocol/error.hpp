@@ -20,6 +20,8 @@ inline constexpr std::string_view busy = "busy";
 inline constexpr std::string_view nothing_to_undo = "nothing_to_undo";
 inline constexpr std::string_view nothing_to_redo = "nothing_to_redo";
 inline constexpr std::string_view internal = "internal";
+inline constexpr std::string_view unauthorized = "unauthorized";  ///< no token, or not a valid one
+inline constexpr std::string_view forbidden = "forbidden";  ///< the token's role, Origin or Host refused
 }  // namespace error_code
 
 /// code: one of error_code; message: names the field and what was expected.

@@ -9,6 +9,7 @@ add_custom_command(
   COMMENT "Embedding the demo bunny")
 
 add_library(deformd_server STATIC
+  access.cpp
   context.cpp
   demo_meshes.cpp
   http_api.cpp
@@ -27,7 +28,8 @@ add_library(deformd_server STATIC
 add_library(deformd::server ALIAS deformd_server)
 add_dependencies(deformd_server deformd_testdata)
 target_include_directories(deformd_server PUBLIC ${CMAKE_SOURCE_DIR})
-target_link_libraries(deformd_server PUBLIC deformd::protocol deformd::core Boost::system Threads::Threads)
+target_link_libraries(deformd_server PUBLIC deformd::protocol deformd::core Boost::system
+  OpenSSL::SSL OpenSSL::Crypto Threads::Threads)
 target_compile_definitions(deformd_server PRIVATE
   DEFORMD_VERSION="${PROJECT_VERSION}"
   DEFORMD_DEFAULT_WEB_ROOT="${CMAKE_SOURCE_DIR}/web_client/dist")

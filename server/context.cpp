@@ -1,6 +1,7 @@
 #include "server/context.hpp"
 
 #include <cstdio>
+#include <cstdlib>
 
 namespace deformd::server {
 
@@ -35,15 +36,29 @@ void ServerContext::track(const std::shared_ptr<Closable>& connection) {
   connections_.push_back(connection);
 }
 
-void ServerContext::close_all(bool hard) {
+TokenSources token_sources(const ServerOptions& options) {
+  const auto env = [](const char* name) {
+    const char* value = std::getenv(name);
+    return std::string(value ? value : "");
+  };
+  return {options.token_file, env("DEFORMD_TOKEN"), env("DEFORMD_READ_TOKEN")};
+}
+
+std::vector<std::shared_ptr<Closable>> ServerContext::live_connections() {
   std::vector<std::shared_ptr<Closable>> live;
-  {
-    std::lock_guard lock(connections_mutex_);
-    for (const auto& weak : connections_) {
-      if (auto c = weak.lock()) live.push_back(std::move(c));
-    }
+  std::lock_guard lock(connections_mutex_);
+  for (const auto& weak : connections_) {
+    if (auto c = weak.lock()) live.push_back(std::move(c));
   }
-  for (const auto& c : live) c->close_for_shutdown(hard);
+  return live;
+}
+
+void ServerContext::close_all(bool hard) {
+  for (const auto& c : live_connections()) c->close_for_shutdown(hard);
+}
+
+void ServerContext::recheck_access_all() {
+  for (const auto& c : live_connections()) c->recheck_access();
 }
 
 }  // namespace deformd::server

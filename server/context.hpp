@@ -15,6 +15,7 @@
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/thread_pool.hpp>
 
+#include "server/access.hpp"
 #include "server/memory_budget.hpp"
 #include "server/mesh_registry.hpp"
 #include "server/metrics.hpp"
@@ -33,6 +34,8 @@ class Closable {
   /// Thread-safe: asks the connection to close soon (finishing what it is writing).
   /// hard: close the socket now instead of closing the protocol politely.
   virtual void close_for_shutdown(bool hard) = 0;
+  /// Thread-safe: the tokens were reloaded; a connection whose token lost its role closes.
+  virtual void recheck_access() {}
 };
 
 /// Open connections per remote IP address (--max-connections-per-address). Thread-safe.
@@ -83,12 +86,18 @@ class ConnectionSlot {
   std::string address_;
 };
 
+/// The token sources of `options` and the environment (DEFORMD_TOKEN, DEFORMD_READ_TOKEN).
+TokenSources token_sources(const ServerOptions& options);
+
 struct ServerContext {
   explicit ServerContext(ServerOptions opts)
       : options(std::move(opts)),
         compute(options.compute_threads),
         registry(options.max_meshes),
-        memory(options.max_memory_bytes) {}
+        memory(options.max_memory_bytes),
+        tokens(token_sources(options)),
+        site{options.host, options.allowed_hosts, options.allowed_origins,
+             !options.tls_cert.empty()} {}
 
   ServerOptions options;
   boost::asio::thread_pool compute;
@@ -101,6 +110,8 @@ struct ServerContext {
   std::atomic<std::uint64_t> next_session{1};
   MemoryBudget memory;  ///< --max-memory: meshes, history, send queues
   Watchdog watchdog;    ///< commands running on the compute pool
+  Tokens tokens;        ///< --token-file, DEFORMD_TOKEN, DEFORMD_READ_TOKEN
+  SitePolicy site;      ///< the Host and Origin rules
   /// Test hook (DEFORMD_TEST_COMMAND_DELAY_MS): every command first sleeps this long on its
   /// compute thread, to make a command "stuck" on purpose. 0 in normal use.
   unsigned test_command_delay_ms = 0;
@@ -109,8 +120,12 @@ struct ServerContext {
   void track(const std::shared_ptr<Closable>& connection);
   /// Asks every live connection to close.
   void close_all(bool hard);
+  /// Tells every live connection that the tokens changed (Closable::recheck_access).
+  void recheck_access_all();
 
  private:
+  std::vector<std::shared_ptr<Closable>> live_connections();
+
   std::mutex connections_mutex_;
   std::vector<std::weak_ptr<Closable>> connections_;
 

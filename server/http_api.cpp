@@ -68,6 +68,23 @@ std::string lower(std::string_view text) {
   return out;
 }
 
+/// The media type of a Content-Type value: lower case, without parameters and blanks.
+std::string media_type(std::string_view content_type) {
+  std::string type = lower(content_type.substr(0, content_type.find(';')));
+  while (!type.empty() && (type.back() == ' ' || type.back() == '\t')) type.pop_back();
+  while (!type.empty() && (type.front() == ' ' || type.front() == '\t')) type.erase(type.begin());
+  return type;
+}
+
+/// `text` with bytes outside printable ASCII as '?', at most 100 of them (for messages).
+std::string printable(std::string_view text) {
+  std::string out(text.substr(0, 100));
+  for (char& c : out) {
+    if (c < 0x20 || c > 0x7e) c = '?';
+  }
+  return out;
+}
+
 std::optional<MeshFormat> format_of_content_type(std::string_view content_type) {
   const std::string type = lower(content_type.substr(0, content_type.find(';')));
   static const std::map<std::string, MeshFormat, std::less<>> types{
@@ -240,14 +257,29 @@ void upload(ServerContext& context, HttpRequest&& req, std::optional<std::string
   for (const auto& [name, value] : query) {
     if (name == "format") format_param = value;
   }
+  std::optional<MeshFormat> query_format;
   if (!format_param.empty()) {
-    format = parse_mesh_format(format_param);
-    if (!format) return fail(sc::bad_format, "format: expected obj, off, ply or stl");
+    query_format = parse_mesh_format(format_param);
+    if (!query_format) return fail(sc::bad_format, "format: expected obj, off, ply or stl");
+  }
+  // A mesh type names the format; application/octet-stream needs ?format=. Anything else (no
+  // type, text/plain, form types: what a cross-site page may send without asking) is refused.
+  const std::string_view content_type = req[http::field::content_type];
+  if (media_type(content_type) == "application/octet-stream") {
+    if (!query_format) {
+      return fail(sc::bad_format, "Content-Type application/octet-stream needs ?format=obj|off|ply|stl");
+    }
+    format = query_format;
   } else {
-    format = format_of_content_type(req[http::field::content_type]);
+    format = format_of_content_type(content_type);
     if (!format) {
       return fail(sc::bad_format,
-                  "mesh format: give ?format=obj|off|ply|stl or a mesh Content-Type");
+                  "an upload needs a mesh Content-Type (model/obj, model/x-off, model/x-ply, "
+                  "model/stl) or application/octet-stream with ?format=; got " +
+                      (content_type.empty() ? std::string("none") : "\"" + printable(content_type) + "\""));
+    }
+    if (query_format && *query_format != *format) {
+      return fail(sc::bad_format, "?format=" + format_param + " contradicts the Content-Type");
     }
   }
   auto options = protocol::parse_model_query(query, {"format"});
@@ -291,6 +323,11 @@ void post_commands(ServerContext& context, const std::shared_ptr<MeshEntry>& ent
                    const HttpRequest& req, Respond respond) {
   const auto received = std::chrono::steady_clock::now();
   const unsigned v = req.version();
+  // JSON only: a cross-site page can send text/plain or a form without asking (no preflight).
+  if (media_type(req[http::field::content_type]) != "application/json") {
+    return respond(error_response(
+        protocol::make_error(sc::bad_format, "commands need Content-Type: application/json"), v));
+  }
   protocol::CommandLimits limits;
   limits.max_text_bytes = context.options.max_upload_bytes;
   protocol::CommandBatch parsed = protocol::parse_command_body(req.body(), limits);
@@ -363,6 +400,8 @@ unsigned http_status_of(std::string_view code) {
                                                                      {"too_many_connections", 503},
                                                                      {"busy", 503},
                                                                      {"method_not_allowed", 405},
+                                                                     {"unauthorized", 401},
+                                                                     {"forbidden", 403},
                                                                      {"internal", 500}};
   const auto it = statuses.find(code);
   return it == statuses.end() ? 400 : it->second;
@@ -414,7 +453,73 @@ std::optional<std::vector<std::pair<std::string, std::string>>> parse_query(
   return out;
 }
 
+AccessResult check_access(ServerContext& context, const HttpRequest& req, Need need,
+                          std::optional<std::string_view> token, bool check_origin) {
+  const unsigned v = req.version();
+  const auto refuse = [&](std::string_view code, std::string message) {
+    return AccessResult{Role::none, error_response(protocol::make_error(code, std::move(message)), v)};
+  };
+  const auto host_field = req.find(http::field::host);
+  const std::string_view host = host_field == req.end() ? std::string_view() : host_field->value();
+  if (host_field == req.end()) {
+    if (v >= 11) return refuse(sc::bad_request, "HTTP/1.1 needs a Host header");
+  } else if (!host_allowed(context.site, host)) {
+    return refuse(ec::forbidden, "Host \"" + printable(host) +
+                                     "\" is not a name of this server (--allow-host NAME adds one)");
+  }
+  if (check_origin) {
+    const auto origin = req.find(http::field::origin);
+    if (origin != req.end() && !origin_allowed(context.site, origin->value(), host)) {
+      return refuse(ec::forbidden, "pages from origin \"" + printable(origin->value()) +
+                                       "\" may not do this (--allow-origin ORIGIN allows one)");
+    }
+  }
+  if (need == Need::nothing) return {context.tokens.role_of(token.value_or("")), std::nullopt};
+  const Role role = context.tokens.role_of(token.value_or(""));
+  if (role == Role::none) {
+    AccessResult result = refuse(ec::unauthorized, token ? "the token is not valid"
+                                                         : "this server needs a token: "
+                                                           "Authorization: Bearer TOKEN");
+    result.refusal->set(http::field::www_authenticate,
+                        token ? R"(Bearer realm="deformd", error="invalid_token")"
+                              : R"(Bearer realm="deformd")");
+    return result;
+  }
+  if (need == Need::edit && role != Role::edit) {
+    return refuse(ec::forbidden, "a read token cannot change anything");
+  }
+  return {role, std::nullopt};
+}
+
 namespace {
+
+/// The methods the API has, for Allow and CORS preflights.
+constexpr std::string_view api_methods = "GET, HEAD, POST, PUT, DELETE, OPTIONS";
+
+/// OPTIONS: a CORS preflight (Origin and Access-Control-Request-Method) from an allowed origin
+/// gets the CORS headers; from another origin, 403 and none; without Origin, 204 with Allow.
+HttpResponse answer_options(ServerContext& context, const HttpRequest& req) {
+  const unsigned v = req.version();
+  const auto origin = req.find(http::field::origin);
+  HttpResponse res{http::status::no_content, v};
+  res.set(http::field::server, "deformd " DEFORMD_VERSION);
+  if (origin == req.end()) {
+    res.set(http::field::allow, api_methods);
+    return res;
+  }
+  if (!origin_allowed(context.site, origin->value(), req[http::field::host])) {
+    return error_response(
+        protocol::make_error(ec::forbidden, "pages from origin \"" + printable(origin->value()) +
+                                                "\" may not use this server"),
+        v);
+  }
+  res.set(http::field::access_control_allow_origin, origin->value());
+  res.set(http::field::access_control_allow_methods, api_methods);
+  res.set(http::field::access_control_allow_headers, "Authorization, Content-Type");
+  res.set(http::field::access_control_max_age, "600");
+  res.set(http::field::vary, "Origin");
+  return res;
+}
 
 void route_http_request(ServerContext& context, HttpRequest&& req, Respond respond) {
   const unsigned v = req.version();
@@ -427,13 +532,34 @@ void route_http_request(ServerContext& context, HttpRequest&& req, Respond respo
     return respond(
         error_response(protocol::make_error(sc::bad_request, "malformed query string"), v));
   }
-  const http::verb method = req.method();
+  // HEAD is GET without the body (handle_http_request drops it).
+  const http::verb method = req.method() == http::verb::head ? http::verb::get : req.method();
   const auto error = [&](std::string_view code, std::string message) {
     respond(error_response(protocol::make_error(code, std::move(message)), v));
   };
+  const Need need = need_of(path, req.method());
+  const bool reading = method == http::verb::get || method == http::verb::options;
+  const auto authorization = req.find(http::field::authorization);
+  std::optional<std::string_view> token;
+  if (authorization != req.end()) {
+    token = bearer_token(authorization->value());
+    if (!token) token = std::string_view();  // present but not Bearer: not a valid token
+  }
+  AccessResult access = check_access(context, req, need, token, !reading);
+  if (access.refusal) return respond(std::move(*access.refusal));
+  if (method == http::verb::options) return respond(answer_options(context, req));
+
+  if (path == "/api/access") {
+    if (method != http::verb::get) return respond(method_not_allowed("GET, HEAD", v));
+    return respond(json_response(
+        200,
+        {{"role", role_name(access.role)},
+         {"auth", context.tokens.required() ? "token" : "none"}},
+        v));
+  }
 
   if (path == "/healthz") {
-    if (method != http::verb::get) return respond(method_not_allowed("GET", v));
+    if (method != http::verb::get) return respond(method_not_allowed("GET, HEAD", v));
     // Unhealthy (503) while work on a compute thread runs past --command-time-budget.
     const auto stuck =
         context.watchdog.running_longer_than(context.options.command_time_budget_seconds);
@@ -451,7 +577,7 @@ void route_http_request(ServerContext& context, HttpRequest&& req, Respond respo
     return respond(json_response(stuck.empty() ? 200 : 503, health, v));
   }
   if (path == "/metrics") {
-    if (method != http::verb::get) return respond(method_not_allowed("GET", v));
+    if (method != http::verb::get) return respond(method_not_allowed("GET, HEAD", v));
     std::string text = context.metrics.render(context.registry.count_by_state());
     text += "# HELP deformd_memory_budget_bytes --max-memory: what meshes, history and send "
             "queues may use.\n# TYPE deformd_memory_budget_bytes gauge\n";
@@ -487,7 +613,7 @@ void route_http_request(ServerContext& context, HttpRequest&& req, Respond respo
     if (method == http::verb::post) {
       return upload(context, std::move(req), std::nullopt, *query, std::move(respond));
     }
-    return respond(method_not_allowed("GET, POST", v));
+    return respond(method_not_allowed("GET, HEAD, POST", v));
   }
   constexpr std::string_view prefix = "/api/meshes/";
   if (path.substr(0, prefix.size()) == prefix) {
@@ -508,10 +634,10 @@ void route_http_request(ServerContext& context, HttpRequest&& req, Respond respo
       if (method == http::verb::put)
         return upload(context, std::move(req), id, *query, std::move(respond));
       if (method != http::verb::get && method != http::verb::delete_) {
-        return respond(method_not_allowed("GET, PUT, DELETE", v));
+        return respond(method_not_allowed("GET, HEAD, PUT, DELETE", v));
       }
     } else if (sub == "mesh" && method != http::verb::get) {
-      return respond(method_not_allowed("GET", v));
+      return respond(method_not_allowed("GET, HEAD", v));
     } else if (sub == "commands" && method != http::verb::post) {
       return respond(method_not_allowed("POST", v));
     }
@@ -535,17 +661,38 @@ void route_http_request(ServerContext& context, HttpRequest&& req, Respond respo
     return post_commands(context, entry, req, std::move(respond));
   }
   if (path.substr(0, 5) == "/api/" || path == "/api") return error(sc::not_found, "no such path");
-  if (method != http::verb::get) return respond(method_not_allowed("GET", v));
+  if (method != http::verb::get) return respond(method_not_allowed("GET, HEAD", v));
   serve_static(context, req, path, respond);
 }
 
 }  // namespace
 
 void handle_http_request(ServerContext& context, HttpRequest&& req, Respond respond) {
+  // Every answer: no body for HEAD (its length stays), and CORS headers for an --allow-origin
+  // page (a page of the server's own origin needs none; others get none).
+  const bool head = req.method() == http::verb::head;
+  std::string cors_origin;
+  if (const auto origin = req.find(http::field::origin);
+      origin != req.end() && origin_listed(context.site, origin->value())) {
+    cors_origin = std::string(origin->value());
+  }
   // `respond` is called exactly once: by the route, or here when the route throws before it.
   auto responded = std::make_shared<std::atomic<bool>>(false);
-  Respond once = [responded, respond = std::move(respond)](HttpResponse response) {
-    if (!responded->exchange(true)) respond(std::move(response));
+  Respond once = [responded, head, cors_origin,
+                  respond = std::move(respond)](HttpResponse response) {
+    if (responded->exchange(true)) return;
+    if (!cors_origin.empty() && response.find(http::field::access_control_allow_origin) ==
+                                    response.end()) {
+      response.set(http::field::access_control_allow_origin, cors_origin);
+      response.set(http::field::access_control_expose_headers, "Location, WWW-Authenticate");
+      response.set(http::field::vary, "Origin");
+    }
+    if (head) {
+      const std::size_t length = response.body().size();
+      std::string().swap(response.body());
+      if (response.result() != http::status::no_content) response.content_length(length);
+    }
+    respond(std::move(response));
   };
   const unsigned v = req.version();
   try {

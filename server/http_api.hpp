@@ -32,6 +32,21 @@ std::optional<std::vector<std::pair<std::string, std::string>>> parse_query(std:
 /// Decodes %XX escapes (and '+' as space when `plus_is_space`); nullopt when malformed.
 std::optional<std::string> percent_decode(std::string_view text, bool plus_is_space);
 
+/// What the access rules (PROTOCOL.md 5) say of one request: the caller's role, or the answer
+/// that refuses it.
+struct AccessResult {
+  Role role = Role::none;
+  std::optional<HttpResponse> refusal;
+};
+
+/// Applies the access rules to `request`, in this order: its Host must name this server (403
+/// forbidden; an HTTP/1.1 request without Host is 400); when `check_origin`, its Origin, if it
+/// has one, must be allowed (403 forbidden); when `need` is read or edit and tokens are
+/// configured, `token` must be a configured one (401 unauthorized, with WWW-Authenticate:
+/// Bearer); when `need` is edit, its role must be edit (403 forbidden).
+AccessResult check_access(ServerContext& context, const HttpRequest& request, Need need,
+                          std::optional<std::string_view> token, bool check_origin);
+
 /// Answers `request` (never an upgrade). Work that may take long (reading an upload, commands,
 /// writing a mesh) runs on the compute pool; `respond` is called when it is done.
 void handle_http_request(ServerContext& context, HttpRequest&& request, Respond respond);

@@ -220,6 +220,15 @@ void HttpSession::upgrade(HttpRequest&& request) {
     return send(error_response(protocol::make_error(sc::bad_request, "malformed query"), v), true);
   }
   for (const auto& [name, value] : *query) {
+    if (name == "token") {
+      return send(error_response(protocol::make_error(
+                                     sc::bad_request,
+                                     "a token does not go in the URL (URLs end up in logs and "
+                                     "history): send Authorization: Bearer TOKEN, or offer the "
+                                     "subprotocols deformd and deformd.bearer.TOKEN"),
+                                 v),
+                  true);
+    }
     if (name != "mesh" || !protocol::is_valid_mesh_id(value)) {
       return send(error_response(protocol::make_error(sc::bad_request,
                                                       "/ws takes only ?mesh=ID (a valid mesh id)"),
@@ -228,9 +237,21 @@ void HttpSession::upgrade(HttpRequest&& request) {
     }
     mesh = value;
   }
+  // Browsers cannot set headers on a WebSocket: their token comes as a subprotocol.
+  const OfferedSubprotocols offered =
+      parse_subprotocols(request[http::field::sec_websocket_protocol]);
+  std::optional<std::string> token = offered.token;
+  if (const auto authorization = request.find(http::field::authorization);
+      authorization != request.end()) {
+    const auto bearer = bearer_token(authorization->value());
+    token = bearer ? std::string(*bearer) : std::string();
+  }
+  AccessResult access = check_access(context_, request, Need::read, token, true);
+  if (access.refusal) return send(std::move(*access.refusal), true);
   stream_.expires_never();
+  WsAccess ws_access{access.role, token.value_or(""), offered.deformd};
   auto session = std::make_shared<WsSession>(context_, std::move(slot_), stream_.release_socket(),
-                                             std::move(mesh), peer_);
+                                             std::move(mesh), peer_, std::move(ws_access));
   session->start(std::move(request));
 }
 

@@ -1,11 +1,13 @@
 #include "server/options.hpp"
 
+#include <cctype>
 #include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <stdexcept>
 
 #include "protocol/messages.hpp"
+#include "server/access.hpp"
 
 namespace deformd::server {
 namespace {
@@ -95,7 +97,16 @@ std::string serve_usage() {
          "                            physical memory, here " + n(d.max_memory_bytes) + ")\n"
          "  --command-time-budget SECONDS  work on a mesh running longer makes /healthz\n"
          "                            report the server stuck (" +
-         f(d.command_time_budget_seconds) + ")\n";
+         f(d.command_time_budget_seconds) + ")\n"
+         "access (PROTOCOL.md 5):\n"
+         "  --token-file FILE         tokens, one a line: \"edit TOKEN\" or \"read TOKEN\" (# starts a\n"
+         "                            comment); re-read on SIGHUP. Also DEFORMD_TOKEN (edit) and\n"
+         "                            DEFORMD_READ_TOKEN (read). Tokens: " + n(min_token_length) + "-" +
+         n(max_token_length) + " of A-Z a-z 0-9 - . _ ~ +\n"
+         "  --allow-origin ORIGIN     also accept pages from http[s]://HOST[:PORT] (repeatable)\n"
+         "  --allow-host NAME         also answer requests for Host NAME (repeatable; * any)\n"
+         "  --insecure-no-auth        listen beyond loopback without a token (refused otherwise)\n"
+         "  --tls-cert FILE --tls-key FILE  serve HTTPS and WSS only (PEM files)\n";
 }
 
 ServerOptions parse_serve_options(const std::vector<std::string>& args) {
@@ -151,6 +162,26 @@ ServerOptions parse_serve_options(const std::vector<std::string>& args) {
       o.max_memory_bytes = to_size(flag, value(), std::size_t{1} << 20, std::size_t{1} << 50);
     } else if (flag == "--command-time-budget") {
       o.command_time_budget_seconds = to_double(flag, value(), 0.001);
+    } else if (flag == "--token-file") {
+      o.token_file = value();
+      if (o.token_file.empty()) throw std::invalid_argument("--token-file: empty file name");
+    } else if (flag == "--allow-origin") {
+      o.allowed_origins.push_back(normalize_origin(value()));
+    } else if (flag == "--allow-host") {
+      std::string name = value();
+      for (char& c : name) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+      if (name.empty() || name.find_first_of(":/ []") != std::string::npos) {
+        throw std::invalid_argument("--allow-host: expected a host name without port, got \"" +
+                                    name + "\"");
+      }
+      o.allowed_hosts.push_back(std::move(name));
+    } else if (flag == "--insecure-no-auth") {
+      if (joined) throw std::invalid_argument("--insecure-no-auth takes no value");
+      o.insecure_no_auth = true;
+    } else if (flag == "--tls-cert") {
+      o.tls_cert = value();
+    } else if (flag == "--tls-key") {
+      o.tls_key = value();
     } else if (flag == "--first-request-timeout") {
       o.first_request_timeout_seconds = to_double(flag, value(), 0.1);
     } else {
@@ -159,6 +190,9 @@ ServerOptions parse_serve_options(const std::vector<std::string>& args) {
   }
   if (o.model.control_points.inner_count == 0 && o.model.control_points.outer_count == 0) {
     throw std::invalid_argument("--inner and --outer cannot both be 0");
+  }
+  if (o.tls_cert.empty() != o.tls_key.empty()) {
+    throw std::invalid_argument("--tls-cert and --tls-key go together");
   }
   return o;
 }

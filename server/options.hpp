@@ -35,6 +35,15 @@ struct ServerOptions {
   std::size_t max_memory_bytes = default_memory_budget();
   /// A command (or other work on a mesh) running longer is reported stuck by /healthz (503).
   double command_time_budget_seconds = 10;
+
+  // Access (PROTOCOL.md 5). Tokens also come from DEFORMD_TOKEN and DEFORMD_READ_TOKEN.
+  std::string token_file;                    ///< --token-file: "edit TOKEN" / "read TOKEN" lines
+  std::vector<std::string> allowed_origins;  ///< --allow-origin, normalised (normalize_origin)
+  std::vector<std::string> allowed_hosts;    ///< --allow-host, lower case ("*": any)
+  /// --insecure-no-auth: listen beyond loopback without a token (refused otherwise).
+  bool insecure_no_auth = false;
+  std::string tls_cert;  ///< --tls-cert: PEM certificate chain; with tls_key, HTTPS and WSS only
+  std::string tls_key;   ///< --tls-key: PEM private key
 };
 
 /// Usage text of `deformd serve`.

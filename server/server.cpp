@@ -39,6 +39,37 @@ std::string mesh_id_for(const std::string& path, const MeshRegistry& registry) {
   return unique;
 }
 
+/// Refuses to listen beyond loopback without a token (as Redis's protected mode does), unless
+/// --insecure-no-auth, which is logged loudly.
+void check_exposure(ServerContext& c) {
+  const ServerOptions& o = c.options;
+  boost::system::error_code ec;
+  const auto address = net::ip::make_address(o.host, ec);
+  if (ec || address.is_loopback() || c.tokens.required()) return;  // a bad address fails later
+  if (!o.insecure_no_auth) {
+    throw std::runtime_error(
+        "refusing to listen on " + o.host +
+        " without a token: anyone who can reach it could read, change and delete every mesh.\n"
+        "Set one: DEFORMD_TOKEN=$(openssl rand -hex 32) deformd serve ... (or --token-file FILE "
+        "with lines \"edit TOKEN\"), or bind to 127.0.0.1, or pass --insecure-no-auth "
+        "if a proxy in front checks who may connect");
+  }
+  log_line("WARNING: --insecure-no-auth: listening on " + o.host +
+           " without a token; anyone who can reach this port can read, change and delete "
+           "every mesh");
+}
+
+/// The editor's address: with the edit token (else the read token) in its fragment when tokens
+/// are configured. The fragment never reaches a server, and the page moves it out of the
+/// address bar.
+std::string editor_url(const ServerContext& c, const std::string& base) {
+  if (!c.tokens.required()) return base;
+  const auto tokens = c.tokens.current();
+  const auto& token = tokens->first(Role::edit) ? tokens->first(Role::edit) : tokens->first(Role::read);
+  if (!token) return base + " (no token configured yet: every API request is refused)";
+  return base + "#token=" + *token;
+}
+
 }  // namespace
 
 Server::Server(ServerOptions options)
@@ -96,6 +127,10 @@ void Server::start() {
     entry->start_precompute(std::move(l.mesh), o.model, l.load_ms);
   }
 
+  check_exposure(c);
+  // Until run() handles it, a SIGHUP (reload the tokens) must not end the process.
+  std::signal(SIGHUP, SIG_IGN);
+
   net::ip::tcp::endpoint endpoint;
   try {
     endpoint = {net::ip::make_address(o.host), o.port};
@@ -108,7 +143,9 @@ void Server::start() {
   const auto bound = listener_->local_endpoint();
   const std::string host = bound.address().is_v6() ? "[" + bound.address().to_string() + "]"
                                                    : bound.address().to_string();
-  log_line("listening on http://" + host + ":" + std::to_string(bound.port()) + "/");
+  const std::string base = "http://" + host + ":" + std::to_string(bound.port()) + "/";
+  log_line("listening on " + base);
+  log_line("editor: " + editor_url(c, base));
   log_line(c.web_root.empty() ? std::string("web client not built: a plain page at /")
                               : "web client: " + c.web_root.string());
 }
@@ -140,8 +177,24 @@ int Server::run() {
       watch();
     });
   };
+  // SIGHUP re-reads the tokens; connections whose token lost its role close.
+  net::signal_set hangup(c.io, SIGHUP);
+  std::function<void()> wait_hangup = [&] {
+    hangup.async_wait([&](boost::system::error_code ec, int) {
+      if (ec || c.stopping) return;
+      if (auto error = c.tokens.reload()) {
+        log_line("error: SIGHUP: tokens not reloaded, the old ones stay: " + *error);
+      } else {
+        log_line("SIGHUP: tokens reloaded (" + std::to_string(c.tokens.current()->size()) + ")");
+        c.recheck_access_all();
+      }
+      wait_hangup();
+    });
+  };
+  wait_hangup();
   signals.async_wait([&](boost::system::error_code ec, int signal) {
     if (ec) return;
+    hangup.cancel();
     log_line(std::string("stopping (") + (signal == SIGINT ? "SIGINT" : "SIGTERM") + ")");
     c.stopping = true;
     listener_->stop();

@@ -25,13 +25,14 @@ constexpr std::size_t max_queued_replies = 1024;
 }  // namespace
 
 WsSession::WsSession(ServerContext& context, ConnectionSlot slot, net::ip::tcp::socket socket,
-                     std::optional<std::string> url_mesh, std::string peer)
+                     std::optional<std::string> url_mesh, std::string peer, WsAccess access)
     : context_(context),
       slot_(std::move(slot)),
       ws_(std::move(socket)),
       url_mesh_(std::move(url_mesh)),
       peer_(std::move(peer)),
-      id_("s" + std::to_string(context.next_session.fetch_add(1))) {}
+      id_("s" + std::to_string(context.next_session.fetch_add(1))),
+      access_(std::move(access)) {}
 
 WsSession::~WsSession() {
   context_.memory.release(MemoryUse::send_queues, queued_bytes_);
@@ -51,9 +52,12 @@ void WsSession::start(beast::http::request<beast::http::string_body> upgrade) {
       static_cast<std::int64_t>(context_.options.idle_timeout_seconds * 1000));
   timeout.keep_alive_pings = true;
   ws_.set_option(timeout);
-  ws_.set_option(websocket::stream_base::decorator([](websocket::response_type& res) {
-    res.set(beast::http::field::server, "deformd " DEFORMD_VERSION);
-  }));
+  ws_.set_option(websocket::stream_base::decorator(
+      [select = access_.select_subprotocol](websocket::response_type& res) {
+        res.set(beast::http::field::server, "deformd " DEFORMD_VERSION);
+        // Never the token's entry: the answer would repeat the token.
+        if (select) res.set(beast::http::field::sec_websocket_protocol, ws_subprotocol);
+      }));
   ws_.read_message_max(16 * context_.options.max_message_bytes);
   ws_.write_buffer_bytes(64 * 1024);
   context_.track(shared_from_this());
@@ -88,6 +92,18 @@ void WsSession::close_for_shutdown(bool hard) {
     self->close_reason_ = "server stopping";
     if (!hard)
       self->ws_.async_close(websocket::close_code::going_away, [self](beast::error_code) {});
+  });
+}
+
+void WsSession::recheck_access() {
+  net::post(ws_.get_executor(), [self = shared_from_this()] {
+    if (self->closed_ || !self->accepted_) return;
+    if (self->context_.tokens.role_of(self->access_.token) >= self->access_.role) return;
+    self->closed_ = true;
+    self->close_reason_ = "its token was revoked";
+    self->ws_.async_close(websocket::close_reason(websocket::close_code::policy_error,
+                                                  "the token was revoked"),
+                          [self](beast::error_code) {});
   });
 }
 
@@ -183,6 +199,7 @@ void WsSession::handle_session_request(const protocol::SessionRequest& request) 
                        {"version", protocol::protocol_version},
                        {"server", "deformd " DEFORMD_VERSION},
                        {"session", id_},
+                       {"role", role_name(access_.role)},
                        {"limits",
                         {{"max_message_bytes", o.max_message_bytes},
                          {"max_upload_bytes", o.max_upload_bytes},
@@ -235,6 +252,11 @@ void WsSession::handle_session_request(const protocol::SessionRequest& request) 
 void WsSession::handle_command(protocol::CommandMessage message,
                                std::chrono::steady_clock::time_point received) {
   const json request_id = message.command.request_id;
+  if (access_.role != Role::edit) {
+    reply_error(protocol::error_code::forbidden, "a read token cannot change anything",
+                request_id);
+    return;
+  }
   const std::optional<std::string>& name = message.mesh;
   if (name && url_mesh_ && *name != *url_mesh_) {
     reply_error(protocol::session_error_code::mesh_mismatch,

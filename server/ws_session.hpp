@@ -21,12 +21,19 @@
 
 namespace deformd::server {
 
+/// What the upgrade request established about its client.
+struct WsAccess {
+  Role role = Role::none;   ///< read: may list, open and watch; edit: may also send commands
+  std::string token;        ///< the token it presented ("" when none): rechecked on reload
+  bool select_subprotocol = false;  ///< it offered "deformd": the answer selects it
+};
+
 class WsSession : public Closable, public std::enable_shared_from_this<WsSession> {
  public:
   /// url_mesh: the mesh named by /ws?mesh=ID, if any (already validated).
   /// slot: the connection's count, handed over by the HTTP session it upgrades.
   WsSession(ServerContext& context, ConnectionSlot slot, boost::asio::ip::tcp::socket socket,
-            std::optional<std::string> url_mesh, std::string peer);
+            std::optional<std::string> url_mesh, std::string peer, WsAccess access);
   ~WsSession() override;
 
   /// Accepts the upgrade request and starts reading.
@@ -34,6 +41,8 @@ class WsSession : public Closable, public std::enable_shared_from_this<WsSession
   /// Thread-safe: queues what a mesh sends this session.
   void deliver(Delivery delivery);
   void close_for_shutdown(bool hard) override;
+  /// Closes the connection (policy violation) when its token no longer has the role it had.
+  void recheck_access() override;
   const std::string& session_id() const { return id_; }
 
  private:
@@ -64,6 +73,7 @@ class WsSession : public Closable, public std::enable_shared_from_this<WsSession
   const std::optional<std::string> url_mesh_;
   const std::string peer_;
   const std::string id_;
+  const WsAccess access_;
 
   boost::beast::flat_buffer buffer_;
   std::string message_;  // the text message being read

@@ -45,8 +45,22 @@ TEST(ServeOptions, HelpListsEveryFlagWithTheDefaultsTheCodeUses) {
         name == "--max-send-queue-bytes" || name == "--max-memory") {
       value = "67108864";
     }
-    EXPECT_NO_THROW(parse_serve_options({name, value}));
+    if (name == "--allow-origin") value = "https://editor.example:8443";
+    if (name == "--token-file" || name == "--allow-host") value = "x";
+    std::vector<std::string> args{name, value};
+    if (name == "--insecure-no-auth") args = {name};
+    if (name == "--tls-cert" || name == "--tls-key") {
+      args = {"--tls-cert", "cert.pem", "--tls-key", "key.pem"};
+    }
+    EXPECT_NO_THROW(parse_serve_options(args));
   }
+  EXPECT_THROW(parse_serve_options({"--tls-cert", "cert.pem"}), std::invalid_argument);
+  EXPECT_THROW(parse_serve_options({"--allow-origin", "null"}), std::invalid_argument);
+  EXPECT_THROW(parse_serve_options({"--allow-origin", "https://a.example/path"}),
+               std::invalid_argument);
+  EXPECT_THROW(parse_serve_options({"--allow-host", "a.example:80"}), std::invalid_argument);
+  EXPECT_EQ(parse_serve_options({"--allow-origin", "HTTPS://A.example/"}).allowed_origins,
+            std::vector<std::string>{"https://a.example"});
   EXPECT_THROW(parse_serve_options({"--radius-factor", "11"}), std::invalid_argument);
   EXPECT_THROW(parse_serve_options({"--max-memory", "12"}), std::invalid_argument);
   EXPECT_THROW(parse_serve_options({"--command-time-budget", "0"}), std::invalid_argument);

@@ -18,6 +18,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <mutex>
 #include <optional>
 #include <regex>
@@ -355,12 +356,31 @@ struct HttpResult {
   std::string content_type;
   std::string allow;
   std::string location;
+  std::map<std::string, std::string> headers;  ///< every header, by lower-case name
   json parsed() const { return json::parse(body); }
+  std::string header(const std::string& lower_name) const {
+    const auto it = headers.find(lower_name);
+    return it == headers.end() ? std::string() : it->second;
+  }
 };
 
-/// One HTTP/1.1 request on a fresh connection. `raw_target` is sent as is.
+using Headers = std::vector<std::pair<std::string, std::string>>;
+
+/// The Content-Type a request of the API needs: application/json for commands,
+/// application/octet-stream for an upload that names its ?format=, none otherwise.
+inline std::string natural_content_type(http::verb method, const std::string& target) {
+  if (method != http::verb::post && method != http::verb::put) return "";
+  if (target.find("/commands") != std::string::npos) return "application/json";
+  if (target.find("format=") != std::string::npos) return "application/octet-stream";
+  return "";
+}
+
+/// One HTTP/1.1 request on a fresh connection. `target` is sent as is. content_type "": the
+/// natural one (natural_content_type); "-": no Content-Type. `headers` are added (a Host in them
+/// replaces the default 127.0.0.1).
 inline HttpResult http_request(std::uint16_t port, http::verb method, const std::string& target,
-                               const std::string& body = "", const std::string& content_type = "") {
+                               const std::string& body = "", const std::string& content_type = "",
+                               const Headers& headers = {}) {
   net::io_context io;
   beast::tcp_stream stream(io);
   const net::ip::tcp::endpoint endpoint(net::ip::make_address("127.0.0.1"), port);
@@ -370,7 +390,10 @@ inline HttpResult http_request(std::uint16_t port, http::verb method, const std:
   }
   http::request<http::string_body> req{method, target, 11};
   req.set(http::field::host, "127.0.0.1");
-  if (!content_type.empty()) req.set(http::field::content_type, content_type);
+  const std::string type =
+      content_type.empty() ? natural_content_type(method, target) : content_type;
+  if (!type.empty() && type != "-") req.set(http::field::content_type, type);
+  for (const auto& [name, value] : headers) req.set(name, value);
   req.body() = body;
   req.prepare_payload();
   if (auto ec = run_bounded(
@@ -383,13 +406,21 @@ inline HttpResult http_request(std::uint16_t port, http::verb method, const std:
   beast::flat_buffer buffer;
   http::response_parser<http::string_body> parser;
   parser.body_limit(std::uint64_t{1} << 30);
+  if (method == http::verb::head) parser.skip(true);  // a HEAD answer has no body
   if (auto ec = run_bounded(
           io, stream, [&](auto h) { http::async_read(stream, buffer, parser, h); }, 10s)) {
     throw std::runtime_error("read: " + ec.message());
   }
   auto res = parser.release();
-  return {res.result_int(), res.body(), std::string(res[http::field::content_type]),
-          std::string(res[http::field::allow]), std::string(res[http::field::location])};
+  HttpResult result{res.result_int(), res.body(), std::string(res[http::field::content_type]),
+                    std::string(res[http::field::allow]), std::string(res[http::field::location]),
+                    {}};
+  for (const auto& field : res) {
+    std::string name(field.name_string());
+    for (char& c : name) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+    result.headers[name] = std::string(field.value());
+  }
+  return result;
 }
 
 inline HttpResult http_get(std::uint16_t port, const std::string& target) {
