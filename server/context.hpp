@@ -13,6 +13,7 @@
 #include <vector>
 
 #include <boost/asio/io_context.hpp>
+#include <boost/asio/ssl/context.hpp>
 #include <boost/asio/thread_pool.hpp>
 
 #include "server/access.hpp"
@@ -112,6 +113,8 @@ struct ServerContext {
   Watchdog watchdog;    ///< commands running on the compute pool
   Tokens tokens;        ///< --token-file, DEFORMD_TOKEN, DEFORMD_READ_TOKEN
   SitePolicy site;      ///< the Host and Origin rules
+  /// --tls-cert and --tls-key loaded (Server::start): every connection is TLS. Null: none is.
+  std::unique_ptr<boost::asio::ssl::context> tls;
   /// Test hook (DEFORMD_TEST_COMMAND_DELAY_MS): every command first sleeps this long on its
   /// compute thread, to make a command "stuck" on purpose. 0 in normal use.
   unsigned test_command_delay_ms = 0;

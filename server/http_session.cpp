@@ -71,38 +71,61 @@ Admission admit(ServerContext& context, const tcp::socket& socket) {
 
 }  // namespace
 
-HttpSession::HttpSession(ServerContext& context, tcp::socket socket, ConnectionSlot slot,
-                         Refusal refusal)
+template <class Stream>
+HttpSession<Stream>::HttpSession(ServerContext& context, Stream stream, ConnectionSlot slot,
+                                 Refusal refusal)
     : context_(context),
       slot_(std::move(slot)),
-      stream_(std::move(socket)),
+      stream_(std::move(stream)),
       refusal_(refusal),
       accepted_(std::chrono::steady_clock::now()) {
   beast::error_code ec;
-  const auto remote = stream_.socket().remote_endpoint(ec);
+  const auto remote = lowest().socket().remote_endpoint(ec);
   if (!ec) peer_ = remote.address().to_string() + ":" + std::to_string(remote.port());
 }
 
-void HttpSession::start() {
-  context_.track(shared_from_this());
-  net::dispatch(stream_.get_executor(), [self = shared_from_this()] {
-    if (self->refusal_ != Refusal::none) {
-      self->refuse();
+template <class Stream>
+void HttpSession<Stream>::start() {
+  context_.track(this->shared_from_this());
+  net::dispatch(stream_.get_executor(), [self = this->shared_from_this()] {
+    if constexpr (tls) {
+      // The handshake counts against the first request's deadline.
+      self->lowest().expires_at(self->accepted_ +
+                                seconds_option(self->context_.options.first_request_timeout_seconds));
+      self->stream_.async_handshake(net::ssl::stream_base::server,
+                                    [self](beast::error_code ec) {
+                                      if (ec) {
+                                        self->context_.metrics.tls_handshake_failures.fetch_add(1);
+                                        return;  // not TLS, or a failed one: nothing to answer
+                                      }
+                                      self->begin();
+                                    });
     } else {
-      self->read_request();
+      self->begin();
     }
   });
 }
 
-void HttpSession::close_for_shutdown(bool) {
-  net::post(stream_.get_executor(), [self = shared_from_this()] {
+template <class Stream>
+void HttpSession<Stream>::begin() {
+  if (refusal_ != Refusal::none) {
+    refuse();
+  } else {
+    read_request();
+  }
+}
+
+template <class Stream>
+void HttpSession<Stream>::close_for_shutdown(bool) {
+  net::post(stream_.get_executor(), [self = this->shared_from_this()] {
     beast::error_code ignored;
-    self->stream_.socket().shutdown(tcp::socket::shutdown_both, ignored);
-    self->stream_.close();
+    self->lowest().socket().shutdown(tcp::socket::shutdown_both, ignored);
+    self->lowest().close();
   });
 }
 
-void HttpSession::refuse() {
+template <class Stream>
+void HttpSession<Stream>::refuse() {
   const ServerOptions& o = context_.options;
   const std::string message =
       refusal_ == Refusal::max_connections
@@ -113,7 +136,8 @@ void HttpSession::refuse() {
   send(error_response(protocol::make_error(sc::too_many_connections, message), 11), true);
 }
 
-void HttpSession::read_request() {
+template <class Stream>
+void HttpSession<Stream>::read_request() {
   parser_.emplace();
   parser_->header_limit(max_header_bytes);
   parser_->body_limit(context_.options.max_upload_bytes);
@@ -121,9 +145,9 @@ void HttpSession::read_request() {
   if (requests_ == 0) return read_header(accepted_ + header_timeout);
   if (buffer_.size() > 0) return read_header(std::chrono::steady_clock::now() + header_timeout);
   // Keep-alive: the next request may take --idle-timeout to begin.
-  stream_.expires_after(seconds_option(context_.options.idle_timeout_seconds));
+  lowest().expires_after(seconds_option(context_.options.idle_timeout_seconds));
   stream_.async_read_some(
-      buffer_.prepare(4096), [self = shared_from_this()](beast::error_code ec, std::size_t bytes) {
+      buffer_.prepare(4096), [self = this->shared_from_this()](beast::error_code ec, std::size_t bytes) {
         self->buffer_.commit(bytes);
         if (ec) return self->on_read(ec == net::error::eof ? http::error::end_of_stream : ec);
         self->read_header(std::chrono::steady_clock::now() +
@@ -131,14 +155,16 @@ void HttpSession::read_request() {
       });
 }
 
-void HttpSession::read_header(std::chrono::steady_clock::time_point deadline) {
-  stream_.expires_at(deadline);
+template <class Stream>
+void HttpSession<Stream>::read_header(std::chrono::steady_clock::time_point deadline) {
+  lowest().expires_at(deadline);
   http::async_read_header(
       stream_, buffer_, *parser_,
-      [self = shared_from_this()](beast::error_code ec, std::size_t) { self->on_header(ec); });
+      [self = this->shared_from_this()](beast::error_code ec, std::size_t) { self->on_header(ec); });
 }
 
-void HttpSession::on_header(beast::error_code ec) {
+template <class Stream>
+void HttpSession<Stream>::on_header(beast::error_code ec) {
   if (ec) return on_read(ec);
   ++requests_;
   if (parser_->is_done()) return on_read({});
@@ -146,21 +172,22 @@ void HttpSession::on_header(beast::error_code ec) {
   read_body();
 }
 
-void HttpSession::read_body() {
+template <class Stream>
+void HttpSession<Stream>::read_body() {
   const std::size_t received = parser_->get().body().size();
-  stream_.expires_at(body_started_ + body_grace +
+  lowest().expires_at(body_started_ + body_grace +
                      std::chrono::milliseconds(received * 1000 / body_min_rate));
   http::async_read_some(stream_, buffer_, *parser_,
-                        [self = shared_from_this()](beast::error_code ec, std::size_t) {
+                        [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
                           if (ec || self->parser_->is_done()) return self->on_read(ec);
                           self->read_body();
                         });
 }
 
-void HttpSession::on_read(beast::error_code ec) {
+template <class Stream>
+void HttpSession<Stream>::on_read(beast::error_code ec) {
   if (ec == http::error::end_of_stream) {
-    beast::error_code ignored;
-    stream_.socket().shutdown(tcp::socket::shutdown_send, ignored);
+    close_gracefully();
     return;
   }
   if (ec == http::error::body_limit) {
@@ -180,7 +207,8 @@ void HttpSession::on_read(beast::error_code ec) {
   }
   if (ec) {
     if (ec != beast::error::timeout && ec != net::error::operation_aborted &&
-        ec != net::error::connection_reset && ec != net::error::eof) {
+        ec != net::error::connection_reset && ec != net::error::eof &&
+        ec != net::ssl::error::stream_truncated) {
       send(error_response(protocol::make_error(sc::bad_request, "malformed HTTP: " + ec.message()),
                           11),
            true);
@@ -197,7 +225,7 @@ void HttpSession::on_read(beast::error_code ec) {
   if (beast::websocket::is_upgrade(request)) return upgrade(std::move(request));
   const bool keep_alive = request.keep_alive();
   handle_http_request(context_, std::move(request),
-                      [self = shared_from_this(), keep_alive](HttpResponse response) {
+                      [self = this->shared_from_this(), keep_alive](HttpResponse response) {
                         net::post(self->stream_.get_executor(),
                                   [self, keep_alive, response = std::move(response)]() mutable {
                                     self->send(std::move(response), !keep_alive);
@@ -205,7 +233,8 @@ void HttpSession::on_read(beast::error_code ec) {
                       });
 }
 
-void HttpSession::upgrade(HttpRequest&& request) {
+template <class Stream>
+void HttpSession<Stream>::upgrade(HttpRequest&& request) {
   const std::string_view target = request.target();
   const std::size_t question = target.find('?');
   const unsigned v = request.version();
@@ -248,43 +277,58 @@ void HttpSession::upgrade(HttpRequest&& request) {
   }
   AccessResult access = check_access(context_, request, Need::read, token, true);
   if (access.refusal) return send(std::move(*access.refusal), true);
-  stream_.expires_never();
+  lowest().expires_never();
   WsAccess ws_access{access.role, token.value_or(""), offered.deformd};
-  auto session = std::make_shared<WsSession>(context_, std::move(slot_), stream_.release_socket(),
-                                             std::move(mesh), peer_, std::move(ws_access));
+  auto session = std::make_shared<WsSessionOn<Stream>>(context_, std::move(slot_),
+                                                       std::move(stream_), std::move(mesh), peer_,
+                                                       std::move(ws_access));
   session->start(std::move(request));
 }
 
-void HttpSession::send(HttpResponse response, bool close) {
+template <class Stream>
+void HttpSession<Stream>::send(HttpResponse response, bool close) {
   context_.metrics.count_http(response.result_int());
   response.keep_alive(!close);
   auto shared = std::make_shared<HttpResponse>(std::move(response));
   if (refusal_ != Refusal::none) {
-    stream_.expires_after(refused_linger);
+    lowest().expires_after(refused_linger);
   } else {
-    stream_.expires_after(std::chrono::seconds(30));
+    lowest().expires_after(std::chrono::seconds(30));
   }
   http::async_write(stream_, *shared,
-                    [self = shared_from_this(), shared](beast::error_code ec, std::size_t) {
+                    [self = this->shared_from_this(), shared](beast::error_code ec, std::size_t) {
                       if (ec) return;
-                      if (shared->need_eof()) {
-                        beast::error_code ignored;
-                        self->stream_.socket().shutdown(tcp::socket::shutdown_send, ignored);
-                        self->drain();
-                        return;
-                      }
+                      if (shared->need_eof()) return self->close_gracefully();
                       self->read_request();
                     });
+}
+
+// Ends the connection after its last answer: TCP: shuts down sending and drains (below); TLS:
+// sends close_notify and waits (5 s at most) for the client's.
+template <class Stream>
+void HttpSession<Stream>::close_gracefully() {
+  if constexpr (tls) {
+    lowest().expires_after(std::chrono::seconds(5));
+    stream_.async_shutdown([self = this->shared_from_this()](beast::error_code) {
+      beast::error_code ignored;
+      self->lowest().socket().close(ignored);
+    });
+  } else {
+    beast::error_code ignored;
+    lowest().socket().shutdown(tcp::socket::shutdown_send, ignored);
+    drain();
+  }
 }
 
 // After an answer that ends the connection, read and discard what the client still sends (an
 // over-limit body, or the request of a refused connection) until it closes, so that closing
 // does not reset the connection before the client has read the answer. A refused connection
 // lingers at most refused_linger from its answer on, in all.
-void HttpSession::drain() {
+template <class Stream>
+void HttpSession<Stream>::drain() {
   const bool refused = refusal_ != Refusal::none;
-  if (!refused) stream_.expires_after(std::chrono::seconds(5));
-  stream_.async_read_some(net::buffer(drain_buffer_), [self = shared_from_this(), refused](
+  if (!refused) lowest().expires_after(std::chrono::seconds(5));
+  stream_.async_read_some(net::buffer(drain_buffer_), [self = this->shared_from_this(), refused](
                                                           beast::error_code ec, std::size_t bytes) {
     self->drained_ += bytes;
     if (!ec && self->drained_ < (refused ? refused_drain_bytes : max_drain_bytes)) {
@@ -329,11 +373,22 @@ void Listener::accept_next() {
         }
         beast::error_code ignored;
         socket.set_option(tcp::no_delay(true), ignored);
-        auto [slot, refusal] = admit(self->context_, socket);
-        std::make_shared<HttpSession>(self->context_, std::move(socket), std::move(slot), refusal)
-            ->start();
+        self->start_session(std::move(socket));
         if (self->acceptor_.is_open()) self->accept_next();
       });
+}
+
+void Listener::start_session(tcp::socket socket) {
+  auto [slot, refusal] = admit(context_, socket);
+  if (context_.tls) {
+    std::make_shared<HttpSession<TlsStream>>(
+        context_, TlsStream(std::move(socket), *context_.tls), std::move(slot), refusal)
+        ->start();
+  } else {
+    std::make_shared<HttpSession<PlainStream>>(context_, PlainStream(std::move(socket)),
+                                               std::move(slot), refusal)
+        ->start();
+  }
 }
 
 // EMFILE and the like persist until connections close: accepting again at once would spin and
@@ -350,5 +405,8 @@ void Listener::back_off(beast::error_code ec) {
     self->accept_next();
   });
 }
+
+template class HttpSession<PlainStream>;
+template class HttpSession<TlsStream>;
 
 }  // namespace deformd::server

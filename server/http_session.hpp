@@ -9,16 +9,22 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <type_traits>
 
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/asio/steady_timer.hpp>
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
+#include <boost/beast/ssl.hpp>
 
 #include "server/context.hpp"
 #include "server/http_api.hpp"
 
 namespace deformd::server {
+
+/// The two transports: plain TCP, and TLS over TCP (--tls-cert, --tls-key).
+using PlainStream = boost::beast::tcp_stream;
+using TlsStream = boost::beast::ssl_stream<boost::beast::tcp_stream>;
 
 /// The limit a connection is over when it is accepted, if any.
 enum class Refusal { none, max_connections, max_connections_per_address };
@@ -29,21 +35,26 @@ enum class Refusal { none, max_connections, max_connections_per_address };
 ///   its header must then be complete within --first-request-timeout of that byte;
 /// - a body must arrive within body_grace plus one second per body_min_rate bytes received so
 ///   far, counted from the end of its header (an average of body_min_rate after the grace).
-/// A connection past a deadline is closed without an answer.
-class HttpSession : public Closable, public std::enable_shared_from_this<HttpSession> {
+/// A connection past a deadline is closed without an answer. Over TLS (Stream = TlsStream) the
+/// handshake comes first and must end within --first-request-timeout of the accept.
+template <class Stream>
+class HttpSession : public Closable, public std::enable_shared_from_this<HttpSession<Stream>> {
  public:
   static constexpr std::chrono::seconds body_grace{30};
   static constexpr std::size_t body_min_rate = 32 * 1024;  ///< bytes per second
+  static constexpr bool tls = std::is_same_v<Stream, TlsStream>;
 
-  /// slot: the connection's counts. refusal other than none: answer 503 too_many_connections
-  /// at once, without reading a request, and close within about a second.
-  HttpSession(ServerContext& context, boost::asio::ip::tcp::socket socket, ConnectionSlot slot,
-              Refusal refusal);
+  /// stream: the accepted connection (TLS: its handshake not done yet). slot: the connection's
+  /// counts. refusal other than none: answer 503 too_many_connections at once, without reading
+  /// a request, and close within about a second.
+  HttpSession(ServerContext& context, Stream stream, ConnectionSlot slot, Refusal refusal);
 
   void start();
   void close_for_shutdown(bool hard) override;
 
  private:
+  boost::beast::tcp_stream& lowest() { return boost::beast::get_lowest_layer(stream_); }
+  void begin();
   void refuse();
   void read_request();
   void read_header(std::chrono::steady_clock::time_point deadline);
@@ -52,11 +63,12 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
   void on_read(boost::beast::error_code ec);
   void upgrade(HttpRequest&& request);
   void send(HttpResponse response, bool close);
+  void close_gracefully();
   void drain();
 
   ServerContext& context_;
   ConnectionSlot slot_;
-  boost::beast::tcp_stream stream_;
+  Stream stream_;
   boost::beast::flat_buffer buffer_;
   std::optional<boost::beast::http::request_parser<boost::beast::http::string_body>> parser_;
   const Refusal refusal_;
@@ -84,6 +96,7 @@ class Listener : public std::enable_shared_from_this<Listener> {
  private:
   void accept_next();
   void back_off(boost::beast::error_code ec);
+  void start_session(boost::asio::ip::tcp::socket socket);
 
   ServerContext& context_;
   boost::asio::ip::tcp::acceptor acceptor_;

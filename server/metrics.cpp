@@ -56,6 +56,9 @@ std::string Metrics::render(const std::map<std::string, std::size_t>& meshes_by_
   metric("deformd_frames_coalesced_total", "counter",
          "Position frames dropped for slow clients (replaced by a full state).");
   out << "deformd_frames_coalesced_total " << frames_coalesced.load() << '\n';
+  metric("deformd_tls_handshake_failures_total", "counter",
+         "Connections closed because their TLS handshake failed (--tls-cert).");
+  out << "deformd_tls_handshake_failures_total " << tls_handshake_failures.load() << '\n';
   metric("deformd_meshes", "gauge", "Meshes held, by state.");
   for (const char* state : {"precomputing", "ready", "failed"}) {
     const auto it = meshes_by_state.find(state);

@@ -23,6 +23,7 @@ class Metrics {
   std::atomic<std::uint64_t> commands_error{0};
   std::atomic<std::uint64_t> bytes_sent{0};
   std::atomic<std::uint64_t> frames_coalesced{0};
+  std::atomic<std::uint64_t> tls_handshake_failures{0};  ///< connections that failed TLS
 
   /// One command's time from receipt to applied, seconds.
   void observe_command(double seconds);

@@ -9,6 +9,7 @@
 #include <thread>
 
 #include <boost/asio/signal_set.hpp>
+#include <boost/asio/ssl.hpp>
 #include <boost/asio/steady_timer.hpp>
 
 #include "core/mesh_io.hpp"
@@ -59,6 +60,24 @@ void check_exposure(ServerContext& c) {
            "every mesh");
 }
 
+/// The TLS context of --tls-cert and --tls-key: TLS 1.2 and later. Throws std::runtime_error
+/// naming the file that cannot be used.
+std::unique_ptr<net::ssl::context> load_tls(const ServerOptions& o) {
+  auto tls = std::make_unique<net::ssl::context>(net::ssl::context::tls_server);
+  tls->set_options(net::ssl::context::default_workarounds | net::ssl::context::no_sslv2 |
+                   net::ssl::context::no_sslv3 | net::ssl::context::no_tlsv1 |
+                   net::ssl::context::no_tlsv1_1 | net::ssl::context::single_dh_use);
+  boost::system::error_code ec;
+  tls->use_certificate_chain_file(o.tls_cert, ec);
+  if (ec) throw std::runtime_error("--tls-cert " + o.tls_cert + ": " + ec.message());
+  tls->use_private_key_file(o.tls_key, net::ssl::context::pem, ec);
+  if (ec) throw std::runtime_error("--tls-key " + o.tls_key + ": " + ec.message());
+  if (SSL_CTX_check_private_key(tls->native_handle()) != 1) {
+    throw std::runtime_error("--tls-key " + o.tls_key + " does not match --tls-cert " + o.tls_cert);
+  }
+  return tls;
+}
+
 /// The editor's address: with the edit token (else the read token) in its fragment when tokens
 /// are configured. The fragment never reaches a server, and the page moves it out of the
 /// address bar.
@@ -85,6 +104,10 @@ void Server::start() {
     log_line("warning: test hook DEFORMD_TEST_COMMAND_DELAY_MS: every command sleeps " +
              std::to_string(c.test_command_delay_ms) + " ms first");
   }
+  check_exposure(c);
+  if (!o.tls_cert.empty()) c.tls = load_tls(o);
+  // Until run() handles it, a SIGHUP (reload the tokens) must not end the process.
+  std::signal(SIGHUP, SIG_IGN);
   if (!o.web_root.empty()) {
     if (!fs::is_directory(o.web_root)) {
       throw std::runtime_error("--web-root " + o.web_root + ": not a directory");
@@ -127,9 +150,6 @@ void Server::start() {
     entry->start_precompute(std::move(l.mesh), o.model, l.load_ms);
   }
 
-  check_exposure(c);
-  // Until run() handles it, a SIGHUP (reload the tokens) must not end the process.
-  std::signal(SIGHUP, SIG_IGN);
 
   net::ip::tcp::endpoint endpoint;
   try {
@@ -143,7 +163,7 @@ void Server::start() {
   const auto bound = listener_->local_endpoint();
   const std::string host = bound.address().is_v6() ? "[" + bound.address().to_string() + "]"
                                                    : bound.address().to_string();
-  const std::string base = "http://" + host + ":" + std::to_string(bound.port()) + "/";
+  const std::string base = std::string(c.tls ? "https://" : "http://") + host + ":" + std::to_string(bound.port()) + "/";
   log_line("listening on " + base);
   log_line("editor: " + editor_url(c, base));
   log_line(c.web_root.empty() ? std::string("web client not built: a plain page at /")

@@ -5,6 +5,7 @@
 #include "protocol/client_message.hpp"
 #include "protocol/frames.hpp"
 #include "protocol/messages.hpp"
+#include "server/http_session.hpp"
 
 namespace deformd::server {
 namespace {
@@ -24,17 +25,20 @@ constexpr std::size_t max_queued_replies = 1024;
 
 }  // namespace
 
-WsSession::WsSession(ServerContext& context, ConnectionSlot slot, net::ip::tcp::socket socket,
-                     std::optional<std::string> url_mesh, std::string peer, WsAccess access)
-    : context_(context),
+template <class Stream>
+WsSessionOn<Stream>::WsSessionOn(ServerContext& context, ConnectionSlot slot, Stream stream,
+                                 std::optional<std::string> url_mesh, std::string peer,
+                                 WsAccess access)
+    : WsSession("s" + std::to_string(context.next_session.fetch_add(1))),
+      context_(context),
       slot_(std::move(slot)),
-      ws_(std::move(socket)),
+      ws_(std::move(stream)),
       url_mesh_(std::move(url_mesh)),
       peer_(std::move(peer)),
-      id_("s" + std::to_string(context.next_session.fetch_add(1))),
       access_(std::move(access)) {}
 
-WsSession::~WsSession() {
+template <class Stream>
+WsSessionOn<Stream>::~WsSessionOn() {
   context_.memory.release(MemoryUse::send_queues, queued_bytes_);
   if (open_mesh_) open_mesh_->unsubscribe(this);
   if (accepted_) {
@@ -44,8 +48,9 @@ WsSession::~WsSession() {
   }
 }
 
-void WsSession::start(beast::http::request<beast::http::string_body> upgrade) {
-  beast::get_lowest_layer(ws_).expires_never();
+template <class Stream>
+void WsSessionOn<Stream>::start(beast::http::request<beast::http::string_body> upgrade) {
+  lowest().expires_never();
   websocket::stream_base::timeout timeout{};
   timeout.handshake_timeout = std::chrono::seconds(30);
   timeout.idle_timeout = std::chrono::milliseconds(
@@ -60,8 +65,8 @@ void WsSession::start(beast::http::request<beast::http::string_body> upgrade) {
       }));
   ws_.read_message_max(16 * context_.options.max_message_bytes);
   ws_.write_buffer_bytes(64 * 1024);
-  context_.track(shared_from_this());
-  ws_.async_accept(upgrade, [self = shared_from_this()](beast::error_code ec) {
+  context_.track(self());
+  ws_.async_accept(upgrade, [self = self()](beast::error_code ec) {
     if (ec) {
       self->fail("handshake: " + ec.message());
       return;
@@ -75,17 +80,19 @@ void WsSession::start(beast::http::request<beast::http::string_body> upgrade) {
   });
 }
 
-void WsSession::deliver(Delivery delivery) {
-  net::post(ws_.get_executor(), [self = shared_from_this(), d = std::move(delivery)]() mutable {
+template <class Stream>
+void WsSessionOn<Stream>::deliver(Delivery delivery) {
+  net::post(ws_.get_executor(), [self = self(), d = std::move(delivery)]() mutable {
     self->on_delivery(std::move(d));
   });
 }
 
-void WsSession::close_for_shutdown(bool hard) {
-  net::post(ws_.get_executor(), [self = shared_from_this(), hard] {
+template <class Stream>
+void WsSessionOn<Stream>::close_for_shutdown(bool hard) {
+  net::post(ws_.get_executor(), [self = self(), hard] {
     if (hard) {
       beast::error_code ignored;
-      beast::get_lowest_layer(self->ws_).socket().close(ignored);
+      self->lowest().socket().close(ignored);
     }
     if (self->closed_) return;
     self->closed_ = true;
@@ -95,8 +102,9 @@ void WsSession::close_for_shutdown(bool hard) {
   });
 }
 
-void WsSession::recheck_access() {
-  net::post(ws_.get_executor(), [self = shared_from_this()] {
+template <class Stream>
+void WsSessionOn<Stream>::recheck_access() {
+  net::post(ws_.get_executor(), [self = self()] {
     if (self->closed_ || !self->accepted_) return;
     if (self->context_.tokens.role_of(self->access_.token) >= self->access_.role) return;
     self->closed_ = true;
@@ -107,21 +115,24 @@ void WsSession::recheck_access() {
   });
 }
 
-bool WsSession::replies_backlogged() const {
+template <class Stream>
+bool WsSessionOn<Stream>::replies_backlogged() const {
   return queued_reply_bytes_ > context_.options.max_send_queue_bytes ||
          queue_.size() > max_queued_replies;
 }
 
-void WsSession::read_next() {
+template <class Stream>
+void WsSessionOn<Stream>::read_next() {
   if (reading_ || awaiting_reply_ || closed_ || replies_backlogged()) return;
   reading_ = true;
   ws_.async_read_some(buffer_, 64 * 1024,
-                      [self = shared_from_this()](beast::error_code ec, std::size_t bytes) {
+                      [self = self()](beast::error_code ec, std::size_t bytes) {
                         self->on_read(ec, bytes);
                       });
 }
 
-void WsSession::on_read(beast::error_code ec, std::size_t) {
+template <class Stream>
+void WsSessionOn<Stream>::on_read(beast::error_code ec, std::size_t) {
   reading_ = false;
   if (ec) {
     if (ec == websocket::error::closed) {
@@ -171,7 +182,8 @@ void WsSession::on_read(beast::error_code ec, std::size_t) {
   read_next();
 }
 
-void WsSession::handle_message(std::string_view text) {
+template <class Stream>
+void WsSessionOn<Stream>::handle_message(std::string_view text) {
   const auto received = std::chrono::steady_clock::now();
   protocol::CommandLimits limits;
   limits.max_text_bytes = context_.options.max_message_bytes;
@@ -187,7 +199,8 @@ void WsSession::handle_message(std::string_view text) {
   }
 }
 
-void WsSession::handle_session_request(const protocol::SessionRequest& request) {
+template <class Stream>
+void WsSessionOn<Stream>::handle_session_request(const protocol::SessionRequest& request) {
   const json& request_id = request.request_id;
   auto with_id = [&](json reply) {
     if (!request_id.is_null()) reply["id"] = request_id;
@@ -241,7 +254,7 @@ void WsSession::handle_session_request(const protocol::SessionRequest& request) 
     close_open_mesh();
     open_mesh_ = entry;
     awaiting_reply_ = true;
-    entry->open(shared_from_this(), request_id);
+    entry->open(self(), request_id);
   } else {
     json name = open_mesh_ ? json(open_mesh_->id()) : json(nullptr);
     close_open_mesh();
@@ -249,7 +262,8 @@ void WsSession::handle_session_request(const protocol::SessionRequest& request) 
   }
 }
 
-void WsSession::handle_command(protocol::CommandMessage message,
+template <class Stream>
+void WsSessionOn<Stream>::handle_command(protocol::CommandMessage message,
                                std::chrono::steady_clock::time_point received) {
   const json request_id = message.command.request_id;
   if (access_.role != Role::edit) {
@@ -275,7 +289,7 @@ void WsSession::handle_command(protocol::CommandMessage message,
   }
   std::vector<protocol::ParsedCommand> commands;
   commands.push_back(std::move(message.command));
-  if (auto error = target->submit(std::move(commands), shared_from_this(), nullptr, received)) {
+  if (auto error = target->submit(std::move(commands), self(), nullptr, received)) {
     context_.metrics.commands_error.fetch_add(1);
     reply_error(error->code, error->message, request_id);
     return;
@@ -283,15 +297,18 @@ void WsSession::handle_command(protocol::CommandMessage message,
   awaiting_reply_ = true;
 }
 
-void WsSession::reply_now(json reply) {
+template <class Stream>
+void WsSessionOn<Stream>::reply_now(json reply) {
   enqueue({shared_json(reply), false, false});
 }
 
-void WsSession::reply_error(std::string_view code, std::string message, const json& request_id) {
+template <class Stream>
+void WsSessionOn<Stream>::reply_error(std::string_view code, std::string message, const json& request_id) {
   reply_now(protocol::error_json(protocol::make_error(code, std::move(message)), request_id));
 }
 
-void WsSession::close_open_mesh() {
+template <class Stream>
+void WsSessionOn<Stream>::close_open_mesh() {
   if (open_mesh_) open_mesh_->unsubscribe(this);
   open_mesh_.reset();
   have_positions_ = false;
@@ -299,7 +316,8 @@ void WsSession::close_open_mesh() {
   full_state_requested_ = false;
 }
 
-void WsSession::on_delivery(Delivery d) {
+template <class Stream>
+void WsSessionOn<Stream>::on_delivery(Delivery d) {
   if (closed_) return;
   const bool about_open = d.mesh && d.mesh == open_mesh_;
   switch (d.kind) {
@@ -356,7 +374,8 @@ void WsSession::on_delivery(Delivery d) {
   read_next();
 }
 
-void WsSession::enqueue(Outgoing item) {
+template <class Stream>
+void WsSessionOn<Stream>::enqueue(Outgoing item) {
   queued_bytes_ += item.data->size();
   context_.memory.add(MemoryUse::send_queues, item.data->size());
   if (!item.droppable) queued_reply_bytes_ += item.data->size();
@@ -364,7 +383,8 @@ void WsSession::enqueue(Outgoing item) {
   write_next();
 }
 
-void WsSession::coalesce() {
+template <class Stream>
+void WsSessionOn<Stream>::coalesce() {
   need_full_state_ = true;
   // The front item may be being written: it stays.
   const std::size_t keep = writing_ ? 1 : 0;
@@ -381,27 +401,30 @@ void WsSession::coalesce() {
   queue_ = std::move(kept);
 }
 
-void WsSession::maybe_request_full_state() {
+template <class Stream>
+void WsSessionOn<Stream>::maybe_request_full_state() {
   if (!need_full_state_ || full_state_requested_ || !open_mesh_ || closed_) return;
   for (const auto& item : queue_) {
     if (item.droppable) return;  // the socket is still busy with position data
   }
   full_state_requested_ = true;
-  open_mesh_->request_full_state(shared_from_this());
+  open_mesh_->request_full_state(self());
 }
 
-void WsSession::write_next() {
+template <class Stream>
+void WsSessionOn<Stream>::write_next() {
   if (writing_ || queue_.empty() || closed_) return;
   writing_ = true;
   const Outgoing& item = queue_.front();
   ws_.binary(item.binary);
   ws_.async_write(net::buffer(*item.data),
-                  [self = shared_from_this()](beast::error_code ec, std::size_t bytes) {
+                  [self = self()](beast::error_code ec, std::size_t bytes) {
                     self->on_write(ec, bytes);
                   });
 }
 
-void WsSession::on_write(beast::error_code ec, std::size_t bytes) {
+template <class Stream>
+void WsSessionOn<Stream>::on_write(beast::error_code ec, std::size_t bytes) {
   writing_ = false;
   if (ec) {
     fail("write: " + ec.message());
@@ -418,12 +441,16 @@ void WsSession::on_write(beast::error_code ec, std::size_t bytes) {
   read_next();
 }
 
-void WsSession::fail(const std::string& why) {
+template <class Stream>
+void WsSessionOn<Stream>::fail(const std::string& why) {
   if (closed_) return;
   closed_ = true;
   close_reason_ = why;
   beast::error_code ignored;
-  beast::get_lowest_layer(ws_).socket().close(ignored);
+  lowest().socket().close(ignored);
 }
+
+template class WsSessionOn<PlainStream>;
+template class WsSessionOn<TlsStream>;
 
 }  // namespace deformd::server

@@ -13,7 +13,9 @@
 #include <boost/asio/strand.hpp>
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
+#include <boost/beast/ssl.hpp>
 #include <boost/beast/websocket.hpp>
+#include <boost/beast/websocket/ssl.hpp>
 #include <nlohmann/json.hpp>
 
 #include "protocol/client_message.hpp"
@@ -28,25 +30,41 @@ struct WsAccess {
   bool select_subprotocol = false;  ///< it offered "deformd": the answer selects it
 };
 
+/// A WebSocket connection as the meshes see it (whatever its transport).
 class WsSession : public Closable, public std::enable_shared_from_this<WsSession> {
+ public:
+  explicit WsSession(std::string id) : id_(std::move(id)) {}
+  /// Thread-safe: queues what a mesh sends this session.
+  virtual void deliver(Delivery delivery) = 0;
+  const std::string& session_id() const { return id_; }
+
+ protected:
+  const std::string id_;
+};
+
+/// One WebSocket connection over `Stream` (PlainStream or TlsStream, as HttpSession).
+template <class Stream>
+class WsSessionOn : public WsSession {
  public:
   /// url_mesh: the mesh named by /ws?mesh=ID, if any (already validated).
   /// slot: the connection's count, handed over by the HTTP session it upgrades.
-  WsSession(ServerContext& context, ConnectionSlot slot, boost::asio::ip::tcp::socket socket,
-            std::optional<std::string> url_mesh, std::string peer, WsAccess access);
-  ~WsSession() override;
+  /// stream: the upgraded connection (TLS: its handshake done).
+  WsSessionOn(ServerContext& context, ConnectionSlot slot, Stream stream,
+              std::optional<std::string> url_mesh, std::string peer, WsAccess access);
+  ~WsSessionOn() override;
 
   /// Accepts the upgrade request and starts reading.
   void start(boost::beast::http::request<boost::beast::http::string_body> upgrade);
-  /// Thread-safe: queues what a mesh sends this session.
-  void deliver(Delivery delivery);
+  void deliver(Delivery delivery) override;
   void close_for_shutdown(bool hard) override;
   /// Closes the connection (policy violation) when its token no longer has the role it had.
   void recheck_access() override;
-  const std::string& session_id() const { return id_; }
 
  private:
-  using Stream = boost::beast::websocket::stream<boost::beast::tcp_stream>;
+  std::shared_ptr<WsSessionOn> self() {
+    return std::static_pointer_cast<WsSessionOn>(shared_from_this());
+  }
+  boost::beast::tcp_stream& lowest() { return boost::beast::get_lowest_layer(ws_); }
 
   void read_next();
   void on_read(boost::beast::error_code ec, std::size_t bytes);
@@ -69,10 +87,9 @@ class WsSession : public Closable, public std::enable_shared_from_this<WsSession
 
   ServerContext& context_;
   ConnectionSlot slot_;
-  Stream ws_;
+  boost::beast::websocket::stream<Stream> ws_;
   const std::optional<std::string> url_mesh_;
   const std::string peer_;
-  const std::string id_;
   const WsAccess access_;
 
   boost::beast::flat_buffer buffer_;
