@@ -253,6 +253,18 @@ bool origin_allowed(const SitePolicy& policy, std::string_view origin, std::stri
   return normalized == own || origin_listed(policy, normalized);
 }
 
+std::optional<std::string> exposure_refusal(std::string_view host, bool tokens_required,
+                                            bool insecure_no_auth) {
+  boost::system::error_code ec;
+  const auto address = boost::asio::ip::make_address(std::string(host), ec);
+  if (ec || address.is_loopback() || tokens_required || insecure_no_auth) return std::nullopt;
+  return "refusing to listen on " + std::string(host) +
+         " without a token: anyone who can reach it could read, change and delete every mesh.\n"
+         "Set one: DEFORMD_TOKEN=$(openssl rand -hex 32) deformd serve ... (or --token-file FILE "
+         "with lines \"edit TOKEN\"), or bind to 127.0.0.1, or pass --insecure-no-auth if a "
+         "proxy in front checks who may connect";
+}
+
 std::string normalize_origin(std::string_view origin) {
   std::string value = lower(trim(origin));
   while (!value.empty() && value.back() == '/') value.pop_back();

@@ -142,6 +142,12 @@ bool origin_allowed(const SitePolicy& policy, std::string_view origin, std::stri
 /// True when `origin` is an --allow-origin one (cross-origin requests from it get CORS headers).
 bool origin_listed(const SitePolicy& policy, std::string_view origin);
 
+/// Why the server must not listen on `host` as configured, or nullopt: an address beyond
+/// loopback needs a token unless `insecure_no_auth` (as Redis's protected mode). The message
+/// says how to set one. A host that is not an IP address gives nullopt (binding reports it).
+std::optional<std::string> exposure_refusal(std::string_view host, bool tokens_required,
+                                            bool insecure_no_auth);
+
 /// Normalises an --allow-origin value: "scheme://host[:port]" in lower case without a trailing
 /// '/'. Throws std::invalid_argument for anything else (paths, "null", "*").
 std::string normalize_origin(std::string_view origin);

@@ -44,20 +44,15 @@ std::string mesh_id_for(const std::string& path, const MeshRegistry& registry) {
 /// --insecure-no-auth, which is logged loudly.
 void check_exposure(ServerContext& c) {
   const ServerOptions& o = c.options;
-  boost::system::error_code ec;
-  const auto address = net::ip::make_address(o.host, ec);
-  if (ec || address.is_loopback() || c.tokens.required()) return;  // a bad address fails later
-  if (!o.insecure_no_auth) {
-    throw std::runtime_error(
-        "refusing to listen on " + o.host +
-        " without a token: anyone who can reach it could read, change and delete every mesh.\n"
-        "Set one: DEFORMD_TOKEN=$(openssl rand -hex 32) deformd serve ... (or --token-file FILE "
-        "with lines \"edit TOKEN\"), or bind to 127.0.0.1, or pass --insecure-no-auth "
-        "if a proxy in front checks who may connect");
+  if (auto refusal = exposure_refusal(o.host, c.tokens.required(), o.insecure_no_auth)) {
+    throw std::runtime_error(*refusal);
   }
-  log_line("WARNING: --insecure-no-auth: listening on " + o.host +
-           " without a token; anyone who can reach this port can read, change and delete "
-           "every mesh");
+  if (o.insecure_no_auth && !exposure_refusal(o.host, c.tokens.required(), false)) return;
+  if (o.insecure_no_auth) {
+    log_line("WARNING: --insecure-no-auth: listening on " + o.host +
+             " without a token; anyone who can reach this port can read, change and delete "
+             "every mesh");
+  }
 }
 
 /// The TLS context of --tls-cert and --tls-key: TLS 1.2 and later. Throws std::runtime_error

@@ -1,9 +1,12 @@
 # Tests of the web client (web_client/):
-#   web_client_unit  its pure parts (frames, normals), no server
-#   e2e_client       its protocol client from Node against a real `deformd serve`
+#   web_client_unit  its pure parts (frames, normals, tokens), no server
+#   e2e_client       its protocol client from Node against a real `deformd serve`, without and
+#                    with access tokens (edit, read, none), and the `editor:` line serve prints
 #   e2e_browser      the editor in headless Chromium (Debian's, driven by playwright-core from
-#                    web_client/node_modules) against a real `deformd serve` on 127.0.0.1; it
-#                    saves screenshots in test-artifacts/ at the repository root.
+#                    web_client/node_modules) against a real `deformd serve` on 127.0.0.1: the
+#                    editor; pages of another origin that try to edit (servers without and with
+#                    tokens); the editor with edit, read and no tokens. It saves screenshots in
+#                    test-artifacts/ at the repository root.
 # web_client_build (npm run build) runs first: both e2e tests serve web_client/dist.
 find_program(DEFORMD_NODE node)
 if(NOT DEFORMD_NODE)

@@ -1,12 +1,14 @@
 // The JavaScript protocol client (web_client/src/client.js, http_api.js) used from Node against
-// a real `deformd serve`: what other tools importing it get. Needs a global WebSocket
-// (Node 20: node --experimental-websocket --test tests/e2e/client.test.js).
+// a real `deformd serve`: what other tools importing it get, without and with access tokens.
+// Needs a global WebSocket (Node 20: node --experimental-websocket --test tests/e2e/client.test.js).
 
 import assert from 'node:assert/strict';
 import { after, before, describe, test } from 'node:test';
 import { DeformdClient, ProtocolError } from '../../web_client/src/client.js';
 import { HttpApi } from '../../web_client/src/http_api.js';
-import { maxDifference, serverPositions, sphereObj, startServer } from './harness.js';
+import {
+  getJson, maxDifference, postCommands, randomToken, serverPositions, sphereObj, startServer, writeTokenFile,
+} from './harness.js';
 
 const MESH = 'pillar';
 
@@ -85,5 +87,120 @@ describe('protocol client in Node', { timeout: 60_000 }, () => {
     assert.equal(mesh.triangles.length, 3 * 2 * 16 * 11);
     await assert.rejects(api.upload(new Blob(['not a mesh']), { format: 'obj' }), { code: 'bad_mesh', status: 422 });
     assert.ok((await api.listMeshes()).some((m) => m.id === 'node-ball'));
+  });
+});
+
+describe('protocol client with access tokens', { timeout: 90_000 }, () => {
+  const EDIT = randomToken();
+  const READ = randomToken();
+  let server;
+  const clients = [];
+  const connect = (token, options = {}) => {
+    const client = new DeformdClient({ url: `${server.url.replace('http', 'ws')}/ws`, mesh: MESH, token, ...options });
+    clients.push(client);
+    return client;
+  };
+  const revision = async () => (await getJson(server, `/api/meshes/${MESH}`)).revision;
+
+  before(async () => {
+    // The token file (lines `edit TOKEN` / `read TOKEN`, a comment); the harness's own HTTP
+    // requests use the edit token.
+    server = await startServer({ args: ['--token-file', writeTokenFile({ edit: EDIT, read: READ })], token: EDIT });
+  });
+
+  after(async () => {
+    for (const client of clients) client.close();
+    await server?.stop();
+  });
+
+  test('the edit token: hello says edit, commands change the mesh', async () => {
+    const client = connect(EDIT);
+    const mesh = await client.connect();
+    assert.equal(client.role, 'edit');
+    const rest = mesh.positions.slice();
+    const before = await revision();
+    const reply = await client.move([{ id: 0, by: [0, 0, 0.3] }]);
+    assert.equal(reply.revision, before + 1);
+    assert.equal(await revision(), before + 1, 'the server applied it');
+    assert.ok(maxDifference(await serverPositions(server, MESH), rest) > 0.01, 'the server\'s mesh changed');
+    const api = new HttpApi(server.url, { token: EDIT });
+    assert.deepEqual(await api.access(), { role: 'edit', auth: 'token' });
+    const summary = await api.upload(new Blob([sphereObj(8, 10)]), { format: 'obj', id: 'token-ball', modelOptions: { inner: 8, outer: 8 } });
+    assert.equal(summary.id, 'token-ball', 'an upload (application/octet-stream, ?format=obj) with the edit token');
+    const undone = await api.commands(MESH, { op: 'undo' });
+    assert.equal(undone.revision, before + 2);
+  });
+
+  test('the read token: it watches, its commands are forbidden', async () => {
+    const client = connect(READ);
+    await client.connect();
+    assert.equal(client.role, 'read');
+    const before = await revision();
+    const served = await serverPositions(server, MESH);
+    assert.equal(maxDifference(client.mesh.positions, served), 0, 'it got the mesh');
+    await assert.rejects(client.move([{ id: 0, by: [0, 0, 0.3] }]), (error) => error instanceof ProtocolError && error.code === 'forbidden');
+    await assert.rejects(client.undo(), { code: 'forbidden' });
+    assert.equal(await revision(), before, 'nothing applied');
+    assert.equal(maxDifference(await serverPositions(server, MESH), served), 0);
+
+    // An edit by the edit token reaches the read client.
+    const reply = await postCommands(server, MESH, { op: 'move', points: [{ id: 1, by: [0.2, 0, 0] }] });
+    const deadline = Date.now() + 5000;
+    while (client.mesh.revision !== reply.revision && Date.now() < deadline) await new Promise((resolve) => setTimeout(resolve, 20));
+    assert.equal(client.mesh.revision, reply.revision);
+    assert.equal(maxDifference(client.mesh.positions, await serverPositions(server, MESH)), 0);
+
+    const api = new HttpApi(server.url, { token: READ });
+    assert.deepEqual(await api.access(), { role: 'read', auth: 'token' });
+    assert.ok((await api.listMeshes()).some((m) => m.id === MESH), 'it lists');
+    const file = await api.download(MESH, 'obj');
+    assert.ok((await file.text()).includes('\nv '), 'it downloads');
+    await assert.rejects(api.commands(MESH, { op: 'undo' }), { code: 'forbidden', status: 403 });
+    await assert.rejects(api.upload(new Blob([sphereObj(6, 8)]), { format: 'obj', id: 'read-ball' }), { code: 'forbidden', status: 403 });
+    await assert.rejects(api.deleteMesh(MESH), { code: 'forbidden', status: 403 });
+    assert.equal(await revision(), reply.revision, 'still nothing applied by the read token');
+    assert.ok(!(await api.listMeshes()).some((m) => m.id === 'read-ball'), 'nor uploaded');
+  });
+
+  test('no token or a wrong one: the WebSocket does not connect, HTTP answers 401', async () => {
+    for (const token of [null, randomToken()]) {
+      const client = connect(token, { reconnect: false });
+      const statuses = [];
+      const failures = [];
+      client.addEventListener('status', (event) => statuses.push(event.detail.status));
+      client.addEventListener('connectfailed', (event) => failures.push(event.detail));
+      await assert.rejects(client.connect(), { code: 'disconnected' });
+      assert.ok(!statuses.includes('open'), `never open: ${statuses}`);
+      assert.equal(client.status, 'closed');
+      assert.equal(failures.length, 1, 'connectfailed once');
+      assert.equal(failures[0].everConnected, false);
+      const api = new HttpApi(server.url, { token });
+      await assert.rejects(api.access(), { code: 'unauthorized', status: 401 });
+      await assert.rejects(api.listMeshes(), { code: 'unauthorized', status: 401 });
+    }
+    const response = await fetch(`${server.url}/api/meshes`);
+    assert.equal(response.status, 401);
+    assert.match(response.headers.get('www-authenticate') ?? '', /^Bearer/);
+    assert.equal((await response.json()).error.code, 'unauthorized');
+    assert.equal((await fetch(`${server.url}/healthz`)).status, 200, '/healthz needs no token');
+    assert.equal((await fetch(`${server.url}/`)).status, 200, 'nor the editor\'s files');
+    // A token in the URL is not taken.
+    const query = await fetch(`${server.url}/api/meshes?token=${EDIT}`);
+    assert.ok(query.status === 401 || query.status === 400, `?token= is refused: ${query.status}`);
+  });
+});
+
+describe('deformd serve prints the editor\'s URL', { timeout: 60_000 }, () => {
+  test('with the edit token, else the read token, else none', async () => {
+    const [edit, read] = [randomToken(), randomToken()];
+    for (const [tokens, expected] of [[{ edit, read }, edit], [{ read }, read], [{}, null]]) {
+      const server = await startServer({ tokens });
+      try {
+        assert.ok(server.log().includes(`listening on ${server.url}/`), server.log());
+        assert.equal(server.editorUrl, expected ? `${server.url}/#token=${expected}` : `${server.url}/`, server.log());
+      } finally {
+        await server.stop();
+      }
+    }
   });
 });

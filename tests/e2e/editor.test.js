@@ -1,12 +1,17 @@
 // End-to-end tests of the browser editor (web_client/) against a real `deformd serve`, in
-// headless Chromium. Run: DEFORMD_BINARY=build/app/deformd node --test tests/e2e/
+// headless Chromium: the editor itself; pages of another origin that try to edit (with and
+// without tokens on the server); the editor with access tokens (edit, read, none).
+// Run: DEFORMD_BINARY=build/app/deformd node --test tests/e2e/
 // Screenshots go to test-artifacts/ (or $DEFORMD_TEST_ARTIFACTS).
 
 import assert from 'node:assert/strict';
+import fs from 'node:fs';
+import http from 'node:http';
 import { after, before, describe, test } from 'node:test';
 import {
-  ensureClientBuilt, getJson, launchBrowser, maxDifference, newPage, openEditor, pagePositions,
-  objToOff, screenshot, serverPositions, settle, sphereObj, startServer, waitForEditorReady,
+  ensureClientBuilt, getJson, launchBrowser, maxDifference, metricSum, newPage, openEditor, pagePositions,
+  objToOff, postCommands, randomToken, screenshot, serverPositions, settle, sphereObj, startOriginServer,
+  startServer, waitForEditorReady, withToken,
 } from './harness.js';
 
 const BUNNY = 'bunny';
@@ -14,6 +19,10 @@ const PILLAR = 'pillar';
 // Messages Chromium itself logs as console errors for what a test does on purpose.
 const FAILED_WEBSOCKET = /WebSocket connection to .* failed/;
 const FAILED_REQUEST = /Failed to load resource: the server responded with a status of (409|415|422)/;
+const REFUSED_REQUEST = /Failed to load resource: the server responded with a status of (401|403)/;
+// While the server is down, the page asks GET /api/access why its WebSocket cannot connect
+// (a refused token looks the same in a browser): Chromium logs each failed attempt.
+const SERVER_DOWN = /Failed to load resource: net::ERR_CONNECTION_REFUSED/;
 
 let server;
 let browser;
@@ -55,9 +64,9 @@ async function mouseDrag(page, { x, y }, dx, dy, steps = 12) {
   await page.mouse.up();
 }
 
-async function assertPageMatchesServer(page, mesh) {
-  const revision = await settle(page, server, mesh);
-  const [held, served] = [await pagePositions(page), await serverPositions(server, mesh)];
+async function assertPageMatchesServer(page, mesh, on = server) {
+  const revision = await settle(page, on, mesh);
+  const [held, served] = [await pagePositions(page), await serverPositions(on, mesh)];
   assert.equal(held.length, served.length, 'vertex counts');
   assert.equal(maxDifference(held, served), 0, `positions at revision ${revision} differ from the server's`);
   return { revision, positions: held };
@@ -280,7 +289,7 @@ describe('browser editor', { timeout: 170_000 }, () => {
     const restored = await assertPageMatchesServer(page, PILLAR);
     assert.ok(maxDifference(restored.positions, edited.positions) < 1e-4, 'the edit is back on the restarted server');
     await screenshot(page, 'editor-after-restart.png');
-    assert.deepEqual(unexpectedErrors(page, [FAILED_WEBSOCKET]), []);
+    assert.deepEqual(unexpectedErrors(page, [FAILED_WEBSOCKET, SERVER_DOWN]), []);
     // The first editor reconnected too: it shows the server's state.
     await waitForEditorReady(editor);
     await assertPageMatchesServer(editor, BUNNY);
@@ -318,10 +327,375 @@ describe('browser editor', { timeout: 170_000 }, () => {
     await page.click('#undo');
     const undone = await assertPageMatchesServer(page, PILLAR);
     assert.equal(maxDifference(undone.positions, before.positions), 0, 'the gizmo drag is one undoable step');
-    assert.deepEqual(unexpectedErrors(page, [FAILED_WEBSOCKET]), []);
+    assert.deepEqual(unexpectedErrors(page, [FAILED_WEBSOCKET, SERVER_DOWN]), []);
   });
 
   test('no console errors on the editor page', () => {
-    assert.deepEqual(unexpectedErrors(editor, [FAILED_WEBSOCKET]), []);
+    assert.deepEqual(unexpectedErrors(editor, [FAILED_WEBSOCKET, SERVER_DOWN]), []);
+  });
+});
+
+// ---- pages of another origin -------------------------------------------------------------------
+
+const ATTACK_COMMAND = { op: 'move', points: [{ id: 0, by: [0, 0, 0.5] }] };
+// A text/plain form posts `name=value\r\n`: split a JSON command so that it stays JSON.
+const FORM_NAME = '{"op":"move","points":[{"id":0,"by":[0,0,0.5]}],"gesture":"';
+const FORM_VALUE = 'x"}';
+
+/**
+ * A page that tries, from its own origin, to edit `mesh` on the deformd server at `target`:
+ * WebSocket upgrades (no subprotocol, `deformd`, and with `token` when given), a no-cors
+ * fetch with text/plain, and form posts (text/plain and urlencoded) into an iframe. It puts
+ * what happened in `window.attack` (a promise).
+ */
+function attackPage(target, mesh, token) {
+  return `<!doctype html><meta charset="utf-8"><title>elsewhere</title>
+<iframe name="sink" id="sink"></iframe>
+<script>
+const target = ${JSON.stringify(target)};
+const mesh = ${JSON.stringify(mesh)};
+const token = ${JSON.stringify(token ?? null)};
+const command = ${JSON.stringify(ATTACK_COMMAND)};
+function socket(protocols) {
+  return new Promise((resolve) => {
+    const result = { opened: false, code: null, messages: [] };
+    let ws;
+    try {
+      const url = target.replace(/^http/, 'ws') + '/ws?mesh=' + mesh;
+      ws = protocols ? new WebSocket(url, protocols) : new WebSocket(url);
+    } catch (error) {
+      resolve({ ...result, thrown: String(error) });
+      return;
+    }
+    const timer = setTimeout(() => { ws.close(); resolve({ ...result, timedOut: true }); }, 5000);
+    ws.onopen = () => {
+      result.opened = true;
+      ws.send(JSON.stringify({ op: 'open', mesh }));
+      ws.send(JSON.stringify({ ...command, id: 1 }));
+      ws.send(JSON.stringify({ op: 'reset', id: 2 }));
+      setTimeout(() => ws.close(), 1000);
+    };
+    ws.onmessage = (event) => { if (typeof event.data === 'string') result.messages.push(event.data.slice(0, 300)); };
+    ws.onclose = (event) => { clearTimeout(timer); result.code = event.code; resolve(result); };
+  });
+}
+async function noCorsFetch() {
+  try {
+    const response = await fetch(target + '/api/meshes/' + mesh + '/commands', {
+      method: 'POST', mode: 'no-cors', headers: { 'Content-Type': 'text/plain' }, body: JSON.stringify(command) });
+    return 'sent:' + response.type;
+  } catch (error) {
+    return 'failed:' + error.message;
+  }
+}
+function formPost(enctype) {
+  return new Promise((resolve) => {
+    const sink = document.getElementById('sink');
+    const timer = setTimeout(() => resolve('timed out'), 5000);
+    sink.onload = () => { clearTimeout(timer); resolve('loaded'); };
+    const form = document.createElement('form');
+    form.method = 'POST';
+    form.enctype = enctype;
+    form.target = 'sink';
+    form.action = target + '/api/meshes/' + mesh + '/commands';
+    const input = document.createElement('input');
+    input.type = 'hidden';
+    input.name = ${JSON.stringify(FORM_NAME)};
+    input.value = ${JSON.stringify(FORM_VALUE)};
+    form.append(input);
+    document.body.append(form);
+    form.submit();
+    form.remove();
+  });
+}
+window.attack = (async () => ({
+  socketPlain: await socket(null),
+  socketDeformd: await socket(['deformd']),
+  socketToken: token ? await socket(['deformd', 'deformd.bearer.' + token]) : null,
+  fetch: await noCorsFetch(),
+  formText: await formPost('text/plain'),
+  formUrlencoded: await formPost('application/x-www-form-urlencoded'),
+}))();
+</script>`;
+}
+
+/** Sends an HTTP request from Node with exactly these headers (Host and Origin included). */
+function rawRequest(url, { method = 'GET', headers = {}, body } = {}) {
+  return new Promise((resolve, reject) => {
+    const request = http.request(url, { method, headers, timeout: 10_000 }, (response) => {
+      let text = '';
+      response.setEncoding('utf8').on('data', (chunk) => { text += chunk; }).on('end', () => resolve({ status: response.statusCode, text }));
+    });
+    request.on('timeout', () => request.destroy(new Error(`${method} ${url}: no answer in 10 s`)));
+    request.on('error', reject);
+    request.end(body);
+  });
+}
+
+for (const withTokens of [false, true]) {
+  describe(`a page of another origin cannot edit (server ${withTokens ? 'with' : 'without'} tokens)`, { timeout: 90_000 }, () => {
+    const tokens = withTokens ? { edit: randomToken(), read: randomToken() } : {};
+    let target;
+    let elsewhere;
+    let attacker;
+
+    before(async () => {
+      ensureClientBuilt();
+      [target, attacker] = await Promise.all([startServer({ tokens }), launchBrowser()]);
+      // The edit token is on the attacking page too (as if it had leaked): the origin rule alone
+      // must stop its WebSocket.
+      elsewhere = await startOriginServer({ '/': attackPage(target.url, PILLAR, tokens.edit) });
+    });
+
+    after(async () => {
+      await attacker?.close();
+      await elsewhere?.close();
+      await target?.stop();
+    });
+
+    test('its WebSocket is refused and its posts change nothing on the server', async () => {
+      const waitReady = async () => {
+        const deadline = Date.now() + 20_000;
+        while ((await getJson(target, `/api/meshes/${PILLAR}`)).state !== 'ready') {
+          assert.ok(Date.now() < deadline, 'the pillar gets ready');
+          await new Promise((resolve) => setTimeout(resolve, 50));
+        }
+      };
+      await waitReady();
+      const before = await getJson(target, `/api/meshes/${PILLAR}`);
+      const beforePositions = await serverPositions(target, PILLAR);
+      const refusedBefore = await metricSum(target, 'deformd_http_requests_total', ({ code }) => code >= '400' && code < '500');
+
+      const page = await newPage(attacker.context);
+      await page.goto(`${elsewhere.url}/`);
+      const attack = await page.evaluate(() => window.attack);
+      const sockets = [attack.socketPlain, attack.socketDeformd, ...(withTokens ? [attack.socketToken] : [])];
+      for (const socket of sockets) {
+        assert.equal(socket.opened, false, `the upgrade from another origin is refused: ${JSON.stringify(socket)}`);
+        assert.equal(socket.code, 1006, 'the browser sees a failed connection');
+      }
+      assert.equal(attack.fetch, 'sent:opaque', 'the no-cors fetch went out');
+      assert.equal(attack.formText, 'loaded', 'the text/plain form was posted');
+      assert.equal(attack.formUrlencoded, 'loaded', 'the urlencoded form was posted');
+      assert.ok(elsewhere.requests.includes('GET /'), 'the attacking page was served from its own origin');
+
+      const after = await getJson(target, `/api/meshes/${PILLAR}`);
+      assert.equal(after.revision, before.revision, 'no command was applied');
+      assert.equal(maxDifference(await serverPositions(target, PILLAR), beforePositions), 0, 'the mesh is unchanged');
+      const refusedAfter = await metricSum(target, 'deformd_http_requests_total', ({ code }) => code >= '400' && code < '500');
+      assert.ok(refusedAfter - refusedBefore >= 3, `the three posts reached the server and were refused (${refusedAfter - refusedBefore} 4xx answers)`);
+      await page.close();
+
+      // Without a browser: the content-type rule alone (no Origin header) refuses the same
+      // bodies as text/plain; a foreign Host (DNS rebinding) is refused too.
+      const commandsUrl = `${target.url}/api/meshes/${PILLAR}/commands`;
+      const formBody = `${FORM_NAME}=${FORM_VALUE}\r\n`;
+      for (const body of [JSON.stringify(ATTACK_COMMAND), formBody]) {
+        const answer = await rawRequest(commandsUrl, { method: 'POST', headers: withToken(target, { 'Content-Type': 'text/plain' }), body });
+        assert.equal(answer.status, 415, `text/plain: ${answer.text}`);
+        assert.equal(JSON.parse(answer.text).error.code, 'bad_format');
+      }
+      const foreignOrigin = await rawRequest(commandsUrl, { method: 'POST',
+        headers: withToken(target, { 'Content-Type': 'application/json', Origin: elsewhere.url }), body: JSON.stringify(ATTACK_COMMAND) });
+      assert.equal(foreignOrigin.status, 403, `a foreign Origin: ${foreignOrigin.text}`);
+      assert.equal(JSON.parse(foreignOrigin.text).error.code, 'forbidden');
+      const rebound = await rawRequest(commandsUrl, { method: 'POST',
+        headers: withToken(target, { 'Content-Type': 'application/json', Host: 'attacker.example:80' }), body: JSON.stringify(ATTACK_COMMAND) });
+      assert.equal(rebound.status, 403, `a foreign Host: ${rebound.text}`);
+      assert.equal((await getJson(target, `/api/meshes/${PILLAR}`)).revision, before.revision, 'still nothing applied');
+
+      // The control: the same bodies as application/json from the server's own origin apply,
+      // so it was the rules that stopped them.
+      for (const body of [JSON.stringify(ATTACK_COMMAND), formBody]) {
+        const answer = await rawRequest(commandsUrl, { method: 'POST',
+          headers: withToken(target, { 'Content-Type': 'application/json', Origin: target.url }), body });
+        assert.equal(answer.status, 200, `the same command, allowed: ${answer.text}`);
+      }
+      const applied = await getJson(target, `/api/meshes/${PILLAR}`);
+      assert.equal(applied.revision, before.revision + 2, 'both control commands applied');
+      assert.ok(maxDifference(await serverPositions(target, PILLAR), beforePositions) > 0.01, 'and moved the mesh');
+    });
+  });
+}
+
+// ---- the editor with access tokens -------------------------------------------------------------
+
+describe('the editor with access tokens', { timeout: 150_000 }, () => {
+  const EDIT = randomToken();
+  const READ = randomToken();
+  let secured;
+  let tabs;
+
+  before(async () => {
+    ensureClientBuilt();
+    [secured, tabs] = await Promise.all([startServer({ tokens: { edit: EDIT, read: READ } }), launchBrowser()]);
+  });
+
+  after(async () => {
+    await tabs?.close();
+    await secured?.stop();
+  });
+
+  const tab = async () => newPage(tabs.context);
+  const storedToken = (page) => page.evaluate(() => sessionStorage.getItem('deformd.token'));
+
+  /** No request's path or query (the fragment never leaves the browser) and no console line holds a token. */
+  function assertTokenNotLeaked(page) {
+    for (const token of [EDIT, READ]) {
+      const inUrls = page.requestUrls.filter((url) => url.split('#')[0].includes(token));
+      assert.deepEqual(inUrls, [], 'no request URL holds a token');
+      assert.deepEqual(page.consoleTexts.filter((text) => text.includes(token)), [], 'no console message holds a token');
+    }
+    assert.ok(page.requestUrls.some((url) => url.includes('/api/')), 'the page made API requests');
+  }
+
+  /** Drags a control point on `page` and returns the revision before it. */
+  async function dragSomePoint(page, dx = 60, dy = -45) {
+    const point = await grabbablePoint(page);
+    assert.ok(point, 'a control point on screen to grab');
+    await mouseDrag(page, point, dx, dy);
+    return point;
+  }
+
+  test('the printed editor URL (#token=EDIT) opens the editor, the token leaves the address bar, edits apply', async () => {
+    assert.equal(secured.editorUrl, `${secured.url}/#token=${EDIT}`, `the editor: line (log:\n${secured.log()})`);
+    assert.ok(secured.log().includes(`listening on ${secured.url}/`));
+    const page = await tab();
+    await page.goto(secured.editorUrl);
+    await page.waitForSelector(`#mesh-rows tr[data-mesh="${BUNNY}"]`);
+    assert.equal(page.url(), `${secured.url}/`, 'no token in the address bar');
+    assert.equal(await page.evaluate(() => location.hash), '');
+    assert.equal(await storedToken(page), EDIT, 'the token is in sessionStorage');
+    assert.equal(await page.evaluate(() => window.deformd.role()), 'edit');
+    assert.equal(await page.isHidden('#view-only'), true);
+    assert.equal(await page.isVisible('#drop-zone'), true, 'uploads are offered');
+    assert.ok(await page.locator(`#mesh-rows tr[data-mesh="${BUNNY}"] button`).count() === 1, 'Delete is offered');
+
+    await page.click(`#mesh-rows tr[data-mesh="${BUNNY}"] a`);
+    await waitForEditorReady(page);
+    assert.equal(page.url(), `${secured.url}/?mesh=${BUNNY}`);
+    const start = await assertPageMatchesServer(page, BUNNY, secured);
+    await dragSomePoint(page);
+    const edited = await assertPageMatchesServer(page, BUNNY, secured);
+    assert.ok(edited.revision > start.revision, 'the drag was applied on the server');
+    assert.ok(maxDifference(edited.positions, start.positions) > 0.05, 'the server\'s mesh changed');
+    await page.click('#undo');
+    const undone = await assertPageMatchesServer(page, BUNNY, secured);
+    assert.equal(maxDifference(undone.positions, start.positions), 0, 'undo works with the token');
+
+    // The download link cannot carry the token: the page fetches the file with it.
+    const [download] = await Promise.all([page.waitForEvent('download'), page.click('#download-obj')]);
+    const obj = fs.readFileSync(await download.path(), 'utf8');
+    assert.equal(obj.split('\n').filter((line) => line.startsWith('v ')).length, start.positions.length / 3, 'the OBJ download has every vertex');
+    assert.ok(!page.url().includes(EDIT) && !(await page.getAttribute('#download-obj', 'href')).includes(EDIT), 'no URL holds the token');
+    await screenshot(page, 'editor-edit-token.png');
+    assert.deepEqual(unexpectedErrors(page), []);
+    assertTokenNotLeaked(page);
+    await page.close();
+  });
+
+  test('a read token opens the editor view only: controls off, edits refused, others\' edits shown live', async () => {
+    const page = await tab();
+    await page.goto(`${secured.url}/?mesh=${PILLAR}#token=${READ}`);
+    await waitForEditorReady(page);
+    assert.equal(page.url(), `${secured.url}/?mesh=${PILLAR}`, 'the token left the address bar, the mesh stayed');
+    assert.equal(await storedToken(page), READ);
+    await page.waitForSelector('#view-only:not([hidden])');
+    assert.match(await page.textContent('#view-only'), /View only: this token can read but not edit/);
+    assert.equal(await page.evaluate(() => window.deformd.readOnly()), true);
+    assert.equal(await page.evaluate(() => window.deformd.client.role), 'read', 'hello says read');
+    for (const selector of ['#undo', '#redo', '#reset', '#twist-angle', '#pick-from', '#pick-to', '#twist-done',
+      '#twist-clear', '#twist-from-x', 'input[name="drag-mode"][value="plane"]', 'input[name="drag-mode"][value="gizmo"]']) {
+      assert.equal(await page.isDisabled(selector), true, `${selector} is disabled`);
+    }
+    const stats = await page.evaluate(() => window.deformd.pixelStats());
+    assert.ok(stats.fraction > 0.02, 'the mesh is drawn');
+
+    const before = await assertPageMatchesServer(page, PILLAR, secured);
+    await dragSomePoint(page);
+    await pressKeys(page, 'Control+z');
+    // Past the UI: the server itself refuses the read token's command.
+    const direct = await page.evaluate(() => window.deformd.client.move([{ id: 0, by: [0, 0, 0.5] }]).then(() => 'applied', (e) => e.code));
+    assert.equal(direct, 'forbidden');
+    const still = await assertPageMatchesServer(page, PILLAR, secured);
+    assert.equal(still.revision, before.revision, 'nothing was applied');
+    assert.equal(maxDifference(still.positions, before.positions), 0, 'the mesh is unchanged');
+
+    // Someone with the edit token edits over HTTP: the view-only page follows.
+    const reply = await postCommands(secured, PILLAR, { op: 'move', points: [{ id: 0, by: [0, 0, 0.4] }] });
+    assert.equal(reply.revision, before.revision + 1);
+    await page.waitForFunction((revision) => window.deformd.revision() === revision, reply.revision, { timeout: 10_000 });
+    const followed = await assertPageMatchesServer(page, PILLAR, secured);
+    assert.ok(maxDifference(followed.positions, before.positions) > 0.01, 'the page shows the other edit');
+    const pose = await page.evaluate(() => window.deformd.controlPoints()[0].position);
+    assert.deepEqual(pose, reply.points[0].position, 'and the moved control point');
+    await screenshot(page, 'editor-view-only.png');
+    assertTokenNotLeaked(page);
+
+    // The list, same tab (the token stays in sessionStorage): no uploads, no deletes.
+    await page.click('#home-link');
+    await page.waitForSelector(`#mesh-rows tr[data-mesh="${PILLAR}"]`);
+    assert.equal(await page.isHidden('#drop-zone'), true, 'no upload zone');
+    assert.equal(await page.locator('#mesh-rows button').count(), 0, 'no Delete buttons');
+    assert.equal(await page.isVisible('#view-only'), true);
+    assert.deepEqual(unexpectedErrors(page), []);
+    await page.close();
+  });
+
+  test('without a token the dialog asks for one; a wrong one is refused, the edit token works', async () => {
+    const page = await tab();
+    await page.goto(`${secured.url}/?mesh=${BUNNY}`);
+    await page.waitForSelector('#token-dialog[open]');
+    assert.equal(await page.evaluate(() => document.activeElement?.id), 'token-input', 'the input has the focus');
+    const input = page.getByLabel('Token', { exact: true });
+    assert.equal(await input.count(), 1, 'the input is labelled');
+    assert.equal(await page.evaluate(() => window.deformd.page), null, 'no page behind the dialog yet');
+
+    await input.fill('too-short');
+    await input.press('Enter');
+    await page.waitForSelector('#token-dialog-error:not([hidden])');
+    assert.match(await page.textContent('#token-dialog-error'), /16 to 512 characters/);
+    await input.fill(randomToken());
+    await input.press('Enter');
+    await page.waitForFunction(() => /did not accept/.test(document.getElementById('token-dialog-error').textContent));
+    assert.equal(await page.isVisible('#token-dialog'), true, 'a refused token keeps the dialog open');
+    assert.equal(await storedToken(page), null, 'and is not stored');
+
+    await input.fill(EDIT);
+    await input.press('Enter'); // Enter submits
+    await page.waitForSelector('#token-dialog', { state: 'hidden' });
+    await waitForEditorReady(page);
+    assert.equal(await storedToken(page), EDIT);
+    assert.equal(await page.evaluate(() => window.deformd.readOnly()), false);
+    const start = await assertPageMatchesServer(page, BUNNY, secured);
+    await dragSomePoint(page, -50, 40);
+    const edited = await assertPageMatchesServer(page, BUNNY, secured);
+    assert.ok(edited.revision > start.revision && maxDifference(edited.positions, start.positions) > 0.05, 'the edit applied on the server');
+    assertTokenNotLeaked(page);
+    assert.deepEqual(unexpectedErrors(page, [REFUSED_REQUEST]), []);
+    await page.close();
+  });
+
+  test('a stored token the server no longer takes: the editor asks again and reconnects', async () => {
+    const page = await tab();
+    await page.goto(`${secured.url}/?mesh=${PILLAR}#token=${EDIT}`);
+    await waitForEditorReady(page);
+    // The server restarts with other tokens: the page's WebSocket is refused from now on.
+    const port = secured.port;
+    await secured.stop();
+    const NEW_EDIT = randomToken();
+    secured = await startServer({ port, tokens: { edit: NEW_EDIT, read: READ } });
+    await page.waitForSelector('#token-dialog[open]', { timeout: 20_000 });
+    assert.match(await page.textContent('#token-dialog-message'), /did not accept/);
+    await page.getByLabel('Token', { exact: true }).fill(NEW_EDIT);
+    await page.click('#token-ok');
+    await waitForEditorReady(page);
+    assert.equal(await storedToken(page), NEW_EDIT);
+    const start = await assertPageMatchesServer(page, PILLAR, secured);
+    await dragSomePoint(page);
+    const edited = await assertPageMatchesServer(page, PILLAR, secured);
+    assert.ok(edited.revision > start.revision, 'the edit applied on the restarted server');
+    assert.deepEqual(unexpectedErrors(page, [REFUSED_REQUEST, FAILED_WEBSOCKET, SERVER_DOWN]), []);
+    await page.close();
   });
 });

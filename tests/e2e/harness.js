@@ -1,9 +1,12 @@
 // Shared pieces of the browser tests: building the web client, a real `deformd serve` on
-// 127.0.0.1, headless Chromium (Debian's, through playwright-core), and reading meshes back
-// over the HTTP API. Every wait is bounded.
+// 127.0.0.1 (optionally with access tokens), headless Chromium (Debian's, through
+// playwright-core), a page on another origin, and reading meshes back over the HTTP API (with
+// the server's edit token when it has one). Every wait is bounded.
 
 import { execFileSync, spawn } from 'node:child_process';
+import crypto from 'node:crypto';
 import fs from 'node:fs';
+import http from 'node:http';
 import { createRequire } from 'node:module';
 import os from 'node:os';
 import path from 'node:path';
@@ -46,33 +49,82 @@ function listFiles(dir) {
     entry.isDirectory() ? listFiles(path.join(dir, entry.name)) : [path.join(dir, entry.name)]);
 }
 
+/** A random access token (32 characters of A-Za-z0-9-_). */
+export function randomToken() {
+  return crypto.randomBytes(24).toString('base64url');
+}
+
+/** Writes a --token-file (`edit TOKEN` / `read TOKEN` lines, a comment) and returns its path. */
+export function writeTokenFile({ edit, read }) {
+  const dir = fs.mkdtempSync(path.join(os.tmpdir(), 'deformd-e2e-tokens-'));
+  const file = path.join(dir, 'tokens');
+  const lines = ['# deformd access tokens for the e2e tests'];
+  if (edit) lines.push(`edit ${edit}`);
+  if (read) lines.push(`read ${read}`);
+  fs.writeFileSync(file, `${lines.join('\n')}\n`, { mode: 0o600 });
+  return file;
+}
+
+// How long to wait for the `editor:` line once `listening on` is there (a server that prints none).
+const EDITOR_LINE_GRACE_MS = 3000;
+
 /**
- * Starts `deformd serve` on 127.0.0.1 (port 0: a free one) and resolves once it logs its URL.
- * @returns {Promise<{url: string, port: number, log: () => string, stop: () => Promise<void>}>}
+ * Starts `deformd serve` on 127.0.0.1 (port 0: a free one) and resolves once it logs its URL
+ * and the editor's (`editor: http://HOST:PORT/#token=TOKEN`; `editorUrl` null when it prints none).
+ * @param {object} [options]
+ * @param {{edit?: string, read?: string}} [options.tokens] set as DEFORMD_TOKEN / DEFORMD_READ_TOKEN
+ * @param {object} [options.env] more environment variables
+ * @param {string} [options.token] the token the harness's HTTP helpers send (default tokens.edit)
+ * @returns {Promise<{url: string, port: number, editorUrl: string|null, token: string|null,
+ *   log: () => string, stop: () => Promise<void>}>}
  */
-export function startServer({ port = 0, args = [], timeoutMs = 30_000 } = {}) {
+export function startServer({ port = 0, args = [], tokens = {}, env = {}, token, timeoutMs = 30_000 } = {}) {
   const binary = process.env.DEFORMD_BINARY ?? path.join(repoDir, 'build', 'app', 'deformd');
   if (!fs.existsSync(binary)) throw new Error(`no deformd at ${binary}: build it, or set DEFORMD_BINARY`);
+  const childEnv = { ...process.env };
+  delete childEnv.DEFORMD_TOKEN; // only what the test asks for
+  delete childEnv.DEFORMD_READ_TOKEN;
+  if (tokens.edit) childEnv.DEFORMD_TOKEN = tokens.edit;
+  if (tokens.read) childEnv.DEFORMD_READ_TOKEN = tokens.read;
+  Object.assign(childEnv, env);
   const child = spawn(binary, ['serve', '--host', '127.0.0.1', '--port', String(port), '--web-root', webRoot, ...args],
-    { stdio: ['ignore', 'pipe', 'pipe'] });
+    { stdio: ['ignore', 'pipe', 'pipe'], env: childEnv });
   let output = '';
+  let listeningSeen = false;
   return new Promise((resolve, reject) => {
     const timer = setTimeout(() => {
       child.kill('SIGKILL');
       reject(new Error(`deformd serve did not report its port within ${timeoutMs} ms:\n${output}`));
     }, timeoutMs);
-    const onData = (chunk) => {
-      output += chunk;
-      const match = /listening on http:\/\/127\.0\.0\.1:(\d+)\//.exec(output);
-      if (!match) return;
+    let graceTimer = null;
+    let finished = false;
+    const finish = () => {
+      if (finished) return;
+      finished = true;
       clearTimeout(timer);
-      const boundPort = Number(match[1]);
+      clearTimeout(graceTimer);
+      child.stdout.off('data', onData);
+      child.stderr.off('data', onData);
+      child.stdout.on('data', (chunk) => { output += chunk; });
+      child.stderr.on('data', (chunk) => { output += chunk; });
+      const boundPort = Number(/listening on http:\/\/127\.0\.0\.1:(\d+)\//.exec(output)[1]);
+      const editor = /^.*editor: (http:\/\/\S+)/m.exec(output);
       resolve({
         url: `http://127.0.0.1:${boundPort}`,
         port: boundPort,
+        editorUrl: editor ? editor[1] : null,
+        token: token ?? tokens.edit ?? null,
         log: () => output,
         stop: () => stopProcess(child),
       });
+    };
+    const onData = (chunk) => {
+      output += chunk;
+      if (!listeningSeen && /listening on http:\/\/127\.0\.0\.1:(\d+)\//.test(output)) {
+        listeningSeen = true;
+        graceTimer = setTimeout(finish, EDITOR_LINE_GRACE_MS);
+      }
+      if (listeningSeen && /editor: http:\/\/\S+\n/.test(output)) finish();
     };
     child.stdout.setEncoding('utf8').on('data', onData);
     child.stderr.setEncoding('utf8').on('data', onData);
@@ -114,11 +166,18 @@ export async function launchBrowser() {
   };
 }
 
-/** A new tab that records console errors and uncaught exceptions in `errors`. */
+/**
+ * A new tab that records console errors and uncaught exceptions in `errors`, every console
+ * message in `consoleTexts` and every request's URL in `requestUrls` (where a token must not be).
+ */
 export async function newPage(context) {
   const page = await context.newPage();
   page.errors = [];
+  page.consoleTexts = [];
+  page.requestUrls = [];
+  page.on('request', (request) => page.requestUrls.push(request.url()));
   page.on('console', (message) => {
+    page.consoleTexts.push(message.text());
     if (message.type() === 'error') page.errors.push(`console: ${message.text()}`);
   });
   page.on('pageerror', (error) => page.errors.push(`pageerror: ${error.message}`));
@@ -150,16 +209,28 @@ export async function settle(page, server, mesh) {
   }
 }
 
-export async function getJson(server, urlPath, init) {
-  const response = await fetch(`${server.url}${urlPath}`, init);
+/** Request headers with the server's (edit) token, if it has one, and `headers`. */
+export function withToken(server, headers = {}) {
+  return server.token ? { Authorization: `Bearer ${server.token}`, ...headers } : { ...headers };
+}
+
+export async function getJson(server, urlPath, init = {}) {
+  const response = await fetch(`${server.url}${urlPath}`, { ...init, headers: withToken(server, init.headers) });
   const text = await response.text();
   if (!response.ok) throw new Error(`${init?.method ?? 'GET'} ${urlPath}: ${response.status} ${text}`);
   return text ? JSON.parse(text) : null;
 }
 
+/** POST /api/meshes/{mesh}/commands with the server's token; resolves with the reply. */
+export function postCommands(server, mesh, commands) {
+  return getJson(server, `/api/meshes/${mesh}/commands`, {
+    method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(commands),
+  });
+}
+
 /** The server's current vertex positions of a mesh, from its binary PLY download. */
 export async function serverPositions(server, mesh) {
-  const response = await fetch(`${server.url}/api/meshes/${mesh}/mesh?format=ply`);
+  const response = await fetch(`${server.url}/api/meshes/${mesh}/mesh?format=ply`, { headers: withToken(server) });
   if (!response.ok) throw new Error(`mesh download: ${response.status}`);
   return parseBinaryPlyPositions(Buffer.from(await response.arrayBuffer()));
 }
@@ -204,6 +275,53 @@ export function parseBinaryPlyPositions(bytes) {
     positions[3 * i + 2] = read(offsets.z, base);
   }
   return positions;
+}
+
+/**
+ * A tiny HTTP server on 127.0.0.1 (a free port: another origin than deformd's) that serves
+ * `pages` ({'/path': html}) and 404 otherwise, and records the requests it gets.
+ * @returns {Promise<{url: string, requests: string[], close: () => Promise<void>}>}
+ */
+export function startOriginServer(pages) {
+  const requests = [];
+  const server = http.createServer((request, response) => {
+    requests.push(`${request.method} ${request.url}`);
+    const body = pages[new URL(request.url, 'http://x').pathname];
+    if (request.method === 'POST') request.resume(); // a form the page posts to itself
+    response.writeHead(body === undefined ? 404 : 200, { 'Content-Type': 'text/html; charset=utf-8', 'Cache-Control': 'no-store' });
+    response.end(body ?? 'not found');
+  });
+  return new Promise((resolve, reject) => {
+    server.once('error', reject);
+    server.listen(0, '127.0.0.1', () => {
+      const { port } = server.address();
+      resolve({
+        url: `http://127.0.0.1:${port}`,
+        requests,
+        close: () => new Promise((done) => {
+          server.closeAllConnections?.();
+          server.close(() => done());
+        }),
+      });
+    });
+  });
+}
+
+/** Sums a Prometheus counter's samples whose labels match `filter` (from GET /metrics, with the token). */
+export async function metricSum(server, name, filter = () => true) {
+  const response = await fetch(`${server.url}/metrics`, { headers: withToken(server) });
+  if (!response.ok) throw new Error(`GET /metrics: ${response.status}`);
+  let sum = 0;
+  for (const line of (await response.text()).split('\n')) {
+    const match = /^([a-z_]+)(?:\{([^}]*)\})?\s+(\S+)$/.exec(line);
+    if (!match || match[1] !== name) continue;
+    const labels = Object.fromEntries((match[2] ?? '').split(',').filter(Boolean).map((kv) => {
+      const [k, v] = kv.split('=');
+      return [k, v.replace(/^"|"$/g, '')];
+    }));
+    if (filter(labels)) sum += Number(match[3]);
+  }
+  return sum;
 }
 
 /** Largest |a[i] - b[i]| (Infinity when the lengths differ). */

@@ -79,7 +79,9 @@ inline std::string write_small_pillar(const TempDir& dir, const std::string& nam
 /// `deformd serve --host 127.0.0.1 --port 0 ARGS...` as a child process.
 class ServerProcess {
  public:
-  explicit ServerProcess(const std::vector<std::string>& args) {
+  /// env: "NAME=VALUE" entries added to the server's environment.
+  explicit ServerProcess(const std::vector<std::string>& args,
+                         const std::vector<std::string>& env = {}) {
     int fds[2];
     if (pipe(fds) != 0) throw std::runtime_error("pipe failed");
     std::vector<std::string> argv_strings{DEFORMD_BINARY, "serve",  "--host",
@@ -94,6 +96,7 @@ class ServerProcess {
       dup2(fds[1], STDERR_FILENO);
       close(fds[0]);
       close(fds[1]);
+      for (const std::string& entry : env) putenv(const_cast<char*>(entry.c_str()));
       std::vector<char*> argv;
       for (auto& s : argv_strings) argv.push_back(s.data());
       argv.push_back(nullptr);
@@ -116,7 +119,7 @@ class ServerProcess {
       changed_.notify_all();
     });
     // The port is read while the log is locked: the reader thread may grow the log after.
-    const std::regex listening(R"(listening on http://127\.0\.0\.1:(\d+)/)");
+    const std::regex listening(R"(listening on https?://127\.0\.0\.1:(\d+)/)");
     const auto read_port = [&](const std::string& log) {
       std::smatch match;
       if (!std::regex_search(log, match, listening)) return false;
@@ -215,11 +218,16 @@ struct Message {
   json parsed() const { return json::parse(data); }
 };
 
+using Headers = std::vector<std::pair<std::string, std::string>>;
+
 /// A WebSocket client with a bounded wait on every operation.
 class WsClient {
  public:
   /// receive_buffer: SO_RCVBUF for a client meant to be slow (0: the default).
-  explicit WsClient(std::uint16_t port, const std::string& target = "/ws", int receive_buffer = 0)
+  /// headers: added to the upgrade request (e.g. Authorization, Origin, Sec-WebSocket-Protocol).
+  /// Throws std::runtime_error when the upgrade is refused; upgrade_status() then says how.
+  explicit WsClient(std::uint16_t port, const std::string& target = "/ws", int receive_buffer = 0,
+                    const Headers& headers = {})
       : ws_(io_) {
     auto& stream = beast::get_lowest_layer(ws_);
     stream.socket().open(net::ip::tcp::v4());
@@ -231,11 +239,23 @@ class WsClient {
             io_, stream, [&](auto h) { stream.async_connect(endpoint, h); }, 5s)) {
       throw std::runtime_error("connect: " + ec.message());
     }
+    ws_.set_option(websocket::stream_base::decorator([headers](websocket::request_type& req) {
+      for (const auto& [name, value] : headers) req.set(name, value);
+    }));
+    std::string host = "127.0.0.1";
+    for (const auto& [name, value] : headers) {
+      if (name == "Host") host = value;
+    }
     if (auto ec = run_bounded(
-            io_, stream, [&](auto h) { ws_.async_handshake("127.0.0.1", target, h); }, 5s)) {
-      throw std::runtime_error("handshake: " + ec.message());
+            io_, stream,
+            [&](auto h) { ws_.async_handshake(upgrade_response_, host, target, h); }, 5s)) {
+      throw std::runtime_error("handshake: " + ec.message() + " (HTTP " +
+                               std::to_string(upgrade_response_.result_int()) + ")");
     }
   }
+
+  /// The status of the upgrade's answer (101 when accepted) and its headers.
+  const websocket::response_type& upgrade_response() const { return upgrade_response_; }
 
   void send(const std::string& data, bool binary = false) {
     ws_.binary(binary);
@@ -280,6 +300,7 @@ class WsClient {
  private:
   net::io_context io_;
   websocket::stream<beast::tcp_stream> ws_;
+  websocket::response_type upgrade_response_;
   beast::flat_buffer buffer_;
   beast::error_code last_error_;
 };
@@ -363,8 +384,6 @@ struct HttpResult {
     return it == headers.end() ? std::string() : it->second;
   }
 };
-
-using Headers = std::vector<std::pair<std::string, std::string>>;
 
 /// The Content-Type a request of the API needs: application/json for commands,
 /// application/octet-stream for an upload that names its ?format=, none otherwise.

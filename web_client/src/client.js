@@ -5,6 +5,7 @@
 // Node 22's global one). The page uses it; other tools may import it.
 
 import { decodeFrame, FRAME_DELTA, FRAME_POSITIONS, FRAME_TRIANGLES } from './frames.js';
+import { redactToken, webSocketProtocols } from './token.js';
 
 export { decodeFrame, FrameError, FRAME_DELTA, FRAME_POSITIONS, FRAME_TRIANGLES } from './frames.js';
 
@@ -29,7 +30,10 @@ const REPLAY_WINDOW = 32; // commands in flight while replaying (well under --ma
 
 /**
  * Events (CustomEvent, payload in `detail`):
- * - `status`     {status: 'connecting'|'open'|'reconnecting'|'closed', retryInMs?, reason?}
+ * - `status`     {status: 'connecting'|'open'|'reconnecting'|'closed', retryInMs?, reason?, role?}
+ * - `connectfailed` {code, everConnected} a WebSocket closed before it opened (close code 1006
+ *                                        for a refused upgrade: a wrong or missing token, a
+ *                                        foreign origin, or no server); ask GET /api/access why
  * - `meshstate`  {state: 'precomputing'|'ready'|'failed'|'deleted'|'missing', stage?, progress?, error?}
  * - `metadata`   {mesh}                  new METADATA (after every open, reconnects included)
  * - `triangles`  {mesh}                  the triangles changed (first open, or another mesh)
@@ -46,12 +50,15 @@ export class DeformdClient extends EventTarget {
    * @param {string} options.url  WebSocket URL of the server's /ws endpoint (e.g. ws://127.0.0.1:8080/ws)
    * @param {string} options.mesh the mesh to open (bound in the URL: /ws?mesh=ID)
    * @param {Function} [options.WebSocket] WebSocket constructor (default: globalThis.WebSocket)
+   * @param {string|null} [options.token] access token, offered as the subprotocol
+   *   `deformd.bearer.TOKEN` next to `deformd` (browsers cannot set headers on a WebSocket);
+   *   `client.token` may be changed, the next (re)connect uses it
    * @param {boolean} [options.reconnect=true] reconnect with backoff when the connection drops
    * @param {boolean} [options.restoreLostEdits=true] when the server comes back without this
    *   client's edits (a restart) and every edit since revision 0 was this client's, replay them
    * @param {number} [options.minRetryMs=200] @param {number} [options.maxRetryMs=5000]
    */
-  constructor({ url, mesh, WebSocket: WebSocketImpl = globalThis.WebSocket, reconnect = true,
+  constructor({ url, mesh, WebSocket: WebSocketImpl = globalThis.WebSocket, token = null, reconnect = true,
     restoreLostEdits = true, minRetryMs = 200, maxRetryMs = 5000 } = {}) {
     super();
     if (!url) throw new TypeError('DeformdClient: options.url is required');
@@ -60,6 +67,7 @@ export class DeformdClient extends EventTarget {
     this.url = url;
     this.meshId = mesh;
     this.WebSocketImpl = WebSocketImpl;
+    this.token = token || null;
     this.reconnect = reconnect;
     this.restoreLostEdits = restoreLostEdits;
     this.minRetryMs = minRetryMs;
@@ -71,6 +79,8 @@ export class DeformdClient extends EventTarget {
     this.session = null;
     /** Server limits (from hello). */
     this.limits = {};
+    /** What this connection may do, from hello: 'edit' | 'read' (null before, or from a server without access control). */
+    this.role = null;
     /** Mesh state: null until the first METADATA; see the `metadata` event. */
     this.mesh = null;
     /** 'unknown' | 'precomputing' | 'ready' | 'failed' | 'deleted' | 'missing' */
@@ -216,20 +226,35 @@ export class DeformdClient extends EventTarget {
     clearTimeout(this.retryTimer_);
     this.retryTimer_ = null;
     const separator = this.url.includes('?') ? '&' : '?';
+    const token = this.token;
     let socket;
     try {
-      socket = new this.WebSocketImpl(`${this.url}${separator}mesh=${encodeURIComponent(this.meshId)}`);
+      // The token only ever goes in the subprotocol list, never in the URL.
+      const protocols = webSocketProtocols(token);
+      const url = `${this.url}${separator}mesh=${encodeURIComponent(this.meshId)}`;
+      socket = protocols.length ? new this.WebSocketImpl(url, protocols) : new this.WebSocketImpl(url);
     } catch (error) {
-      this.scheduleReconnect_(String(error?.message ?? error));
+      this.scheduleReconnect_(redactToken(error?.message ?? error, token));
       return;
     }
     this.socket_ = socket;
+    socket.opened_ = false;
     socket.binaryType = 'arraybuffer';
     this.setStatus_(this.everConnected_ ? 'reconnecting' : 'connecting');
-    socket.onopen = () => this.onOpen_();
+    socket.onopen = () => { socket.opened_ = true; this.onOpen_(); };
     socket.onmessage = (event) => this.onMessage_(event.data);
-    socket.onerror = () => {}; // the close event that follows carries what we need
-    socket.onclose = (event) => this.onClose_(event);
+    socket.onerror = () => {
+      // An open socket's close event carries what we need. A handshake that failed (a refused
+      // upgrade is a non-101 answer) ends here: browsers send close 1006 next, Node 20's
+      // WebSocket may send nothing more, so this is the end of the attempt either way.
+      if (socket.opened_ || this.socket_ !== socket) return;
+      detach(socket);
+      try { socket.close(); } catch { /* not open */ }
+      this.onClose_({ code: 1006 });
+    };
+    socket.onclose = (event) => {
+      if (this.socket_ === socket) this.onClose_(event);
+    };
   }
 
   async onOpen_() {
@@ -240,7 +265,8 @@ export class DeformdClient extends EventTarget {
       const hello = await this.request({ op: 'hello', version: PROTOCOL_VERSION });
       this.session = hello.session ?? null;
       this.limits = hello.limits ?? {};
-      this.setStatus_('open', { server: hello.server });
+      this.role = hello.role ?? null;
+      this.setStatus_('open', { server: hello.server, role: this.role });
       const reply = await this.request({ op: 'open', mesh: this.meshId });
       this.setMeshState_({ state: reply.state ?? 'ready', progress: reply.state === 'ready' ? 1 : 0 });
     } catch (error) {
@@ -256,11 +282,17 @@ export class DeformdClient extends EventTarget {
   }
 
   onClose_(event) {
-    if (this.socket_ === null) return;
+    const socket = this.socket_;
+    if (socket === null) return;
     this.socket_ = null;
     this.session = null;
     this.failPending_('the connection to the server was lost');
     if (this.stopped_) return;
+    if (!socket.opened_) {
+      // Refused before the upgrade (or no server): the listener may stop us (close()) here.
+      this.emit_('connectfailed', { code: event?.code ?? null, everConnected: this.everConnected_ });
+      if (this.stopped_) return;
+    }
     const reason = event?.code === 1001 ? 'the server closed the idle connection'
       : event?.code === 1009 ? 'a message was too large' : 'connection lost';
     this.scheduleReconnect_(reason);

@@ -1,4 +1,6 @@
 // The editor: one mesh, its control points and the twist tool, kept live over one WebSocket.
+// With a read token (role `read`) it is view only: the mesh shows and follows others' edits,
+// every editing control is disabled.
 
 import { DeformdClient } from './client.js';
 import { LatestStream } from './latest_stream.js';
@@ -11,13 +13,15 @@ const STAGE_WORDS = { queued: 'waiting for its turn', control_points: 'placing c
 const CLICK_SLOP_PX = 4;
 
 export class EditorPage {
-  constructor({ meshId, api, wsUrl, hooks }) {
+  constructor({ meshId, api, access, wsUrl, hooks }) {
     this.meshId = meshId;
     this.api = api;
+    this.access = access;
     this.hooks = hooks;
     this.section = document.getElementById('editor-page');
     this.abort = new AbortController();
-    this.client = new DeformdClient({ url: wsUrl, mesh: meshId });
+    this.client = new DeformdClient({ url: wsUrl, mesh: meshId, token: access.token() });
+    this.readOnly = access.readOnly; // hello's role decides once connected
     this.viewport = null;
     this.shownPositions = null; // the positions array the viewport draws
     this.markersStale = true;
@@ -57,7 +61,14 @@ export class EditorPage {
       link.href = this.api.meshFileUrl(this.meshId, format);
       link.download = `${this.meshId}.${format}`;
       link.setAttribute('aria-label', `Download the current mesh as ${format.toUpperCase()}`);
+      // A link cannot send the token: with one, fetch the file and save it from memory.
+      link.addEventListener('click', (event) => {
+        if (!this.api.currentToken() || event.button !== 0) return;
+        event.preventDefault();
+        this.download_(format);
+      }, { signal: this.abort.signal });
     }
+    this.applyReadOnly_();
     this.readoutTimer = setInterval(() => this.updateReadout_(), 500);
     this.showOverlay_('Connecting to the server…');
     this.client.connect().catch(() => {}); // states are shown through the client's events
@@ -65,6 +76,8 @@ export class EditorPage {
 
   dispose() {
     this.abort.abort();
+    this.readOnly = false;
+    this.applyReadOnly_();
     clearInterval(this.readoutTimer);
     this.client.close();
     this.twist.dispose();
@@ -78,7 +91,12 @@ export class EditorPage {
 
   bindClient_() {
     const on = (type, fn) => this.client.addEventListener(type, (event) => fn(event.detail), { signal: this.abort.signal });
-    on('status', ({ status, retryInMs }) => {
+    on('status', ({ status, retryInMs, role }) => {
+      if (status === 'open' && role) {
+        this.access.noteRole(role);
+        this.readOnly = role === 'read';
+        this.applyReadOnly_();
+      }
       const pill = document.getElementById('connection');
       pill.dataset.status = status;
       pill.textContent = status === 'reconnecting' && retryInMs
@@ -86,6 +104,7 @@ export class EditorPage {
       if (status !== 'open') this.endDrag_();
       this.updateButtons_();
     });
+    on('connectfailed', () => this.onConnectFailed_());
     on('meshstate', (detail) => this.onMeshState_(detail));
     on('metadata', ({ mesh }) => {
       this.markersStale = true;
@@ -111,6 +130,54 @@ export class EditorPage {
       console.error('deformd protocol:', error);
       toast(`Unexpected message from the server: ${error.message}`, 'error');
     });
+  }
+
+  /** The WebSocket was refused or the server is away: a refused token stops the reconnecting. */
+  async onConnectFailed_() {
+    if (this.checkingAccess) return;
+    this.checkingAccess = true;
+    try {
+      const signal = this.abort.signal;
+      const result = await this.access.check();
+      if (signal.aborted || result !== 'unauthorized') return;
+      this.client.close();
+      this.showOverlay_('The server needs a valid access token for this mesh.', null, true);
+      // The dialog (unless dismissed before); a token taken there reopens the page.
+      this.access.askForToken('The server did not accept the access token. Enter one for this server.');
+    } finally {
+      this.checkingAccess = false;
+    }
+  }
+
+  async download_(format) {
+    try {
+      const blob = await this.api.download(this.meshId, format);
+      const url = URL.createObjectURL(blob);
+      const link = document.createElement('a');
+      link.href = url;
+      link.download = `${this.meshId}.${format}`;
+      document.body.appendChild(link);
+      link.click();
+      link.remove();
+      setTimeout(() => URL.revokeObjectURL(url), 60_000);
+    } catch (error) {
+      if (error.status === 401) this.access.refused();
+      toast(`Download failed: ${describeError(error)}`, 'error');
+    }
+  }
+
+  /** View only (a read token): editing controls off, the note in the top bar on. */
+  applyReadOnly_() {
+    const readOnly = this.readOnly;
+    for (const id of ['history-tools', 'drag-tools', 'twist-tools']) document.getElementById(id).disabled = readOnly;
+    this.section.classList.toggle('read-only', readOnly);
+    if (readOnly) {
+      this.endDrag_();
+      this.twist?.cancelPick();
+      this.viewport?.setSelected(null);
+    }
+    this.viewport?.setGizmoEnabled(!readOnly && this.dragMode_() === 'gizmo');
+    if (this.twist) this.updateButtons_();
   }
 
   onMeshState_({ state, stage, progress, error }) {
@@ -163,7 +230,8 @@ export class EditorPage {
   }
 
   updateButtons_() {
-    const editable = this.client.status === 'open' && this.client.meshState === 'ready' && Boolean(this.shownPositions);
+    const editable = !this.readOnly && this.client.status === 'open' && this.client.meshState === 'ready' &&
+      Boolean(this.shownPositions);
     for (const id of ['undo', 'redo', 'reset']) document.getElementById(id).disabled = !editable;
     this.twist.setEnabled(editable);
   }
@@ -194,9 +262,9 @@ export class EditorPage {
     const xray = document.getElementById('xray');
     xray.addEventListener('change', () => this.viewport.setXRay(xray.checked), { signal });
     for (const radio of document.querySelectorAll('input[name="drag-mode"]')) {
-      radio.addEventListener('change', () => this.viewport.setGizmoEnabled(this.dragMode_() === 'gizmo'), { signal });
+      radio.addEventListener('change', () => this.viewport.setGizmoEnabled(!this.readOnly && this.dragMode_() === 'gizmo'), { signal });
     }
-    this.viewport.setGizmoEnabled(this.dragMode_() === 'gizmo');
+    this.viewport.setGizmoEnabled(!this.readOnly && this.dragMode_() === 'gizmo');
     this.viewport.gizmo.addEventListener('dragging-changed', (event) => {
       if (event.value) {
         this.twist.endGesture();
@@ -208,7 +276,7 @@ export class EditorPage {
     });
     this.viewport.gizmo.addEventListener('objectChange', () => {
       const id = this.viewport.selected;
-      if (id === null || !this.gizmoGesture) return;
+      if (id === null || !this.gizmoGesture || this.readOnly) return;
       const to = this.viewport.gizmoTarget.position.toArray();
       this.viewport.setMarkerPosition(id, to);
       this.moveStream.push({ id, to, gesture: this.gizmoGesture });
@@ -240,7 +308,7 @@ export class EditorPage {
   }
 
   async history_(op) {
-    if (this.client.status !== 'open' || this.client.meshState !== 'ready') return;
+    if (this.readOnly || this.client.status !== 'open' || this.client.meshState !== 'ready') return;
     this.twist.endGesture();
     await Promise.all([this.moveStream.whenIdle(), this.twist.whenIdle()]);
     try {
@@ -253,6 +321,12 @@ export class EditorPage {
 
   reportCommandError_(error) {
     if (error.code === 'disconnected') return; // the status pill says it
+    if (error.code === 'forbidden') {
+      // The server says this token may not edit: show that, whatever the page thought.
+      this.readOnly = true;
+      this.access.noteRole('read');
+      this.applyReadOnly_();
+    }
     toast(describeError(error), 'error');
   }
 
@@ -284,7 +358,7 @@ export class EditorPage {
     if (id === null) return;
     this.press = null;
     this.viewport.setSelected(id);
-    if (this.dragMode_() !== 'plane' || this.client.status !== 'open') return;
+    if (this.readOnly || this.dragMode_() !== 'plane' || this.client.status !== 'open') return;
     this.viewport.controls.enabled = false;
     this.viewport.canvas.setPointerCapture(event.pointerId);
     this.twist.endGesture();
@@ -385,6 +459,7 @@ export class EditorPage {
       pagePositionOfPoint: (xyz) => viewport.toPage({ x: xyz[0], y: xyz[1], z: xyz[2] }),
       pixelStats: () => viewport.pixelStats(),
       latencyMs: () => client.latencyMs(),
+      readOnly: () => this.readOnly,
       /** Resolves with true once every command the page sent has been answered (false after 10 s). */
       idle: async () => {
         await Promise.all([this.moveStream.whenIdle(), this.twist.whenIdle()]);

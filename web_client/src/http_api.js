@@ -1,6 +1,7 @@
 // The HTTP side of the deformd protocol (protocol/PROTOCOL.md section 3).
 
 import { ProtocolError } from './client.js';
+import { authorizationHeaders } from './token.js';
 
 /** Mesh formats an upload may have, by file extension. */
 export const UPLOAD_FORMATS = ['obj', 'off', 'ply', 'stl'];
@@ -23,10 +24,34 @@ export function meshIdFromFileName(name) {
   return id;
 }
 
+/** Content types of uploads (the server also takes application/octet-stream with ?format=). */
+export const UPLOAD_CONTENT_TYPE = 'application/octet-stream';
+
 export class HttpApi {
-  /** @param {string} [base] the server's origin, e.g. http://127.0.0.1:8080 (default: this page's). */
-  constructor(base = globalThis.location?.origin ?? '') {
+  /**
+   * @param {string} [base] the server's origin, e.g. http://127.0.0.1:8080 (default: this page's).
+   * @param {object} [options]
+   * @param {string|null|(() => string|null)} [options.token] access token (or a function giving
+   *   the current one), sent as `Authorization: Bearer` on every request
+   */
+  constructor(base = globalThis.location?.origin ?? '', { token = null } = {}) {
     this.base = base.replace(/\/$/, '');
+    this.token = token;
+  }
+
+  /** The token requests carry now (null: none). */
+  currentToken() {
+    const token = typeof this.token === 'function' ? this.token() : this.token;
+    return token || null;
+  }
+
+  /**
+   * GET /api/access -> {role: 'edit'|'read', auth: 'token'|'none'}: what the token (by default
+   * the current one; null: none) may do. Rejects with ProtocolError {code:'unauthorized',
+   * status:401} when the server needs a token and this one is missing or wrong.
+   */
+  access(token = this.currentToken()) {
+    return this.json_('GET', '/api/access', undefined, false, token);
   }
 
   /** GET /api/meshes -> [SUMMARY, ...] */
@@ -50,9 +75,19 @@ export class HttpApi {
     return this.json_('POST', `/api/meshes/${encodeURIComponent(id)}/commands`, commands);
   }
 
-  /** URL of the current deformed mesh as a file (format: obj, ply or off). */
+  /**
+   * URL of the current deformed mesh as a file (format: obj, ply or off). It carries no token:
+   * with one, use download() (a link cannot send the Authorization header).
+   */
   meshFileUrl(id, format = 'obj') {
     return `${this.base}/api/meshes/${encodeURIComponent(id)}/mesh?format=${format}`;
+  }
+
+  /** GET /api/meshes/{id}/mesh?format=... -> Blob (with the token). */
+  async download(id, format = 'obj') {
+    const response = await this.fetch_('GET', `/api/meshes/${encodeURIComponent(id)}/mesh?format=${format}`);
+    if (!response.ok) return parseResponse(response.status, await response.text()); // throws
+    return response.blob();
   }
 
   /**
@@ -74,10 +109,15 @@ export class HttpApi {
     const method = id ? 'PUT' : 'POST';
     const url = `${this.base}${path}?${query}`;
     if (typeof XMLHttpRequest === 'undefined') return this.json_(method, `${path}?${query}`, body, true);
+    const token = this.currentToken();
     return new Promise((resolve, reject) => {
       const xhr = new XMLHttpRequest();
       xhr.open(method, url);
       xhr.responseType = 'text';
+      // The format is in the query; the body's own type (a file's, often '' or text/plain) is
+      // not one the server takes.
+      xhr.setRequestHeader('Content-Type', UPLOAD_CONTENT_TYPE);
+      if (token) xhr.setRequestHeader('Authorization', `Bearer ${token}`);
       xhr.upload.onprogress = (event) => {
         if (event.lengthComputable && onProgress) onProgress(event.loaded / event.total);
       };
@@ -93,18 +133,24 @@ export class HttpApi {
     });
   }
 
-  async json_(method, path, body, raw = false) {
-    let response;
+  async json_(method, path, body, raw = false, token = this.currentToken()) {
+    const response = await this.fetch_(method, path, body, raw, token);
+    return parseResponse(response.status, await response.text());
+  }
+
+  /** fetch with the token; bodies: JSON (application/json) or raw (an upload). */
+  async fetch_(method, path, body, raw = false, token = this.currentToken()) {
+    const headers = { ...authorizationHeaders(token) };
+    if (body !== undefined) headers['Content-Type'] = raw ? UPLOAD_CONTENT_TYPE : 'application/json';
     try {
-      response = await fetch(`${this.base}${path}`, {
+      return await fetch(`${this.base}${path}`, {
         method,
-        headers: body !== undefined && !raw ? { 'Content-Type': 'application/json' } : undefined,
+        headers,
         body: body === undefined ? undefined : raw ? body : JSON.stringify(body),
       });
     } catch {
       throw new ProtocolError('disconnected', 'the server cannot be reached');
     }
-    return parseResponse(response.status, await response.text());
   }
 }
 

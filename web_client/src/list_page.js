@@ -1,5 +1,6 @@
 // The mesh list: every mesh on the server with its state, and uploads (file picker or drop)
-// with a progress bar through the upload and the server's precomputation.
+// with a progress bar through the upload and the server's precomputation. With a read token
+// (view only) neither uploads nor deletes are offered.
 
 import { describeError } from './messages.js';
 import { formatOfFileName, meshIdFromFileName } from './http_api.js';
@@ -9,8 +10,9 @@ const POLL_IDLE_MS = 3000;
 const STAGE_WORDS = { queued: 'waiting', control_points: 'placing control points', weights: 'computing weights' };
 
 export class ListPage {
-  constructor({ api, hooks, open }) {
+  constructor({ api, access, hooks, open }) {
     this.api = api;
+    this.access = access;
     this.hooks = hooks;
     this.open = open;
     this.section = document.getElementById('list-page');
@@ -35,6 +37,8 @@ export class ListPage {
     status.dataset.status = 'idle';
     this.hooks.page = 'list';
     this.hooks.meshes = () => this.meshes;
+    this.hooks.readOnly = () => this.access.readOnly;
+    this.applyReadOnly_();
 
     const signal = this.abort.signal;
     const input = document.getElementById('file-input');
@@ -62,20 +66,34 @@ export class ListPage {
     this.disposed = true;
     this.abort.abort();
     clearTimeout(this.pollTimer);
+    document.getElementById('drop-zone').hidden = false;
     this.section.hidden = true;
     this.rows.replaceChildren();
     this.uploadList.replaceChildren();
+  }
+
+  /** View only: no upload zone, no Delete buttons (the server would refuse them: 403). */
+  applyReadOnly_() {
+    document.getElementById('drop-zone').hidden = this.access.readOnly;
   }
 
   async refresh() {
     clearTimeout(this.pollTimer);
     try {
       this.meshes = await this.api.listMeshes();
+      if (this.disposed) return;
       this.error.hidden = true;
       this.render_();
     } catch (error) {
+      if (this.disposed) return;
       this.error.textContent = `Could not get the list of meshes: ${describeError(error)}`;
       this.error.hidden = false;
+      if (error.status === 401) {
+        // The token is missing or no longer taken: ask for one (a new one reloads the page),
+        // and stop polling meanwhile.
+        this.access.refused();
+        return;
+      }
     }
     if (this.disposed) return;
     const busy = this.activeUploads > 0 || this.meshes.some((m) => m.state === 'precomputing');
@@ -122,12 +140,14 @@ export class ListPage {
         return td;
       });
       const actions = document.createElement('td');
-      const remove = document.createElement('button');
-      remove.type = 'button';
-      remove.textContent = 'Delete';
-      remove.setAttribute('aria-label', `Delete ${mesh.id}`);
-      remove.addEventListener('click', () => this.remove_(mesh.id));
-      actions.append(remove);
+      if (!this.access.readOnly) {
+        const remove = document.createElement('button');
+        remove.type = 'button';
+        remove.textContent = 'Delete';
+        remove.setAttribute('aria-label', `Delete ${mesh.id}`);
+        remove.addEventListener('click', () => this.remove_(mesh.id));
+        actions.append(remove);
+      }
       tr.append(name, state, ...cells, actions);
       return tr;
     });
@@ -178,6 +198,10 @@ export class ListPage {
     };
 
     const format = formatOfFileName(file.name);
+    if (this.access.readOnly) {
+      fail(`"${file.name}" was not uploaded: this access token is view only.`);
+      return record;
+    }
     if (!format) {
       fail(`"${file.name}" is not an OBJ, OFF, PLY or STL file (by its name), so it was not uploaded.`);
       return record;

@@ -14,6 +14,8 @@ const WORDS = {
   too_many_connections: 'The server has too many connections; try again later.',
   busy: 'The server is busy with this mesh; try again in a moment.',
   internal: 'The server had an internal error.',
+  unauthorized: 'The server needs a valid access token.',
+  forbidden: 'Not allowed with this access token (it may be view only).',
 };
 
 /** A sentence for an error from the client or the HTTP API (its code in words plus its message). */

@@ -1,10 +1,16 @@
 // Unit tests of the web client's pure parts: frame decoding (against PROTOCOL.md's example),
-// local normal updates, buffer update runs. Run: node --test web_client/test/
+// local normal updates, buffer update runs, access tokens (the URL fragment, storage, how they
+// travel). Run: node --test web_client/test/
 
 import assert from 'node:assert/strict';
 import { test } from 'node:test';
 import { decodeFrame, FrameError, FRAME_DELTA, FRAME_POSITIONS, FRAME_TRIANGLES } from '../src/frames.js';
 import { VertexNormals, vertexRuns } from '../src/normals.js';
+import {
+  authorizationHeaders, isValidToken, redactToken, takeTokenFromHash, takeTokenFromUrl, TOKEN_STORAGE_KEY,
+  TokenStore, webSocketProtocols,
+} from '../src/token.js';
+import { HttpApi } from '../src/http_api.js';
 
 const DOC_EXAMPLE = `44 46 4d 44 01 03 00 00 06 00 00 00 70 69 6c 6c
 61 72 00 00 03 00 00 00 00 00 00 00 02 00 00 00
@@ -122,4 +128,104 @@ test('vertex runs cover every id and nothing far from them', () => {
   const capped = vertexRuns(ids, 8, 2);
   assert.deepEqual(capped, [2, 1000], 'too many runs: one from the first to the last');
   assert.deepEqual(vertexRuns(new Uint32Array(0)), []);
+});
+
+const TOKEN = 'Ab0-._~+xyz123456789'; // 20 characters, every kind the syntax allows
+
+test('token syntax: 16 to 512 characters of A-Za-z0-9-._~+', () => {
+  assert.ok(isValidToken(TOKEN));
+  assert.ok(isValidToken('a'.repeat(16)) && isValidToken('a'.repeat(512)));
+  for (const bad of ['a'.repeat(15), 'a'.repeat(513), `${'a'.repeat(16)} `, `${'a'.repeat(16)}/`,
+    `${'a'.repeat(16)}=`, `${'a'.repeat(16)}%`, `${'a'.repeat(16)}é`, '', null, undefined, 12345678901234567]) {
+    assert.equal(isValidToken(bad), false, String(bad));
+  }
+});
+
+test('takes the token out of the URL fragment and keeps the rest', () => {
+  assert.deepEqual(takeTokenFromHash(`#token=${TOKEN}`), { token: TOKEN, hash: '' });
+  assert.deepEqual(takeTokenFromHash(`token=${TOKEN}`), { token: TOKEN, hash: '' });
+  assert.deepEqual(takeTokenFromHash(`#view=top&token=${TOKEN}&x=1`), { token: TOKEN, hash: '#view=top&x=1' });
+  assert.deepEqual(takeTokenFromHash(`#token=${TOKEN}&a`), { token: TOKEN, hash: '#a' });
+  assert.deepEqual(takeTokenFromHash('#token='), { token: '', hash: '' });
+  assert.deepEqual(takeTokenFromHash('#token'), { token: '', hash: '' });
+  assert.deepEqual(takeTokenFromHash('#tokens=1&x'), { token: null, hash: '#tokens=1&x' });
+  assert.deepEqual(takeTokenFromHash('#section'), { token: null, hash: '#section' });
+  assert.deepEqual(takeTokenFromHash(''), { token: null, hash: '' });
+  assert.deepEqual(takeTokenFromHash(undefined), { token: null, hash: '' });
+  // '+' is a token character, not a space (unlike in a query string); %-escapes are decoded.
+  assert.equal(takeTokenFromHash('#token=a+b%2Bc%7E0123456789').token, 'a+b+c~0123456789');
+  assert.equal(takeTokenFromHash('#token=%E0%A4%A').token, '%E0%A4%A', 'a broken escape is kept as written');
+  // Two token parameters: the last one stands, both go.
+  assert.deepEqual(takeTokenFromHash(`#token=first-aaaaaaaaaaaaaa&token=${TOKEN}`), { token: TOKEN, hash: '' });
+});
+
+test('takes the token out of a whole URL: path and query stay', () => {
+  const base = 'http://127.0.0.1:8080/';
+  assert.deepEqual(takeTokenFromUrl(`${base}#token=${TOKEN}`), { token: TOKEN, url: base });
+  assert.deepEqual(takeTokenFromUrl(`${base}?mesh=bunny#token=${TOKEN}`), { token: TOKEN, url: `${base}?mesh=bunny` });
+  assert.deepEqual(takeTokenFromUrl(`${base}sub/?mesh=a#k=v&token=${TOKEN}`), { token: TOKEN, url: `${base}sub/?mesh=a#k=v` });
+  assert.deepEqual(takeTokenFromUrl(`${base}?mesh=bunny`), { token: null, url: `${base}?mesh=bunny` });
+  assert.deepEqual(takeTokenFromUrl(`${base}?token=${TOKEN}`), { token: null, url: `${base}?token=${TOKEN}` },
+    'a query token is not taken (the client never sends one)');
+  assert.deepEqual(takeTokenFromUrl(`${base}#other`), { token: null, url: `${base}#other` });
+});
+
+test('the token travels as a subprotocol and a Bearer header, never in a URL', async () => {
+  assert.deepEqual(webSocketProtocols(TOKEN), ['deformd', `deformd.bearer.${TOKEN}`]);
+  assert.deepEqual(webSocketProtocols(null), []);
+  assert.deepEqual(webSocketProtocols(''), []);
+  assert.deepEqual(authorizationHeaders(TOKEN), { Authorization: `Bearer ${TOKEN}` });
+  assert.deepEqual(authorizationHeaders(null), {});
+  assert.equal(redactToken(`bad protocol deformd.bearer.${TOKEN}!`, TOKEN), 'bad protocol deformd.bearer.[token]!');
+  assert.equal(redactToken('nothing', null), 'nothing');
+
+  // HttpApi: every request carries the current token; JSON bodies are application/json, uploads
+  // application/octet-stream with ?format=; download URLs hold no token.
+  const seen = [];
+  const realFetch = globalThis.fetch;
+  globalThis.fetch = async (url, init) => {
+    seen.push({ url, method: init.method, headers: init.headers ?? {} });
+    return new Response(JSON.stringify({ role: 'read', auth: 'token', meshes: [] }), { status: 200 });
+  };
+  try {
+    let current = TOKEN;
+    const api = new HttpApi('http://h:1/', { token: () => current });
+    assert.deepEqual(await api.access(), { role: 'read', auth: 'token', meshes: [] });
+    await api.listMeshes();
+    await api.commands('m', { op: 'undo' });
+    await api.upload(new Blob(['v 0 0 0\n']), { format: 'obj', id: 'm' });
+    await api.access('other-token-aaaaaaaa');
+    current = null;
+    await api.listMeshes();
+    assert.deepEqual(seen.map((r) => `${r.method} ${r.url}`), ['GET http://h:1/api/access', 'GET http://h:1/api/meshes',
+      'POST http://h:1/api/meshes/m/commands', 'PUT http://h:1/api/meshes/m?format=obj', 'GET http://h:1/api/access',
+      'GET http://h:1/api/meshes']);
+    assert.deepEqual(seen.map((r) => r.headers.Authorization ?? null), [`Bearer ${TOKEN}`, `Bearer ${TOKEN}`,
+      `Bearer ${TOKEN}`, `Bearer ${TOKEN}`, 'Bearer other-token-aaaaaaaa', null]);
+    assert.equal(seen[2].headers['Content-Type'], 'application/json');
+    assert.equal(seen[3].headers['Content-Type'], 'application/octet-stream');
+    assert.ok(seen.every((r) => !r.url.includes(TOKEN)));
+    assert.ok(!api.meshFileUrl('m', 'ply').includes('token'));
+  } finally {
+    globalThis.fetch = realFetch;
+  }
+});
+
+test('the token store keeps one key in the given storage', () => {
+  const map = new Map();
+  const storage = { getItem: (k) => map.get(k) ?? null, setItem: (k, v) => map.set(k, v), removeItem: (k) => map.delete(k) };
+  const store = new TokenStore(storage);
+  assert.equal(store.get(), null);
+  store.set(TOKEN);
+  assert.deepEqual([...map], [[TOKEN_STORAGE_KEY, TOKEN]]);
+  assert.equal(new TokenStore(storage).get(), TOKEN, 'another page of the tab finds it');
+  store.clear();
+  assert.equal(map.size, 0);
+  const refusing = { getItem: () => { throw new Error('denied'); }, setItem: () => { throw new Error('denied'); }, removeItem() {} };
+  const fallback = new TokenStore(refusing);
+  fallback.set(TOKEN);
+  assert.equal(fallback.get(), TOKEN, 'in memory when storage refuses');
+  const none = new TokenStore(null);
+  none.set(TOKEN);
+  assert.equal(none.get(), TOKEN);
 });
