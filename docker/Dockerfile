@@ -1,7 +1,10 @@
 # deformd in a container: built with the same set-up script and CMake steps as CI
 # (scripts/setup.sh, then configure and build as scripts/test.sh does), run as a non-root user.
 #   docker build -f docker/Dockerfile -t deformd .
-#   docker run -p 8080:8080 deformd
+#   docker run -e DEFORMD_TOKEN="$(openssl rand -hex 32)" -p 127.0.0.1:8080:8080 deformd
+# It binds 0.0.0.0 inside the container, which deformd refuses without a token (DEFORMD_TOKEN,
+# DEFORMD_READ_TOKEN, or --token-file FILE after the image name); publish on 127.0.0.1 unless
+# the port is meant for other machines. The log's "editor:" line has the URL with the token.
 FROM debian:12
 
 # scripts/setup.sh holds the package list; it runs apt-get itself (as root here, no sudo).
@@ -25,5 +28,6 @@ WORKDIR /home/deformd
 EXPOSE 8080
 HEALTHCHECK --interval=30s --timeout=3s --start-period=10s --retries=3 \
   CMD ["bash", "-c", "exec 3<>/dev/tcp/127.0.0.1/8080 && printf 'GET /healthz HTTP/1.1\\r\\nHost: localhost\\r\\nConnection: close\\r\\n\\r\\n' >&3 && head -1 <&3 | grep -q ' 200 '"]
-# Bound to all interfaces inside the container; the web client from /src/web_client/dist.
+# Bound to all interfaces inside the container (so a token is required); the web client from
+# /src/web_client/dist. /healthz needs no token.
 ENTRYPOINT ["/opt/deformd-build/app/deformd", "serve", "--host", "0.0.0.0", "--port", "8080"]

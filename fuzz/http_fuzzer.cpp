@@ -2,8 +2,9 @@
 // server's header limit and a small body limit), answered by server::handle_http_request on a
 // server context built once per process with one small mesh ("pillar"). The answer must come
 // within a few seconds, exactly once, with a status >= 200; a JSON body must parse, and an error
-// body must be {"error":{"code":string,"message":string}}. After each request the meshes are
-// put back as they were (restore_meshes), so that every input runs against the same state.
+// body must be {"error":{"code":string,"message":string}}; a HEAD answer has no body but its
+// Content-Length. After each request the meshes are put back as they were (restore_meshes), so
+// that every input runs against the same state.
 
 #include <chrono>
 #include <condition_variable>
@@ -117,12 +118,18 @@ void check_error_object(const json& holder, const std::string& where) {
   }
 }
 
-void check_response(const HttpResponse& res) {
+void check_response(const HttpResponse& res, bool head) {
   const unsigned status = res.result_int();
   if (status < 200 || status > 599) fail("status " + std::to_string(status));
   const std::string_view type = res[http::field::content_type];
   const bool is_json = type.substr(0, 16) == "application/json";
   if (status >= 400 && !is_json) fail("an error answer that is not JSON");
+  if (head) {
+    // HEAD: the GET's headers, its length included, and no body.
+    if (!res.body().empty()) fail("a HEAD answer with a body");
+    if (status != 204 && !res.has_content_length()) fail("a HEAD answer without Content-Length");
+    return;
+  }
   if (!is_json) return;
   json body;
   try {
@@ -174,6 +181,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     if (ec || !parser.is_done()) return 0;
   }
   HttpRequest request = parser.release();
+  const bool head = request.method() == http::verb::head;
   // The HTTP session hands upgrades to the WebSocket session, never to handle_http_request.
   if (boost::beast::websocket::is_upgrade(request)) return 0;
 
@@ -189,7 +197,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     if (!answer->done.wait_for(lock, response_wait, [&] { return answer->calls > 0; })) {
       fail("no answer within 5 seconds");
     }
-    check_response(*answer->response);
+    check_response(*answer->response, head);
   }
   restore_meshes(c);
   return 0;

@@ -4,6 +4,8 @@
 #   scripts/setup.sh --browser   also Chromium for the browser tests
 #   scripts/setup.sh --sanitize  also clang, its sanitizer and libFuzzer runtimes and
 #                                llvm-symbolizer (the sanitized build and the fuzz targets)
+#   scripts/setup.sh --services  also the servers the tests start on loopback ports (nginx);
+#                                their packages' own services are not started
 # The options combine.
 # Package lists live here only; the Dockerfile calls this script too.
 set -euo pipefail
@@ -24,6 +26,7 @@ for option in "$@"; do
   case $option in
     --browser) packages+=(chromium chromium-driver) ;;
     --sanitize) packages+=(clang libclang-rt-14-dev llvm) ;;
+    --services) packages+=(nginx) ;;
     *)
       echo "usage: scripts/setup.sh [--browser] [--sanitize]" >&2
       exit 2
@@ -41,7 +44,19 @@ if ((${#missing[@]})); then
   [[ $(id -u) -ne 0 ]] && sudo_cmd=(sudo)
   export DEBIAN_FRONTEND=noninteractive
   "${sudo_cmd[@]}" apt-get update -qq
-  "${sudo_cmd[@]}" apt-get install -y -qq --no-install-recommends "${missing[@]}"
+  # Packages with a service (nginx) must not start it: the tests start their own, on loopback
+  # ports they pick. policy-rc.d answering 101 tells Debian's scripts not to start anything.
+  policy=/usr/sbin/policy-rc.d
+  own_policy=0
+  if [[ ! -e $policy ]]; then
+    printf '#!/bin/sh\nexit 101\n' | "${sudo_cmd[@]}" tee "$policy" >/dev/null
+    "${sudo_cmd[@]}" chmod +x "$policy"
+    own_policy=1
+  fi
+  status=0
+  "${sudo_cmd[@]}" apt-get install -y -qq --no-install-recommends "${missing[@]}" || status=$?
+  ((own_policy)) && "${sudo_cmd[@]}" rm -f "$policy"
+  ((status == 0)) || exit "$status"
 fi
 
 # npm packages: the web client and the test data (Stanford bunny from the `bunny` package).

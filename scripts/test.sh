@@ -20,7 +20,7 @@ for arg in "$@"; do
       ;;
   esac
 done
-setup_options=(--browser)
+setup_options=(--browser --services)
 ((quick)) || setup_options+=(--sanitize)
 "$here/scripts/setup.sh" "${setup_options[@]}"
 jobs=$(nproc)

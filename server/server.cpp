@@ -160,7 +160,11 @@ void Server::start() {
                                                    : bound.address().to_string();
   const std::string base = std::string(c.tls ? "https://" : "http://") + host + ":" + std::to_string(bound.port()) + "/";
   log_line("listening on " + base);
-  log_line("editor: " + editor_url(c, base));
+  // A wildcard address is not one to browse to: the editor's URL names the loopback one.
+  std::string browse = host;
+  if (bound.address().is_unspecified()) browse = bound.address().is_v6() ? "[::1]" : "127.0.0.1";
+  log_line("editor: " + editor_url(c, std::string(c.tls ? "https://" : "http://") + browse + ":" +
+                                          std::to_string(bound.port()) + "/"));
   log_line(c.web_root.empty() ? std::string("web client not built: a plain page at /")
                               : "web client: " + c.web_root.string());
 }
