@@ -108,7 +108,8 @@ async function measure(tls) {
 // The certificate is the one just made; Node's WebSocket takes no CA option, so verification
 // is off for this process (it measures the transport, not the trust).
 process.env.NODE_TLS_REJECT_UNAUTHORIZED = '0';
-for (const tls of [false, true]) {
+// Alternating, three times each: the first runs also warm Node up, so compare the later ones.
+for (const tls of [false, true, false, true, false, true]) {
   const r = await measure(tls);
   console.log(`${tls ? 'TLS  ' : 'plain'}: open ${r.openMs.toFixed(1)} ms (${(r.openBytes / 1e6).toFixed(2)} MB of frames); `
     + `move round trip p50 ${r.moveMs.toFixed(3)} ms, p99 ${r.moveP99.toFixed(3)} ms (DELTA ${r.deltaBytes} B, ${rounds} moves); `
