@@ -15,15 +15,6 @@ constexpr std::size_t max_model_count = 10'000'000;
 constexpr double max_sigma_factor = 100;  // sigma beyond 100 radii: phi is flat, as at 100
 constexpr double max_outer_offset = 10;   // x the bounding-box diagonal
 
-/// Wire text shown in a message: printable ASCII only (others become '?'), at most 64 bytes, so
-/// the message is valid UTF-8 whatever the input.
-std::string shown(std::string_view text) {
-  std::string out;
-  for (char c : text.substr(0, 64)) out += (c >= 0x20 && c <= 0x7e) ? c : '?';
-  if (text.size() > 64) out += "...";
-  return out;
-}
-
 Error bad_argument(std::string message) {
   return make_error("bad_argument", std::move(message));
 }
@@ -64,6 +55,13 @@ std::optional<std::size_t> to_count(const std::string& text) {
 }
 
 }  // namespace
+
+std::string shown(std::string_view text) {
+  std::string out;
+  for (char c : text.substr(0, 64)) out += (c >= 0x20 && c <= 0x7e) ? c : '?';
+  if (text.size() > 64) out += "...";
+  return out;
+}
 
 bool is_session_op(std::string_view op) {
   return op == "hello" || op == "list" || op == "open" || op == "close";

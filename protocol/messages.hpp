@@ -57,6 +57,10 @@ struct SessionRequest {
   nlohmann::json request_id;  ///< null when absent
 };
 
+/// Wire text to quote in an error message: printable ASCII only (other bytes become '?'), at
+/// most 64 bytes (then "..."), so the message is valid UTF-8 whatever the input.
+std::string shown(std::string_view text);
+
 /// True when `op` is hello, list, open or close.
 bool is_session_op(std::string_view op);
 

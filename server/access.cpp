@@ -10,25 +10,12 @@
 
 #include <boost/asio/ip/address.hpp>
 
+#include "server/http_text.hpp"
+
 namespace deformd::server {
 namespace {
 
 namespace http = boost::beast::http;
-
-std::string lower(std::string_view text) {
-  std::string out(text);
-  std::transform(out.begin(), out.end(), out.begin(),
-                 [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
-  return out;
-}
-
-std::string_view trim(std::string_view text) {
-  while (!text.empty() && (text.front() == ' ' || text.front() == '\t')) text.remove_prefix(1);
-  while (!text.empty() && (text.back() == ' ' || text.back() == '\t' || text.back() == '\r')) {
-    text.remove_suffix(1);
-  }
-  return text;
-}
 
 std::array<unsigned char, 32> sha256(std::string_view bytes) {
   std::array<unsigned char, 32> digest{};
@@ -53,13 +40,13 @@ std::optional<std::string> host_name(std::string_view host) {
     if (close == std::string_view::npos) return std::nullopt;
     const std::string_view rest = host.substr(close + 1);
     if (!rest.empty() && rest.front() != ':') return std::nullopt;
-    return lower(host.substr(1, close - 1));
+    return lower_ascii(host.substr(1, close - 1));
   }
   const std::size_t colon = host.find(':');
   if (colon != std::string_view::npos && host.find(':', colon + 1) != std::string_view::npos) {
     return std::nullopt;  // an IPv6 address must be in brackets
   }
-  return lower(host.substr(0, colon));
+  return lower_ascii(host.substr(0, colon));
 }
 
 }  // namespace
@@ -81,8 +68,7 @@ Need need_of(std::string_view path, http::verb method) {
   if (method == http::verb::options) return Need::nothing;
   const bool api = path == "/api" || starts_with(path, "/api/");
   if (api || path == "/metrics" || path == "/ws") return reading ? Need::read : Need::edit;
-  if (path == "/healthz") return reading ? Need::nothing : Need::edit;
-  return reading ? Need::nothing : Need::edit;
+  return reading ? Need::nothing : Need::edit;  // /healthz and the editor's files
 }
 
 std::optional<std::string> token_problem(std::string_view token) {
@@ -112,7 +98,7 @@ void TokenSet::add_file_text(std::string_view text, const std::string& source) {
   while (!text.empty() || line_number == 0) {
     ++line_number;
     const std::size_t end = std::min(text.find('\n'), text.size());
-    const std::string_view line = trim(text.substr(0, end));
+    const std::string_view line = trim_blanks(text.substr(0, end));
     text.remove_prefix(std::min(end + 1, text.size()));
     if (line.empty() || line.front() == '#') {
       if (text.empty()) break;
@@ -121,7 +107,7 @@ void TokenSet::add_file_text(std::string_view text, const std::string& source) {
     const std::size_t blank = line.find_first_of(" \t");
     const std::string_view kind = line.substr(0, blank);
     const std::string_view token =
-        blank == std::string_view::npos ? std::string_view() : trim(line.substr(blank));
+        blank == std::string_view::npos ? std::string_view() : trim_blanks(line.substr(blank));
     const std::string where = source + " line " + std::to_string(line_number);
     if (kind != "edit" && kind != "read") {
       throw std::invalid_argument(where + ": expected \"edit TOKEN\" or \"read TOKEN\"");
@@ -198,13 +184,13 @@ std::shared_ptr<const TokenSet> Tokens::current() const {
 }
 
 std::optional<std::string_view> bearer_token(std::string_view authorization) {
-  authorization = trim(authorization);
+  authorization = trim_blanks(authorization);
   constexpr std::string_view scheme = "bearer ";
   if (authorization.size() <= scheme.size() ||
-      lower(authorization.substr(0, scheme.size())) != scheme) {
+      lower_ascii(authorization.substr(0, scheme.size())) != scheme) {
     return std::nullopt;
   }
-  const std::string_view token = trim(authorization.substr(scheme.size()));
+  const std::string_view token = trim_blanks(authorization.substr(scheme.size()));
   if (token.empty()) return std::nullopt;
   return token;
 }
@@ -213,7 +199,7 @@ OfferedSubprotocols parse_subprotocols(std::string_view header) {
   OfferedSubprotocols offered;
   while (!header.empty()) {
     const std::size_t comma = std::min(header.find(','), header.size());
-    const std::string_view entry = trim(header.substr(0, comma));
+    const std::string_view entry = trim_blanks(header.substr(0, comma));
     header.remove_prefix(std::min(comma + 1, header.size()));
     if (entry == ws_subprotocol) {
       offered.deformd = true;
@@ -225,7 +211,7 @@ OfferedSubprotocols parse_subprotocols(std::string_view header) {
 }
 
 bool host_allowed(const SitePolicy& policy, std::string_view host) {
-  const auto name = host_name(trim(host));
+  const auto name = host_name(trim_blanks(host));
   if (!name || name->empty()) return false;
   if (*name == "localhost") return true;
   for (const std::string& allowed : policy.allowed_hosts) {
@@ -241,15 +227,15 @@ bool host_allowed(const SitePolicy& policy, std::string_view host) {
 }
 
 bool origin_listed(const SitePolicy& policy, std::string_view origin) {
-  const std::string normalized = lower(trim(origin));
+  const std::string normalized = lower_ascii(trim_blanks(origin));
   return std::find(policy.allowed_origins.begin(), policy.allowed_origins.end(), normalized) !=
          policy.allowed_origins.end();
 }
 
 bool origin_allowed(const SitePolicy& policy, std::string_view origin, std::string_view host) {
-  const std::string normalized = lower(trim(origin));
+  const std::string normalized = lower_ascii(trim_blanks(origin));
   if (normalized.empty() || normalized == "null") return false;
-  const std::string own = (policy.tls ? "https://" : "http://") + lower(trim(host));
+  const std::string own = (policy.tls ? "https://" : "http://") + lower_ascii(trim_blanks(host));
   return normalized == own || origin_listed(policy, normalized);
 }
 
@@ -266,7 +252,7 @@ std::optional<std::string> exposure_refusal(std::string_view host, bool tokens_r
 }
 
 std::string normalize_origin(std::string_view origin) {
-  std::string value = lower(trim(origin));
+  std::string value = lower_ascii(trim_blanks(origin));
   while (!value.empty() && value.back() == '/') value.pop_back();
   const std::size_t scheme_end = value.find("://");
   const bool scheme_ok = scheme_end != std::string::npos &&

@@ -14,6 +14,7 @@
 #include "protocol/command_json.hpp"
 #include "protocol/frames.hpp"
 #include "protocol/messages.hpp"
+#include "server/http_text.hpp"
 
 namespace deformd::server {
 namespace {
@@ -61,32 +62,7 @@ HttpResponse method_not_allowed(std::string_view allow, unsigned version) {
   return res;
 }
 
-std::string lower(std::string_view text) {
-  std::string out(text);
-  std::transform(out.begin(), out.end(), out.begin(),
-                 [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
-  return out;
-}
-
-/// The media type of a Content-Type value: lower case, without parameters and blanks.
-std::string media_type(std::string_view content_type) {
-  std::string type = lower(content_type.substr(0, content_type.find(';')));
-  while (!type.empty() && (type.back() == ' ' || type.back() == '\t')) type.pop_back();
-  while (!type.empty() && (type.front() == ' ' || type.front() == '\t')) type.erase(type.begin());
-  return type;
-}
-
-/// `text` with bytes outside printable ASCII as '?', at most 100 of them (for messages).
-std::string printable(std::string_view text) {
-  std::string out(text.substr(0, 100));
-  for (char& c : out) {
-    if (c < 0x20 || c > 0x7e) c = '?';
-  }
-  return out;
-}
-
 std::optional<MeshFormat> format_of_content_type(std::string_view content_type) {
-  const std::string type = lower(content_type.substr(0, content_type.find(';')));
   static const std::map<std::string, MeshFormat, std::less<>> types{
       {"model/obj", MeshFormat::obj},         {"text/x-obj", MeshFormat::obj},
       {"model/x-off", MeshFormat::off},       {"model/off", MeshFormat::off},
@@ -94,9 +70,7 @@ std::optional<MeshFormat> format_of_content_type(std::string_view content_type) 
       {"model/ply", MeshFormat::ply},         {"application/x-ply", MeshFormat::ply},
       {"model/stl", MeshFormat::stl},         {"application/sla", MeshFormat::stl},
       {"model/x.stl-binary", MeshFormat::stl}};
-  std::string trimmed = type;
-  while (!trimmed.empty() && trimmed.back() == ' ') trimmed.pop_back();
-  const auto it = types.find(trimmed);
+  const auto it = types.find(media_type(content_type));
   if (it == types.end()) return std::nullopt;
   return it->second;
 }
@@ -119,7 +93,7 @@ std::string_view content_type_of_file(const fs::path& path) {
       {".off", "model/x-off"},
       {".ply", "model/x-ply"},
       {".stl", "model/stl"}};
-  const auto it = types.find(lower(path.extension().string()));
+  const auto it = types.find(lower_ascii(path.extension().string()));
   return it == types.end() ? std::string_view("application/octet-stream") : it->second;
 }
 
@@ -276,7 +250,7 @@ void upload(ServerContext& context, HttpRequest&& req, std::optional<std::string
       return fail(sc::bad_format,
                   "an upload needs a mesh Content-Type (model/obj, model/x-off, model/x-ply, "
                   "model/stl) or application/octet-stream with ?format=; got " +
-                      (content_type.empty() ? std::string("none") : "\"" + printable(content_type) + "\""));
+                      (content_type.empty() ? std::string("none") : "\"" + protocol::shown(content_type) + "\""));
     }
     if (query_format && *query_format != *format) {
       return fail(sc::bad_format, "?format=" + format_param + " contradicts the Content-Type");
@@ -453,6 +427,13 @@ std::optional<std::vector<std::pair<std::string, std::string>>> parse_query(
   return out;
 }
 
+std::optional<std::string_view> header_token(const HttpRequest& req) {
+  const auto authorization = req.find(http::field::authorization);
+  if (authorization == req.end()) return std::nullopt;
+  // Present but not Bearer: not a valid token (401, not "no token").
+  return bearer_token(authorization->value()).value_or(std::string_view());
+}
+
 AccessResult check_access(ServerContext& context, const HttpRequest& req, Need need,
                           std::optional<std::string_view> token, bool check_origin) {
   const unsigned v = req.version();
@@ -464,18 +445,18 @@ AccessResult check_access(ServerContext& context, const HttpRequest& req, Need n
   if (host_field == req.end()) {
     if (v >= 11) return refuse(sc::bad_request, "HTTP/1.1 needs a Host header");
   } else if (!host_allowed(context.site, host)) {
-    return refuse(ec::forbidden, "Host \"" + printable(host) +
+    return refuse(ec::forbidden, "Host \"" + protocol::shown(host) +
                                      "\" is not a name of this server (--allow-host NAME adds one)");
   }
   if (check_origin) {
     const auto origin = req.find(http::field::origin);
     if (origin != req.end() && !origin_allowed(context.site, origin->value(), host)) {
-      return refuse(ec::forbidden, "pages from origin \"" + printable(origin->value()) +
+      return refuse(ec::forbidden, "pages from origin \"" + protocol::shown(origin->value()) +
                                        "\" may not do this (--allow-origin ORIGIN allows one)");
     }
   }
-  if (need == Need::nothing) return {context.tokens.role_of(token.value_or("")), std::nullopt};
   const Role role = context.tokens.role_of(token.value_or(""));
+  if (need == Need::nothing) return {role, std::nullopt};
   if (role == Role::none) {
     AccessResult result = refuse(ec::unauthorized, token ? "the token is not valid"
                                                          : "this server needs a token: "
@@ -509,7 +490,7 @@ HttpResponse answer_options(ServerContext& context, const HttpRequest& req) {
   }
   if (!origin_allowed(context.site, origin->value(), req[http::field::host])) {
     return error_response(
-        protocol::make_error(ec::forbidden, "pages from origin \"" + printable(origin->value()) +
+        protocol::make_error(ec::forbidden, "pages from origin \"" + protocol::shown(origin->value()) +
                                                 "\" may not use this server"),
         v);
   }
@@ -539,13 +520,7 @@ void route_http_request(ServerContext& context, HttpRequest&& req, Respond respo
   };
   const Need need = need_of(path, req.method());
   const bool reading = method == http::verb::get || method == http::verb::options;
-  const auto authorization = req.find(http::field::authorization);
-  std::optional<std::string_view> token;
-  if (authorization != req.end()) {
-    token = bearer_token(authorization->value());
-    if (!token) token = std::string_view();  // present but not Bearer: not a valid token
-  }
-  AccessResult access = check_access(context, req, need, token, !reading);
+  AccessResult access = check_access(context, req, need, header_token(req), !reading);
   if (access.refusal) return respond(std::move(*access.refusal));
   if (method == http::verb::options) return respond(answer_options(context, req));
 

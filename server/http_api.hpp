@@ -39,6 +39,10 @@ struct AccessResult {
   std::optional<HttpResponse> refusal;
 };
 
+/// The token of the request's Authorization header: nullopt when it has none, "" when it is not
+/// `Bearer TOKEN` (which no configured token matches).
+std::optional<std::string_view> header_token(const HttpRequest& request);
+
 /// Applies the access rules to `request`, in this order: its Host must name this server (403
 /// forbidden; an HTTP/1.1 request without Host is 400); when `check_origin`, its Origin, if it
 /// has one, must be allowed (403 forbidden); when `need` is read or edit and tokens are

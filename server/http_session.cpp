@@ -270,11 +270,7 @@ void HttpSession<Stream>::upgrade(HttpRequest&& request) {
   const OfferedSubprotocols offered =
       parse_subprotocols(request[http::field::sec_websocket_protocol]);
   std::optional<std::string> token = offered.token;
-  if (const auto authorization = request.find(http::field::authorization);
-      authorization != request.end()) {
-    const auto bearer = bearer_token(authorization->value());
-    token = bearer ? std::string(*bearer) : std::string();
-  }
+  if (const auto header = header_token(request)) token = std::string(*header);
   AccessResult access = check_access(context_, request, Need::read, token, true);
   if (access.refusal) return send(std::move(*access.refusal), true);
   lowest().expires_never();

@@ -1,6 +1,5 @@
 #include "server/options.hpp"
 
-#include <cctype>
 #include <charconv>
 #include <cmath>
 #include <cstdio>
@@ -8,6 +7,7 @@
 
 #include "protocol/messages.hpp"
 #include "server/access.hpp"
+#include "server/http_text.hpp"
 
 namespace deformd::server {
 namespace {
@@ -168,8 +168,7 @@ ServerOptions parse_serve_options(const std::vector<std::string>& args) {
     } else if (flag == "--allow-origin") {
       o.allowed_origins.push_back(normalize_origin(value()));
     } else if (flag == "--allow-host") {
-      std::string name = value();
-      for (char& c : name) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+      std::string name = lower_ascii(value());
       if (name.empty() || name.find_first_of(":/ []") != std::string::npos) {
         throw std::invalid_argument("--allow-host: expected a host name without port, got \"" +
                                     name + "\"");

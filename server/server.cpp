@@ -44,15 +44,12 @@ std::string mesh_id_for(const std::string& path, const MeshRegistry& registry) {
 /// --insecure-no-auth, which is logged loudly.
 void check_exposure(ServerContext& c) {
   const ServerOptions& o = c.options;
-  if (auto refusal = exposure_refusal(o.host, c.tokens.required(), o.insecure_no_auth)) {
-    throw std::runtime_error(*refusal);
-  }
-  if (o.insecure_no_auth && !exposure_refusal(o.host, c.tokens.required(), false)) return;
-  if (o.insecure_no_auth) {
-    log_line("WARNING: --insecure-no-auth: listening on " + o.host +
-             " without a token; anyone who can reach this port can read, change and delete "
-             "every mesh");
-  }
+  const auto refusal = exposure_refusal(o.host, c.tokens.required(), false);
+  if (!refusal) return;
+  if (!o.insecure_no_auth) throw std::runtime_error(*refusal);
+  log_line("WARNING: --insecure-no-auth: listening on " + o.host +
+           " without a token; anyone who can reach this port can read, change and delete "
+           "every mesh");
 }
 
 /// The TLS context of --tls-cert and --tls-key: TLS 1.2 and later. Throws std::runtime_error
@@ -66,10 +63,8 @@ std::unique_ptr<net::ssl::context> load_tls(const ServerOptions& o) {
   tls->use_certificate_chain_file(o.tls_cert, ec);
   if (ec) throw std::runtime_error("--tls-cert " + o.tls_cert + ": " + ec.message());
   tls->use_private_key_file(o.tls_key, net::ssl::context::pem, ec);
+  // OpenSSL also refuses a key that does not match the certificate here.
   if (ec) throw std::runtime_error("--tls-key " + o.tls_key + ": " + ec.message());
-  if (SSL_CTX_check_private_key(tls->native_handle()) != 1) {
-    throw std::runtime_error("--tls-key " + o.tls_key + " does not match --tls-cert " + o.tls_cert);
-  }
   return tls;
 }
 
