@@ -1,11 +1,13 @@
 # deformd::protocol: commands and messages on the wire. Never throws on wire data.
 add_library(deformd_protocol STATIC
   client_message.cpp
+  crc32c.cpp
   command_json.cpp
   frames.cpp
+  log_record.cpp
   messages.cpp
   wire_json.cpp
 )
 add_library(deformd::protocol ALIAS deformd_protocol)
 target_include_directories(deformd_protocol PUBLIC ${CMAKE_SOURCE_DIR})
-target_link_libraries(deformd_protocol PUBLIC deformd::core nlohmann_json::nlohmann_json)
+target_link_libraries(deformd_protocol PUBLIC deformd::core nlohmann_json::nlohmann_json Boost::headers)

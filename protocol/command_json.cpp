@@ -6,6 +6,7 @@
 #include <initializer_list>
 #include <limits>
 #include <optional>
+#include <type_traits>
 #include <utility>
 
 #include "protocol/wire_json.hpp"
@@ -387,6 +388,60 @@ Error internal_error(const std::exception& error) {
 }
 
 }  // namespace
+
+json command_json(const Command& command) {
+  const auto vec = [](const Vec3d& v) { return json::array({v[0], v[1], v[2]}); };
+  json out = json::object();
+  std::visit(
+      [&](const auto& body) {
+        using T = std::decay_t<decltype(body)>;
+        if constexpr (std::is_same_v<T, MoveCommand>) {
+          out["op"] = "move";
+          json points = json::array();
+          for (const PointMove& p : body.points) {
+            points.push_back({{"id", p.id}, {p.relative ? "by" : "to", vec(p.value)}});
+          }
+          out["points"] = std::move(points);
+        } else if constexpr (std::is_same_v<T, RotateCommand>) {
+          out = {{"op", "rotate"}, {"id", body.id}, {"axis", vec(body.axis)}, {"angle", body.angle}};
+        } else if constexpr (std::is_same_v<T, ScaleCommand>) {
+          out = {{"op", "scale"}, {"id", body.id}, {"factor", vec(body.factors)}};
+        } else if constexpr (std::is_same_v<T, TwistCommand>) {
+          const TwistOptions& o = body.options;
+          out = {{"op", "twist"},
+                 {"from", vec(body.axis.from)},
+                 {"to", vec(body.axis.to)},
+                 {"start_angle", o.start_angle},
+                 {"end_angle", o.end_angle}};
+          if (o.mode == TwistRegionMode::paper) {
+            out["region"] = {{"mode", "paper"}, {"distance", o.paper_distance}};
+          } else {
+            out["region"] = {{"mode", "auto"}};
+            out["limits"] = json::array({o.lower_limit, o.upper_limit});
+            out["ramp"] = o.smooth_ramp ? "smooth" : "linear";
+            if (o.falloff >= 0) out["falloff"] = o.falloff;
+          }
+          if (!o.mask_vertices.empty() || o.mask_sphere) {
+            json mask = json::object();
+            if (!o.mask_vertices.empty()) mask["vertices"] = o.mask_vertices;
+            if (o.mask_sphere) {
+              mask["sphere"] = {{"centre", vec(o.mask_sphere->centre)},
+                                {"radius", o.mask_sphere->radius}};
+            }
+            out["mask"] = std::move(mask);
+          }
+        } else if constexpr (std::is_same_v<T, UndoCommand>) {
+          out["op"] = "undo";
+        } else if constexpr (std::is_same_v<T, RedoCommand>) {
+          out["op"] = "redo";
+        } else {
+          out["op"] = "reset";
+        }
+      },
+      command.body);
+  if (command.gesture) out["gesture"] = *command.gesture;
+  return out;
+}
 
 Result<ParsedCommand> parse_command(const nlohmann::json& message, const CommandLimits& limits) {
   try {

@@ -65,6 +65,13 @@ inline Result<ParsedCommand> parse_command(const char* text, const CommandLimits
   return parse_command(std::string_view(text), limits);
 }
 
+/// The command as JSON that parse_command reads back to an equal Command (every double written
+/// with enough digits to come back bit for bit; the twist's start and end angle, region and,
+/// in auto mode, limits and ramp always written out; no "id"). The command must be one that
+/// parse_command could have produced (e.g. a move with at least one point). Throws only
+/// std::bad_alloc.
+nlohmann::json command_json(const Command& command);
+
 /// The request id of a message (its "id" when that is a JSON scalar and the op is not rotate or
 /// scale), else null: lets a reply to a command that failed validation still carry the
 /// client's request id. Never throws.

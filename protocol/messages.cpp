@@ -1,5 +1,7 @@
 #include "protocol/messages.hpp"
 
+#include <cstdio>
+
 #include <charconv>
 #include <cmath>
 
@@ -184,6 +186,22 @@ std::optional<std::string> set_model_option(ModelOptions& options, std::string_v
     return "unknown model option " + shown_name;
   }
   return std::nullopt;
+}
+
+std::vector<std::pair<std::string, std::string>> model_option_values(const ModelOptions& options) {
+  const auto number = [](double value) {
+    char text[40];
+    std::snprintf(text, sizeof text, "%.17g", value);
+    return std::string(text);
+  };
+  const ControlPointOptions& c = options.control_points;
+  return {{"inner", std::to_string(c.inner_count)},
+          {"outer", std::to_string(c.outer_count)},
+          {"radius-factor", number(c.radius_factor)},
+          {"sigma-factor", number(options.weights.sigma_factor)},
+          {"offset", number(c.outer_offset)},
+          {"inside", c.inside_test == InsideTest::robust ? "robust" : "paper"},
+          {"falloff", options.weights.falloff == Falloff::smooth ? "smooth" : "paper"}};
 }
 
 Result<ModelOptions> parse_model_query(

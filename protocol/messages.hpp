@@ -87,6 +87,10 @@ nlohmann::json mesh_metadata_json(const Mesh& rest_mesh, const ControlPoints& po
 std::optional<std::string> set_model_option(ModelOptions& options, std::string_view name,
                                             std::string_view value);
 
+/// Every model option of set_model_option as (name, value) text that set_model_option reads
+/// back to the same options (numbers with 17 significant digits). Throws only std::bad_alloc.
+std::vector<std::pair<std::string, std::string>> model_option_values(const ModelOptions& options);
+
 /// Model options from upload query parameters (PROTOCOL.md section 3), by set_model_option.
 /// Parameters named in `ignored` (e.g. "format") are skipped. Errors: bad_argument naming the
 /// parameter (also for inner = outer = 0).

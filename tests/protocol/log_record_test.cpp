@@ -1,0 +1,214 @@
+#include "protocol/log_record.hpp"
+
+#include <gtest/gtest.h>
+
+#include <random>
+#include <string>
+#include <variant>
+
+#include "protocol/crc32c.hpp"
+
+namespace deformd::protocol {
+namespace {
+
+TEST(Crc32c, CheckValueAndContinuation) {
+  // The check value of the CRC-32C catalogue entry (RFC 3720 B.4 uses the same polynomial).
+  EXPECT_EQ(crc32c("123456789"), 0xE3069283u);
+  EXPECT_EQ(crc32c_portable("123456789"), 0xE3069283u);
+  EXPECT_EQ(crc32c(""), 0u);
+  // RFC 3720 B.4: 32 bytes of zeros.
+  EXPECT_EQ(crc32c(std::string(32, '\0')), 0x8A9136AAu);
+  const std::string a = "the quick brown fox ", b = "jumps over the lazy dog";
+  EXPECT_EQ(crc32c(b, crc32c(a)), crc32c(a + b));
+  EXPECT_EQ(crc32c_portable(b, crc32c_portable(a)), crc32c_portable(a + b));
+}
+
+TEST(Crc32c, HardwareAgreesWithTableAtEveryLengthAndAlignment) {
+  std::mt19937 rng(7);
+  std::string bytes(300, '\0');
+  for (char& c : bytes) c = static_cast<char>(rng());
+  for (std::size_t start = 0; start < 9; ++start) {
+    for (std::size_t length = 0; start + length <= bytes.size(); length += 1 + length / 8) {
+      const std::string_view part = std::string_view(bytes).substr(start, length);
+      ASSERT_EQ(crc32c(part), crc32c_portable(part)) << start << " " << length;
+      ASSERT_EQ(crc32c(part, 0x12345678u), crc32c_portable(part, 0x12345678u));
+    }
+  }
+}
+
+/// Commands of every kind with random values (as parse_command could produce them).
+Command random_command(std::mt19937& rng) {
+  std::uniform_real_distribution<double> value(-10, 10);
+  std::uniform_int_distribution<std::uint32_t> id(0, 5000);
+  const auto vec = [&] { return Vec3d{value(rng), value(rng), value(rng)}; };
+  Command c;
+  switch (rng() % 8) {
+    case 0: {
+      MoveCommand move;
+      for (unsigned i = 0; i <= rng() % 3; ++i) move.points.push_back({id(rng), rng() % 2 == 0, vec()});
+      c.body = move;
+      break;
+    }
+    case 1:
+      c.body = RotateCommand{id(rng), Vec3d{1, value(rng), 0}, value(rng)};
+      break;
+    case 2:
+      c.body = ScaleCommand{id(rng), Vec3d{0.5, 2.0 / 3.0, 1e-30}};
+      break;
+    case 3:
+    case 4: {
+      TwistCommand twist;
+      twist.axis = {vec(), vec()};
+      twist.options.start_angle = value(rng);
+      twist.options.end_angle = value(rng) / 3;
+      if (rng() % 2) {
+        twist.options.mode = TwistRegionMode::paper;
+        twist.options.paper_distance = 0.1 + std::abs(value(rng));
+      } else {
+        twist.options.lower_limit = -0.25;
+        twist.options.upper_limit = 0.75 + 1e-9;
+        twist.options.smooth_ramp = rng() % 2 == 0;
+        if (rng() % 2) twist.options.falloff = std::abs(value(rng));
+      }
+      if (rng() % 2) twist.options.mask_vertices = {id(rng), id(rng)};
+      if (rng() % 2) twist.options.mask_sphere = TwistSphereMask{vec(), 0.5};
+      c.body = twist;
+      break;
+    }
+    case 5:
+      c.body = UndoCommand{};
+      break;
+    case 6:
+      c.body = RedoCommand{};
+      break;
+    default:
+      c.body = ResetCommand{};
+  }
+  if (rng() % 2) c.gesture = "g-" + std::to_string(rng() % 100);
+  return c;
+}
+
+/// Field by field (doubles compared bit for bit through ==, which -0.0 == 0.0 would fool, so
+/// through their text as well in the log test below).
+void expect_same(const Command& a, const Command& b) {
+  ASSERT_EQ(a.body.index(), b.body.index());
+  EXPECT_EQ(a.gesture, b.gesture);
+  if (const auto* m = std::get_if<MoveCommand>(&a.body)) {
+    const auto& n = std::get<MoveCommand>(b.body);
+    ASSERT_EQ(m->points.size(), n.points.size());
+    for (std::size_t i = 0; i < m->points.size(); ++i) {
+      EXPECT_EQ(m->points[i].id, n.points[i].id);
+      EXPECT_EQ(m->points[i].relative, n.points[i].relative);
+      EXPECT_EQ(m->points[i].value, n.points[i].value);
+    }
+  } else if (const auto* r = std::get_if<RotateCommand>(&a.body)) {
+    const auto& s = std::get<RotateCommand>(b.body);
+    EXPECT_EQ(r->id, s.id);
+    EXPECT_EQ(r->axis, s.axis);
+    EXPECT_EQ(r->angle, s.angle);
+  } else if (const auto* sc = std::get_if<ScaleCommand>(&a.body)) {
+    const auto& t = std::get<ScaleCommand>(b.body);
+    EXPECT_EQ(sc->id, t.id);
+    EXPECT_EQ(sc->factors, t.factors);
+  } else if (const auto* tw = std::get_if<TwistCommand>(&a.body)) {
+    const auto& u = std::get<TwistCommand>(b.body);
+    EXPECT_EQ(tw->axis.from, u.axis.from);
+    EXPECT_EQ(tw->axis.to, u.axis.to);
+    const TwistOptions &o = tw->options, &p = u.options;
+    EXPECT_EQ(o.mode, p.mode);
+    EXPECT_EQ(o.paper_distance, p.paper_distance);
+    EXPECT_EQ(o.start_angle, p.start_angle);
+    EXPECT_EQ(o.end_angle, p.end_angle);
+    EXPECT_EQ(o.lower_limit, p.lower_limit);
+    EXPECT_EQ(o.upper_limit, p.upper_limit);
+    EXPECT_EQ(o.smooth_ramp, p.smooth_ramp);
+    EXPECT_EQ(o.falloff, p.falloff);
+    EXPECT_EQ(o.mask_vertices, p.mask_vertices);
+    ASSERT_EQ(o.mask_sphere.has_value(), p.mask_sphere.has_value());
+    if (o.mask_sphere) {
+      EXPECT_EQ(o.mask_sphere->centre, p.mask_sphere->centre);
+      EXPECT_EQ(o.mask_sphere->radius, p.mask_sphere->radius);
+    }
+  }
+}
+
+TEST(CommandJson, WrittenCommandsParseBackEqual) {
+  std::mt19937 rng(11);
+  for (int i = 0; i < 500; ++i) {
+    const Command command = random_command(rng);
+    const std::string text = command_json(command).dump();
+    const auto parsed = parse_command(text);
+    ASSERT_TRUE(parsed.ok()) << text << ": " << parsed.error().message;
+    expect_same(command, parsed.value().command);
+    EXPECT_FALSE(command_json(command).contains("id") &&
+                 !std::holds_alternative<RotateCommand>(command.body) &&
+                 !std::holds_alternative<ScaleCommand>(command.body));
+  }
+}
+
+TEST(LogRecord, RoundTripAndPlainJson) {
+  std::mt19937 rng(5);
+  for (std::uint64_t revision = 1; revision <= 300; ++revision) {
+    const Command command = random_command(rng);
+    const std::string line = encode_log_record(revision, command);
+    ASSERT_EQ(line.back(), '\n');
+    ASSERT_EQ(line.find('\n'), line.size() - 1) << "one line";
+    const std::string_view text(line.data(), line.size() - 1);
+    EXPECT_TRUE(looks_like_log_record(text));
+    const auto record = decode_log_record(text);
+    ASSERT_TRUE(record.ok()) << line << record.error().message;
+    EXPECT_EQ(record.value().revision, revision);
+    expect_same(command, record.value().command);
+    // Plain JSON whose command part is a command.
+    auto object = nlohmann::json::parse(text);
+    EXPECT_EQ(object["revision"], revision);
+    object.erase("revision");
+    object.erase("crc32c");
+    EXPECT_TRUE(parse_command(object).ok());
+    // Written again from what was read: the same bytes.
+    EXPECT_EQ(encode_log_record(revision, record.value().command), line);
+  }
+}
+
+TEST(LogRecord, EveryCutAndEveryFlippedByteIsRefused) {
+  Command command;
+  TwistCommand twist;
+  twist.axis = {{0, 0, 0}, {0, 0.5, 1}};
+  twist.options.end_angle = 1.25;
+  command.body = twist;
+  command.gesture = "scrub-1";
+  const std::string line = encode_log_record(42, command);
+  const std::string_view text(line.data(), line.size() - 1);
+  for (std::size_t cut = 0; cut < text.size(); ++cut) {
+    EXPECT_FALSE(decode_log_record(text.substr(0, cut)).ok()) << cut;
+  }
+  for (std::size_t i = 0; i < text.size(); ++i) {
+    for (const unsigned char bit : {0x01, 0x20, 0x80}) {
+      std::string damaged(text);
+      damaged[i] = static_cast<char>(damaged[i] ^ bit);
+      const auto record = decode_log_record(damaged);
+      EXPECT_FALSE(record.ok()) << "byte " << i << " bit " << int(bit) << ": " << damaged;
+    }
+  }
+}
+
+TEST(LogRecord, RefusesPlainCommandsAndBadRevisions) {
+  EXPECT_FALSE(looks_like_log_record(R"({"op":"undo"})"));
+  EXPECT_FALSE(decode_log_record(R"({"op":"undo"})").ok());
+  // A valid checksum over a record with a bad revision or a request id is still refused.
+  auto sign = [](std::string body) {
+    char crc[16];
+    std::snprintf(crc, sizeof crc, "%08x", static_cast<unsigned>(crc32c(body)));
+    return body + R"(,"crc32c":")" + crc + "\"}";
+  };
+  EXPECT_TRUE(decode_log_record(sign(R"({"revision":3,"op":"undo")")).ok());
+  EXPECT_EQ(decode_log_record(sign(R"({"revision":0,"op":"undo")")).error().code, "bad_argument");
+  EXPECT_EQ(decode_log_record(sign(R"({"revision":-1,"op":"undo")")).error().code, "bad_argument");
+  EXPECT_EQ(decode_log_record(sign(R"({"op":"undo")")).error().code, "bad_argument");
+  EXPECT_EQ(decode_log_record(sign(R"({"revision":3,"op":"undo","id":7)")).error().code,
+            "bad_argument");
+  EXPECT_EQ(decode_log_record(sign(R"({"revision":3,"op":"jump")")).error().code, "unknown_op");
+}
+
+}  // namespace
+}  // namespace deformd::protocol
