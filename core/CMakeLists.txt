@@ -21,6 +21,7 @@ add_library(deformd_core STATIC
   mesh_metrics.cpp
   model.cpp
   editor.cpp
+  model_cache.cpp
 )
 add_library(deformd::core ALIAS deformd_core)
 target_include_directories(deformd_core PUBLIC ${CMAKE_SOURCE_DIR})

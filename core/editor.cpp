@@ -2,29 +2,52 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <deque>
 #include <optional>
 #include <span>
+#include <string_view>
+#include <type_traits>
 #include <utility>
+
+#include "byte_codec.hpp"
+#include "vec3.hpp"
 
 namespace deformd {
 namespace {
 
-/// One undoable step: the before and after values of what it touched.
+/// One undoable step, holding one copy of what it touched: the values the other side of the
+/// entry has. On the undo stack (the open entry included) `values` and `poses` are the values
+/// from before the entry; undo swaps them with the current positions and poses, which leaves
+/// the entry holding its after values on the redo stack, and redo swaps them back. Undo and
+/// redo go in stack order, so when an entry is swapped the mesh is always on its own side
+/// (the after state on the undo stack, the before state on the redo stack): nothing needs to
+/// be recorded when an entry closes, and both directions are bit-exact.
 struct Entry {
-  /// reset: `before` holds every vertex (vertex order), the after state is the rest mesh.
+  /// reset: `values` holds every vertex (3 V floats, vertex order), `vertices` is empty.
   bool all_vertices = false;
   std::vector<std::uint32_t> vertices;  ///< each once, in order of first touch
-  std::vector<float> before;            ///< 3 floats per entry of `vertices`
-  std::vector<float> after;             ///< filled when the entry closes
+  std::vector<float> values;            ///< 3 floats per entry of `vertices`
   std::vector<std::uint32_t> points;    ///< control points whose pose changed, each once
-  std::vector<PointPose> poses_before;
-  std::vector<PointPose> poses_after;  ///< filled when the entry closes
+  std::vector<PointPose> poses;         ///< one per entry of `points`
 
+  /// Bytes held: the struct and its arrays' capacities (closed entries are shrunk to fit, so
+  /// then 16 bytes a vertex and 52 a control point).
   std::size_t bytes() const {
-    return sizeof(Entry) + vertices.size() * sizeof(std::uint32_t) +
-           (before.size() + after.size()) * sizeof(float) + points.size() * sizeof(std::uint32_t) +
-           (poses_before.size() + poses_after.size()) * sizeof(PointPose);
+    return sizeof(Entry) + vertices.capacity() * sizeof(std::uint32_t) +
+           values.capacity() * sizeof(float) + points.capacity() * sizeof(std::uint32_t) +
+           poses.capacity() * sizeof(PointPose);
+  }
+
+  /// Gives back what the arrays hold beyond their sizes (entries grow while open).
+  void shrink() {
+    auto fit = [](auto& v) {
+      if (v.capacity() != v.size()) v.shrink_to_fit();
+    };
+    fit(vertices);
+    fit(values);
+    fit(points);
+    fit(poses);
   }
 };
 
@@ -197,22 +220,12 @@ struct MeshEditor::State {
     if (!gesture) close_entry();
   }
 
-  /// Closes the open entry, if any: records its after values and trims the history (never
-  /// dropping the newest entry).
+  /// Closes the open entry, if any, and trims the history (never dropping the newest entry).
+  /// Nothing is recorded: the entry's after state is the current one (see Entry).
   void close_entry() {
     if (!entry_open) return;
     Entry& entry = history.back();
-    if (!entry.all_vertices) {
-      entry.after.resize(entry.before.size());
-      for (std::size_t i = 0; i < entry.vertices.size(); ++i) {
-        std::copy_n(positions.begin() + 3 * std::size_t{entry.vertices[i]}, 3,
-                    entry.after.begin() + 3 * i);
-      }
-    }
-    entry.poses_after.resize(entry.points.size());
-    for (std::size_t i = 0; i < entry.points.size(); ++i) {
-      entry.poses_after[i] = deformer.pose(entry.points[i]);
-    }
+    entry.shrink();
     history_bytes += entry.bytes();
     while (history.size() > 1 && (history.size() > options.max_history_entries ||
                                   history_bytes > options.max_history_bytes)) {
@@ -228,7 +241,7 @@ struct MeshEditor::State {
     if (point_mark[point] == point_epoch) return;
     point_mark[point] = point_epoch;
     entry.points.push_back(point);
-    entry.poses_before.push_back(deformer.pose(point));
+    entry.poses.push_back(deformer.pose(point));
   }
 
   /// record_vertex with the value v had before the command (`before`: 3 floats).
@@ -236,14 +249,14 @@ struct MeshEditor::State {
     if (vertex_mark[v] == vertex_epoch) return;
     vertex_mark[v] = vertex_epoch;
     entry.vertices.push_back(v);
-    entry.before.insert(entry.before.end(), before, before + 3);
+    entry.values.insert(entry.values.end(), before, before + 3);
   }
 
   void record_point_pose(Entry& entry, std::uint32_t point, const PointPose& before) {
     if (point_mark[point] == point_epoch) return;
     point_mark[point] = point_epoch;
     entry.points.push_back(point);
-    entry.poses_before.push_back(before);
+    entry.poses.push_back(before);
   }
 
   void save(std::span<const std::uint32_t> vertices, Saved& saved) const {
@@ -258,26 +271,16 @@ struct MeshEditor::State {
     write_positions(saved.vertices, saved.values);
   }
 
-  /// Swaps the saved values with the positions (forward), or back (reverse order, so that a
-  /// vertex saved twice ends where it was).
-  void swap_saved(Saved& saved, bool back) {
-    const std::size_t n = saved.vertices.size();
-    for (std::size_t k = 0; k < n; ++k) {
-      const std::size_t i = back ? n - 1 - k : k;
-      float* p = positions.data() + 3 * std::size_t{saved.vertices[i]};
-      std::swap_ranges(p, p + 3, saved.values.begin() + 3 * i);
+  /// Records the values in `saved` (from before the command) of the vertices not yet in
+  /// `entry`; a fresh entry is sized for them first.
+  void record_saved(Entry& entry, const Saved& saved) {
+    if (entry.vertices.empty()) {
+      entry.vertices.reserve(saved.vertices.size());
+      entry.values.reserve(saved.values.size());
     }
-  }
-
-  /// begin_entry for a command already applied, whose vertices' earlier values are in `saved`:
-  /// an entry it closes records its after values as they were before the command.
-  Entry& begin_entry_after(const std::optional<std::string>& gesture, Saved& saved) {
-    const bool joins = gesture_open && gesture && *gesture == gesture_id;
-    if (!entry_open || joins) return begin_entry(gesture);
-    swap_saved(saved, false);
-    close_entry();
-    swap_saved(saved, true);
-    return begin_entry(gesture);
+    for (std::size_t i = 0; i < saved.vertices.size(); ++i) {
+      record_vertex_value(entry, saved.vertices[i], saved.values.data() + 3 * i);
+    }
   }
 
   bool all_finite(std::span<const std::uint32_t> vertices) const {
@@ -294,11 +297,31 @@ struct MeshEditor::State {
                                            "position (beyond the float range); nothing changed");
   }
 
-  /// Sets the poses of `points` to `poses` without touching positions.
-  void set_poses(std::span<const std::uint32_t> points, std::span<const PointPose> poses) {
+  /// Every pose as it is, but `entry`'s points at the poses the entry holds: what swap_entry
+  /// sets. Made before anything changes, as it allocates (empty when the entry has no points).
+  std::vector<PointPose> poses_with(const Entry& entry) const {
+    if (entry.points.empty()) return {};
     std::vector<PointPose> all = deformer.poses();
-    for (std::size_t i = 0; i < points.size(); ++i) all[points[i]] = poses[i];
-    deformer.set_poses(std::move(all));
+    for (std::size_t i = 0; i < entry.points.size(); ++i) all[entry.points[i]] = entry.poses[i];
+    return all;
+  }
+
+  /// Swaps `entry`'s values with the current positions and poses; `poses` is
+  /// poses_with(entry). Allocates nothing.
+  void swap_entry(Entry& entry, std::vector<PointPose>&& poses) {
+    if (entry.all_vertices) {
+      positions.swap(entry.values);
+    } else {
+      for (std::size_t i = 0; i < entry.vertices.size(); ++i) {
+        float* p = positions.data() + 3 * std::size_t{entry.vertices[i]};
+        std::swap_ranges(p, p + 3, entry.values.data() + 3 * i);
+      }
+    }
+    if (entry.points.empty()) return;
+    for (std::size_t i = 0; i < entry.points.size(); ++i) {
+      entry.poses[i] = deformer.pose(entry.points[i]);
+    }
+    deformer.set_poses(std::move(poses));
   }
 
   EditResult changed(std::vector<std::uint32_t> vertices) {
@@ -342,12 +365,10 @@ struct MeshEditor::State {
       deformer.set_poses(std::move(poses));
       non_finite_result("control point edit");
     }
-    Entry& entry = begin_entry_after(gesture, saved_first);
+    Entry& entry = begin_entry(gesture);
     twist.active = false;  // a later twist of the gesture starts from the moved positions
     for (const PoseChange& old : saved_poses) record_point_pose(entry, old.point, old.pose);
-    for (std::size_t i = 0; i < saved_first.vertices.size(); ++i) {
-      record_vertex_value(entry, saved_first.vertices[i], saved_first.values.data() + 3 * i);
-    }
+    record_saved(entry, saved_first);
     finish_command(gesture);
     return changed(std::move(touched));
   }
@@ -475,10 +496,8 @@ struct MeshEditor::State {
 
     // Vertices of the gesture's earlier twist are in its entry already; the others' values
     // before this command are in saved_second.
-    Entry& entry = begin_entry_after(gesture, saved_second);
-    for (std::size_t i = 0; i < saved_second.vertices.size(); ++i) {
-      record_vertex_value(entry, saved_second.vertices[i], saved_second.values.data() + 3 * i);
-    }
+    Entry& entry = begin_entry(gesture);
+    record_saved(entry, saved_second);
     std::vector<std::uint32_t> changed_vertices = region.vertices;
     if (!restored.empty()) {
       next_epoch(changed_mark, changed_epoch);
@@ -495,49 +514,42 @@ struct MeshEditor::State {
   EditResult undo() {
     if (history.empty()) throw CommandError("nothing_to_undo", "undo: nothing to undo");
     close_entry();
-    Entry entry = std::move(history.back());
+    // What allocates comes first, so that running out of memory changes nothing.
+    std::vector<PointPose> poses = poses_with(history.back());
+    if (redo.size() == redo.capacity()) redo.reserve(std::max<std::size_t>(8, 2 * redo.size()));
+    Entry& undone = redo.emplace_back(std::move(history.back()));
     history.pop_back();
-    history_bytes -= entry.bytes();
-    if (entry.all_vertices) {
-      positions = entry.before;
-    } else {
-      write_positions(entry.vertices, entry.before);
-    }
-    set_poses(entry.points, entry.poses_before);
-    redo_bytes += entry.bytes();
-    redo.push_back(std::move(entry));
-    return redo.back().all_vertices ? all_changed() : changed(redo.back().vertices);
+    history_bytes -= undone.bytes();
+    swap_entry(undone, std::move(poses));
+    redo_bytes += undone.bytes();
+    return undone.all_vertices ? all_changed() : changed(undone.vertices);
   }
 
   EditResult redo_command() {
     // An open entry means an empty redo stack, so a refused redo leaves the gesture open.
     if (redo.empty()) throw CommandError("nothing_to_redo", "redo: nothing to redo");
     close_entry();
-    Entry entry = std::move(redo.back());
+    std::vector<PointPose> poses = poses_with(redo.back());
+    Entry& redone = history.emplace_back(std::move(redo.back()));
     redo.pop_back();
-    redo_bytes -= entry.bytes();
-    if (entry.all_vertices) {
-      positions = deformer.rest_positions();
-    } else {
-      write_positions(entry.vertices, entry.after);
-    }
-    set_poses(entry.points, entry.poses_after);
-    history_bytes += entry.bytes();
-    history.push_back(std::move(entry));
-    return history.back().all_vertices ? all_changed() : changed(history.back().vertices);
+    redo_bytes -= redone.bytes();
+    swap_entry(redone, std::move(poses));
+    history_bytes += redone.bytes();
+    return redone.all_vertices ? all_changed() : changed(redone.vertices);
   }
 
   EditResult reset() {
     Entry& entry = begin_entry(std::nullopt);
     entry.all_vertices = true;
-    entry.before = positions;
     const std::vector<float>& rest_points = deformer.rest_points().positions;
     for (std::uint32_t j = 0; j < deformer.point_count(); ++j) {
       if (!is_rest(deformer.pose(j), rest_points.data() + 3 * std::size_t{j})) {
         record_point(entry, j);
       }
     }
-    positions = deformer.rest_positions();
+    // The entry keeps the current positions' buffer; the rest positions take its place.
+    entry.values = deformer.rest_positions();
+    entry.values.swap(positions);
     deformer.reset_poses();
     close_entry();
     return all_changed();
@@ -632,6 +644,302 @@ std::size_t MeshEditor::memory_bytes() const {
 
 void MeshEditor::end_gesture() {
   state_->close_entry();
+}
+
+// --- state blobs ------------------------------------------------------------------------------
+//
+// save_state's blob, version 1: little-endian, packed (no padding), in this order:
+//   char[8] "DFMDEDIT", u32 version = 1
+//   u32 V (vertex count), u32 P (control point count), u64 revision
+//   f32 positions[3 V]
+//   PointPose poses[P]                  (12 f32 each: position xyz, then the frame row-major)
+//   u8 entry_open, u8 gesture_open, u8 twist_active
+//   u32 n, char gesture_id[n]           (n = 0 unless gesture_open)
+//   u64 U, entry undo[U]                (oldest first; the last is the open one if entry_open)
+//   u64 R, entry redo[R]                (the next redo last)
+//   twist                               (only if twist_active)
+// entry:
+//   u8 all_vertices
+//   all_vertices: f32 values[3 V]   else: u32 k, u32 vertices[k], f32 values[3 k]
+//   u32 m, u32 points[m], PointPose poses[m]
+// twist:
+//   f64 from[3], f64 to[3], u8 mode, u8 smooth_ramp,
+//   f64 paper_distance, start_angle, end_angle, lower_limit, upper_limit, falloff,
+//   u32 q, u32 mask_vertices[q], u8 has_sphere, [f64 centre[3], f64 radius],
+//   u32 n, u32 region_vertices[n], f64 t[n], f64 weight[n], f32 source[3 n]
+//   (source: twist_source at the region's vertices, in region order)
+// Nothing follows.
+
+namespace {
+
+constexpr std::string_view state_magic{"DFMDEDIT", 8};
+constexpr std::uint32_t state_version = 1;
+constexpr std::size_t pose_bytes = 12 * sizeof(float);
+static_assert(sizeof(PointPose) == pose_bytes && std::is_trivially_copyable_v<PointPose>,
+              "PointPose is copied as 12 packed floats");
+/// The fewest bytes an entry takes (an empty one that is not a reset).
+constexpr std::size_t min_entry_bytes = 1 + 4 + 4;
+constexpr std::size_t twist_region_bytes_per_vertex =
+    sizeof(std::uint32_t) + 2 * sizeof(double) + 3 * sizeof(float);
+
+std::size_t entry_blob_bytes(const Entry& entry) {
+  return 1 + (entry.all_vertices ? 0 : 4 + entry.vertices.size() * sizeof(std::uint32_t)) +
+         entry.values.size() * sizeof(float) + 4 +
+         entry.points.size() * (sizeof(std::uint32_t) + pose_bytes);
+}
+
+void write_entry(byte_codec::Writer& out, const Entry& entry) {
+  out.put<std::uint8_t>(entry.all_vertices);
+  if (!entry.all_vertices) {
+    out.put(static_cast<std::uint32_t>(entry.vertices.size()));
+    out.put_array(entry.vertices.data(), entry.vertices.size());
+  }
+  out.put_array(entry.values.data(), entry.values.size());
+  out.put(static_cast<std::uint32_t>(entry.points.size()));
+  out.put_array(entry.points.data(), entry.points.size());
+  out.put_array(entry.poses.data(), entry.poses.size());
+}
+
+/// Throws unless every id is < limit and none repeats; `marks` (limit entries) and `epoch` are
+/// scratch markers as in next_epoch.
+void check_ids(byte_codec::Reader& in, std::span<const std::uint32_t> ids, std::size_t limit,
+               std::vector<std::uint32_t>& marks, std::uint32_t& epoch, const char* what) {
+  next_epoch(marks, epoch);
+  for (const std::uint32_t id : ids) {
+    if (id >= limit) {
+      in.fail(std::string(what) + ": id " + std::to_string(id) + " out of range (" +
+              std::to_string(limit) + ")");
+    }
+    if (marks[id] == epoch) in.fail(std::string(what) + ": id " + std::to_string(id) + " twice");
+    marks[id] = epoch;
+  }
+}
+
+}  // namespace
+
+std::string MeshEditor::save_state() const {
+  const State& s = *state_;
+  const std::size_t vertex_count = s.mesh.vertex_count();
+  const std::size_t point_count = s.deformer.point_count();
+  const std::string_view gesture_id = s.gesture_open ? s.gesture_id : std::string_view{};
+  if (gesture_id.size() > max_saved_gesture_bytes) {
+    throw std::length_error("save_state: the open gesture's id is longer than " +
+                            std::to_string(max_saved_gesture_bytes) + " bytes");
+  }
+  const GestureTwist& twist = s.twist;
+  std::size_t size = state_magic.size() + 4 + 4 + 4 + 8 + 3 * vertex_count * sizeof(float) +
+                     point_count * pose_bytes + 3 + 4 + gesture_id.size() + 8 + 8;
+  for (const Entry& entry : s.history) size += entry_blob_bytes(entry);
+  for (const Entry& entry : s.redo) size += entry_blob_bytes(entry);
+  if (twist.active) {
+    size += 6 * 8 + 2 + 6 * 8 + 4 + twist.options.mask_vertices.size() * 4 + 1 +
+            (twist.options.mask_sphere ? 4 * 8 : 0) + 4 +
+            twist.region.vertices.size() * twist_region_bytes_per_vertex;
+  }
+
+  std::string blob;
+  blob.reserve(size);
+  byte_codec::Writer out(blob);
+  out.put_bytes(state_magic);
+  out.put(state_version);
+  out.put(static_cast<std::uint32_t>(vertex_count));
+  out.put(static_cast<std::uint32_t>(point_count));
+  out.put(s.revision);
+  out.put_array(s.positions.data(), s.positions.size());
+  out.put_array(s.deformer.poses().data(), point_count);
+  out.put<std::uint8_t>(s.entry_open);
+  out.put<std::uint8_t>(s.gesture_open);
+  out.put<std::uint8_t>(twist.active);
+  out.put(static_cast<std::uint32_t>(gesture_id.size()));
+  out.put_bytes(gesture_id);
+  out.put(static_cast<std::uint64_t>(s.history.size()));
+  for (const Entry& entry : s.history) write_entry(out, entry);
+  out.put(static_cast<std::uint64_t>(s.redo.size()));
+  for (const Entry& entry : s.redo) write_entry(out, entry);
+  if (twist.active) {
+    const TwistOptions& o = twist.options;
+    out.put_array(twist.axis.from.data(), 3);
+    out.put_array(twist.axis.to.data(), 3);
+    out.put(static_cast<std::uint8_t>(o.mode));
+    out.put<std::uint8_t>(o.smooth_ramp);
+    for (const double x :
+         {o.paper_distance, o.start_angle, o.end_angle, o.lower_limit, o.upper_limit, o.falloff}) {
+      out.put(x);
+    }
+    out.put(static_cast<std::uint32_t>(o.mask_vertices.size()));
+    out.put_array(o.mask_vertices.data(), o.mask_vertices.size());
+    out.put<std::uint8_t>(o.mask_sphere.has_value());
+    if (o.mask_sphere) {
+      out.put_array(o.mask_sphere->centre.data(), 3);
+      out.put(o.mask_sphere->radius);
+    }
+    const TwistRegion& region = twist.region;
+    out.put(static_cast<std::uint32_t>(region.vertices.size()));
+    out.put_array(region.vertices.data(), region.vertices.size());
+    out.put_array(region.t.data(), region.t.size());
+    out.put_array(region.weight.data(), region.weight.size());
+    for (const std::uint32_t v : region.vertices) {
+      out.put_array(s.twist_source.data() + 3 * std::size_t{v}, 3);
+    }
+  }
+  return blob;
+}
+
+void MeshEditor::load_state(std::string_view blob) {
+  State& s = *state_;
+  const std::size_t vertex_count = s.mesh.vertex_count();
+  const std::size_t point_count = s.deformer.point_count();
+  byte_codec::Reader in(blob, "load_state");
+
+  // Everything is read and checked into locals first; the scratch markers changed_mark and
+  // slot_mark (which every command renews before use) are the only state touched before the
+  // commit at the end, which cannot throw.
+  in.expect_header(state_magic, state_version);
+  const auto stored_vertices = in.get<std::uint32_t>("vertex count");
+  const auto stored_points = in.get<std::uint32_t>("control point count");
+  if (stored_vertices != vertex_count || stored_points != point_count) {
+    in.fail("the state is of a mesh with " + std::to_string(stored_vertices) + " vertices and " +
+            std::to_string(stored_points) + " control points; this editor's has " +
+            std::to_string(vertex_count) + " and " + std::to_string(point_count));
+  }
+  const auto revision = in.get<std::uint64_t>("revision");
+  const char* positions = in.take(3 * vertex_count, sizeof(float), "positions");
+  std::vector<PointPose> poses;
+  in.get_array(poses, point_count, "poses");
+  const bool entry_open = in.get_flag("entry_open");
+  const bool gesture_open = in.get_flag("gesture_open");
+  const bool twist_active = in.get_flag("twist_active");
+  if (gesture_open && !entry_open) in.fail("a gesture is open but no entry");
+  if (twist_active && !gesture_open) in.fail("a gesture twist is active but no gesture");
+  const std::size_t id_bytes = in.get_count<std::uint32_t>("gesture id", 1);
+  if (id_bytes > max_saved_gesture_bytes) in.fail("gesture id longer than the bound");
+  if (id_bytes != 0 && !gesture_open) in.fail("a gesture id without an open gesture");
+  std::string gesture_id(in.take(id_bytes, 1, "gesture id"), id_bytes);
+
+  auto read_entries = [&](auto& entries, const char* what) {
+    const std::size_t count = in.get_count<std::uint64_t>(what, min_entry_bytes);
+    std::size_t bytes = 0;
+    for (std::size_t i = 0; i < count; ++i) {
+      Entry& entry = entries.emplace_back();
+      entry.all_vertices = in.get_flag("entry kind");
+      if (entry.all_vertices) {
+        in.get_array(entry.values, 3 * vertex_count, "reset entry positions");
+      } else {
+        const std::size_t k = in.get_count<std::uint32_t>(
+            "entry vertex count", sizeof(std::uint32_t) + 3 * sizeof(float));
+        in.get_array(entry.vertices, k, "entry vertices");
+        in.get_array(entry.values, 3 * k, "entry positions");
+        check_ids(in, entry.vertices, vertex_count, s.changed_mark, s.changed_epoch,
+                  "entry vertices");
+      }
+      const std::size_t m =
+          in.get_count<std::uint32_t>("entry point count", sizeof(std::uint32_t) + pose_bytes);
+      in.get_array(entry.points, m, "entry points");
+      in.get_array(entry.poses, m, "entry poses");
+      check_ids(in, entry.points, point_count, s.slot_mark, s.slot_epoch, "entry points");
+      bytes += entry.bytes();
+    }
+    return bytes;
+  };
+  std::deque<Entry> history;
+  std::size_t history_bytes = read_entries(history, "undo entry count");
+  if (entry_open) {
+    if (history.empty()) in.fail("an entry is open but the undo history is empty");
+    if (history.back().all_vertices) in.fail("the open entry is a reset");
+    history_bytes -= history.back().bytes();  // the open entry is counted apart
+  }
+  std::vector<Entry> redo;
+  const std::size_t redo_bytes = read_entries(redo, "redo entry count");
+  if (entry_open && !redo.empty()) in.fail("an entry is open and the redo stack is not empty");
+
+  GestureTwist twist;
+  const char* source = nullptr;
+  std::vector<float> twist_source;
+  if (twist_active) {
+    twist.active = true;
+    for (double& x : twist.axis.from) x = in.get<double>("twist axis");
+    for (double& x : twist.axis.to) x = in.get<double>("twist axis");
+    TwistOptions& o = twist.options;
+    const auto mode = in.get<std::uint8_t>("twist mode");
+    if (mode > static_cast<std::uint8_t>(TwistRegionMode::paper)) in.fail("unknown twist mode");
+    o.mode = static_cast<TwistRegionMode>(mode);
+    o.smooth_ramp = in.get_flag("twist smooth_ramp");
+    for (double* x : {&o.paper_distance, &o.start_angle, &o.end_angle, &o.lower_limit,
+                      &o.upper_limit, &o.falloff}) {
+      *x = in.get<double>("twist options");
+    }
+    const std::size_t masks = in.get_count<std::uint32_t>("twist mask count", 4);
+    in.get_array(o.mask_vertices, masks, "twist mask vertices");
+    for (const std::uint32_t v : o.mask_vertices) {
+      if (v >= vertex_count) in.fail("twist mask vertex out of range");
+    }
+    if (in.get_flag("twist has_sphere")) {
+      TwistSphereMask& sphere = o.mask_sphere.emplace();
+      for (double& x : sphere.centre) x = in.get<double>("twist sphere");
+      sphere.radius = in.get<double>("twist sphere");
+      if (!finite(sphere.centre) || !std::isfinite(sphere.radius) || !(sphere.radius >= 0)) {
+        in.fail("twist sphere mask not finite or of negative radius");
+      }
+    }
+    if (o.mode == TwistRegionMode::paper &&
+        !(std::isfinite(o.paper_distance) && o.paper_distance > 0)) {
+      in.fail("twist paper mode needs a finite distance > 0");
+    }
+    if (!std::isfinite(o.falloff)) in.fail("twist falloff not finite");
+    // apply_twist checks the axis, angles and limits before it turns anything; on an empty
+    // region that is all it does: the test a later scrub's apply_twist would make.
+    try {
+      apply_twist(TwistRegion{}, twist.axis, o, nullptr, nullptr);
+    } catch (const std::invalid_argument& error) {
+      in.fail(std::string("gesture ") + error.what());
+    }
+    TwistRegion& region = twist.region;
+    const std::size_t n =
+        in.get_count<std::uint32_t>("twist region size", twist_region_bytes_per_vertex);
+    in.get_array(region.vertices, n, "twist region vertices");
+    in.get_array(region.t, n, "twist region t");
+    in.get_array(region.weight, n, "twist region weights");
+    source = in.take(3 * n, sizeof(float), "twist source positions");
+    // Ascending distinct ids (apply_twist relies on it), each in the open entry (whose values
+    // undo the twist).
+    const Entry& open = history.back();
+    next_epoch(s.changed_mark, s.changed_epoch);
+    for (const std::uint32_t v : open.vertices) s.changed_mark[v] = s.changed_epoch;
+    for (std::size_t i = 0; i < n; ++i) {
+      const std::uint32_t v = region.vertices[i];
+      if (v >= vertex_count || (i > 0 && v <= region.vertices[i - 1])) {
+        in.fail("twist region vertices not ascending ids in range");
+      }
+      if (s.changed_mark[v] != s.changed_epoch)
+        in.fail("twist region vertex not in the open entry");
+    }
+    if (s.twist_source.size() != 3 * vertex_count) twist_source.resize(3 * vertex_count);
+  }
+  in.expect_end();
+
+  // Commit: nothing below throws or allocates.
+  std::memcpy(s.positions.data(), positions, 3 * vertex_count * sizeof(float));
+  s.deformer.set_poses(std::move(poses));  // one pose per point: does not throw
+  s.revision = revision;
+  s.history.swap(history);
+  s.redo.swap(redo);
+  s.history_bytes = history_bytes;
+  s.redo_bytes = redo_bytes;
+  s.entry_open = entry_open;
+  s.gesture_open = gesture_open;
+  s.gesture_id.swap(gesture_id);
+  s.twist = std::move(twist);
+  if (!twist_source.empty()) s.twist_source.swap(twist_source);
+  for (std::size_t i = 0; i < s.twist.region.vertices.size(); ++i) {
+    std::memcpy(s.twist_source.data() + 3 * std::size_t{s.twist.region.vertices[i]},
+                source + 3 * i * sizeof(float), 3 * sizeof(float));
+  }
+  next_epoch(s.vertex_mark, s.vertex_epoch);
+  next_epoch(s.point_mark, s.point_epoch);
+  if (entry_open) {
+    for (const std::uint32_t v : s.history.back().vertices) s.vertex_mark[v] = s.vertex_epoch;
+    for (const std::uint32_t j : s.history.back().points) s.point_mark[j] = s.point_epoch;
+  }
 }
 
 }  // namespace deformd

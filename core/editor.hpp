@@ -7,6 +7,7 @@
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "commands.hpp"
@@ -28,10 +29,13 @@ class CommandError : public std::runtime_error {
   std::string code_;
 };
 
+/// The longest open gesture id that save_state() writes (and load_state() reads).
+inline constexpr std::size_t max_saved_gesture_bytes = 65536;
+
 /// History bounds: past either, the oldest entries are dropped (the newest is always kept).
 struct EditorOptions {
   std::size_t max_history_entries = 1000;
-  std::size_t max_history_bytes = std::size_t{256} << 20;  ///< before + after values held
+  std::size_t max_history_bytes = std::size_t{256} << 20;  ///< as history_bytes() counts
 };
 
 /// What a command changed.
@@ -44,8 +48,11 @@ struct EditResult {
 /// Applies commands to one mesh. Order of combination (deterministic): every command acts on
 /// the mesh as it is now. A move/rotate/scale adds the change of eq. (3) that its new poses
 /// cause (computed on the rest mesh); a twist turns the current positions about its axis.
-/// History entries store the before and after state of what they touched, so undo and redo
-/// restore positions exactly (bit for bit), at a cost in proportion to what the entry touched.
+/// A history entry stores one copy of what it touched: the values of the other side (before
+/// values while it can be undone, after values while it can be redone); undo and redo swap them
+/// with the current positions and poses, so both restore exactly (bit for bit), at a cost in
+/// proportion to what the entry touched. An entry holds 16 bytes a vertex (an id and 3 floats;
+/// a reset: 12 bytes a vertex of the mesh, no ids) and 52 a control point, plus a fixed part.
 class MeshEditor {
  public:
   explicit MeshEditor(DeformationModel model, const EditorOptions& options = {});
@@ -87,13 +94,43 @@ class MeshEditor {
   /// Closes the open gesture, if any (a later command with the same id starts a new entry).
   void end_gesture();
 
-  /// Bytes held by the history: undo entries (the open one included) and the redo stack.
+  /// Bytes held by the history: undo entries (the open one included, with the room its arrays
+  /// have grown to) and the redo stack.
   std::size_t history_bytes() const;
   /// Drops the oldest undo entries until at least `bytes` are freed or only the newest closed
   /// entry (and the open one) is left; returns the bytes freed. For a memory budget.
   std::size_t drop_oldest_history(std::size_t bytes);
   /// Bytes held in all: the mesh, positions, weights and deformer, markers and history.
   std::size_t memory_bytes() const;
+
+  /// The editor's whole mutable state as a binary blob, for a snapshot: the revision, the
+  /// current positions, every control point's pose, the undo history (the open entry
+  /// included), the redo stack, the open entry and gesture with its id, and the open
+  /// gesture's twist (axis, options with masks, region, and the positions a scrub restarts
+  /// from). Not the model (rest mesh, control points, weights) nor the EditorOptions: the blob
+  /// is for load_state of an editor of the same model. Little-endian, starting with a magic
+  /// and a format version (the layout is described in editor.cpp). Cost: one copy of what is
+  /// held, about 12 bytes a vertex plus 48 a control point plus what history_bytes() counts.
+  /// Throws std::length_error when the open gesture's id is longer than
+  /// max_saved_gesture_bytes.
+  std::string save_state() const;
+
+  /// Replaces all of the editor's mutable state by `blob`, from save_state() of an editor of
+  /// the same model. From then on the editor behaves exactly as the saved one did: the same
+  /// positions and poses bit for bit, the same revision, undo and redo with the same results,
+  /// and the open gesture continues (a twist scrub in it restarts from the same positions).
+  /// The history is taken as stored; this editor's EditorOptions bound it from the next entry
+  /// that closes. Only the vertex and control point counts identify the model: a blob of
+  /// another model with the same counts loads, and later edits then follow this model.
+  /// Validates all of the blob before changing anything: magic, version, the counts, every
+  /// length against the bytes left before allocating, every vertex and control point id in
+  /// range and once per entry, the flags' consistency (an open gesture has an open entry, a
+  /// twist an open gesture, an open entry an empty redo stack, a reset is never open), the
+  /// twist's axis and options as a twist command checks them, its region's ids ascending and
+  /// in the open entry; floats are otherwise taken as stored. Throws std::invalid_argument
+  /// naming what is wrong for a bad blob (std::bad_alloc if memory runs out), and then nothing
+  /// changed. Safe on any bytes.
+  void load_state(std::string_view blob);
 
  private:
   struct State;

@@ -5,8 +5,13 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <memory>
+#include <optional>
 #include <random>
 #include <set>
+#include <stdexcept>
+#include <string>
+#include <string_view>
 #include <vector>
 
 #include "core/generate.hpp"
@@ -17,9 +22,9 @@ namespace {
 /// The paper's square pillar (1 x 1 x 4, z up) with hand-made control points: `rings` inner
 /// points on the axis, one outer point beside each, and the master; weights by a Gaussian of
 /// the distance, cut at each point's radius, master phi 1e-4, normalised (rows sum to 1).
-DeformationModel pillar_model(int rings = 5) {
+DeformationModel pillar_model(int rings = 5, const PillarOptions& pillar = {}) {
   DeformationModel model;
-  model.mesh = make_square_pillar();
+  model.mesh = make_square_pillar(pillar);
   ControlPoints& points = model.points;
   for (int i = 0; i < rings; ++i) {
     points.positions.insert(points.positions.end(), {0.0f, 0.0f, 0.4f + 0.8f * i});
@@ -603,6 +608,475 @@ TEST(MeshEditor, ClosedEntriesKeepTheirOwnAfterStateAcrossGestures) {
   EXPECT_EQ(editor.positions(), twisted);
   editor.apply(Command{RedoCommand{}, std::nullopt});
   EXPECT_EQ(editor.positions(), moved);
+}
+
+// --- compact history ----------------------------------------------------------------------------
+
+/// The vertices in control point j's column of W: what a move of j alone touches.
+std::size_t column_size(const DeformationModel& model, std::uint32_t j) {
+  return model.weights.column_offsets[j + 1] - model.weights.column_offsets[j];
+}
+
+// What an entry holds by its layout: a vertex costs its id and one float triple (the values of
+// the other side of the entry), a control point its id and one pose. The former layout held a
+// before and an after copy of each: 4 + 24 bytes a vertex, 4 + 96 a point.
+constexpr std::size_t bytes_per_vertex = sizeof(std::uint32_t) + 3 * sizeof(float);  // 16
+constexpr std::size_t bytes_per_point = sizeof(std::uint32_t) + sizeof(PointPose);   // 52
+constexpr std::size_t old_bytes_per_vertex = sizeof(std::uint32_t) + 6 * sizeof(float);
+/// An entry's fixed part: a flag and four array headers (104 bytes with libstdc++), with room.
+constexpr std::size_t entry_overhead = 256;
+
+TEST(MeshEditor, HistoryEntriesHoldOneCopyOfWhatTheyTouched) {
+  const DeformationModel model = pillar_model();
+  const std::size_t vertex_count = model.mesh.vertex_count();
+  {
+    // A drag of the master point: every vertex, one point.
+    MeshEditor editor(model);
+    const std::size_t k = column_size(model, master_point);
+    ASSERT_EQ(k, vertex_count);
+    EXPECT_EQ(editor.apply(move_by(master_point, {0.1, 0, 0})).changed.size(), k);
+    const std::size_t bytes = editor.history_bytes();
+    EXPECT_GE(bytes, k * bytes_per_vertex + bytes_per_point);
+    EXPECT_LE(bytes, k * bytes_per_vertex + bytes_per_point + entry_overhead);
+    EXPECT_LT(bytes, k * old_bytes_per_vertex) << "not a before and an after copy";
+    editor.apply(undo());
+    EXPECT_EQ(editor.history_bytes(), bytes) << "on the redo stack it holds the after values";
+  }
+  {
+    // A gesture of 30 drags of one point: one entry of its column, once closed.
+    MeshEditor editor(model);
+    const std::size_t k = column_size(model, 3);
+    for (int i = 0; i < 30; ++i) editor.apply(move_by(3, {0.01, 0.002 * i, 0}, "drag"));
+    editor.end_gesture();
+    const std::size_t bytes = editor.history_bytes();
+    EXPECT_GE(bytes, k * bytes_per_vertex + bytes_per_point);
+    EXPECT_LE(bytes, k * bytes_per_vertex + bytes_per_point + entry_overhead);
+  }
+  {
+    // A twist: its region's vertices and no point; a scrub of it in a gesture the same,
+    // whatever angles it went through.
+    MeshEditor editor(model);
+    const std::size_t k = editor.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 1.0)).changed.size();
+    ASSERT_GT(k, 0u);
+    EXPECT_GE(editor.history_bytes(), k * bytes_per_vertex);
+    EXPECT_LE(editor.history_bytes(), k * bytes_per_vertex + entry_overhead);
+    MeshEditor scrub(model);
+    for (int i = 1; i <= 20; ++i) scrub.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 0.05 * i, "s"));
+    scrub.end_gesture();
+    EXPECT_GE(scrub.history_bytes(), k * bytes_per_vertex);
+    EXPECT_LE(scrub.history_bytes(), k * bytes_per_vertex + entry_overhead);
+  }
+  {
+    // A reset: one float triple a vertex of the mesh (no ids) and the points it put back.
+    MeshEditor editor(model);
+    editor.apply(move_by(0, {0.1, 0, 0}));
+    editor.apply(rotate(1, {0, 0, 1}, 0.2));
+    const std::size_t before = editor.history_bytes();
+    editor.apply(reset());
+    const std::size_t bytes = editor.history_bytes() - before;
+    EXPECT_GE(bytes, vertex_count * 3 * sizeof(float) + 2 * bytes_per_point);
+    EXPECT_LE(bytes, vertex_count * 3 * sizeof(float) + 2 * bytes_per_point + entry_overhead);
+  }
+}
+
+// --- save_state / load_state --------------------------------------------------------------------
+
+/// One step of a session: a command, or end_gesture() when empty.
+using Step = std::optional<Command>;
+
+/// Runs `step`: "ok", or the code of the refusal.
+std::string run(MeshEditor& editor, const Step& step) {
+  if (!step) {
+    editor.end_gesture();
+    return "ok";
+  }
+  try {
+    editor.apply(*step);
+    return "ok";
+  } catch (const CommandError& error) {
+    return error.code();
+  }
+}
+
+/// The same positions and poses bit for bit, revision, can_undo and can_redo.
+::testing::AssertionResult same_state(const MeshEditor& a, const MeshEditor& b) {
+  const Snapshot sa = snapshot(a), sb = snapshot(b);
+  if (!same_bits(sa.positions, sb.positions)) return ::testing::AssertionFailure() << "positions";
+  if (!same_bits(sa.poses, sb.poses)) return ::testing::AssertionFailure() << "poses";
+  if (a.revision() != b.revision()) {
+    return ::testing::AssertionFailure() << "revision " << a.revision() << " vs " << b.revision();
+  }
+  if (a.can_undo() != b.can_undo()) return ::testing::AssertionFailure() << "can_undo";
+  if (a.can_redo() != b.can_redo()) return ::testing::AssertionFailure() << "can_redo";
+  return ::testing::AssertionSuccess();
+}
+
+bool is_gesture_twist(const Step& step) {
+  return step && step->gesture && std::holds_alternative<TwistCommand>(step->body);
+}
+
+/// A random session of every kind of step: moves, rotates and scales with and without
+/// gestures; twists (automatic, paper, masked, limited) with and without gestures; scrubs of the
+/// last twist in its gesture (which restart from the positions before it, or start anew when
+/// the gesture was closed); undo, redo, reset, end_gesture; and refused commands.
+std::vector<Step> random_session(std::uint32_t seed, int count, std::size_t vertex_count) {
+  std::mt19937 random(seed);
+  std::uniform_real_distribution<double> unit(-1, 1);
+  std::vector<Step> steps;
+  std::optional<TwistCommand> last_twist;
+  std::string twist_gesture = "t0";
+  int twist_gestures = 0;
+  // Half of the edits join a gesture: one of two drags, or the last twist's.
+  const auto maybe_gesture = [&]() -> std::optional<std::string> {
+    if (random() % 2) return std::nullopt;
+    const unsigned which = random() % 3;
+    return which == 2 ? twist_gesture : "g" + std::to_string(which);
+  };
+  for (int i = 0; i < count; ++i) {
+    const std::uint32_t id = random() % 11;
+    switch (random() % 14) {
+      case 0:
+        steps.push_back(move_by(id, {0.1 * unit(random), 0.1 * unit(random), 0.1 * unit(random)},
+                                maybe_gesture()));
+        break;
+      case 1:
+        steps.push_back(move_to(id, {0.5 * unit(random), 0.5 * unit(random), 2 + unit(random)},
+                                maybe_gesture()));
+        break;
+      case 2:
+        steps.push_back(Command{RotateCommand{id, {unit(random), 1, unit(random)}, unit(random)},
+                                maybe_gesture()});
+        break;
+      case 3:
+        steps.push_back(
+            Command{ScaleCommand{id, {1 + 0.2 * unit(random), 1 + 0.2 * unit(random), 1}},
+                    maybe_gesture()});
+        break;
+      case 4:
+      case 5: {
+        TwistCommand t;
+        t.axis = {{0.1 * unit(random), 0.1 * unit(random), 0.5 + 0.4 * unit(random)},
+                  {0.1 * unit(random), 0.1 * unit(random), 3.5 + 0.3 * unit(random)}};
+        TwistOptions& o = t.options;
+        switch (random() % 4) {
+          case 0:
+            break;
+          case 1:
+            o.mode = TwistRegionMode::paper;
+            o.paper_distance = 0.6 + 0.3 * std::abs(unit(random));
+            break;
+          case 2:
+            for (std::uint32_t v = 0; v < vertex_count; ++v) {
+              if (random() % 3 != 0) o.mask_vertices.push_back(v);
+            }
+            o.mask_sphere = TwistSphereMask{{0, 0, 2}, 1.6};
+            break;
+          default:
+            o.lower_limit = 0.2;
+            o.upper_limit = 0.8;
+            o.smooth_ramp = true;
+            o.falloff = 0.3;
+            break;
+        }
+        o.start_angle = 0.2 * unit(random);
+        o.end_angle = unit(random);
+        std::optional<std::string> gesture;
+        if (random() % 3 != 0) {
+          twist_gesture = "t" + std::to_string(++twist_gestures % 3);
+          gesture = twist_gesture;
+        }
+        last_twist = t;
+        steps.push_back(Command{t, gesture});
+        break;
+      }
+      case 6:
+      case 7:
+        if (last_twist) {
+          TwistCommand t = *last_twist;
+          t.options.end_angle = 1.5 * unit(random);
+          steps.push_back(Command{t, twist_gesture});
+        }
+        break;
+      case 8:
+        steps.push_back(undo());
+        break;
+      case 9:
+        steps.push_back(redo());
+        break;
+      case 10:
+        steps.push_back(random() % 3 == 0 ? reset() : undo());
+        break;
+      case 11:
+        steps.push_back(std::nullopt);
+        break;
+      case 12:
+        if (random() % 2) {
+          steps.push_back(Command{ScaleCommand{master_point, {3e38, 3e38, 3e38}}, twist_gesture});
+        } else {
+          steps.push_back(twist({1, 1, 1}, {1, 1, 1}, 0.5, twist_gesture));
+        }
+        break;
+      default:
+        steps.push_back(move_by(99, {0.1, 0, 0}, maybe_gesture()));
+        break;
+    }
+  }
+  return steps;
+}
+
+/// Saves an editor at many points of a random session (after twists of an open gesture among
+/// them), loads the state into another editor of a copy of the model (a fresh one, or one with
+/// its own history and open gesture), and runs the rest of the session on both, then undoes
+/// everything on both: every step must give the same outcome and the same state.
+TEST(MeshEditor, LoadedStateBehavesExactlyAsTheSavedEditor) {
+  const DeformationModel model = pillar_model();
+  const std::vector<Step> steps = random_session(11, 140, model.mesh.vertex_count());
+  std::vector<std::size_t> save_points;
+  int twist_points = 0;
+  for (std::size_t at = 0; at <= steps.size(); ++at) {
+    const bool after_twist = at > 0 && is_gesture_twist(steps[at - 1]) && twist_points < 16;
+    twist_points += after_twist;
+    if (at % 20 == 0 || at == steps.size() || after_twist) save_points.push_back(at);
+  }
+  ASSERT_GE(twist_points, 8);
+  const Snapshot rest = snapshot(MeshEditor(model));
+  for (std::size_t n = 0; n < save_points.size(); ++n) {
+    const std::size_t at = save_points[n];
+    MeshEditor original(model);
+    for (std::size_t i = 0; i < at; ++i) run(original, steps[i]);
+    const std::string blob = original.save_state();
+
+    MeshEditor loaded{DeformationModel(model)};
+    if (n % 2 == 1) {
+      loaded.apply(move_by(2, {0.3, 0, 0}));
+      loaded.apply(twist({0, 0, 1}, {0, 0, 3}, 0.5, "other"));
+    }
+    loaded.load_state(blob);
+    ASSERT_TRUE(same_state(original, loaded)) << "loaded at step " << at;
+    EXPECT_TRUE(loaded.save_state() == blob) << "saves as the same bytes, at step " << at;
+
+    for (std::size_t i = at; i < steps.size(); ++i) {
+      const std::string outcome = run(original, steps[i]);
+      ASSERT_EQ(run(loaded, steps[i]), outcome) << "step " << i << ", loaded at " << at;
+      ASSERT_TRUE(same_state(original, loaded)) << "step " << i << ", loaded at " << at;
+    }
+    EXPECT_TRUE(loaded.save_state() == original.save_state()) << "loaded at " << at;
+    // Closed, the entries hold the same bytes (an open one may have grown room in the original).
+    EXPECT_LE(loaded.history_bytes(), original.history_bytes());
+    original.end_gesture();
+    loaded.end_gesture();
+    EXPECT_EQ(loaded.history_bytes(), original.history_bytes()) << "loaded at " << at;
+    while (original.can_undo()) {
+      ASSERT_EQ(run(original, undo()), "ok");
+      ASSERT_EQ(run(loaded, undo()), "ok");
+      ASSERT_TRUE(same_state(original, loaded)) << "undoing, loaded at " << at;
+    }
+    EXPECT_FALSE(loaded.can_undo());
+    expect_same(snapshot(loaded), rest, "undone to the rest mesh, loaded at " + std::to_string(at));
+  }
+}
+
+TEST(MeshEditor, LoadedStateContinuesAnOpenTwistScrub) {
+  const DeformationModel model = pillar_model();
+  for (const bool paper : {false, true}) {
+    TwistOptions options;
+    if (paper) {
+      options.mode = TwistRegionMode::paper;
+      options.paper_distance = 0.8;
+    } else {
+      options.mask_sphere = TwistSphereMask{{0, 0, 2}, 1.4};
+      options.smooth_ramp = true;
+      options.mask_vertices = {1, 2, 3};
+      for (std::uint32_t v = 10; v < model.mesh.vertex_count(); v += 2) {
+        options.mask_vertices.push_back(v);
+      }
+    }
+    const Vec3d from{0, 0, 0.5}, to{0, 0, 3.5};
+    MeshEditor original(model);
+    original.apply(move_by(2, {0.1, 0, 0}));
+    const std::vector<float> moved = original.positions();
+    original.apply(twist(from, to, 0.3, "scrub", options));
+    original.apply(twist(from, to, 0.6, "scrub", options));
+    // One editor loaded now, another after the gesture's twist has moved to another axis.
+    MeshEditor first(model);
+    first.load_state(original.save_state());
+    std::unique_ptr<MeshEditor> second;
+    const std::vector<Command> rest{
+        twist(from, to, 0.9, "scrub", options),
+        twist(from, to, 1.2, "scrub", options),
+        twist(from, to, -0.4, "scrub", options),
+        // another axis: restarts from the positions before the gesture's first twist
+        twist({0, 0, 1}, {0.1, 0, 3}, 0.7, "scrub", options),
+        // edits joining the gesture, on vertices and points recorded before the second load
+        move_by(2, {0, 0.1, 0}, "scrub"),
+        move_by(3, {0.1, 0, 0}, "scrub"),
+        twist(from, to, 0.5, "scrub", options),
+        move_by(2, {0, 0.1, 0}, "scrub"),
+    };
+    for (std::size_t i = 0; i < rest.size(); ++i) {
+      if (i == 4) {
+        second = std::make_unique<MeshEditor>(model);
+        second->load_state(original.save_state());
+      }
+      const EditResult a = original.apply(rest[i]);
+      const EditResult b = first.apply(rest[i]);
+      EXPECT_EQ(a.changed, b.changed);
+      ASSERT_TRUE(same_state(original, first)) << "step " << i << ", paper " << paper;
+      if (second) {
+        EXPECT_EQ(second->apply(rest[i]).changed, a.changed);
+        ASSERT_TRUE(same_state(original, *second)) << "step " << i << ", paper " << paper;
+      }
+    }
+    for (MeshEditor* loaded : {&first, second.get()}) {
+      loaded->apply(undo());
+      EXPECT_EQ(loaded->positions(), moved) << "the whole gesture is one entry";
+      loaded->apply(undo());
+      EXPECT_EQ(loaded->positions(), model.mesh.positions);
+      EXPECT_FALSE(loaded->can_undo());
+    }
+  }
+}
+
+/// A small pillar (few vertices), so that every truncation of a state can be tried.
+DeformationModel small_model() {
+  return pillar_model(5, PillarOptions{.width = 1, .height = 4, .across = 2, .along = 6});
+}
+
+/// Two states that between them hold every part of the blob: closed entries with a reset and a
+/// redo stack; closed entries with a reset and an open gesture twist with both masks.
+std::vector<std::string> rich_states(const DeformationModel& model) {
+  MeshEditor a(model);
+  a.apply(move_by(0, {0.1, 0, 0}));
+  a.apply(rotate(2, {0, 0, 1}, 0.3));
+  EXPECT_FALSE(a.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 0.8)).changed.empty());
+  a.apply(reset());
+  a.apply(move_by(master_point, {0, 0.1, 0}));
+  a.apply(undo());
+  a.apply(undo());
+  MeshEditor b(model);
+  b.apply(move_by(1, {0.1, 0, 0}, "drag"));
+  b.apply(move_by(1, {0.1, 0, 0}, "drag"));
+  b.apply(reset());
+  b.apply(scale(3, {1.2, 1, 0.9}));
+  TwistOptions options;
+  for (std::uint32_t v = 0; v < model.mesh.vertex_count(); v += 2) {
+    options.mask_vertices.push_back(v);
+  }
+  options.mask_sphere = TwistSphereMask{{0, 0, 2}, 3};
+  b.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 0.4, "scrub", options));
+  EXPECT_FALSE(b.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 0.8, "scrub", options)).changed.empty());
+  return {a.save_state(), b.save_state()};
+}
+
+TEST(MeshEditor, EveryTruncatedStateIsRefusedAndChangesNothing) {
+  const DeformationModel model = small_model();
+  for (const std::string& blob : rich_states(model)) {
+    MeshEditor editor(model);
+    editor.apply(move_by(4, {0, 0.2, 0}));
+    editor.apply(twist({0, 0, 1}, {0, 0, 3}, 0.5, "open"));
+    const std::string before = editor.save_state();
+    const Snapshot unchanged = snapshot(editor);
+    for (std::size_t length = 0; length < blob.size(); ++length) {
+      EXPECT_THROW(editor.load_state(std::string_view(blob).substr(0, length)),
+                   std::invalid_argument)
+          << "cut at " << length << " of " << blob.size();
+      ASSERT_TRUE(editor.save_state() == before) << "changed by a blob cut at " << length;
+    }
+    EXPECT_THROW(editor.load_state(blob + '\0'), std::invalid_argument) << "a byte past the end";
+    expect_same(snapshot(editor), unchanged, "after the refused blobs");
+    EXPECT_EQ(editor.revision(), 2u);
+    // The gesture is still open: a scrub joins it, and two undos go back to rest.
+    editor.apply(twist({0, 0, 1}, {0, 0, 3}, 0.9, "open"));
+    editor.apply(undo());
+    editor.apply(undo());
+    EXPECT_EQ(editor.positions(), model.mesh.positions);
+    EXPECT_FALSE(editor.can_undo());
+    editor.load_state(blob);
+    EXPECT_TRUE(editor.save_state() == blob);
+  }
+}
+
+/// The message of the std::invalid_argument that load_state throws ("" if none).
+std::string refusal(MeshEditor& editor, std::string_view blob) {
+  try {
+    editor.load_state(blob);
+  } catch (const std::invalid_argument& error) {
+    return error.what();
+  }
+  return "";
+}
+
+TEST(MeshEditor, StateOfAnotherFormatVersionOrModelIsRefused) {
+  const DeformationModel model = small_model();
+  MeshEditor editor(model);
+  editor.apply(move_by(1, {0.1, 0, 0}));
+  const std::string before = editor.save_state();
+
+  std::string blob = before;
+  blob[0] ^= 1;
+  EXPECT_NE(refusal(editor, blob).find("magic"), std::string::npos);
+  blob = before;
+  blob[8] = 2;  // the version follows the 8-byte magic
+  EXPECT_NE(refusal(editor, blob).find("version"), std::string::npos);
+
+  MeshEditor more_vertices(
+      pillar_model(5, PillarOptions{.width = 1, .height = 4, .across = 3, .along = 6}));
+  more_vertices.apply(move_by(1, {0.1, 0, 0}));
+  EXPECT_NE(refusal(editor, more_vertices.save_state()).find("vertices"), std::string::npos);
+  MeshEditor fewer_points(
+      pillar_model(4, PillarOptions{.width = 1, .height = 4, .across = 2, .along = 6}));
+  EXPECT_NE(refusal(editor, fewer_points.save_state()).find("control points"), std::string::npos);
+  EXPECT_NE(refusal(editor, "").find("magic"), std::string::npos);
+  EXPECT_TRUE(editor.save_state() == before);
+}
+
+/// Runs undo and redo through a loaded editor's history and edits on in its gesture: only
+/// CommandError may come out of it.
+void exercise(MeshEditor& editor) {
+  for (int i = 0; i < 64 && editor.can_undo(); ++i) editor.apply(undo());
+  for (int i = 0; i < 64 && editor.can_redo(); ++i) editor.apply(redo());
+  for (const Step& step : {Step(twist({0, 0, 0.5}, {0, 0, 3.5}, 0.6, "scrub")),
+                           Step(twist({0, 0, 0.5}, {0, 0, 3.5}, 0.2, "scrub")),
+                           Step(move_by(master_point, {0.1, 0, 0}, "scrub")), Step(undo())}) {
+    run(editor, step);
+  }
+  EXPECT_GE(editor.memory_bytes(), editor.history_bytes());
+  editor.save_state();
+}
+
+TEST(MeshEditor, CorruptStatesNeverCrash) {
+  const DeformationModel model = small_model();
+  std::mt19937 random(5);
+  int loaded = 0, refused = 0;
+  for (const std::string& blob : rich_states(model)) {
+    for (int trial = 0; trial < 1500; ++trial) {
+      std::string bad = blob;
+      for (int flips = 1 + random() % 4; flips > 0; --flips) {
+        bad[random() % bad.size()] ^= static_cast<char>(1 + random() % 255);
+      }
+      MeshEditor editor(model);
+      const std::string before = editor.save_state();
+      try {
+        editor.load_state(bad);
+      } catch (const std::invalid_argument&) {
+        ++refused;
+        ASSERT_TRUE(editor.save_state() == before) << "trial " << trial;
+        continue;
+      }
+      ++loaded;
+      exercise(editor);
+    }
+  }
+  EXPECT_GT(refused, 0);
+  EXPECT_GT(loaded, 0);
+  // Random bytes after a good header.
+  const std::string header = rich_states(model)[0].substr(0, 20);
+  for (int trial = 0; trial < 300; ++trial) {
+    std::string bad = header;
+    for (int i = 0, n = random() % 400; i < n; ++i) bad += static_cast<char>(random());
+    MeshEditor editor(model);
+    EXPECT_THROW(editor.load_state(bad), std::invalid_argument);
+  }
 }
 
 }  // namespace
