@@ -5,6 +5,7 @@
 #include <cstring>
 #include <fstream>
 #include <iostream>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -15,6 +16,7 @@
 #include "core/editor.hpp"
 #include "core/mesh_io.hpp"
 #include "protocol/command_json.hpp"
+#include "protocol/log_record.hpp"
 
 namespace deformd::app {
 namespace {
@@ -45,17 +47,38 @@ bool read_commands(const std::string& path, std::vector<CommandLine>& commands) 
   std::istream& in = path == "-" ? std::cin : file;
   std::size_t errors = 0;
   std::string text;
+  std::uint64_t revision = 0;  // of the last log record read
+  auto report = [&](std::size_t line, const std::string& code, const std::string& message) {
+    if (++errors <= max_reported_errors) {
+      std::fprintf(stderr, "%s:%zu: %s: %s\n", path.c_str(), line, code.c_str(), message.c_str());
+    }
+  };
   for (std::size_t line = 1; std::getline(in, text); ++line) {
     if (blank(text)) continue;
+    if (!text.empty() && text.back() == '\r') text.pop_back();
+    // A line of a command log (GET /api/meshes/{id}/history): its checksum and revision are
+    // checked, so that a damaged or incomplete log is never replayed silently.
+    if (protocol::looks_like_log_record(text)) {
+      auto record = protocol::decode_log_record(text);
+      if (!record.ok()) {
+        report(line, record.error().code, record.error().message);
+      } else if (record.value().revision != revision + 1) {
+        report(line, "bad_argument",
+               "revision " + std::to_string(record.value().revision) + " follows revision " +
+                   std::to_string(revision) + " (a record is missing or repeated)");
+        revision = record.value().revision;
+      } else {
+        revision = record.value().revision;
+        commands.push_back(CommandLine{line, std::move(record.value().command)});
+      }
+      continue;
+    }
     auto parsed = protocol::parse_command(text);
     if (parsed.ok()) {
       commands.push_back(CommandLine{line, std::move(parsed.value().command)});
       continue;
     }
-    if (++errors <= max_reported_errors) {
-      std::fprintf(stderr, "%s:%zu: %s: %s\n", path.c_str(), line, parsed.error().code.c_str(),
-                   parsed.error().message.c_str());
-    }
+    report(line, parsed.error().code, parsed.error().message);
   }
   if (in.bad()) throw std::runtime_error("reading the commands file " + path + " failed");
   if (errors > max_reported_errors) {
@@ -71,8 +94,10 @@ std::string apply_usage() {
          "\n"
          "Applies the edit commands in FILE (one JSON command a line, as on the WebSocket; blank\n"
          "lines skipped; '-' reads standard input) to MESH and writes the deformed mesh to OUT\n"
-         "(obj, off or ply by its extension; vertex order and count as in MESH). A bad line is\n"
-         "reported as FILE:LINE: CODE: message and nothing is written.\n"
+         "(obj, off or ply by its extension; vertex order and count as in MESH). FILE may be a\n"
+         "server's command log (GET /api/meshes/{id}/history): each record's CRC-32C and\n"
+         "revision are checked. A bad line is reported as FILE:LINE: CODE: message and nothing\n"
+         "is written. Undo reaches back through the whole file (no history bound).\n"
          "\n"
          "  --commands FILE             the commands\n"
          "  --out OUT                   the output mesh\n" +
@@ -99,7 +124,11 @@ int run_apply(std::span<const std::string_view> args) {
   std::vector<CommandLine> commands;
   if (!read_commands(commands_file, commands)) return 1;
 
-  MeshEditor editor(load_model(std::string(parsed.positional[0]), options).model);
+  // No history bound: an undo the server applied must apply here too, however far back.
+  EditorOptions history;
+  history.max_history_entries = std::numeric_limits<std::size_t>::max();
+  history.max_history_bytes = std::numeric_limits<std::size_t>::max();
+  MeshEditor editor(load_model(std::string(parsed.positional[0]), options).model, history);
   for (const CommandLine& line : commands) {
     try {
       editor.apply(line.command);

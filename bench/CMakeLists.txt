@@ -20,3 +20,6 @@ add_executable(bench_editor bench_editor.cpp)
 target_link_libraries(bench_editor PRIVATE deformd::core)
 target_compile_definitions(bench_editor PRIVATE DEFORMD_TESTDATA_DIR="${DEFORMD_TESTDATA_DIR}")
 add_dependencies(bench_editor deformd_testdata)
+
+add_executable(make_scan_mesh make_scan_mesh.cpp)
+target_link_libraries(make_scan_mesh PRIVATE deformd::core)

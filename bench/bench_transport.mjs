@@ -25,7 +25,7 @@ execFileSync('openssl', ['req', '-x509', '-newkey', 'rsa:2048', '-nodes', '-days
   '-addext', 'subjectAltName=IP:127.0.0.1', '-keyout', key, '-out', cert], { stdio: 'ignore' });
 
 function start(tls) {
-  const args = ['serve', '--host', '127.0.0.1', '--port', '0', '--mesh', mesh];
+  const args = ['serve', '--host', '127.0.0.1', '--port', '0', '--ephemeral', '--mesh', mesh];
   if (tls) args.push('--tls-cert', cert, '--tls-key', key);
   const child = spawn(binary, args, { env: { ...process.env, DEFORMD_TOKEN: token }, stdio: ['ignore', 'ignore', 'pipe'] });
   return new Promise((resolve, reject) => {

@@ -5,8 +5,8 @@
 #   export DEFORMD_TOKEN=$(openssl rand -hex 32)
 #   docker compose -f docker/compose.yaml up --build
 #   docker compose -f docker/compose.yaml logs deformd | grep editor:   (the editor's URL)
-# Meshes live in memory: several instances behind a proxy must route by mesh id (path
-# /api/meshes/{id}/..., WebSocket /ws?mesh=ID).
+# Meshes, their edits and history are stored in the volume deformd-data (--data-dir
+# /var/lib/deformd): a restart or a new container picks them up.
 services:
   deformd:
     build:
@@ -24,9 +24,13 @@ services:
     # "edit TOKEN" / "read TOKEN"; `docker compose kill -s HUP deformd` re-reads it).
     command: ["--max-meshes", "32", "--idle-timeout", "300"]
     # secrets: [deformd_tokens]
+    volumes:
+      - deformd-data:/var/lib/deformd
     restart: unless-stopped
     stop_signal: SIGTERM
     stop_grace_period: 15s
 # secrets:
 #   deformd_tokens:
 #     file: ./deformd_tokens
+volumes:
+  deformd-data:

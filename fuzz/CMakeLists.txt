@@ -4,6 +4,8 @@
 #                     read_mesh of one format (mesh_fuzzer.cpp with DEFORMD_FUZZ_FORMAT)
 #   fuzz_http         an HTTP request: Beast's request parser, then server::handle_http_request
 #   fuzz_ws_command   a WebSocket text message: parse_client_message, then run_command
+#   fuzz_stored       what the server reads back from its data directory: a log record, a
+#                     snapshot (MeshEditor::load_state), the weights cache (decode_model)
 # Seeds are in corpus/NAME/, inputs that once failed in regressions/NAME/, dictionaries in dict/
 # (run_fuzzer.sh). For each target ctest runs every seed and regression input once
 # (fuzz_NAME_inputs), then fuzzes from the seeds for DEFORMD_FUZZ_SECONDS (fuzz_NAME); a crash,
@@ -38,3 +40,4 @@ foreach(format obj off ply stl)
 endforeach()
 deformd_add_fuzzer(http http_fuzzer.cpp LIBS deformd::server)
 deformd_add_fuzzer(ws_command ws_command_fuzzer.cpp LIBS deformd::server)
+deformd_add_fuzzer(stored stored_fuzzer.cpp LIBS deformd::protocol deformd::core)

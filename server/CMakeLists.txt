@@ -16,11 +16,13 @@ add_library(deformd_server STATIC
   http_session.cpp
   memory_budget.cpp
   mesh_registry.cpp
+  mesh_store.cpp
   metrics.cpp
   options.cpp
   run_command.cpp
   serve_command.cpp
   server.cpp
+  storage.cpp
   watchdog.cpp
   ws_session.cpp
   ${DEFORMD_DEMO_BUNNY_CPP}

@@ -61,4 +61,13 @@ void ServerContext::recheck_access_all() {
   for (const auto& c : live_connections()) c->recheck_access();
 }
 
+std::shared_ptr<MeshStore> ServerContext::make_store(StoredMesh meta) const {
+  if (!data_dir) return nullptr;
+  SnapshotPolicy policy;
+  policy.commands = options.snapshot_commands;
+  policy.bytes = options.snapshot_bytes;
+  policy.apply_seconds = options.snapshot_seconds;
+  return std::make_shared<MeshStore>(*data_dir, std::move(meta), policy);
+}
+
 }  // namespace deformd::server

@@ -21,6 +21,7 @@
 #include "server/mesh_registry.hpp"
 #include "server/metrics.hpp"
 #include "server/options.hpp"
+#include "server/storage.hpp"
 #include "server/watchdog.hpp"
 
 namespace deformd::server {
@@ -102,6 +103,12 @@ struct ServerContext {
 
   ServerOptions options;
   boost::asio::thread_pool compute;
+  /// Group commit of the meshes' command logs (declared before the meshes: outlives them).
+  Journal journal;
+  /// Snapshot and cache writes, off the compute threads.
+  boost::asio::thread_pool background{1};
+  /// --data-dir opened (Server::start); null with --ephemeral.
+  std::unique_ptr<DataDir> data_dir;
   Metrics metrics;
   MeshRegistry registry;
   std::filesystem::path web_root;  ///< empty: the built-in page
@@ -118,6 +125,9 @@ struct ServerContext {
   /// Test hook (DEFORMD_TEST_COMMAND_DELAY_MS): every command first sleeps this long on its
   /// compute thread, to make a command "stuck" on purpose. 0 in normal use.
   unsigned test_command_delay_ms = 0;
+
+  /// A store for the mesh `meta` describes in the data directory; null with --ephemeral.
+  std::shared_ptr<MeshStore> make_store(StoredMesh meta) const;
 
   /// Registers a live connection (kept weakly) so shutdown can close it.
   void track(const std::shared_ptr<Closable>& connection);

@@ -12,6 +12,7 @@
 #include "core/mesh_io.hpp"
 #include "protocol/client_message.hpp"
 #include "protocol/command_json.hpp"
+#include "protocol/crc32c.hpp"
 #include "protocol/frames.hpp"
 #include "protocol/messages.hpp"
 #include "server/http_text.hpp"
@@ -194,8 +195,19 @@ void store_upload(ServerContext& context, const std::string& id, MeshFormat form
   }
   const double load_ms =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  StoredMesh meta;
+  meta.id = id;
+  meta.source = "upload";
+  meta.format = mesh_format_name(format);
+  meta.mesh_crc32c = protocol::crc32c(body);
+  meta.mesh_bytes = body.size();
+  meta.fingerprint = fingerprint;
+  meta.vertices = mesh.vertex_count();
+  meta.faces = mesh.face_count();
+  meta.options = protocol::model_option_values(options);
+  auto store = context.make_store(meta);
   auto entry = std::make_shared<MeshEntry>(context, id, "upload", fingerprint,
-                                           mesh.vertex_count(), mesh.face_count());
+                                           mesh.vertex_count(), mesh.face_count(), store);
   if (auto error = entry->reserve_memory(options)) {
     log_line("upload " + id + " refused: " + error->message);
     return respond(error_response(*error, v));
@@ -209,6 +221,19 @@ void store_upload(ServerContext& context, const std::string& id, MeshFormat form
       respond(error_response(*error, v));
     }
     return;
+  }
+  if (store) {
+    // 201 promises the mesh is stored: the file, fsync'd and renamed into place, first.
+    try {
+      context.data_dir->create_mesh(meta, body);
+    } catch (const StorageError& e) {
+      context.registry.remove(id);
+      log_line(std::string("error: upload ") + id + " not stored: " + e.what());
+      return respond(error_response(
+          protocol::make_error(storage_failed, std::string("the upload could not be stored: ") +
+                                                   e.what()),
+          v));
+    }
   }
   log_line("mesh " + id + " uploaded: " + std::to_string(mesh.vertex_count()) + " vertices, " +
            std::to_string(mesh.face_count()) + " faces (" +
@@ -373,6 +398,7 @@ unsigned http_status_of(std::string_view code) {
                                                                      {"too_many_meshes", 503},
                                                                      {"too_many_connections", 503},
                                                                      {"busy", 503},
+                                                                     {"storage_failed", 503},
                                                                      {"method_not_allowed", 405},
                                                                      {"unauthorized", 401},
                                                                      {"forbidden", 403},
@@ -563,6 +589,9 @@ void route_http_request(ServerContext& context, HttpRequest&& req, Respond respo
       text += std::string("deformd_memory_budget_used_bytes{use=\"") + memory_use_name(use) +
               "\"} " + std::to_string(context.memory.used(use)) + "\n";
     }
+    text += "# HELP deformd_log_syncs_total Group commits of the command logs (one per mesh log "
+            "each).\n# TYPE deformd_log_syncs_total counter\n";
+    text += "deformd_log_syncs_total " + std::to_string(context.journal.syncs()) + "\n";
     text += "# HELP deformd_stuck_work Work running past --command-time-budget.\n"
             "# TYPE deformd_stuck_work gauge\n";
     text += "deformd_stuck_work " +
@@ -599,7 +628,7 @@ void route_http_request(ServerContext& context, HttpRequest&& req, Respond respo
         slash == std::string_view::npos ? std::string_view() : rest.substr(slash + 1);
     if (sub.find('/') != std::string_view::npos ||
         (slash != std::string_view::npos && sub.empty()) ||
-        (!sub.empty() && sub != "mesh" && sub != "commands")) {
+        (!sub.empty() && sub != "mesh" && sub != "commands" && sub != "history")) {
       return error(sc::not_found, "no such path");
     }
     if (!protocol::is_valid_mesh_id(id)) {
@@ -611,7 +640,7 @@ void route_http_request(ServerContext& context, HttpRequest&& req, Respond respo
       if (method != http::verb::get && method != http::verb::delete_) {
         return respond(method_not_allowed("GET, HEAD, PUT, DELETE", v));
       }
-    } else if (sub == "mesh" && method != http::verb::get) {
+    } else if ((sub == "mesh" || sub == "history") && method != http::verb::get) {
       return respond(method_not_allowed("GET, HEAD", v));
     } else if (sub == "commands" && method != http::verb::post) {
       return respond(method_not_allowed("POST", v));
@@ -619,11 +648,15 @@ void route_http_request(ServerContext& context, HttpRequest&& req, Respond respo
     if (method == http::verb::delete_) {
       auto entry = context.registry.remove(id);
       if (!entry) return error(ec::unknown_mesh, "no mesh " + id);
-      entry->mark_deleted();
-      log_line("mesh " + id + " deleted");
-      HttpResponse res{http::status::no_content, v};
-      res.set(http::field::server, "deformd " DEFORMD_VERSION);
-      return respond(std::move(res));
+      // Answered once the mesh's files are gone.
+      entry->mark_deleted([id, v, respond = std::move(respond)](std::optional<protocol::Error> e) {
+        if (e) return respond(error_response(*e, v));
+        log_line("mesh " + id + " deleted");
+        HttpResponse res{http::status::no_content, v};
+        res.set(http::field::server, "deformd " DEFORMD_VERSION);
+        respond(std::move(res));
+      });
+      return;
     }
     auto entry = context.registry.find(id);
     if (!entry) return error(ec::unknown_mesh, "no mesh " + id);
@@ -633,6 +666,14 @@ void route_http_request(ServerContext& context, HttpRequest&& req, Respond respo
       });
     }
     if (sub == "mesh") return export_mesh(entry, *query, v, std::move(respond));
+    if (sub == "history") {
+      return entry->history([id, v, respond = std::move(respond)](protocol::Result<std::string> text) {
+        if (!text.ok()) return respond(error_response(text.error(), v));
+        HttpResponse res = text_response(200, std::move(text).value(), "application/x-ndjson", v);
+        res.set(http::field::content_disposition, "attachment; filename=\"" + id + "-edits.jsonl\"");
+        respond(std::move(res));
+      });
+    }
     return post_commands(context, entry, req, std::move(respond));
   }
   if (path.substr(0, 5) == "/api/" || path == "/api") return error(sc::not_found, "no such path");

@@ -59,17 +59,31 @@ Delivery plain(std::shared_ptr<MeshEntry> mesh, const json& message, bool comple
   return d;
 }
 
+
+EditorOptions history_options(const ServerOptions& o) {
+  EditorOptions options;
+  options.max_history_entries = o.max_history_entries;
+  options.max_history_bytes = o.max_history_bytes;
+  return options;
+}
+
+double seconds_since(std::chrono::steady_clock::time_point start) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
 }  // namespace
 
 MeshEntry::MeshEntry(ServerContext& context, std::string id, std::string source,
-                     std::uint64_t fingerprint, std::size_t vertices, std::size_t faces)
+                     std::uint64_t fingerprint, std::size_t vertices, std::size_t faces,
+                     std::shared_ptr<MeshStore> store)
     : context_(context),
       id_(std::move(id)),
       source_(std::move(source)),
       fingerprint_(fingerprint),
       strand_(net::make_strand(context.compute.get_executor())),
       vertices_(vertices),
-      faces_(faces) {}
+      faces_(faces),
+      store_(std::move(store)) {}
 
 MeshEntry::~MeshEntry() {
   release_memory();
@@ -111,9 +125,15 @@ void MeshEntry::charge_history() {
     history_charged_ = bytes;
   };
   charge();
+  // Over the memory budget, or the history of all meshes over --max-history-total-bytes.
   const std::size_t used = context_.memory.used();
   if (used > context_.memory.limit()) {
     editor_->drop_oldest_history(used - context_.memory.limit());
+    charge();
+  }
+  const std::size_t history = context_.memory.used(MemoryUse::history);
+  if (history > context_.options.max_history_total_bytes) {
+    editor_->drop_oldest_history(history - context_.options.max_history_total_bytes);
     charge();
   }
 }
@@ -135,7 +155,9 @@ json MeshEntry::summary() const {
          {"control_points", control_points_},
          {"revision", revision_},
          {"clients", clients},
-         {"source", source_}};
+         {"source", source_},
+         {"stored", store_ != nullptr}};
+  if (recovered_at_) j["recovered_at_revision"] = *recovered_at_;
   if (failure_) j["error"] = {{"code", failure_->code}, {"message", failure_->message}};
   return j;
 }
@@ -156,83 +178,220 @@ std::vector<std::shared_ptr<WsSession>> MeshEntry::subscribers() const {
   return live;
 }
 
+void MeshEntry::become_failed(const std::exception& e) {
+  editor_.reset();
+  release_memory();
+  malloc_trim(0);  // give what the failed precompute freed back to the system
+  // Over the estimate (weights) or out of memory: too_large; else the mesh is at fault.
+  const bool over = dynamic_cast<const std::length_error*>(&e) != nullptr ||
+                    dynamic_cast<const std::bad_alloc*>(&e) != nullptr;
+  const bool storage = dynamic_cast<const StorageError*>(&e) != nullptr;
+  {
+    std::lock_guard lock(mutex_);
+    state_ = MeshState::failed;
+    failure_ = protocol::make_error(over      ? std::string_view(protocol::error_code::too_large)
+                                    : storage ? storage_failed
+                                              : protocol::session_error_code::bad_mesh,
+                                    e.what());
+  }
+  log_line("error: mesh " + id_ + " failed to " + (store_ && editor_ ? "load" : "precompute") +
+           ": " + e.what());
+  const json notice = state_json();
+  const auto subs = subscribers();
+  {
+    std::lock_guard lock(mutex_);
+    sessions_.clear();
+  }
+  for (const auto& s : subs) {
+    Delivery d = plain(shared_from_this(), notice, false);
+    d.kind = Delivery::Kind::deleted;  // the session no longer has it open
+    s->deliver(std::move(d));
+  }
+}
+
+void MeshEntry::become_ready(std::unique_ptr<MeshEditor> editor, double load_ms,
+                             const std::string& how) {
+  malloc_trim(0);  // the precompute's temporary arrays, back to the system
+  editor_ = std::move(editor);
+  MeshEditor& e = *editor_;
+  load_ms_ = load_ms;
+  const ControlPoints& points = e.control_points();
+  last_poses_.clear();
+  for (std::uint32_t j = 0; j < points.size(); ++j) last_poses_.push_back(e.pose(j));
+  const Mesh& rest = e.rest_mesh();
+  triangles_frame_ = shared_bytes(protocol::encode_triangles_frame(
+      id_, 0, static_cast<std::uint32_t>(rest.vertex_count()), rest.triangles));
+  // From the estimate to what the model holds (and a full frame, built on demand).
+  const std::size_t held =
+      e.memory_bytes() + triangles_frame_->size() + 12 * rest.vertex_count();
+  context_.memory.release(MemoryUse::meshes, reserved_bytes_);
+  context_.memory.add(MemoryUse::meshes, held);
+  reserved_bytes_ = held;
+  charge_history();
+  {
+    std::lock_guard lock(mutex_);
+    state_ = MeshState::ready;
+    control_points_ = points.size();
+    vertices_ = rest.vertex_count();
+    faces_ = rest.face_count();
+    revision_ = e.revision();
+  }
+  const PrecomputeTimings& t = e.timings();
+  char line[640];
+  std::snprintf(line, sizeof line,
+                "mesh %s ready%s: %zu vertices, %zu faces, %zu control points (%zu inner, %zu "
+                "outer), %zu weights; load %.1f ms, voronoi %.1f ms, inside %.1f ms, prune "
+                "%.1f ms, weights %.1f ms, total %.1f ms",
+                id_.c_str(), how.c_str(), rest.vertex_count(), rest.face_count(), points.size(),
+                points.count(ControlPointKind::inner), points.count(ControlPointKind::outer),
+                e.weight_count(), load_ms, t.voronoi_ms, t.inside_ms, t.prune_ms, t.weights_ms,
+                load_ms + t.total_ms());
+  log_line(line);
+  const json notice = state_json();
+  for (const auto& s : subscribers()) {
+    s->deliver(plain(shared_from_this(), notice, false));
+    send_opened(s, Delivery{});
+  }
+}
+
 void MeshEntry::start_precompute(Mesh mesh, const ModelOptions& options, double load_ms) {
-  net::post(
-      strand_, [self = shared_from_this(), mesh = std::move(mesh), options, load_ms]() mutable {
-        if (self->context_.stopping) return;
+  net::post(strand_, [self = shared_from_this(), mesh = std::move(mesh), options,
+                      load_ms]() mutable {
+    if (self->context_.stopping) return;
+    std::unique_ptr<MeshEditor> editor;
+    try {
+      DeformationModel model = precompute_model(std::move(mesh), options, self->max_weights_);
+      if (self->store_) {
+        // A cache only: a restart without it precomputes again.
         try {
-          auto editor = std::make_unique<MeshEditor>(
-              precompute_model(std::move(mesh), options, self->max_weights_));
-          self->editor_ = std::move(editor);
-        } catch (const std::exception& e) {
-          self->editor_.reset();
-          self->release_memory();
-          malloc_trim(0);  // give what the failed precompute freed back to the system
-          // Over the estimate (weights) or out of memory: too_large; else the mesh is at fault.
-          const bool over = dynamic_cast<const std::length_error*>(&e) != nullptr ||
-                            dynamic_cast<const std::bad_alloc*>(&e) != nullptr;
-          {
-            std::lock_guard lock(self->mutex_);
-            self->state_ = MeshState::failed;
-            self->failure_ = protocol::make_error(
-                over ? std::string_view(protocol::error_code::too_large)
-                     : protocol::session_error_code::bad_mesh,
-                e.what());
-          }
-          log_line("error: mesh " + self->id_ + " failed to precompute: " + e.what());
-          const json notice = self->state_json();
-          const auto subs = self->subscribers();
-          {
-            std::lock_guard lock(self->mutex_);
-            self->sessions_.clear();
-          }
-          for (const auto& s : subs) {
-            Delivery d = plain(self, notice, false);
-            d.kind = Delivery::Kind::deleted;  // the session no longer has it open
-            s->deliver(std::move(d));
-          }
-          return;
+          self->store_->save_model_cache(model);
+        } catch (const StorageError& e) {
+          log_line(std::string("warning: mesh ") + self->id_ + ": weights cache not written: " +
+                   e.what());
         }
-        malloc_trim(0);  // the precompute's temporary arrays, back to the system
-        MeshEditor& editor = *self->editor_;
-        self->load_ms_ = load_ms;
-        const ControlPoints& points = editor.control_points();
-        self->last_poses_.clear();
-        for (std::uint32_t j = 0; j < points.size(); ++j)
-          self->last_poses_.push_back(editor.pose(j));
-        const Mesh& rest = editor.rest_mesh();
-        self->triangles_frame_ = shared_bytes(protocol::encode_triangles_frame(
-            self->id_, 0, static_cast<std::uint32_t>(rest.vertex_count()), rest.triangles));
-        // From the estimate to what the model holds (and a full frame, built on demand).
-        const std::size_t held = editor.memory_bytes() + self->triangles_frame_->size() +
-                                 12 * rest.vertex_count();
-        self->context_.memory.release(MemoryUse::meshes, self->reserved_bytes_);
-        self->context_.memory.add(MemoryUse::meshes, held);
-        self->reserved_bytes_ = held;
-        {
-          std::lock_guard lock(self->mutex_);
-          self->state_ = MeshState::ready;
-          self->control_points_ = points.size();
-          self->vertices_ = rest.vertex_count();
-          self->faces_ = rest.face_count();
+      }
+      editor = std::make_unique<MeshEditor>(std::move(model), history_options(self->context_.options));
+      if (self->store_) {
+        // The state to go back to after a storage failure, and a restart's starting point.
+        self->store_->open_new_log();
+        self->store_->write_snapshot(0, editor->save_state());
+      }
+    } catch (const std::exception& e) {
+      self->become_failed(e);
+      return;
+    }
+    self->become_ready(std::move(editor), load_ms, "");
+  });
+}
+
+void MeshEntry::start_recovery(const ModelOptions& options) {
+  net::post(strand_, [self = shared_from_this(), options] {
+    if (self->context_.stopping) return;
+    const auto start = std::chrono::steady_clock::now();
+    MeshStore& store = *self->store_;
+    std::unique_ptr<MeshEditor> editor;
+    std::string how;
+    try {
+      std::string why;
+      std::optional<DeformationModel> model = store.load_model_cache(&why);
+      if (!model) {
+        log_line("mesh " + self->id_ + ": " + why + "; precomputing");
+        MeshLimits limits;
+        limits.max_vertices = self->context_.options.max_vertices;
+        limits.max_coordinate = max_model_coordinate;
+        model = precompute_model(store.load_mesh(limits), options, self->max_weights_);
+        try {
+          store.save_model_cache(*model);
+        } catch (const StorageError& e) {
+          log_line(std::string("warning: mesh ") + self->id_ + ": weights cache not written: " +
+                   e.what());
         }
-        const PrecomputeTimings& t = editor.timings();
-        char line[512];
-        std::snprintf(line, sizeof line,
-                      "mesh %s ready: %zu vertices, %zu faces, %zu control points (%zu inner, %zu "
-                      "outer), %zu weights; load %.1f ms, voronoi %.1f ms, inside %.1f ms, prune "
-                      "%.1f ms, weights %.1f ms, total %.1f ms",
-                      self->id_.c_str(), rest.vertex_count(), rest.face_count(), points.size(),
-                      points.count(ControlPointKind::inner), points.count(ControlPointKind::outer),
-                      editor.weight_count(), load_ms, t.voronoi_ms, t.inside_ms, t.prune_ms,
-                      t.weights_ms, load_ms + t.total_ms());
-        log_line(line);
-        const json notice = self->state_json();
-        for (const auto& s : self->subscribers()) {
-          s->deliver(plain(self, notice, false));
-          self->send_opened(s, Delivery{});
-        }
-      });
+        how = ", precomputed";
+      }
+      editor = std::make_unique<MeshEditor>(std::move(*model), history_options(self->context_.options));
+      const RecoveryReport report = store.recover(*editor);
+      for (const std::string& note : report.notes) {
+        log_line((report.recovered_at ? "error: mesh " : "warning: mesh ") + self->id_ + ": " + note);
+      }
+      if (report.replayed > 0 || report.recovered_at) {
+        // Start the next restart from here.
+        store.begin_snapshot(report.revision);
+        store.write_snapshot(report.revision, editor->save_state());
+      }
+      {
+        std::lock_guard lock(self->mutex_);
+        self->recovered_at_ = report.recovered_at;
+      }
+      how += " at revision " + std::to_string(report.revision) + " (snapshot " +
+             std::to_string(report.snapshot_revision) + " + " + std::to_string(report.replayed) +
+             " records" + (report.recovered_at ? ", log damaged: recovered_at_revision" : "") + ")";
+    } catch (const std::exception& e) {
+      self->become_failed(e);
+      return;
+    }
+    self->become_ready(std::move(editor), 1000 * seconds_since(start), " (restored" + how + ")");
+  });
+}
+
+void MeshEntry::send_ordered(std::function<void()> send) {
+  if (store_) {
+    context_.journal.then(std::move(send));
+  } else {
+    send();
+  }
+}
+
+bool MeshEntry::restore_durable() {
+  if (!store_ || !editor_) return true;
+  if (store_->log()->failed()) needs_restore_ = true;
+  if (needs_restore_) {
+    try {
+      store_->restore_durable(*editor_);
+    } catch (const std::exception& e) {
+      log_line(std::string("error: mesh ") + id_ + ": cannot read back the stored state: " +
+               e.what());
+      return false;
+    }
+    needs_restore_ = false;
+    for (std::uint32_t j = 0; j < last_poses_.size(); ++j) last_poses_[j] = editor_->pose(j);
+    full_frame_.reset();
+    {
+      std::lock_guard lock(mutex_);
+      revision_ = editor_->revision();
+    }
+    charge_history();
+    log_line("mesh " + id_ + ": storage failed; back at the stored revision " +
+             std::to_string(editor_->revision()));
+    // Sessions were never sent what is undone now; they get the stored state anyway, in case.
+    for (const auto& s : subscribers()) request_full_state(s);
+  }
+  if (!store_->log()->failed()) return true;
+  try {
+    store_->log()->rollback();
+  } catch (const std::exception& e) {
+    log_line(std::string("error: mesh ") + id_ + ": storage still fails: " + e.what());
+    return false;
+  }
+  return true;
+}
+
+void MeshEntry::maybe_snapshot() {
+  if (!store_ || !store_->snapshot_due()) return;
+  const std::uint64_t revision = editor_->revision();
+  try {
+    std::string state = editor_->save_state();
+    store_->begin_snapshot(revision);
+    net::post(context_.background, [store = store_, revision, state = std::move(state)] {
+      try {
+        store->write_snapshot(revision, state);
+      } catch (const std::exception& e) {
+        log_line(std::string("error: mesh ") + store->id() + ": snapshot " +
+                 std::to_string(revision) + " not written: " + e.what());
+      }
+    });
+  } catch (const std::exception& e) {
+    log_line(std::string("error: mesh ") + id_ + ": snapshot not started: " + e.what());
+  }
 }
 
 json MeshEntry::metadata_json() const {
@@ -256,7 +415,7 @@ void MeshEntry::send_opened(const std::shared_ptr<WsSession>& session, Delivery 
   d.items.push_back({shared_json(metadata_json()), false, false});
   d.items.push_back({triangles_frame_, true, false});
   d.items.push_back({full_frame_, true, false});
-  session->deliver(std::move(d));
+  send_ordered([session, d = std::move(d)]() mutable { session->deliver(std::move(d)); });
 }
 
 void MeshEntry::open(std::shared_ptr<WsSession> session, json request_id) {
@@ -330,7 +489,7 @@ void MeshEntry::request_full_state(std::shared_ptr<WsSession> session) {
                                         {"points", std::move(points)}}),
                        false, true});
     d.items.push_back({self->full_frame_, true, true});
-    session->deliver(std::move(d));
+    self->send_ordered([session, d = std::move(d)]() mutable { session->deliver(std::move(d)); });
   });
 }
 
@@ -362,13 +521,12 @@ std::optional<protocol::Error> MeshEntry::submit(std::vector<protocol::ParsedCom
   }
   net::post(strand_, [self = shared_from_this(), commands = std::move(commands),
                       origin = std::move(origin), done = std::move(done), received] {
-    std::vector<json> replies;
+    const Replies replies = done ? std::make_shared<std::vector<json>>() : nullptr;
     for (std::size_t i = 0; i < commands.size(); ++i) {
       const bool last = i + 1 == commands.size();
-      const std::size_t answered = replies.size();
+      const std::size_t answered = replies ? replies->size() : 0;
       try {
-        self->finish_command(commands[i], origin.get(), origin, last, done ? &replies : nullptr,
-                             received);
+        self->finish_command(commands[i], origin.get(), origin, last, replies, received);
       } catch (const std::exception& e) {
         // finish_command catches what a command throws; this is what sending its result threw.
         log_line("error: mesh " + self->id_ + ": " + e.what());
@@ -376,17 +534,19 @@ std::optional<protocol::Error> MeshEntry::submit(std::vector<protocol::ParsedCom
             protocol::make_error(protocol::error_code::internal, "the command failed"),
             commands[i].request_id);
         if (origin) origin->deliver(plain(self, reply, last));
-        if (done && replies.size() == answered) replies.push_back(reply);
+        if (replies && replies->size() == answered) replies->push_back(reply);
       }
     }
-    if (done) done(std::move(replies));
+    if (done) {
+      self->send_ordered([done, replies] { done(std::move(*replies)); });
+    }
   });
   return std::nullopt;
 }
 
 void MeshEntry::finish_command(const protocol::ParsedCommand& parsed, WsSession* origin_raw,
                                const std::shared_ptr<WsSession>& origin, bool last,
-                               std::vector<json>* replies,
+                               const Replies& replies,
                                std::chrono::steady_clock::time_point received) {
   bool deleted;
   {
@@ -405,12 +565,20 @@ void MeshEntry::finish_command(const protocol::ParsedCommand& parsed, WsSession*
     fail(protocol::make_error(protocol::error_code::unknown_mesh, "mesh " + id_ + " was deleted"));
     return;
   }
+  if (!restore_durable()) {
+    fail(protocol::make_error(storage_failed, "mesh " + id_ +
+                                                  ": the command log cannot be written; "
+                                                  "nothing was applied"));
+    return;
+  }
   const Watchdog::Scope watching(context_.watchdog,
                                  "mesh " + id_ + ": " + op_name(parsed.command.body));
   if (context_.test_command_delay_ms > 0) {
     std::this_thread::sleep_for(std::chrono::milliseconds(context_.test_command_delay_ms));
   }
+  const auto applying = std::chrono::steady_clock::now();
   CommandOutcome outcome = run_command(*editor_, parsed, id_, last_poses_);
+  const double apply_seconds = seconds_since(applying);
   charge_history();
   if (!outcome.ok) {
     if (outcome.reply["error"]["code"] == protocol::error_code::internal) {
@@ -423,17 +591,33 @@ void MeshEntry::finish_command(const protocol::ParsedCommand& parsed, WsSession*
   }
   const EditResult& result = outcome.result;
   const std::uint64_t revision = editor_->revision();
-  {
-    std::lock_guard lock(mutex_);
-    revision_ = revision;
+  const json storage_error = protocol::error_json(
+      protocol::make_error(storage_failed, "mesh " + id_ +
+                                               ": the command could not be stored; nothing "
+                                               "was applied"),
+      parsed.request_id);
+  std::uint64_t generation = 0;
+  if (store_) {
+    try {
+      generation = store_->append(revision, parsed.command, apply_seconds);
+    } catch (const std::exception& e) {
+      log_line(std::string("error: mesh ") + id_ + ": " + e.what());
+      needs_restore_ = true;
+      restore_durable();
+      context_.metrics.commands_error.fetch_add(1);
+      if (origin) origin->deliver(plain(self, storage_error, last));
+      if (replies) replies->push_back(storage_error);
+      return;
+    }
   }
+
+  // Build what goes out now (the positions are this revision's), send it once stored.
   const std::vector<float>& positions = editor_->positions();
   const std::size_t vertex_count = positions.size() / 3;
-  const json& points = outcome.points;
   const std::size_t changed = outcome.changed;
   const char* op = op_name(parsed.command.body);
-  const json& reply = outcome.reply;
-  const auto subs = subscribers();
+  auto subs = subscribers();
+  std::vector<std::pair<std::shared_ptr<WsSession>, Delivery>> out;
   bool origin_subscribed = false;
   if (!subs.empty()) {
     const bool delta = !result.all_changed && protocol::delta_is_smaller(changed, vertex_count);
@@ -449,8 +633,8 @@ void MeshEntry::finish_command(const protocol::ParsedCommand& parsed, WsSession*
       full_frame_revision_ = revision;
     }
     SharedText update;
-    const SharedText reply_text = shared_json(reply);
-    for (const auto& s : subs) {
+    const SharedText reply_text = shared_json(outcome.reply);
+    for (auto& s : subs) {
       Delivery d;
       d.kind = Delivery::Kind::change;
       d.mesh = self;
@@ -468,19 +652,46 @@ void MeshEntry::finish_command(const protocol::ParsedCommand& parsed, WsSession*
                                     {"command", op},
                                     {"by", origin ? origin->session_id() : std::string("http")},
                                     {"changed", changed},
-                                    {"points", points}});
+                                    {"points", outcome.points}});
         }
         d.items.push_back({update, false, true});
       }
       d.items.push_back({frame, true, true});
-      s->deliver(std::move(d));
+      out.emplace_back(std::move(s), std::move(d));
     }
   }
-  if (origin && !origin_subscribed) origin->deliver(plain(self, reply, last));
-  if (replies) replies->push_back(reply);
-  context_.metrics.commands_ok.fetch_add(1);
-  context_.metrics.observe_command(
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - received).count());
+  std::size_t slot = 0;
+  if (replies) {
+    slot = replies->size();
+    replies->push_back(outcome.reply);
+  }
+  auto publish = [this, self, out = std::move(out), origin, origin_subscribed, last,
+                  reply = std::move(outcome.reply), revision, received]() mutable {
+    {
+      std::lock_guard lock(mutex_);
+      revision_ = std::max(revision_, revision);
+    }
+    for (auto& [s, d] : out) s->deliver(std::move(d));
+    if (origin && !origin_subscribed) origin->deliver(plain(self, reply, last));
+    context_.metrics.commands_ok.fetch_add(1);
+    context_.metrics.observe_command(seconds_since(received));
+  };
+  if (!store_) return publish();
+  maybe_snapshot();
+  context_.journal.commit(
+      store_->log(), generation,
+      [this, self, publish = std::move(publish), replies, slot, origin, storage_error,
+       last](bool stored) mutable {
+        if (stored) return publish();
+        context_.metrics.commands_error.fetch_add(1);
+        if (replies) (*replies)[slot] = storage_error;
+        if (origin) origin->deliver(plain(self, storage_error, last));
+        log_line("error: mesh " + id_ + ": a command could not be stored (fdatasync failed)");
+        net::post(strand_, [self] {
+          self->needs_restore_ = true;
+          self->restore_durable();
+        });
+      });
 }
 
 void MeshEntry::details(std::function<void(json)> done) {
@@ -496,7 +707,7 @@ void MeshEntry::details(std::function<void(json)> done) {
     } catch (const std::exception& e) {
       log_line("error: mesh " + self->id_ + ": details failed: " + e.what());
     }
-    done(std::move(j));
+    self->send_ordered([done, j = std::move(j)]() mutable { done(std::move(j)); });
   });
 }
 
@@ -520,16 +731,34 @@ void MeshEntry::export_mesh(MeshFormat format,
       log_line("error: mesh " + self->id_ + ": export failed: " + e.what());
       bytes = protocol::make_error(protocol::error_code::internal, e.what());
     }
-    done(std::move(bytes));
+    self->send_ordered([done, bytes = std::move(bytes)]() mutable { done(std::move(bytes)); });
   });
 }
 
-void MeshEntry::mark_deleted() {
+void MeshEntry::history(std::function<void(protocol::Result<std::string>)> done) {
+  if (!store_) {
+    return done(protocol::make_error(protocol::session_error_code::not_found,
+                                     "mesh " + id_ + " is not stored (--ephemeral)"));
+  }
+  // Read on the strand so that the log's current segment and its durable size agree.
+  net::post(strand_, [self = shared_from_this(), done = std::move(done)] {
+    protocol::Result<std::string> text = std::string();
+    try {
+      text = self->store_->history();
+    } catch (const std::exception& e) {
+      log_line("error: mesh " + self->id_ + ": history: " + e.what());
+      text = protocol::make_error(storage_failed, e.what());
+    }
+    done(std::move(text));
+  });
+}
+
+void MeshEntry::mark_deleted(std::function<void(std::optional<protocol::Error>)> done) {
   {
     std::lock_guard lock(mutex_);
     deleted_ = true;
   }
-  net::post(strand_, [self = shared_from_this()] {
+  net::post(strand_, [self = shared_from_this(), done = std::move(done)] {
     const auto subs = self->subscribers();
     {
       std::lock_guard lock(self->mutex_);
@@ -539,13 +768,23 @@ void MeshEntry::mark_deleted() {
     for (const auto& s : subs) {
       Delivery d = plain(self, notice, false);
       d.kind = Delivery::Kind::deleted;
-      s->deliver(std::move(d));
+      self->send_ordered([s, d = std::move(d)]() mutable { s->deliver(std::move(d)); });
+    }
+    std::optional<protocol::Error> error;
+    if (self->store_) {
+      try {
+        self->store_->remove();
+      } catch (const std::exception& e) {
+        log_line("error: mesh " + self->id_ + ": files not removed: " + e.what());
+        error = protocol::make_error(storage_failed, e.what());
+      }
     }
     self->editor_.reset();
     self->full_frame_.reset();
     self->triangles_frame_.reset();
     self->release_memory();
     malloc_trim(0);
+    if (done) self->send_ordered([done, error] { done(error); });
   });
 }
 

@@ -21,6 +21,7 @@
 #include "core/mesh_io.hpp"
 #include "protocol/command_json.hpp"
 #include "protocol/error.hpp"
+#include "server/mesh_store.hpp"
 
 namespace deformd::server {
 
@@ -59,12 +60,16 @@ enum class MeshState { precomputing, ready, failed };
 /// Replies of an HTTP command batch, one per command, in order.
 using BatchDone = std::function<void(std::vector<nlohmann::json>)>;
 
+/// The error of a command that could not be stored (HTTP 503): nothing was applied.
+inline constexpr std::string_view storage_failed = "storage_failed";
+
 class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
  public:
   /// source: "demo", "file" or "upload"; fingerprint identifies an upload's body and options
   /// (0 for others).
+  /// store: the mesh's files in the data directory (null: memory only, --ephemeral).
   MeshEntry(ServerContext& context, std::string id, std::string source, std::uint64_t fingerprint,
-            std::size_t vertices, std::size_t faces);
+            std::size_t vertices, std::size_t faces, std::shared_ptr<MeshStore> store = nullptr);
   /// Gives back what the mesh still holds of the memory budget.
   ~MeshEntry();
   MeshEntry(const MeshEntry&) = delete;
@@ -82,8 +87,12 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   /// SUMMARY of PROTOCOL.md 3 (thread-safe).
   nlohmann::json summary() const;
 
-  /// Runs precompute_model on the compute pool, then tells the sessions that have it open.
+  /// Runs precompute_model on the compute pool, then tells the sessions that have it open. With
+  /// a store: writes the weights cache and the first snapshot before the mesh is ready.
   void start_precompute(Mesh mesh, const ModelOptions& options, double load_ms);
+  /// A stored mesh on a restart (on the compute pool): the weights cache (or a precompute of the
+  /// stored mesh when it is missing or invalid), then the newest snapshot and the log after it.
+  void start_recovery(const ModelOptions& options);
 
   /// Queues commands (they apply in order, on the compute pool). origin: the WebSocket session
   /// that sent them (its reply goes to it), or null for HTTP (replies go to `done`). Returns an
@@ -101,14 +110,30 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   void details(std::function<void(nlohmann::json)> done);
   /// The current deformed mesh as a file; `done` runs on the pool.
   void export_mesh(MeshFormat format, std::function<void(protocol::Result<std::string>)> done);
-  /// Marks the mesh deleted: refuses new work and tells its sessions.
-  void mark_deleted();
+  /// The command log as JSON lines (only what is durable); `done` runs on the pool. Error
+  /// not_found for a mesh without a store.
+  void history(std::function<void(protocol::Result<std::string>)> done);
+  /// Marks the mesh deleted: refuses new work, tells its sessions and removes its files; then
+  /// done (if given) with nullopt or the storage error.
+  void mark_deleted(std::function<void(std::optional<protocol::Error>)> done = {});
 
  private:
+  using Replies = std::shared_ptr<std::vector<nlohmann::json>>;
   void finish_command(const protocol::ParsedCommand& command, WsSession* origin_raw,
-                      const std::shared_ptr<WsSession>& origin, bool last,
-                      std::vector<nlohmann::json>* replies,
+                      const std::shared_ptr<WsSession>& origin, bool last, const Replies& replies,
                       std::chrono::steady_clock::time_point received);
+  /// Runs `send` after every command applied so far is durable (at once without a store), so
+  /// that nothing leaves the mesh ahead of an acknowledgement, nor shows an unstored state.
+  void send_ordered(std::function<void()> send);
+  /// The editor is ready: poses, frames, memory, log line, sessions told.
+  void become_ready(std::unique_ptr<MeshEditor> editor, double load_ms, const std::string& how);
+  /// The precompute or recovery failed: the mesh is failed, its sessions told.
+  void become_failed(const std::exception& error);
+  /// After a storage failure (strand): the editor back to the durable state (sessions resent
+  /// it), then the log cut back to it. Returns false while storage still fails.
+  bool restore_durable();
+  /// Folds the log into a snapshot when due (strand).
+  void maybe_snapshot();
   std::vector<std::shared_ptr<WsSession>> subscribers() const;
   /// Charges the editor's history to the budget; over the budget, drops its oldest entries.
   void charge_history();
@@ -131,6 +156,7 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   std::uint64_t revision_ = 0;
   std::size_t pending_ = 0;
   std::optional<protocol::Error> failure_;
+  std::optional<std::uint64_t> recovered_at_;  ///< a damaged log stopped the replay here
   std::vector<std::weak_ptr<WsSession>> sessions_;
 
   // The memory budget: the mesh's reservation (precompute estimate, then what the finished
@@ -139,8 +165,11 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   std::size_t history_charged_ = 0;
   std::size_t max_weights_ = 0;
 
+  const std::shared_ptr<MeshStore> store_;
+
   // Touched on strand_ only.
   std::unique_ptr<MeshEditor> editor_;
+  bool needs_restore_ = false;  ///< the editor may hold commands that were not stored
   std::vector<PointPose> last_poses_;
   double load_ms_ = 0;
   SharedText triangles_frame_;

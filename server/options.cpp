@@ -106,7 +106,23 @@ std::string serve_usage() {
          "  --allow-origin ORIGIN     also accept pages from http[s]://HOST[:PORT] (repeatable)\n"
          "  --allow-host NAME         also answer requests for Host NAME (repeatable; * any)\n"
          "  --insecure-no-auth        listen beyond loopback without a token (refused otherwise)\n"
-         "  --tls-cert FILE --tls-key FILE  serve HTTPS and WSS only (PEM files)\n";
+         "  --tls-cert FILE --tls-key FILE  serve HTTPS and WSS only (PEM files)\n"
+         "durability (PROTOCOL.md 6):\n"
+         "  --data-dir DIR            meshes, command logs, snapshots and weights caches; a reply\n"
+         "                            is sent once its command is on stable storage (default " +
+         d.data_dir + ", created if missing)\n"
+         "  --ephemeral               keep nothing on disk (a restart forgets every mesh and edit)\n"
+         "  --max-history-entries N   undo entries per mesh, oldest dropped first (" +
+         n(d.max_history_entries) + ")\n"
+         "  --max-history-bytes N     undo and redo bytes per mesh (" + n(d.max_history_bytes) +
+         ")\n"
+         "  --max-history-total-bytes N  history of all meshes together (" +
+         n(d.max_history_total_bytes) + ")\n"
+         "  --snapshot-commands N     fold a mesh's log into a snapshot after N records (" +
+         n(d.snapshot_commands) + "),\n"
+         "  --snapshot-bytes N        or N bytes of records (" + n(d.snapshot_bytes) + "),\n"
+         "  --snapshot-seconds S      or S seconds spent applying them (" + f(d.snapshot_seconds) +
+         ")\n";
 }
 
 ServerOptions parse_serve_options(const std::vector<std::string>& args) {
@@ -181,6 +197,24 @@ ServerOptions parse_serve_options(const std::vector<std::string>& args) {
       o.tls_cert = value();
     } else if (flag == "--tls-key") {
       o.tls_key = value();
+    } else if (flag == "--data-dir") {
+      o.data_dir = value();
+      if (o.data_dir.empty()) throw std::invalid_argument("--data-dir: empty directory name");
+    } else if (flag == "--ephemeral") {
+      if (joined) throw std::invalid_argument("--ephemeral takes no value");
+      o.ephemeral = true;
+    } else if (flag == "--max-history-entries") {
+      o.max_history_entries = to_size(flag, value(), 1, 100'000'000);
+    } else if (flag == "--max-history-bytes") {
+      o.max_history_bytes = to_size(flag, value(), 0, big);
+    } else if (flag == "--max-history-total-bytes") {
+      o.max_history_total_bytes = to_size(flag, value(), 0, big);
+    } else if (flag == "--snapshot-commands") {
+      o.snapshot_commands = to_size(flag, value(), 1, 100'000'000);
+    } else if (flag == "--snapshot-bytes") {
+      o.snapshot_bytes = to_size(flag, value(), 1, big);
+    } else if (flag == "--snapshot-seconds") {
+      o.snapshot_seconds = to_double(flag, value(), 0.001);
     } else if (flag == "--first-request-timeout") {
       o.first_request_timeout_seconds = to_double(flag, value(), 0.1);
     } else {

@@ -44,6 +44,16 @@ struct ServerOptions {
   bool insecure_no_auth = false;
   std::string tls_cert;  ///< --tls-cert: PEM certificate chain; with tls_key, HTTPS and WSS only
   std::string tls_key;   ///< --tls-key: PEM private key
+
+  // Durability (PROTOCOL.md 6).
+  std::string data_dir = "deformd-data";  ///< --data-dir: meshes, logs, snapshots, caches
+  bool ephemeral = false;                 ///< --ephemeral: memory only, nothing stored
+  std::size_t max_history_entries = 1000;                   ///< undo entries per mesh
+  std::size_t max_history_bytes = std::size_t{64} << 20;    ///< undo + redo bytes per mesh
+  std::size_t max_history_total_bytes = std::size_t{1} << 30;  ///< of all meshes together
+  std::size_t snapshot_commands = 1000;                     ///< log records between snapshots
+  std::size_t snapshot_bytes = std::size_t{8} << 20;        ///< log bytes between snapshots
+  double snapshot_seconds = 2;  ///< time spent applying the records since the last snapshot
 };
 
 /// Usage text of `deformd serve`.

@@ -2,7 +2,9 @@
 
 #include <csignal>
 #include <cstdlib>
+#include <algorithm>
 #include <functional>
+#include <optional>
 #include <future>
 #include <filesystem>
 #include <stdexcept>
@@ -13,6 +15,8 @@
 #include <boost/asio/steady_timer.hpp>
 
 #include "core/mesh_io.hpp"
+#include "protocol/crc32c.hpp"
+#include "protocol/messages.hpp"
 #include "protocol/frames.hpp"
 #include "server/context.hpp"
 #include "server/demo_meshes.hpp"
@@ -79,6 +83,156 @@ std::string editor_url(const ServerContext& c, const std::string& base) {
   return base + "#token=" + *token;
 }
 
+
+/// A mesh named on the command line (or a demo mesh): read, not yet served.
+struct Loaded {
+  std::string id, source;
+  std::optional<Mesh> mesh;  ///< parsed (not needed when a stored copy of it is restored)
+  StoredMesh meta;           ///< what the data directory would store about it
+  double load_ms = 0;
+};
+
+std::vector<Loaded> command_line_meshes(const ServerContext& c) {
+  const ServerOptions& o = c.options;
+  std::vector<Loaded> loaded;
+  StoredMesh base;
+  base.options = protocol::model_option_values(o.model);
+  if (o.mesh_files.empty()) {
+    for (auto& demo : demo_meshes()) {
+      Loaded l{demo.id, "demo", std::move(demo.mesh), base, 0};
+      const Mesh& m = *l.mesh;
+      const std::string_view p(reinterpret_cast<const char*>(m.positions.data()),
+                               m.positions.size() * sizeof(float));
+      const std::string_view t(reinterpret_cast<const char*>(m.triangles.data()),
+                               m.triangles.size() * sizeof(m.triangles[0]));
+      l.meta.mesh_crc32c = protocol::crc32c(t, protocol::crc32c(p));
+      l.meta.mesh_bytes = p.size() + t.size();
+      l.meta.format = "off";
+      loaded.push_back(std::move(l));
+    }
+  } else {
+    for (const std::string& path : o.mesh_files) {
+      const auto start = Clock::now();
+      MeshLimits limits;
+      limits.max_vertices = o.max_vertices;
+      limits.max_coordinate = max_model_coordinate;
+      const auto format = mesh_format_from_path(path);
+      if (!format) throw std::runtime_error(path + ": unknown mesh format (obj, off, ply, stl)");
+      std::string bytes;
+      try {
+        bytes = read_whole_file(path, limits.max_bytes);
+      } catch (const StorageError& e) {
+        throw std::runtime_error(std::string("--mesh ") + e.what());
+      }
+      Loaded l{"", "file", std::nullopt, base, 0};
+      l.meta.format = mesh_format_name(*format);
+      l.meta.mesh_path = fs::absolute(path).lexically_normal().string();
+      l.meta.mesh_crc32c = protocol::crc32c(bytes);
+      l.meta.mesh_bytes = bytes.size();
+      std::string id = mesh_id_for(path, c.registry);
+      for (const auto& other : loaded) {
+        if (other.id == id) id += "-" + std::to_string(loaded.size() + 1);
+      }
+      l.id = id;
+      // Parsed now unless a stored copy with the same content and options is restored.
+      l.meta.id = id;
+      l.meta.source = "file";
+      bool stored_same = false;
+      if (c.data_dir) {
+        try {
+          const StoredMesh stored = c.data_dir->read_meta(id);
+          stored_same = stored.source == "file" && stored.mesh_path == l.meta.mesh_path &&
+                        stored.model_key() == l.meta.model_key();
+        } catch (const StorageError&) {
+          // Not stored (or unreadable: load_meshes decides).
+        }
+      }
+      if (!stored_same) l.mesh = read_mesh(bytes, *format, path, limits);
+      l.load_ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+      loaded.push_back(std::move(l));
+    }
+  }
+  for (Loaded& l : loaded) {
+    l.meta.id = l.id;
+    l.meta.source = l.source;
+    if (l.mesh) {
+      l.meta.vertices = l.mesh->vertex_count();
+      l.meta.faces = l.mesh->face_count();
+    }
+  }
+  return loaded;
+}
+
+/// Model options from what a data directory stored (model_option_values).
+ModelOptions stored_options(const StoredMesh& meta) {
+  ModelOptions options;
+  for (const auto& [name, value] : meta.options) {
+    if (auto problem = protocol::set_model_option(options, name, value)) {
+      throw StorageError("mesh " + meta.id + ": stored option " + *problem);
+    }
+  }
+  return options;
+}
+
+/// Starts serving the command line's meshes (or the demo meshes) and every stored mesh: a
+/// stored mesh is restored; a command-line mesh whose stored copy has other content or options
+/// puts that copy aside and starts anew. A stored mesh that cannot be read is logged and left
+/// alone: it never stops the server from starting.
+void load_meshes(ServerContext& c) {
+  const ServerOptions& o = c.options;
+  std::vector<Loaded> loaded = command_line_meshes(c);
+  std::vector<std::string> restore;
+  if (c.data_dir) restore = c.data_dir->stored_ids();
+  for (Loaded& l : loaded) {
+    const bool stored = std::find(restore.begin(), restore.end(), l.id) != restore.end();
+    if (stored) {
+      std::string why;
+      try {
+        const StoredMesh old = c.data_dir->read_meta(l.id);
+        if (old.source == l.source && old.model_key() == l.meta.model_key() &&
+            old.mesh_path == l.meta.mesh_path) {
+          continue;  // restored below, with its edits
+        }
+        why = "the stored mesh " + l.id + " has other content or options than " +
+              (l.source == "file" ? "--mesh " + l.meta.mesh_path : std::string("the demo mesh"));
+      } catch (const StorageError& e) {
+        why = e.what();
+      }
+      const auto aside = c.data_dir->set_aside_mesh(l.id, why);
+      log_line("warning: " + why + "; it was moved to " + aside.string());
+      std::erase(restore, l.id);
+    }
+    if (!l.mesh) throw std::runtime_error("mesh " + l.id + ": not read");
+    auto store = c.make_store(l.meta);
+    if (store) c.data_dir->create_mesh(l.meta, "");
+    auto entry = std::make_shared<MeshEntry>(c, l.id, l.source, 0, l.mesh->vertex_count(),
+                                             l.mesh->face_count(), store);
+    if (auto error = entry->reserve_memory(o.model)) throw std::runtime_error(error->message);
+    if (auto error = c.registry.insert(entry)) throw std::runtime_error(error->message);
+    log_line("mesh " + l.id + ": " + std::to_string(l.mesh->vertex_count()) + " vertices, " +
+             std::to_string(l.mesh->face_count()) + " faces (" + l.source + "); precomputing");
+    entry->start_precompute(std::move(*l.mesh), o.model, l.load_ms);
+  }
+  for (const std::string& id : restore) {
+    try {
+      StoredMesh meta = c.data_dir->read_meta(id);
+      const ModelOptions options = stored_options(meta);
+      const std::string source = meta.source;
+      const std::uint64_t fingerprint = meta.fingerprint, vertices = meta.vertices,
+                          faces = meta.faces;
+      auto entry = std::make_shared<MeshEntry>(c, id, source, fingerprint, vertices, faces,
+                                               c.make_store(std::move(meta)));
+      if (auto error = entry->reserve_memory(options)) throw StorageError(error->message);
+      if (auto error = c.registry.insert(entry)) throw StorageError(error->message);
+      log_line("mesh " + id + ": " + std::to_string(vertices) + " vertices (" + source +
+               ", stored); restoring");
+      entry->start_recovery(options);
+    } catch (const std::exception& e) {
+      log_line("error: stored mesh " + id + " not served: " + e.what());
+    }
+  }
+}
+
 }  // namespace
 
 Server::Server(ServerOptions options)
@@ -107,39 +261,19 @@ void Server::start() {
     c.web_root = DEFORMD_DEFAULT_WEB_ROOT;
   }
 
-  struct Loaded {
-    std::string id, source;
-    Mesh mesh;
-    double load_ms = 0;
-  };
-  std::vector<Loaded> loaded;
-  if (o.mesh_files.empty()) {
-    for (auto& demo : demo_meshes()) loaded.push_back({demo.id, "demo", std::move(demo.mesh), 0});
-  } else {
-    for (const std::string& path : o.mesh_files) {
-      const auto start = Clock::now();
-      MeshLimits limits;
-      limits.max_vertices = o.max_vertices;
-      limits.max_coordinate = max_model_coordinate;
-      Mesh mesh = read_mesh(path, limits);
-      const double ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
-      std::string id = mesh_id_for(path, c.registry);
-      for (const auto& l : loaded) {
-        if (l.id == id) id += "-" + std::to_string(loaded.size() + 1);
-      }
-      loaded.push_back({id, "file", std::move(mesh), ms});
+  if (!o.ephemeral) {
+    StorageFaults faults;
+    if (const char* fault = std::getenv("DEFORMD_TEST_STORAGE_FAULT"); fault && *fault) {
+      faults.path = fault;
+      log_line(std::string("warning: test hook DEFORMD_TEST_STORAGE_FAULT: storage fails while ") +
+               fault + " exists");
     }
+    c.data_dir = std::make_unique<DataDir>(o.data_dir, faults);
+    log_line("data directory: " + c.data_dir->root().string());
+  } else {
+    log_line("--ephemeral: nothing is stored; a restart forgets every mesh and edit");
   }
-  for (auto& l : loaded) {
-    auto entry = std::make_shared<MeshEntry>(c, l.id, l.source, 0, l.mesh.vertex_count(),
-                                             l.mesh.face_count());
-    if (auto error = entry->reserve_memory(o.model)) throw std::runtime_error(error->message);
-    if (auto error = c.registry.insert(entry)) throw std::runtime_error(error->message);
-    log_line("mesh " + l.id + ": " + std::to_string(l.mesh.vertex_count()) + " vertices, " +
-             std::to_string(l.mesh.face_count()) + " faces (" + l.source + "); precomputing");
-    entry->start_precompute(std::move(l.mesh), o.model, l.load_ms);
-  }
-
+  load_meshes(c);
 
   net::ip::tcp::endpoint endpoint;
   try {
@@ -271,6 +405,9 @@ int Server::run() {
     std::_Exit(1);
   }
   joiner.join();
+  // Commands applied before the stop are made durable and answered; snapshots finish.
+  c.journal.stop();
+  c.background.join();
   // What the jobs posted to the closed sessions is run (and ignored) here.
   c.io.restart();
   c.io.run_for(std::chrono::seconds(2));

@@ -1,5 +1,6 @@
 # Tests of the web client (web_client/):
-#   web_client_unit  its pure parts (frames, normals, tokens), no server
+#   web_client_unit  its pure parts (frames, normals, tokens, the edits sent again after a
+#                    reconnect, the client against a scripted in-memory server), no server
 #   e2e_client       its protocol client from Node against a real `deformd serve`, without and
 #                    with access tokens (edit, read, none), and the `editor:` line serve prints
 #   e2e_browser      the editor in headless Chromium (Debian's, driven by playwright-core from
@@ -7,6 +8,10 @@
 #                    editor; pages of another origin that try to edit (servers without and with
 #                    tokens); the editor with edit, read and no tokens. It saves screenshots in
 #                    test-artifacts/ at the repository root.
+#   e2e_browser_restart  the editor in the same Chromium across a server crash: SIGKILL, then
+#                    `deformd serve` again on the same port and --data-dir; the page comes back
+#                    at the same revision, undo and the edit log download work; an
+#                    --ephemeral server's editor offers no edit log.
 # web_client_build (npm run build) runs first: both e2e tests serve web_client/dist.
 find_program(DEFORMD_NODE node)
 if(NOT DEFORMD_NODE)
@@ -28,7 +33,8 @@ if(DEFORMD_SANITIZE)
   message(STATUS "web_client_unit and e2e_browser not added: sanitized build (they run in Release)")
 else()
   add_test(NAME web_client_unit
-    COMMAND ${DEFORMD_NODE} --test ${CMAKE_SOURCE_DIR}/web_client/test/unit.test.js)
+    COMMAND ${DEFORMD_NODE} --test ${CMAKE_SOURCE_DIR}/web_client/test/unit.test.js
+            ${CMAKE_SOURCE_DIR}/web_client/test/journal.test.js)
   set_tests_properties(web_client_unit PROPERTIES TIMEOUT 60)
 endif()
 
@@ -55,4 +61,12 @@ set_tests_properties(e2e_browser PROPERTIES
   ENVIRONMENT "DEFORMD_BINARY=$<TARGET_FILE:deformd>;DEFORMD_CHROMIUM=${DEFORMD_CHROMIUM}"
   FIXTURES_REQUIRED web_client_dist
   TIMEOUT 300
+  PROCESSORS 2)
+add_test(NAME e2e_browser_restart
+  COMMAND ${DEFORMD_NODE} --test ${CMAKE_CURRENT_SOURCE_DIR}/restart.test.js
+  WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
+set_tests_properties(e2e_browser_restart PROPERTIES
+  ENVIRONMENT "DEFORMD_BINARY=$<TARGET_FILE:deformd>;DEFORMD_CHROMIUM=${DEFORMD_CHROMIUM}"
+  FIXTURES_REQUIRED web_client_dist
+  TIMEOUT 200
   PROCESSORS 2)

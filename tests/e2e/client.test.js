@@ -1,13 +1,15 @@
 // The JavaScript protocol client (web_client/src/client.js, http_api.js) used from Node against
-// a real `deformd serve`: what other tools importing it get, without and with access tokens.
+// a real `deformd serve`: what other tools importing it get, without and with access tokens,
+// and across a server crash (what it sends again).
 // Needs a global WebSocket (Node 20: node --experimental-websocket --test tests/e2e/client.test.js).
 
 import assert from 'node:assert/strict';
+import fs from 'node:fs';
 import { after, before, describe, test } from 'node:test';
 import { DeformdClient, ProtocolError } from '../../web_client/src/client.js';
 import { HttpApi } from '../../web_client/src/http_api.js';
 import {
-  getJson, maxDifference, postCommands, randomToken, serverPositions, sphereObj, startServer, writeTokenFile,
+  freshDataDir, getJson, maxDifference, postCommands, randomToken, serverPositions, sphereObj, startServer, writeTokenFile,
 } from './harness.js';
 
 const MESH = 'pillar';
@@ -87,6 +89,47 @@ describe('protocol client in Node', { timeout: 60_000 }, () => {
     assert.equal(mesh.triangles.length, 3 * 2 * 16 * 11);
     await assert.rejects(api.upload(new Blob(['not a mesh']), { format: 'obj' }), { code: 'bad_mesh', status: 422 });
     assert.ok((await api.listMeshes()).some((m) => m.id === 'node-ball'));
+  });
+});
+
+describe('protocol client across a server crash', { timeout: 60_000 }, () => {
+  let dataDir;
+  let server;
+  let client;
+
+  before(() => { dataDir = freshDataDir(); });
+
+  after(async () => {
+    client?.close();
+    await server?.stop();
+    fs.rmSync(dataDir, { recursive: true, force: true });
+  });
+
+  test('an edit the server never answered is sent again once, an acknowledged one never', async () => {
+    // Every command waits 1.5 s before it applies: the kill lands while the second one waits.
+    server = await startServer({ dataDir, env: { DEFORMD_TEST_COMMAND_DELAY_MS: '1500' } });
+    client = new DeformdClient({ url: `${server.url.replace('http', 'ws')}/ws`, mesh: MESH });
+    const notices = [];
+    client.addEventListener('notice', (event) => notices.push(event.detail.message));
+    const mesh = await client.connect();
+    const rest = mesh.controlPoints[0].position.slice();
+    const first = await client.move([{ id: 0, by: [0, 0, 0.3] }]);
+    const second = client.move([{ id: 0, by: [0, 0, 0.2] }]).then(() => 'answered', (error) => error.code);
+    await new Promise((resolve) => setTimeout(resolve, 300));
+    await server.kill();
+    assert.equal(await second, 'disconnected', 'the second move got no answer');
+    server = await startServer({ port: server.port, dataDir });
+    const deadline = Date.now() + 20_000;
+    while (client.mesh.revision !== first.revision + 1 && Date.now() < deadline) await new Promise((resolve) => setTimeout(resolve, 20));
+    assert.equal(client.mesh.revision, first.revision + 1, 'back at the acknowledged revision, then the second move applied');
+    await new Promise((resolve) => setTimeout(resolve, 300));
+    assert.equal((await getJson(server, `/api/meshes/${MESH}`)).revision, first.revision + 1, 'each move applied once');
+    const moved = client.mesh.controlPoints[0].position;
+    assert.ok(Math.abs(moved[2] - rest[2] - 0.5) < 1e-5, `the point moved by 0.3 + 0.2: ${moved[2] - rest[2]}`);
+    assert.equal(maxDifference(client.mesh.positions, await serverPositions(server, MESH)), 0);
+    const log = (await (await fetch(`${server.url}/api/meshes/${MESH}/history`)).text()).trim().split('\n').map((line) => JSON.parse(line));
+    assert.deepEqual(log.map((record) => [record.revision, record.points[0].by[2]]), [[first.revision, 0.3], [first.revision + 1, 0.2]]);
+    assert.ok(notices.some((text) => /sending again 1 edit/.test(text)), notices.join(' | '));
   });
 });
 

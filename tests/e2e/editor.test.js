@@ -9,9 +9,9 @@ import fs from 'node:fs';
 import http from 'node:http';
 import { after, before, describe, test } from 'node:test';
 import {
-  ensureClientBuilt, getJson, launchBrowser, maxDifference, metricSum, newPage, openEditor, pagePositions,
-  objToOff, postCommands, randomToken, screenshot, serverPositions, settle, sphereObj, startOriginServer,
-  startServer, waitForEditorReady, withToken,
+  assertEditLog, downloadEditLog, ensureClientBuilt, getJson, grabbablePoint, launchBrowser, maxDifference, metricSum,
+  mouseDrag, newPage, openEditor, objToOff, pageMatchesServer, postCommands, randomToken, screenshot, serverPositions,
+  sphereObj, startOriginServer, startServer, waitForEditorReady, withToken,
 } from './harness.js';
 
 const BUNNY = 'bunny';
@@ -38,38 +38,8 @@ function unexpectedErrors(page, allowed = []) {
   return page.errors.filter((text) => !allowed.some((pattern) => pattern.test(text)));
 }
 
-/** A control point of `kinds` whose marker is on screen and the one the pointer would grab. */
-async function grabbablePoint(page, kinds = ['outer', 'inner']) {
-  return page.evaluate((kinds) => {
-    const d = window.deformd;
-    const rect = d.viewport.canvas.getBoundingClientRect();
-    const margin = 120;
-    // Highest on the screen first (the bunny's ears): the drag is easy to see in the screenshots.
-    const candidates = d.controlPoints().filter((p) => kinds.includes(p.kind))
-      .map((p) => ({ id: p.id, position: p.position, ...d.pagePositionOf(p.id) }))
-      .filter((p) => p.x > rect.left + margin && p.x < rect.right - margin && p.y > rect.top + margin && p.y < rect.bottom - margin)
-      .sort((a, b) => a.y - b.y);
-    return candidates.find((p) => d.viewport.pickControlPoint(p.x, p.y) === p.id) ?? null;
-  }, kinds);
-}
-
-/** Drags with the mouse from (x, y) by (dx, dy) pixels in `steps` moves. */
-async function mouseDrag(page, { x, y }, dx, dy, steps = 12) {
-  await page.mouse.move(x, y);
-  await page.mouse.down();
-  for (let k = 1; k <= steps; ++k) {
-    await page.mouse.move(x + (dx * k) / steps, y + (dy * k) / steps);
-    await page.waitForTimeout(16);
-  }
-  await page.mouse.up();
-}
-
-async function assertPageMatchesServer(page, mesh, on = server) {
-  const revision = await settle(page, on, mesh);
-  const [held, served] = [await pagePositions(page), await serverPositions(on, mesh)];
-  assert.equal(held.length, served.length, 'vertex counts');
-  assert.equal(maxDifference(held, served), 0, `positions at revision ${revision} differ from the server's`);
-  return { revision, positions: held };
+function assertPageMatchesServer(page, mesh, on = server) {
+  return pageMatchesServer(page, on, mesh);
 }
 
 async function pressKeys(page, keys) {
@@ -132,6 +102,13 @@ describe('browser editor', { timeout: 170_000 }, () => {
     const href = await editor.getAttribute('#download-obj', 'href');
     const obj = await (await fetch(new URL(href, server.url))).text();
     assert.equal(obj.split('\n').filter((line) => line.startsWith('v ')).length, rest.length / 3, 'the OBJ download has every vertex');
+    // The edit log, through a plain link (the server has no tokens): the drag's commands.
+    const log = await downloadEditLog(editor);
+    assert.equal(log.fileName, `${BUNNY}-edits.jsonl`);
+    assert.equal(new URL(log.href, server.url).pathname, `/api/meshes/${BUNNY}/history`);
+    const revisions = assertEditLog(log.records);
+    assert.ok(log.records.length > 0 && revisions.at(-1) === revision, `the log ends at revision ${revision}: ${revisions.join(' ')}`);
+    assert.ok(log.records.every((record) => record.op === 'move'), 'a drag is moves');
   });
 
   test('the twist slider twists live, as one undoable step', async () => {
@@ -266,28 +243,28 @@ describe('browser editor', { timeout: 170_000 }, () => {
     await page.close();
   });
 
-  test('a server restart is survived: the page reconnects and restores its edits', async () => {
+  test('a server that comes back without the page\'s edits: the page shows its state and says so, sending nothing again', async () => {
     const page = await openPage();
     await openEditor(page, server, PILLAR);
-    assert.equal(await page.evaluate(() => window.deformd.revision()), 0);
+    const rest = await assertPageMatchesServer(page, PILLAR);
+    assert.equal(rest.revision, 0);
     const point = await grabbablePoint(page);
     await mouseDrag(page, point, 50, -40);
     const edited = await assertPageMatchesServer(page, PILLAR);
+    assert.ok(edited.revision > 0);
 
+    // The same port, a new empty data directory (or none): the server forgot every edit.
     const port = server.port;
     await server.stop();
     await page.waitForFunction(() => window.deformd.status() === 'reconnecting');
     server = await startServer({ port });
-    await page.waitForFunction(() => window.deformd.status() === 'open' && window.deformd.revision() > 0, null, { timeout: 30_000 });
-    // The page can still show its old revision while it replays: wait for the replay to reach
-    // the restarted server before comparing.
-    const deadline = Date.now() + 30_000;
-    while ((await getJson(server, `/api/meshes/${PILLAR}`)).revision === 0) {
-      assert.ok(Date.now() < deadline, 'the page replayed its edits on the restarted server');
-      await new Promise((resolve) => setTimeout(resolve, 50));
-    }
-    const restored = await assertPageMatchesServer(page, PILLAR);
-    assert.ok(maxDifference(restored.positions, edited.positions) < 1e-4, 'the edit is back on the restarted server');
+    await page.waitForFunction(() => window.deformd.status() === 'open' && window.deformd.revision() === 0, null, { timeout: 30_000 });
+    await waitForEditorReady(page);
+    const warning = await page.waitForSelector('#toasts .toast.warning');
+    assert.match(await warning.textContent(), new RegExp(`at revision 0, behind revision ${edited.revision}`));
+    const shown = await assertPageMatchesServer(page, PILLAR);
+    assert.equal(shown.revision, 0, 'no acknowledged edit was sent again');
+    assert.equal(maxDifference(shown.positions, rest.positions), 0, 'the page shows the server\'s (rest) state');
     await screenshot(page, 'editor-after-restart.png');
     assert.deepEqual(unexpectedErrors(page, [FAILED_WEBSOCKET, SERVER_DOWN]), []);
     // The first editor reconnected too: it shows the server's state.

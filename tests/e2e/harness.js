@@ -1,8 +1,10 @@
 // Shared pieces of the browser tests: building the web client, a real `deformd serve` on
-// 127.0.0.1 (optionally with access tokens), headless Chromium (Debian's, through
-// playwright-core), a page on another origin, and reading meshes back over the HTTP API (with
-// the server's edit token when it has one). Every wait is bounded.
+// 127.0.0.1 (optionally with access tokens; its data in a fresh temporary directory unless the
+// test names one), headless Chromium (Debian's, through playwright-core), a page on another
+// origin, reading meshes back over the HTTP API (with the server's edit token when it has
+// one), and driving the editor with the mouse. Every wait is bounded.
 
+import assert from 'node:assert/strict';
 import { execFileSync, spawn } from 'node:child_process';
 import crypto from 'node:crypto';
 import fs from 'node:fs';
@@ -68,32 +70,60 @@ export function writeTokenFile({ edit, read }) {
 // How long to wait for the `editor:` line once `listening on` is there (a server that prints none).
 const EDITOR_LINE_GRACE_MS = 3000;
 
+/** The `deformd` binary the tests run ($DEFORMD_BINARY, or build/app/deformd). */
+export function deformdBinary() {
+  const binary = process.env.DEFORMD_BINARY ?? path.join(repoDir, 'build', 'app', 'deformd');
+  if (!fs.existsSync(binary)) throw new Error(`no deformd at ${binary}: build it, or set DEFORMD_BINARY`);
+  return binary;
+}
+
+let dataDirSupported = null;
+/** Whether this `deformd serve` keeps its meshes in a data directory (`--data-dir`). */
+export function serverHasDataDir() {
+  dataDirSupported ??= execFileSync(deformdBinary(), ['help', 'serve'], { encoding: 'utf8', timeout: 10_000 }).includes('--data-dir');
+  return dataDirSupported;
+}
+
+/** A fresh, empty temporary directory for a server's data. */
+export function freshDataDir() {
+  return fs.mkdtempSync(path.join(os.tmpdir(), 'deformd-e2e-data-'));
+}
+
 /**
  * Starts `deformd serve` on 127.0.0.1 (port 0: a free one) and resolves once it logs its URL
  * and the editor's (`editor: http://HOST:PORT/#token=TOKEN`; `editorUrl` null when it prints none).
+ * A server that keeps a data directory gets `dataDir`, or (unless `args` has --ephemeral) a
+ * fresh temporary one that stop() removes: never the default `deformd-data/` of the working
+ * directory, so runs do not share state.
  * @param {object} [options]
  * @param {{edit?: string, read?: string}} [options.tokens] set as DEFORMD_TOKEN / DEFORMD_READ_TOKEN
  * @param {object} [options.env] more environment variables
  * @param {string} [options.token] the token the harness's HTTP helpers send (default tokens.edit)
+ * @param {string} [options.dataDir] the server's --data-dir (kept by stop(): the caller's)
  * @returns {Promise<{url: string, port: number, editorUrl: string|null, token: string|null,
- *   log: () => string, stop: () => Promise<void>}>}
+ *   dataDir: string|null, log: () => string, stop: () => Promise<void>, kill: () => Promise<void>}>}
+ *   stop(): SIGTERM (SIGKILL after 5 s); kill(): SIGKILL at once, as a crash
  */
-export function startServer({ port = 0, args = [], tokens = {}, env = {}, token, timeoutMs = 30_000 } = {}) {
-  const binary = process.env.DEFORMD_BINARY ?? path.join(repoDir, 'build', 'app', 'deformd');
-  if (!fs.existsSync(binary)) throw new Error(`no deformd at ${binary}: build it, or set DEFORMD_BINARY`);
+export function startServer({ port = 0, args = [], tokens = {}, env = {}, token, dataDir, timeoutMs = 30_000 } = {}) {
+  const binary = deformdBinary();
+  const ownDataDir = !dataDir && !args.includes('--ephemeral') && serverHasDataDir() ? freshDataDir() : null;
+  const dataDirUsed = dataDir ?? ownDataDir;
+  const removeOwnDataDir = () => { if (ownDataDir) fs.rmSync(ownDataDir, { recursive: true, force: true }); };
   const childEnv = { ...process.env };
   delete childEnv.DEFORMD_TOKEN; // only what the test asks for
   delete childEnv.DEFORMD_READ_TOKEN;
   if (tokens.edit) childEnv.DEFORMD_TOKEN = tokens.edit;
   if (tokens.read) childEnv.DEFORMD_READ_TOKEN = tokens.read;
   Object.assign(childEnv, env);
-  const child = spawn(binary, ['serve', '--host', '127.0.0.1', '--port', String(port), '--web-root', webRoot, ...args],
+  const storage = dataDirUsed ? ['--data-dir', dataDirUsed] : [];
+  const child = spawn(binary, ['serve', '--host', '127.0.0.1', '--port', String(port), '--web-root', webRoot, ...storage, ...args],
     { stdio: ['ignore', 'pipe', 'pipe'], env: childEnv });
   let output = '';
   let listeningSeen = false;
   return new Promise((resolve, reject) => {
     const timer = setTimeout(() => {
       child.kill('SIGKILL');
+      removeOwnDataDir();
       reject(new Error(`deformd serve did not report its port within ${timeoutMs} ms:\n${output}`));
     }, timeoutMs);
     let graceTimer = null;
@@ -114,8 +144,10 @@ export function startServer({ port = 0, args = [], tokens = {}, env = {}, token,
         port: boundPort,
         editorUrl: editor ? editor[1] : null,
         token: token ?? tokens.edit ?? null,
+        dataDir: dataDirUsed,
         log: () => output,
-        stop: () => stopProcess(child),
+        stop: () => stopProcess(child).then(removeOwnDataDir),
+        kill: () => stopProcess(child, 0, 'SIGKILL').then(removeOwnDataDir),
       });
     };
     const onData = (chunk) => {
@@ -130,12 +162,14 @@ export function startServer({ port = 0, args = [], tokens = {}, env = {}, token,
     child.stderr.setEncoding('utf8').on('data', onData);
     child.on('exit', (code, signal) => {
       clearTimeout(timer);
+      if (!finished) removeOwnDataDir();
       reject(new Error(`deformd serve exited (${code ?? signal}) before listening:\n${output}`));
     });
   });
 }
 
-function stopProcess(child, graceMs = 5000) {
+/** Sends `signal` and resolves once the process is gone (SIGKILL after `graceMs`). */
+function stopProcess(child, graceMs = 5000, signal = 'SIGTERM') {
   if (child.exitCode !== null || child.signalCode !== null) return Promise.resolve();
   return new Promise((resolve) => {
     const timer = setTimeout(() => child.kill('SIGKILL'), graceMs);
@@ -143,7 +177,7 @@ function stopProcess(child, graceMs = 5000) {
       clearTimeout(timer);
       resolve();
     });
-    child.kill('SIGTERM');
+    child.kill(signal);
   });
 }
 
@@ -330,6 +364,79 @@ export function maxDifference(a, b) {
   let max = 0;
   for (let i = 0; i < a.length; ++i) max = Math.max(max, Math.abs(a[i] - b[i]));
   return max;
+}
+
+/**
+ * Waits until the page answered all it sent and holds the server's revision, then checks that
+ * it holds exactly the server's positions. Resolves with {revision, positions}.
+ */
+export async function pageMatchesServer(page, server, mesh) {
+  const revision = await settle(page, server, mesh);
+  const [held, served] = [await pagePositions(page), await serverPositions(server, mesh)];
+  assert.equal(held.length, served.length, 'vertex counts');
+  assert.equal(maxDifference(held, served), 0, `positions at revision ${revision} differ from the server's`);
+  return { revision, positions: held };
+}
+
+/** A control point of `kinds` whose marker is on screen and the one the pointer would grab. */
+export async function grabbablePoint(page, kinds = ['outer', 'inner']) {
+  return page.evaluate((kinds) => {
+    const d = window.deformd;
+    const rect = d.viewport.canvas.getBoundingClientRect();
+    const margin = 120;
+    // Highest on the screen first (the bunny's ears): the drag is easy to see in the screenshots.
+    const candidates = d.controlPoints().filter((p) => kinds.includes(p.kind))
+      .map((p) => ({ id: p.id, position: p.position, ...d.pagePositionOf(p.id) }))
+      .filter((p) => p.x > rect.left + margin && p.x < rect.right - margin && p.y > rect.top + margin && p.y < rect.bottom - margin)
+      .sort((a, b) => a.y - b.y);
+    return candidates.find((p) => d.viewport.pickControlPoint(p.x, p.y) === p.id) ?? null;
+  }, kinds);
+}
+
+/** Drags with the mouse from (x, y) by (dx, dy) pixels in `steps` moves. */
+export async function mouseDrag(page, { x, y }, dx, dy, steps = 12) {
+  await page.mouse.move(x, y);
+  await page.mouse.down();
+  for (let k = 1; k <= steps; ++k) {
+    await page.mouse.move(x + (dx * k) / steps, y + (dy * k) / steps);
+    await page.waitForTimeout(16);
+  }
+  await page.mouse.up();
+}
+
+/**
+ * Clicks the editor's "Edit log" download and reads the file the browser saves: its name and
+ * its lines, each parsed as JSON (a line that is not JSON fails the test).
+ * @returns {Promise<{fileName: string, href: string|null, text: string, records: object[]}>}
+ */
+export async function downloadEditLog(page) {
+  const [download] = await Promise.all([page.waitForEvent('download'), page.click('#download-history')]);
+  const text = fs.readFileSync(await download.path(), 'utf8');
+  const records = text.split('\n').filter((line) => line.trim() !== '').map((line, k) => {
+    try {
+      return JSON.parse(line);
+    } catch {
+      throw new Error(`edit log line ${k + 1} is not JSON: ${line.slice(0, 200)}`);
+    }
+  });
+  return { fileName: download.suggestedFilename(), href: await page.getAttribute('#download-history', 'href'), text, records };
+}
+
+/**
+ * Checks that an edit log's records are commands with a revision and a checksum, the revisions
+ * strictly increasing and, as the log holds every acknowledged command, exactly 1, 2, 3, ...
+ * Returns the revisions.
+ */
+export function assertEditLog(records) {
+  const revisions = records.map((record) => record.revision);
+  for (const [k, record] of records.entries()) {
+    assert.equal(typeof record.op, 'string', `line ${k + 1} is a command: ${JSON.stringify(record)}`);
+    assert.ok(Number.isSafeInteger(record.revision), `line ${k + 1} has a revision: ${JSON.stringify(record)}`);
+    assert.match(String(record.crc32c), /^[0-9a-f]{8}$/, `line ${k + 1} has a CRC-32C`);
+    if (k > 0) assert.ok(record.revision > revisions[k - 1], `revisions increase: ${revisions.join(' ')}`);
+  }
+  assert.deepEqual(revisions, revisions.map((_, k) => k + 1), 'one line for every revision from 1 on');
+  return revisions;
 }
 
 /** A page's positions (a Float32Array copy, through evaluate). */

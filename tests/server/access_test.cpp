@@ -419,7 +419,7 @@ std::pair<int, std::string> run_serve(const std::vector<std::string>& args,
   TempDir dir;
   std::string command;
   for (const std::string& e : env) command += e + " ";
-  command += std::string("timeout 20 ") + DEFORMD_BINARY + " serve";
+  command += std::string("timeout 20 ") + DEFORMD_BINARY + " serve --ephemeral";
   for (const std::string& a : args) command += " '" + a + "'";
   command += " 2>" + dir.file("err");
   const int status = std::system(command.c_str());

@@ -3,7 +3,9 @@
 
 #include <gtest/gtest.h>
 
+#include <fstream>
 #include <regex>
+#include <sstream>
 #include <set>
 #include <string>
 #include <vector>
@@ -48,7 +50,7 @@ TEST(ServeOptions, HelpListsEveryFlagWithTheDefaultsTheCodeUses) {
     if (name == "--allow-origin") value = "https://editor.example:8443";
     if (name == "--token-file" || name == "--allow-host") value = "x";
     std::vector<std::string> args{name, value};
-    if (name == "--insecure-no-auth") args = {name};
+    if (name == "--insecure-no-auth" || name == "--ephemeral") args = {name};
     if (name == "--tls-cert" || name == "--tls-key") {
       args = {"--tls-cert", "cert.pem", "--tls-key", "key.pem"};
     }
@@ -66,6 +68,42 @@ TEST(ServeOptions, HelpListsEveryFlagWithTheDefaultsTheCodeUses) {
   EXPECT_THROW(parse_serve_options({"--command-time-budget", "0"}), std::invalid_argument);
   EXPECT_EQ(parse_serve_options({"--max-memory", "1073741824"}).max_memory_bytes,
             std::size_t{1} << 30);
+}
+
+/// The numbers PROTOCOL.md gives as defaults: its limits table (section 4: "| `--flag` | N")
+/// and "`--flag` ... (N)" in its prose, by flag.
+std::vector<std::pair<std::string, std::string>> documented_defaults() {
+  std::ifstream in(std::string(DEFORMD_SOURCE_DIR) + "/protocol/PROTOCOL.md");
+  std::stringstream text;
+  text << in.rdbuf();
+  const std::string doc = text.str();
+  std::vector<std::pair<std::string, std::string>> out;
+  const std::regex row(R"(\| `(--[a-z-]+)` \| (\d+))");
+  const std::regex prose(R"(`(--[a-z-]+)`[^(|`]{0,40}\((\d+)\))");
+  for (const std::regex* pattern : {&row, &prose}) {
+    for (auto it = std::sregex_iterator(doc.begin(), doc.end(), *pattern);
+         it != std::sregex_iterator(); ++it) {
+      out.emplace_back((*it)[1].str(), (*it)[2].str());
+    }
+  }
+  return out;
+}
+
+TEST(ServeOptions, ProtocolDocumentShowsTheDefaultsTheHelpShows) {
+  const std::string usage = serve_usage();
+  const auto defaults = documented_defaults();
+  EXPECT_GE(defaults.size(), 12u);
+  for (const auto& [flag, value] : defaults) {
+    SCOPED_TRACE(flag + " = " + value);
+    // The help line (or the one after it) that names the flag shows "(VALUE".
+    const std::size_t at = usage.find("  " + flag + " ");
+    ASSERT_NE(at, std::string::npos) << "not in the help";
+    const std::size_t next = usage.find('\n', usage.find('\n', at) + 1);
+    const std::string lines = usage.substr(at, next - at);
+    EXPECT_TRUE(lines.find("(" + value) != std::string::npos ||
+                lines.find(" " + value + ",") != std::string::npos)
+        << lines;
+  }
 }
 
 }  // namespace

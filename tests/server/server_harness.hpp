@@ -11,6 +11,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
@@ -87,6 +88,12 @@ class ServerProcess {
     std::vector<std::string> argv_strings{DEFORMD_BINARY, "serve",  "--host",
                                           "127.0.0.1",    "--port", "0"};
     argv_strings.insert(argv_strings.end(), args.begin(), args.end());
+    // Memory only unless the test gives a data directory: tests must not see each other's meshes.
+    const auto has = [&](const char* flag) {
+      return std::any_of(args.begin(), args.end(),
+                         [&](const std::string& a) { return a.rfind(flag, 0) == 0; });
+    };
+    if (!has("--data-dir") && !has("--ephemeral")) argv_strings.push_back("--ephemeral");
     pid_ = fork();
     if (pid_ < 0) throw std::runtime_error("fork failed");
     if (pid_ == 0) {

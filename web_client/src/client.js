@@ -4,6 +4,7 @@
 // Works in browsers and in Node (pass a WebSocket constructor, e.g. from the `ws` package or
 // Node 22's global one). The page uses it; other tools may import it.
 
+import { EditJournal } from './edit_journal.js';
 import { decodeFrame, FRAME_DELTA, FRAME_POSITIONS, FRAME_TRIANGLES } from './frames.js';
 import { redactToken, webSocketProtocols } from './token.js';
 
@@ -25,8 +26,6 @@ const UNSOLICITED_OPS = new Set(['metadata', 'update', 'state', 'mesh_state']);
 // rotate and scale use "id" for the control point: their replies carry no request id.
 const OPS_WITHOUT_REQUEST_ID = new Set(['rotate', 'scale']);
 const LATENCY_SAMPLES = 64;
-const MAX_JOURNAL_ENTRIES = 10000;
-const REPLAY_WINDOW = 32; // commands in flight while replaying (well under --max-pending-commands)
 
 /**
  * Events (CustomEvent, payload in `detail`):
@@ -54,12 +53,13 @@ export class DeformdClient extends EventTarget {
    *   `deformd.bearer.TOKEN` next to `deformd` (browsers cannot set headers on a WebSocket);
    *   `client.token` may be changed, the next (re)connect uses it
    * @param {boolean} [options.reconnect=true] reconnect with backoff when the connection drops
-   * @param {boolean} [options.restoreLostEdits=true] when the server comes back without this
-   *   client's edits (a restart) and every edit since revision 0 was this client's, replay them
+   * @param {boolean} [options.resendUnacknowledged=true] after a reconnect, send again the edits
+   *   the server never answered when it is at the revision this client last knew (none of them
+   *   was applied; see edit_journal.js). Acknowledged edits are never sent again.
    * @param {number} [options.minRetryMs=200] @param {number} [options.maxRetryMs=5000]
    */
   constructor({ url, mesh, WebSocket: WebSocketImpl = globalThis.WebSocket, token = null, reconnect = true,
-    restoreLostEdits = true, minRetryMs = 200, maxRetryMs = 5000 } = {}) {
+    resendUnacknowledged = true, minRetryMs = 200, maxRetryMs = 5000 } = {}) {
     super();
     if (!url) throw new TypeError('DeformdClient: options.url is required');
     if (!mesh) throw new TypeError('DeformdClient: options.mesh is required');
@@ -69,7 +69,7 @@ export class DeformdClient extends EventTarget {
     this.WebSocketImpl = WebSocketImpl;
     this.token = token || null;
     this.reconnect = reconnect;
-    this.restoreLostEdits = restoreLostEdits;
+    this.resendUnacknowledged = resendUnacknowledged;
     this.minRetryMs = minRetryMs;
     this.maxRetryMs = maxRetryMs;
 
@@ -94,11 +94,11 @@ export class DeformdClient extends EventTarget {
     this.stopped_ = false;
     this.latencies_ = [];
     this.frameTimes_ = [];
-    this.journal_ = { valid: false, revision: 0, entries: [] };
-    this.everReady_ = false;
+    this.journal_ = new EditJournal();
     this.everConnected_ = false;
     this.metadataRevision_ = null;
-    this.pendingRestore_ = null;
+    this.reopenPlan_ = null; // the journal's plan from the last METADATA, carried out after its POSITIONS
+    this.opening_ = false; // from a connection's open to its mesh's first POSITIONS: edits wait
   }
 
   /** Connects (and keeps reconnecting until close()). Resolves once the mesh is ready. */
@@ -164,6 +164,10 @@ export class DeformdClient extends EventTarget {
     const socket = this.socket_;
     if (!socket || socket.readyState !== 1 || this.status !== 'open') {
       return Promise.reject(new ProtocolError('disconnected', 'not connected to the server'));
+    }
+    if (this.opening_ && EDIT_OPS.has(message.op)) {
+      // Edits left unanswered by the last connection go first (afterOpen_).
+      return Promise.reject(new ProtocolError('disconnected', 'opening the mesh again'));
     }
     const outgoing = { ...message };
     if (!OPS_WITHOUT_REQUEST_ID.has(outgoing.op) && outgoing.id === undefined) outgoing.id = this.nextRequestId_++;
@@ -261,6 +265,7 @@ export class DeformdClient extends EventTarget {
     this.everConnected_ = true;
     this.retries_ = 0;
     this.status = 'open';
+    this.opening_ = true;
     try {
       const hello = await this.request({ op: 'hello', version: PROTOCOL_VERSION });
       this.session = hello.session ?? null;
@@ -286,6 +291,8 @@ export class DeformdClient extends EventTarget {
     if (socket === null) return;
     this.socket_ = null;
     this.session = null;
+    this.opening_ = false;
+    this.journal_.dropped(this.pending_.filter((entry) => EDIT_OPS.has(entry.message.op)).map((entry) => entry.message));
     this.failPending_('the connection to the server was lost');
     if (this.stopped_) return;
     if (!socket.opened_) {
@@ -359,7 +366,7 @@ export class DeformdClient extends EventTarget {
   onEditReply_(entry, reply) {
     this.latencies_.push(now() - entry.sentAt);
     if (this.latencies_.length > LATENCY_SAMPLES) this.latencies_.shift();
-    this.recordInJournal_(entry.message, reply.revision);
+    this.journal_.saw(reply.revision);
     if (this.mesh && Array.isArray(reply.points) && reply.points.length) {
       this.applyPoses_(reply.points);
       this.emit_('points', { points: reply.points, revision: reply.revision, by: 'self' });
@@ -392,11 +399,9 @@ export class DeformdClient extends EventTarget {
       positions: keepPositions ? previous.positions : null,
       triangles: previous?.faceCount === message.faces ? previous.triangles : null,
     };
-    const lostRevision = previous && this.everReady_ ? previous.revision : null;
     this.mesh = mesh;
     this.metadataRevision_ = message.revision;
-    this.pendingRestore_ = lostRevision !== null && message.revision < lostRevision
-      ? { lostRevision, serverRevision: message.revision } : null;
+    this.reopenPlan_ = this.journal_.reopened(message.revision);
     this.emit_('metadata', { mesh });
   }
 
@@ -451,94 +456,56 @@ export class DeformdClient extends EventTarget {
     this.frameTimes_.push(now());
     if (this.frameTimes_.length > 1000) this.frameTimes_.shift();
     if (this.meshState !== 'ready') this.setMeshState_({ state: 'ready', progress: 1 });
-    this.emit_('positions', { revision, ids });
     if (ids === null && this.metadataRevision_ === revision) {
       this.metadataRevision_ = null;
       this.afterOpen_();
     }
+    this.emit_('positions', { revision, ids });
   }
 
-  /** After the POSITIONS that follows METADATA: start or check the journal, maybe replay. */
+  /**
+   * After the POSITIONS that follows METADATA: edits may go out again. When the connection
+   * dropped with edits unanswered, send them again if none was applied, else say they were not.
+   */
   afterOpen_() {
-    const restore = this.pendingRestore_;
-    this.pendingRestore_ = null;
-    if (!this.everReady_) {
-      this.everReady_ = true;
-      this.journal_ = { valid: this.mesh.revision === 0, revision: this.mesh.revision, entries: [] };
-      return;
-    }
-    const journal = this.journal_;
-    if (!restore) {
-      // Same revision: nothing was lost. A higher one: others edited while we were away.
-      if (this.mesh.revision !== journal.revision) journal.valid = false;
-      return;
-    }
-    const canReplay = this.restoreLostEdits && journal.valid && restore.serverRevision === 0 &&
-      journal.entries.length > 0;
-    if (!canReplay) {
-      journal.valid = this.mesh.revision === 0;
-      journal.revision = this.mesh.revision;
-      journal.entries = [];
+    this.opening_ = false;
+    const plan = this.reopenPlan_;
+    this.reopenPlan_ = null;
+    if (!plan) return;
+    const { outcome, knownRevision, serverRevision } = plan;
+    const resend = this.resendUnacknowledged ? plan.resend : [];
+    const notSent = this.resendUnacknowledged ? plan.dropped : [...plan.dropped, ...plan.resend];
+    if (outcome === 'behind') {
       this.emit_('notice', {
         level: 'warning',
-        message: `The server lost edits up to revision ${restore.lostRevision} (it restarted?); showing its current state.`,
+        message: `The server is at revision ${serverRevision}, behind revision ${knownRevision} this page had seen: ` +
+          'it lost edits (restarted without its data?). Showing its current state.',
       });
-      return;
+    } else if (notSent.length > 0) {
+      const why = outcome === 'ahead'
+        ? `the mesh changed meanwhile (revision ${knownRevision} to ${serverRevision}), so they may have been applied`
+        : outcome === 'first' ? 'the mesh had not been opened yet' : 'sending edits again is off';
+      this.emit_('notice', {
+        level: 'warning',
+        message: `${plural(notSent.length, 'edit')} sent as the connection dropped got no answer and ${why}: ` +
+          'not sent again. Showing the server\'s state.',
+      });
     }
-    this.replay_(journal.entries);
+    if (resend.length > 0) this.resend_(resend);
   }
 
-  async replay_(entries) {
-    this.journal_ = { valid: true, revision: 0, entries: [] };
-    this.emit_('notice', { level: 'info', message: `The server restarted: restoring ${plural(entries.length, 'edit')}…` });
-    let failed = null;
-    const inFlight = [];
-    for (const command of entries) {
-      if (failed) break;
-      inFlight.push(this.request(command).catch((error) => { failed ??= error; }));
-      if (inFlight.length >= REPLAY_WINDOW) await inFlight.shift();
-    }
-    await Promise.all(inFlight);
-    if (failed) {
-      this.journal_.valid = false;
-      this.emit_('notice', { level: 'error', message: `Could not restore the edits: ${failed.message}` });
-    } else {
-      this.emit_('notice', { level: 'info', message: `Restored ${plural(entries.length, 'edit')} after the server restarted.` });
-    }
-  }
-
-  /** Keeps a compact list of this client's edits since revision 0 (for replay after a restart). */
-  recordInJournal_(command, revision) {
-    const journal = this.journal_;
-    if (!journal.valid) return;
-    if (revision !== journal.revision + 1 || journal.entries.length >= MAX_JOURNAL_ENTRIES) {
-      journal.valid = false;
-      return;
-    }
-    journal.revision = revision;
-    const { id, ...stored } = command;
-    if (OPS_WITHOUT_REQUEST_ID.has(stored.op) && id !== undefined) stored.id = id; // the control point
-    const last = journal.entries[journal.entries.length - 1];
-    if (last && stored.gesture !== undefined && last.gesture === stored.gesture) {
-      // Within a gesture a twist is absolute: the last one stands for all.
-      if (stored.op === 'twist' && last.op === 'twist') {
-        journal.entries[journal.entries.length - 1] = stored;
-        return;
-      }
-      // Absolute moves merge: the last target of each point stands.
-      if (stored.op === 'move' && last.op === 'move' && isAbsoluteMove(stored) && isAbsoluteMove(last)) {
-        const byId = new Map(last.points.map((p) => [p.id, p]));
-        for (const p of stored.points) byId.set(p.id, p);
-        last.points = [...byId.values()];
-        return;
-      }
-    }
-    journal.entries.push(stored);
+  /** Sends again, in order, the edits the last connection left unanswered (none was applied). */
+  resend_(commands) {
+    this.emit_('notice', { level: 'info', message: `Reconnected: sending again ${plural(commands.length, 'edit')} the server had not confirmed.` });
+    Promise.allSettled(commands.map((command) => this.request(command))).then((results) => {
+      const failed = results.find((r) => r.status === 'rejected' && r.reason?.code !== 'disconnected');
+      if (failed) this.emit_('notice', { level: 'error', message: `Could not send an edit again: ${failed.reason.message}` });
+    });
   }
 
   onUpdate_(message) {
     if (message.mesh !== this.meshId || !this.mesh) return;
-    this.journal_.valid = false;
+    this.journal_.saw(message.revision);
     if (Array.isArray(message.points) && message.points.length) {
       this.applyPoses_(message.points);
       this.emit_('points', { points: message.points, revision: message.revision, by: message.by });
@@ -548,8 +515,7 @@ export class DeformdClient extends EventTarget {
 
   onState_(message) {
     if (message.mesh !== this.meshId || !this.mesh) return;
-    // Coalesced: others' updates may have been dropped, and our own replies do not say which.
-    if (message.revision !== this.journal_.revision) this.journal_.valid = false;
+    this.journal_.saw(message.revision); // coalesced: stands for the updates it replaced
     this.applyPoses_(message.points ?? []);
     this.emit_('points', { points: message.points ?? [], revision: message.revision, by: 'state' });
   }
@@ -591,10 +557,6 @@ function withGesture(message, gesture) {
 
 function plural(count, noun) {
   return `${count} ${noun}${count === 1 ? '' : 's'}`;
-}
-
-function isAbsoluteMove(command) {
-  return command.points.every((p) => p.to !== undefined && p.by === undefined);
 }
 
 function equalArrays(a, b) {

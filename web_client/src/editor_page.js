@@ -56,16 +56,16 @@ export class EditorPage {
     this.bindControls_();
     this.bindPointer_();
     this.exposeHooks_();
-    for (const [format, id] of [['obj', 'download-obj'], ['ply', 'download-ply']]) {
-      const link = document.getElementById(id);
-      link.href = this.api.meshFileUrl(this.meshId, format);
-      link.download = `${this.meshId}.${format}`;
-      link.setAttribute('aria-label', `Download the current mesh as ${format.toUpperCase()}`);
+    for (const download of this.downloads_()) {
+      const link = document.getElementById(download.element);
+      link.href = download.url;
+      link.download = download.fileName;
+      link.setAttribute('aria-label', download.label);
       // A link cannot send the token: with one, fetch the file and save it from memory.
       link.addEventListener('click', (event) => {
         if (!this.api.currentToken() || event.button !== 0) return;
         event.preventDefault();
-        this.download_(format);
+        this.download_(download);
       }, { signal: this.abort.signal });
     }
     this.applyReadOnly_();
@@ -114,6 +114,7 @@ export class EditorPage {
       document.getElementById('mesh-info').textContent =
         `${mesh.vertexCount.toLocaleString()} vertices · ${mesh.faceCount.toLocaleString()} faces · ` +
         `${(counts.inner ?? 0) + (counts.outer ?? 0) + (counts.master ?? 0)} control points`;
+      this.showEditLogIfStored_();
     });
     on('triangles', () => { this.shownPositions = null; });
     on('positions', ({ ids }) => this.onPositions_(ids));
@@ -149,13 +150,48 @@ export class EditorPage {
     }
   }
 
-  async download_(format) {
+  /** The download links: the current mesh as OBJ and PLY, and its edit log (JSON lines). */
+  downloads_() {
+    const id = this.meshId;
+    const mesh = (format) => ({
+      element: `download-${format}`,
+      url: this.api.meshFileUrl(id, format),
+      fileName: `${id}.${format}`,
+      label: `Download the current mesh as ${format.toUpperCase()}`,
+      fetch: () => this.api.download(id, format),
+    });
+    return [mesh('obj'), mesh('ply'), {
+      element: 'download-history',
+      url: this.api.historyUrl(id),
+      fileName: `${id}-edits.jsonl`,
+      label: 'Download edit log (one JSON command a line, for deformd apply)',
+      fetch: () => this.api.downloadHistory(id),
+    }];
+  }
+
+  /**
+   * Only a mesh the server stores has an edit log (not with --ephemeral): the link hides when
+   * the mesh's summary does not say `stored` (a summary that cannot be read leaves it as it is).
+   */
+  async showEditLogIfStored_() {
+    const signal = this.abort.signal;
+    let summary;
     try {
-      const blob = await this.api.download(this.meshId, format);
+      summary = await this.api.getMesh(this.meshId);
+    } catch {
+      return;
+    }
+    if (!signal.aborted) document.getElementById('download-history').hidden = summary?.stored !== true;
+  }
+
+  /** Fetches a download with the token and saves it under its file name. */
+  async download_({ fileName, fetch }) {
+    try {
+      const blob = await fetch();
       const url = URL.createObjectURL(blob);
       const link = document.createElement('a');
       link.href = url;
-      link.download = `${this.meshId}.${format}`;
+      link.download = fileName;
       document.body.appendChild(link);
       link.click();
       link.remove();

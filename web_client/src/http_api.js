@@ -84,10 +84,22 @@ export class HttpApi {
   }
 
   /** GET /api/meshes/{id}/mesh?format=... -> Blob (with the token). */
-  async download(id, format = 'obj') {
-    const response = await this.fetch_('GET', `/api/meshes/${encodeURIComponent(id)}/mesh?format=${format}`);
-    if (!response.ok) return parseResponse(response.status, await response.text()); // throws
-    return response.blob();
+  download(id, format = 'obj') {
+    return this.blob_(`/api/meshes/${encodeURIComponent(id)}/mesh?format=${format}`);
+  }
+
+  /**
+   * URL of the mesh's edit log: its commands as JSON lines (application/x-ndjson), each with
+   * its `revision` and `crc32c`, replayable with `deformd apply`. It carries no token: with
+   * one, use downloadHistory().
+   */
+  historyUrl(id) {
+    return `${this.base}/api/meshes/${encodeURIComponent(id)}/history`;
+  }
+
+  /** GET /api/meshes/{id}/history -> Blob (with the token). */
+  downloadHistory(id) {
+    return this.blob_(`/api/meshes/${encodeURIComponent(id)}/history`);
   }
 
   /**
@@ -131,6 +143,13 @@ export class HttpApi {
       xhr.onerror = () => reject(new ProtocolError('disconnected', 'the upload could not reach the server'));
       xhr.send(body);
     });
+  }
+
+  /** GET `path` with the token -> Blob; an error answer rejects as json_ does. */
+  async blob_(path) {
+    const response = await this.fetch_('GET', path);
+    if (!response.ok) return parseResponse(response.status, await response.text()); // throws
+    return response.blob();
   }
 
   async json_(method, path, body, raw = false, token = this.currentToken()) {
