@@ -81,9 +81,10 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
       if (!protocol::looks_like_log_record(bytes)) fail("decoded a line not in log form");
       // Re-encoding may write the numbers differently; the checksum then differs, so compare
       // what the re-encoded line decodes to instead.
-      const std::string again = protocol::encode_log_record(record.value().revision,
-                                                            record.value().command);
-      const auto twice = protocol::decode_log_record(std::string_view(again).substr(0, again.size() - 1));
+      const std::string again =
+          protocol::encode_log_record(record.value().revision, record.value().command);
+      const auto twice =
+          protocol::decode_log_record(std::string_view(again).substr(0, again.size() - 1));
       if (!twice.ok() || twice.value().revision != record.value().revision) {
         fail("a decoded record does not survive its own encoding");
       }

@@ -21,8 +21,8 @@ bool is_lower_hex(char c) {
 
 std::string encode_log_record(std::uint64_t revision, const Command& command) {
   // command_json's dump starts with '{' and ends with '}': splice the revision in front.
-  const std::string fields = command_json(command).dump(-1, ' ', false,
-                                                        json::error_handler_t::replace);
+  const std::string fields =
+      command_json(command).dump(-1, ' ', false, json::error_handler_t::replace);
   std::string line = "{\"revision\":" + std::to_string(revision) + ",";
   line.append(fields, 1, fields.size() - 2);
   char crc[16];
@@ -53,7 +53,8 @@ Result<LogRecord> decode_log_record(std::string_view line, const CommandLimits& 
     const std::size_t body = line.size() - (log_record_suffix_bytes - 1);
     const std::string_view hex = line.substr(body + crc_key.size(), 8);
     std::uint32_t stored = 0;
-    for (char c : hex) stored = stored * 16 + static_cast<std::uint32_t>(c <= '9' ? c - '0' : c - 'a' + 10);
+    for (char c : hex)
+      stored = stored * 16 + static_cast<std::uint32_t>(c <= '9' ? c - '0' : c - 'a' + 10);
     if (crc32c(line.substr(0, body)) != stored) {
       return make_error(error_code::bad_json, "checksum: the line's CRC-32C does not match");
     }
@@ -84,7 +85,8 @@ Result<LogRecord> decode_log_record(std::string_view line, const CommandLimits& 
     record.command = std::move(parsed.value().command);
     return record;
   } catch (const std::exception& e) {
-    return make_error(error_code::internal, std::string("reading a log record failed: ") + e.what());
+    return make_error(error_code::internal,
+                      std::string("reading a log record failed: ") + e.what());
   } catch (...) {
     return make_error(error_code::internal, "reading a log record failed");
   }

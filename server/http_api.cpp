@@ -189,8 +189,7 @@ void store_upload(ServerContext& context, const std::string& id, MeshFormat form
     // (tests/server/http_test.cpp checks that an upload over the limits gets too_large).
     const bool over = e.problem().find("limit") != std::string::npos;
     respond(error_response(
-        protocol::make_error(over ? std::string_view(ec::too_large) : sc::bad_mesh, e.what()),
-        v));
+        protocol::make_error(over ? std::string_view(ec::too_large) : sc::bad_mesh, e.what()), v));
     return;
   }
   const double load_ms =
@@ -206,8 +205,8 @@ void store_upload(ServerContext& context, const std::string& id, MeshFormat form
   meta.faces = mesh.face_count();
   meta.options = protocol::model_option_values(options);
   auto store = context.make_store(meta);
-  auto entry = std::make_shared<MeshEntry>(context, id, "upload", fingerprint,
-                                           mesh.vertex_count(), mesh.face_count(), store);
+  auto entry = std::make_shared<MeshEntry>(context, id, "upload", fingerprint, mesh.vertex_count(),
+                                           mesh.face_count(), store);
   if (auto error = entry->reserve_memory(options)) {
     log_line("upload " + id + " refused: " + error->message);
     return respond(error_response(*error, v));
@@ -230,15 +229,14 @@ void store_upload(ServerContext& context, const std::string& id, MeshFormat form
       context.registry.remove(id);
       log_line(std::string("error: upload ") + id + " not stored: " + e.what());
       return respond(error_response(
-          protocol::make_error(storage_failed, std::string("the upload could not be stored: ") +
-                                                   e.what()),
+          protocol::make_error(storage_failed,
+                               std::string("the upload could not be stored: ") + e.what()),
           v));
     }
   }
   log_line("mesh " + id + " uploaded: " + std::to_string(mesh.vertex_count()) + " vertices, " +
-           std::to_string(mesh.face_count()) + " faces (" +
-           std::string(mesh_format_name(format)) + ", " + std::to_string(body.size()) +
-           " bytes); precomputing");
+           std::to_string(mesh.face_count()) + " faces (" + std::string(mesh_format_name(format)) +
+           ", " + std::to_string(body.size()) + " bytes); precomputing");
   entry->start_precompute(std::move(mesh), options, load_ms);
   HttpResponse res = json_response(201, entry->summary(), v);
   res.set(http::field::location, "/api/meshes/" + id);
@@ -266,7 +264,8 @@ void upload(ServerContext& context, HttpRequest&& req, std::optional<std::string
   const std::string_view content_type = req[http::field::content_type];
   if (media_type(content_type) == "application/octet-stream") {
     if (!query_format) {
-      return fail(sc::bad_format, "Content-Type application/octet-stream needs ?format=obj|off|ply|stl");
+      return fail(sc::bad_format,
+                  "Content-Type application/octet-stream needs ?format=obj|off|ply|stl");
     }
     format = query_format;
   } else {
@@ -275,7 +274,8 @@ void upload(ServerContext& context, HttpRequest&& req, std::optional<std::string
       return fail(sc::bad_format,
                   "an upload needs a mesh Content-Type (model/obj, model/x-off, model/x-ply, "
                   "model/stl) or application/octet-stream with ?format=; got " +
-                      (content_type.empty() ? std::string("none") : "\"" + protocol::shown(content_type) + "\""));
+                      (content_type.empty() ? std::string("none")
+                                            : "\"" + protocol::shown(content_type) + "\""));
     }
     if (query_format && *query_format != *format) {
       return fail(sc::bad_format, "?format=" + format_param + " contradicts the Content-Type");
@@ -313,7 +313,8 @@ void upload(ServerContext& context, HttpRequest&& req, std::optional<std::string
     } catch (const std::exception& e) {
       log_line("error: upload " + id + " failed: " + e.what());
       respond(error_response(
-          protocol::make_error(std::string_view(ec::internal), "the upload could not be stored"), v));
+          protocol::make_error(std::string_view(ec::internal), "the upload could not be stored"),
+          v));
     }
   });
 }
@@ -464,15 +465,17 @@ AccessResult check_access(ServerContext& context, const HttpRequest& req, Need n
                           std::optional<std::string_view> token, bool check_origin) {
   const unsigned v = req.version();
   const auto refuse = [&](std::string_view code, std::string message) {
-    return AccessResult{Role::none, error_response(protocol::make_error(code, std::move(message)), v)};
+    return AccessResult{Role::none,
+                        error_response(protocol::make_error(code, std::move(message)), v)};
   };
   const auto host_field = req.find(http::field::host);
   const std::string_view host = host_field == req.end() ? std::string_view() : host_field->value();
   if (host_field == req.end()) {
     if (v >= 11) return refuse(sc::bad_request, "HTTP/1.1 needs a Host header");
   } else if (!host_allowed(context.site, host)) {
-    return refuse(ec::forbidden, "Host \"" + protocol::shown(host) +
-                                     "\" is not a name of this server (--allow-host NAME adds one)");
+    return refuse(ec::forbidden,
+                  "Host \"" + protocol::shown(host) +
+                      "\" is not a name of this server (--allow-host NAME adds one)");
   }
   if (check_origin) {
     const auto origin = req.find(http::field::origin);
@@ -487,9 +490,9 @@ AccessResult check_access(ServerContext& context, const HttpRequest& req, Need n
     AccessResult result = refuse(ec::unauthorized, token ? "the token is not valid"
                                                          : "this server needs a token: "
                                                            "Authorization: Bearer TOKEN");
-    result.refusal->set(http::field::www_authenticate,
-                        token ? R"(Bearer realm="deformd", error="invalid_token")"
-                              : R"(Bearer realm="deformd")");
+    result.refusal->set(
+        http::field::www_authenticate,
+        token ? R"(Bearer realm="deformd", error="invalid_token")" : R"(Bearer realm="deformd")");
     return result;
   }
   if (need == Need::edit && role != Role::edit) {
@@ -515,10 +518,10 @@ HttpResponse answer_options(ServerContext& context, const HttpRequest& req) {
     return res;
   }
   if (!origin_allowed(context.site, origin->value(), req[http::field::host])) {
-    return error_response(
-        protocol::make_error(ec::forbidden, "pages from origin \"" + protocol::shown(origin->value()) +
-                                                "\" may not use this server"),
-        v);
+    return error_response(protocol::make_error(ec::forbidden, "pages from origin \"" +
+                                                                  protocol::shown(origin->value()) +
+                                                                  "\" may not use this server"),
+                          v);
   }
   res.set(http::field::access_control_allow_origin, origin->value());
   res.set(http::field::access_control_allow_methods, api_methods);
@@ -554,8 +557,7 @@ void route_http_request(ServerContext& context, HttpRequest&& req, Respond respo
     if (method != http::verb::get) return respond(method_not_allowed("GET, HEAD", v));
     return respond(json_response(
         200,
-        {{"role", role_name(access.role)},
-         {"auth", context.tokens.required() ? "token" : "none"}},
+        {{"role", role_name(access.role)}, {"auth", context.tokens.required() ? "token" : "none"}},
         v));
   }
 
@@ -564,15 +566,16 @@ void route_http_request(ServerContext& context, HttpRequest&& req, Respond respo
     // Unhealthy (503) while work on a compute thread runs past --command-time-budget.
     const auto stuck =
         context.watchdog.running_longer_than(context.options.command_time_budget_seconds);
-    json health{{"status", stuck.empty() ? "ok" : "stuck"},
-                {"meshes", context.registry.list().size()},
-                {"connections", context.metrics.connections.load()},
-                {"memory",
-                 {{"budget_bytes", context.memory.limit()},
-                  {"used_bytes", context.memory.used()}}}};
+    json health{
+        {"status", stuck.empty() ? "ok" : "stuck"},
+        {"meshes", context.registry.list().size()},
+        {"connections", context.metrics.connections.load()},
+        {"memory",
+         {{"budget_bytes", context.memory.limit()}, {"used_bytes", context.memory.used()}}}};
     if (!stuck.empty()) {
       json list = json::array();
-      for (const auto& work : stuck) list.push_back({{"work", work.what}, {"seconds", work.seconds}});
+      for (const auto& work : stuck)
+        list.push_back({{"work", work.what}, {"seconds", work.seconds}});
       health["stuck"] = std::move(list);
     }
     return respond(json_response(stuck.empty() ? 200 : 503, health, v));
@@ -580,24 +583,28 @@ void route_http_request(ServerContext& context, HttpRequest&& req, Respond respo
   if (path == "/metrics") {
     if (method != http::verb::get) return respond(method_not_allowed("GET, HEAD", v));
     std::string text = context.metrics.render(context.registry.count_by_state());
-    text += "# HELP deformd_memory_budget_bytes --max-memory: what meshes, history and send "
-            "queues may use.\n# TYPE deformd_memory_budget_bytes gauge\n";
+    text +=
+        "# HELP deformd_memory_budget_bytes --max-memory: what meshes, history and send "
+        "queues may use.\n# TYPE deformd_memory_budget_bytes gauge\n";
     text += "deformd_memory_budget_bytes " + std::to_string(context.memory.limit()) + "\n";
-    text += "# HELP deformd_memory_budget_used_bytes Drawn from the memory budget, by use.\n"
-            "# TYPE deformd_memory_budget_used_bytes gauge\n";
+    text +=
+        "# HELP deformd_memory_budget_used_bytes Drawn from the memory budget, by use.\n"
+        "# TYPE deformd_memory_budget_used_bytes gauge\n";
     for (const MemoryUse use : {MemoryUse::meshes, MemoryUse::history, MemoryUse::send_queues}) {
       text += std::string("deformd_memory_budget_used_bytes{use=\"") + memory_use_name(use) +
               "\"} " + std::to_string(context.memory.used(use)) + "\n";
     }
-    text += "# HELP deformd_log_syncs_total Group commits of the command logs (one per mesh log "
-            "each).\n# TYPE deformd_log_syncs_total counter\n";
+    text +=
+        "# HELP deformd_log_syncs_total Group commits of the command logs (one per mesh log "
+        "each).\n# TYPE deformd_log_syncs_total counter\n";
     text += "deformd_log_syncs_total " + std::to_string(context.journal.syncs()) + "\n";
-    text += "# HELP deformd_stuck_work Work running past --command-time-budget.\n"
-            "# TYPE deformd_stuck_work gauge\n";
+    text +=
+        "# HELP deformd_stuck_work Work running past --command-time-budget.\n"
+        "# TYPE deformd_stuck_work gauge\n";
     text += "deformd_stuck_work " +
-            std::to_string(context.watchdog
-                               .running_longer_than(context.options.command_time_budget_seconds)
-                               .size()) +
+            std::to_string(
+                context.watchdog.running_longer_than(context.options.command_time_budget_seconds)
+                    .size()) +
             "\n";
     return respond(text_response(200, std::move(text), "text/plain; version=0.0.4", v));
   }
@@ -667,10 +674,12 @@ void route_http_request(ServerContext& context, HttpRequest&& req, Respond respo
     }
     if (sub == "mesh") return export_mesh(entry, *query, v, std::move(respond));
     if (sub == "history") {
-      return entry->history([id, v, respond = std::move(respond)](protocol::Result<std::string> text) {
+      return entry->history([id, v,
+                             respond = std::move(respond)](protocol::Result<std::string> text) {
         if (!text.ok()) return respond(error_response(text.error(), v));
         HttpResponse res = text_response(200, std::move(text).value(), "application/x-ndjson", v);
-        res.set(http::field::content_disposition, "attachment; filename=\"" + id + "-edits.jsonl\"");
+        res.set(http::field::content_disposition,
+                "attachment; filename=\"" + id + "-edits.jsonl\"");
         respond(std::move(res));
       });
     }
@@ -697,8 +706,8 @@ void handle_http_request(ServerContext& context, HttpRequest&& req, Respond resp
   Respond once = [responded, head, cors_origin,
                   respond = std::move(respond)](HttpResponse response) {
     if (responded->exchange(true)) return;
-    if (!cors_origin.empty() && response.find(http::field::access_control_allow_origin) ==
-                                    response.end()) {
+    if (!cors_origin.empty() &&
+        response.find(http::field::access_control_allow_origin) == response.end()) {
       response.set(http::field::access_control_allow_origin, cors_origin);
       response.set(http::field::access_control_expose_headers, "Location, WWW-Authenticate");
       response.set(http::field::vary, "Origin");
@@ -716,14 +725,14 @@ void handle_http_request(ServerContext& context, HttpRequest&& req, Respond resp
   } catch (const std::exception& e) {
     log_line(std::string("error: HTTP request failed: ") + e.what());
     if (!responded->load()) {
-      once(error_response(
-          protocol::make_error(ec::internal, "the request could not be handled"), v));
+      once(error_response(protocol::make_error(ec::internal, "the request could not be handled"),
+                          v));
     }
   } catch (...) {
     log_line("error: HTTP request failed");
     if (!responded->load()) {
-      once(error_response(
-          protocol::make_error(ec::internal, "the request could not be handled"), v));
+      once(error_response(protocol::make_error(ec::internal, "the request could not be handled"),
+                          v));
     }
   }
 }

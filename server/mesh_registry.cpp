@@ -59,7 +59,6 @@ Delivery plain(std::shared_ptr<MeshEntry> mesh, const json& message, bool comple
   return d;
 }
 
-
 EditorOptions history_options(const ServerOptions& o) {
   EditorOptions options;
   options.max_history_entries = o.max_history_entries;
@@ -222,8 +221,7 @@ void MeshEntry::become_ready(std::unique_ptr<MeshEditor> editor, double load_ms,
   triangles_frame_ = shared_bytes(protocol::encode_triangles_frame(
       id_, 0, static_cast<std::uint32_t>(rest.vertex_count()), rest.triangles));
   // From the estimate to what the model holds (and a full frame, built on demand).
-  const std::size_t held =
-      e.memory_bytes() + triangles_frame_->size() + 12 * rest.vertex_count();
+  const std::size_t held = e.memory_bytes() + triangles_frame_->size() + 12 * rest.vertex_count();
   context_.memory.release(MemoryUse::meshes, reserved_bytes_);
   context_.memory.add(MemoryUse::meshes, held);
   reserved_bytes_ = held;
@@ -238,15 +236,26 @@ void MeshEntry::become_ready(std::unique_ptr<MeshEditor> editor, double load_ms,
   }
   const PrecomputeTimings& t = e.timings();
   char line[640];
-  std::snprintf(line, sizeof line,
-                "mesh %s ready%s: %zu vertices, %zu faces, %zu control points (%zu inner, %zu "
-                "outer), %zu weights; load %.1f ms, voronoi %.1f ms, inside %.1f ms, prune "
-                "%.1f ms, weights %.1f ms, total %.1f ms",
-                id_.c_str(), how.c_str(), rest.vertex_count(), rest.face_count(), points.size(),
-                points.count(ControlPointKind::inner), points.count(ControlPointKind::outer),
-                e.weight_count(), load_ms, t.voronoi_ms, t.inside_ms, t.prune_ms, t.weights_ms,
-                load_ms + t.total_ms());
-  log_line(line);
+  if (!how.empty()) {
+    // Restored: the weights came from the cache (or a precompute named in `how`); the model's
+    // own timings are those of the precompute that made it.
+    std::snprintf(line, sizeof line,
+                  "mesh %s ready%s: %zu vertices, %zu faces, %zu control points, %zu weights; "
+                  "loaded in %.1f ms (its precompute took %.1f ms)",
+                  id_.c_str(), how.c_str(), rest.vertex_count(), rest.face_count(), points.size(),
+                  e.weight_count(), load_ms, t.total_ms());
+    log_line(line);
+  } else {
+    std::snprintf(line, sizeof line,
+                  "mesh %s ready%s: %zu vertices, %zu faces, %zu control points (%zu inner, %zu "
+                  "outer), %zu weights; load %.1f ms, voronoi %.1f ms, inside %.1f ms, prune "
+                  "%.1f ms, weights %.1f ms, total %.1f ms",
+                  id_.c_str(), how.c_str(), rest.vertex_count(), rest.face_count(), points.size(),
+                  points.count(ControlPointKind::inner), points.count(ControlPointKind::outer),
+                  e.weight_count(), load_ms, t.voronoi_ms, t.inside_ms, t.prune_ms, t.weights_ms,
+                  load_ms + t.total_ms());
+    log_line(line);
+  }
   const json notice = state_json();
   for (const auto& s : subscribers()) {
     s->deliver(plain(shared_from_this(), notice, false));
@@ -255,33 +264,34 @@ void MeshEntry::become_ready(std::unique_ptr<MeshEditor> editor, double load_ms,
 }
 
 void MeshEntry::start_precompute(Mesh mesh, const ModelOptions& options, double load_ms) {
-  net::post(strand_, [self = shared_from_this(), mesh = std::move(mesh), options,
-                      load_ms]() mutable {
-    if (self->context_.stopping) return;
-    std::unique_ptr<MeshEditor> editor;
-    try {
-      DeformationModel model = precompute_model(std::move(mesh), options, self->max_weights_);
-      if (self->store_) {
-        // A cache only: a restart without it precomputes again.
+  net::post(
+      strand_, [self = shared_from_this(), mesh = std::move(mesh), options, load_ms]() mutable {
+        if (self->context_.stopping) return;
+        std::unique_ptr<MeshEditor> editor;
         try {
-          self->store_->save_model_cache(model);
-        } catch (const StorageError& e) {
-          log_line(std::string("warning: mesh ") + self->id_ + ": weights cache not written: " +
-                   e.what());
+          DeformationModel model = precompute_model(std::move(mesh), options, self->max_weights_);
+          if (self->store_) {
+            // A cache only: a restart without it precomputes again.
+            try {
+              self->store_->save_model_cache(model);
+            } catch (const StorageError& e) {
+              log_line(std::string("warning: mesh ") + self->id_ +
+                       ": weights cache not written: " + e.what());
+            }
+          }
+          editor = std::make_unique<MeshEditor>(std::move(model),
+                                                history_options(self->context_.options));
+          if (self->store_) {
+            // The state to go back to after a storage failure, and a restart's starting point.
+            self->store_->open_new_log();
+            self->store_->write_snapshot(0, editor->save_state());
+          }
+        } catch (const std::exception& e) {
+          self->become_failed(e);
+          return;
         }
-      }
-      editor = std::make_unique<MeshEditor>(std::move(model), history_options(self->context_.options));
-      if (self->store_) {
-        // The state to go back to after a storage failure, and a restart's starting point.
-        self->store_->open_new_log();
-        self->store_->write_snapshot(0, editor->save_state());
-      }
-    } catch (const std::exception& e) {
-      self->become_failed(e);
-      return;
-    }
-    self->become_ready(std::move(editor), load_ms, "");
-  });
+        self->become_ready(std::move(editor), load_ms, "");
+      });
 }
 
 void MeshEntry::start_recovery(const ModelOptions& options) {
@@ -303,15 +313,17 @@ void MeshEntry::start_recovery(const ModelOptions& options) {
         try {
           store.save_model_cache(*model);
         } catch (const StorageError& e) {
-          log_line(std::string("warning: mesh ") + self->id_ + ": weights cache not written: " +
-                   e.what());
+          log_line(std::string("warning: mesh ") + self->id_ +
+                   ": weights cache not written: " + e.what());
         }
         how = ", precomputed";
       }
-      editor = std::make_unique<MeshEditor>(std::move(*model), history_options(self->context_.options));
+      editor =
+          std::make_unique<MeshEditor>(std::move(*model), history_options(self->context_.options));
       const RecoveryReport report = store.recover(*editor);
       for (const std::string& note : report.notes) {
-        log_line((report.recovered_at ? "error: mesh " : "warning: mesh ") + self->id_ + ": " + note);
+        log_line((report.recovered_at ? "error: mesh " : "warning: mesh ") + self->id_ + ": " +
+                 note);
       }
       if (report.replayed > 0 || report.recovered_at) {
         // Start the next restart from here.
@@ -348,8 +360,8 @@ bool MeshEntry::restore_durable() {
     try {
       store_->restore_durable(*editor_);
     } catch (const std::exception& e) {
-      log_line(std::string("error: mesh ") + id_ + ": cannot read back the stored state: " +
-               e.what());
+      log_line(std::string("error: mesh ") + id_ +
+               ": cannot read back the stored state: " + e.what());
       return false;
     }
     needs_restore_ = false;

@@ -86,8 +86,8 @@ void MeshStore::save_model_cache(const DeformationModel& model) const {
   put_u64(payload, key.size());
   payload += key;
   payload += encode_model(model);
-  write_file_durably(dir_.mesh_dir(id()) / "model.bin", frame_file(model_kind, model_version, payload),
-                     dir_.faults());
+  write_file_durably(dir_.mesh_dir(id()) / "model.bin",
+                     frame_file(model_kind, model_version, payload), dir_.faults());
 }
 
 Mesh MeshStore::load_mesh(const MeshLimits& limits) const {
@@ -97,12 +97,12 @@ Mesh MeshStore::load_mesh(const MeshLimits& limits) const {
     }
     throw std::runtime_error("no demo mesh " + meta_.id + " in this build");
   }
-  const fs::path path = meta_.source == "upload"
-                            ? dir_.mesh_dir(id()) / ("mesh." + meta_.format)
-                            : fs::path(meta_.mesh_path);
+  const fs::path path = meta_.source == "upload" ? dir_.mesh_dir(id()) / ("mesh." + meta_.format)
+                                                 : fs::path(meta_.mesh_path);
   const std::string bytes = read_whole_file(path, limits.max_bytes);
   if (bytes.size() != meta_.mesh_bytes || protocol::crc32c(bytes) != meta_.mesh_crc32c) {
-    throw std::runtime_error(path.string() + " is not the file the mesh was stored from (its size "
+    throw std::runtime_error(path.string() +
+                             " is not the file the mesh was stored from (its size "
                              "or CRC-32C differs)");
   }
   const auto format = parse_mesh_format(meta_.format);
@@ -288,7 +288,8 @@ std::string MeshStore::history() const {
   std::string out;
   for (const std::uint64_t segment : files.segments) {
     std::string bytes = read_whole_file(dir_.mesh_dir(id()) / segment_name(segment));
-    if (log_ && segment == log_->segment()) bytes.resize(std::min<std::size_t>(bytes.size(), log_->durable_size()));
+    if (log_ && segment == log_->segment())
+      bytes.resize(std::min<std::size_t>(bytes.size(), log_->durable_size()));
     out += bytes;
   }
   return out;

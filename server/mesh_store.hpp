@@ -27,11 +27,11 @@ struct SnapshotPolicy {
 
 /// What recovery found.
 struct RecoveryReport {
-  std::uint64_t revision = 0;           ///< the revision the mesh is served at
-  std::uint64_t snapshot_revision = 0;  ///< the snapshot it started from (0: the rest state)
-  std::size_t replayed = 0;             ///< records applied after the snapshot
+  std::uint64_t revision = 0;                 ///< the revision the mesh is served at
+  std::uint64_t snapshot_revision = 0;        ///< the snapshot it started from (0: the rest state)
+  std::size_t replayed = 0;                   ///< records applied after the snapshot
   std::optional<std::uint64_t> recovered_at;  ///< set when a damaged record stopped the replay
-  std::vector<std::string> notes;       ///< what was cut, set aside or skipped, for the log
+  std::vector<std::string> notes;             ///< what was cut, set aside or skipped, for the log
 };
 
 class MeshStore {

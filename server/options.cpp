@@ -57,52 +57,83 @@ std::string serve_usage() {
     return std::string(text);
   };
   return "usage: deformd serve [options]\n"
-         "  --host ADDR               address to bind (default " + d.host +
+         "  --host ADDR               address to bind (default " +
+         d.host +
          "; 0.0.0.0 for all)\n"
-         "  --port N                  port (default " + n(d.port) +
+         "  --port N                  port (default " +
+         n(d.port) +
          "; 0 picks a free one)\n"
          "  --mesh FILE               serve this mesh (repeatable; default: the demo bunny and "
          "pillar)\n"
          "  --web-root DIR            static files at / (default: the built web client)\n"
-         "  --inner N --outer N       control points wanted (defaults " + n(c.inner_count) + ", " +
-         n(c.outer_count) + "; at most the vertex count)\n"
+         "  --inner N --outer N       control points wanted (defaults " +
+         n(c.inner_count) + ", " + n(c.outer_count) +
+         "; at most the vertex count)\n"
          "  --radius-factor F         influence radius = F x distance to the nearest point (" +
-         f(c.radius_factor) + "; <= " + f(max_radius_factor) + ")\n"
+         f(c.radius_factor) + "; <= " + f(max_radius_factor) +
+         ")\n"
          "  --offset F                outer points' offset along the normal, x bbox diagonal (" +
-         f(c.outer_offset) + ")\n"
+         f(c.outer_offset) +
+         ")\n"
          "  --inside robust|paper     inside test for Voronoi points (" +
-         (c.inside_test == InsideTest::robust ? "robust" : "paper") + ")\n"
+         (c.inside_test == InsideTest::robust ? "robust" : "paper") +
+         ")\n"
          "  --sigma-factor F          Gaussian sigma = F x influence radius (" +
-         f(w.sigma_factor) + ")\n"
+         f(w.sigma_factor) +
+         ")\n"
          "  --falloff smooth|paper    weight falloff at the influence radius (" +
-         (w.falloff == Falloff::smooth ? "smooth" : "paper") + ")\n"
-         "  --io-threads N --compute-threads N              (" + n(d.io_threads) + ", " +
-         n(d.compute_threads) + ")\n"
-         "  --max-message-bytes N     WebSocket text message (" + n(d.max_message_bytes) + ")\n"
-         "  --max-upload-bytes N      HTTP body (" + n(d.max_upload_bytes) + ")\n"
-         "  --max-vertices N          uploaded mesh (" + n(d.max_vertices) + ")\n"
-         "  --max-meshes N            (" + n(d.max_meshes) + ")\n"
-         "  --max-connections N       (" + n(d.max_connections) + ")\n"
+         (w.falloff == Falloff::smooth ? "smooth" : "paper") +
+         ")\n"
+         "  --io-threads N --compute-threads N              (" +
+         n(d.io_threads) + ", " + n(d.compute_threads) +
+         ")\n"
+         "  --max-message-bytes N     WebSocket text message (" +
+         n(d.max_message_bytes) +
+         ")\n"
+         "  --max-upload-bytes N      HTTP body (" +
+         n(d.max_upload_bytes) +
+         ")\n"
+         "  --max-vertices N          uploaded mesh (" +
+         n(d.max_vertices) +
+         ")\n"
+         "  --max-meshes N            (" +
+         n(d.max_meshes) +
+         ")\n"
+         "  --max-connections N       (" +
+         n(d.max_connections) +
+         ")\n"
          "  --max-connections-per-address N  from one IP address (" +
-         n(d.max_connections_per_address) + "; 0: no limit)\n"
-         "  --max-pending-commands N  per mesh (" + n(d.max_pending_commands) + ")\n"
+         n(d.max_connections_per_address) +
+         "; 0: no limit)\n"
+         "  --max-pending-commands N  per mesh (" +
+         n(d.max_pending_commands) +
+         ")\n"
          "  --max-send-queue-bytes N  per connection before coalescing (" +
-         n(d.max_send_queue_bytes) + ")\n"
-         "  --idle-timeout SECONDS    (" + f(d.idle_timeout_seconds) + ")\n"
+         n(d.max_send_queue_bytes) +
+         ")\n"
+         "  --idle-timeout SECONDS    (" +
+         f(d.idle_timeout_seconds) +
+         ")\n"
          "  --first-request-timeout SECONDS  accept to the first request's header; also any\n"
          "                            request's header from its first byte (" +
-         f(d.first_request_timeout_seconds) + ")\n"
+         f(d.first_request_timeout_seconds) +
+         ")\n"
          "  --max-memory BYTES        meshes, weights, history and send queues together; work\n"
          "                            that would not fit is refused (default: half the\n"
-         "                            physical memory, here " + n(d.max_memory_bytes) + ")\n"
+         "                            physical memory, here " +
+         n(d.max_memory_bytes) +
+         ")\n"
          "  --command-time-budget SECONDS  work on a mesh running longer makes /healthz\n"
          "                            report the server stuck (" +
-         f(d.command_time_budget_seconds) + ")\n"
+         f(d.command_time_budget_seconds) +
+         ")\n"
          "access (PROTOCOL.md 5):\n"
-         "  --token-file FILE         tokens, one a line: \"edit TOKEN\" or \"read TOKEN\" (# starts a\n"
+         "  --token-file FILE         tokens, one a line: \"edit TOKEN\" or \"read TOKEN\" (# "
+         "starts a\n"
          "                            comment); re-read on SIGHUP. Also DEFORMD_TOKEN (edit) and\n"
-         "                            DEFORMD_READ_TOKEN (read). Tokens: " + n(min_token_length) + "-" +
-         n(max_token_length) + " of A-Z a-z 0-9 - . _ ~ +\n"
+         "                            DEFORMD_READ_TOKEN (read). Tokens: " +
+         n(min_token_length) + "-" + n(max_token_length) +
+         " of A-Z a-z 0-9 - . _ ~ +\n"
          "  --allow-origin ORIGIN     also accept pages from http[s]://HOST[:PORT] (repeatable)\n"
          "  --allow-host NAME         also answer requests for Host NAME (repeatable; * any)\n"
          "  --insecure-no-auth        listen beyond loopback without a token (refused otherwise)\n"
@@ -110,19 +141,27 @@ std::string serve_usage() {
          "durability (PROTOCOL.md 6):\n"
          "  --data-dir DIR            meshes, command logs, snapshots and weights caches; a reply\n"
          "                            is sent once its command is on stable storage (default " +
-         d.data_dir + ", created if missing)\n"
-         "  --ephemeral               keep nothing on disk (a restart forgets every mesh and edit)\n"
+         d.data_dir +
+         ", created if missing)\n"
+         "  --ephemeral               keep nothing on disk (a restart forgets every mesh and "
+         "edit)\n"
          "  --max-history-entries N   undo entries per mesh, oldest dropped first (" +
-         n(d.max_history_entries) + ")\n"
-         "  --max-history-bytes N     undo and redo bytes per mesh (" + n(d.max_history_bytes) +
+         n(d.max_history_entries) +
+         ")\n"
+         "  --max-history-bytes N     undo and redo bytes per mesh (" +
+         n(d.max_history_bytes) +
          ")\n"
          "  --max-history-total-bytes N  history of all meshes together (" +
-         n(d.max_history_total_bytes) + ")\n"
+         n(d.max_history_total_bytes) +
+         ")\n"
          "  --snapshot-commands N     fold a mesh's log into a snapshot after N records (" +
-         n(d.snapshot_commands) + "),\n"
-         "  --snapshot-bytes N        or N bytes of records (" + n(d.snapshot_bytes) + "),\n"
-         "  --snapshot-seconds S      or S seconds spent applying them (" + f(d.snapshot_seconds) +
-         ")\n";
+         n(d.snapshot_commands) +
+         "),\n"
+         "  --snapshot-bytes N        or N bytes of records (" +
+         n(d.snapshot_bytes) +
+         "),\n"
+         "  --snapshot-seconds S      or S seconds spent applying them (" +
+         f(d.snapshot_seconds) + ")\n";
 }
 
 ServerOptions parse_serve_options(const std::vector<std::string>& args) {

@@ -1,12 +1,12 @@
 #include "server/server.hpp"
 
+#include <algorithm>
 #include <csignal>
 #include <cstdlib>
-#include <algorithm>
-#include <functional>
-#include <optional>
-#include <future>
 #include <filesystem>
+#include <functional>
+#include <future>
+#include <optional>
 #include <stdexcept>
 #include <thread>
 
@@ -16,8 +16,8 @@
 
 #include "core/mesh_io.hpp"
 #include "protocol/crc32c.hpp"
-#include "protocol/messages.hpp"
 #include "protocol/frames.hpp"
+#include "protocol/messages.hpp"
 #include "server/context.hpp"
 #include "server/demo_meshes.hpp"
 #include "server/http_session.hpp"
@@ -78,11 +78,11 @@ std::unique_ptr<net::ssl::context> load_tls(const ServerOptions& o) {
 std::string editor_url(const ServerContext& c, const std::string& base) {
   if (!c.tokens.required()) return base;
   const auto tokens = c.tokens.current();
-  const auto& token = tokens->first(Role::edit) ? tokens->first(Role::edit) : tokens->first(Role::read);
+  const auto& token =
+      tokens->first(Role::edit) ? tokens->first(Role::edit) : tokens->first(Role::read);
   if (!token) return base + " (no token configured yet: every API request is refused)";
   return base + "#token=" + *token;
 }
-
 
 /// A mesh named on the command line (or a demo mesh): read, not yet served.
 struct Loaded {
@@ -287,7 +287,8 @@ void Server::start() {
   const auto bound = listener_->local_endpoint();
   const std::string host = bound.address().is_v6() ? "[" + bound.address().to_string() + "]"
                                                    : bound.address().to_string();
-  const std::string base = std::string(c.tls ? "https://" : "http://") + host + ":" + std::to_string(bound.port()) + "/";
+  const std::string base =
+      std::string(c.tls ? "https://" : "http://") + host + ":" + std::to_string(bound.port()) + "/";
   log_line("listening on " + base);
   // A wildcard address is not one to browse to: the editor's URL names the loopback one.
   std::string browse = host;
@@ -398,8 +399,7 @@ int Server::run() {
   });
   if (compute_done.wait_for(compute_stop_deadline) == std::future_status::timeout) {
     const auto running = c.watchdog.running_longer_than(0);
-    log_line("error: " +
-             (running.empty() ? std::string("work") : running.front().what) +
+    log_line("error: " + (running.empty() ? std::string("work") : running.front().what) +
              " still running " + std::to_string(compute_stop_deadline.count()) +
              " s after the stop; exiting without it");
     std::_Exit(1);

@@ -79,9 +79,10 @@ std::string time_tag() {
   const auto now = std::chrono::system_clock::now().time_since_epoch();
   static std::mt19937 rng{std::random_device{}()};
   char text[64];
-  std::snprintf(text, sizeof text, "%lld-%04x",
-                static_cast<long long>(std::chrono::duration_cast<std::chrono::seconds>(now).count()),
-                static_cast<unsigned>(rng() & 0xffff));
+  std::snprintf(
+      text, sizeof text, "%lld-%04x",
+      static_cast<long long>(std::chrono::duration_cast<std::chrono::seconds>(now).count()),
+      static_cast<unsigned>(rng() & 0xffff));
   return text;
 }
 
@@ -213,10 +214,12 @@ std::string snapshot_name(std::uint64_t revision) {
   return hex_name("snapshot-", revision, ".bin");
 }
 
-DataDir::DataDir(fs::path root, StorageFaults faults) : root_(std::move(root)), faults_(std::move(faults)) {
+DataDir::DataDir(fs::path root, StorageFaults faults)
+    : root_(std::move(root)), faults_(std::move(faults)) {
   std::error_code ec;
   fs::create_directories(root_ / "meshes", ec);
-  if (ec) throw StorageError("--data-dir " + root_.string() + ": cannot create it: " + ec.message());
+  if (ec)
+    throw StorageError("--data-dir " + root_.string() + ": cannot create it: " + ec.message());
   root_ = fs::canonical(root_, ec);
   if (ec) throw StorageError("--data-dir: " + ec.message());
   // Writable? A probe file, written durably and removed.
@@ -224,7 +227,8 @@ DataDir::DataDir(fs::path root, StorageFaults faults) : root_(std::move(root)), 
   try {
     write_file_durably(probe, "probe\n", StorageFaults{});
   } catch (const StorageError& e) {
-    throw StorageError(std::string("--data-dir ") + root_.string() + " is not writable: " + e.what());
+    throw StorageError(std::string("--data-dir ") + root_.string() +
+                       " is not writable: " + e.what());
   }
   fs::remove(probe, ec);
 }
@@ -284,11 +288,16 @@ void DataDir::create_mesh(const StoredMesh& meta, std::string_view upload_bytes)
     char fingerprint[32];
     std::snprintf(fingerprint, sizeof fingerprint, "%016llx",
                   static_cast<unsigned long long>(meta.fingerprint));
-    const json j{{"format_version", 1},         {"id", meta.id},
-                 {"source", meta.source},       {"format", meta.format},
-                 {"mesh_path", meta.mesh_path}, {"mesh_crc32c", meta.mesh_crc32c},
-                 {"mesh_bytes", meta.mesh_bytes}, {"fingerprint", fingerprint},
-                 {"vertices", meta.vertices},   {"faces", meta.faces},
+    const json j{{"format_version", 1},
+                 {"id", meta.id},
+                 {"source", meta.source},
+                 {"format", meta.format},
+                 {"mesh_path", meta.mesh_path},
+                 {"mesh_crc32c", meta.mesh_crc32c},
+                 {"mesh_bytes", meta.mesh_bytes},
+                 {"fingerprint", fingerprint},
+                 {"vertices", meta.vertices},
+                 {"faces", meta.faces},
                  {"options", options}};
     write_file_durably(temporary / "meta.json", j.dump(2) + "\n", faults_);
     if (!upload_bytes.empty()) {
@@ -317,7 +326,8 @@ void DataDir::remove_mesh(const std::string& id) const {
 
 fs::path DataDir::set_aside_mesh(const std::string& id, const std::string& why) const {
   const fs::path aside = root_ / "meshes" / (".aside-" + id + "-" + time_tag());
-  if (::rename(mesh_dir(id).c_str(), aside.c_str()) != 0) fail("cannot move aside", mesh_dir(id), errno);
+  if (::rename(mesh_dir(id).c_str(), aside.c_str()) != 0)
+    fail("cannot move aside", mesh_dir(id), errno);
   fsync_directory(root_ / "meshes");
   std::FILE* note = std::fopen((aside / "ASIDE.txt").c_str(), "w");
   if (note) {
@@ -376,7 +386,8 @@ CommandLog::CommandLog(fs::path dir, std::uint64_t segment, std::uint64_t size,
 std::uint64_t CommandLog::append(std::string_view record) {
   std::lock_guard lock(mutex_);
   try {
-    if (failed_) throw StorageError("the command log " + file_->path().string() + " failed earlier");
+    if (failed_)
+      throw StorageError("the command log " + file_->path().string() + " failed earlier");
     faults_.check(file_->path());
     write_all(file_->fd(), record, file_->path());
     written_ += record.size();

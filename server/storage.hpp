@@ -65,9 +65,9 @@ void fsync_directory(const std::filesystem::path& dir);
 /// What meta.json says about a stored mesh.
 struct StoredMesh {
   std::string id;
-  std::string source;     ///< "upload", "file" or "demo"
-  std::string format;     ///< obj, off, ply, stl: an upload's file, or the --mesh file's
-  std::string mesh_path;  ///< "file": the --mesh path (absolute); else empty
+  std::string source;             ///< "upload", "file" or "demo"
+  std::string format;             ///< obj, off, ply, stl: an upload's file, or the --mesh file's
+  std::string mesh_path;          ///< "file": the --mesh path (absolute); else empty
   std::uint32_t mesh_crc32c = 0;  ///< of the mesh file's bytes (demo: of its arrays)
   std::uint64_t mesh_bytes = 0;
   std::uint64_t fingerprint = 0;  ///< an upload's body and options (PUT answers 200 on a match)

@@ -45,7 +45,8 @@ Command random_command(std::mt19937& rng) {
   switch (rng() % 8) {
     case 0: {
       MoveCommand move;
-      for (unsigned i = 0; i <= rng() % 3; ++i) move.points.push_back({id(rng), rng() % 2 == 0, vec()});
+      for (unsigned i = 0; i <= rng() % 3; ++i)
+        move.points.push_back({id(rng), rng() % 2 == 0, vec()});
       c.body = move;
       break;
     }

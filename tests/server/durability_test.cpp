@@ -60,8 +60,8 @@ json wait_ready(std::uint16_t port, const std::string& id) {
 /// Uploads the small pillar as `id` (16 + 16 control points) and waits until it is ready.
 void upload(std::uint16_t port, const TempDir& dir, const std::string& id) {
   const std::string body = read_file(write_small_pillar(dir, id + ".off"));
-  const HttpResult r = http_request(port, http::verb::put,
-                                    "/api/meshes/" + id + mesh_query, body, "model/x-off");
+  const HttpResult r =
+      http_request(port, http::verb::put, "/api/meshes/" + id + mesh_query, body, "model/x-off");
   ASSERT_EQ(r.status, 201) << r.body;
   ASSERT_EQ(wait_ready(port, id)["state"], "ready");
 }
@@ -115,7 +115,8 @@ json random_command(std::mt19937& rng, int client, int& gesture_count) {
   switch (rng() % 9) {
     case 0:
     case 1:
-      c = {{"op", "move"}, {"points", {{{"id", point(rng)}, {"by", {small(rng), small(rng), small(rng)}}}}}};
+      c = {{"op", "move"},
+           {"points", {{{"id", point(rng)}, {"by", {small(rng), small(rng), small(rng)}}}}}};
       break;
     case 2:
       c = {{"op", "rotate"}, {"id", point(rng)}, {"axis", {0, 0, 1}}, {"angle", small(rng)}};
@@ -134,7 +135,8 @@ json random_command(std::mt19937& rng, int client, int& gesture_count) {
       c = {{"op", "redo"}};
       break;
     default:
-      c = {{"op", "move"}, {"points", {{{"id", point(rng)}, {"to", {small(rng), small(rng), 0.5}}}}}};
+      c = {{"op", "move"},
+           {"points", {{{"id", point(rng)}, {"to", {small(rng), small(rng), 0.5}}}}}};
   }
   // Half of the moves and twists join a gesture of this client (a drag, a scrub).
   if ((c["op"] == "move" || c["op"] == "twist") && rng() % 2) {
@@ -170,7 +172,8 @@ TEST(Durability, KilledAtRandomMomentsKeepsEveryAcknowledgedCommand) {
         auto record = [&](const json& reply) {
           if (reply.value("ok", false)) {
             std::lock_guard lock(mutex);
-            acked.push_back({reply["revision"].get<std::uint64_t>(), reply["op"].get<std::string>()});
+            acked.push_back(
+                {reply["revision"].get<std::uint64_t>(), reply["op"].get<std::string>()});
           }
         };
         try {
@@ -212,8 +215,8 @@ TEST(Durability, KilledAtRandomMomentsKeepsEveryAcknowledgedCommand) {
     EXPECT_EQ(info["revision"], log.size());
     // Every acknowledged command is there, as itself.
     for (const Acked& a : acked) {
-      ASSERT_LE(a.revision, log.size()) << "seed " << seed << ": revision " << a.revision
-                                        << " was acknowledged and is lost";
+      ASSERT_LE(a.revision, log.size())
+          << "seed " << seed << ": revision " << a.revision << " was acknowledged and is lost";
       EXPECT_EQ(log[a.revision - 1]["op"], a.op) << "seed " << seed;
     }
     acked_total += acked.size();
