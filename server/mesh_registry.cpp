@@ -177,7 +177,7 @@ std::vector<std::shared_ptr<WsSession>> MeshEntry::subscribers() const {
   return live;
 }
 
-void MeshEntry::become_failed(const std::exception& e) {
+void MeshEntry::become_failed(const std::exception& e, const char* stage) {
   editor_.reset();
   release_memory();
   malloc_trim(0);  // give what the failed precompute freed back to the system
@@ -193,8 +193,7 @@ void MeshEntry::become_failed(const std::exception& e) {
                                               : protocol::session_error_code::bad_mesh,
                                     e.what());
   }
-  log_line("error: mesh " + id_ + " failed to " + (store_ && editor_ ? "load" : "precompute") +
-           ": " + e.what());
+  log_line("error: mesh " + id_ + " failed to " + stage + ": " + e.what());
   const json notice = state_json();
   const auto subs = subscribers();
   {
@@ -287,7 +286,7 @@ void MeshEntry::start_precompute(Mesh mesh, const ModelOptions& options, double 
             self->store_->write_snapshot(0, editor->save_state());
           }
         } catch (const std::exception& e) {
-          self->become_failed(e);
+          self->become_failed(e, "precompute");
           return;
         }
         self->become_ready(std::move(editor), load_ms, "");
@@ -338,7 +337,7 @@ void MeshEntry::start_recovery(const ModelOptions& options) {
              std::to_string(report.snapshot_revision) + " + " + std::to_string(report.replayed) +
              " records" + (report.recovered_at ? ", log damaged: recovered_at_revision" : "") + ")";
     } catch (const std::exception& e) {
-      self->become_failed(e);
+      self->become_failed(e, "load");
       return;
     }
     self->become_ready(std::move(editor), 1000 * seconds_since(start), " (restored" + how + ")");

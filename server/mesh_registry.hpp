@@ -127,8 +127,9 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   void send_ordered(std::function<void()> send);
   /// The editor is ready: poses, frames, memory, log line, sessions told.
   void become_ready(std::unique_ptr<MeshEditor> editor, double load_ms, const std::string& how);
-  /// The precompute or recovery failed: the mesh is failed, its sessions told.
-  void become_failed(const std::exception& error);
+  /// The precompute or recovery (`stage`: "precompute", "load") failed: the mesh is failed,
+  /// its sessions told.
+  void become_failed(const std::exception& error, const char* stage);
   /// After a storage failure (strand): the editor back to the durable state (sessions resent
   /// it), then the log cut back to it. Returns false while storage still fails.
   bool restore_durable();

@@ -231,6 +231,27 @@ DataDir::DataDir(fs::path root, StorageFaults faults)
                        " is not writable: " + e.what());
   }
   fs::remove(probe, ec);
+  remove_leftovers();
+}
+
+void DataDir::remove_leftovers() const {
+  // A crash can leave half-made files behind: an upload's directory before its rename
+  // (.new-ID-TIME), a removal's after its rename (.deleted-ID-TIME), a whole file's temporary
+  // (NAME.tmp-TIME). None of them was acknowledged; they are removed.
+  std::error_code ec;
+  for (const auto& entry : fs::directory_iterator(root_ / "meshes", ec)) {
+    const std::string name = entry.path().filename().string();
+    if (name.rfind(".new-", 0) == 0 || name.rfind(".deleted-", 0) == 0) {
+      fs::remove_all(entry.path(), ec);
+      continue;
+    }
+    if (name.empty() || name.front() == '.' || !entry.is_directory(ec)) continue;
+    for (const auto& file : fs::directory_iterator(entry.path(), ec)) {
+      if (file.path().filename().string().find(".tmp-") != std::string::npos) {
+        fs::remove(file.path(), ec);
+      }
+    }
+  }
 }
 
 fs::path DataDir::mesh_dir(const std::string& id) const {

@@ -113,6 +113,10 @@ class DataDir {
   MeshFiles list_files(const std::string& id) const;
 
  private:
+  /// Removes what a crash left half made (called on opening): .new-* and .deleted-* mesh
+  /// directories and *.tmp-* files.
+  void remove_leftovers() const;
+
   std::filesystem::path root_;
   StorageFaults faults_;
 };

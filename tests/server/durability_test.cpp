@@ -326,8 +326,16 @@ TEST(Durability, RestartKeepsUndoAndRedoAndDeleteLeavesNoFiles) {
     // A clean stop (SIGTERM) is a restart as well as a crash is.
     EXPECT_EQ(server->terminate(SIGTERM), 0);
   }
+  // What a crash can leave half made (an upload's directory before its rename, a snapshot's
+  // temporary) is removed on start.
+  fs::create_directories(data / "meshes" / ".new-half-1797439540-abcd");
+  write_file(data / "meshes" / "keep" / "snapshot-00000000000000000009.bin.tmp-1797439540-abcd",
+             "x");
   auto server = start(data);
   ASSERT_EQ(wait_ready(server->port(), "keep")["revision"], 3) << server->log();
+  EXPECT_FALSE(fs::exists(data / "meshes" / ".new-half-1797439540-abcd"));
+  EXPECT_FALSE(fs::exists(data / "meshes" / "keep" /
+                          "snapshot-00000000000000000009.bin.tmp-1797439540-abcd"));
   EXPECT_EQ(server_positions(server->port(), "keep", dir), after_twist);
   // Redo right after the restart gives the moved positions back, bit for bit; undo again.
   HttpResult r = post(server->port(), "keep", {{"op", "redo"}});
