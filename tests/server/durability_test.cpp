@@ -292,7 +292,23 @@ TEST(Durability, DamagedMiddleRecordStopsThatMeshOnlyAndSaysSo) {
   log[third + 20] = static_cast<char>(log[third + 20] ^ 0x04);
   write_file(segment, log);
 
+  // A mesh whose meta.json is garbage, and one whose log's first segment is gone: logged, and
+  // neither stops the server nor the other meshes.
+  fs::create_directories(data / "meshes" / "garbage");
+  write_file(data / "meshes" / "garbage" / "meta.json", "{not json");
+  fs::copy(data / "meshes" / "good", data / "meshes" / "nolog", fs::copy_options::recursive);
+  {
+    std::string meta = read_file(data / "meshes" / "nolog" / "meta.json");
+    meta.replace(meta.find("\"good\""), 6, "\"nolog\"");
+    write_file(data / "meshes" / "nolog" / "meta.json", meta);
+    fs::remove(data / "meshes" / "nolog" / "log-00000000000000000000.jsonl");
+  }
+
   auto server = start(data);
+  EXPECT_EQ(mesh_info(server->port(), "garbage")["status"], 404);
+  EXPECT_EQ(wait_ready(server->port(), "nolog")["state"], "failed") << server->log();
+  EXPECT_NE(server->log().find("stored mesh garbage not served"), std::string::npos)
+      << server->log();
   const json bad = wait_ready(server->port(), "bad");
   ASSERT_EQ(bad["state"], "ready") << server->log();
   EXPECT_EQ(bad["revision"], 2);
