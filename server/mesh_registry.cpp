@@ -36,6 +36,20 @@ const char* state_name(MeshState state) {
   return "failed";
 }
 
+/// Gives the heap's free memory back to the system (glibc malloc_trim). Not under
+/// AddressSanitizer, whose allocator replaces glibc's: there malloc_trim reads arenas that were
+/// never set up and crashes.
+void trim_heap() {
+#if defined(__SANITIZE_ADDRESS__)
+#elif defined(__has_feature)
+#if !__has_feature(address_sanitizer)
+  malloc_trim(0);
+#endif
+#else
+  malloc_trim(0);
+#endif
+}
+
 SharedText shared_json(const json& value) {
   return std::make_shared<const std::string>(
       value.dump(-1, ' ', false, json::error_handler_t::replace));
@@ -180,7 +194,7 @@ std::vector<std::shared_ptr<WsSession>> MeshEntry::subscribers() const {
 void MeshEntry::become_failed(const std::exception& e, const char* stage) {
   editor_.reset();
   release_memory();
-  malloc_trim(0);  // give what the failed precompute freed back to the system
+  trim_heap();  // give what the failed precompute freed back to the system
   // Over the estimate (weights) or out of memory: too_large; else the mesh is at fault.
   const bool over = dynamic_cast<const std::length_error*>(&e) != nullptr ||
                     dynamic_cast<const std::bad_alloc*>(&e) != nullptr;
@@ -209,7 +223,7 @@ void MeshEntry::become_failed(const std::exception& e, const char* stage) {
 
 void MeshEntry::become_ready(std::unique_ptr<MeshEditor> editor, double load_ms,
                              const std::string& how) {
-  malloc_trim(0);  // the precompute's temporary arrays, back to the system
+  trim_heap();  // the precompute's temporary arrays, back to the system
   editor_ = std::move(editor);
   MeshEditor& e = *editor_;
   load_ms_ = load_ms;
@@ -794,7 +808,7 @@ void MeshEntry::mark_deleted(std::function<void(std::optional<protocol::Error>)>
     self->full_frame_.reset();
     self->triangles_frame_.reset();
     self->release_memory();
-    malloc_trim(0);
+    trim_heap();
     if (done) self->send_ordered([done, error] { done(error); });
   });
 }

@@ -432,7 +432,13 @@ TEST(Durability, WeightsCacheIsUsedAndRebuiltWhenDamaged) {
   {
     auto server = start(data);
     EXPECT_EQ(wait_ready(server->port(), "cache")["revision"], 5);
-    EXPECT_EQ(server->log().find("precomputing"), std::string::npos) << server->log();
+    // (A demo mesh killed before its first precompute ended may precompute; "cache" does not.)
+    std::istringstream lines(server->log());
+    for (std::string line; std::getline(lines, line);) {
+      EXPECT_FALSE(line.rfind("deformd: mesh cache: ", 0) == 0 &&
+                   line.find("precomputing") != std::string::npos)
+          << line;
+    }
     kill(server->pid(), SIGKILL);
   }
   const fs::path cache = data / "meshes" / "cache" / "model.bin";
