@@ -61,6 +61,7 @@ add_custom_target(deformd_testdata ALL DEPENDS ${DEFORMD_TESTDATA_DIR}/bunny.off
 add_subdirectory(core)
 add_subdirectory(protocol)
 add_subdirectory(server)
+add_subdirectory(load)
 add_subdirectory(app)
 if(DEFORMD_FUZZ)
   # libFuzzer's coverage in the libraries; the fuzz targets add it to themselves (fuzz/).

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "app/subcommand.hpp"
+#include "load/load_command.hpp"
 #include "server/serve_command.hpp"
 
 namespace deformd::app {
@@ -20,6 +21,8 @@ constexpr Subcommand subcommands[] = {
      run_apply},
     {"serve", "serve meshes over HTTP and WebSocket to the browser editor and other clients",
      server::serve_usage, server::run_serve},
+    {"load", "headless WebSocket clients editing a served mesh: latency, throughput, consistency",
+     load::load_usage, load::run_load},
 };
 
 const Subcommand* find_subcommand(std::string_view name) {

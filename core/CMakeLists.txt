@@ -22,6 +22,8 @@ add_library(deformd_core STATIC
   model.cpp
   editor.cpp
   model_cache.cpp
+  progress.cpp
+  coalesce.cpp
 )
 add_library(deformd::core ALIAS deformd_core)
 target_include_directories(deformd_core PUBLIC ${CMAKE_SOURCE_DIR})

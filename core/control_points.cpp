@@ -9,6 +9,7 @@
 #include <numeric>
 #include <stdexcept>
 
+#include "model.hpp"
 #include "octree_prune.hpp"
 #include "voronoi.hpp"
 
@@ -58,33 +59,52 @@ void append_points(ControlPoints& points, const std::vector<double>& coordinates
   points.kinds.insert(points.kinds.end(), coordinates.size() / 3, kind);
 }
 
-ControlPoints place(const Mesh& mesh, const ControlPointOptions& options, PlacementStats& stats) {
+ControlPoints place(const Mesh& mesh, const ControlPointOptions& options, PlacementStats& stats,
+                    detail::ProgressReporter& reporter) {
   ControlPoints points;
   const std::size_t vertex_count = mesh.vertex_count();
   const Box3 box = bounding_box(mesh);
+  const detail::Progress progress(&reporter);
 
+  std::vector<double> inner;
   if (options.inner_count > 0) {
+    reporter.begin_stage(PrecomputeStage::voronoi);
     auto start = std::chrono::steady_clock::now();
-    const std::vector<double> voronoi =
-        voronoi_vertices(mesh.positions.data(), vertex_count,
-                         VoronoiOptions{.parallel = options.parallel && options.parallel_delaunay});
+    const std::vector<double> voronoi = voronoi_vertices(
+        mesh.positions.data(), vertex_count,
+        VoronoiOptions{.parallel = options.parallel && options.parallel_delaunay}, progress);
     stats.voronoi_ms = elapsed_ms(start);
     stats.voronoi_vertices = voronoi.size() / 3;
+    reporter.end_stage();
 
+    reporter.begin_stage(PrecomputeStage::inside);
     start = std::chrono::steady_clock::now();
-    const std::vector<std::uint8_t> inside =
-        points_inside_mesh(mesh, voronoi.data(), voronoi.size() / 3, options.inside_test);
-    std::vector<double> inner;
+    const std::vector<std::uint8_t> inside = points_inside_mesh(
+        mesh, voronoi.data(), voronoi.size() / 3, options.inside_test, progress.part(0, 0.97));
     inner.reserve(3 * static_cast<std::size_t>(std::count(inside.begin(), inside.end(), 1)));
+    const detail::Progress keeping = progress.part(0.97, 1);
     for (std::size_t k = 0; k < inside.size(); ++k) {
       if (inside[k]) inner.insert(inner.end(), &voronoi[3 * k], &voronoi[3 * k + 3]);
+      if (k % 65536 == 0) keeping.report(k, inside.size());
     }
     stats.inside_ms = elapsed_ms(start);
     stats.inside_vertices = inner.size() / 3;
+    reporter.end_stage();
+  }
 
-    start = std::chrono::steady_clock::now();
+  reporter.begin_stage(PrecomputeStage::prune);
+  // The two prunings share the stage's fraction by their points (at most one outer point a
+  // vertex); the rest takes little time.
+  const std::size_t inner_points = inner.size() / 3;
+  const std::size_t outer_points = options.outer_count > 0 ? vertex_count : 0;
+  const double inner_share =
+      static_cast<double>(inner_points) /
+      static_cast<double>(std::max<std::size_t>(1, inner_points + outer_points));
+  if (options.inner_count > 0) {
+    const auto start = std::chrono::steady_clock::now();
     append_points(points,
-                  prune_points_octree(std::move(inner), std::min(options.inner_count, vertex_count)),
+                  prune_points_octree(std::move(inner), std::min(options.inner_count, vertex_count),
+                                      {}, progress.part(0, inner_share)),
                   ControlPointKind::inner);
     stats.prune_ms += elapsed_ms(start);
   }
@@ -100,7 +120,9 @@ ControlPoints place(const Mesh& mesh, const ControlPointOptions& options, Placem
       if (n[0] == 0 && n[1] == 0 && n[2] == 0) continue;
       for (int k = 0; k < 3; ++k) outer.push_back(v[k] + offset * n[k]);
     }
-    append_points(points, prune_points_octree(std::move(outer), options.outer_count),
+    append_points(points,
+                  prune_points_octree(std::move(outer), options.outer_count, {},
+                                      progress.part(inner_share, 1)),
                   ControlPointKind::outer);
   }
 
@@ -131,6 +153,7 @@ ControlPoints place(const Mesh& mesh, const ControlPointOptions& options, Placem
   }
   points.radii.push_back(master_radius);
   stats.prune_ms += elapsed_ms(start);
+  reporter.end_stage();
   return points;
 }
 
@@ -141,7 +164,7 @@ std::size_t ControlPoints::count(ControlPointKind kind) const {
 }
 
 ControlPoints place_control_points(const Mesh& mesh, const ControlPointOptions& options,
-                                   PlacementStats* stats) {
+                                   PlacementStats* stats, detail::ProgressReporter* progress) {
   if (!(options.radius_factor > 0 && options.radius_factor <= max_radius_factor)) {
     throw std::invalid_argument("place_control_points: radius_factor must be in (0, 10]");
   }
@@ -155,8 +178,13 @@ ControlPoints place_control_points(const Mesh& mesh, const ControlPointOptions& 
     throw std::invalid_argument("place_control_points: the mesh needs vertices and normals");
   }
   PlacementStats local_stats;
-  tbb::task_arena arena(options.parallel ? tbb::task_arena::automatic : 1);
-  ControlPoints points = arena.execute([&] { return place(mesh, options, local_stats); });
+  const PrecomputeControl no_control;
+  detail::ProgressReporter no_reporter(no_control);
+  // An arena of its own isolates the stages' tasks from the caller's; it is never larger than
+  // the caller's arena (outside any arena: the default one, all cores).
+  tbb::task_arena arena(options.parallel ? tbb::this_task_arena::max_concurrency() : 1);
+  ControlPoints points = arena.execute(
+      [&] { return place(mesh, options, local_stats, progress ? *progress : no_reporter); });
   if (stats) *stats = local_stats;
   return points;
 }

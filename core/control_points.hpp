@@ -7,6 +7,7 @@
 
 #include "inside_test.hpp"
 #include "mesh.hpp"
+#include "progress.hpp"
 
 namespace deformd {
 
@@ -36,7 +37,8 @@ struct ControlPointOptions {
   /// in (0, max_radius_factor].
   double radius_factor = 1.5;
   InsideTest inside_test = InsideTest::robust;
-  /// Use all cores (TBB) for the inside test; false runs every stage on the calling thread.
+  /// Use all cores (TBB) for the inside test: as many threads as the calling tbb::task_arena
+  /// has (outside any arena: all cores); false runs every stage on the calling thread.
   /// The result is the same either way.
   bool parallel = true;
   /// Also build the Delaunay triangulation in parallel (see VoronoiOptions::parallel; only
@@ -73,9 +75,15 @@ struct PlacementStats {
 /// - master: the bounding-box centre; radius = (1 + 1e-6) x the largest vertex distance, rounded
 ///   up to float, so |v_i - p_master| <= radius in double for every vertex.
 /// Pre-condition: mesh has vertices and normals. Throws std::invalid_argument for bad options
-/// (radius_factor outside (0, max_radius_factor], outer_offset < 0, both counts 0). The same mesh and options give the
-/// same control points, bit for bit.
+/// (radius_factor outside (0, max_radius_factor], outer_offset < 0, both counts 0). The same mesh
+/// and options give the same control points, bit for bit, whatever the thread count.
+/// Runs in a tbb::task_arena of its own, of the calling arena's concurrency (1 without
+/// options.parallel).
+/// `progress` (internal, for precompute_model): the stages voronoi and inside (when inner points
+/// are wanted) and prune are begun, reported on and ended on it, and it may throw
+/// PrecomputeCancelled; it changes nothing computed.
 ControlPoints place_control_points(const Mesh& mesh, const ControlPointOptions& options = {},
-                                   PlacementStats* stats = nullptr);
+                                   PlacementStats* stats = nullptr,
+                                   detail::ProgressReporter* progress = nullptr);
 
 }  // namespace deformd

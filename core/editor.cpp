@@ -60,20 +60,6 @@ struct GestureTwist {
   TwistRegion region;
 };
 
-bool same_region_options(const TwistOptions& a, const TwistOptions& b) {
-  const bool same_sphere = a.mask_sphere.has_value() == b.mask_sphere.has_value() &&
-                           (!a.mask_sphere || (a.mask_sphere->centre == b.mask_sphere->centre &&
-                                               a.mask_sphere->radius == b.mask_sphere->radius));
-  return a.mode == b.mode && a.paper_distance == b.paper_distance &&
-         a.lower_limit == b.lower_limit && a.upper_limit == b.upper_limit &&
-         a.smooth_ramp == b.smooth_ramp && a.falloff == b.falloff &&
-         a.mask_vertices == b.mask_vertices && same_sphere;
-}
-
-bool same_axis(const TwistAxis& a, const TwistAxis& b) {
-  return a.from == b.from && a.to == b.to;
-}
-
 bool is_rest(const PointPose& pose, const float* rest_position) {
   return pose.frame == identity3f && pose.position[0] == rest_position[0] &&
          pose.position[1] == rest_position[1] && pose.position[2] == rest_position[2];
@@ -438,8 +424,8 @@ struct MeshEditor::State {
       throw CommandError("bad_argument", "twist: the angles must be finite");
     }
     const bool joins = gesture_open && gesture && *gesture == gesture_id && twist.active;
-    if (joins && same_axis(command.axis, twist.axis) &&
-        same_region_options(command.options, twist.options)) {
+    if (joins && same_twist_axis(command.axis, twist.axis) &&
+        same_twist_region_options(command.options, twist.options)) {
       // An angle scrub: the region stays, the twist restarts from the saved positions.
       saved_first.clear();
       save(twist.region.vertices, saved_first);

@@ -5,8 +5,10 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <flann/flann.hpp>
+#include <memory>
 #include <numeric>
 
 namespace deformd {
@@ -25,6 +27,9 @@ int perturbed_orientation(const Kernel::Point_2& a, const Kernel::Point_2& b,
   return b.x() > a.x() ? 1 : (b.x() < a.x() ? -1 : 0);
 }
 
+/// Triangles between two progress reports while the grid is built (~1-5 ms).
+constexpr std::size_t build_chunk = 16384;
+
 /// One triangle as seen by the rays: its (y, z) bounds and largest x, for quick rejects.
 struct GridEntry {
   float y_min, y_max, z_min, z_max, x_max;
@@ -35,7 +40,7 @@ struct GridEntry {
 /// projection; a ray from q meets only the triangles of q's grid cell.
 class RayParity {
  public:
-  explicit RayParity(const Mesh& mesh) : mesh_(mesh) {
+  RayParity(const Mesh& mesh, const detail::Progress& progress) : mesh_(mesh) {
     const Box3 box = bounding_box(mesh);
     y0_ = box.min[1];
     z0_ = box.min[2];
@@ -66,15 +71,19 @@ class RayParity {
       }
     };
     std::vector<std::uint8_t> flat(mesh.face_count(), 0);
+    const double faces = static_cast<double>(mesh.face_count());
     for (std::size_t f = 0; f < mesh.face_count(); ++f) {
       // A triangle parallel to the ray (zero projected area) never holds the perturbed ray.
       flat[f] = CGAL::orientation(yz(tris[3 * f]), yz(tris[3 * f + 1]), yz(tris[3 * f + 2])) ==
                 CGAL::COLLINEAR;
       if (!flat[f]) for_each_cell(f, [&](std::size_t cell_index) { ++counts[cell_index + 1]; });
+      if (f % build_chunk == 0) progress.report(0.5 * static_cast<double>(f) / faces);
     }
     std::partial_sum(counts.begin(), counts.end(), counts.begin());
     offsets_ = counts;
-    entries_.resize(offsets_.back());
+    // Every entry is written below: no zeroing pass (~0.2 s for 8M entries), and the pages are
+    // touched while the loop reports.
+    entries_ = std::make_unique_for_overwrite<GridEntry[]>(offsets_.back());
     for (std::size_t f = 0; f < mesh.face_count(); ++f) {
       if (flat[f]) continue;
       const float* a = pos + 3 * std::size_t{tris[3 * f]};
@@ -84,6 +93,7 @@ class RayParity {
                             std::min({a[2], b[2], c[2]}), std::max({a[2], b[2], c[2]}),
                             std::max({a[0], b[0], c[0]}), static_cast<std::uint32_t>(f)};
       for_each_cell(f, [&](std::size_t cell_index) { entries_[counts[cell_index]++] = entry; });
+      if (f % build_chunk == 0) progress.report(0.5 + 0.5 * static_cast<double>(f) / faces);
     }
   }
 
@@ -139,7 +149,7 @@ class RayParity {
   double y0_ = 0, z0_ = 0, x_max_ = 0, inv_y_ = 1, inv_z_ = 1;
   long ny_ = 1, nz_ = 1;
   std::vector<std::uint32_t> offsets_;
-  std::vector<GridEntry> entries_;
+  std::unique_ptr<GridEntry[]> entries_;
 };
 
 /// The paper's three conditions (2.2.1) around the nearest vertex r of q.
@@ -200,27 +210,49 @@ class PaperHeuristic {
   std::vector<std::uint32_t> faces_;
 };
 
+/// Points a task classifies between two progress reports (~1-10 ms).
+constexpr std::size_t classify_chunk = 8192;
+
 template <typename Classifier>
 std::vector<std::uint8_t> classify(const Classifier& classifier, const double* points,
-                                   std::size_t count) {
+                                   std::size_t count, const detail::Progress& progress) {
   std::vector<std::uint8_t> result(count, 0);
-  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, count, 8192),
+  std::atomic<std::size_t> done{0};
+  // A task's range may hold many chunks (TBB splits ranges only as far as it needs to).
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, count, classify_chunk),
                     [&](const tbb::blocked_range<std::size_t>& range) {
-                      for (std::size_t k = range.begin(); k != range.end(); ++k) {
-                        result[k] = classifier.inside(points + 3 * k) ? 1 : 0;
+                      for (std::size_t begin = range.begin(); begin < range.end();
+                           begin += classify_chunk) {
+                        const std::size_t end = std::min(range.end(), begin + classify_chunk);
+                        for (std::size_t k = begin; k != end; ++k) {
+                          result[k] = classifier.inside(points + 3 * k) ? 1 : 0;
+                        }
+                        progress.report(done.fetch_add(end - begin) + (end - begin), count);
                       }
                     });
   return result;
 }
 
+/// The share of the stage that building a classifier takes, before the points.
+constexpr double build_share = 0.05;
+
 }  // namespace
 
 std::vector<std::uint8_t> points_inside_mesh(const Mesh& mesh, const double* points,
-                                             std::size_t count, InsideTest test) {
+                                             std::size_t count, InsideTest test,
+                                             const detail::Progress& progress) {
   if (mesh.vertex_count() == 0 || mesh.face_count() == 0)
     return std::vector<std::uint8_t>(count, 0);
-  if (test == InsideTest::paper) return classify(PaperHeuristic(mesh), points, count);
-  return classify(RayParity(mesh), points, count);
+  const detail::Progress building = progress.part(0, build_share);
+  const detail::Progress classifying = progress.part(build_share, 1);
+  if (test == InsideTest::paper) {
+    const PaperHeuristic heuristic(mesh);
+    building.report(1.0);
+    return classify(heuristic, points, count, classifying);
+  }
+  const RayParity parity(mesh, building);
+  building.report(1.0);
+  return classify(parity, points, count, classifying);
 }
 
 }  // namespace deformd

@@ -2,6 +2,8 @@
 // The precompute pipeline: mesh -> control points -> weights, with timings.
 
 #include <cstddef>
+#include <functional>
+#include <stdexcept>
 
 #include "control_points.hpp"
 #include "mesh.hpp"
@@ -50,10 +52,46 @@ struct PrecomputeEstimate {
 PrecomputeEstimate estimate_precompute(std::size_t vertices, std::size_t faces,
                                        const ModelOptions& options);
 
+/// The stages of a precompute, in the order they run (the Voronoi and inside stages only when
+/// inner control points are wanted: ControlPointOptions::inner_count > 0).
+/// - voronoi: the Voronoi vertices of the mesh vertices (Delaunay triangulation);
+/// - inside: which of them lie inside the mesh;
+/// - prune: pruning the inner and outer points to their counts, radii, the master point;
+/// - weights: the weights of every vertex.
+enum class PrecomputeStage { voronoi, inside, prune, weights };
+
+/// "voronoi", "inside", "prune", "weights".
+const char* stage_name(PrecomputeStage stage);
+
+/// Thrown by precompute_model when its progress callback returned false.
+class PrecomputeCancelled : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+/// How a precompute reports on itself (beside what it computes: ModelOptions).
+struct PrecomputeControl {
+  /// Called with the running stage and the fraction of it done (0..1, non-decreasing within a
+  /// stage): once at the start (0) and end (1) of every stage that runs, and between them at
+  /// least every ~100 ms of work (more often is fine: the caller throttles). Never two calls at
+  /// once (calls may come from different threads: TBB workers, which do no work meanwhile, so
+  /// keep it short). Returns false to cancel: precompute_model then throws PrecomputeCancelled
+  /// within ~200 ms, and the callback is not called again. Empty: no reports, no cost. An
+  /// exception thrown by the callback propagates out of precompute_model.
+  std::function<bool(PrecomputeStage stage, double fraction)> progress;
+};
+
 /// Places control points and computes weights for `mesh` (normals computed if missing).
 /// max_weights: the most nonzeros W may have (0: no bound but the format's); over it the
 /// weights stage stops with std::length_error. Throws std::invalid_argument for an empty mesh,
 /// a coordinate beyond +-max_model_coordinate, or bad options.
+/// `control` only observes: the model is the same, bit for bit, with or without it, and the
+/// same inside any tbb::task_arena (core never runs on more threads than the arena it is
+/// called in allows: tbb::this_task_arena::max_concurrency()).
+DeformationModel precompute_model(Mesh mesh, const ModelOptions& options, std::size_t max_weights,
+                                  const PrecomputeControl& control);
+
+/// precompute_model(mesh, options, max_weights, PrecomputeControl{}): no reports.
 DeformationModel precompute_model(Mesh mesh, const ModelOptions& options = {},
                                   std::size_t max_weights = 0);
 

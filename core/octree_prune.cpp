@@ -16,6 +16,9 @@ namespace {
 
 using Vec = std::array<double, 3>;
 
+/// Items between two progress reports (~1-5 ms).
+constexpr std::size_t report_chunk = 65536;
+
 struct Coded {
   std::uint64_t code;
   std::uint32_t index;
@@ -34,16 +37,25 @@ std::uint64_t spread_bits(std::uint64_t v) {
 
 /// Stable LSD radix sort by code, 16 bits a pass; passes where every code has the same digit
 /// are skipped.
-void radix_sort(std::vector<Coded>& items, int bits) {
+void radix_sort(std::vector<Coded>& items, int bits, const detail::Progress& progress) {
   std::vector<Coded> buffer(items.size());
   std::vector<std::size_t> counts(1 << 16);
   for (int shift = 0; shift < bits; shift += 16) {
+    const detail::Progress pass =
+        progress.part(static_cast<double>(shift) / bits, std::min(1.0, (shift + 16.0) / bits));
+    const detail::Progress counting = pass.part(0, 0.3), moving = pass.part(0.3, 1);
     std::fill(counts.begin(), counts.end(), 0);
-    for (const Coded& item : items) ++counts[(item.code >> shift) & 0xffff];
+    for (std::size_t k = 0; k < items.size(); ++k) {
+      ++counts[(items[k].code >> shift) & 0xffff];
+      if (k % report_chunk == 0) counting.report(k, items.size());
+    }
     if (counts[(items.front().code >> shift) & 0xffff] == items.size()) continue;
     std::size_t sum = 0;
     for (std::size_t& c : counts) sum += std::exchange(c, sum);
-    for (const Coded& item : items) buffer[counts[(item.code >> shift) & 0xffff]++] = item;
+    for (std::size_t k = 0; k < items.size(); ++k) {
+      buffer[counts[(items[k].code >> shift) & 0xffff]++] = items[k];
+      if (k % report_chunk == 0) moving.report(k, items.size());
+    }
     items.swap(buffer);
   }
 }
@@ -75,11 +87,16 @@ Pair next_pair(const std::vector<Vec>& group) {
 }  // namespace
 
 std::vector<double> prune_points_octree(std::vector<double> points, std::size_t target,
-                                        const PruneOptions& options) {
+                                        const PruneOptions& options,
+                                        const detail::Progress& progress) {
   if (options.max_depth < 1 || options.max_depth > 21) {
     throw std::invalid_argument("prune_points_octree: max_depth must be in 1..21");
   }
   const std::size_t n = points.size() / 3;
+  // The shares of the fraction, by the time each step took on 1.5M points.
+  const detail::Progress checking = progress.part(0, 0.1), coding = progress.part(0.1, 0.3),
+                         sorting = progress.part(0.3, 0.7), splitting = progress.part(0.7, 0.75),
+                         grouping = progress.part(0.75, 0.95), merging = progress.part(0.95, 1);
   Vec lo{std::numeric_limits<double>::infinity(), std::numeric_limits<double>::infinity(),
          std::numeric_limits<double>::infinity()};
   Vec hi{-lo[0], -lo[1], -lo[2]};
@@ -89,6 +106,7 @@ std::vector<double> prune_points_octree(std::vector<double> points, std::size_t 
     }
     lo[i % 3] = std::min(lo[i % 3], points[i]);
     hi[i % 3] = std::max(hi[i % 3], points[i]);
+    if (i % report_chunk == 0) checking.report(i, 3 * n);
   }
   if (n <= target) return points;
   if (target == 0) return {};
@@ -107,8 +125,9 @@ std::vector<double> prune_points_octree(std::vector<double> points, std::size_t 
       code |= spread_bits(static_cast<std::uint64_t>(cell)) << k;
     }
     coded[i] = {code, static_cast<std::uint32_t>(i)};
+    if (i % report_chunk == 0) coding.report(i, n);
   }
-  radix_sort(coded, 3 * depth);
+  radix_sort(coded, 3 * depth, sorting);
 
   // first_split[L]: consecutive sorted points first in different cells at level L
   // (level depth + 1 separates equal codes). cells(L) = 1 + splits at levels <= L.
@@ -117,6 +136,7 @@ std::vector<double> prune_points_octree(std::vector<double> points, std::size_t 
     const std::uint64_t diff = coded[k].code ^ coded[k - 1].code;
     const int level = diff == 0 ? depth + 1 : depth - (63 - std::countl_zero(diff)) / 3;
     ++first_split[level];
+    if (k % report_chunk == 0) splitting.report(k, n);
   }
   int level = 0;
   std::size_t cells = 1;
@@ -145,6 +165,7 @@ std::vector<double> prune_points_octree(std::vector<double> points, std::size_t 
       groups.emplace_back();
     }
     groups.back().push_back(centroid);
+    if (end / report_chunk != begin / report_chunk) grouping.report(end, n);
     begin = end;
   }
 
@@ -164,6 +185,7 @@ std::vector<double> prune_points_octree(std::vector<double> points, std::size_t 
     kept = {(kept[0] + removed[0]) / 2, (kept[1] + removed[1]) / 2, (kept[2] + removed[2]) / 2};
     group.erase(group.begin() + static_cast<std::ptrdiff_t>(pair.second));
     if (group.size() > 1) heap.emplace(next_pair(group).distance_squared, g);
+    if (merges % report_chunk == 0) merging.report(cells - target - merges, cells - target);
   }
 
   std::vector<double> result;

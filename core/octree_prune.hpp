@@ -4,6 +4,8 @@
 #include <cstddef>
 #include <vector>
 
+#include "progress.hpp"
+
 namespace deformd {
 
 struct PruneOptions {
@@ -29,7 +31,10 @@ struct PruneOptions {
 /// Output order: by the Morton order of the level-(L-1) cells. Deterministic, bit for bit.
 /// Cost O(n) (radix sort of Morton codes) plus O(c_L log c_L).
 /// Throws std::invalid_argument for a non-finite coordinate or max_depth out of range.
+/// `progress` (internal, for precompute_model) receives the fraction done, at least every few
+/// ms of work, and may throw PrecomputeCancelled; it changes nothing computed.
 std::vector<double> prune_points_octree(std::vector<double> points, std::size_t target,
-                                        const PruneOptions& options = {});
+                                        const PruneOptions& options = {},
+                                        const detail::Progress& progress = {});
 
 }  // namespace deformd

@@ -707,6 +707,20 @@ void turn_vertices(const TwistRegion& region, const TurnSetup& f, const float* s
 
 }  // namespace
 
+bool same_twist_axis(const TwistAxis& a, const TwistAxis& b) {
+  return a.from == b.from && a.to == b.to;
+}
+
+bool same_twist_region_options(const TwistOptions& a, const TwistOptions& b) {
+  const bool same_sphere = a.mask_sphere.has_value() == b.mask_sphere.has_value() &&
+                           (!a.mask_sphere || (a.mask_sphere->centre == b.mask_sphere->centre &&
+                                               a.mask_sphere->radius == b.mask_sphere->radius));
+  return a.mode == b.mode && a.paper_distance == b.paper_distance &&
+         a.lower_limit == b.lower_limit && a.upper_limit == b.upper_limit &&
+         a.smooth_ramp == b.smooth_ramp && a.falloff == b.falloff &&
+         a.mask_vertices == b.mask_vertices && same_sphere;
+}
+
 double twist_profile(const TwistOptions& o, double t) {
   if (o.mode == TwistRegionMode::paper) return o.start_angle + (o.end_angle - o.start_angle) * t;
   double x = std::clamp((t - o.lower_limit) / (o.upper_limit - o.lower_limit), 0.0, 1.0);

@@ -113,4 +113,12 @@ TwistRegion twist_region(const float* positions, std::size_t vertex_count,
 void apply_twist(const TwistRegion& region, const TwistAxis& axis, const TwistOptions& options,
                  const float* source, float* out);
 
+/// The same axis: equal end points (exactly).
+bool same_twist_axis(const TwistAxis& a, const TwistAxis& b);
+
+/// The same options except start_angle and end_angle (exactly): twists about the same axis with
+/// such options have the same region, so a twist scrub re-applies from where it started
+/// (MeshEditor::apply).
+bool same_twist_region_options(const TwistOptions& a, const TwistOptions& b);
+
 }  // namespace deformd

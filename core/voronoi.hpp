@@ -4,6 +4,8 @@
 #include <cstddef>
 #include <vector>
 
+#include "progress.hpp"
+
 namespace deformd {
 
 struct VoronoiOptions {
@@ -21,8 +23,14 @@ struct VoronoiOptions {
 /// cell (cospherical points give repeated vertices), ordered by the cell's vertices' ranks in the
 /// lexicographic order of the distinct points: the same point set gives the same output, bit for
 /// bit, whatever its order, its duplicates, or `parallel`. Fewer than 4 affinely independent
-/// points give none. With `parallel` the circumcentres are computed on all cores too.
+/// points give none. With `parallel` the circumcentres are computed on all cores too (the
+/// threads of the calling tbb::task_arena; in an arena of one thread the sequential build runs,
+/// the same output at less cost).
+/// `progress` (internal, for precompute_model) receives the fraction done, every few ms of work
+/// but while the triangulation is freed (~40 ms for 470k points), and may throw
+/// PrecomputeCancelled; it changes nothing computed.
 std::vector<double> voronoi_vertices(const float* points, std::size_t n,
-                                     const VoronoiOptions& options = {});
+                                     const VoronoiOptions& options = {},
+                                     const detail::Progress& progress = {});
 
 }  // namespace deformd

@@ -5,29 +5,44 @@
 
 #include <algorithm>
 #include <atomic>
-#include <cstdint>
-#include <limits>
-#include <string>
 #include <cmath>
+#include <cstdint>
 #include <flann/flann.hpp>
+#include <limits>
+#include <memory>
 #include <numeric>
 #include <stdexcept>
+#include <string>
 
 namespace deformd {
 namespace {
 
-/// Radius queries over the vertices: a FLANN k-d tree finds the candidates, and the distance
+/// Radius queries over the vertices: FLANN k-d trees find the candidates, and the distance
 /// test itself is exact in double, so that which vertices a region holds does not depend on
-/// FLANN's float arithmetic.
+/// FLANN's float arithmetic, nor on its trees.
 class VertexSearch {
  public:
-  VertexSearch(const float* positions, std::size_t vertex_count)
+  /// One k-d tree per `piece_size` consecutive vertices, built on the calling arena's threads:
+  /// a tree of 470k vertices takes ~0.1 s to build, too long without a report.
+  VertexSearch(const float* positions, std::size_t vertex_count, const detail::Progress& progress)
       : positions_(positions),
         vertex_count_(vertex_count),
         box_(bounding_box(positions, vertex_count)),
-        data_(const_cast<float*>(positions), vertex_count, 3),
-        index_(data_, flann::KDTreeSingleIndexParams(leaf_size)) {
-    if (vertex_count > 0) index_.buildIndex();
+        trees_((vertex_count + piece_size - 1) / piece_size) {
+    std::atomic<std::size_t> built{0};
+    tbb::parallel_for(
+        tbb::blocked_range<std::size_t>(0, trees_.size(), 1),
+        [&](const tbb::blocked_range<std::size_t>& range) {
+          for (std::size_t t = range.begin(); t != range.end(); ++t) {
+            const std::size_t first = t * piece_size;
+            const std::size_t count = std::min(piece_size, vertex_count - first);
+            trees_[t] = std::make_unique<Tree>(
+                flann::Matrix<float>(const_cast<float*>(positions) + 3 * first, count, 3),
+                flann::KDTreeSingleIndexParams(leaf_size));
+            trees_[t]->buildIndex();
+            progress.report(built.fetch_add(1) + 1, trees_.size());
+          }
+        });
   }
 
   /// Calls visit(vertex, squared distance) for every vertex with |v - centre|^2 <= radius^2
@@ -56,13 +71,40 @@ class VertexSearch {
     flann::SearchParams params(flann::FLANN_CHECKS_UNLIMITED);
     params.sorted = false;
     const flann::Matrix<float> query(const_cast<float*>(centre), 1, 3);
-    index_.radiusSearch(query, found, distances, search_radius, params);
-    for (const std::size_t vertex : found[0]) test(vertex);
+    for (std::size_t t = 0; t < trees_.size(); ++t) {
+      trees_[t]->radiusSearch(query, found, distances, search_radius, params);
+      for (const std::size_t vertex : found[0]) test(t * piece_size + vertex);
+    }
+  }
+
+  /// The vertices for_each_within visits (the test is the same, exact: a tree walk only
+  /// finds candidates), by testing every vertex, in ascending order; after every `chunk`
+  /// vertices, between(vertices tested). For a region holding most vertices (the master's),
+  /// where a tree walk gains nothing and its output would need sorting.
+  template <typename Visit, typename Between>
+  void for_each_within_by_scan(const float* centre, double radius, std::size_t chunk, Visit&& visit,
+                               Between&& between) const {
+    const double radius_squared = radius * radius;
+    for (std::size_t begin = 0; begin < vertex_count_; begin += chunk) {
+      const std::size_t end = std::min(vertex_count_, begin + chunk);
+      for (std::size_t vertex = begin; vertex < end; ++vertex) {
+        const float* v = positions_ + 3 * vertex;
+        const double dx = double{v[0]} - centre[0], dy = double{v[1]} - centre[1],
+                     dz = double{v[2]} - centre[2];
+        const double d = dx * dx + dy * dy + dz * dz;
+        if (d <= radius_squared) visit(static_cast<std::uint32_t>(vertex), d);
+      }
+      between(end);
+    }
   }
 
  private:
+  using Tree = flann::KDTreeSingleIndex<flann::L2_Simple<float>>;
+
   // Large leaves: a region holds thousands of vertices, so fewer nodes to walk pays.
   static constexpr int leaf_size = 48;
+  /// Vertices per tree (one tree builds in ~10 ms).
+  static constexpr std::size_t piece_size = std::size_t{1} << 16;
 
   bool holds_box(const float* centre, double radius_squared) const {
     double farthest = 0;
@@ -76,14 +118,20 @@ class VertexSearch {
   const float* positions_;
   std::size_t vertex_count_;
   Box3 box_;
-  flann::Matrix<float> data_;
-  flann::KDTreeSingleIndex<flann::L2_Simple<float>> index_;
+  std::vector<std::unique_ptr<Tree>> trees_;
 };
 
 struct Entry {
   std::uint32_t vertex;
   double phi;
 };
+
+/// Vertices the master's region tests between two progress reports (~1 ms).
+constexpr std::size_t scan_chunk = 65536;
+
+/// Shares of the stage's fraction: the k-d tree, then the regions' searches (the rest: rows).
+constexpr double search_share = 0.1;
+constexpr double columns_share = 0.75;
 
 }  // namespace
 
@@ -112,7 +160,8 @@ void fill_columns_from_rows(Weights& weights) {
 }
 
 Weights compute_weights(const float* positions, std::size_t vertex_count,
-                        const ControlPoints& points, const WeightOptions& options) {
+                        const ControlPoints& points, const WeightOptions& options,
+                        const detail::Progress& progress) {
   if (!(options.sigma_factor > 0)) {
     throw std::invalid_argument("compute_weights: sigma_factor must be > 0");
   }
@@ -121,7 +170,9 @@ Weights compute_weights(const float* positions, std::size_t vertex_count,
   }
   const std::size_t point_count = points.size();
 
-  const VertexSearch search(positions, vertex_count);
+  const VertexSearch search(positions, vertex_count, progress.part(0, search_share));
+  const detail::Progress searching = progress.part(search_share, columns_share);
+  std::atomic<std::size_t> points_done{0};
 
   const std::size_t max_nonzeros =
       std::min<std::size_t>(options.max_nonzeros == 0 ? SIZE_MAX : options.max_nonzeros,
@@ -129,40 +180,51 @@ Weights compute_weights(const float* positions, std::size_t vertex_count,
   std::atomic<std::size_t> found{0};
   std::atomic<bool> over{false};
   std::vector<std::vector<Entry>> columns(point_count);
-  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, point_count, 1),
-                    [&](const tbb::blocked_range<std::size_t>& range) {
-                      for (std::size_t j = range.begin(); j != range.end(); ++j) {
-                        if (over.load(std::memory_order_relaxed)) return;
-                        const float* centre = points.positions.data() + 3 * j;
-                        const double radius = points.radii[j];
-                        std::vector<Entry>& column = columns[j];
-                        if (points.kinds[j] == ControlPointKind::master) {
-                          search.for_each_within(centre, radius, [&](std::uint32_t v, double) {
-                            column.push_back({v, options.master_phi});
-                          });
-                        } else {
-                          const double sigma = options.sigma_factor * radius;
-                          const double gauss = -0.5 / (sigma * sigma);
-                          const double inv_r2 = 1.0 / (radius * radius);
-                          search.for_each_within(centre, radius, [&](std::uint32_t v, double d2) {
-                            double phi = std::exp(gauss * d2);  // eq. (2), tau sigma sqrt(2pi) = 1
-                            if (options.falloff == Falloff::smooth) {
-                              const double fade = 1.0 - d2 * inv_r2;
-                              phi *= fade * fade;
-                            }
-                            if (phi > 0) column.push_back({v, phi});
-                          });
-                        }
-                        if (found.fetch_add(column.size()) + column.size() > max_nonzeros) {
-                          over = true;
-                          std::vector<Entry>().swap(column);
-                          return;
-                        }
-                        std::sort(column.begin(), column.end(), [](const Entry& a, const Entry& b) {
-                          return a.vertex < b.vertex;
-                        });
-                      }
-                    });
+  tbb::parallel_for(
+      tbb::blocked_range<std::size_t>(0, point_count, 1),
+      [&](const tbb::blocked_range<std::size_t>& range) {
+        for (std::size_t j = range.begin(); j != range.end(); ++j) {
+          if (over.load(std::memory_order_relaxed)) return;
+          const float* centre = points.positions.data() + 3 * j;
+          const double radius = points.radii[j];
+          std::vector<Entry>& column = columns[j];
+          if (points.kinds[j] == ControlPointKind::master) {
+            // Every vertex, already in order.
+            column.reserve(vertex_count);
+            search.for_each_within_by_scan(
+                centre, radius, scan_chunk,
+                [&](std::uint32_t v, double) {
+                  column.push_back({v, options.master_phi});
+                },
+                [&](std::size_t) {
+                  searching.report(points_done.load(std::memory_order_relaxed), point_count);
+                });
+          } else {
+            const double sigma = options.sigma_factor * radius;
+            const double gauss = -0.5 / (sigma * sigma);
+            const double inv_r2 = 1.0 / (radius * radius);
+            search.for_each_within(centre, radius, [&](std::uint32_t v, double d2) {
+              double phi = std::exp(gauss * d2);  // eq. (2), tau sigma sqrt(2pi) = 1
+              if (options.falloff == Falloff::smooth) {
+                const double fade = 1.0 - d2 * inv_r2;
+                phi *= fade * fade;
+              }
+              if (phi > 0) column.push_back({v, phi});
+            });
+          }
+          if (found.fetch_add(column.size()) + column.size() > max_nonzeros) {
+            over = true;
+            std::vector<Entry>().swap(column);
+            return;
+          }
+          const auto by_vertex = [](const Entry& a, const Entry& b) { return a.vertex < b.vertex; };
+          // (The vertices are distinct: sorted, a column has one order.)
+          if (!std::is_sorted(column.begin(), column.end(), by_vertex)) {
+            std::sort(column.begin(), column.end(), by_vertex);
+          }
+          searching.report(points_done.fetch_add(1) + 1, point_count);
+        }
+      });
   if (over) {
     throw std::length_error("compute_weights: the control points' regions hold more than " +
                             std::to_string(max_nonzeros) +
@@ -170,11 +232,14 @@ Weights compute_weights(const float* positions, std::size_t vertex_count,
   }
 
   // Row sums in column order (deterministic), then hat-phi (eq. 3).
+  // The rest goes by control points: the columns are about equal but for the master's.
+  const detail::Progress summing = progress.part(columns_share, 0.85);
   std::vector<double> row_sum(vertex_count, 0.0);
   std::size_t nnz = 0;
-  for (const std::vector<Entry>& column : columns) {
-    nnz += column.size();
-    for (const Entry& e : column) row_sum[e.vertex] += e.phi;
+  for (std::size_t j = 0; j < point_count; ++j) {
+    nnz += columns[j].size();
+    for (const Entry& e : columns[j]) row_sum[e.vertex] += e.phi;
+    summing.report(j + 1, point_count);
   }
   for (std::size_t i = 0; i < vertex_count; ++i) {
     if (!(row_sum[i] > 0)) {
@@ -189,6 +254,7 @@ Weights compute_weights(const float* positions, std::size_t vertex_count,
   w.column_vertices.resize(nnz);
   w.column_weights.resize(nnz);
   w.row_offsets.assign(vertex_count + 1, 0);
+  const detail::Progress normalising = progress.part(0.85, 0.93);
   std::size_t k = 0;
   for (std::size_t j = 0; j < point_count; ++j) {
     w.column_offsets[j] = static_cast<std::uint32_t>(k);
@@ -199,6 +265,7 @@ Weights compute_weights(const float* positions, std::size_t vertex_count,
       ++k;
     }
     columns[j] = {};
+    normalising.report(j + 1, point_count);
   }
   w.column_offsets[point_count] = static_cast<std::uint32_t>(k);
 
@@ -207,12 +274,14 @@ Weights compute_weights(const float* positions, std::size_t vertex_count,
   w.row_points.resize(nnz);
   w.row_weights.resize(nnz);
   std::vector<std::uint32_t> fill(w.row_offsets.begin(), w.row_offsets.end() - 1);
+  const detail::Progress transposing = progress.part(0.93, 1);
   for (std::size_t j = 0; j < point_count; ++j) {
     for (std::uint32_t c = w.column_offsets[j]; c < w.column_offsets[j + 1]; ++c) {
       const std::uint32_t slot = fill[w.column_vertices[c]]++;
       w.row_points[slot] = static_cast<std::uint32_t>(j);
       w.row_weights[slot] = w.column_weights[c];
     }
+    transposing.report(j + 1, point_count);
   }
   return w;
 }

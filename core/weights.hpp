@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "control_points.hpp"
+#include "progress.hpp"
 
 namespace deformd {
 
@@ -57,15 +58,20 @@ struct Weights {
 void fill_columns_from_rows(Weights& weights);
 
 /// For each vertex, the control points whose region holds it (|v - p|^2 <= radius^2 in double
-/// from the float coordinates; the candidates of each control point come from a FLANN k-d tree
-/// radius search over the vertices, the test itself is exact), phi by eq. (2) with `options`,
+/// from the float coordinates; the candidates of each local control point come from radius
+/// searches in FLANN k-d trees of the vertices, the master's are all vertices, and the test
+/// itself is exact, so the trees change nothing), phi by eq. (2) with `options`,
 /// normalised over those points (hat-phi, eq. 3). Entries whose phi is 0 (Falloff::smooth
 /// exactly at the radius) are left out. Deterministic, multithreaded (TBB) over control points.
 /// positions: 3*vertex_count floats.
 /// Pre-condition: points contains a master point holding every vertex. Throws
 /// std::invalid_argument for sigma_factor <= 0, master_phi <= 0, or a vertex in no region;
 /// std::length_error when the regions hold more than options.max_nonzeros (or 2^32 - 1) entries.
+/// `progress` (internal, for precompute_model) receives the fraction done, every few ms of work
+/// (every tree while the k-d trees are built, one per 65536 vertices), and may throw
+/// PrecomputeCancelled; it changes nothing computed.
 Weights compute_weights(const float* positions, std::size_t vertex_count,
-                        const ControlPoints& points, const WeightOptions& options = {});
+                        const ControlPoints& points, const WeightOptions& options = {},
+                        const detail::Progress& progress = {});
 
 }  // namespace deformd

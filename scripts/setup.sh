@@ -59,7 +59,8 @@ if ((${#missing[@]})); then
   ((status == 0)) || exit "$status"
 fi
 
-# npm packages: the web client and the test data (Stanford bunny from the `bunny` package).
+# npm packages: the web client, the test data (Stanford bunny from the `bunny` package) and the
+# benchmarks' comparison server (ws).
 install_npm() {
   local dir=$1
   [[ -f $dir/package.json ]] || return 0
@@ -70,3 +71,4 @@ install_npm() {
 }
 install_npm "$here/tools/testdata"
 install_npm "$here/web_client"
+install_npm "$here/bench"

@@ -19,6 +19,7 @@ add_library(deformd_server STATIC
   mesh_store.cpp
   metrics.cpp
   options.cpp
+  precompute_lane.cpp
   run_command.cpp
   serve_command.cpp
   server.cpp
@@ -31,7 +32,7 @@ add_library(deformd::server ALIAS deformd_server)
 add_dependencies(deformd_server deformd_testdata)
 target_include_directories(deformd_server PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(deformd_server PUBLIC deformd::protocol deformd::core Boost::system
-  OpenSSL::SSL OpenSSL::Crypto Threads::Threads)
+  OpenSSL::SSL OpenSSL::Crypto Threads::Threads TBB::tbb)
 target_compile_definitions(deformd_server PRIVATE
   DEFORMD_VERSION="${PROJECT_VERSION}"
   DEFORMD_DEFAULT_WEB_ROOT="${CMAKE_SOURCE_DIR}/web_client/dist")

@@ -21,6 +21,7 @@
 #include "server/mesh_registry.hpp"
 #include "server/metrics.hpp"
 #include "server/options.hpp"
+#include "server/precompute_lane.hpp"
 #include "server/storage.hpp"
 #include "server/watchdog.hpp"
 
@@ -102,7 +103,12 @@ struct ServerContext {
              !options.tls_cert.empty()} {}
 
   ServerOptions options;
+  /// Commands, exports and other work on ready meshes (each mesh a strand on it).
   boost::asio::thread_pool compute;
+  /// Precomputes and restores, --max-precomputes at once, at the lowest CPU priority.
+  PrecomputeLane lane{options.max_precomputes};
+  /// Reading uploads (one at a time, lowest CPU priority): not behind the precomputes.
+  PrecomputeLane uploads{1};
   /// Group commit of the meshes' command logs (declared before the meshes: outlives them).
   Journal journal;
   /// Snapshot and cache writes, off the compute threads.

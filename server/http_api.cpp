@@ -154,7 +154,7 @@ void serve_static(ServerContext& context, const HttpRequest& req, std::string_vi
   respond(text_response(200, std::move(body), content_type_of_file(file), v));
 }
 
-/// Reads an upload's mesh and starts its precompute (on the compute pool).
+/// Reads an upload's mesh and starts its precompute (on the upload lane).
 void store_upload(ServerContext& context, const std::string& id, MeshFormat format,
                   const ModelOptions& options, std::uint64_t fingerprint, const std::string& body,
                   unsigned v, const Respond& respond) {
@@ -305,11 +305,16 @@ void upload(ServerContext& context, HttpRequest&& req, std::optional<std::string
                 "the server holds --max-meshes " + std::to_string(context.options.max_meshes));
   }
   const std::string id = put_id ? *put_id : context.registry.new_id();
-  net::post(context.compute, [&context, id, format = *format, options = std::move(options).value(),
-                              fingerprint, body = std::move(req.body()), v,
-                              respond = std::move(respond)] {
+  // Read on the upload lane: never on the threads that apply commands (PROTOCOL.md 4).
+  context.uploads.post(id, [&context, id, format = *format, options = std::move(options).value(),
+                            fingerprint,
+                            body = std::make_shared<std::string>(std::move(req.body())), v,
+                            respond = std::move(respond)](bool stopping) {
+    if (stopping) {
+      return respond(error_response(protocol::make_error(ec::busy, "the server is stopping"), v));
+    }
     try {
-      store_upload(context, id, format, options, fingerprint, body, v, respond);
+      store_upload(context, id, format, options, fingerprint, *body, v, respond);
     } catch (const std::exception& e) {
       log_line("error: upload " + id + " failed: " + e.what());
       respond(error_response(
@@ -348,6 +353,7 @@ void post_commands(ServerContext& context, const std::shared_ptr<MeshEntry>& ent
   };
   if (auto error = entry->submit(std::move(commands), nullptr, std::move(done), received)) {
     context.metrics.commands_error.fetch_add(1);
+    if (error->code == ec::busy) context.metrics.commands_busy.fetch_add(1);
     respond(error_response(*error, v));
   }
 }

@@ -10,8 +10,10 @@
 
 #include <malloc.h>
 
+#include <tbb/task_arena.h>
 #include <boost/asio/post.hpp>
 
+#include "core/coalesce.hpp"
 #include "protocol/frames.hpp"
 #include "protocol/messages.hpp"
 #include "server/context.hpp"
@@ -162,7 +164,7 @@ json MeshEntry::summary() const {
   for (const auto& s : sessions_) clients += s.expired() ? 0 : 1;
   json j{{"id", id_},
          {"state", state_name(state_)},
-         {"progress", state_ == MeshState::precomputing ? 0.0 : 1.0},
+         {"progress", state_ == MeshState::precomputing ? progress_.overall : 1.0},
          {"vertices", vertices_},
          {"faces", faces_},
          {"control_points", control_points_},
@@ -170,6 +172,13 @@ json MeshEntry::summary() const {
          {"clients", clients},
          {"source", source_},
          {"stored", store_ != nullptr}};
+  if (state_ == MeshState::precomputing) {
+    j["stage"] = progress_.stage;
+    j["stage_progress"] = progress_.fraction;
+    if (progress_.stage == "queued") {
+      j["queue_position"] = context_.lane.queue_position(id_);
+    }
+  }
   if (recovered_at_) j["recovered_at_revision"] = *recovered_at_;
   if (failure_) j["error"] = {{"code", failure_->code}, {"message", failure_->message}};
   return j;
@@ -178,7 +187,9 @@ json MeshEntry::summary() const {
 json MeshEntry::state_json() const {
   json j = summary();
   json out{{"op", "mesh_state"}, {"mesh", id_}, {"state", j["state"]}, {"progress", j["progress"]}};
-  if (j.contains("error")) out["error"] = j["error"];
+  for (const char* key : {"stage", "stage_progress", "queue_position", "error"}) {
+    if (j.contains(key)) out[key] = j[key];
+  }
   return out;
 }
 
@@ -191,23 +202,23 @@ std::vector<std::shared_ptr<WsSession>> MeshEntry::subscribers() const {
   return live;
 }
 
-void MeshEntry::become_failed(const std::exception& e, const char* stage) {
+void MeshEntry::become_failed(const std::string& what, bool over, bool storage, const char* stage) {
   editor_.reset();
   release_memory();
   trim_heap();  // give what the failed precompute freed back to the system
-  // Over the estimate (weights) or out of memory: too_large; else the mesh is at fault.
-  const bool over = dynamic_cast<const std::length_error*>(&e) != nullptr ||
-                    dynamic_cast<const std::bad_alloc*>(&e) != nullptr;
-  const bool storage = dynamic_cast<const StorageError*>(&e) != nullptr;
+  bool deleted;
   {
     std::lock_guard lock(mutex_);
+    deleted = deleted_;
     state_ = MeshState::failed;
+    // Over the estimate (weights) or out of memory: too_large; else the mesh is at fault.
     failure_ = protocol::make_error(over      ? std::string_view(protocol::error_code::too_large)
                                     : storage ? storage_failed
                                               : protocol::session_error_code::bad_mesh,
-                                    e.what());
+                                    what);
   }
-  log_line("error: mesh " + id_ + " failed to " + stage + ": " + e.what());
+  if (deleted) return;
+  log_line("error: mesh " + id_ + " failed to " + stage + ": " + what);
   const json notice = state_json();
   const auto subs = subscribers();
   {
@@ -276,40 +287,135 @@ void MeshEntry::become_ready(std::unique_ptr<MeshEditor> editor, double load_ms,
   }
 }
 
+namespace {
+
+/// Shares of the whole precompute by stage, for the overall progress (an estimate: on the
+/// meshes measured the Voronoi vertices and the inside test take most of the time).
+double overall_progress(const std::string& stage, double fraction) {
+  struct Share {
+    const char* stage;
+    double start, size;
+  };
+  static constexpr Share shares[] = {{"read", 0.0, 0.05},     {"load", 0.0, 0.05},
+                                     {"voronoi", 0.05, 0.35}, {"inside", 0.40, 0.30},
+                                     {"prune", 0.70, 0.05},   {"weights", 0.75, 0.25}};
+  for (const Share& s : shares) {
+    if (stage == s.stage) return s.start + s.size * std::clamp(fraction, 0.0, 1.0);
+  }
+  return 0;
+}
+
+}  // namespace
+
+bool MeshEntry::on_progress(const std::string& stage, double fraction, double overall) {
+  std::lock_guard lock(mutex_);
+  progress_.stage = stage;
+  progress_.fraction = fraction;
+  progress_.overall = std::max(progress_.overall, overall);
+  return !deleted_ && !context_.stopping;
+}
+
+void MeshEntry::broadcast_progress() {
+  if (state() != MeshState::precomputing) return;
+  const auto subs = subscribers();
+  if (subs.empty()) return;
+  const SharedText text = shared_json(state_json());
+  for (const auto& s : subs) {
+    Delivery d;
+    d.mesh = shared_from_this();
+    d.items.push_back({text, false, false});
+    s->deliver(std::move(d));
+  }
+}
+
+void MeshEntry::lane_done() {
+  std::function<void(std::optional<protocol::Error>)> done;
+  bool waits;
+  {
+    std::lock_guard lock(mutex_);
+    in_lane_ = false;
+    waits = std::exchange(delete_waits_for_lane_, false);
+    done = std::move(delete_after_lane_);
+  }
+  if (waits) finish_delete(std::move(done));
+}
+
+void MeshEntry::run_precompute(Mesh mesh, ModelOptions options, double load_ms) {
+  PrecomputeControl control;
+  control.progress = [this](PrecomputeStage stage, double fraction) {
+    const std::string name = stage_name(stage);
+    return on_progress(name, fraction, overall_progress(name, fraction));
+  };
+  std::unique_ptr<MeshEditor> editor;
+  try {
+    on_progress("voronoi", 0, overall_progress("voronoi", 0));
+    tbb::task_arena arena(static_cast<int>(context_.options.precompute_threads));
+    DeformationModel model = arena.execute(
+        [&] { return precompute_model(std::move(mesh), options, max_weights_, control); });
+    if (store_) {
+      // A cache only: a restart without it precomputes again.
+      try {
+        store_->save_model_cache(model);
+      } catch (const StorageError& e) {
+        log_line(std::string("warning: mesh ") + id_ + ": weights cache not written: " + e.what());
+      }
+    }
+    editor = std::make_unique<MeshEditor>(std::move(model), history_options(context_.options));
+    if (store_) {
+      // The state to go back to after a storage failure, and a restart's starting point.
+      store_->open_new_log();
+      store_->write_snapshot(0, editor->save_state());
+    }
+  } catch (const PrecomputeCancelled&) {
+    log_line("mesh " + id_ + ": precompute stopped (" +
+             (context_.stopping ? std::string("the server stops") : "deleted") + ")");
+    net::post(strand_, [self = shared_from_this()] { self->lane_done(); });
+    return;
+  } catch (const std::exception& e) {
+    const std::string what = e.what();
+    const bool over = dynamic_cast<const std::length_error*>(&e) != nullptr ||
+                      dynamic_cast<const std::bad_alloc*>(&e) != nullptr;
+    const bool storage = dynamic_cast<const StorageError*>(&e) != nullptr;
+    net::post(strand_, [self = shared_from_this(), what, over, storage] {
+      self->become_failed(what, over, storage, "precompute");
+      self->lane_done();
+    });
+    return;
+  }
+  net::post(strand_, [self = shared_from_this(),
+                      editor = std::shared_ptr<MeshEditor>(std::move(editor)), load_ms]() mutable {
+    bool deleted;
+    {
+      std::lock_guard lock(self->mutex_);
+      deleted = self->deleted_;
+    }
+    if (!deleted) {
+      self->become_ready(std::unique_ptr<MeshEditor>(new MeshEditor(std::move(*editor))), load_ms,
+                         "");
+    }
+    self->lane_done();
+  });
+}
+
+bool MeshEntry::begin_lane_job(bool stopping) {
+  std::lock_guard lock(mutex_);
+  if (stopping || deleted_ || context_.stopping) return false;
+  in_lane_ = true;
+  return true;
+}
+
 void MeshEntry::start_precompute(Mesh mesh, const ModelOptions& options, double load_ms) {
-  net::post(
-      strand_, [self = shared_from_this(), mesh = std::move(mesh), options, load_ms]() mutable {
-        if (self->context_.stopping) return;
-        std::unique_ptr<MeshEditor> editor;
-        try {
-          DeformationModel model = precompute_model(std::move(mesh), options, self->max_weights_);
-          if (self->store_) {
-            // A cache only: a restart without it precomputes again.
-            try {
-              self->store_->save_model_cache(model);
-            } catch (const StorageError& e) {
-              log_line(std::string("warning: mesh ") + self->id_ +
-                       ": weights cache not written: " + e.what());
-            }
-          }
-          editor = std::make_unique<MeshEditor>(std::move(model),
-                                                history_options(self->context_.options));
-          if (self->store_) {
-            // The state to go back to after a storage failure, and a restart's starting point.
-            self->store_->open_new_log();
-            self->store_->write_snapshot(0, editor->save_state());
-          }
-        } catch (const std::exception& e) {
-          self->become_failed(e, "precompute");
-          return;
-        }
-        self->become_ready(std::move(editor), load_ms, "");
-      });
+  context_.lane.post(id_, [self = shared_from_this(), mesh = std::move(mesh), options,
+                           load_ms](bool stopping) mutable {
+    if (!self->begin_lane_job(stopping)) return;  // deleted while queued: nothing to do
+    self->run_precompute(std::move(mesh), options, load_ms);
+  });
 }
 
 void MeshEntry::start_recovery(const ModelOptions& options) {
-  net::post(strand_, [self = shared_from_this(), options] {
-    if (self->context_.stopping) return;
+  context_.lane.post(id_, [self = shared_from_this(), options](bool stopping) {
+    if (!self->begin_lane_job(stopping)) return;
+    self->on_progress("load", 0, 0);
     const auto start = std::chrono::steady_clock::now();
     MeshStore& store = *self->store_;
     std::unique_ptr<MeshEditor> editor;
@@ -322,7 +428,16 @@ void MeshEntry::start_recovery(const ModelOptions& options) {
         MeshLimits limits;
         limits.max_vertices = self->context_.options.max_vertices;
         limits.max_coordinate = max_model_coordinate;
-        model = precompute_model(store.load_mesh(limits), options, self->max_weights_);
+        PrecomputeControl control;
+        control.progress = [raw = self.get()](PrecomputeStage stage, double fraction) {
+          const std::string name = stage_name(stage);
+          return raw->on_progress(name, fraction, overall_progress(name, fraction));
+        };
+        tbb::task_arena arena(static_cast<int>(self->context_.options.precompute_threads));
+        Mesh mesh = store.load_mesh(limits);
+        model = arena.execute([&] {
+          return precompute_model(std::move(mesh), options, self->max_weights_, control);
+        });
         try {
           store.save_model_cache(*model);
         } catch (const StorageError& e) {
@@ -350,11 +465,34 @@ void MeshEntry::start_recovery(const ModelOptions& options) {
       how += " at revision " + std::to_string(report.revision) + " (snapshot " +
              std::to_string(report.snapshot_revision) + " + " + std::to_string(report.replayed) +
              " records" + (report.recovered_at ? ", log damaged: recovered_at_revision" : "") + ")";
+    } catch (const PrecomputeCancelled&) {
+      net::post(self->strand_, [self] { self->lane_done(); });
+      return;
     } catch (const std::exception& e) {
-      self->become_failed(e, "load");
+      const std::string what = e.what();
+      const bool over = dynamic_cast<const std::length_error*>(&e) != nullptr ||
+                        dynamic_cast<const std::bad_alloc*>(&e) != nullptr;
+      const bool storage = dynamic_cast<const StorageError*>(&e) != nullptr;
+      net::post(self->strand_, [self, what, over, storage] {
+        self->become_failed(what, over, storage, "load");
+        self->lane_done();
+      });
       return;
     }
-    self->become_ready(std::move(editor), 1000 * seconds_since(start), " (restored" + how + ")");
+    const double load_ms = 1000 * seconds_since(start);
+    net::post(self->strand_, [self, editor = std::shared_ptr<MeshEditor>(std::move(editor)),
+                              load_ms, how]() mutable {
+      bool deleted;
+      {
+        std::lock_guard lock(self->mutex_);
+        deleted = self->deleted_;
+      }
+      if (!deleted) {
+        self->become_ready(std::unique_ptr<MeshEditor>(new MeshEditor(std::move(*editor))), load_ms,
+                           " (restored" + how + ")");
+      }
+      self->lane_done();
+    });
   });
 }
 
@@ -479,6 +617,8 @@ void MeshEntry::open(std::shared_ptr<WsSession> session, json request_id) {
     if (state == MeshState::ready) {
       self->send_opened(session, std::move(first));
     } else {
+      // Precomputing: where it is now; the server's ticker sends the next (broadcast_progress).
+      first.items.push_back({shared_json(self->state_json()), false, false});
       session->deliver(std::move(first));
     }
   });
@@ -521,197 +661,315 @@ void MeshEntry::request_full_state(std::shared_ptr<WsSession> session) {
 std::optional<protocol::Error> MeshEntry::submit(std::vector<protocol::ParsedCommand> commands,
                                                  std::shared_ptr<WsSession> origin, BatchDone done,
                                                  std::chrono::steady_clock::time_point received) {
-  {
-    std::lock_guard lock(mutex_);
-    if (deleted_) {
-      return protocol::make_error(protocol::error_code::unknown_mesh,
-                                  "mesh " + id_ + " was deleted");
-    }
-    if (context_.stopping)
-      return protocol::make_error(protocol::error_code::busy, "the server is stopping");
-    if (state_ != MeshState::ready) {
-      return protocol::make_error(
-          protocol::session_error_code::not_ready,
-          "mesh " + id_ +
-              (state_ == MeshState::precomputing ? " is still precomputing"
-                                                 : " failed to precompute"));
-    }
-    if (pending_ + commands.size() > context_.options.max_pending_commands) {
-      return protocol::make_error(protocol::error_code::busy,
-                                  "mesh " + id_ + " has " + std::to_string(pending_) +
-                                      " commands queued (limit " +
-                                      std::to_string(context_.options.max_pending_commands) + ")");
-    }
-    pending_ += commands.size();
+  std::lock_guard lock(mutex_);
+  if (deleted_) {
+    return protocol::make_error(protocol::error_code::unknown_mesh, "mesh " + id_ + " was deleted");
   }
-  net::post(strand_, [self = shared_from_this(), commands = std::move(commands),
-                      origin = std::move(origin), done = std::move(done), received] {
-    const Replies replies = done ? std::make_shared<std::vector<json>>() : nullptr;
-    for (std::size_t i = 0; i < commands.size(); ++i) {
-      const bool last = i + 1 == commands.size();
-      const std::size_t answered = replies ? replies->size() : 0;
-      try {
-        self->finish_command(commands[i], origin.get(), origin, last, replies, received);
-      } catch (const std::exception& e) {
-        // finish_command catches what a command throws; this is what sending its result threw.
-        log_line("error: mesh " + self->id_ + ": " + e.what());
-        const json reply = protocol::error_json(
-            protocol::make_error(protocol::error_code::internal, "the command failed"),
-            commands[i].request_id);
-        if (origin) origin->deliver(plain(self, reply, last));
-        if (replies && replies->size() == answered) replies->push_back(reply);
-      }
-    }
-    if (done) {
-      self->send_ordered([done, replies] { done(std::move(*replies)); });
-    }
-  });
+  if (context_.stopping)
+    return protocol::make_error(protocol::error_code::busy, "the server is stopping");
+  if (state_ != MeshState::ready) {
+    return protocol::make_error(protocol::session_error_code::not_ready,
+                                "mesh " + id_ +
+                                    (state_ == MeshState::precomputing ? " is still precomputing"
+                                                                       : " failed to precompute"));
+  }
+  // A batch counts as its commands; one always fits an empty queue.
+  if (pending_ > 0 && pending_ + commands.size() > context_.options.max_pending_commands) {
+    return protocol::make_error(protocol::error_code::busy,
+                                "mesh " + id_ + " has " + std::to_string(pending_) +
+                                    " commands queued (limit " +
+                                    std::to_string(context_.options.max_pending_commands) + ")");
+  }
+  pending_ += commands.size();
+  std::shared_ptr<HttpBatch> batch;
+  if (done) {
+    batch = std::make_shared<HttpBatch>();
+    batch->replies.resize(commands.size());
+    batch->done = std::move(done);
+  }
+  for (std::size_t i = 0; i < commands.size(); ++i) {
+    inbox_.push_back(Queued{std::move(commands[i]), origin, batch, i, received});
+  }
+  if (!std::exchange(drain_posted_, true)) {
+    net::post(strand_, [self = shared_from_this()] { self->drain(); });
+  }
   return std::nullopt;
 }
 
-void MeshEntry::finish_command(const protocol::ParsedCommand& parsed, WsSession* origin_raw,
-                               const std::shared_ptr<WsSession>& origin, bool last,
-                               const Replies& replies,
-                               std::chrono::steady_clock::time_point received) {
+void MeshEntry::answer_only(std::vector<Queued>& items, std::vector<json>& replies) {
+  const auto self = shared_from_this();
+  // One delivery per session, its replies in order.
+  std::vector<std::pair<WsSession*, Delivery>> out;
+  std::vector<std::shared_ptr<HttpBatch>> batches;
+  for (std::size_t i = 0; i < items.size(); ++i) {
+    Queued& q = items[i];
+    if (replies[i].contains("error")) {
+      context_.metrics.commands_error.fetch_add(1);
+    } else {
+      context_.metrics.commands_ok.fetch_add(1);
+      context_.metrics.observe_command(seconds_since(q.received));
+    }
+    if (q.origin) {
+      auto it = std::find_if(out.begin(), out.end(),
+                             [&](const auto& p) { return p.first == q.origin.get(); });
+      if (it == out.end()) {
+        Delivery d;
+        d.mesh = self;
+        out.emplace_back(q.origin.get(), std::move(d));
+        it = std::prev(out.end());
+      }
+      it->second.items.push_back({shared_json(replies[i]), false, false});
+      ++it->second.answers;
+    }
+    if (q.batch) {
+      q.batch->replies[q.slot] = replies[i];
+      if (batches.empty() || batches.back() != q.batch) batches.push_back(q.batch);
+    }
+  }
+  for (auto& [raw, d] : out) {
+    for (const Queued& q : items) {
+      if (q.origin.get() == raw) {
+        q.origin->deliver(std::move(d));
+        break;
+      }
+    }
+  }
+  for (const auto& batch : batches) batch->done(std::move(batch->replies));
+}
+
+void MeshEntry::drain() {
+  std::vector<Queued> items;
   bool deleted;
   {
     std::lock_guard lock(mutex_);
-    --pending_;
+    items.swap(inbox_);
+    drain_posted_ = false;
+    pending_ -= items.size();
     deleted = deleted_;
   }
+  if (items.empty()) return;
   const auto self = shared_from_this();
-  auto fail = [&](const protocol::Error& error) {
-    context_.metrics.commands_error.fetch_add(1);
-    const json reply = protocol::error_json(error, parsed.request_id);
-    if (origin) origin->deliver(plain(self, reply, last));
-    if (replies) replies->push_back(reply);
+  std::vector<json> replies(items.size());
+  auto fail_all = [&](const protocol::Error& error) {
+    for (std::size_t i = 0; i < items.size(); ++i) {
+      replies[i] = protocol::error_json(error, items[i].parsed.request_id);
+    }
+    send_ordered([self, items = std::move(items), replies = std::move(replies)]() mutable {
+      self->answer_only(items, replies);
+    });
   };
   if (deleted || !editor_) {
-    fail(protocol::make_error(protocol::error_code::unknown_mesh, "mesh " + id_ + " was deleted"));
-    return;
+    return fail_all(
+        protocol::make_error(protocol::error_code::unknown_mesh, "mesh " + id_ + " was deleted"));
   }
   if (!restore_durable()) {
-    fail(protocol::make_error(storage_failed, "mesh " + id_ +
-                                                  ": the command log cannot be written; "
-                                                  "nothing was applied"));
-    return;
-  }
-  const Watchdog::Scope watching(context_.watchdog,
-                                 "mesh " + id_ + ": " + op_name(parsed.command.body));
-  if (context_.test_command_delay_ms > 0) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(context_.test_command_delay_ms));
-  }
-  const auto applying = std::chrono::steady_clock::now();
-  CommandOutcome outcome = run_command(*editor_, parsed, id_, last_poses_);
-  const double apply_seconds = seconds_since(applying);
-  charge_history();
-  if (!outcome.ok) {
-    if (outcome.reply["error"]["code"] == protocol::error_code::internal) {
-      log_line("error: mesh " + id_ + ": " + outcome.reply["error"]["message"].get<std::string>());
-    }
-    context_.metrics.commands_error.fetch_add(1);
-    if (origin) origin->deliver(plain(self, outcome.reply, last));
-    if (replies) replies->push_back(std::move(outcome.reply));
-    return;
-  }
-  const EditResult& result = outcome.result;
-  const std::uint64_t revision = editor_->revision();
-  const json storage_error = protocol::error_json(
-      protocol::make_error(storage_failed, "mesh " + id_ +
-                                               ": the command could not be stored; nothing "
-                                               "was applied"),
-      parsed.request_id);
-  std::uint64_t generation = 0;
-  if (store_) {
-    try {
-      generation = store_->append(revision, parsed.command, apply_seconds);
-    } catch (const std::exception& e) {
-      log_line(std::string("error: mesh ") + id_ + ": " + e.what());
-      needs_restore_ = true;
-      restore_durable();
-      context_.metrics.commands_error.fetch_add(1);
-      if (origin) origin->deliver(plain(self, storage_error, last));
-      if (replies) replies->push_back(storage_error);
-      return;
-    }
+    return fail_all(protocol::make_error(
+        storage_failed,
+        "mesh " + id_ + ": the command log cannot be written; nothing was applied"));
   }
 
-  // Build what goes out now (the positions are this revision's), send it once stored.
-  const std::vector<float>& positions = editor_->positions();
-  const std::size_t vertex_count = positions.size() / 3;
-  const std::size_t changed = outcome.changed;
-  const char* op = op_name(parsed.command.body);
+  const std::uint64_t before = editor_->revision();
+  const std::size_t vertex_count = editor_->positions().size() / 3;
+  bool all_changed = false;
+  std::vector<std::uint32_t> changed_ids;
+  std::vector<std::uint32_t> changed_points;
+  std::uint64_t generation = 0;
+  bool appended = false;
+  bool storage_broke = false;
+  const char* last_op = "";
+  std::string last_by;
+
+  // Applies items[k] (the representative of a group); returns its outcome, stored.
+  auto apply = [&](std::size_t k) -> CommandOutcome {
+    const protocol::ParsedCommand& parsed = items[k].parsed;
+    const Watchdog::Scope watching(context_.watchdog,
+                                   "mesh " + id_ + ": " + op_name(parsed.command.body));
+    if (context_.test_command_delay_ms > 0) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(context_.test_command_delay_ms));
+    }
+    const auto applying = std::chrono::steady_clock::now();
+    CommandOutcome outcome = run_command(*editor_, parsed, id_, last_poses_);
+    const double apply_seconds = seconds_since(applying);
+    charge_history();
+    if (!outcome.ok) {
+      if (outcome.reply["error"]["code"] == protocol::error_code::internal) {
+        log_line("error: mesh " + id_ + ": " +
+                 outcome.reply["error"]["message"].get<std::string>());
+      }
+      return outcome;
+    }
+    if (store_) {
+      try {
+        generation = store_->append(editor_->revision(), parsed.command, apply_seconds);
+        appended = true;
+      } catch (const std::exception& e) {
+        log_line(std::string("error: mesh ") + id_ + ": " + e.what());
+        storage_broke = true;
+        return outcome;
+      }
+    }
+    if (outcome.result.all_changed) {
+      all_changed = true;
+    } else if (!all_changed) {
+      changed_ids.insert(changed_ids.end(), outcome.result.changed.begin(),
+                         outcome.result.changed.end());
+    }
+    for (const json& pose : outcome.points)
+      changed_points.push_back(pose["id"].get<std::uint32_t>());
+    last_op = op_name(parsed.command.body);
+    last_by = items[k].origin ? items[k].origin->session_id() : std::string("http");
+    return outcome;
+  };
+  auto reply_for = [](const json& reply, const json& request_id) {
+    json r = reply;
+    if (request_id.is_null()) {
+      r.erase("id");
+    } else {
+      r["id"] = request_id;
+    }
+    return r;
+  };
+
+  for (std::size_t i = 0; i < items.size() && !storage_broke;) {
+    // The group [i, j]: each command superseded by the next one.
+    std::size_t j = i;
+    while (j + 1 < items.size() &&
+           supersedes(items[j + 1].parsed.command, items[j].parsed.command)) {
+      ++j;
+    }
+    CommandOutcome outcome = apply(j);
+    if (!outcome.ok && j > i) {
+      // The last one failed alone (it changed nothing): apply them one by one instead, as if
+      // nothing were coalesced.
+      for (std::size_t k = i; k <= j && !storage_broke; ++k) replies[k] = apply(k).reply;
+    } else {
+      for (std::size_t k = i; k <= j; ++k) {
+        replies[k] = reply_for(outcome.reply, items[k].parsed.request_id);
+      }
+      context_.metrics.commands_coalesced.fetch_add(j - i);
+    }
+    i = j + 1;
+  }
+
+  if (storage_broke) {
+    // What this batch applied is not stored: back to the durable state, every command refused.
+    needs_restore_ = true;
+    restore_durable();
+    return fail_all(protocol::make_error(
+        storage_failed, "mesh " + id_ + ": the command could not be stored; nothing was applied"));
+  }
+
+  // One frame and one update for the batch (the positions are this revision's).
+  const std::uint64_t revision = editor_->revision();
   auto subs = subscribers();
   std::vector<std::pair<std::shared_ptr<WsSession>, Delivery>> out;
-  bool origin_subscribed = false;
-  if (!subs.empty()) {
-    const bool delta = !result.all_changed && protocol::delta_is_smaller(changed, vertex_count);
-    SharedText frame;
-    if (delta) {
-      std::vector<std::uint32_t> ids = result.changed;
-      std::sort(ids.begin(), ids.end());
-      frame =
-          shared_bytes(protocol::encode_delta_frame(id_, revision, revision - 1, positions, ids));
-    } else {
-      frame = shared_bytes(protocol::encode_positions_frame(id_, revision, positions));
-      full_frame_ = frame;
-      full_frame_revision_ = revision;
+  if (revision > before) {
+    std::sort(changed_ids.begin(), changed_ids.end());
+    changed_ids.erase(std::unique(changed_ids.begin(), changed_ids.end()), changed_ids.end());
+    const std::size_t changed = all_changed ? vertex_count : changed_ids.size();
+    const std::vector<float>& positions = editor_->positions();
+    SharedText frame, update;
+    const bool delta = !all_changed && protocol::delta_is_smaller(changed, vertex_count);
+    if (!subs.empty()) {
+      if (delta) {
+        frame = shared_bytes(
+            protocol::encode_delta_frame(id_, revision, before, positions, changed_ids));
+      } else {
+        frame = shared_bytes(protocol::encode_positions_frame(id_, revision, positions));
+        full_frame_ = frame;
+        full_frame_revision_ = revision;
+      }
+      std::sort(changed_points.begin(), changed_points.end());
+      changed_points.erase(std::unique(changed_points.begin(), changed_points.end()),
+                           changed_points.end());
+      json points = json::array();
+      for (const std::uint32_t j : changed_points) {
+        if (j < last_poses_.size()) points.push_back(protocol::pose_json(j, last_poses_[j]));
+      }
+      update = shared_json(json{{"op", "update"},
+                                {"mesh", id_},
+                                {"revision", revision},
+                                {"base_revision", before},
+                                {"command", last_op},
+                                {"by", last_by},
+                                {"commands", revision - before},
+                                {"changed", changed},
+                                {"points", std::move(points)}});
     }
-    SharedText update;
-    const SharedText reply_text = shared_json(outcome.reply);
     for (auto& s : subs) {
       Delivery d;
       d.kind = Delivery::Kind::change;
       d.mesh = self;
       d.revision = revision;
-      d.base_revision = delta ? revision - 1 : revision;
-      if (s.get() == origin_raw) {
-        origin_subscribed = true;
-        d.items.push_back({reply_text, false, false});
-        d.completes_request = last;
-      } else {
-        if (!update) {
-          update = shared_json(json{{"op", "update"},
-                                    {"mesh", id_},
-                                    {"revision", revision},
-                                    {"command", op},
-                                    {"by", origin ? origin->session_id() : std::string("http")},
-                                    {"changed", changed},
-                                    {"points", outcome.points}});
+      d.base_revision = delta ? before : revision;
+      bool others = false;
+      for (std::size_t k = 0; k < items.size(); ++k) {
+        if (items[k].origin == s) {
+          d.items.push_back({shared_json(replies[k]), false, false});
+          ++d.answers;
+        } else if (!replies[k].contains("error")) {
+          others = true;
         }
-        d.items.push_back({update, false, true});
       }
+      if (others) d.items.push_back({update, false, true});
       d.items.push_back({frame, true, true});
       out.emplace_back(std::move(s), std::move(d));
     }
   }
-  std::size_t slot = 0;
-  if (replies) {
-    slot = replies->size();
-    replies->push_back(outcome.reply);
+  // Senders without the mesh open and HTTP batches are answered by answer_only; the
+  // subscribed senders' replies are in their deliveries (counted here).
+  std::vector<Queued> rest;
+  std::vector<json> rest_replies;
+  std::size_t subscribed_ok = 0, subscribed_error = 0;
+  std::vector<std::chrono::steady_clock::time_point> subscribed_received;
+  for (std::size_t k = 0; k < items.size(); ++k) {
+    const bool delivered =
+        items[k].origin && std::any_of(out.begin(), out.end(),
+                                       [&](const auto& p) { return p.first == items[k].origin; });
+    if (!delivered) {
+      rest.push_back(items[k]);
+      rest_replies.push_back(replies[k]);
+    } else if (replies[k].contains("error")) {
+      ++subscribed_error;
+    } else {
+      ++subscribed_ok;
+      subscribed_received.push_back(items[k].received);
+    }
   }
-  auto publish = [this, self, out = std::move(out), origin, origin_subscribed, last,
-                  reply = std::move(outcome.reply), revision, received]() mutable {
+  auto publish = [this, self, out = std::move(out), rest = std::move(rest),
+                  rest_replies = std::move(rest_replies), revision, subscribed_ok, subscribed_error,
+                  subscribed_received = std::move(subscribed_received)]() mutable {
     {
       std::lock_guard lock(mutex_);
       revision_ = std::max(revision_, revision);
     }
     for (auto& [s, d] : out) s->deliver(std::move(d));
-    if (origin && !origin_subscribed) origin->deliver(plain(self, reply, last));
-    context_.metrics.commands_ok.fetch_add(1);
-    context_.metrics.observe_command(seconds_since(received));
+    context_.metrics.commands_ok.fetch_add(subscribed_ok);
+    context_.metrics.commands_error.fetch_add(subscribed_error);
+    for (const auto& received : subscribed_received) {
+      context_.metrics.observe_command(seconds_since(received));
+    }
+    answer_only(rest, rest_replies);
   };
-  if (!store_) return publish();
+  if (!store_ || !appended) return send_ordered(std::move(publish));
   maybe_snapshot();
   context_.journal.commit(
       store_->log(), generation,
-      [this, self, publish = std::move(publish), replies, slot, origin, storage_error,
-       last](bool stored) mutable {
+      [this, self, publish = std::move(publish), items = std::move(items),
+       replies = std::move(replies)](bool stored) mutable {
         if (stored) return publish();
-        context_.metrics.commands_error.fetch_add(1);
-        if (replies) (*replies)[slot] = storage_error;
-        if (origin) origin->deliver(plain(self, storage_error, last));
-        log_line("error: mesh " + id_ + ": a command could not be stored (fdatasync failed)");
+        // Nothing of the batch is stored: every command that applied is refused.
+        for (std::size_t k = 0; k < items.size(); ++k) {
+          if (!replies[k].contains("error")) {
+            replies[k] = protocol::error_json(
+                protocol::make_error(
+                    storage_failed,
+                    "mesh " + id_ + ": the command could not be stored; nothing was applied"),
+                items[k].parsed.request_id);
+          }
+        }
+        answer_only(items, replies);
+        log_line("error: mesh " + id_ + ": commands could not be stored (fdatasync failed)");
         net::post(strand_, [self] {
           self->needs_restore_ = true;
           self->restore_durable();
@@ -720,6 +978,8 @@ void MeshEntry::finish_command(const protocol::ParsedCommand& parsed, WsSession*
 }
 
 void MeshEntry::details(std::function<void(json)> done) {
+  // Not ready: the summary at once (its progress), never behind the precompute.
+  if (state() != MeshState::ready) return done(summary());
   net::post(strand_, [self = shared_from_this(), done = std::move(done)] {
     json j = self->summary();
     try {
@@ -738,6 +998,10 @@ void MeshEntry::details(std::function<void(json)> done) {
 
 void MeshEntry::export_mesh(MeshFormat format,
                             std::function<void(protocol::Result<std::string>)> done) {
+  if (state() != MeshState::ready) {
+    return done(protocol::make_error(protocol::session_error_code::not_ready,
+                                     "mesh " + id_ + " is not ready"));
+  }
   net::post(strand_, [self = shared_from_this(), format, done = std::move(done)] {
     if (!self->editor_) {
       done(protocol::make_error(protocol::session_error_code::not_ready,
@@ -764,6 +1028,10 @@ void MeshEntry::history(std::function<void(protocol::Result<std::string>)> done)
   if (!store_) {
     return done(protocol::make_error(protocol::session_error_code::not_found,
                                      "mesh " + id_ + " is not stored (--ephemeral)"));
+  }
+  if (state() != MeshState::ready) {
+    return done(protocol::make_error(protocol::session_error_code::not_ready,
+                                     "mesh " + id_ + " is not ready"));
   }
   // Read on the strand so that the log's current segment and its durable size agree.
   net::post(strand_, [self = shared_from_this(), done = std::move(done)] {
@@ -795,22 +1063,37 @@ void MeshEntry::mark_deleted(std::function<void(std::optional<protocol::Error>)>
       d.kind = Delivery::Kind::deleted;
       self->send_ordered([s, d = std::move(d)]() mutable { s->deliver(std::move(d)); });
     }
-    std::optional<protocol::Error> error;
-    if (self->store_) {
-      try {
-        self->store_->remove();
-      } catch (const std::exception& e) {
-        log_line("error: mesh " + self->id_ + ": files not removed: " + e.what());
-        error = protocol::make_error(storage_failed, e.what());
+    {
+      // A precompute or restore running: it stops at its next progress report, then
+      // lane_done() removes the files (nothing writes them afterwards). A queued one never
+      // starts (begin_lane_job).
+      std::lock_guard lock(self->mutex_);
+      if (self->in_lane_) {
+        self->delete_waits_for_lane_ = true;
+        self->delete_after_lane_ = std::move(done);
+        return;
       }
     }
-    self->editor_.reset();
-    self->full_frame_.reset();
-    self->triangles_frame_.reset();
-    self->release_memory();
-    trim_heap();
-    if (done) self->send_ordered([done, error] { done(error); });
+    self->finish_delete(std::move(done));
   });
+}
+
+void MeshEntry::finish_delete(std::function<void(std::optional<protocol::Error>)> done) {
+  std::optional<protocol::Error> error;
+  if (store_) {
+    try {
+      store_->remove();
+    } catch (const std::exception& e) {
+      log_line("error: mesh " + id_ + ": files not removed: " + e.what());
+      error = protocol::make_error(storage_failed, e.what());
+    }
+  }
+  editor_.reset();
+  full_frame_.reset();
+  triangles_frame_.reset();
+  release_memory();
+  trim_heap();
+  if (done) send_ordered([done, error] { done(error); });
 }
 
 std::shared_ptr<MeshEntry> MeshRegistry::find(const std::string& id) const {

@@ -36,6 +36,7 @@ struct Outgoing {
   SharedText data;
   bool binary = false;
   bool droppable = false;  ///< an update or position frame: may be replaced by a full state
+  std::chrono::steady_clock::time_point queued_at{};  ///< set by the session that queues it
 };
 
 /// What a mesh hands a session. `mesh` is the mesh it is about (null: about no mesh).
@@ -52,10 +53,20 @@ struct Delivery {
   std::vector<Outgoing> items;
   std::uint64_t revision = 0;
   std::uint64_t base_revision = 0;
-  bool completes_request = false;  ///< answers the session's outstanding request
+  bool completes_request = false;  ///< answers the session's outstanding open request
+  /// The first `answers` items are replies to that many of the session's commands, in the
+  /// order it sent them (kinds plain and change).
+  std::size_t answers = 0;
 };
 
 enum class MeshState { precomputing, ready, failed };
+
+/// Where a precompute is: queued in the lane, or running one of its stages.
+struct PrecomputeProgress {
+  std::string stage = "queued";  ///< "queued", "read", "load", or a PrecomputeStage's name
+  double fraction = 0;           ///< of the stage, 0..1
+  double overall = 0;            ///< of the whole precompute, 0..1 (the SUMMARY's progress)
+};
 
 /// Replies of an HTTP command batch, one per command, in order.
 using BatchDone = std::function<void(std::vector<nlohmann::json>)>;
@@ -87,16 +98,19 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   /// SUMMARY of PROTOCOL.md 3 (thread-safe).
   nlohmann::json summary() const;
 
-  /// Runs precompute_model on the compute pool, then tells the sessions that have it open. With
-  /// a store: writes the weights cache and the first snapshot before the mesh is ready.
+  /// Queues precompute_model on the precompute lane (ServerContext::lane), then tells the
+  /// sessions that have it open. With a store: writes the weights cache and the first snapshot
+  /// before the mesh is ready. Progress is kept for summary() and broadcast_progress().
   void start_precompute(Mesh mesh, const ModelOptions& options, double load_ms);
-  /// A stored mesh on a restart (on the compute pool): the weights cache (or a precompute of the
+  /// A stored mesh on a restart (on the precompute lane): the weights cache (or a precompute of the
   /// stored mesh when it is missing or invalid), then the newest snapshot and the log after it.
   void start_recovery(const ModelOptions& options);
 
-  /// Queues commands (they apply in order, on the compute pool). origin: the WebSocket session
-  /// that sent them (its reply goes to it), or null for HTTP (replies go to `done`). Returns an
-  /// error (nothing queued) when the mesh is not ready, deleted, or its queue is full.
+  /// Queues commands (they apply in order, on the compute pool, coalesced: PROTOCOL.md 1.2).
+  /// origin: the WebSocket session that sent them (its replies go to it, Delivery::answers), or
+  /// null for HTTP (the replies, one per command, go to `done`). Returns an error (nothing
+  /// queued) when the mesh is not ready, deleted, or its queue is full (busy: more than
+  /// --max-pending-commands queued with these; a batch always fits an empty queue).
   std::optional<protocol::Error> submit(std::vector<protocol::ParsedCommand> commands,
                                         std::shared_ptr<WsSession> origin, BatchDone done,
                                         std::chrono::steady_clock::time_point received);
@@ -106,6 +120,9 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   void unsubscribe(const WsSession* session);
   /// Sends `session` STATE + POSITIONS of the current revision (for a session that coalesced).
   void request_full_state(std::shared_ptr<WsSession> session);
+  /// Sends the sessions that have the mesh open a mesh_state with its progress (while it
+  /// precomputes; the server's ticker calls it).
+  void broadcast_progress();
   /// GET /api/meshes/{id}: the summary plus metadata when ready; `done` runs on the pool.
   void details(std::function<void(nlohmann::json)> done);
   /// The current deformed mesh as a file; `done` runs on the pool.
@@ -113,23 +130,51 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   /// The command log as JSON lines (only what is durable); `done` runs on the pool. Error
   /// not_found for a mesh without a store.
   void history(std::function<void(protocol::Result<std::string>)> done);
-  /// Marks the mesh deleted: refuses new work, tells its sessions and removes its files; then
-  /// done (if given) with nullopt or the storage error.
+  /// Marks the mesh deleted: refuses new work, stops its precompute (if any, within a second),
+  /// tells its sessions and removes its files; then done (if given) with nullopt or the
+  /// storage error.
   void mark_deleted(std::function<void(std::optional<protocol::Error>)> done = {});
 
  private:
-  using Replies = std::shared_ptr<std::vector<nlohmann::json>>;
-  void finish_command(const protocol::ParsedCommand& command, WsSession* origin_raw,
-                      const std::shared_ptr<WsSession>& origin, bool last, const Replies& replies,
-                      std::chrono::steady_clock::time_point received);
+  /// Replies of one HTTP batch, filled in as its commands are answered.
+  struct HttpBatch {
+    std::vector<nlohmann::json> replies;
+    BatchDone done;
+  };
+  /// A command waiting in the mesh's inbox.
+  struct Queued {
+    protocol::ParsedCommand parsed;
+    std::shared_ptr<WsSession> origin;  ///< null: HTTP
+    std::shared_ptr<HttpBatch> batch;   ///< HTTP: where its reply goes (at `slot`)
+    std::size_t slot = 0;
+    std::chrono::steady_clock::time_point received;
+  };
+  /// Applies everything in the inbox as one batch (strand): superseded commands coalesced
+  /// (core/coalesce.hpp), each command answered, one update and frame for the batch.
+  void drain();
+  /// Sends the replies `replies[i]` of `items[i]` (no frames): to their sessions and batches.
+  void answer_only(std::vector<Queued>& items, std::vector<nlohmann::json>& replies);
+  /// The lane job of a precompute: the model (or failure) handed to the strand.
+  void run_precompute(Mesh mesh, ModelOptions options, double load_ms);
+  /// Progress callback of a precompute: records it; false when the mesh was deleted or the
+  /// server stops.
+  bool on_progress(const std::string& stage, double fraction, double overall);
+  /// A lane job for this mesh starts: false (do nothing) when the mesh was deleted or the
+  /// server stops; else it is running until lane_done().
+  bool begin_lane_job(bool stopping);
+  /// The lane's job for this mesh ended (strand): a deletion waiting for it goes on.
+  void lane_done();
+  /// Removes the files and memory of a deleted mesh (strand), then done.
+  void finish_delete(std::function<void(std::optional<protocol::Error>)> done);
   /// Runs `send` after every command applied so far is durable (at once without a store), so
   /// that nothing leaves the mesh ahead of an acknowledgement, nor shows an unstored state.
   void send_ordered(std::function<void()> send);
   /// The editor is ready: poses, frames, memory, log line, sessions told.
   void become_ready(std::unique_ptr<MeshEditor> editor, double load_ms, const std::string& how);
-  /// The precompute or recovery (`stage`: "precompute", "load") failed: the mesh is failed,
+  /// The read, precompute or recovery (`stage`: "read", "precompute", "load") failed (strand):
+  /// the mesh is failed (too_large when `over`, storage_failed when `storage`, else bad_mesh),
   /// its sessions told.
-  void become_failed(const std::exception& error, const char* stage);
+  void become_failed(const std::string& what, bool over, bool storage, const char* stage);
   /// After a storage failure (strand): the editor back to the durable state (sessions resent
   /// it), then the log cut back to it. Returns false while storage still fails.
   bool restore_durable();
@@ -155,7 +200,13 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   bool deleted_ = false;
   std::size_t vertices_ = 0, faces_ = 0, control_points_ = 0;
   std::uint64_t revision_ = 0;
-  std::size_t pending_ = 0;
+  std::size_t pending_ = 0;  ///< commands in the inbox
+  std::vector<Queued> inbox_;
+  bool drain_posted_ = false;
+  PrecomputeProgress progress_;
+  bool in_lane_ = false;  ///< a lane job for this mesh is running
+  std::function<void(std::optional<protocol::Error>)> delete_after_lane_;
+  bool delete_waits_for_lane_ = false;
   std::optional<protocol::Error> failure_;
   std::optional<std::uint64_t> recovered_at_;  ///< a damaged log stopped the replay here
   std::vector<std::weak_ptr<WsSession>> sessions_;

@@ -39,6 +39,12 @@ std::string Metrics::render(const std::map<std::string, std::size_t>& meshes_by_
   metric("deformd_commands_total", "counter", "Edit commands, by result.");
   out << "deformd_commands_total{result=\"ok\"} " << commands_ok.load() << '\n';
   out << "deformd_commands_total{result=\"error\"} " << commands_error.load() << '\n';
+  metric("deformd_commands_busy_total", "counter",
+         "Edit commands answered busy (a full queue or too many in flight).");
+  out << "deformd_commands_busy_total " << commands_busy.load() << '\n';
+  metric("deformd_commands_coalesced_total", "counter",
+         "Edit commands superseded by a later one of their gesture and not applied themselves.");
+  out << "deformd_commands_coalesced_total " << commands_coalesced.load() << '\n';
   metric("deformd_command_seconds", "histogram", "Time from receipt to applied.");
   std::uint64_t cumulative = 0;
   for (std::size_t b = 0; b < latency_buckets.size(); ++b) {

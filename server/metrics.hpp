@@ -21,6 +21,8 @@ class Metrics {
   std::atomic<std::uint64_t> connections_total{0};  ///< accepted WebSocket connections
   std::atomic<std::uint64_t> commands_ok{0};
   std::atomic<std::uint64_t> commands_error{0};
+  std::atomic<std::uint64_t> commands_busy{0};       ///< of commands_error: answered busy
+  std::atomic<std::uint64_t> commands_coalesced{0};  ///< superseded by a later one (1.2)
   std::atomic<std::uint64_t> bytes_sent{0};
   std::atomic<std::uint64_t> frames_coalesced{0};
   std::atomic<std::uint64_t> tls_handshake_failures{0};  ///< connections that failed TLS

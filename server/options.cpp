@@ -87,6 +87,20 @@ std::string serve_usage() {
          "  --io-threads N --compute-threads N              (" +
          n(d.io_threads) + ", " + n(d.compute_threads) +
          ")\n"
+         "  --max-precomputes N       precomputes at once, at the lowest CPU priority; more "
+         "wait (" +
+         n(d.max_precomputes) +
+         ")\n"
+         "  --precompute-threads N    threads one precompute may use (" +
+         n(d.precompute_threads) +
+         ")\n"
+         "  --max-inflight-commands N  per WebSocket connection, then busy (" +
+         n(d.max_inflight_commands) +
+         ")\n"
+         "  --max-lag-ms MS           older queued frames of a connection are replaced by its "
+         "newest state (" +
+         f(d.max_lag_ms) +
+         ")\n"
          "  --max-message-bytes N     WebSocket text message (" +
          n(d.max_message_bytes) +
          ")\n"
@@ -195,6 +209,14 @@ ServerOptions parse_serve_options(const std::vector<std::string>& args) {
       o.io_threads = static_cast<unsigned>(to_size(flag, value(), 1, 64));
     } else if (flag == "--compute-threads") {
       o.compute_threads = static_cast<unsigned>(to_size(flag, value(), 1, 64));
+    } else if (flag == "--max-precomputes") {
+      o.max_precomputes = static_cast<unsigned>(to_size(flag, value(), 1, 64));
+    } else if (flag == "--precompute-threads") {
+      o.precompute_threads = static_cast<unsigned>(to_size(flag, value(), 1, 256));
+    } else if (flag == "--max-inflight-commands") {
+      o.max_inflight_commands = to_size(flag, value(), 1, 100'000);
+    } else if (flag == "--max-lag-ms") {
+      o.max_lag_ms = to_double(flag, value(), 1);
     } else if (flag == "--max-message-bytes") {
       o.max_message_bytes = to_size(flag, value(), 256, big);
     } else if (flag == "--max-upload-bytes") {

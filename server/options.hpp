@@ -19,14 +19,26 @@ struct ServerOptions {
   ModelOptions model;                   ///< control points and weights of served meshes
   std::string web_root;                 ///< empty: the built web client if present
   unsigned io_threads = 2;              ///< threads running sockets
-  unsigned compute_threads = 2;         ///< threads running precomputation and commands
-  std::size_t max_message_bytes = std::size_t{1} << 20;      ///< one WebSocket text message
-  std::size_t max_upload_bytes = std::size_t{64} << 20;      ///< one HTTP request body
-  std::size_t max_vertices = 2'000'000;                      ///< vertices of an uploaded mesh
-  std::size_t max_meshes = 32;                               ///< meshes held at once
-  std::size_t max_connections = 256;                         ///< open TCP connections
-  std::size_t max_connections_per_address = 64;              ///< from one IP address (0: no limit)
-  std::size_t max_pending_commands = 256;                    ///< queued commands per mesh
+  unsigned compute_threads = 2;         ///< threads applying commands to ready meshes
+  /// Precomputes (and restores of stored meshes) running at once, each on a thread of its own
+  /// at the lowest CPU priority; more wait in order.
+  unsigned max_precomputes = 1;
+  /// Threads one precompute may use (a TBB arena; beyond the precompute's own thread they are
+  /// TBB's workers, at normal priority).
+  unsigned precompute_threads = 1;
+  /// Commands one WebSocket connection may have sent and not yet been answered; more are
+  /// answered busy at once.
+  std::size_t max_inflight_commands = 32;
+  /// A connection whose queued position frames are older than this many milliseconds gets
+  /// them replaced by one STATE + POSITIONS of the newest revision (PROTOCOL.md 1.2).
+  double max_lag_ms = 250;
+  std::size_t max_message_bytes = std::size_t{1} << 20;  ///< one WebSocket text message
+  std::size_t max_upload_bytes = std::size_t{64} << 20;  ///< one HTTP request body
+  std::size_t max_vertices = 2'000'000;                  ///< vertices of an uploaded mesh
+  std::size_t max_meshes = 32;                           ///< meshes held at once
+  std::size_t max_connections = 256;                     ///< open TCP connections
+  std::size_t max_connections_per_address = 64;          ///< from one IP address (0: no limit)
+  std::size_t max_pending_commands = 1024;  ///< queued commands per mesh (a batch fits when empty)
   std::size_t max_send_queue_bytes = std::size_t{16} << 20;  ///< per connection, then coalesce
   double idle_timeout_seconds = 300;                         ///< nothing received for this long
   double first_request_timeout_seconds = 10;                 ///< accept to first request's header
@@ -46,13 +58,13 @@ struct ServerOptions {
   std::string tls_key;   ///< --tls-key: PEM private key
 
   // Durability (PROTOCOL.md 6).
-  std::string data_dir = "deformd-data";  ///< --data-dir: meshes, logs, snapshots, caches
-  bool ephemeral = false;                 ///< --ephemeral: memory only, nothing stored
-  std::size_t max_history_entries = 1000;                   ///< undo entries per mesh
-  std::size_t max_history_bytes = std::size_t{64} << 20;    ///< undo + redo bytes per mesh
+  std::string data_dir = "deformd-data";   ///< --data-dir: meshes, logs, snapshots, caches
+  bool ephemeral = false;                  ///< --ephemeral: memory only, nothing stored
+  std::size_t max_history_entries = 1000;  ///< undo entries per mesh
+  std::size_t max_history_bytes = std::size_t{64} << 20;       ///< undo + redo bytes per mesh
   std::size_t max_history_total_bytes = std::size_t{1} << 30;  ///< of all meshes together
-  std::size_t snapshot_commands = 1000;                     ///< log records between snapshots
-  std::size_t snapshot_bytes = std::size_t{8} << 20;        ///< log bytes between snapshots
+  std::size_t snapshot_commands = 1000;                        ///< log records between snapshots
+  std::size_t snapshot_bytes = std::size_t{8} << 20;           ///< log bytes between snapshots
   double snapshot_seconds = 2;  ///< time spent applying the records since the last snapshot
 };
 

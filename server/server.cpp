@@ -371,6 +371,17 @@ int Server::run() {
     });
   };
   check_stuck();
+  // Precomputing meshes tell the sessions that have them open where they are, 5 times a second.
+  net::steady_timer progress_timer(c.io);
+  std::function<void()> tick_progress = [&] {
+    progress_timer.expires_after(std::chrono::milliseconds(200));
+    progress_timer.async_wait([&](boost::system::error_code ec) {
+      if (ec || c.stopping) return;
+      for (const auto& entry : c.registry.list()) entry->broadcast_progress();
+      tick_progress();
+    });
+  };
+  tick_progress();
 
   // A handler that throws must not end the server: it is logged and the thread runs on.
   auto run_io = [&c] {
@@ -394,6 +405,8 @@ int Server::run() {
   std::promise<void> drained;
   std::future<void> compute_done = drained.get_future();
   std::thread joiner([&c, &drained] {
+    c.uploads.join();
+    c.lane.join();  // a running precompute stops at its next progress report
     c.compute.join();
     drained.set_value();
   });

@@ -109,9 +109,9 @@ void WsSessionOn<Stream>::recheck_access() {
     if (self->context_.tokens.role_of(self->access_.token) >= self->access_.role) return;
     self->closed_ = true;
     self->close_reason_ = "its token was revoked";
-    self->ws_.async_close(websocket::close_reason(websocket::close_code::policy_error,
-                                                  "the token was revoked"),
-                          [self](beast::error_code) {});
+    self->ws_.async_close(
+        websocket::close_reason(websocket::close_code::policy_error, "the token was revoked"),
+        [self](beast::error_code) {});
   });
 }
 
@@ -123,12 +123,11 @@ bool WsSessionOn<Stream>::replies_backlogged() const {
 
 template <class Stream>
 void WsSessionOn<Stream>::read_next() {
-  if (reading_ || awaiting_reply_ || closed_ || replies_backlogged()) return;
+  if (reading_ || awaiting_reply_ || deferred_ || closed_ || replies_backlogged()) return;
   reading_ = true;
-  ws_.async_read_some(buffer_, 64 * 1024,
-                      [self = self()](beast::error_code ec, std::size_t bytes) {
-                        self->on_read(ec, bytes);
-                      });
+  ws_.async_read_some(buffer_, 64 * 1024, [self = self()](beast::error_code ec, std::size_t bytes) {
+    self->on_read(ec, bytes);
+  });
 }
 
 template <class Stream>
@@ -221,6 +220,8 @@ void WsSessionOn<Stream>::handle_session_request(const protocol::SessionRequest&
                          {"max_connections", o.max_connections},
                          {"max_connections_per_address", o.max_connections_per_address},
                          {"max_pending_commands", o.max_pending_commands},
+                         {"max_inflight_commands", o.max_inflight_commands},
+                         {"max_lag_ms", o.max_lag_ms},
                          {"max_send_queue_bytes", o.max_send_queue_bytes},
                          {"idle_timeout", o.idle_timeout_seconds},
                          {"first_request_timeout", o.first_request_timeout_seconds},
@@ -251,6 +252,11 @@ void WsSessionOn<Stream>::handle_session_request(const protocol::SessionRequest&
                   "mesh " + *name + " failed to precompute", request_id);
       return;
     }
+    if (in_flight_ > 0) {
+      // Its reply comes from the mesh: after those of the commands in flight.
+      deferred_ = [this, request] { handle_session_request(request); };
+      return;
+    }
     close_open_mesh();
     open_mesh_ = entry;
     awaiting_reply_ = true;
@@ -264,11 +270,10 @@ void WsSessionOn<Stream>::handle_session_request(const protocol::SessionRequest&
 
 template <class Stream>
 void WsSessionOn<Stream>::handle_command(protocol::CommandMessage message,
-                               std::chrono::steady_clock::time_point received) {
+                                         std::chrono::steady_clock::time_point received) {
   const json request_id = message.command.request_id;
   if (access_.role != Role::edit) {
-    reply_error(protocol::error_code::forbidden, "a read token cannot change anything",
-                request_id);
+    reply_error(protocol::error_code::forbidden, "a read token cannot change anything", request_id);
     return;
   }
   const std::optional<std::string>& name = message.mesh;
@@ -287,23 +292,77 @@ void WsSessionOn<Stream>::handle_command(protocol::CommandMessage message,
     reply_error(protocol::error_code::unknown_mesh, "no mesh " + *name, request_id);
     return;
   }
+  if (in_flight_ > 0 && target != in_flight_mesh_) {
+    // Replies of one mesh come in order; another mesh's could overtake them: wait.
+    auto waiting = std::make_shared<protocol::CommandMessage>(std::move(message));
+    deferred_ = [this, waiting, received] { handle_command(std::move(*waiting), received); };
+    return;
+  }
+  if (in_flight_ >= context_.options.max_inflight_commands) {
+    context_.metrics.commands_error.fetch_add(1);
+    context_.metrics.commands_busy.fetch_add(1);
+    reply_error(protocol::error_code::busy,
+                "this connection has " + std::to_string(in_flight_) +
+                    " commands in flight (--max-inflight-commands " +
+                    std::to_string(context_.options.max_inflight_commands) + ")",
+                request_id);
+    return;
+  }
   std::vector<protocol::ParsedCommand> commands;
   commands.push_back(std::move(message.command));
   if (auto error = target->submit(std::move(commands), self(), nullptr, received)) {
     context_.metrics.commands_error.fetch_add(1);
+    if (error->code == protocol::error_code::busy) context_.metrics.commands_busy.fetch_add(1);
     reply_error(error->code, error->message, request_id);
     return;
   }
-  awaiting_reply_ = true;
+  reply_slots_.push_back(ReplySlot{true, {}});
+  ++in_flight_;
+  in_flight_mesh_ = std::move(target);
 }
 
 template <class Stream>
 void WsSessionOn<Stream>::reply_now(json reply) {
-  enqueue({shared_json(reply), false, false});
+  Outgoing item{shared_json(reply), false, false};
+  if (reply_slots_.empty()) return enqueue(std::move(item));
+  if (reply_slots_.back().command) reply_slots_.push_back(ReplySlot{});
+  reply_slots_.back().items.push_back(std::move(item));
 }
 
 template <class Stream>
-void WsSessionOn<Stream>::reply_error(std::string_view code, std::string message, const json& request_id) {
+void WsSessionOn<Stream>::flush_ready_replies() {
+  while (!reply_slots_.empty() && !reply_slots_.front().command) {
+    for (auto& item : reply_slots_.front().items) enqueue(std::move(item));
+    reply_slots_.pop_front();
+  }
+}
+
+template <class Stream>
+void WsSessionOn<Stream>::run_deferred() {
+  if (!deferred_ || in_flight_ > 0 || closed_) return;
+  auto next = std::move(deferred_);
+  deferred_ = nullptr;
+  try {
+    next();
+  } catch (const std::exception& e) {
+    log_line("error: connection " + id_ + ": message failed: " + e.what());
+    reply_error(protocol::error_code::internal, "the message could not be handled", nullptr);
+  }
+}
+
+template <class Stream>
+bool WsSessionOn<Stream>::lagging() const {
+  const auto oldest = std::chrono::steady_clock::now() -
+                      std::chrono::duration<double, std::milli>(context_.options.max_lag_ms);
+  for (const auto& item : queue_) {
+    if (item.droppable) return item.queued_at < oldest;
+  }
+  return false;
+}
+
+template <class Stream>
+void WsSessionOn<Stream>::reply_error(std::string_view code, std::string message,
+                                      const json& request_id) {
   reply_now(protocol::error_json(protocol::make_error(code, std::move(message)), request_id));
 }
 
@@ -320,6 +379,21 @@ template <class Stream>
 void WsSessionOn<Stream>::on_delivery(Delivery d) {
   if (closed_) return;
   const bool about_open = d.mesh && d.mesh == open_mesh_;
+  // Replies to commands first, each in its place among the replies decided at once.
+  const std::size_t answers = std::min(d.answers, d.items.size());
+  for (std::size_t i = 0; i < answers; ++i) {
+    flush_ready_replies();
+    enqueue(std::move(d.items[i]));
+    if (!reply_slots_.empty() && reply_slots_.front().command) {
+      reply_slots_.pop_front();
+      --in_flight_;
+    }
+    flush_ready_replies();
+  }
+  if (answers > 0) {
+    d.items.erase(d.items.begin(), d.items.begin() + static_cast<std::ptrdiff_t>(answers));
+    if (in_flight_ == 0) in_flight_mesh_.reset();
+  }
   switch (d.kind) {
     case Delivery::Kind::plain:
       for (auto& item : d.items) enqueue(std::move(item));
@@ -342,10 +416,11 @@ void WsSessionOn<Stream>::on_delivery(Delivery d) {
         need_full_state_ = true;  // a gap: never expected, but recover rather than corrupt
         send_droppable = false;
       }
-      // Over the connection's queue bound, or over the server's memory budget: coalesce.
+      // Over the connection's queue bound or lag bound, or over the server's memory budget:
+      // coalesce.
       if (send_droppable &&
           (queued_bytes_ + droppable_bytes > context_.options.max_send_queue_bytes ||
-           droppable_bytes > context_.memory.available())) {
+           droppable_bytes > context_.memory.available() || lagging())) {
         coalesce();
         send_droppable = false;
       }
@@ -371,11 +446,13 @@ void WsSessionOn<Stream>::on_delivery(Delivery d) {
   }
   if (d.completes_request) awaiting_reply_ = false;
   maybe_request_full_state();
+  run_deferred();
   read_next();
 }
 
 template <class Stream>
 void WsSessionOn<Stream>::enqueue(Outgoing item) {
+  item.queued_at = std::chrono::steady_clock::now();
   queued_bytes_ += item.data->size();
   context_.memory.add(MemoryUse::send_queues, item.data->size());
   if (!item.droppable) queued_reply_bytes_ += item.data->size();
@@ -417,10 +494,9 @@ void WsSessionOn<Stream>::write_next() {
   writing_ = true;
   const Outgoing& item = queue_.front();
   ws_.binary(item.binary);
-  ws_.async_write(net::buffer(*item.data),
-                  [self = self()](beast::error_code ec, std::size_t bytes) {
-                    self->on_write(ec, bytes);
-                  });
+  ws_.async_write(
+      net::buffer(*item.data),
+      [self = self()](beast::error_code ec, std::size_t bytes) { self->on_write(ec, bytes); });
 }
 
 template <class Stream>

@@ -25,8 +25,8 @@ namespace deformd::server {
 
 /// What the upgrade request established about its client.
 struct WsAccess {
-  Role role = Role::none;   ///< read: may list, open and watch; edit: may also send commands
-  std::string token;        ///< the token it presented ("" when none): rechecked on reload
+  Role role = Role::none;  ///< read: may list, open and watch; edit: may also send commands
+  std::string token;       ///< the token it presented ("" when none): rechecked on reload
   bool select_subprotocol = false;  ///< it offered "deformd": the answer selects it
 };
 
@@ -72,7 +72,14 @@ class WsSessionOn : public WsSession {
   void handle_session_request(const protocol::SessionRequest& request);
   void handle_command(protocol::CommandMessage message,
                       std::chrono::steady_clock::time_point received);
+  /// Sends `reply` after the replies of every earlier request (at once when none waits).
   void reply_now(nlohmann::json reply);
+  /// Queues what waits behind the oldest command's reply once nothing earlier waits.
+  void flush_ready_replies();
+  /// Runs the message that waited for the commands in flight to be answered.
+  void run_deferred();
+  /// True when a queued position frame or update is older than --max-lag-ms.
+  bool lagging() const;
   void reply_error(std::string_view code, std::string message, const nlohmann::json& request_id);
   void close_open_mesh();
 
@@ -96,7 +103,19 @@ class WsSessionOn : public WsSession {
   std::string message_;  // the text message being read
   bool message_oversize_ = false;
   bool reading_ = false;
-  bool awaiting_reply_ = false;  // a request went to a mesh; read the next after its reply
+  bool awaiting_reply_ = false;  // an open went to a mesh; read the next after its reply
+  // Requests answered in order: one slot per request whose reply cannot go out yet. A command
+  // slot waits for its mesh; a ready slot holds a reply decided at once behind earlier ones.
+  struct ReplySlot {
+    bool command = false;
+    std::vector<Outgoing> items;  // ready slots
+  };
+  std::deque<ReplySlot> reply_slots_;
+  std::size_t in_flight_ = 0;                  // command slots (--max-inflight-commands)
+  std::shared_ptr<MeshEntry> in_flight_mesh_;  // the mesh they went to
+  // A message that must wait until in_flight_ is 0 (an open, a command to another mesh):
+  // reading stops until it ran.
+  std::function<void()> deferred_;
   bool closed_ = false;
   bool accepted_ = false;
   std::string close_reason_;

@@ -9,10 +9,11 @@ deformd_add_test(test_server_access access_test.cpp LIBS ${DEFORMD_SERVER_TEST_L
 deformd_add_test(test_server_tls tls_test.cpp LIBS ${DEFORMD_SERVER_TEST_LIBS} OpenSSL::SSL)
 deformd_add_test(test_server_nginx nginx_test.cpp LIBS ${DEFORMD_SERVER_TEST_LIBS} OpenSSL::SSL)
 deformd_add_test(test_server_durability durability_test.cpp LIBS ${DEFORMD_SERVER_TEST_LIBS})
+deformd_add_test(test_server_responsiveness responsiveness_test.cpp LIBS ${DEFORMD_SERVER_TEST_LIBS})
 deformd_add_test(test_server_options options_test.cpp LIBS deformd::server)
 deformd_add_test(test_server_access_rules access_unit_test.cpp LIBS deformd::server)
 foreach(test test_server_ws test_server_http test_server_bad_inputs test_server_connections
         test_server_hardening test_server_access test_server_tls test_server_nginx
-        test_server_durability)
+        test_server_durability test_server_responsiveness)
   target_compile_definitions(${test} PRIVATE BOOST_BEAST_USE_STD_STRING_VIEW)
 endforeach()

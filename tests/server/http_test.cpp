@@ -76,9 +76,14 @@ TEST_F(HttpTest, PutIsIdempotentPostPicksAnIdAndProgressIsVisible) {
   const json opened = client.request({{"op", "open"}, {"mesh", "up1"}});
   ASSERT_EQ(opened["ok"], true) << opened.dump();
   if (opened["state"] == "precomputing") {
-    const json state = client.read_json(20s);
-    EXPECT_EQ(state["op"], "mesh_state");
-    EXPECT_EQ(state["state"], "ready");
+    // mesh_state with the stage while it precomputes, then ready.
+    for (;;) {
+      const json state = client.read_json(20s);
+      ASSERT_EQ(state["op"], "mesh_state") << state.dump();
+      if (state["state"] == "ready") break;
+      ASSERT_EQ(state["state"], "precomputing") << state.dump();
+      EXPECT_TRUE(state.contains("stage")) << state.dump();
+    }
   }
   const json metadata = client.read_json(20s);
   EXPECT_EQ(metadata["op"], "metadata");

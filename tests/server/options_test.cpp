@@ -5,8 +5,8 @@
 
 #include <fstream>
 #include <regex>
-#include <sstream>
 #include <set>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -20,7 +20,7 @@ TEST(ServeOptions, HelpListsEveryFlagWithTheDefaultsTheCodeUses) {
   const ServerOptions d;
   for (const std::string shown :
        {"(defaults 64, 64;", "(1.5; <= 10)", "(0.1)", "(robust)", "(0.5)", "(smooth)", "(2, 2)",
-        "(1048576)", "(67108864)", "(2000000)", "(32)", "(256)", "(64; 0: no limit)", "(300)",
+        "(1048576)", "(67108864)", "(2000000)", "(32)", "(1024)", "(64; 0: no limit)", "(300)",
         "(16777216)", "first byte (10)", "stuck (10)"}) {
     EXPECT_NE(usage.find(shown), std::string::npos) << shown << "\n" << usage;
   }

@@ -7,9 +7,9 @@ import { LatestStream } from './latest_stream.js';
 import { describeError, toast } from './messages.js';
 import { TwistTool } from './twist_tool.js';
 import { MARKER_KINDS, Viewport } from './viewport.js';
+import { STAGE_WORDS } from './stages.js';
 
 const STATUS_WORDS = { idle: '', connecting: 'Connecting…', open: 'Connected', reconnecting: 'Reconnecting…', closed: 'Offline' };
-const STAGE_WORDS = { queued: 'waiting for its turn', control_points: 'placing control points', weights: 'computing weights' };
 const CLICK_SLOP_PX = 4;
 
 export class EditorPage {

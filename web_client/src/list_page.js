@@ -4,10 +4,10 @@
 
 import { describeError } from './messages.js';
 import { formatOfFileName, meshIdFromFileName } from './http_api.js';
+import { STAGE_WORDS } from './stages.js';
 
 const POLL_BUSY_MS = 300;
 const POLL_IDLE_MS = 3000;
-const STAGE_WORDS = { queued: 'waiting', control_points: 'placing control points', weights: 'computing weights' };
 
 export class ListPage {
   constructor({ api, access, hooks, open }) {
