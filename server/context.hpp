@@ -105,10 +105,10 @@ struct ServerContext {
   ServerOptions options;
   /// Commands, exports and other work on ready meshes (each mesh a strand on it).
   boost::asio::thread_pool compute;
-  /// Precomputes and restores, --max-precomputes at once, at the lowest CPU priority.
-  PrecomputeLane lane{options.max_precomputes};
-  /// Reading uploads (one at a time, lowest CPU priority): not behind the precomputes.
-  PrecomputeLane uploads{1};
+  /// Precomputes and restores, --max-precomputes at once, at --precompute-nice.
+  PrecomputeLane lane{options.max_precomputes, options.precompute_nice};
+  /// Reading uploads (one at a time, at --precompute-nice): not behind the precomputes.
+  PrecomputeLane uploads{1, options.precompute_nice};
   /// Group commit of the meshes' command logs (declared before the meshes: outlives them).
   Journal journal;
   /// Snapshot and cache writes, off the compute threads.

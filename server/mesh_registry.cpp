@@ -1079,6 +1079,15 @@ void MeshEntry::mark_deleted(std::function<void(std::optional<protocol::Error>)>
 }
 
 void MeshEntry::finish_delete(std::function<void(std::optional<protocol::Error>)> done) {
+  {
+    // A precompute that was stopped (or never started) ends here: no longer precomputing.
+    std::lock_guard lock(mutex_);
+    if (state_ == MeshState::precomputing) {
+      state_ = MeshState::failed;
+      failure_ =
+          protocol::make_error(protocol::error_code::unknown_mesh, "mesh " + id_ + " was deleted");
+    }
+  }
   std::optional<protocol::Error> error;
   if (store_) {
     try {

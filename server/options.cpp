@@ -87,9 +87,11 @@ std::string serve_usage() {
          "  --io-threads N --compute-threads N              (" +
          n(d.io_threads) + ", " + n(d.compute_threads) +
          ")\n"
-         "  --max-precomputes N       precomputes at once, at the lowest CPU priority; more "
-         "wait (" +
+         "  --max-precomputes N       precomputes at once, on threads of their own; more wait (" +
          n(d.max_precomputes) +
+         ")\n"
+         "  --precompute-nice N       nice value (0-19) of the precompute and upload threads (" +
+         n(static_cast<std::size_t>(d.precompute_nice)) +
          ")\n"
          "  --precompute-threads N    threads one precompute may use (" +
          n(d.precompute_threads) +
@@ -211,6 +213,8 @@ ServerOptions parse_serve_options(const std::vector<std::string>& args) {
       o.compute_threads = static_cast<unsigned>(to_size(flag, value(), 1, 64));
     } else if (flag == "--max-precomputes") {
       o.max_precomputes = static_cast<unsigned>(to_size(flag, value(), 1, 64));
+    } else if (flag == "--precompute-nice") {
+      o.precompute_nice = static_cast<int>(to_size(flag, value(), 0, 19));
     } else if (flag == "--precompute-threads") {
       o.precompute_threads = static_cast<unsigned>(to_size(flag, value(), 1, 256));
     } else if (flag == "--max-inflight-commands") {

@@ -20,9 +20,12 @@ struct ServerOptions {
   std::string web_root;                 ///< empty: the built web client if present
   unsigned io_threads = 2;              ///< threads running sockets
   unsigned compute_threads = 2;         ///< threads applying commands to ready meshes
-  /// Precomputes (and restores of stored meshes) running at once, each on a thread of its own
-  /// at the lowest CPU priority; more wait in order.
+  /// Precomputes (and restores of stored meshes) running at once, each on a thread of its own;
+  /// more wait in order.
   unsigned max_precomputes = 1;
+  /// Nice value of the precompute and upload threads (0: as the server; 19: they get a core
+  /// only when the command threads and other programs leave it idle).
+  int precompute_nice = 0;
   /// Threads one precompute may use (a TBB arena; beyond the precompute's own thread they are
   /// TBB's workers, at normal priority).
   unsigned precompute_threads = 1;

@@ -9,17 +9,18 @@
 namespace deformd::server {
 namespace {
 
-/// The calling thread to nice 19 (Linux: per thread). Raising the nice value is always allowed.
-void lower_own_priority() {
+/// The calling thread to nice `nice` (Linux: per thread); 0 leaves it as it is.
+void lower_own_priority(int nice) {
+  if (nice <= 0) return;
   const auto tid = static_cast<id_t>(::syscall(SYS_gettid));
-  ::setpriority(PRIO_PROCESS, tid, 19);
+  ::setpriority(PRIO_PROCESS, tid, nice);
 }
 
 }  // namespace
 
-PrecomputeLane::PrecomputeLane(unsigned threads) {
+PrecomputeLane::PrecomputeLane(unsigned threads, int nice) {
   for (unsigned i = 0; i < std::max(1u, threads); ++i) {
-    threads_.emplace_back([this] { run_thread(); });
+    threads_.emplace_back([this, nice] { run_thread(nice); });
   }
 }
 
@@ -79,8 +80,8 @@ void PrecomputeLane::join() {
   }
 }
 
-void PrecomputeLane::run_thread() {
-  lower_own_priority();
+void PrecomputeLane::run_thread(int nice) {
+  lower_own_priority(nice);
   for (;;) {
     Job job;
     bool stopping;

@@ -14,8 +14,8 @@
 
 namespace deformd::server {
 
-/// A FIFO of jobs run by `threads` threads of their own, at the lowest CPU priority (nice 19),
-/// so that while they run the threads that apply commands get the cores first. At most
+/// A FIFO of jobs run by `threads` threads of their own (apart from the threads that apply
+/// commands), at nice `nice` (0: the process's priority; 19: the lowest). At most
 /// `threads` jobs run at once; the others wait in order, and queue_position() tells a waiting
 /// job's place. Thread-safe.
 class PrecomputeLane {
@@ -27,8 +27,8 @@ class PrecomputeLane {
     std::function<void(bool stopping)> run;
   };
 
-  /// threads >= 1.
-  explicit PrecomputeLane(unsigned threads);
+  /// threads >= 1; nice 0..19 (raising it is always allowed).
+  PrecomputeLane(unsigned threads, int nice);
   /// stop(), then joins the threads.
   ~PrecomputeLane();
   PrecomputeLane(const PrecomputeLane&) = delete;
@@ -48,7 +48,7 @@ class PrecomputeLane {
   void join();
 
  private:
-  void run_thread();
+  void run_thread(int nice);
 
   mutable std::mutex mutex_;
   std::condition_variable wake_;
