@@ -354,10 +354,15 @@ TEST(FlowControl, AWatcherBeyondTheLagBoundIsCaughtUpWithOneState) {
   WsClient sender(server.port());
   MeshView view;
   open_mesh(sender, view, "pillar");
-  // Twists (every frame a full POSITIONS) for about a second while `slow` reads nothing.
+  // Twists (every frame a full POSITIONS) while `slow` reads nothing, until the server has
+  // coalesced its frames (at most 60 s: the sockets' buffers fill first).
   const auto start = std::chrono::steady_clock::now();
   int k = 0;
-  while (std::chrono::steady_clock::now() - start < 1500ms) {
+  auto coalesced = [&] {
+    return metric_value(http_get(server.port(), "/metrics").body,
+                        "deformd_frames_coalesced_total") > 0;
+  };
+  while (std::chrono::steady_clock::now() - start < 60s) {
     const json reply = command(sender, view,
                                {{"op", "twist"},
                                 {"id", k},
@@ -365,7 +370,9 @@ TEST(FlowControl, AWatcherBeyondTheLagBoundIsCaughtUpWithOneState) {
                                 {"to", {0, 0, 4}},
                                 {"angle", 0.01 * (++k)}});
     ASSERT_EQ(reply["ok"], true) << reply.dump();
+    if (k % 10 == 0 && coalesced()) break;
   }
+  ASSERT_TRUE(coalesced()) << "the lag bound never coalesced the slow client's frames";
   // Now it reads: a STATE replaced what it missed, and it ends at the server's positions.
   bool saw_state = false;
   while (slow_view.revision < view.revision) {
