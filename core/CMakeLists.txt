@@ -24,6 +24,7 @@ add_library(deformd_core STATIC
   model_cache.cpp
   progress.cpp
   coalesce.cpp
+  id_set.cpp
 )
 add_library(deformd::core ALIAS deformd_core)
 target_include_directories(deformd_core PUBLIC ${CMAKE_SOURCE_DIR})

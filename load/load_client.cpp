@@ -354,6 +354,8 @@ void LoadClient::settle(Clock::time_point now) {
   while (!awaiting_.empty() && awaiting_.front().first <= replica_.revision()) {
     result_.latencies_ms.push_back(
         std::chrono::duration<double, std::milli>(now - awaiting_.front().second).count());
+    result_.sent_s.push_back(
+        std::chrono::duration<double>(awaiting_.front().second - begin_).count());
     awaiting_.pop_front();
   }
 }

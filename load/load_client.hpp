@@ -105,8 +105,9 @@ struct ClientResult {
   std::map<std::string, std::uint64_t> error_kinds;  ///< "gap", "dropped", "reply bad_argument"..
   std::vector<std::string> error_samples;            ///< the first max_error_samples messages
   std::vector<double> latencies_ms;  ///< per command: sent to the first frame at its revision
-  std::uint64_t frames = 0;          ///< binary frames received since start_sending()
-  std::uint64_t bytes = 0;           ///< message bytes (text and binary) since start_sending()
+  std::vector<double> sent_s;  ///< per latencies_ms entry: when it was sent, s after the start
+  std::uint64_t frames = 0;    ///< binary frames received since start_sending()
+  std::uint64_t bytes = 0;     ///< message bytes (text and binary) since start_sending()
   bool has_positions = false;
   std::uint64_t revision = 0;
   std::vector<float> positions;

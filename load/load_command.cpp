@@ -2,6 +2,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstdlib>
 #include <fstream>
 #include <iterator>
@@ -346,6 +347,7 @@ LoadReport run_load_test(const LoadOptions& o, std::FILE* progress) {
     report.rate_hz = o.rate_hz;
     report.duration_s = std::chrono::duration<double>(end - begin).count();
     std::vector<double> latencies;
+    std::vector<TimedLatency> timed;
     std::uint64_t frames = 0;
     std::uint64_t bytes = 0;
     for (const ClientResult& r : results) {
@@ -361,10 +363,14 @@ LoadReport run_load_test(const LoadOptions& o, std::FILE* progress) {
         }
       }
       latencies.insert(latencies.end(), r.latencies_ms.begin(), r.latencies_ms.end());
+      for (std::size_t k = 0; k < r.latencies_ms.size() && k < r.sent_s.size(); ++k) {
+        timed.push_back({r.sent_s[k], r.latencies_ms[k]});
+      }
       frames += r.frames;
       bytes += r.bytes;
     }
     report.latency_ms = summarize_latencies(std::move(latencies));
+    report.p99_by_tenth_ms = p99_by_part(timed, report.duration_s, 10);
     const double window = std::chrono::duration<double>(window_end - begin).count();
     report.updates_per_s = window > 0 ? static_cast<double>(frames) / window : 0;
     report.mb_per_s = window > 0 ? static_cast<double>(bytes) / 1e6 / window : 0;

@@ -44,6 +44,14 @@ std::string format_report_text(const LoadReport& r) {
   out += "latency ms:       p50 " + format("%.3f", l.p50) + "  p90 " + format("%.3f", l.p90) +
          "  p99 " + format("%.3f", l.p99) + "  max " + format("%.3f", l.max) + "  (" +
          std::to_string(l.count) + " timed)\n";
+  if (!r.p99_by_tenth_ms.empty()) {
+    out += "p99 ms by tenth:  ";
+    for (std::size_t i = 0; i < r.p99_by_tenth_ms.size(); ++i) {
+      if (i > 0) out += ' ';
+      out += format("%.1f", r.p99_by_tenth_ms[i]);
+    }
+    out += "\n";
+  }
   out +=
       "updates received: " + format("%.1f", r.updates_per_s) + "/s (binary frames, all clients)\n";
   out += "received:         " + format("%.3f", r.mb_per_s) + " MB/s\n";

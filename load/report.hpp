@@ -24,6 +24,9 @@ struct LoadReport {
   std::uint64_t throttled = 0;  ///< ticks not sent: a client had too many unanswered commands
   std::uint64_t late = 0;       ///< ticks not sent: the tool itself fell behind (CPU)
   LatencySummary latency_ms;
+  /// p99 latency of the commands sent in each tenth of the sending time (flat when the server
+  /// keeps up; growing when its queues do).
+  std::vector<double> p99_by_tenth_ms;
   /// Binary frames received a second, all clients and watchers together, and megabytes (10^6
   /// bytes, text and binary) a second, over the time from the start of sending to the end of the
   /// wait for the last replies and frames.
@@ -38,9 +41,9 @@ struct LoadReport {
 };
 
 /// Lines "clients: ...", "duration: ...", "commands sent: ...", "latency ms: p50 ... p90 ...
-/// p99 ... max ...", "updates received: ...", "received: ... MB/s", "errors: ...", "busy
-/// answers: ...", "consistent: yes|no", with the error kinds, a few error messages and every
-/// inconsistency (client and first differing vertex) after them.
+/// p99 ... max ...", "p99 ms by tenth: ...", "updates received: ...", "received: ... MB/s",
+/// "errors: ...", "busy answers: ...", "consistent: yes|no", with the error kinds, a few error
+/// messages and every inconsistency (client and first differing vertex) after them.
 std::string format_report_text(const LoadReport& report);
 
 /// One JSON object on one line (and a newline) with exactly the keys clients, duration_s,

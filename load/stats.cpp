@@ -26,4 +26,19 @@ LatencySummary summarize_latencies(std::vector<double> samples) {
   return summary;
 }
 
+std::vector<double> p99_by_part(std::span<const TimedLatency> samples, double duration_s,
+                                std::size_t parts) {
+  if (parts == 0 || !(duration_s > 0)) return {};
+  std::vector<std::vector<double>> by_part(parts);
+  const double last = static_cast<double>(parts - 1);
+  for (const TimedLatency& s : samples) {
+    const double part =
+        std::clamp(std::floor(s.sent_s / duration_s * static_cast<double>(parts)), 0.0, last);
+    by_part[static_cast<std::size_t>(std::isnan(part) ? 0.0 : part)].push_back(s.latency);
+  }
+  std::vector<double> p99;
+  for (auto& part : by_part) p99.push_back(summarize_latencies(std::move(part)).p99);
+  return p99;
+}
+
 }  // namespace deformd::load

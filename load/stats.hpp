@@ -24,4 +24,16 @@ struct LatencySummary {
 /// Sorts `samples` and takes their p50, p90, p99 and maximum.
 LatencySummary summarize_latencies(std::vector<double> samples);
 
+/// One latency and when its command was sent (seconds after the start of sending).
+struct TimedLatency {
+  double sent_s = 0;
+  double latency = 0;
+};
+
+/// The p99 latency of the samples sent in each of `parts` equal parts of [0, duration_s)
+/// (samples before 0 count in the first, at or after duration_s in the last; 0 for a part
+/// without samples). Empty when parts is 0 or duration_s is not above 0.
+std::vector<double> p99_by_part(std::span<const TimedLatency> samples, double duration_s,
+                                std::size_t parts);
+
 }  // namespace deformd::load

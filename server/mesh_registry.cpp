@@ -340,61 +340,76 @@ void MeshEntry::lane_done() {
   if (waits) finish_delete(std::move(done));
 }
 
-void MeshEntry::run_precompute(Mesh mesh, ModelOptions options, double load_ms) {
+DeformationModel MeshEntry::precompute_in_lane(Mesh mesh, const ModelOptions& options) {
   PrecomputeControl control;
   control.progress = [this](PrecomputeStage stage, double fraction) {
     const std::string name = stage_name(stage);
     return on_progress(name, fraction, overall_progress(name, fraction));
   };
+  on_progress("voronoi", 0, overall_progress("voronoi", 0));
+  tbb::task_arena arena(static_cast<int>(context_.options.precompute_threads));
+  DeformationModel model = arena.execute(
+      [&] { return precompute_model(std::move(mesh), options, max_weights_, control); });
+  if (store_) {
+    // A cache only: a restart without it precomputes again.
+    try {
+      store_->save_model_cache(model);
+    } catch (const StorageError& e) {
+      log_line(std::string("warning: mesh ") + id_ + ": weights cache not written: " + e.what());
+    }
+  }
+  return model;
+}
+
+void MeshEntry::lane_failed(const std::exception& e, const char* stage) {
+  if (dynamic_cast<const PrecomputeCancelled*>(&e) != nullptr) {
+    log_line("mesh " + id_ + ": precompute stopped (" +
+             (context_.stopping ? std::string("the server stops") : "deleted") + ")");
+    net::post(strand_, [self = shared_from_this()] { self->lane_done(); });
+    return;
+  }
+  const std::string what = e.what();
+  const bool over = dynamic_cast<const std::length_error*>(&e) != nullptr ||
+                    dynamic_cast<const std::bad_alloc*>(&e) != nullptr;
+  const bool storage = dynamic_cast<const StorageError*>(&e) != nullptr;
+  net::post(strand_, [self = shared_from_this(), what, over, storage, stage] {
+    self->become_failed(what, over, storage, stage);
+    self->lane_done();
+  });
+}
+
+void MeshEntry::lane_succeeded(std::unique_ptr<MeshEditor> editor, double load_ms,
+                               std::string how) {
+  net::post(strand_,
+            [self = shared_from_this(), editor = std::shared_ptr<MeshEditor>(std::move(editor)),
+             load_ms, how = std::move(how)]() mutable {
+              bool deleted;
+              {
+                std::lock_guard lock(self->mutex_);
+                deleted = self->deleted_;
+              }
+              if (!deleted) {
+                self->become_ready(std::unique_ptr<MeshEditor>(new MeshEditor(std::move(*editor))),
+                                   load_ms, how);
+              }
+              self->lane_done();
+            });
+}
+
+void MeshEntry::run_precompute(Mesh mesh, ModelOptions options, double load_ms) {
   std::unique_ptr<MeshEditor> editor;
   try {
-    on_progress("voronoi", 0, overall_progress("voronoi", 0));
-    tbb::task_arena arena(static_cast<int>(context_.options.precompute_threads));
-    DeformationModel model = arena.execute(
-        [&] { return precompute_model(std::move(mesh), options, max_weights_, control); });
-    if (store_) {
-      // A cache only: a restart without it precomputes again.
-      try {
-        store_->save_model_cache(model);
-      } catch (const StorageError& e) {
-        log_line(std::string("warning: mesh ") + id_ + ": weights cache not written: " + e.what());
-      }
-    }
-    editor = std::make_unique<MeshEditor>(std::move(model), history_options(context_.options));
+    editor = std::make_unique<MeshEditor>(precompute_in_lane(std::move(mesh), options),
+                                          history_options(context_.options));
     if (store_) {
       // The state to go back to after a storage failure, and a restart's starting point.
       store_->open_new_log();
       store_->write_snapshot(0, editor->save_state());
     }
-  } catch (const PrecomputeCancelled&) {
-    log_line("mesh " + id_ + ": precompute stopped (" +
-             (context_.stopping ? std::string("the server stops") : "deleted") + ")");
-    net::post(strand_, [self = shared_from_this()] { self->lane_done(); });
-    return;
   } catch (const std::exception& e) {
-    const std::string what = e.what();
-    const bool over = dynamic_cast<const std::length_error*>(&e) != nullptr ||
-                      dynamic_cast<const std::bad_alloc*>(&e) != nullptr;
-    const bool storage = dynamic_cast<const StorageError*>(&e) != nullptr;
-    net::post(strand_, [self = shared_from_this(), what, over, storage] {
-      self->become_failed(what, over, storage, "precompute");
-      self->lane_done();
-    });
-    return;
+    return lane_failed(e, "precompute");
   }
-  net::post(strand_, [self = shared_from_this(),
-                      editor = std::shared_ptr<MeshEditor>(std::move(editor)), load_ms]() mutable {
-    bool deleted;
-    {
-      std::lock_guard lock(self->mutex_);
-      deleted = self->deleted_;
-    }
-    if (!deleted) {
-      self->become_ready(std::unique_ptr<MeshEditor>(new MeshEditor(std::move(*editor))), load_ms,
-                         "");
-    }
-    self->lane_done();
-  });
+  lane_succeeded(std::move(editor), load_ms, "");
 }
 
 bool MeshEntry::begin_lane_job(bool stopping) {
@@ -415,85 +430,48 @@ void MeshEntry::start_precompute(Mesh mesh, const ModelOptions& options, double 
 void MeshEntry::start_recovery(const ModelOptions& options) {
   context_.lane.post(id_, [self = shared_from_this(), options](bool stopping) {
     if (!self->begin_lane_job(stopping)) return;
-    self->on_progress("load", 0, 0);
-    const auto start = std::chrono::steady_clock::now();
-    MeshStore& store = *self->store_;
-    std::unique_ptr<MeshEditor> editor;
-    std::string how;
-    try {
-      std::string why;
-      std::optional<DeformationModel> model = store.load_model_cache(&why);
-      if (!model) {
-        log_line("mesh " + self->id_ + ": " + why + "; precomputing");
-        MeshLimits limits;
-        limits.max_vertices = self->context_.options.max_vertices;
-        limits.max_coordinate = max_model_coordinate;
-        PrecomputeControl control;
-        control.progress = [raw = self.get()](PrecomputeStage stage, double fraction) {
-          const std::string name = stage_name(stage);
-          return raw->on_progress(name, fraction, overall_progress(name, fraction));
-        };
-        tbb::task_arena arena(static_cast<int>(self->context_.options.precompute_threads));
-        Mesh mesh = store.load_mesh(limits);
-        model = arena.execute([&] {
-          return precompute_model(std::move(mesh), options, self->max_weights_, control);
-        });
-        try {
-          store.save_model_cache(*model);
-        } catch (const StorageError& e) {
-          log_line(std::string("warning: mesh ") + self->id_ +
-                   ": weights cache not written: " + e.what());
-        }
-        how = ", precomputed";
-      }
-      editor =
-          std::make_unique<MeshEditor>(std::move(*model), history_options(self->context_.options));
-      const RecoveryReport report = store.recover(*editor);
-      for (const std::string& note : report.notes) {
-        log_line((report.recovered_at ? "error: mesh " : "warning: mesh ") + self->id_ + ": " +
-                 note);
-      }
-      if (report.replayed > 0 || report.recovered_at) {
-        // Start the next restart from here.
-        store.begin_snapshot(report.revision);
-        store.write_snapshot(report.revision, editor->save_state());
-      }
-      {
-        std::lock_guard lock(self->mutex_);
-        self->recovered_at_ = report.recovered_at;
-      }
-      how += " at revision " + std::to_string(report.revision) + " (snapshot " +
-             std::to_string(report.snapshot_revision) + " + " + std::to_string(report.replayed) +
-             " records" + (report.recovered_at ? ", log damaged: recovered_at_revision" : "") + ")";
-    } catch (const PrecomputeCancelled&) {
-      net::post(self->strand_, [self] { self->lane_done(); });
-      return;
-    } catch (const std::exception& e) {
-      const std::string what = e.what();
-      const bool over = dynamic_cast<const std::length_error*>(&e) != nullptr ||
-                        dynamic_cast<const std::bad_alloc*>(&e) != nullptr;
-      const bool storage = dynamic_cast<const StorageError*>(&e) != nullptr;
-      net::post(self->strand_, [self, what, over, storage] {
-        self->become_failed(what, over, storage, "load");
-        self->lane_done();
-      });
-      return;
-    }
-    const double load_ms = 1000 * seconds_since(start);
-    net::post(self->strand_, [self, editor = std::shared_ptr<MeshEditor>(std::move(editor)),
-                              load_ms, how]() mutable {
-      bool deleted;
-      {
-        std::lock_guard lock(self->mutex_);
-        deleted = self->deleted_;
-      }
-      if (!deleted) {
-        self->become_ready(std::unique_ptr<MeshEditor>(new MeshEditor(std::move(*editor))), load_ms,
-                           " (restored" + how + ")");
-      }
-      self->lane_done();
-    });
+    self->run_recovery(options);
   });
+}
+
+void MeshEntry::run_recovery(const ModelOptions& options) {
+  on_progress("load", 0, 0);
+  const auto start = std::chrono::steady_clock::now();
+  MeshStore& store = *store_;
+  std::unique_ptr<MeshEditor> editor;
+  std::string how;
+  try {
+    std::string why;
+    std::optional<DeformationModel> model = store.load_model_cache(&why);
+    if (!model) {
+      log_line("mesh " + id_ + ": " + why + "; precomputing");
+      MeshLimits limits;
+      limits.max_vertices = context_.options.max_vertices;
+      limits.max_coordinate = max_model_coordinate;
+      model = precompute_in_lane(store.load_mesh(limits), options);
+      how = ", precomputed";
+    }
+    editor = std::make_unique<MeshEditor>(std::move(*model), history_options(context_.options));
+    const RecoveryReport report = store.recover(*editor);
+    for (const std::string& note : report.notes) {
+      log_line((report.recovered_at ? "error: mesh " : "warning: mesh ") + id_ + ": " + note);
+    }
+    if (report.replayed > 0 || report.recovered_at) {
+      // Start the next restart from here.
+      store.begin_snapshot(report.revision);
+      store.write_snapshot(report.revision, editor->save_state());
+    }
+    {
+      std::lock_guard lock(mutex_);
+      recovered_at_ = report.recovered_at;
+    }
+    how += " at revision " + std::to_string(report.revision) + " (snapshot " +
+           std::to_string(report.snapshot_revision) + " + " + std::to_string(report.replayed) +
+           " records" + (report.recovered_at ? ", log damaged: recovered_at_revision" : "") + ")";
+  } catch (const std::exception& e) {
+    return lane_failed(e, "load");
+  }
+  lane_succeeded(std::move(editor), 1000 * seconds_since(start), " (restored" + how + ")");
 }
 
 void MeshEntry::send_ordered(std::function<void()> send) {
@@ -770,8 +748,7 @@ void MeshEntry::drain() {
 
   const std::uint64_t before = editor_->revision();
   const std::size_t vertex_count = editor_->positions().size() / 3;
-  bool all_changed = false;
-  std::vector<std::uint32_t> changed_ids;
+  changed_.reset(vertex_count);
   std::vector<std::uint32_t> changed_points;
   std::uint64_t generation = 0;
   bool appended = false;
@@ -809,10 +786,9 @@ void MeshEntry::drain() {
       }
     }
     if (outcome.result.all_changed) {
-      all_changed = true;
-    } else if (!all_changed) {
-      changed_ids.insert(changed_ids.end(), outcome.result.changed.begin(),
-                         outcome.result.changed.end());
+      changed_.add_all();
+    } else {
+      changed_.add(outcome.result.changed);
     }
     for (const json& pose : outcome.points)
       changed_points.push_back(pose["id"].get<std::uint32_t>());
@@ -864,16 +840,15 @@ void MeshEntry::drain() {
   auto subs = subscribers();
   std::vector<std::pair<std::shared_ptr<WsSession>, Delivery>> out;
   if (revision > before) {
-    std::sort(changed_ids.begin(), changed_ids.end());
-    changed_ids.erase(std::unique(changed_ids.begin(), changed_ids.end()), changed_ids.end());
-    const std::size_t changed = all_changed ? vertex_count : changed_ids.size();
+    const bool all_changed = changed_.all();
+    const std::size_t changed = changed_.size();
     const std::vector<float>& positions = editor_->positions();
     SharedText frame, update;
     const bool delta = !all_changed && protocol::delta_is_smaller(changed, vertex_count);
     if (!subs.empty()) {
       if (delta) {
         frame = shared_bytes(
-            protocol::encode_delta_frame(id_, revision, before, positions, changed_ids));
+            protocol::encode_delta_frame(id_, revision, before, positions, changed_.sorted()));
       } else {
         frame = shared_bytes(protocol::encode_positions_frame(id_, revision, positions));
         full_frame_ = frame;

@@ -18,6 +18,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/editor.hpp"
+#include "core/id_set.hpp"
 #include "core/mesh_io.hpp"
 #include "protocol/command_json.hpp"
 #include "protocol/error.hpp"
@@ -156,6 +157,17 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   void answer_only(std::vector<Queued>& items, std::vector<nlohmann::json>& replies);
   /// The lane job of a precompute: the model (or failure) handed to the strand.
   void run_precompute(Mesh mesh, ModelOptions options, double load_ms);
+  /// The lane job of a restart: the weights cache (or a precompute without it), the log
+  /// replayed; the editor (or failure) handed to the strand.
+  void run_recovery(const ModelOptions& options);
+  /// precompute_model in the lane (an arena of --precompute-threads, progress reported, stopped
+  /// by a deletion or the server stopping: throws PrecomputeCancelled), weights cache written.
+  DeformationModel precompute_in_lane(Mesh mesh, const ModelOptions& options);
+  /// A lane job failed in `stage` ("precompute", "load"): the mesh becomes failed (or, when
+  /// stopped, is left to its deletion), then lane_done (strand).
+  void lane_failed(const std::exception& e, const char* stage);
+  /// A lane job made `editor`: become_ready unless deleted meanwhile, then lane_done (strand).
+  void lane_succeeded(std::unique_ptr<MeshEditor> editor, double load_ms, std::string how);
   /// Progress callback of a precompute: records it; false when the mesh was deleted or the
   /// server stops.
   bool on_progress(const std::string& stage, double fraction, double overall);
@@ -223,6 +235,7 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   std::unique_ptr<MeshEditor> editor_;
   bool needs_restore_ = false;  ///< the editor may hold commands that were not stored
   std::vector<PointPose> last_poses_;
+  IdSet changed_;  // drain(): the vertices a batch changed (strand)
   double load_ms_ = 0;
   SharedText triangles_frame_;
   SharedText full_frame_;  ///< POSITIONS of full_frame_revision_, built on demand

@@ -103,6 +103,10 @@ std::string serve_usage() {
          "newest state (" +
          f(d.max_lag_ms) +
          ")\n"
+         "  --max-socket-unsent-bytes N  unsent bytes a WebSocket socket may hold; more wait "
+         "in its queue (0: the system's default) (" +
+         n(d.max_socket_unsent_bytes) +
+         ")\n"
          "  --max-message-bytes N     WebSocket text message (" +
          n(d.max_message_bytes) +
          ")\n"
@@ -221,6 +225,8 @@ ServerOptions parse_serve_options(const std::vector<std::string>& args) {
       o.max_inflight_commands = to_size(flag, value(), 1, 100'000);
     } else if (flag == "--max-lag-ms") {
       o.max_lag_ms = to_double(flag, value(), 1);
+    } else if (flag == "--max-socket-unsent-bytes") {
+      o.max_socket_unsent_bytes = to_size(flag, value(), 0, std::size_t{1} << 30);
     } else if (flag == "--max-message-bytes") {
       o.max_message_bytes = to_size(flag, value(), 256, big);
     } else if (flag == "--max-upload-bytes") {

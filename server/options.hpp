@@ -35,6 +35,10 @@ struct ServerOptions {
   /// A connection whose queued position frames are older than this many milliseconds gets
   /// them replaced by one STATE + POSITIONS of the newest revision (PROTOCOL.md 1.2).
   double max_lag_ms = 250;
+  /// Bytes a WebSocket connection's socket may hold not yet sent (TCP_NOTSENT_LOWAT); beyond,
+  /// frames wait in the connection's own queue, where the lag and queue bounds see them and
+  /// can coalesce them (0: the system's default, which can hide megabytes).
+  std::size_t max_socket_unsent_bytes = 131072;
   std::size_t max_message_bytes = std::size_t{1} << 20;  ///< one WebSocket text message
   std::size_t max_upload_bytes = std::size_t{64} << 20;  ///< one HTTP request body
   std::size_t max_vertices = 2'000'000;                  ///< vertices of an uploaded mesh

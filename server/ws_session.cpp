@@ -1,5 +1,9 @@
 #include "server/ws_session.hpp"
 
+#include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <sys/socket.h>
+
 #include <boost/asio/post.hpp>
 
 #include "protocol/client_message.hpp"
@@ -65,6 +69,14 @@ void WsSessionOn<Stream>::start(beast::http::request<beast::http::string_body> u
       }));
   ws_.read_message_max(16 * context_.options.max_message_bytes);
   ws_.write_buffer_bytes(64 * 1024);
+  if (const std::size_t unsent = context_.options.max_socket_unsent_bytes; unsent > 0) {
+    // Frames the kernel holds are out of reach of the lag bound: keep them few.
+    const int bytes = static_cast<int>(unsent);
+    if (::setsockopt(lowest().socket().native_handle(), IPPROTO_TCP, TCP_NOTSENT_LOWAT, &bytes,
+                     sizeof bytes) != 0) {
+      log_line("warning: connection " + id_ + ": TCP_NOTSENT_LOWAT not set");
+    }
+  }
   context_.track(self());
   ws_.async_accept(upgrade, [self = self()](beast::error_code ec) {
     if (ec) {
@@ -305,6 +317,18 @@ void WsSessionOn<Stream>::handle_command(protocol::CommandMessage message,
                 "this connection has " + std::to_string(in_flight_) +
                     " commands in flight (--max-inflight-commands " +
                     std::to_string(context_.options.max_inflight_commands) + ")",
+                request_id);
+    return;
+  }
+  if (target == open_mesh_ && (need_full_state_ || lagging())) {
+    // Pushed back: the frames of this connection's earlier edits have not reached it yet.
+    context_.metrics.commands_error.fetch_add(1);
+    context_.metrics.commands_busy.fetch_add(1);
+    reply_error(protocol::error_code::busy,
+                "this connection is more than --max-lag-ms (" +
+                    std::to_string(static_cast<long long>(context_.options.max_lag_ms)) +
+                    " ms) behind on mesh " + target->id() +
+                    "'s frames; send again once they arrive",
                 request_id);
     return;
   }

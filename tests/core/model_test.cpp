@@ -307,9 +307,12 @@ TEST(PrecomputeControl, RunsWithinTheCallersArena) {
   const DeformationModel outside = precompute_model(mesh);
   ModelOptions parallel_delaunay;
   parallel_delaunay.control_points.parallel_delaunay = true;
-  for (const auto& [concurrency, options] :
+  for (const auto& run :
        {std::pair{1, ModelOptions{}}, std::pair{2, ModelOptions{}}, std::pair{1, parallel_delaunay},
         std::pair{2, parallel_delaunay}}) {
+    // Plain names, not a structured binding: C++17 lambdas cannot capture those.
+    const int concurrency = run.first;
+    const ModelOptions& options = run.second;
     SCOPED_TRACE("arena of " + std::to_string(concurrency) +
                  (options.control_points.parallel_delaunay ? ", parallel Delaunay" : ""));
     ProgressLog log;

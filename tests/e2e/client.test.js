@@ -61,7 +61,16 @@ describe('protocol client in Node', { timeout: 60_000 }, () => {
     assert.equal(maxDifference(a.mesh.positions, served), 0);
     assert.equal(maxDifference(b.mesh.positions, served), 0);
     assert.ok(maxDifference(served, rest) > 0.1, 'the commands changed the mesh');
-    assert.deepEqual(updates.map((u) => u.command), ['move', 'rotate', 'scale', 'twist']);
+    // One update per applied batch (rotate and scale, sent together, may share one): they chain
+    // from revision to revision, cover the four commands, and each names its batch's last.
+    assert.equal(updates.reduce((sum, u) => sum + u.commands, 0), 4);
+    updates.forEach((u, i) => {
+      assert.equal(u.revision - u.base_revision, u.commands);
+      if (i > 0) assert.equal(u.base_revision, updates[i - 1].revision);
+    });
+    assert.equal(updates[updates.length - 1].revision, twisted.revision);
+    const named = updates.map((u) => u.command);
+    assert.ok(['move,rotate,scale,twist', 'move,scale,twist'].includes(named.join()), named.join());
     assert.ok(updates.every((u) => u.by === a.session));
     assert.deepEqual(b.mesh.controlPoints[0].position, a.mesh.controlPoints[0].position);
     assert.ok(a.latencyMs() > 0);

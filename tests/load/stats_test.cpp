@@ -53,5 +53,23 @@ TEST(Percentile, SummarySortsItsSamples) {
   EXPECT_EQ(empty.max, 0);
 }
 
+TEST(Percentile, P99ByPartTakesEachPartsOwnSamples) {
+  // 100 samples a second for 4 s; latency = 10 x the second, plus one slow one in second 2.
+  std::vector<TimedLatency> samples;
+  for (int i = 0; i < 400; ++i) samples.push_back({i / 100.0, 10.0 * (i / 100)});
+  samples.push_back({2.5, 999});
+  samples.push_back({-0.1, 1});  // before the start: the first part
+  samples.push_back({4.0, 40});  // at the end: the last part
+  const std::vector<double> p99 = p99_by_part(samples, 4.0, 4);
+  EXPECT_EQ(p99, (std::vector<double>{0, 10, 20, 30}));  // one slow sample of 101: not the p99
+  // Two slow samples of 102 are over 1%: the lower one is the p99.
+  samples.push_back({2.6, 998});
+  EXPECT_EQ(p99_by_part(samples, 4.0, 4)[2], 998);
+  EXPECT_EQ(p99_by_part(samples, 4.0, 8).size(), 8u);
+  EXPECT_EQ(p99_by_part({}, 4.0, 2), (std::vector<double>{0, 0}));
+  EXPECT_TRUE(p99_by_part(samples, 0, 4).empty());
+  EXPECT_TRUE(p99_by_part(samples, 4.0, 0).empty());
+}
+
 }  // namespace
 }  // namespace deformd::load

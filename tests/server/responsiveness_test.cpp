@@ -1,7 +1,8 @@
 // `deformd serve` under load (PROTOCOL.md 1.2 and 4): a precomputing mesh answers at once and
 // reports its progress, a ready mesh is served while another precomputes, DELETE stops a
 // precompute, queued commands of one gesture coalesce (latest wins) with every command
-// answered in order, the per-connection cap answers busy, and a lagging watcher is caught up.
+// answered in order, the per-connection cap answers busy, a lagging watcher is caught up, and a
+// connection behind on its frames is pushed back with busy.
 
 #include <cstdlib>
 #include <set>
@@ -339,6 +340,31 @@ TEST(FlowControl, CommandsBeyondTheConnectionsCapAreBusyAndAllAreAnsweredInOrder
   for (const json& reply : answered.parsed()) ASSERT_EQ(reply["ok"], true) << reply.dump();
 }
 
+/// `slow` (a tiny receive buffer, reading nothing) watches while `sender` twists (every frame a
+/// 400 KB POSITIONS) until the server has coalesced slow's frames (at most 60 s); returns how
+/// many twists that took.
+int twist_until_coalesced(ServerProcess& server, WsClient& sender, MeshView& view) {
+  const auto start = std::chrono::steady_clock::now();
+  int k = 0;
+  auto coalesced = [&] {
+    return metric_value(http_get(server.port(), "/metrics").body,
+                        "deformd_frames_coalesced_total") > 0;
+  };
+  while (std::chrono::steady_clock::now() - start < 60s) {
+    const json reply = command(sender, view,
+                               {{"op", "twist"},
+                                {"id", k},
+                                {"from", {0, 0, 0}},
+                                {"to", {0, 0, 4}},
+                                {"angle", 0.01 * (k + 1)}});
+    ++k;
+    EXPECT_EQ(reply["ok"], true) << reply.dump();
+    if (k % 5 == 0 && coalesced()) break;
+  }
+  EXPECT_TRUE(coalesced()) << "the lag bound never coalesced the slow client's frames";
+  return k;
+}
+
 TEST(FlowControl, AWatcherBeyondTheLagBoundIsCaughtUpWithOneState) {
   TempDir dir;
   // Frames of 400 KB: the sockets' buffers fill after a few. A byte bound too large to matter:
@@ -354,25 +380,7 @@ TEST(FlowControl, AWatcherBeyondTheLagBoundIsCaughtUpWithOneState) {
   WsClient sender(server.port());
   MeshView view;
   open_mesh(sender, view, "pillar");
-  // Twists (every frame a full POSITIONS) while `slow` reads nothing, until the server has
-  // coalesced its frames (at most 60 s: the sockets' buffers fill first).
-  const auto start = std::chrono::steady_clock::now();
-  int k = 0;
-  auto coalesced = [&] {
-    return metric_value(http_get(server.port(), "/metrics").body,
-                        "deformd_frames_coalesced_total") > 0;
-  };
-  while (std::chrono::steady_clock::now() - start < 60s) {
-    const json reply = command(sender, view,
-                               {{"op", "twist"},
-                                {"id", k},
-                                {"from", {0, 0, 0}},
-                                {"to", {0, 0, 4}},
-                                {"angle", 0.01 * (++k)}});
-    ASSERT_EQ(reply["ok"], true) << reply.dump();
-    if (k % 10 == 0 && coalesced()) break;
-  }
-  ASSERT_TRUE(coalesced()) << "the lag bound never coalesced the slow client's frames";
+  twist_until_coalesced(server, sender, view);
   // Now it reads: a STATE replaced what it missed, and it ends at the server's positions.
   bool saw_state = false;
   while (slow_view.revision < view.revision) {
@@ -388,6 +396,58 @@ TEST(FlowControl, AWatcherBeyondTheLagBoundIsCaughtUpWithOneState) {
   EXPECT_EQ(slow_view.positions, view.positions);
   const std::string metrics = http_get(server.port(), "/metrics").body;
   EXPECT_GT(metric_value(metrics, "deformd_frames_coalesced_total"), 0);
+}
+
+TEST(FlowControl, AConnectionBehindOnItsFramesIsPushedBackWithBusyThenServedAgain) {
+  TempDir dir;
+  const std::string mesh = dir.file("pillar.off");
+  write_mesh(subdivide_to(make_square_pillar(), 33'000), mesh);
+  ServerProcess server({"--inner", "32", "--outer", "32", "--mesh", mesh, "--max-lag-ms", "100",
+                        "--max-send-queue-bytes", "1099511627776"});
+  ASSERT_TRUE(server.wait_for_line("mesh pillar ready", 60s)) << server.log();
+  WsClient slow(server.port(), "/ws", 4096);
+  MeshView slow_view;
+  open_mesh(slow, slow_view, "pillar");
+  WsClient sender(server.port());
+  MeshView view;
+  open_mesh(sender, view, "pillar");
+  twist_until_coalesced(server, sender, view);
+  // slow, behind, edits: busy at once, nothing applied.
+  const std::uint64_t before = view.revision;
+  slow.send(json{{"op", "move"}, {"id", "late"}, {"points", {{{"id", 0}, {"by", {0, 0, 0.01}}}}}});
+  std::optional<json> answer;
+  bool saw_state = false;
+  int frames_before_state = 0;
+  while (!answer || slow_view.revision < view.revision) {
+    auto m = slow.read(10s);
+    ASSERT_TRUE(m) << "stuck at " << slow_view.revision;
+    if (m->binary) {
+      slow_view.apply(m->data);
+      frames_before_state += saw_state ? 0 : 1;
+      continue;
+    }
+    const json j = m->parsed();
+    if (j.value("id", json()) == "late") answer = j;
+    if (j["op"] == "state") saw_state = true;
+  }
+  ASSERT_TRUE(answer);
+  ASSERT_TRUE(answer->contains("error")) << answer->dump();
+  EXPECT_EQ((*answer)["error"]["code"], "busy") << answer->dump();
+  EXPECT_NE((*answer)["error"]["message"].get<std::string>().find("behind"), std::string::npos);
+  EXPECT_TRUE(saw_state);
+  // The socket holds at most --max-socket-unsent-bytes (128 KiB) not yet sent, so of the 400 KB
+  // frames the one being written (and at most one more) got past the queue; the rest waited
+  // where the lag bound replaced them (with the system's buffers: 4 frames, 1.6 MB, here).
+  EXPECT_LE(frames_before_state, 2);
+  EXPECT_EQ(slow_view.positions, view.positions);
+  // Caught up, its commands are served again.
+  const json served =
+      command(slow, slow_view,
+              {{"op", "move"}, {"id", "again"}, {"points", {{{"id", 0}, {"by", {0, 0, 0.01}}}}}});
+  EXPECT_EQ(served["ok"], true) << served.dump();
+  EXPECT_EQ(served["revision"], before + 1);
+  EXPECT_GT(metric_value(http_get(server.port(), "/metrics").body, "deformd_commands_busy_total"),
+            0);
 }
 
 }  // namespace
