@@ -8,7 +8,8 @@
 // nothing: the figure is what a server that only forwards frames reaches.
 //   node bench/bench_stream.mjs BUILD/app/deformd MESH [MESH ...] [--watchers N] [--seconds S]
 // Prints frames/s and MB/s received for each server and mesh.
-import { spawn, execFileSync } from 'node:child_process';
+import { spawn, execFile } from 'node:child_process';
+import { promisify } from 'node:util';
 import { readFileSync } from 'node:fs';
 import http from 'node:http';
 import { WebSocketServer } from 'ws';
@@ -160,11 +161,19 @@ function startNode(id, opened) {
   return new Promise((resolve) => server.listen(0, '127.0.0.1', () => resolve({ server, wss, port: server.address().port })));
 }
 
-function runLoad(port, id) {
-  const out = execFileSync(binary, ['load', '--url', `ws://127.0.0.1:${port}/ws`, '--mesh', id, '--mode', 'twist',
-    '--clients', '1', '--watchers', String(watchers), '--duration', String(seconds), '--rate', '1000', '--json'],
-  { encoding: 'utf8', maxBuffer: 1 << 24 });
-  return JSON.parse(out);
+/** Runs `deformd load` against PORT; resolves with its --json summary. Asynchronous: the Node
+ *  server it may be measuring runs in this process's event loop. */
+async function runLoad(port, id) {
+  const args = ['load', '--url', `ws://127.0.0.1:${port}/ws`, '--mesh', id, '--mode', 'twist', '--clients', '1',
+    '--watchers', String(watchers), '--duration', String(seconds), '--rate', '1000', '--json'];
+  try {
+    const { stdout } = await promisify(execFile)(binary, args, { encoding: 'utf8', maxBuffer: 1 << 24 });
+    return JSON.parse(stdout);
+  } catch (error) {
+    // Exit status 1: errors or inconsistent copies, still a summary (shown as such).
+    if (error.code === 1 && error.stdout) return JSON.parse(error.stdout);
+    throw error;
+  }
 }
 
 console.log(`streaming: 1 client twisting at up to 1000 Hz + ${watchers} watchers, ${seconds} s a run; ` +
@@ -173,10 +182,10 @@ for (const mesh of meshes) {
   const deformd = await startDeformd(mesh);
   const opened = await fetchOpened(deformd.port, deformd.id);
   const frameMb = opened.positions.length / 1e6;
-  const ours = runLoad(deformd.port, deformd.id);
+  const ours = await runLoad(deformd.port, deformd.id);
   deformd.child.kill('SIGTERM');
   const node = await startNode(deformd.id, opened);
-  const theirs = runLoad(node.port, deformd.id);
+  const theirs = await runLoad(node.port, deformd.id);
   node.wss.close();
   node.server.close();
   const line = (name, r) => `  ${name.padEnd(8)} ${r.updates_per_s.toFixed(1).padStart(8)} frames/s  ` +
