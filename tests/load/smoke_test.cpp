@@ -149,9 +149,12 @@ class LoadSmoke : public ::testing::Test {
 };
 
 TEST_F(LoadSmoke, DemoBunnyMixedWithWatchers) {
+  // 5 Hz a client: four clients twisting one mesh, each its own gesture, cost a twist's set-up
+  // every time (about 4 ms in Release, far more under the sanitizers with other tests beside
+  // it, where 60 Hz left commands unanswered after the 10 s wait). A smoke run, not a load.
   const LoadRun run =
       run_deformd({"load", "--url", url_, "--mesh", "bunny", "--clients", "4", "--watchers", "2",
-                   "--duration", "3", "--mode", "mixed", "--json"});
+                   "--duration", "3", "--rate", "5", "--mode", "mixed", "--json"});
   const json summary = check_summary(run, 4);
   EXPECT_NEAR(summary.value("duration_s", 0.0), 3.0, 0.1) << run.out;
   // The server counted the commands it was sent.
