@@ -365,22 +365,43 @@ int twist_until_coalesced(ServerProcess& server, WsClient& sender, MeshView& vie
   return k;
 }
 
-TEST(FlowControl, AWatcherBeyondTheLagBoundIsCaughtUpWithOneState) {
+/// A server whose frames are 400 KB (the sockets' buffers fill after a few) with a lag bound of
+/// 100 ms and a byte bound too large to matter (only the lag bound can coalesce); `slow` (a tiny
+/// receive buffer, reading nothing) and `sender` have the mesh open, and `sender` has twisted
+/// until slow's frames were coalesced.
+struct SlowWatcher {
   TempDir dir;
-  // Frames of 400 KB: the sockets' buffers fill after a few. A byte bound too large to matter:
-  // only the lag bound can coalesce.
-  const std::string mesh = dir.file("pillar.off");
-  write_mesh(subdivide_to(make_square_pillar(), 33'000), mesh);
-  ServerProcess server({"--inner", "32", "--outer", "32", "--mesh", mesh, "--max-lag-ms", "100",
-                        "--max-send-queue-bytes", "1099511627776"});
-  ASSERT_TRUE(server.wait_for_line("mesh pillar ready", 60s)) << server.log();
-  WsClient slow(server.port(), "/ws", 4096);
+  ServerProcess server{arguments(dir.file("pillar.off"))};
+  WsClient slow{server.port(), "/ws", 4096};
   MeshView slow_view;
-  open_mesh(slow, slow_view, "pillar");
-  WsClient sender(server.port());
+  WsClient sender{server.port()};
   MeshView view;
-  open_mesh(sender, view, "pillar");
-  twist_until_coalesced(server, sender, view);
+
+  SlowWatcher() {
+    if (!server.wait_for_line("mesh pillar ready", 60s)) {
+      throw std::runtime_error("mesh pillar not ready: " + server.log());
+    }
+    open_mesh(slow, slow_view, "pillar");
+    open_mesh(sender, view, "pillar");
+    twist_until_coalesced(server, sender, view);
+  }
+
+  /// Writes the mesh to `mesh`; the server's flags.
+  static std::vector<std::string> arguments(const std::string& mesh) {
+    write_mesh(subdivide_to(make_square_pillar(), 33'000), mesh);
+    return {"--inner",      "32",     "--outer",
+            "32",           "--mesh", mesh,
+            "--max-lag-ms", "100",    "--max-send-queue-bytes",
+            "1099511627776"};
+  }
+};
+
+TEST(FlowControl, AWatcherBeyondTheLagBoundIsCaughtUpWithOneState) {
+  SlowWatcher w;
+  ServerProcess& server = w.server;
+  WsClient& slow = w.slow;
+  MeshView& slow_view = w.slow_view;
+  const MeshView& view = w.view;
   // Now it reads: a STATE replaced what it missed, and it ends at the server's positions.
   bool saw_state = false;
   while (slow_view.revision < view.revision) {
@@ -399,19 +420,11 @@ TEST(FlowControl, AWatcherBeyondTheLagBoundIsCaughtUpWithOneState) {
 }
 
 TEST(FlowControl, AConnectionBehindOnItsFramesIsPushedBackWithBusyThenServedAgain) {
-  TempDir dir;
-  const std::string mesh = dir.file("pillar.off");
-  write_mesh(subdivide_to(make_square_pillar(), 33'000), mesh);
-  ServerProcess server({"--inner", "32", "--outer", "32", "--mesh", mesh, "--max-lag-ms", "100",
-                        "--max-send-queue-bytes", "1099511627776"});
-  ASSERT_TRUE(server.wait_for_line("mesh pillar ready", 60s)) << server.log();
-  WsClient slow(server.port(), "/ws", 4096);
-  MeshView slow_view;
-  open_mesh(slow, slow_view, "pillar");
-  WsClient sender(server.port());
-  MeshView view;
-  open_mesh(sender, view, "pillar");
-  twist_until_coalesced(server, sender, view);
+  SlowWatcher w;
+  ServerProcess& server = w.server;
+  WsClient& slow = w.slow;
+  MeshView& slow_view = w.slow_view;
+  const MeshView& view = w.view;
   // slow, behind, edits: busy at once, nothing applied.
   const std::uint64_t before = view.revision;
   slow.send(json{{"op", "move"}, {"id", "late"}, {"points", {{{"id", 0}, {"by", {0, 0, 0.01}}}}}});
