@@ -8,11 +8,9 @@ deformd_add_test(test_load_units
 
 # One ctest test named test_load_smoke (the whole program): it starts servers and runs the tool.
 add_executable(test_load_smoke smoke_test.cpp)
-target_link_libraries(test_load_smoke PRIVATE deformd::core deformd::protocol Boost::system
-  Threads::Threads GTest::gtest GTest::gtest_main)
+target_link_libraries(test_load_smoke PRIVATE deformd_test_server_harness GTest::gtest_main)
 target_include_directories(test_load_smoke PRIVATE ${CMAKE_SOURCE_DIR}/tests)
 target_compile_definitions(test_load_smoke PRIVATE
-  BOOST_BEAST_USE_STD_STRING_VIEW
   DEFORMD_TESTDATA_DIR="${DEFORMD_TESTDATA_DIR}"
   DEFORMD_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
   DEFORMD_BINARY="$<TARGET_FILE:deformd>")

@@ -5,10 +5,16 @@
 
 #include <fcntl.h>
 #include <poll.h>
+#include <signal.h>
+#include <sys/prctl.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include <gtest/gtest.h>
 
+#include <regex>
 #include <set>
+#include <stdexcept>
 
 #include "server/server_harness.hpp"
 

@@ -1,5 +1,13 @@
 # Integration tests: the real `deformd serve` on 127.0.0.1, driven by Beast clients.
-set(DEFORMD_SERVER_TEST_LIBS deformd::core deformd::protocol Boost::system Threads::Threads)
+# The harness (server_harness.hpp) is compiled once: its Beast clients are heavy to instantiate.
+add_library(deformd_test_server_harness STATIC server_harness.cpp)
+target_link_libraries(deformd_test_server_harness PUBLIC deformd::core deformd::protocol
+  Boost::system Threads::Threads GTest::gtest)
+target_include_directories(deformd_test_server_harness PUBLIC ${CMAKE_SOURCE_DIR}/tests)
+target_compile_definitions(deformd_test_server_harness
+  PUBLIC BOOST_BEAST_USE_STD_STRING_VIEW
+  PRIVATE DEFORMD_BINARY="$<TARGET_FILE:deformd>")
+set(DEFORMD_SERVER_TEST_LIBS deformd_test_server_harness)
 deformd_add_test(test_server_ws ws_test.cpp LIBS ${DEFORMD_SERVER_TEST_LIBS})
 deformd_add_test(test_server_http http_test.cpp LIBS ${DEFORMD_SERVER_TEST_LIBS})
 deformd_add_test(test_server_bad_inputs bad_inputs_test.cpp LIBS ${DEFORMD_SERVER_TEST_LIBS})
@@ -12,8 +20,3 @@ deformd_add_test(test_server_durability durability_test.cpp LIBS ${DEFORMD_SERVE
 deformd_add_test(test_server_responsiveness responsiveness_test.cpp LIBS ${DEFORMD_SERVER_TEST_LIBS})
 deformd_add_test(test_server_options options_test.cpp LIBS deformd::server)
 deformd_add_test(test_server_access_rules access_unit_test.cpp LIBS deformd::server)
-foreach(test test_server_ws test_server_http test_server_bad_inputs test_server_connections
-        test_server_hardening test_server_access test_server_tls test_server_nginx
-        test_server_durability test_server_responsiveness)
-  target_compile_definitions(${test} PRIVATE BOOST_BEAST_USE_STD_STRING_VIEW)
-endforeach()

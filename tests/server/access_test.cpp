@@ -5,7 +5,14 @@
 
 #include <regex>
 
-#include "server_harness.hpp"
+#include <signal.h>
+#include <sys/wait.h>
+#include <fstream>
+#include <iterator>
+#include <stdexcept>
+#include <tuple>
+
+#include "beast_harness.hpp"
 
 namespace deformd::test {
 namespace {
@@ -184,7 +191,7 @@ TEST_F(Access, WebSocketTokensRolesAndSubprotocol) {
   // and never repeats the token.
   WsClient editor(port_, "/ws?mesh=pillar", 0,
                   {{"Sec-WebSocket-Protocol", "deformd, deformd.bearer." + edit_token}});
-  EXPECT_EQ(editor.upgrade_response()[http::field::sec_websocket_protocol], "deformd");
+  EXPECT_EQ(editor.upgrade_header("Sec-WebSocket-Protocol"), "deformd");
   EXPECT_EQ(editor.request({{"op", "hello"}})["role"], "edit");
   MeshView editor_view;
   open_mesh(editor, editor_view, "pillar");
@@ -409,7 +416,7 @@ TEST_F(Access, NoTokenMeansEveryoneEditsOnLoopback) {
   EXPECT_NE(server_->log().find("editor: http://127.0.0.1:" + std::to_string(port_) + "/\n"),
             std::string::npos);
   WsClient client(port_, "/ws", 0, {{"Sec-WebSocket-Protocol", "deformd"}});
-  EXPECT_EQ(client.upgrade_response()[http::field::sec_websocket_protocol], "deformd");
+  EXPECT_EQ(client.upgrade_header("Sec-WebSocket-Protocol"), "deformd");
   EXPECT_EQ(client.request({{"op", "hello"}})["role"], "edit");
 }
 

@@ -9,7 +9,9 @@
 #include <memory>
 #include <string_view>
 
-#include "server_harness.hpp"
+#include <stdexcept>
+
+#include "beast_harness.hpp"
 
 namespace deformd::test {
 namespace {

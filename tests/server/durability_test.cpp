@@ -9,6 +9,9 @@
 #include <random>
 #include <set>
 #include <sstream>
+#include <algorithm>
+#include <atomic>
+#include <iterator>
 
 #include "server_harness.hpp"
 

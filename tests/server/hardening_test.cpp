@@ -3,6 +3,8 @@
 // is answered, changes nothing, and leaves the server alive, responsive and bounded in memory.
 
 #include <sys/stat.h>
+#include <fstream>
+#include <iterator>
 
 #include "server_harness.hpp"
 

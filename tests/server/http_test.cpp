@@ -1,6 +1,8 @@
 // `deformd serve` over HTTP: uploads (PUT idempotent, POST), background precomputation seen
 // over WebSocket and GET, export, command batches, delete, health, metrics, static files, limits.
 
+#include <fstream>
+
 #include "server_harness.hpp"
 
 namespace deformd::test {

@@ -2,9 +2,15 @@
 // loopback port and passes HTTP and WebSocket on to deformd, whose Host, Origin and token rules
 // still hold behind it. nginx comes from scripts/setup.sh --services.
 
+#include <signal.h>
+#include <sys/prctl.h>
 #include <sys/socket.h>
+#include <sys/wait.h>
 
 #include <boost/algorithm/string/replace.hpp>
+#include <fstream>
+#include <iterator>
+#include <stdexcept>
 
 #include "tls_client.hpp"
 

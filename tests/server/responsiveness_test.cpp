@@ -6,6 +6,10 @@
 
 #include <cstdlib>
 #include <set>
+#include <algorithm>
+#include <fstream>
+#include <iterator>
+#include <stdexcept>
 
 #include "core/editor.hpp"
 #include "core/model.hpp"

@@ -1,40 +1,28 @@
 #pragma once
-// Test harness for the server integration tests: starts the real `deformd serve` as a child
-// process on a port the OS picks, and drives it with Beast WebSocket and HTTP clients. Every
-// wait is bounded in time; the child is killed when the harness goes.
-
-#include <signal.h>
-#include <sys/prctl.h>
-#include <sys/types.h>
-#include <sys/wait.h>
-#include <unistd.h>
+// Helpers for the server's integration tests: a temporary directory, `deformd serve` as a child
+// process, a WebSocket client and HTTP requests with a bounded wait on every operation, and a
+// client-side copy of a mesh kept by the binary frames. Declared here without Beast (compiled
+// once, in server_harness.cpp: the Beast clients are what made every test slow to build); tests
+// that drive sockets themselves include beast_harness.hpp.
 
 #include <gtest/gtest.h>
+#include <sys/types.h>
 
-#include <algorithm>
-#include <atomic>
+#include <boost/beast/http/verb.hpp>
+#include <boost/system/error_code.hpp>
 #include <chrono>
 #include <condition_variable>
 #include <cstdint>
-#include <cstdio>
 #include <filesystem>
-#include <fstream>
 #include <map>
+#include <memory>
 #include <mutex>
+#include <nlohmann/json.hpp>
 #include <optional>
-#include <regex>
-#include <stdexcept>
 #include <string>
 #include <thread>
+#include <utility>
 #include <vector>
-
-#include <boost/asio/connect.hpp>
-#include <boost/asio/io_context.hpp>
-#include <boost/asio/ip/tcp.hpp>
-#include <boost/beast/core.hpp>
-#include <boost/beast/http.hpp>
-#include <boost/beast/websocket.hpp>
-#include <nlohmann/json.hpp>
 
 #include "core/generate.hpp"
 #include "core/mesh_io.hpp"
@@ -42,25 +30,17 @@
 
 namespace deformd::test {
 
-namespace net = boost::asio;
-namespace beast = boost::beast;
-namespace http = beast::http;
-namespace websocket = beast::websocket;
+namespace http = boost::beast::http;
 using nlohmann::json;
 using namespace std::chrono_literals;
 
 /// A temporary directory removed at the end.
 class TempDir {
  public:
-  TempDir() {
-    std::string pattern = (std::filesystem::temp_directory_path() / "deformd-test-XXXXXX").string();
-    if (!mkdtemp(pattern.data())) throw std::runtime_error("mkdtemp failed");
-    path_ = pattern;
-  }
-  ~TempDir() {
-    std::error_code ignored;
-    std::filesystem::remove_all(path_, ignored);
-  }
+  TempDir();
+  ~TempDir();
+  TempDir(const TempDir&) = delete;
+  TempDir& operator=(const TempDir&) = delete;
   std::string file(const std::string& name) const { return (path_ / name).string(); }
 
  private:
@@ -68,89 +48,23 @@ class TempDir {
 };
 
 /// A small pillar (4 x 4 x 12 cells) written as OFF: quick to precompute.
-inline std::string write_small_pillar(const TempDir& dir, const std::string& name = "pillar.off") {
-  PillarOptions options;
-  options.across = 4;
-  options.along = 12;
-  const std::string path = dir.file(name);
-  write_mesh(make_square_pillar(options), path);
-  return path;
-}
+std::string write_small_pillar(const TempDir& dir, const std::string& name = "pillar.off");
 
-/// `deformd serve --host 127.0.0.1 --port 0 ARGS...` as a child process.
+/// `deformd serve --host 127.0.0.1 --port 0 ARGS...` as a child process (with --ephemeral unless
+/// ARGS name --data-dir or --ephemeral). Its standard error is collected in log().
 class ServerProcess {
  public:
-  /// env: "NAME=VALUE" entries added to the server's environment.
+  /// env: "NAME=VALUE" entries added to the server's environment. Throws std::runtime_error when
+  /// the server does not say where it listens within 20 s.
   explicit ServerProcess(const std::vector<std::string>& args,
-                         const std::vector<std::string>& env = {}) {
-    int fds[2];
-    if (pipe(fds) != 0) throw std::runtime_error("pipe failed");
-    std::vector<std::string> argv_strings{DEFORMD_BINARY, "serve",  "--host",
-                                          "127.0.0.1",    "--port", "0"};
-    argv_strings.insert(argv_strings.end(), args.begin(), args.end());
-    // Memory only unless the test gives a data directory: tests must not see each other's meshes.
-    const auto has = [&](const char* flag) {
-      return std::any_of(args.begin(), args.end(),
-                         [&](const std::string& a) { return a.rfind(flag, 0) == 0; });
-    };
-    if (!has("--data-dir") && !has("--ephemeral")) argv_strings.push_back("--ephemeral");
-    pid_ = fork();
-    if (pid_ < 0) throw std::runtime_error("fork failed");
-    if (pid_ == 0) {
-      // Dies with the test process, even when that one aborts: an orphaned server would keep
-      // the test's output open and ctest waiting.
-      prctl(PR_SET_PDEATHSIG, SIGKILL);
-      dup2(fds[1], STDERR_FILENO);
-      close(fds[0]);
-      close(fds[1]);
-      for (const std::string& entry : env) putenv(const_cast<char*>(entry.c_str()));
-      std::vector<char*> argv;
-      for (auto& s : argv_strings) argv.push_back(s.data());
-      argv.push_back(nullptr);
-      execv(argv[0], argv.data());
-      _exit(127);
-    }
-    close(fds[1]);
-    reader_ = std::thread([this, fd = fds[0]] {
-      char buffer[4096];
-      for (;;) {
-        const ssize_t n = read(fd, buffer, sizeof buffer);
-        if (n <= 0) break;
-        std::lock_guard lock(mutex_);
-        log_.append(buffer, static_cast<std::size_t>(n));
-        changed_.notify_all();
-      }
-      close(fd);
-      std::lock_guard lock(mutex_);
-      eof_ = true;
-      changed_.notify_all();
-    });
-    // The port is read while the log is locked: the reader thread may grow the log after.
-    const std::regex listening(R"(listening on https?://127\.0\.0\.1:(\d+)/)");
-    const auto read_port = [&](const std::string& log) {
-      std::smatch match;
-      if (!std::regex_search(log, match, listening)) return false;
-      port_ = static_cast<std::uint16_t>(std::stoi(match[1].str()));
-      return true;
-    };
-    if (!wait_for_log(read_port, 20s)) {
-      stop_child(SIGKILL);
-      throw std::runtime_error("the server did not start; its log:\n" + log());
-    }
-  }
-
-  ~ServerProcess() {
-    if (pid_ > 0) stop_child(SIGKILL);
-    if (reader_.joinable()) reader_.join();
-  }
+                         const std::vector<std::string>& env = {});
+  ~ServerProcess();
+  ServerProcess(const ServerProcess&) = delete;
+  ServerProcess& operator=(const ServerProcess&) = delete;
 
   std::uint16_t port() const { return port_; }
   pid_t pid() const { return pid_; }
-
-  std::string log() const {
-    std::lock_guard lock(mutex_);
-    return log_;
-  }
+  std::string log() const;
 
   /// Waits until `done(log)` holds; false after `timeout`.
   template <class Predicate>
@@ -159,35 +73,13 @@ class ServerProcess {
     return changed_.wait_for(lock, timeout, [&] { return done(log_) || eof_; }) && done(log_);
   }
 
-  bool wait_for_line(const std::string& text, std::chrono::milliseconds timeout = 10s) {
-    return wait_for_log([&](const std::string& log) { return log.find(text) != std::string::npos; },
-                        timeout);
-  }
+  bool wait_for_line(const std::string& text, std::chrono::milliseconds timeout = 10s);
 
   /// Sends `signal` and waits (bounded) for the exit; returns the exit status, or -1.
-  int terminate(int signal, std::chrono::milliseconds timeout = 10s) {
-    if (pid_ <= 0) return -1;
-    kill(pid_, signal);
-    const auto deadline = std::chrono::steady_clock::now() + timeout;
-    int status = 0;
-    while (std::chrono::steady_clock::now() < deadline) {
-      if (waitpid(pid_, &status, WNOHANG) == pid_) {
-        pid_ = -1;
-        return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-      }
-      std::this_thread::sleep_for(20ms);
-    }
-    stop_child(SIGKILL);
-    return -1;
-  }
+  int terminate(int signal, std::chrono::milliseconds timeout = 10s);
 
  private:
-  void stop_child(int signal) {
-    kill(pid_, signal);
-    int status = 0;
-    waitpid(pid_, &status, 0);
-    pid_ = -1;
-  }
+  void stop_child(int signal);
 
   pid_t pid_ = -1;
   std::uint16_t port_ = 0;
@@ -197,27 +89,6 @@ class ServerProcess {
   std::string log_;
   bool eof_ = false;
 };
-
-/// Runs one asynchronous operation on `io` to completion or `timeout` (then cancels it).
-template <class Start>
-beast::error_code run_bounded(net::io_context& io, beast::tcp_stream& stream, Start start,
-                              std::chrono::milliseconds timeout) {
-  bool done = false;
-  beast::error_code result;
-  start([&](beast::error_code ec, auto&&...) {
-    result = ec;
-    done = true;
-  });
-  io.restart();
-  io.run_for(timeout);
-  if (!done) {
-    stream.socket().cancel();
-    io.restart();
-    io.run_for(1s);
-    return beast::error::timeout;
-  }
-  return result;
-}
 
 struct Message {
   bool binary = false;
@@ -232,68 +103,25 @@ class WsClient {
  public:
   /// receive_buffer: SO_RCVBUF for a client meant to be slow (0: the default).
   /// headers: added to the upgrade request (e.g. Authorization, Origin, Sec-WebSocket-Protocol).
-  /// Throws std::runtime_error when the upgrade is refused; upgrade_status() then says how.
+  /// Throws std::runtime_error when the connection or the upgrade fails.
   explicit WsClient(std::uint16_t port, const std::string& target = "/ws", int receive_buffer = 0,
-                    const Headers& headers = {})
-      : ws_(io_) {
-    auto& stream = beast::get_lowest_layer(ws_);
-    stream.socket().open(net::ip::tcp::v4());
-    if (receive_buffer > 0) {
-      stream.socket().set_option(net::socket_base::receive_buffer_size(receive_buffer));
-    }
-    const net::ip::tcp::endpoint endpoint(net::ip::make_address("127.0.0.1"), port);
-    if (auto ec = run_bounded(
-            io_, stream, [&](auto h) { stream.async_connect(endpoint, h); }, 5s)) {
-      throw std::runtime_error("connect: " + ec.message());
-    }
-    ws_.set_option(websocket::stream_base::decorator([headers](websocket::request_type& req) {
-      for (const auto& [name, value] : headers) req.set(name, value);
-    }));
-    std::string host = "127.0.0.1";
-    for (const auto& [name, value] : headers) {
-      if (name == "Host") host = value;
-    }
-    if (auto ec = run_bounded(
-            io_, stream,
-            [&](auto h) { ws_.async_handshake(upgrade_response_, host, target, h); }, 5s)) {
-      throw std::runtime_error("handshake: " + ec.message() + " (HTTP " +
-                               std::to_string(upgrade_response_.result_int()) + ")");
-    }
-  }
+                    const Headers& headers = {});
+  ~WsClient();
+  WsClient(const WsClient&) = delete;
+  WsClient& operator=(const WsClient&) = delete;
 
-  /// The status of the upgrade's answer (101 when accepted) and its headers.
-  const websocket::response_type& upgrade_response() const { return upgrade_response_; }
+  /// A header of the upgrade's answer ("" when absent).
+  std::string upgrade_header(const std::string& name) const;
 
-  void send(const std::string& data, bool binary = false) {
-    ws_.binary(binary);
-    auto& stream = beast::get_lowest_layer(ws_);
-    if (auto ec = run_bounded(
-            io_, stream, [&](auto h) { ws_.async_write(net::buffer(data), h); }, 10s)) {
-      throw std::runtime_error("write: " + ec.message());
-    }
-  }
+  /// Throws std::runtime_error when the write fails or takes more than 10 s.
+  void send(const std::string& data, bool binary = false);
   void send(const json& message) { send(message.dump()); }
 
-  /// The next message, or nullopt after `timeout` or when the connection ends.
-  std::optional<Message> read(std::chrono::milliseconds timeout = 5s) {
-    buffer_.clear();
-    auto& stream = beast::get_lowest_layer(ws_);
-    const auto ec = run_bounded(
-        io_, stream, [&](auto h) { ws_.async_read(buffer_, h); }, timeout);
-    if (ec) {
-      last_error_ = ec;
-      return std::nullopt;
-    }
-    return Message{ws_.got_binary(), beast::buffers_to_string(buffer_.data())};
-  }
+  /// The next message, or nullopt after `timeout` or when the connection ends (last_error()).
+  std::optional<Message> read(std::chrono::milliseconds timeout = 5s);
 
   /// The next message, which must be JSON text.
-  json read_json(std::chrono::milliseconds timeout = 5s) {
-    auto m = read(timeout);
-    if (!m) throw std::runtime_error("no message: " + last_error_.message());
-    if (m->binary) throw std::runtime_error("expected text, got a binary frame");
-    return m->parsed();
-  }
+  json read_json(std::chrono::milliseconds timeout = 5s);
 
   /// Sends `request` and returns the next text message (its reply).
   json request(const json& request) {
@@ -301,15 +129,13 @@ class WsClient {
     return read_json();
   }
 
-  bool is_open() const { return ws_.is_open(); }
-  beast::error_code last_error() const { return last_error_; }
+  bool is_open() const;
+  boost::system::error_code last_error() const { return last_error_; }
 
  private:
-  net::io_context io_;
-  websocket::stream<beast::tcp_stream> ws_;
-  websocket::response_type upgrade_response_;
-  beast::flat_buffer buffer_;
-  beast::error_code last_error_;
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+  boost::system::error_code last_error_;
 };
 
 /// A client's copy of a mesh's positions, kept by the binary frames it receives.
@@ -320,63 +146,14 @@ struct MeshView {
   bool have_positions = false;
 
   /// Applies one binary frame; fails the test for a frame that does not fit.
-  void apply(const std::string& bytes) {
-    const auto decoded = protocol::decode_frame(bytes);
-    ASSERT_TRUE(decoded.ok()) << decoded.error().message;
-    const auto& f = decoded.value();
-    switch (f.type) {
-      case protocol::FrameType::triangles:
-        triangles = f.indices;
-        break;
-      case protocol::FrameType::positions:
-        positions = f.positions;
-        revision = f.revision;
-        have_positions = true;
-        break;
-      case protocol::FrameType::delta:
-        ASSERT_TRUE(have_positions);
-        ASSERT_EQ(f.base_revision, revision) << "delta does not follow the client's state";
-        ASSERT_EQ(positions.size(), 3u * f.vertex_count);
-        for (std::size_t k = 0; k < f.indices.size(); ++k) {
-          for (int c = 0; c < 3; ++c) positions[3 * f.indices[k] + c] = f.positions[3 * k + c];
-        }
-        revision = f.revision;
-        break;
-    }
-  }
+  void apply(const std::string& bytes);
 };
 
 /// Opens `mesh` on `client`: the reply, METADATA, TRIANGLES, POSITIONS. Returns the metadata.
-inline json open_mesh(WsClient& client, MeshView& view, const std::string& mesh) {
-  const json reply = client.request({{"op", "open"}, {"mesh", mesh}, {"id", "open"}});
-  EXPECT_EQ(reply.value("ok", false), true) << reply.dump();
-  EXPECT_EQ(reply["state"], "ready") << reply.dump();
-  const json metadata = client.read_json();
-  EXPECT_EQ(metadata["op"], "metadata");
-  for (int k = 0; k < 2; ++k) {
-    auto m = client.read();
-    if (!m || !m->binary) {
-      ADD_FAILURE() << "expected the binary frames after metadata";
-      return metadata;
-    }
-    view.apply(m->data);
-  }
-  return metadata;
-}
+json open_mesh(WsClient& client, MeshView& view, const std::string& mesh);
 
 /// Sends one command and reads its reply and binary frame (for a client with the mesh open).
-inline json command(WsClient& client, MeshView& view, const json& cmd) {
-  const json reply = client.request(cmd);
-  if (reply.contains("error")) return reply;
-  auto frame = client.read();
-  if (!frame || !frame->binary) {
-    ADD_FAILURE() << "expected a binary frame after " << reply.dump();
-    return reply;
-  }
-  view.apply(frame->data);
-  EXPECT_EQ(view.revision, reply["revision"].get<std::uint64_t>());
-  return reply;
-}
+json command(WsClient& client, MeshView& view, const json& cmd);
 
 struct HttpResult {
   unsigned status = 0;
@@ -394,60 +171,15 @@ struct HttpResult {
 
 /// The Content-Type a request of the API needs: application/json for commands,
 /// application/octet-stream for an upload that names its ?format=, none otherwise.
-inline std::string natural_content_type(http::verb method, const std::string& target) {
-  if (method != http::verb::post && method != http::verb::put) return "";
-  if (target.find("/commands") != std::string::npos) return "application/json";
-  if (target.find("format=") != std::string::npos) return "application/octet-stream";
-  return "";
-}
+std::string natural_content_type(http::verb method, const std::string& target);
 
 /// One HTTP/1.1 request on a fresh connection. `target` is sent as is. content_type "": the
 /// natural one (natural_content_type); "-": no Content-Type. `headers` are added (a Host in them
-/// replaces the default 127.0.0.1).
-inline HttpResult http_request(std::uint16_t port, http::verb method, const std::string& target,
-                               const std::string& body = "", const std::string& content_type = "",
-                               const Headers& headers = {}) {
-  net::io_context io;
-  beast::tcp_stream stream(io);
-  const net::ip::tcp::endpoint endpoint(net::ip::make_address("127.0.0.1"), port);
-  if (auto ec = run_bounded(
-          io, stream, [&](auto h) { stream.async_connect(endpoint, h); }, 5s)) {
-    throw std::runtime_error("connect: " + ec.message());
-  }
-  http::request<http::string_body> req{method, target, 11};
-  req.set(http::field::host, "127.0.0.1");
-  const std::string type =
-      content_type.empty() ? natural_content_type(method, target) : content_type;
-  if (!type.empty() && type != "-") req.set(http::field::content_type, type);
-  for (const auto& [name, value] : headers) req.set(name, value);
-  req.body() = body;
-  req.prepare_payload();
-  if (auto ec = run_bounded(
-          io, stream, [&](auto h) { http::async_write(stream, req, h); }, 10s)) {
-    // The server may answer and close before reading a body over its limit: read the answer.
-    if (ec != net::error::broken_pipe && ec != net::error::connection_reset) {
-      throw std::runtime_error("write: " + ec.message());
-    }
-  }
-  beast::flat_buffer buffer;
-  http::response_parser<http::string_body> parser;
-  parser.body_limit(std::uint64_t{1} << 30);
-  if (method == http::verb::head) parser.skip(true);  // a HEAD answer has no body
-  if (auto ec = run_bounded(
-          io, stream, [&](auto h) { http::async_read(stream, buffer, parser, h); }, 10s)) {
-    throw std::runtime_error("read: " + ec.message());
-  }
-  auto res = parser.release();
-  HttpResult result{res.result_int(), res.body(), std::string(res[http::field::content_type]),
-                    std::string(res[http::field::allow]), std::string(res[http::field::location]),
-                    {}};
-  for (const auto& field : res) {
-    std::string name(field.name_string());
-    for (char& c : name) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-    result.headers[name] = std::string(field.value());
-  }
-  return result;
-}
+/// replaces the default 127.0.0.1). Throws std::runtime_error when a step fails or takes more
+/// than its bound (5 s to connect, 10 s to write, 10 s to read).
+HttpResult http_request(std::uint16_t port, http::verb method, const std::string& target,
+                        const std::string& body = "", const std::string& content_type = "",
+                        const Headers& headers = {});
 
 inline HttpResult http_get(std::uint16_t port, const std::string& target) {
   return http_request(port, http::verb::get, target);
@@ -458,10 +190,6 @@ inline std::vector<float> read_positions(const std::string& path) {
 }
 
 /// The value of a Prometheus sample line "NAME VALUE" in `text` (-1 when missing).
-inline double metric_value(const std::string& text, const std::string& name) {
-  const std::size_t at = text.find("\n" + name + " ");
-  if (at == std::string::npos) return -1;
-  return std::stod(text.substr(at + name.size() + 2));
-}
+double metric_value(const std::string& text, const std::string& name);
 
 }  // namespace deformd::test

@@ -6,7 +6,10 @@
 #include <boost/beast/ssl.hpp>
 #include <boost/beast/websocket/ssl.hpp>
 
-#include "server_harness.hpp"
+#include <cstdlib>
+#include <stdexcept>
+
+#include "beast_harness.hpp"
 
 namespace deformd::test {
 

@@ -2,6 +2,9 @@
 // openssl, an HTTPS request, a WSS session that edits and receives its DELTA, and a plain
 // client that gets nothing and does not hurt the server.
 
+#include <sys/wait.h>
+#include <stdexcept>
+
 #include "tls_client.hpp"
 
 namespace deformd::test {

@@ -2,6 +2,7 @@
 // broadcasts between clients, late joiners, and a slow client that must not stall a fast one.
 
 #include <cstdlib>
+#include <fstream>
 
 #include "server_harness.hpp"
 
