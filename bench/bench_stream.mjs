@@ -150,6 +150,8 @@ function startNode(id, opened) {
         ws.send(opened.triangles);
         ws.send(positionsFrame(id, revision, positions));
         subscribers.add(ws);
+      } else if (message.op === 'ack') {
+        // deformd's flow control (PROTOCOL.md 1.2); this server sends without bound.
       } else {
         revision += 1;
         reply({ ok: true, op: message.op, mesh: id, revision, changed: V, points: [] });

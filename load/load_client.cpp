@@ -169,6 +169,7 @@ LoadClient::LoadClient(net::io_context& io, ClientConfig config)
       resolver_(strand_),
       ws_(strand_),
       timer_(strand_),
+      ack_timer_(strand_),
       replica_(config_.mesh) {
   result_.index = config_.index;
   result_.watcher = config_.watcher;
@@ -340,8 +341,31 @@ void LoadClient::on_binary(std::string_view bytes) {
   if (counting_) ++result_.frames;
   if (const auto problem = replica_.apply(frame)) return error(problem->kind, problem->message);
   if (frame.type == protocol::FrameType::triangles) triangles_seen_ = true;
-  settle(Clock::now());
+  const auto now = Clock::now();
+  if (config_.ack && frame.type != protocol::FrameType::triangles) acknowledge(now);
+  settle(now);
   maybe_ready();
+}
+
+void LoadClient::acknowledge(Clock::time_point now) {
+  if (replica_.revision() <= acked_revision_ && last_ack_ != Clock::time_point{}) return;
+  const auto interval = std::chrono::duration_cast<Clock::duration>(
+      std::chrono::duration<double, std::milli>(config_.ack_interval_ms));
+  if (now - last_ack_ >= interval) return send_ack(now);
+  if (ack_timer_armed_) return;
+  ack_timer_armed_ = true;
+  ack_timer_.expires_at(last_ack_ + interval);
+  ack_timer_.async_wait([self = shared_from_this()](beast::error_code ec) {
+    self->ack_timer_armed_ = false;
+    if (ec || self->closing_ || self->phase_ == Phase::failed) return;
+    self->send_ack(Clock::now());
+  });
+}
+
+void LoadClient::send_ack(Clock::time_point now) {
+  last_ack_ = now;
+  acked_revision_ = replica_.revision();
+  send(json{{"op", "ack"}, {"mesh", config_.mesh}, {"revision", acked_revision_}}.dump());
 }
 
 void LoadClient::maybe_ready() {
@@ -518,6 +542,7 @@ void LoadClient::close() {
     self->closing_ = true;
     self->sending_done_ = true;
     self->timer_.cancel();
+    self->ack_timer_.cancel();
     self->resolver_.cancel();
     if (!self->ws_.is_open()) {
       beast::error_code ignored;
@@ -541,6 +566,7 @@ void LoadClient::fail(const std::string& kind, const std::string& message) {
   phase_ = Phase::failed;
   sending_done_ = true;
   timer_.cancel();
+  ack_timer_.cancel();
   beast::error_code ignored;
   beast::get_lowest_layer(ws_).socket().close(ignored);
   publish();

@@ -85,6 +85,10 @@ struct ClientConfig {
   ServerUrl url;
   std::string token;  ///< Authorization: Bearer on the upgrade ("" none)
   double rate_hz = default_rate_hz;
+  /// Acknowledges the frames it applies (PROTOCOL.md 1.2): {"op":"ack","mesh":M,"revision":R}
+  /// at most every ack_interval_ms, and that long after the last frame at the latest.
+  bool ack = false;
+  double ack_interval_ms = default_ack_interval_ms;
   /// The largest message accepted: METADATA and STATE list every control point, POSITIONS is
   /// 12 bytes a vertex.
   std::size_t read_message_max = std::size_t{64} << 20;
@@ -178,6 +182,9 @@ class LoadClient : public std::enable_shared_from_this<LoadClient> {
   void write_next();
   void schedule_tick();
   void on_tick();
+  /// Acknowledges the replica's revision now when the interval has passed, else arms ack_timer_.
+  void acknowledge(Clock::time_point now);
+  void send_ack(Clock::time_point now);
   void error(const std::string& kind, const std::string& message);
   void fail(const std::string& kind, const std::string& message);
   void publish();
@@ -187,6 +194,10 @@ class LoadClient : public std::enable_shared_from_this<LoadClient> {
   boost::asio::ip::tcp::resolver resolver_;
   Stream ws_;
   boost::asio::steady_timer timer_;
+  boost::asio::steady_timer ack_timer_;
+  bool ack_timer_armed_ = false;
+  std::uint64_t acked_revision_ = 0;
+  Clock::time_point last_ack_{};
   boost::beast::websocket::response_type upgrade_response_;
   boost::beast::flat_buffer buffer_;
   std::deque<std::string> outbox_;

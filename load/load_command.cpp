@@ -247,6 +247,7 @@ LoadReport run_load_test(const LoadOptions& o, std::FILE* progress) {
       config.url = o.url;
       config.token = o.token;
       config.rate_hz = o.rate_hz;
+      config.ack = o.ack;
       config.read_message_max =
           (std::size_t{4} << 20) + 16 * mesh.vertices + 1024 * mesh.control_points;
       clients.push_back(std::make_shared<LoadClient>(io, std::move(config)));

@@ -259,6 +259,12 @@ std::string load_usage() {
          "  --token T           bearer token for HTTP and the WebSocket upgrade (default:\n"
          "                      $DEFORMD_TOKEN)\n"
          "  --allow-remote      allow a server beyond loopback\n"
+         "  --ack               clients acknowledge the frames they apply (`ack`, at most every\n"
+         "                      " +
+         number_text(default_ack_interval_ms) +
+         " ms): the server's lag bound then counts what waits in\n"
+         "                      their buffers too (default: no acks; the bound sees the\n"
+         "                      server's queue)\n"
          "\n"
          "After the duration the clients stop sending and the tool waits at most " +
          number_text(drain_timeout_seconds) +
@@ -271,7 +277,7 @@ std::string load_usage() {
 }
 
 LoadOptions parse_load_options(std::span<const std::string_view> args, std::string_view env_token) {
-  const app::ArgumentSpec spec{{"--json", "--allow-remote"},
+  const app::ArgumentSpec spec{{"--json", "--allow-remote", "--ack"},
                                {"--url", "--mesh", "--upload", "--clients", "--duration", "--rate",
                                 "--mode", "--watchers", "--meshes", "--token"}};
   const app::Arguments parsed = app::parse_arguments(args, spec);
@@ -286,6 +292,7 @@ LoadOptions parse_load_options(std::span<const std::string_view> args, std::stri
   LoadOptions o;
   o.url = parse_server_url(required("--url"));
   o.allow_remote = parsed.has("--allow-remote");
+  o.ack = parsed.has("--ack");
   if (!o.allow_remote && !is_loopback_host(o.url.host)) {
     throw UsageError("--url: " + o.url.host +
                      " is not a loopback address (127.0.0.0/8, ::1, localhost); give "

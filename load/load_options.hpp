@@ -20,6 +20,8 @@ enum class LoadMode {
 
 // Defaults and bounds. load_usage() prints these; parse_load_options() enforces them.
 inline constexpr double default_rate_hz = 60;
+/// A client acknowledges the frames it applied at most this often (PROTOCOL.md 1.2).
+inline constexpr double default_ack_interval_ms = 20;
 inline constexpr double max_rate_hz = 1000;
 inline constexpr double max_duration_seconds = 3600;
 inline constexpr std::size_t default_watchers = 0;
@@ -60,6 +62,7 @@ struct LoadOptions {
   bool json = false;                        ///< --json: the summary as one JSON object
   std::string token;                        ///< --token or DEFORMD_TOKEN: empty for none
   bool allow_remote = false;                ///< --allow-remote: a host beyond loopback
+  bool ack = false;                         ///< --ack: clients acknowledge the frames they apply
 };
 
 /// Usage text of `deformd load` (`deformd help load`).

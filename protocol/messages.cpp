@@ -66,7 +66,7 @@ std::string shown(std::string_view text) {
 }
 
 bool is_session_op(std::string_view op) {
-  return op == "hello" || op == "list" || op == "open" || op == "close";
+  return op == "hello" || op == "list" || op == "open" || op == "close" || op == "ack";
 }
 
 Result<SessionRequest> parse_session_request(const json& message) {
@@ -102,6 +102,22 @@ Result<SessionRequest> parse_session_request(const json& message) {
       open.mesh = it->get<std::string>();
     }
     request.body = std::move(open);
+  } else if (op == "ack") {
+    // No id: an ack is never answered (but when it is refused).
+    if (auto error = check_fields(message, {"op", "mesh", "revision"})) return *error;
+    const auto mesh = message.find("mesh");
+    if (mesh == message.end() || !mesh->is_string() ||
+        !is_valid_mesh_id(mesh->get_ref<const std::string&>())) {
+      return bad_argument("mesh: expected a mesh id (1-64 of A-Z a-z 0-9 . _ -)");
+    }
+    const auto revision = message.find("revision");
+    // A json built in code holds small non-negative integers as signed ones.
+    if (revision == message.end() || !revision->is_number_integer() ||
+        (!revision->is_number_unsigned() && revision->get<std::int64_t>() < 0)) {
+      return bad_argument("revision: expected an unsigned integer");
+    }
+    request.body.emplace<AckRequest>(
+        AckRequest{mesh->get<std::string>(), revision->get<std::uint64_t>()});
   } else {
     if (auto error = check_fields(message, {"op", "id"})) return *error;
     request.body = CloseRequest{};

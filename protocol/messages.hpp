@@ -46,11 +46,18 @@ struct HelloRequest {
 };
 struct ListRequest {};
 struct OpenRequest {
-  std::optional<std::string> mesh;  ///< absent: the mesh named in the connection's URL
+  std::string mesh;  ///< empty (no mesh id is): the mesh named in the connection's URL
 };
 struct CloseRequest {};
+/// `{"op":"ack","mesh":ID,"revision":R}`: the client has applied the frames of `mesh` up to
+/// `revision` (PROTOCOL.md 1.2, flow control). Never answered.
+struct AckRequest {
+  std::string mesh;
+  std::uint64_t revision = 0;
+};
 
-using SessionRequestBody = std::variant<HelloRequest, ListRequest, OpenRequest, CloseRequest>;
+using SessionRequestBody =
+    std::variant<HelloRequest, ListRequest, OpenRequest, CloseRequest, AckRequest>;
 
 struct SessionRequest {
   SessionRequestBody body;
@@ -61,12 +68,13 @@ struct SessionRequest {
 /// most 64 bytes (then "..."), so the message is valid UTF-8 whatever the input.
 std::string shown(std::string_view text);
 
-/// True when `op` is hello, list, open or close.
+/// True when `op` is hello, list, open, close or ack.
 bool is_session_op(std::string_view op);
 
 /// Parses a session request (pre-condition: message is an object whose "op" is a session op).
 /// Errors: bad_argument (unknown field, wrong type, bad mesh id, id not a scalar or over 128
-/// bytes), unsupported_version. Never throws.
+/// bytes, an ack without a mesh or with a revision that is not an unsigned integer),
+/// unsupported_version. Never throws.
 Result<SessionRequest> parse_session_request(const nlohmann::json& message);
 
 /// {"id":..,"position":[x,y,z],"frame":[9 numbers]}.
@@ -82,8 +90,8 @@ nlohmann::json mesh_metadata_json(const Mesh& rest_mesh, const ControlPoints& po
 /// Sets one model option from text, with the names and checks of `deformd`'s flags (without
 /// the dashes): inner, outer (counts 0..10^7; a precompute uses at most the vertex count of
 /// each), radius-factor (0 < F <= max_radius_factor = 10), sigma-factor (0 < F <= 100), offset
-/// (0 <= F <= 10), inside (robust|paper), falloff (smooth|paper). Returns nullopt, or a message naming the
-/// option and what it accepts (then `options` is unchanged). Never throws.
+/// (0 <= F <= 10), inside (robust|paper), falloff (smooth|paper). Returns nullopt, or a message
+/// naming the option and what it accepts (then `options` is unchanged). Never throws.
 std::optional<std::string> set_model_option(ModelOptions& options, std::string_view name,
                                             std::string_view value);
 

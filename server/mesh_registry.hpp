@@ -38,6 +38,9 @@ struct Outgoing {
   bool binary = false;
   bool droppable = false;  ///< an update or position frame: may be replaced by a full state
   std::chrono::steady_clock::time_point queued_at{};  ///< set by the session that queues it
+  /// Set by the session: a POSITIONS or DELTA frame of its open mesh, bringing it to `revision`.
+  bool positions_frame = false;
+  std::uint64_t revision = 0;
 };
 
 /// What a mesh hands a session. `mesh` is the mesh it is about (null: about no mesh).

@@ -244,7 +244,8 @@ void WsSessionOn<Stream>::handle_session_request(const protocol::SessionRequest&
     for (const auto& entry : context_.registry.list()) meshes.push_back(entry->summary());
     reply_now(with_id({{"op", "list"}, {"meshes", std::move(meshes)}}));
   } else if (const auto* open = std::get_if<protocol::OpenRequest>(&request.body)) {
-    const std::optional<std::string> name = open->mesh ? open->mesh : url_mesh_;
+    const std::optional<std::string> name =
+        open->mesh.empty() ? url_mesh_ : std::optional<std::string>(open->mesh);
     if (!name) {
       reply_error(protocol::error_code::bad_argument, "mesh: missing", request_id);
       return;
@@ -273,6 +274,8 @@ void WsSessionOn<Stream>::handle_session_request(const protocol::SessionRequest&
     open_mesh_ = entry;
     awaiting_reply_ = true;
     entry->open(self(), request_id);
+  } else if (const auto* ack = std::get_if<protocol::AckRequest>(&request.body)) {
+    handle_ack(*ack);
   } else {
     json name = open_mesh_ ? json(open_mesh_->id()) : json(nullptr);
     close_open_mesh();
@@ -375,9 +378,47 @@ void WsSessionOn<Stream>::run_deferred() {
 }
 
 template <class Stream>
+void WsSessionOn<Stream>::handle_ack(const protocol::AckRequest& ack) {
+  // An ack of a mesh no longer open is late, not wrong: frames queued before a close may still
+  // have arrived.
+  if (!open_mesh_ || ack.mesh != open_mesh_->id()) return;
+  if (!have_positions_ || ack.revision > sent_revision_) {
+    reply_error(protocol::error_code::bad_argument,
+                "revision: " + std::to_string(ack.revision) +
+                    " is beyond the last frame sent on this connection (" +
+                    (have_positions_ ? std::to_string(sent_revision_) : std::string("none")) + ")",
+                nullptr);
+    return;
+  }
+  acks_ = true;
+  while (!unacked_.empty() && unacked_.front().revision <= ack.revision) unacked_.pop_front();
+  maybe_request_full_state();
+}
+
+template <class Stream>
+void WsSessionOn<Stream>::mark_positions_frame(Delivery& d) {
+  for (auto it = d.items.rbegin(); it != d.items.rend(); ++it) {
+    if (it->binary) {
+      it->positions_frame = true;
+      it->revision = d.revision;
+      return;
+    }
+  }
+}
+
+template <class Stream>
+void WsSessionOn<Stream>::record_written(const Outgoing& item) {
+  // Only frames handed to the socket: a frame dropped from the queue is never acknowledged.
+  // Before the first ack the client may never send one: keep only the newest few.
+  if (!acks_ && unacked_.size() >= 8) unacked_.pop_front();
+  unacked_.push_back(Unacked{item.revision, item.queued_at});
+}
+
+template <class Stream>
 bool WsSessionOn<Stream>::lagging() const {
   const auto oldest = std::chrono::steady_clock::now() -
                       std::chrono::duration<double, std::milli>(context_.options.max_lag_ms);
+  if (acks_ && !unacked_.empty() && unacked_.front().queued_at < oldest) return true;
   for (const auto& item : queue_) {
     if (item.droppable) return item.queued_at < oldest;
   }
@@ -397,6 +438,9 @@ void WsSessionOn<Stream>::close_open_mesh() {
   have_positions_ = false;
   need_full_state_ = false;
   full_state_requested_ = false;
+  unacked_.clear();
+  // Frames of the closed mesh still queued are not acknowledged (acks name the open mesh).
+  for (auto& item : queue_) item.positions_frame = false;
 }
 
 template <class Stream>
@@ -427,6 +471,7 @@ void WsSessionOn<Stream>::on_delivery(Delivery d) {
         have_positions_ = true;
         sent_revision_ = d.revision;
         need_full_state_ = full_state_requested_ = false;
+        mark_positions_frame(d);
         for (auto& item : d.items) enqueue(std::move(item));
       } else if (d.completes_request && !d.items.empty()) {
         enqueue(std::move(d.items.front()));  // the reply; the mesh was closed meanwhile
@@ -449,6 +494,7 @@ void WsSessionOn<Stream>::on_delivery(Delivery d) {
         send_droppable = false;
       }
       if (about_open && need_full_state_) context_.metrics.frames_coalesced.fetch_add(1);
+      if (send_droppable) mark_positions_frame(d);
       for (auto& item : d.items) {
         if (!item.droppable || send_droppable) enqueue(std::move(item));
       }
@@ -460,6 +506,7 @@ void WsSessionOn<Stream>::on_delivery(Delivery d) {
         have_positions_ = true;
         need_full_state_ = full_state_requested_ = false;
         sent_revision_ = d.revision;
+        mark_positions_frame(d);
         for (auto& item : d.items) enqueue(std::move(item));
       }
       break;
@@ -508,6 +555,9 @@ void WsSessionOn<Stream>::maybe_request_full_state() {
   for (const auto& item : queue_) {
     if (item.droppable) return;  // the socket is still busy with position data
   }
+  // A client that acknowledges gets its state once it has applied every frame it was sent:
+  // sooner, the state would wait behind them in its own buffers.
+  if (acks_ && !unacked_.empty()) return;
   full_state_requested_ = true;
   open_mesh_->request_full_state(self());
 }
@@ -517,6 +567,7 @@ void WsSessionOn<Stream>::write_next() {
   if (writing_ || queue_.empty() || closed_) return;
   writing_ = true;
   const Outgoing& item = queue_.front();
+  if (item.positions_frame) record_written(item);
   ws_.binary(item.binary);
   ws_.async_write(
       net::buffer(*item.data),

@@ -130,6 +130,18 @@ class WsSessionOn : public WsSession {
   std::uint64_t sent_revision_ = 0;  // revision of the positions the queue brings it to
   bool need_full_state_ = false;     // position frames were dropped
   bool full_state_requested_ = false;
+  // Acknowledgements (PROTOCOL.md 1.2): from the first `ack` on, the frames sent and not yet
+  // acknowledged count toward the lag bound, wherever they wait (the client's buffers too).
+  struct Unacked {
+    std::uint64_t revision = 0;
+    std::chrono::steady_clock::time_point queued_at;
+  };
+  /// Marks the frame of `d` that carries positions (its last binary item) for record_written.
+  void mark_positions_frame(Delivery& d);
+  void record_written(const Outgoing& item);
+  void handle_ack(const protocol::AckRequest& ack);
+  bool acks_ = false;
+  std::deque<Unacked> unacked_;  // oldest first; at most a few before the first ack
 };
 
 }  // namespace deformd::server

@@ -40,6 +40,7 @@ TEST(LoadOptions, DefaultsAreTheDocumentedOnes) {
   EXPECT_EQ(o.watchers, 0u);
   EXPECT_FALSE(o.json);
   EXPECT_FALSE(o.allow_remote);
+  EXPECT_FALSE(o.ack);
   EXPECT_TRUE(o.token.empty());
   EXPECT_TRUE(o.upload_file.empty());
 }
@@ -49,7 +50,8 @@ TEST(LoadOptions, UsageShowsTheDefaultsAndBounds) {
   for (const char* text :
        {"default 60", "at most 1000", "at most 3600", "default drag", "(default 0)", "at most 1024",
         "1..64; default 1", "at most 10 s", "at most 600 s", "--allow-remote", "--token T",
-        "DEFORMD_TOKEN", "latency_ms {p50, p90, p99, max}"}) {
+        "DEFORMD_TOKEN", "latency_ms {p50, p90, p99, max}",
+        "at most every\n                      20 ms"}) {
     EXPECT_NE(usage.find(text), std::string::npos) << text << "\n" << usage;
   }
 }
@@ -57,13 +59,14 @@ TEST(LoadOptions, UsageShowsTheDefaultsAndBounds) {
 TEST(LoadOptions, EveryOptionIsRead) {
   const LoadOptions o =
       parse(with({"--rate", "120.5", "--mode", "mixed", "--watchers", "2", "--json", "--token",
-                  "abcdefghijklmnop0123", "--allow-remote"}));
+                  "abcdefghijklmnop0123", "--allow-remote", "--ack"}));
   EXPECT_EQ(o.rate_hz, 120.5);
   EXPECT_EQ(o.mode, LoadMode::mixed);
   EXPECT_EQ(o.watchers, 2u);
   EXPECT_TRUE(o.json);
   EXPECT_EQ(o.token, "abcdefghijklmnop0123");
   EXPECT_TRUE(o.allow_remote);
+  EXPECT_TRUE(o.ack);
   EXPECT_EQ(parse(with({"--mode=twist"})).mode, LoadMode::twist);
 }
 

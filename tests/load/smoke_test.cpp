@@ -178,6 +178,13 @@ TEST_F(LoadSmoke, EveryDemoMeshTwistedAtOnce) {
   check_summary(run, 2);
 }
 
+TEST_F(LoadSmoke, ClientsThatAcknowledgeTheirFrames) {
+  // Every ack the server refuses would come back as an error reply: none may.
+  const LoadRun run = run_deformd({"load", "--url", url_, "--mesh", "bunny", "--clients", "2",
+                                   "--watchers", "2", "--duration", "2", "--ack", "--json"});
+  check_summary(run, 2);
+}
+
 TEST_F(LoadSmoke, UploadsAMeshFirst) {
   const std::string bunny = std::string(DEFORMD_TESTDATA_DIR) + "/bunny.off";
   // One mesh under a new id, the human-readable summary.

@@ -18,6 +18,7 @@ TEST(Messages, SessionOps) {
   EXPECT_TRUE(is_session_op("list"));
   EXPECT_TRUE(is_session_op("open"));
   EXPECT_TRUE(is_session_op("close"));
+  EXPECT_TRUE(is_session_op("ack"));
   EXPECT_FALSE(is_session_op("move"));
   EXPECT_FALSE(is_session_op("Hello"));
 }
@@ -35,11 +36,20 @@ TEST(Messages, ParsesValidRequestsAndKeepsTheId) {
 
   auto open_url = parse(R"({"op":"open"})");
   ASSERT_TRUE(open_url.ok());
-  EXPECT_FALSE(std::get<OpenRequest>(open_url.value().body).mesh.has_value());
+  EXPECT_TRUE(std::get<OpenRequest>(open_url.value().body).mesh.empty());
   EXPECT_TRUE(open_url.value().request_id.is_null());
 
   EXPECT_TRUE(parse(R"({"op":"list"})").ok());
   EXPECT_TRUE(parse(R"({"op":"close","id":1.5})").ok());
+
+  auto ack = parse(R"({"op":"ack","mesh":"bunny","revision":18446744073709551615})");
+  ASSERT_TRUE(ack.ok()) << ack.error().message;
+  EXPECT_EQ(std::get<AckRequest>(ack.value().body).mesh, "bunny");
+  EXPECT_EQ(std::get<AckRequest>(ack.value().body).revision, 18446744073709551615u);
+  // Built in code (a signed 0), as from the wire.
+  auto zero = parse_session_request(json{{"op", "ack"}, {"mesh", "m"}, {"revision", 0}});
+  ASSERT_TRUE(zero.ok()) << zero.error().message;
+  EXPECT_EQ(std::get<AckRequest>(zero.value().body).revision, 0u);
 }
 
 TEST(Messages, RejectsBadRequests) {
@@ -53,6 +63,13 @@ TEST(Messages, RejectsBadRequests) {
       {R"({"op":"list","id":[1]})", "bad_argument"},
       {R"({"op":"list","id":{"a":1}})", "bad_argument"},
       {R"({"op":"close","mesh":"x"})", "bad_argument"},
+      {R"({"op":"ack","revision":3})", "bad_argument"},
+      {R"({"op":"ack","mesh":"m"})", "bad_argument"},
+      {R"({"op":"ack","mesh":"m","revision":-1})", "bad_argument"},
+      {R"({"op":"ack","mesh":"m","revision":1.5})", "bad_argument"},
+      {R"({"op":"ack","mesh":"m","revision":"3"})", "bad_argument"},
+      {R"({"op":"ack","mesh":"../m","revision":3})", "bad_argument"},
+      {R"({"op":"ack","mesh":"m","revision":3,"id":1})", "bad_argument"},
   };
   for (const auto& [text, code] : cases) {
     const auto r = parse(text);

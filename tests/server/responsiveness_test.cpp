@@ -1,14 +1,15 @@
 // `deformd serve` under load (PROTOCOL.md 1.2 and 4): a precomputing mesh answers at once and
 // reports its progress, a ready mesh is served while another precomputes, DELETE stops a
 // precompute, queued commands of one gesture coalesce (latest wins) with every command
-// answered in order, the per-connection cap answers busy, a lagging watcher is caught up, and a
-// connection behind on its frames is pushed back with busy.
+// answered in order, the per-connection cap answers busy, a lagging watcher is caught up, a
+// connection behind on its frames is pushed back with busy, and a client that acknowledges
+// frames is bounded by what it has applied.
 
-#include <cstdlib>
-#include <set>
 #include <algorithm>
+#include <cstdlib>
 #include <fstream>
 #include <iterator>
+#include <set>
 #include <stdexcept>
 
 #include "core/editor.hpp"
@@ -465,6 +466,81 @@ TEST(FlowControl, AConnectionBehindOnItsFramesIsPushedBackWithBusyThenServedAgai
   EXPECT_EQ(served["revision"], before + 1);
   EXPECT_GT(metric_value(http_get(server.port(), "/metrics").body, "deformd_commands_busy_total"),
             0);
+}
+
+TEST(FlowControl, AClientThatAcknowledgesIsBoundedByTheFramesItHasApplied) {
+  TempDir dir;
+  ServerProcess server(
+      {"--inner", "32", "--outer", "32", "--mesh", write_small_pillar(dir), "--max-lag-ms", "150"});
+  ASSERT_TRUE(server.wait_for_line("mesh pillar ready", 60s)) << server.log();
+  WsClient watcher(server.port());
+  MeshView watched;
+  open_mesh(watcher, watched, "pillar");
+  // An ack beyond the frames sent is refused; one of another mesh is late, not wrong: ignored.
+  watcher.send(json{{"op", "ack"}, {"mesh", "pillar"}, {"revision", watched.revision + 5}});
+  const json refused = watcher.read_json();
+  ASSERT_TRUE(refused.contains("error")) << refused.dump();
+  EXPECT_EQ(refused["error"]["code"], "bad_argument");
+  EXPECT_NE(refused["error"]["message"].get<std::string>().find("beyond"), std::string::npos);
+  watcher.send(json{{"op", "ack"}, {"mesh", "other"}, {"revision", 0}});
+  watcher.send(json{{"op", "ack"}, {"mesh", "pillar"}, {"revision", watched.revision}});
+  EXPECT_EQ(watcher.request({{"op", "list"}, {"id", "after acks"}})["id"], "after acks")
+      << "an ack was answered";
+
+  // The watcher's frames are small: its socket takes them all, so only its acks can show the
+  // server that it applies none of them. The sender moves for well over the lag bound.
+  WsClient sender(server.port());
+  MeshView view;
+  open_mesh(sender, view, "pillar");
+  const int moves = 30;
+  for (int k = 0; k < moves; ++k) {
+    const json reply =
+        command(sender, view,
+                {{"op", "move"}, {"id", k}, {"points", {{{"id", 1}, {"by", {0, 0, 0.001}}}}}});
+    ASSERT_EQ(reply["ok"], true) << reply.dump();
+    std::this_thread::sleep_for(20ms);
+  }
+  // What the watcher was sent: the frames of the first ~150 ms, then nothing (the list's reply
+  // follows whatever was queued).
+  watcher.send(json{{"op", "list"}, {"id", "sent"}});
+  int frames = 0;
+  for (;;) {
+    auto m = watcher.read(10s);
+    ASSERT_TRUE(m) << "no reply to list";
+    if (m->binary) {
+      watched.apply(m->data);
+      ++frames;
+    } else if (m->parsed().value("id", json()) == "sent") {
+      break;
+    }
+  }
+  EXPECT_LT(frames, moves) << "frames the watcher did not acknowledge kept coming";
+  EXPECT_LT(watched.revision, view.revision);
+  // Behind: its command is pushed back.
+  const json pushed_back = watcher.request(
+      {{"op", "move"}, {"id", "behind"}, {"points", {{{"id", 2}, {"by", {0, 0, 0.001}}}}}});
+  ASSERT_TRUE(pushed_back.contains("error")) << pushed_back.dump();
+  EXPECT_EQ(pushed_back["error"]["code"], "busy");
+
+  // It acknowledges what it has: one STATE and POSITIONS at the newest revision catch it up.
+  watcher.send(json{{"op", "ack"}, {"mesh", "pillar"}, {"revision", watched.revision}});
+  bool saw_state = false;
+  while (watched.revision < view.revision) {
+    auto m = watcher.read(10s);
+    ASSERT_TRUE(m) << "stuck at " << watched.revision;
+    if (m->binary) {
+      watched.apply(m->data);
+    } else if (m->parsed()["op"] == "state") {
+      saw_state = true;
+    }
+  }
+  EXPECT_TRUE(saw_state);
+  EXPECT_EQ(watched.positions, view.positions);
+  watcher.send(json{{"op", "ack"}, {"mesh", "pillar"}, {"revision", watched.revision}});
+  const json served = command(
+      watcher, watched,
+      {{"op", "move"}, {"id", "caught up"}, {"points", {{{"id", 2}, {"by", {0, 0, 0.001}}}}}});
+  EXPECT_EQ(served["ok"], true) << served.dump();
 }
 
 }  // namespace
