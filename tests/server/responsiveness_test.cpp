@@ -345,6 +345,20 @@ TEST(FlowControl, CommandsBeyondTheConnectionsCapAreBusyAndAllAreAnsweredInOrder
   for (const json& reply : answered.parsed()) ASSERT_EQ(reply["ok"], true) << reply.dump();
 }
 
+/// Reads `client`'s messages, applying its frames to `view`, until `view` is at `revision`;
+/// `saw_state` is set when a STATE came meanwhile. Fails the test when a read waits 10 s.
+void catch_up(WsClient& client, MeshView& view, std::uint64_t revision, bool& saw_state) {
+  while (view.revision < revision) {
+    auto m = client.read(10s);
+    ASSERT_TRUE(m) << "stuck at " << view.revision;
+    if (m->binary) {
+      view.apply(m->data);
+    } else if (m->parsed()["op"] == "state") {
+      saw_state = true;
+    }
+  }
+}
+
 /// `slow` (a tiny receive buffer, reading nothing) watches while `sender` twists (every frame a
 /// 400 KB POSITIONS) until the server has coalesced slow's frames (at most 60 s); returns how
 /// many twists that took.
@@ -409,15 +423,7 @@ TEST(FlowControl, AWatcherBeyondTheLagBoundIsCaughtUpWithOneState) {
   const MeshView& view = w.view;
   // Now it reads: a STATE replaced what it missed, and it ends at the server's positions.
   bool saw_state = false;
-  while (slow_view.revision < view.revision) {
-    auto m = slow.read(10s);
-    ASSERT_TRUE(m) << "stuck at " << slow_view.revision;
-    if (m->binary) {
-      slow_view.apply(m->data);
-    } else if (m->parsed()["op"] == "state") {
-      saw_state = true;
-    }
-  }
+  ASSERT_NO_FATAL_FAILURE(catch_up(slow, slow_view, view.revision, saw_state));
   EXPECT_TRUE(saw_state);
   EXPECT_EQ(slow_view.positions, view.positions);
   const std::string metrics = http_get(server.port(), "/metrics").body;
@@ -525,15 +531,7 @@ TEST(FlowControl, AClientThatAcknowledgesIsBoundedByTheFramesItHasApplied) {
   // It acknowledges what it has: one STATE and POSITIONS at the newest revision catch it up.
   watcher.send(json{{"op", "ack"}, {"mesh", "pillar"}, {"revision", watched.revision}});
   bool saw_state = false;
-  while (watched.revision < view.revision) {
-    auto m = watcher.read(10s);
-    ASSERT_TRUE(m) << "stuck at " << watched.revision;
-    if (m->binary) {
-      watched.apply(m->data);
-    } else if (m->parsed()["op"] == "state") {
-      saw_state = true;
-    }
-  }
+  ASSERT_NO_FATAL_FAILURE(catch_up(watcher, watched, view.revision, saw_state));
   EXPECT_TRUE(saw_state);
   EXPECT_EQ(watched.positions, view.positions);
   watcher.send(json{{"op", "ack"}, {"mesh", "pillar"}, {"revision", watched.revision}});
