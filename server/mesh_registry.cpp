@@ -161,7 +161,7 @@ MeshState MeshEntry::state() const {
 json MeshEntry::summary() const {
   std::lock_guard lock(mutex_);
   std::size_t clients = 0;
-  for (const auto& s : sessions_) clients += s.expired() ? 0 : 1;
+  for (const auto& s : sessions_) clients += s.session.expired() ? 0 : 1;
   json j{{"id", id_},
          {"state", state_name(state_)},
          {"progress", state_ == MeshState::precomputing ? progress_.overall : 1.0},
@@ -194,10 +194,11 @@ json MeshEntry::state_json() const {
 }
 
 std::vector<std::shared_ptr<WsSession>> MeshEntry::subscribers() const {
-  std::lock_guard lock(mutex_);
+  // Declared before the lock: the references are dropped after it is released.
   std::vector<std::shared_ptr<WsSession>> live;
-  for (const auto& weak : sessions_) {
-    if (auto s = weak.lock()) live.push_back(std::move(s));
+  std::lock_guard lock(mutex_);
+  for (const auto& s : sessions_) {
+    if (auto strong = s.session.lock()) live.push_back(std::move(strong));
   }
   return live;
 }
@@ -569,9 +570,12 @@ void MeshEntry::open(std::shared_ptr<WsSession> session, json request_id) {
       state = self->state_;
       deleted = self->deleted_;
       if (!deleted && state != MeshState::failed) {
-        const bool known = std::any_of(self->sessions_.begin(), self->sessions_.end(),
-                                       [&](const auto& w) { return w.lock() == session; });
-        if (!known) self->sessions_.push_back(session);
+        const bool known =
+            std::any_of(self->sessions_.begin(), self->sessions_.end(),
+                        [&](const Subscriber& s) {
+                          return s.key == session.get() && !s.session.expired();
+                        });
+        if (!known) self->sessions_.push_back({session.get(), session});
       }
     }
     if (deleted || state == MeshState::failed) {
@@ -603,11 +607,11 @@ void MeshEntry::open(std::shared_ptr<WsSession> session, json request_id) {
 }
 
 void MeshEntry::unsubscribe(const WsSession* session) {
+  // No weak_ptr::lock() here: the strong reference it makes could be a closing session's last
+  // one, and its destructor would then unsubscribe on this thread, under this lock.
   std::lock_guard lock(mutex_);
-  std::erase_if(sessions_, [&](const std::weak_ptr<WsSession>& w) {
-    const auto s = w.lock();
-    return !s || s.get() == session;
-  });
+  std::erase_if(sessions_,
+                [&](const Subscriber& s) { return s.key == session || s.session.expired(); });
 }
 
 void MeshEntry::request_full_state(std::shared_ptr<WsSession> session) {

@@ -224,7 +224,14 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   bool delete_waits_for_lane_ = false;
   std::optional<protocol::Error> failure_;
   std::optional<std::uint64_t> recovered_at_;  ///< a damaged log stopped the replay here
-  std::vector<std::weak_ptr<WsSession>> sessions_;
+  /// The connections with the mesh open. Under mutex_ a session is never turned into a strong
+  /// reference that could be its last: its destructor unsubscribes, under the same lock. So
+  /// `key` (the address, never dereferenced) finds it and `session.expired()` prunes.
+  struct Subscriber {
+    const WsSession* key;
+    std::weak_ptr<WsSession> session;
+  };
+  std::vector<Subscriber> sessions_;
 
   // The memory budget: the mesh's reservation (precompute estimate, then what the finished
   // model holds) and the history's charge; set before the precompute, then on strand_ only.

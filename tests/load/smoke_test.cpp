@@ -185,6 +185,22 @@ TEST_F(LoadSmoke, ClientsThatAcknowledgeTheirFrames) {
   check_summary(run, 2);
 }
 
+TEST_F(LoadSmoke, ConnectionsClosingTogetherLeaveTheMeshAnswering) {
+  // 40 connections closing at once while frames are in flight: a connection's last reference
+  // could be dropped inside the mesh's lock while a neighbour unsubscribed, and its destructor
+  // then waited for that lock on the same thread: the mesh, and every call about it, froze
+  // (about one storm in ten on a 29k mesh before the fix).
+  for (int round = 0; round < 24; ++round) {
+    const LoadRun run =
+        run_deformd({"load", "--url", url_, "--mesh", "bunny", "--clients", "16", "--watchers",
+                     "24", "--duration", "1", "--rate", "120", "--json"},
+                    30s);
+    ASSERT_EQ(run.status, 0) << "round " << round << "\n" << run.out << run.err << server_->log();
+    const HttpResult summary = http_get(server_->port(), "/api/meshes/bunny");
+    ASSERT_EQ(summary.status, 200u) << "round " << round << "\n" << server_->log();
+  }
+}
+
 TEST_F(LoadSmoke, UploadsAMeshFirst) {
   const std::string bunny = std::string(DEFORMD_TESTDATA_DIR) + "/bunny.off";
   // One mesh under a new id, the human-readable summary.
