@@ -13,6 +13,7 @@ add_library(deformd_server STATIC
   context.cpp
   demo_meshes.cpp
   http_api.cpp
+  http_download.cpp
   http_session.cpp
   memory_budget.cpp
   mesh_registry.cpp
@@ -32,7 +33,7 @@ add_library(deformd::server ALIAS deformd_server)
 add_dependencies(deformd_server deformd_testdata)
 target_include_directories(deformd_server PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(deformd_server PUBLIC deformd::protocol deformd::core Boost::system
-  OpenSSL::SSL OpenSSL::Crypto Threads::Threads TBB::tbb)
+  OpenSSL::SSL OpenSSL::Crypto Threads::Threads TBB::tbb ZLIB::ZLIB)
 target_compile_definitions(deformd_server PRIVATE
   DEFORMD_VERSION="${PROJECT_VERSION}"
   DEFORMD_DEFAULT_WEB_ROOT="${CMAKE_SOURCE_DIR}/web_client/dist")

@@ -15,6 +15,7 @@
 #include "protocol/crc32c.hpp"
 #include "protocol/frames.hpp"
 #include "protocol/messages.hpp"
+#include "server/http_download.hpp"
 #include "server/http_text.hpp"
 
 namespace deformd::server {
@@ -358,9 +359,39 @@ void post_commands(ServerContext& context, const std::shared_ptr<MeshEntry>& ent
   }
 }
 
+/// A download: ETag from the bytes shown, 304 when If-None-Match names it, gzip when asked for,
+/// a file name (http_download.hpp).
+HttpResponse download_response(const std::string& mesh, MeshEntry::Export file, MeshFormat format,
+                               const HttpRequest& req) {
+  const unsigned v = req.version();
+  const std::string_view format_name = mesh_format_name(format);
+  const bool gzip = accepts_gzip(req[http::field::accept_encoding]);
+  const std::string etag =
+      download_etag(mesh, file.revision, format_name, protocol::crc32c(file.bytes), gzip);
+  const char* type = format == MeshFormat::obj   ? "model/obj"
+                     : format == MeshFormat::ply ? "model/x-ply"
+                                                 : "model/x-off";
+  HttpResponse res;
+  if (if_none_match_matches(req[http::field::if_none_match], etag)) {
+    res = HttpResponse(http::status::not_modified, v);
+    res.set(http::field::server, "deformd " DEFORMD_VERSION);
+  } else {
+    res = text_response(200, gzip ? gzip_compress(file.bytes) : std::move(file.bytes), type, v);
+    if (gzip) res.set(http::field::content_encoding, "gzip");
+    res.set(http::field::content_disposition,
+            download_disposition(mesh, file.revision, format_name));
+  }
+  res.set(http::field::etag, etag);
+  res.set(http::field::vary, "Accept-Encoding");
+  res.set(http::field::cache_control, "no-cache");  // revalidate: the mesh changes with every edit
+  res.set("X-Deformd-Revision", std::to_string(file.revision));
+  return res;
+}
+
 void export_mesh(const std::shared_ptr<MeshEntry>& entry,
-                 const std::vector<std::pair<std::string, std::string>>& query, unsigned v,
-                 Respond respond) {
+                 const std::vector<std::pair<std::string, std::string>>& query,
+                 const HttpRequest& req, Respond respond) {
+  const unsigned v = req.version();
   std::string name = "obj";
   for (const auto& [key, value] : query) {
     if (key == "format") {
@@ -375,12 +406,20 @@ void export_mesh(const std::shared_ptr<MeshEntry>& entry,
     return respond(error_response(
         protocol::make_error(ec::bad_argument, "format: expected obj, ply or off"), v));
   }
-  entry->export_mesh(*format, [v, format = *format, respond](protocol::Result<std::string> bytes) {
-    if (!bytes.ok()) return respond(error_response(bytes.error(), v));
-    const char* type = format == MeshFormat::obj   ? "model/obj"
-                       : format == MeshFormat::ply ? "model/x-ply"
-                                                   : "model/x-off";
-    respond(text_response(200, std::move(bytes).value(), type, v));
+  // The headers the answer depends on, kept: the request is gone when the export is done.
+  HttpRequest headers(req.method(), req.target(), v);
+  for (const auto field : {http::field::accept_encoding, http::field::if_none_match}) {
+    if (req.count(field)) headers.set(field, req[field]);
+  }
+  entry->export_mesh(*format, [mesh = entry->id(), format = *format, headers = std::move(headers),
+                               respond](protocol::Result<MeshEntry::Export> file) {
+    if (!file.ok()) return respond(error_response(file.error(), headers.version()));
+    try {
+      respond(download_response(mesh, std::move(file).value(), format, headers));
+    } catch (const std::exception& e) {
+      log_line("error: mesh " + mesh + ": download failed: " + e.what());
+      respond(error_response(protocol::make_error(ec::internal, e.what()), headers.version()));
+    }
   });
 }
 
@@ -678,7 +717,7 @@ void route_http_request(ServerContext& context, HttpRequest&& req, Respond respo
         respond(json_response(200, details, v));
       });
     }
-    if (sub == "mesh") return export_mesh(entry, *query, v, std::move(respond));
+    if (sub == "mesh") return export_mesh(entry, *query, req, std::move(respond));
     if (sub == "history") {
       return entry->history([id, v,
                              respond = std::move(respond)](protocol::Result<std::string> text) {
@@ -715,8 +754,10 @@ void handle_http_request(ServerContext& context, HttpRequest&& req, Respond resp
     if (!cors_origin.empty() &&
         response.find(http::field::access_control_allow_origin) == response.end()) {
       response.set(http::field::access_control_allow_origin, cors_origin);
-      response.set(http::field::access_control_expose_headers, "Location, WWW-Authenticate");
-      response.set(http::field::vary, "Origin");
+      response.set(http::field::access_control_expose_headers,
+                   "Location, WWW-Authenticate, ETag, Content-Disposition, X-Deformd-Revision");
+      const std::string vary(response[http::field::vary]);
+      response.set(http::field::vary, vary.empty() ? std::string("Origin") : vary + ", Origin");
     }
     if (head) {
       const std::size_t length = response.body().size();

@@ -976,7 +976,7 @@ void MeshEntry::details(std::function<void(json)> done) {
 }
 
 void MeshEntry::export_mesh(MeshFormat format,
-                            std::function<void(protocol::Result<std::string>)> done) {
+                            std::function<void(protocol::Result<Export>)> done) {
   if (state() != MeshState::ready) {
     return done(protocol::make_error(protocol::session_error_code::not_ready,
                                      "mesh " + id_ + " is not ready"));
@@ -987,14 +987,14 @@ void MeshEntry::export_mesh(MeshFormat format,
                                 "mesh " + self->id_ + " is not ready"));
       return;
     }
-    protocol::Result<std::string> bytes = std::string();
+    protocol::Result<Export> bytes = Export{};
     try {
       const Watchdog::Scope watching(self->context_.watchdog, "mesh " + self->id_ + ": export");
       Mesh mesh;
       mesh.positions = self->editor_->positions();
       mesh.triangles = self->editor_->rest_mesh().triangles;
       compute_vertex_normals(mesh);
-      bytes = write_mesh(mesh, format);
+      bytes = Export{write_mesh(mesh, format), self->revision_};
     } catch (const std::exception& e) {
       log_line("error: mesh " + self->id_ + ": export failed: " + e.what());
       bytes = protocol::make_error(protocol::error_code::internal, e.what());

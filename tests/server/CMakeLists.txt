@@ -20,3 +20,4 @@ deformd_add_test(test_server_durability durability_test.cpp LIBS ${DEFORMD_SERVE
 deformd_add_test(test_server_responsiveness responsiveness_test.cpp LIBS ${DEFORMD_SERVER_TEST_LIBS})
 deformd_add_test(test_server_options options_test.cpp LIBS deformd::server)
 deformd_add_test(test_server_access_rules access_unit_test.cpp LIBS deformd::server)
+deformd_add_test(test_server_http_download http_download_test.cpp LIBS deformd::server)

@@ -272,6 +272,14 @@ TEST_F(Access, OriginsHostsAndPreflightsWithoutTokens) {
   EXPECT_EQ(allowed.status, 200u) << allowed.body;
   EXPECT_EQ(allowed.header("access-control-allow-origin"), "http://allowed.example:9000");
   EXPECT_EQ(allowed.header("vary"), "Origin");
+  // A download to that page: its tag and file name readable there, both Vary reasons kept.
+  const HttpResult download = http_request(port_, http::verb::get, "/api/meshes/pillar/mesh", "",
+                                           "", {{"Origin", "http://allowed.example:9000"}});
+  EXPECT_EQ(download.status, 200u);
+  EXPECT_EQ(download.header("vary"), "Accept-Encoding, Origin");
+  EXPECT_NE(download.header("access-control-expose-headers").find("ETag"), std::string::npos);
+  EXPECT_NE(download.header("access-control-expose-headers").find("Content-Disposition"),
+            std::string::npos);
   WsClient allowed_ws(port_, "/ws", 0, {{"Origin", "http://allowed.example:9000"}});
   EXPECT_EQ(allowed_ws.request({{"op", "hello"}})["role"], "edit");
   EXPECT_EQ(std::get<0>(state()), std::get<0>(before) + 2);

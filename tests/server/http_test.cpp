@@ -3,6 +3,7 @@
 
 #include <fstream>
 
+#include "server/gunzip.hpp"
 #include "server_harness.hpp"
 
 namespace deformd::test {
@@ -160,6 +161,68 @@ TEST_F(HttpTest, CommandsSingleAndBatchAndExport) {
     EXPECT_EQ(read_mesh(dir_.file(std::string("e.") + format)).vertex_count(),
               http_get(port_, "/api/meshes/pillar").parsed()["vertices"].get<std::size_t>());
   }
+}
+
+TEST_F(HttpTest, DownloadsRevalidateCompressAndNameTheirFile) {
+  const std::string url = "/api/meshes/pillar/mesh?format=ply";
+  const HttpResult first = http_get(port_, url);
+  ASSERT_EQ(first.status, 200u) << first.body;
+  const std::string etag = first.header("etag");
+  EXPECT_EQ(etag.front(), '"');
+  EXPECT_NE(etag.find("pillar.r0.ply."), std::string::npos) << etag;
+  EXPECT_EQ(first.header("content-disposition"), "attachment; filename=\"pillar-r0.ply\"");
+  EXPECT_EQ(first.header("x-deformd-revision"), "0");
+  EXPECT_EQ(first.header("vary"), "Accept-Encoding");
+  EXPECT_EQ(first.header("content-encoding"), "");
+
+  // The same tag: 304 without a body; W/ and lists match too; another tag gets the file.
+  for (const std::string& condition : {etag, "W/" + etag, "\"x\", " + etag, std::string("*")}) {
+    const HttpResult again =
+        http_request(port_, http::verb::get, url, "", "", {{"If-None-Match", condition}});
+    EXPECT_EQ(again.status, 304u) << condition;
+    EXPECT_EQ(again.body, "") << condition;
+    EXPECT_EQ(again.header("etag"), etag);
+  }
+  EXPECT_EQ(http_request(port_, http::verb::get, url, "", "", {{"If-None-Match", "\"x\""}}).status,
+            200u);
+
+  // gzip when asked: another tag, and the system's gzip decodes it to the same bytes.
+  const HttpResult zipped =
+      http_request(port_, http::verb::get, url, "", "", {{"Accept-Encoding", "br, gzip"}});
+  ASSERT_EQ(zipped.status, 200u);
+  EXPECT_EQ(zipped.header("content-encoding"), "gzip");
+  EXPECT_EQ(zipped.header("etag"), etag.substr(0, etag.size() - 1) + "+gzip\"");
+  EXPECT_EQ(test::gunzip_with_system_gzip(zipped.body), first.body);
+  EXPECT_EQ(http_request(port_, http::verb::get, url, "", "",
+                         {{"Accept-Encoding", "gzip"}, {"If-None-Match", zipped.header("etag")}})
+                .status,
+            304u);
+  EXPECT_EQ(
+      http_request(port_, http::verb::get, url, "", "", {{"Accept-Encoding", "gzip;q=0"}})
+          .header("content-encoding"),
+      "");
+
+  // An edit: the old tag no longer matches; the new one names revision 1 and other bytes.
+  ASSERT_EQ(http_request(port_, http::verb::post, "/api/meshes/pillar/commands",
+                         R"({"op":"move","points":[{"id":2,"by":[0,0,0.2]}]})")
+                .status,
+            200u);
+  const HttpResult edited =
+      http_request(port_, http::verb::get, url, "", "", {{"If-None-Match", etag}});
+  ASSERT_EQ(edited.status, 200u);
+  EXPECT_NE(edited.header("etag"), etag);
+  EXPECT_NE(edited.header("etag").find("pillar.r1.ply."), std::string::npos);
+  EXPECT_NE(edited.body, first.body);
+  EXPECT_EQ(edited.header("content-disposition"), "attachment; filename=\"pillar-r1.ply\"");
+  // Undone: revision 2, the bytes of revision 0, so the same CRC in another tag.
+  ASSERT_EQ(http_request(port_, http::verb::post, "/api/meshes/pillar/commands", R"({"op":"undo"})")
+                .status,
+            200u);
+  const HttpResult undone = http_get(port_, url);
+  EXPECT_EQ(undone.body, first.body);
+  EXPECT_EQ(undone.header("etag").substr(undone.header("etag").size() - 10),
+            etag.substr(etag.size() - 10));
+  EXPECT_NE(undone.header("etag"), etag);
 }
 
 TEST_F(HttpTest, StaticFilesAndNoTraversal) {
