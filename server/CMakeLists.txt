@@ -21,6 +21,7 @@ add_library(deformd_server STATIC
   metrics.cpp
   options.cpp
   precompute_lane.cpp
+  request_id.cpp
   run_command.cpp
   serve_command.cpp
   server.cpp

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstdio>
 #include <fstream>
 #include <map>
 #include <utility>
@@ -17,6 +18,7 @@
 #include "protocol/messages.hpp"
 #include "server/http_download.hpp"
 #include "server/http_text.hpp"
+#include "server/request_id.hpp"
 
 namespace deformd::server {
 namespace {
@@ -746,16 +748,35 @@ void handle_http_request(ServerContext& context, HttpRequest&& req, Respond resp
       origin != req.end() && origin_listed(context.site, origin->value())) {
     cors_origin = std::string(origin->value());
   }
+  // The request id: echoed on the answer and in the log line of an API request.
+  std::string request_id = request_id_for(req["X-Request-Id"]);
+  const std::string_view target = req.target();
+  const std::string path(target.substr(0, target.find('?')));
+  const bool logged = path.substr(0, 5) == "/api/" || path == "/api";
+  std::string log_head;
+  if (logged) log_head = "http " + std::string(req.method_string()) + " " + protocol::shown(path);
+  const auto started = std::chrono::steady_clock::now();
   // `respond` is called exactly once: by the route, or here when the route throws before it.
   auto responded = std::make_shared<std::atomic<bool>>(false);
-  Respond once = [responded, head, cors_origin,
-                  respond = std::move(respond)](HttpResponse response) {
+  Respond once = [responded, head, cors_origin, request_id, log_head = std::move(log_head),
+                  started, respond = std::move(respond)](HttpResponse response) {
     if (responded->exchange(true)) return;
+    response.set("X-Request-Id", request_id);
+    if (!log_head.empty()) {
+      char ms[32];
+      std::snprintf(ms, sizeof ms, "%.1f",
+                    std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() -
+                                                              started)
+                        .count());
+      log_line(log_head + " " + std::to_string(response.result_int()) + " " + ms +
+               " ms request " + request_id);
+    }
     if (!cors_origin.empty() &&
         response.find(http::field::access_control_allow_origin) == response.end()) {
       response.set(http::field::access_control_allow_origin, cors_origin);
       response.set(http::field::access_control_expose_headers,
-                   "Location, WWW-Authenticate, ETag, Content-Disposition, X-Deformd-Revision");
+                   "Location, WWW-Authenticate, ETag, Content-Disposition, X-Deformd-Revision, "
+                   "X-Request-Id");
       const std::string vary(response[http::field::vary]);
       response.set(http::field::vary, vary.empty() ? std::string("Origin") : vary + ", Origin");
     }
@@ -770,13 +791,13 @@ void handle_http_request(ServerContext& context, HttpRequest&& req, Respond resp
   try {
     route_http_request(context, std::move(req), once);
   } catch (const std::exception& e) {
-    log_line(std::string("error: HTTP request failed: ") + e.what());
+    log_line("error: HTTP request " + request_id + " failed: " + e.what());
     if (!responded->load()) {
       once(error_response(protocol::make_error(ec::internal, "the request could not be handled"),
                           v));
     }
   } catch (...) {
-    log_line("error: HTTP request failed");
+    log_line("error: HTTP request " + request_id + " failed");
     if (!responded->load()) {
       once(error_response(protocol::make_error(ec::internal, "the request could not be handled"),
                           v));

@@ -21,3 +21,4 @@ deformd_add_test(test_server_responsiveness responsiveness_test.cpp LIBS ${DEFOR
 deformd_add_test(test_server_options options_test.cpp LIBS deformd::server)
 deformd_add_test(test_server_access_rules access_unit_test.cpp LIBS deformd::server)
 deformd_add_test(test_server_http_download http_download_test.cpp LIBS deformd::server)
+deformd_add_test(test_server_request_id request_id_test.cpp LIBS deformd::server)

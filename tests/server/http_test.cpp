@@ -2,6 +2,7 @@
 // over WebSocket and GET, export, command batches, delete, health, metrics, static files, limits.
 
 #include <fstream>
+#include <regex>
 
 #include "server/gunzip.hpp"
 #include "server_harness.hpp"
@@ -223,6 +224,29 @@ TEST_F(HttpTest, DownloadsRevalidateCompressAndNameTheirFile) {
   EXPECT_EQ(undone.header("etag").substr(undone.header("etag").size() - 10),
             etag.substr(etag.size() - 10));
   EXPECT_NE(undone.header("etag"), etag);
+}
+
+TEST_F(HttpTest, RequestIdsAreEchoedOrMadeAndLogged) {
+  const HttpResult sent = http_request(port_, http::verb::get, "/api/meshes/pillar", "", "",
+                                       {{"X-Request-Id", "job-17/step-3"}});
+  EXPECT_EQ(sent.status, 200u);
+  EXPECT_EQ(sent.header("x-request-id"), "job-17/step-3");
+  ASSERT_TRUE(server_->wait_for_line("http GET /api/meshes/pillar 200 ")) << server_->log();
+  EXPECT_TRUE(server_->wait_for_line(" ms request job-17/step-3")) << server_->log();
+
+  const std::regex hex16("[0-9a-f]{16}");
+  const HttpResult made = http_get(port_, "/api/meshes/nothing");
+  EXPECT_EQ(made.status, 404u);
+  EXPECT_TRUE(std::regex_match(made.header("x-request-id"), hex16)) << made.header("x-request-id");
+  EXPECT_TRUE(server_->wait_for_line("http GET /api/meshes/nothing 404 ")) << server_->log();
+  EXPECT_TRUE(server_->wait_for_line("request " + made.header("x-request-id"))) << server_->log();
+  // An id a log line or a header could not carry is replaced; static files get one, unlogged.
+  const HttpResult replaced = http_request(port_, http::verb::get, "/api/meshes", "", "",
+                                           {{"X-Request-Id", std::string(200, 'x')}});
+  EXPECT_TRUE(std::regex_match(replaced.header("x-request-id"), hex16));
+  const HttpResult page = http_get(port_, "/index.html");
+  EXPECT_TRUE(std::regex_match(page.header("x-request-id"), hex16));
+  EXPECT_EQ(server_->log().find("http GET /index.html"), std::string::npos);
 }
 
 TEST_F(HttpTest, StaticFilesAndNoTraversal) {
