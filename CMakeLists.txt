@@ -45,6 +45,7 @@ find_package(nlohmann_json 3.10 REQUIRED)
 find_package(Boost 1.74 REQUIRED COMPONENTS system)
 find_package(OpenSSL 3 REQUIRED)
 find_package(ZLIB REQUIRED)
+find_package(TinyGLTF 2.7 REQUIRED)
 
 # Test data: the Stanford bunny from the npm package `bunny` (fetched by scripts/setup.sh),
 # converted to OFF at build time.

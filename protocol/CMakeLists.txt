@@ -4,6 +4,7 @@ add_library(deformd_protocol STATIC
   crc32c.cpp
   command_json.cpp
   frames.cpp
+  glb.cpp
   log_record.cpp
   messages.cpp
   wire_json.cpp
@@ -11,3 +12,4 @@ add_library(deformd_protocol STATIC
 add_library(deformd::protocol ALIAS deformd_protocol)
 target_include_directories(deformd_protocol PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(deformd_protocol PUBLIC deformd::core nlohmann_json::nlohmann_json Boost::headers)
+target_link_libraries(deformd_protocol PRIVATE TinyGLTF::TinyGLTF)

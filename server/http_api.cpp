@@ -15,6 +15,7 @@
 #include "protocol/command_json.hpp"
 #include "protocol/crc32c.hpp"
 #include "protocol/frames.hpp"
+#include "protocol/glb.hpp"
 #include "protocol/messages.hpp"
 #include "server/http_download.hpp"
 #include "server/http_text.hpp"
@@ -363,16 +364,31 @@ void post_commands(ServerContext& context, const std::shared_ptr<MeshEntry>& ent
 
 /// A download: ETag from the bytes shown, 304 when If-None-Match names it, gzip when asked for,
 /// a file name (http_download.hpp).
-HttpResponse download_response(const std::string& mesh, MeshEntry::Export file, MeshFormat format,
-                               const HttpRequest& req) {
+/// A download format: its query name, media type and writer.
+struct DownloadFormat {
+  std::string_view name;
+  std::string_view type;
+  std::string (*write)(const Mesh&);
+};
+
+const std::vector<DownloadFormat>& download_formats() {
+  static const std::vector<DownloadFormat> formats{
+      {"obj", "model/obj", [](const Mesh& m) { return write_mesh(m, MeshFormat::obj); }},
+      {"ply", "model/x-ply", [](const Mesh& m) { return write_mesh(m, MeshFormat::ply); }},
+      {"off", "model/x-off", [](const Mesh& m) { return write_mesh(m, MeshFormat::off); }},
+      {"glb", "model/gltf-binary", &protocol::write_glb},
+  };
+  return formats;
+}
+
+HttpResponse download_response(const std::string& mesh, MeshEntry::Export file,
+                               const DownloadFormat& format, const HttpRequest& req) {
   const unsigned v = req.version();
-  const std::string_view format_name = mesh_format_name(format);
+  const std::string_view format_name = format.name;
   const bool gzip = accepts_gzip(req[http::field::accept_encoding]);
   const std::string etag =
       download_etag(mesh, file.revision, format_name, protocol::crc32c(file.bytes), gzip);
-  const char* type = format == MeshFormat::obj   ? "model/obj"
-                     : format == MeshFormat::ply ? "model/x-ply"
-                                                 : "model/x-off";
+  const std::string_view type = format.type;
   HttpResponse res;
   if (if_none_match_matches(req[http::field::if_none_match], etag)) {
     res = HttpResponse(http::status::not_modified, v);
@@ -403,18 +419,21 @@ void export_mesh(const std::shared_ptr<MeshEntry>& entry,
           protocol::make_error(ec::bad_argument, "unknown query parameter (only format)"), v));
     }
   }
-  const auto format = parse_mesh_format(name);
-  if (!format || *format == MeshFormat::stl) {
+  const auto& formats = download_formats();
+  const auto format = std::find_if(formats.begin(), formats.end(),
+                                   [&](const DownloadFormat& f) { return f.name == name; });
+  if (format == formats.end()) {
     return respond(error_response(
-        protocol::make_error(ec::bad_argument, "format: expected obj, ply or off"), v));
+        protocol::make_error(ec::bad_argument, "format: expected obj, ply, off or glb"), v));
   }
   // The headers the answer depends on, kept: the request is gone when the export is done.
   HttpRequest headers(req.method(), req.target(), v);
   for (const auto field : {http::field::accept_encoding, http::field::if_none_match}) {
     if (req.count(field)) headers.set(field, req[field]);
   }
-  entry->export_mesh(*format, [mesh = entry->id(), format = *format, headers = std::move(headers),
-                               respond](protocol::Result<MeshEntry::Export> file) {
+  entry->export_mesh(format->write, [mesh = entry->id(), format = *format,
+                                     headers = std::move(headers),
+                                     respond](protocol::Result<MeshEntry::Export> file) {
     if (!file.ok()) return respond(error_response(file.error(), headers.version()));
     try {
       respond(download_response(mesh, std::move(file).value(), format, headers));

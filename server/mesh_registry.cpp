@@ -975,13 +975,14 @@ void MeshEntry::details(std::function<void(json)> done) {
   });
 }
 
-void MeshEntry::export_mesh(MeshFormat format,
+void MeshEntry::export_mesh(std::function<std::string(const Mesh&)> write,
                             std::function<void(protocol::Result<Export>)> done) {
   if (state() != MeshState::ready) {
     return done(protocol::make_error(protocol::session_error_code::not_ready,
                                      "mesh " + id_ + " is not ready"));
   }
-  net::post(strand_, [self = shared_from_this(), format, done = std::move(done)] {
+  net::post(strand_, [self = shared_from_this(), write = std::move(write),
+                      done = std::move(done)] {
     if (!self->editor_) {
       done(protocol::make_error(protocol::session_error_code::not_ready,
                                 "mesh " + self->id_ + " is not ready"));
@@ -994,7 +995,7 @@ void MeshEntry::export_mesh(MeshFormat format,
       mesh.positions = self->editor_->positions();
       mesh.triangles = self->editor_->rest_mesh().triangles;
       compute_vertex_normals(mesh);
-      bytes = Export{write_mesh(mesh, format), self->revision_};
+      bytes = Export{write(mesh), self->revision_};
     } catch (const std::exception& e) {
       log_line("error: mesh " + self->id_ + ": export failed: " + e.what());
       bytes = protocol::make_error(protocol::error_code::internal, e.what());

@@ -129,12 +129,14 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   void broadcast_progress();
   /// GET /api/meshes/{id}: the summary plus metadata when ready; `done` runs on the pool.
   void details(std::function<void(nlohmann::json)> done);
-  /// The current deformed mesh as a file and the revision it shows; `done` runs on the pool.
+  /// The current deformed mesh (positions, triangles, vertex normals) as a file made by
+  /// `write` on the mesh's strand, and the revision it shows; `done` runs on the pool.
   struct Export {
     std::string bytes;
     std::uint64_t revision = 0;
   };
-  void export_mesh(MeshFormat format, std::function<void(protocol::Result<Export>)> done);
+  void export_mesh(std::function<std::string(const Mesh&)> write,
+                   std::function<void(protocol::Result<Export>)> done);
   /// The command log as JSON lines (only what is durable); `done` runs on the pool. Error
   /// not_found for a mesh without a store.
   void history(std::function<void(protocol::Result<std::string>)> done);

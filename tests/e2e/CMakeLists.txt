@@ -15,8 +15,7 @@
 # web_client_build (npm run build) runs first: both e2e tests serve web_client/dist.
 find_program(DEFORMD_NODE node)
 if(NOT DEFORMD_NODE)
-  message(WARNING "web client tests not added: they need node (scripts/setup.sh)")
-  return()
+  message(FATAL_ERROR "the web client tests need node: run scripts/setup.sh")
 endif()
 
 # Builds web_client/dist once, before the tests that serve it (they may run in parallel).

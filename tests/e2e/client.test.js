@@ -8,6 +8,7 @@ import fs from 'node:fs';
 import { after, before, describe, test } from 'node:test';
 import { DeformdClient, ProtocolError } from '../../web_client/src/client.js';
 import { HttpApi } from '../../web_client/src/http_api.js';
+import { GLTFLoader } from '../../web_client/node_modules/three/examples/jsm/loaders/GLTFLoader.js';
 import {
   freshDataDir, getJson, maxDifference, postCommands, randomToken, serverPositions, sphereObj, startServer, writeTokenFile,
 } from './harness.js';
@@ -74,6 +75,22 @@ describe('protocol client in Node', { timeout: 60_000 }, () => {
     assert.ok(updates.every((u) => u.by === a.session));
     assert.deepEqual(b.mesh.controlPoints[0].position, a.mesh.controlPoints[0].position);
     assert.ok(a.latencyMs() > 0);
+  });
+
+  test('the GLB download reads in three.js GLTFLoader with the PLY\'s positions', async () => {
+    const response = await fetch(`${server.url}/api/meshes/${MESH}/mesh?format=glb`);
+    assert.equal(response.status, 200);
+    assert.equal(response.headers.get('content-type'), 'model/gltf-binary');
+    const bytes = await response.arrayBuffer();
+    const gltf = await new Promise((resolve, reject) => new GLTFLoader().parse(bytes, '', resolve, reject));
+    const meshes = [];
+    gltf.scene.traverse((object) => { if (object.isMesh) meshes.push(object); });
+    assert.equal(meshes.length, 1);
+    const { geometry } = meshes[0];
+    const ply = await serverPositions(server, MESH);
+    assert.deepEqual(Array.from(geometry.attributes.position.array), Array.from(ply));
+    assert.equal(geometry.attributes.normal.count, geometry.attributes.position.count);
+    assert.ok(geometry.index.count > 0 && geometry.index.count % 3 === 0);
   });
 
   test('rejected requests reject with the protocol\'s codes', async () => {

@@ -4,3 +4,4 @@ deformd_add_test(test_protocol_messages messages_test.cpp LIBS deformd::protocol
 deformd_add_test(test_protocol_wire_json wire_json_test.cpp LIBS deformd::protocol)
 deformd_add_test(test_protocol_client_message client_message_test.cpp LIBS deformd::protocol)
 deformd_add_test(test_protocol_log_record log_record_test.cpp LIBS deformd::protocol)
+deformd_add_test(test_protocol_glb glb_test.cpp LIBS deformd::protocol TinyGLTF::TinyGLTF)

@@ -9,7 +9,7 @@ target_compile_definitions(deformd_test_server_harness
   PRIVATE DEFORMD_BINARY="$<TARGET_FILE:deformd>")
 set(DEFORMD_SERVER_TEST_LIBS deformd_test_server_harness)
 deformd_add_test(test_server_ws ws_test.cpp LIBS ${DEFORMD_SERVER_TEST_LIBS})
-deformd_add_test(test_server_http http_test.cpp LIBS ${DEFORMD_SERVER_TEST_LIBS})
+deformd_add_test(test_server_http http_test.cpp LIBS ${DEFORMD_SERVER_TEST_LIBS} TinyGLTF::TinyGLTF)
 deformd_add_test(test_server_bad_inputs bad_inputs_test.cpp LIBS ${DEFORMD_SERVER_TEST_LIBS})
 deformd_add_test(test_server_connections connections_test.cpp LIBS ${DEFORMD_SERVER_TEST_LIBS})
 deformd_add_test(test_server_hardening hardening_test.cpp LIBS ${DEFORMD_SERVER_TEST_LIBS})

@@ -4,6 +4,10 @@
 #include <fstream>
 #include <regex>
 
+#include <tiny_gltf.h>
+
+#include <cstring>
+
 #include "server/gunzip.hpp"
 #include "server_harness.hpp"
 
@@ -224,6 +228,39 @@ TEST_F(HttpTest, DownloadsRevalidateCompressAndNameTheirFile) {
   EXPECT_EQ(undone.header("etag").substr(undone.header("etag").size() - 10),
             etag.substr(etag.size() - 10));
   EXPECT_NE(undone.header("etag"), etag);
+}
+
+TEST_F(HttpTest, GlbDownloadHasThePlyPositionsBitForBit) {
+  ASSERT_EQ(http_request(port_, http::verb::post, "/api/meshes/pillar/commands",
+                         R"({"op":"move","points":[{"id":3,"by":[0.1,0,0.3]}]})")
+                .status,
+            200u);
+  const HttpResult glb = http_get(port_, "/api/meshes/pillar/mesh?format=glb");
+  ASSERT_EQ(glb.status, 200u) << glb.body;
+  EXPECT_EQ(glb.content_type, "model/gltf-binary");
+  EXPECT_EQ(glb.header("content-disposition"), "attachment; filename=\"pillar-r1.glb\"");
+  tinygltf::Model model;
+  tinygltf::TinyGLTF loader;
+  std::string error, warning;
+  ASSERT_TRUE(loader.LoadBinaryFromMemory(
+      &model, &error, &warning, reinterpret_cast<const unsigned char*>(glb.body.data()),
+      static_cast<unsigned>(glb.body.size())))
+      << error;
+  const auto& primitive = model.meshes.at(0).primitives.at(0);
+  const auto& accessor = model.accessors.at(primitive.attributes.at("POSITION"));
+  const auto& view = model.bufferViews.at(accessor.bufferView);
+  std::vector<float> positions(accessor.count * 3);
+  ASSERT_EQ(view.byteLength, positions.size() * sizeof(float));
+  std::memcpy(positions.data(), model.buffers.at(0).data.data() + view.byteOffset,
+              view.byteLength);
+  std::ofstream(dir_.file("now.ply"), std::ios::binary)
+      << http_get(port_, "/api/meshes/pillar/mesh?format=ply").body;
+  const Mesh ply = read_mesh(dir_.file("now.ply"));
+  ASSERT_EQ(positions.size(), ply.positions.size());
+  EXPECT_EQ(std::memcmp(positions.data(), ply.positions.data(), positions.size() * 4), 0);
+  EXPECT_EQ(model.accessors.at(primitive.indices).count, ply.triangles.size());
+  EXPECT_EQ(primitive.attributes.count("NORMAL"), 1u);
+  EXPECT_EQ(http_get(port_, "/api/meshes/pillar/mesh?format=stl").status, 400u);
 }
 
 TEST_F(HttpTest, RequestIdsAreEchoedOrMadeAndLogged) {

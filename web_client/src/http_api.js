@@ -76,7 +76,7 @@ export class HttpApi {
   }
 
   /**
-   * URL of the current deformed mesh as a file (format: obj, ply or off). It carries no token:
+   * URL of the current deformed mesh as a file (format: obj, ply, off or glb). It carries no token:
    * with one, use download() (a link cannot send the Authorization header).
    */
   meshFileUrl(id, format = 'obj') {
