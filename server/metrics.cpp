@@ -57,7 +57,8 @@ std::string Metrics::render(const std::map<std::string, std::size_t>& meshes_by_
   out << "deformd_command_seconds_sum " << static_cast<double>(latency_sum_ns_.load()) * 1e-9
       << '\n';
   out << "deformd_command_seconds_count " << cumulative << '\n';
-  metric("deformd_bytes_sent_total", "counter", "WebSocket bytes sent.");
+  metric("deformd_bytes_sent_total", "counter",
+         "WebSocket bytes written to the sockets (handed to the kernel).");
   out << "deformd_bytes_sent_total " << bytes_sent.load() << '\n';
   metric("deformd_frames_coalesced_total", "counter",
          "Position frames dropped for slow clients (replaced by a full state).");
