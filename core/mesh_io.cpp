@@ -30,10 +30,11 @@
 
 namespace deformd {
 
-MeshError::MeshError(std::string source, std::string problem)
+MeshError::MeshError(std::string source, std::string problem, Kind kind)
     : std::runtime_error(source + ": " + problem),
       source_(std::move(source)),
-      problem_(std::move(problem)) {}
+      problem_(std::move(problem)),
+      kind_(kind) {}
 
 namespace {
 
@@ -158,7 +159,8 @@ class ArrayImporter final : public omio::BaseImporter {
     const std::size_t count = vertex_count();
     if (count >= limits_.max_vertices || count >= std::size_t(INT_MAX)) {
       throw MeshError(std::string(source_), "more than " + std::to_string(limits_.max_vertices) +
-                                                " vertices, over the vertex limit");
+                                                " vertices, over the vertex limit",
+                    MeshError::Kind::over_limit);
     }
     positions.insert(positions.end(), {0.0f, 0.0f, 0.0f});
     return VertexHandle(static_cast<int>(count));
@@ -199,12 +201,14 @@ class ArrayImporter final : public omio::BaseImporter {
     if (vertices > limits_.max_vertices) {
       throw MeshError(std::string(source_), "the header declares " + std::to_string(vertices) +
                                                 " vertices, over the limit of " +
-                                                std::to_string(limits_.max_vertices));
+                                                std::to_string(limits_.max_vertices),
+                    MeshError::Kind::over_limit);
     }
     if (faces > limits_.max_faces) {
       throw MeshError(std::string(source_), "the header declares " + std::to_string(faces) +
                                                 " faces, over the limit of " +
-                                                std::to_string(limits_.max_faces));
+                                                std::to_string(limits_.max_faces),
+                    MeshError::Kind::over_limit);
     }
     // A header may claim more than the data holds: reserve no more than the bytes can carry
     // (a vertex or a face takes at least six bytes even as text).
@@ -259,7 +263,8 @@ class ArrayImporter final : public omio::BaseImporter {
 
   [[noreturn]] void throw_face_limit() const {
     throw MeshError(std::string(source_), "more than " + std::to_string(limits_.max_faces) +
-                                              " triangles, over the face limit");
+                                              " triangles, over the face limit",
+                    MeshError::Kind::over_limit);
   }
 
  private:
@@ -449,7 +454,8 @@ ObjScan scan_obj(std::string_view text, std::string_view source, const MeshLimit
       check_coordinates(rest, source, number, "a vertex");
       if (++scan.vertex_lines > limits.max_vertices) {
         throw MeshError(std::string(source), "more than " + std::to_string(limits.max_vertices) +
-                                                 " vertices, over the vertex limit");
+                                                 " vertices, over the vertex limit",
+                    MeshError::Kind::over_limit);
       }
     } else if (keyword == "f") {
       std::size_t corners = 0;
@@ -475,7 +481,8 @@ ObjScan scan_obj(std::string_view text, std::string_view source, const MeshLimit
       if (corners >= 3) triangle_count += corners - 2;
       if (triangle_count > limits.max_faces) {
         throw MeshError(std::string(source), "more than " + std::to_string(limits.max_faces) +
-                                                 " triangles, over the face limit");
+                                                 " triangles, over the face limit",
+                    MeshError::Kind::over_limit);
       }
     } else if (keyword == "mtllib") {
       if (!scan.has_patch) scan.patched.assign(text);
@@ -600,7 +607,8 @@ PlyText prepare_ply(std::string_view bytes, std::string_view source, const MeshL
   const auto over_limit = [&](std::uint32_t count, const char* what, std::size_t limit) {
     return MeshError(std::string(source), "the header declares " + std::to_string(count) + " " +
                                               what + ", over the limit of " +
-                                              std::to_string(limit));
+                                              std::to_string(limit),
+                    MeshError::Kind::over_limit);
   };
   LineCursor lines(bytes);
   std::string_view line;
@@ -767,7 +775,8 @@ std::size_t check_binary_stl(std::string_view bytes, std::string_view source,
   if (count > limits.max_faces) {
     throw MeshError(std::string(source), "the header declares " + std::to_string(count) +
                                              " triangles, over the limit of " +
-                                             std::to_string(limits.max_faces));
+                                             std::to_string(limits.max_faces),
+                    MeshError::Kind::over_limit);
   }
   for (std::size_t t = 0; t < count; ++t) {
     const char* corners = bytes.data() + stl_header_bytes + stl_triangle_bytes * t + 12;
@@ -796,7 +805,8 @@ std::size_t check_ascii_stl(std::string_view text, std::string_view source,
     }
     if (++facets > limits.max_faces) {
       throw MeshError(std::string(source), "more than " + std::to_string(limits.max_faces) +
-                                               " triangles, over the face limit");
+                                               " triangles, over the face limit",
+                    MeshError::Kind::over_limit);
     }
     for (int corner = 0; corner < 3; ++corner) {
       if (!lines.next(line)) {
@@ -1102,7 +1112,8 @@ Mesh read_mesh(std::string_view bytes, MeshFormat format, std::string_view sourc
   if (bytes.size() > limits.max_bytes) {
     throw MeshError(source_name, "size " + std::to_string(bytes.size()) +
                                      " bytes is over the limit of " +
-                                     std::to_string(limits.max_bytes) + " bytes");
+                                     std::to_string(limits.max_bytes) + " bytes",
+                    MeshError::Kind::over_limit);
   }
   if (bytes.empty()) throw MeshError(source_name, "empty file (0 bytes)");
 
@@ -1202,7 +1213,8 @@ Mesh read_mesh(const std::string& path, const MeshLimits& limits, MeshReadReport
   if (error) throw MeshError(path, "cannot read the file size: " + error.message());
   if (size > limits.max_bytes) {
     throw MeshError(path, "file size " + std::to_string(size) + " bytes is over the limit of " +
-                              std::to_string(limits.max_bytes) + " bytes");
+                              std::to_string(limits.max_bytes) + " bytes",
+                    MeshError::Kind::over_limit);
   }
   std::ifstream in(path, std::ios_base::binary);
   if (!in) throw MeshError(path, "cannot open: " + errno_text(errno));

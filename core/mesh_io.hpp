@@ -56,13 +56,18 @@ struct MeshReadReport {
 /// A mesh that cannot be read or written. what() is "SOURCE: PROBLEM".
 class MeshError : public std::runtime_error {
  public:
-  MeshError(std::string source, std::string problem);
+  /// over_limit: a size over MeshLimits (bytes, vertices, faces); malformed: everything else
+  /// (missing or unreadable file, content that is not a mesh of its format, bad numbers).
+  enum class Kind { malformed, over_limit };
+  MeshError(std::string source, std::string problem, Kind kind = Kind::malformed);
   const std::string& source() const { return source_; }
   const std::string& problem() const { return problem_; }
+  Kind kind() const { return kind_; }
 
  private:
   std::string source_;
   std::string problem_;
+  Kind kind_;
 };
 
 /// Reads a mesh file; the format comes from the extension. Normals are computed.
@@ -73,7 +78,8 @@ class MeshError : public std::runtime_error {
 /// Throws MeshError for: a missing or unreadable file, an unknown extension, content that is
 /// not a mesh of that format, no vertices or no faces, NaN/Inf coordinates or coordinates
 /// beyond limits.max_coordinate, a face indexing a missing vertex (or an OBJ index that does
-/// not fit 32 bits), a negative or non-numeric OFF count, or a size over `limits`.
+/// not fit 32 bits), a negative or non-numeric OFF count (all Kind::malformed), or a size over
+/// `limits` (Kind::over_limit).
 Mesh read_mesh(const std::string& path, const MeshLimits& limits = {},
                MeshReadReport* report = nullptr);
 

@@ -189,9 +189,8 @@ void store_upload(ServerContext& context, const std::string& id, MeshFormat form
     release_read.now();
   } catch (const MeshError& e) {
     release_read.now();
-    // mesh_io's messages for a MeshLimits breach say "... over the (vertex|face) limit ..."
-    // (tests/server/http_test.cpp checks that an upload over the limits gets too_large).
-    const bool over = e.problem().find("limit") != std::string::npos;
+    // tests/server/http_test.cpp checks that an upload over the limits gets too_large.
+    const bool over = e.kind() == MeshError::Kind::over_limit;
     respond(error_response(
         protocol::make_error(over ? std::string_view(ec::too_large) : sc::bad_mesh, e.what()), v));
     return;

@@ -183,6 +183,9 @@ void expect_mesh_error(Read read, const std::string& source, const std::string& 
     EXPECT_NE(what.find(source), std::string::npos) << what;
     EXPECT_NE(what.find(word), std::string::npos) << what;
     EXPECT_EQ(e.source(), source);
+    // Sizes over MeshLimits (the only errors tested by the word "limit") say so by kind too.
+    EXPECT_EQ(e.kind(), word == "limit" ? MeshError::Kind::over_limit : MeshError::Kind::malformed)
+        << what;
   }
 }
 
