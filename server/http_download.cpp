@@ -1,5 +1,7 @@
 #include "server/http_download.hpp"
 
+#include "server/http_text.hpp"
+
 #include <zlib.h>
 
 #include <algorithm>
@@ -12,21 +14,14 @@
 namespace deformd::server {
 namespace {
 
-std::string_view trim(std::string_view s) {
-  while (!s.empty() && (s.front() == ' ' || s.front() == '\t')) s.remove_prefix(1);
-  while (!s.empty() && (s.back() == ' ' || s.back() == '\t')) s.remove_suffix(1);
-  return s;
-}
-
-bool iequals(std::string_view a, std::string_view b) {
-  if (a.size() != b.size()) return false;
-  for (std::size_t i = 0; i < a.size(); ++i) {
-    if (std::tolower(static_cast<unsigned char>(a[i])) !=
-        std::tolower(static_cast<unsigned char>(b[i]))) {
-      return false;
-    }
+/// Calls `member` with each comma-separated member of a header list, blanks trimmed.
+template <class Member>
+void for_each_member(std::string_view field, Member member) {
+  while (!field.empty()) {
+    const std::size_t comma = field.find(',');
+    member(trim_blanks(field.substr(0, comma)));
+    field = comma == std::string_view::npos ? std::string_view() : field.substr(comma + 1);
   }
-  return true;
 }
 
 /// The q-value of one Accept-Encoding member's parameters (`;q=0.5`), 1 when absent, -1 when
@@ -35,9 +30,9 @@ double q_value(std::string_view params) {
   double q = 1.0;
   while (!params.empty()) {
     const std::size_t semi = params.find(';');
-    const std::string_view param = trim(params.substr(0, semi));
+    const std::string_view param = trim_blanks(params.substr(0, semi));
     params = semi == std::string_view::npos ? std::string_view() : params.substr(semi + 1);
-    if (param.size() < 2 || !iequals(param.substr(0, 2), "q=")) continue;
+    if (param.size() < 2 || lower_ascii(param.substr(0, 2)) != "q=") continue;
     const std::string_view value = param.substr(2);
     if (value.empty() || value.size() > 5 || (value[0] != '0' && value[0] != '1')) return -1;
     for (std::size_t i = 1; i < value.size(); ++i) {
@@ -64,36 +59,29 @@ std::string download_etag(std::string_view mesh, std::uint64_t revision, std::st
 }
 
 bool if_none_match_matches(std::string_view field, std::string_view etag) {
-  if (trim(field) == "*") return true;
-  const std::string_view opaque = etag;  // ours is always strong and quoted
-  while (!field.empty()) {
-    const std::size_t comma = field.find(',');
-    std::string_view member = trim(field.substr(0, comma));
-    field = comma == std::string_view::npos ? std::string_view() : field.substr(comma + 1);
+  if (trim_blanks(field) == "*") return true;
+  bool matched = false;
+  for_each_member(field, [&](std::string_view member) {
     if (member.size() >= 2 && member.substr(0, 2) == "W/") member.remove_prefix(2);
-    if (member.size() >= 2 && member.front() == '"' && member.back() == '"' && member == opaque) {
-      return true;
-    }
-  }
-  return false;
+    // Ours is always strong and quoted: an unquoted member never equals it.
+    matched = matched || (member.size() >= 2 && member.front() == '"' && member == etag);
+  });
+  return matched;
 }
 
 bool accepts_gzip(std::string_view field) {
   double gzip_q = -1, star_q = -1;
-  while (!field.empty()) {
-    const std::size_t comma = field.find(',');
-    const std::string_view member = trim(field.substr(0, comma));
-    field = comma == std::string_view::npos ? std::string_view() : field.substr(comma + 1);
+  for_each_member(field, [&](std::string_view member) {
     const std::size_t semi = member.find(';');
-    const std::string_view coding = trim(member.substr(0, semi));
+    const std::string coding = lower_ascii(trim_blanks(member.substr(0, semi)));
     const double q =
         q_value(semi == std::string_view::npos ? std::string_view() : member.substr(semi + 1));
-    if (iequals(coding, "gzip") || iequals(coding, "x-gzip")) {
+    if (coding == "gzip" || coding == "x-gzip") {
       gzip_q = std::max(gzip_q, q);
     } else if (coding == "*") {
       star_q = std::max(star_q, q);
     }
-  }
+  });
   if (gzip_q >= 0) return gzip_q > 0;
   return star_q > 0;
 }
