@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstring>
 #include <deque>
+#include <limits>
 #include <optional>
 #include <span>
 #include <string_view>
@@ -16,6 +17,10 @@
 namespace deformd {
 namespace {
 
+/// An entry's or the base state's revision when it is not known (never one that positions_at
+/// matches: it answers a revision above the current one before looking).
+constexpr std::uint64_t unknown_revision = std::numeric_limits<std::uint64_t>::max();
+
 /// One undoable step, holding one copy of what it touched: the values the other side of the
 /// entry has. On the undo stack (the open entry included) `values` and `poses` are the values
 /// from before the entry; undo swaps them with the current positions and poses, which leaves
@@ -23,6 +28,7 @@ namespace {
 /// redo go in stack order, so when an entry is swapped the mesh is always on its own side
 /// (the after state on the undo stack, the before state on the redo stack): nothing needs to
 /// be recorded when an entry closes, and both directions are bit-exact.
+/// `revision` names the entry's after state (see State::base_revision).
 struct Entry {
   /// reset: `values` holds every vertex (3 V floats, vertex order), `vertices` is empty.
   bool all_vertices = false;
@@ -30,6 +36,10 @@ struct Entry {
   std::vector<float> values;            ///< 3 floats per entry of `vertices`
   std::vector<std::uint32_t> points;    ///< control points whose pose changed, each once
   std::vector<PointPose> poses;         ///< one per entry of `points`
+  /// A revision at which the mesh showed the entry's after state: that of the last command
+  /// that changed the entry (its own, or the last of its gesture); for an entry read by
+  /// load_state, the editor's revision when it holds the current state, else unknown_revision.
+  std::uint64_t revision = unknown_revision;
 
   /// Bytes held: the struct and its arrays' capacities (closed entries are shrunk to fit, so
   /// then 16 bytes a vertex and 52 a control point).
@@ -122,6 +132,10 @@ struct MeshEditor::State {
   EditorOptions options;
   std::vector<float> positions;
   std::uint64_t revision = 0;
+  /// A revision at which the mesh showed the state before history.front() (the oldest one
+  /// undo reaches): 0 at first, then the revision of the last entry dropped from the front
+  /// (unknown_revision after load_state, unless it is the current state).
+  std::uint64_t base_revision = 0;
 
   std::deque<Entry> history;      ///< oldest first; back() is the open entry while entry_open
   std::size_t history_bytes = 0;  ///< of the closed entries in `history`
@@ -216,6 +230,7 @@ struct MeshEditor::State {
     while (history.size() > 1 && (history.size() > options.max_history_entries ||
                                   history_bytes > options.max_history_bytes)) {
       history_bytes -= history.front().bytes();
+      base_revision = history.front().revision;
       history.pop_front();
     }
     entry_open = false;
@@ -320,6 +335,13 @@ struct MeshEditor::State {
     return EditResult{revision, true, {}};
   }
 
+  /// changed() of an edit (not undo or redo): the newest entry now shows this revision.
+  EditResult edited(std::vector<std::uint32_t> vertices) {
+    EditResult result = changed(std::move(vertices));
+    history.back().revision = revision;
+    return result;
+  }
+
   // --- commands -----------------------------------------------------------------------------
 
   /// Applies the pose changes collected in `changes` (already validated).
@@ -356,13 +378,13 @@ struct MeshEditor::State {
     for (const PoseChange& old : saved_poses) record_point_pose(entry, old.point, old.pose);
     record_saved(entry, saved_first);
     finish_command(gesture);
-    return changed(std::move(touched));
+    return edited(std::move(touched));
   }
 
   EditResult move(const MoveCommand& move, const std::optional<std::string>& gesture) {
     for (std::size_t i = 0; i < move.points.size(); ++i) {
       if (move.points[i].id >= deformer.point_count()) {
-        unknown_point("points[" + std::to_string(i) + "].id", move.points[i].id);
+        unknown_point("points[" + std::to_string(i) + "].point", move.points[i].id);
       }
     }
     start_changes();
@@ -377,7 +399,7 @@ struct MeshEditor::State {
   }
 
   EditResult rotate(const RotateCommand& rotate, const std::optional<std::string>& gesture) {
-    if (rotate.id >= deformer.point_count()) unknown_point("id", rotate.id);
+    if (rotate.id >= deformer.point_count()) unknown_point("point", rotate.id);
     const double scale =
         std::max({std::abs(rotate.axis[0]), std::abs(rotate.axis[1]), std::abs(rotate.axis[2])});
     if (!std::isfinite(scale) || scale == 0 || !std::isfinite(rotate.angle)) {
@@ -395,7 +417,7 @@ struct MeshEditor::State {
   }
 
   EditResult scale(const ScaleCommand& scale, const std::optional<std::string>& gesture) {
-    if (scale.id >= deformer.point_count()) unknown_point("id", scale.id);
+    if (scale.id >= deformer.point_count()) unknown_point("point", scale.id);
     for (const double f : scale.factors) {
       if (!std::isfinite(f) || !(f > 0)) {
         throw CommandError("bad_argument", "scale: the factors must be finite and > 0");
@@ -436,7 +458,7 @@ struct MeshEditor::State {
         non_finite_result("twist");
       }
       twist.options = command.options;
-      return changed(twist.region.vertices);
+      return edited(twist.region.vertices);
     }
     // saved_first: the gesture's twisted vertices before this command; saved_second: the new
     // region's vertices before it is twisted. Writing back second, then first, restores all.
@@ -494,7 +516,7 @@ struct MeshEditor::State {
     }
     if (gesture) twist = GestureTwist{true, command.axis, command.options, std::move(region)};
     finish_command(gesture);
-    return changed(std::move(changed_vertices));
+    return edited(std::move(changed_vertices));
   }
 
   EditResult undo() {
@@ -538,7 +560,9 @@ struct MeshEditor::State {
     entry.values.swap(positions);
     deformer.reset_poses();
     close_entry();
-    return all_changed();
+    EditResult result = all_changed();
+    history.back().revision = revision;
+    return result;
   }
 
   void write_positions(std::span<const std::uint32_t> vertices, std::span<const float> values) {
@@ -582,6 +606,46 @@ bool MeshEditor::can_redo() const {
   return !state_->redo.empty();
 }
 
+std::optional<std::vector<float>> MeshEditor::positions_at(std::uint64_t revision) const {
+  const State& s = *state_;
+  if (revision > s.revision) return std::nullopt;
+  if (revision == s.revision) return s.positions;
+  // Where the state is, before anything is copied: after undo entry `back` (counting from the
+  // newest), the base state, or after redo entry `forward` (counting from the next redo).
+  const auto write = [](std::vector<float>& positions, const Entry& entry) {
+    if (entry.all_vertices) {
+      positions = entry.values;
+      return;
+    }
+    for (std::size_t i = 0; i < entry.vertices.size(); ++i) {
+      std::copy_n(entry.values.begin() + 3 * i, 3,
+                  positions.begin() + 3 * std::size_t{entry.vertices[i]});
+    }
+  };
+  const std::size_t undo_count = s.history.size();
+  for (std::size_t back = 0; back < undo_count; ++back) {
+    if (s.history[undo_count - 1 - back].revision != revision) continue;
+    std::vector<float> positions = s.positions;
+    // The before values of the newer entries, newest first.
+    for (std::size_t k = 0; k < back; ++k) write(positions, s.history[undo_count - 1 - k]);
+    return positions;
+  }
+  if (s.base_revision == revision) {
+    std::vector<float> positions = s.positions;
+    for (std::size_t k = undo_count; k-- > 0;) write(positions, s.history[k]);
+    return positions;
+  }
+  const std::size_t redo_count = s.redo.size();
+  for (std::size_t forward = 0; forward < redo_count; ++forward) {
+    if (s.redo[redo_count - 1 - forward].revision != revision) continue;
+    std::vector<float> positions = s.positions;
+    // The after values of the redo entries up to this one, next redo first.
+    for (std::size_t k = 0; k <= forward; ++k) write(positions, s.redo[redo_count - 1 - k]);
+    return positions;
+  }
+  return std::nullopt;
+}
+
 EditResult MeshEditor::apply(const Command& command) {
   State& s = *state_;
   const auto& gesture = command.gesture;
@@ -614,6 +678,7 @@ std::size_t MeshEditor::drop_oldest_history(std::size_t bytes) {
     const std::size_t entry_bytes = s.history.front().bytes();
     s.history_bytes -= entry_bytes;
     freed += entry_bytes;
+    s.base_revision = s.history.front().revision;
     s.history.pop_front();
   }
   return freed;
@@ -920,6 +985,9 @@ void MeshEditor::load_state(std::string_view blob) {
     std::memcpy(s.twist_source.data() + 3 * std::size_t{s.twist.region.vertices[i]},
                 source + 3 * i * sizeof(float), 3 * sizeof(float));
   }
+  // Which revision each entry showed is not in the blob; the current state's is.
+  s.base_revision = s.history.empty() ? s.revision : unknown_revision;
+  if (!s.history.empty()) s.history.back().revision = s.revision;
   next_epoch(s.vertex_mark, s.vertex_epoch);
   next_epoch(s.point_mark, s.point_epoch);
   if (entry_open) {

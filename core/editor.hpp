@@ -5,6 +5,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <string_view>
@@ -71,6 +72,24 @@ class MeshEditor {
   std::uint64_t revision() const;
   bool can_undo() const;
   bool can_redo() const;
+
+  /// The positions (3*V floats) the mesh had at `revision`, bit for bit, when that state is
+  /// still in the history; nullopt otherwise. Changes nothing: the result is a copy, made by
+  /// writing the entries' stored values over the current positions (a cost in proportion to
+  /// the entries between the two states, plus the copy).
+  /// Still in the history means one of:
+  /// - the current revision;
+  /// - the revision of an edit (move, rotate, scale, twist, reset; for a gesture, its last
+  ///   command) whose entry is on the undo stack (its after state: reachable by undo) or on
+  ///   the redo stack (reachable by redo), or the revision of the edit that made the state
+  ///   before the oldest undo entry (0 until an entry is dropped from the front);
+  /// - after load_state, only the loaded revision and the revisions applied since (the blob
+  ///   does not say which revision each entry showed).
+  /// Not in it: revisions above the current one; a revision made by undo or redo once the mesh
+  /// has left it (the same state may still be there under its edit's revision); the earlier
+  /// commands of a gesture (only its last state is kept); the state before an entry dropped by
+  /// the history bounds or drop_oldest_history; states on a redo stack that a new edit cleared.
+  std::optional<std::vector<float>> positions_at(std::uint64_t revision) const;
 
   /// Applies `command`. Throws CommandError for a command that does not fit this mesh
   /// (unknown control point, zero-length axis, nothing to undo, ...) or whose result would put a

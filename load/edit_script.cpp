@@ -49,11 +49,11 @@ MeshGeometry geometry_from_metadata(const json& metadata) {
     const json& point = (*points)[j];
     const std::string where = "metadata.control_points[" + std::to_string(j) + "]";
     if (!point.is_object()) throw std::runtime_error(where + ": expected an object");
-    const auto id = point.find("id");
+    const auto id = point.find("point");
     const bool whole = id != point.end() && id->is_number_integer() &&
                        (id->is_number_unsigned() || id->get<std::int64_t>() >= 0);
     if (!whole || id->get<std::uint64_t>() != j) {
-      throw std::runtime_error(where + ".id: expected " + std::to_string(j));
+      throw std::runtime_error(where + ".point: expected " + std::to_string(j));
     }
     geometry.rest_positions.push_back(vec3_field(point, "rest_position", where));
   }
@@ -101,7 +101,7 @@ json EditScript::command_at(double seconds, std::uint64_t request_id) const {
     const Vec3d to{rest_[0] + radius_ * std::cos(angle), rest_[1] + radius_ * std::sin(angle),
                    rest_[2]};
     return json{{"op", "move"},
-                {"points", json::array({json{{"id", point_}, {"to", vec3_json(to)}}})},
+                {"points", json::array({json{{"point", point_}, {"to", vec3_json(to)}}})},
                 {"gesture", gesture_},
                 {"id", request_id}};
   }

@@ -240,6 +240,8 @@ void LoadClient::on_handshake(beast::error_code ec) {
   }
   phase_ = Phase::opening;
   read_next();
+  // Version 2 (PROTOCOL.md section 0): "type" on every message, "point" for control points.
+  send(json{{"op", "hello"}, {"version", 2}, {"id", "hello"}}.dump());
   send(json{{"op", "open"}, {"mesh", config_.mesh}, {"id", "open"}}.dump());
 }
 
@@ -285,7 +287,7 @@ void LoadClient::on_read(beast::error_code ec, std::size_t bytes) {
 
 void LoadClient::on_text(std::string_view text) {
   // Updates (every other client's commands: most messages) need nothing: no parse.
-  if (top_level_string(text, "op") == std::optional<std::string_view>("update")) return;
+  if (top_level_string(text, "type") == std::optional<std::string_view>("update")) return;
   const json message = json::parse(text, nullptr, false);
   if (message.is_discarded() || !message.is_object()) {
     return error("malformed", "a text message that is not a JSON object");
@@ -295,12 +297,16 @@ void LoadClient::on_text(std::string_view text) {
     return on_command_reply(id->get<std::uint64_t>(), message);
   }
   if (id != message.end() && *id == "open") return on_open_reply(message);
+  if (id != message.end() && *id == "hello") {
+    if (message.contains("error")) return fail("open", "hello: " + error_text(message));
+    return;
+  }
   if (message.contains("error")) {
     return error("reply", "an error for no command of ours: " + error_text(message));
   }
-  const std::string op = string_field(message, "op");
-  if (op == "metadata") return on_metadata(message);
-  if (op == "mesh_state") {
+  const std::string type = string_field(message, "type");
+  if (type == "metadata") return on_metadata(message);
+  if (type == "mesh_state") {
     const std::string state = string_field(message, "state");
     if (state == "failed" || state == "deleted") {
       return fail("open", "mesh " + config_.mesh + " " + state +
@@ -308,7 +314,7 @@ void LoadClient::on_text(std::string_view text) {
     }
     return;
   }
-  if (op == "state" && string_field(message, "mesh") != config_.mesh) {
+  if (type == "state" && string_field(message, "mesh") != config_.mesh) {
     return error("malformed", "a STATE of mesh " + string_field(message, "mesh"));
   }
   // update, state (its POSITIONS frame follows) and messages of later versions: nothing to do.

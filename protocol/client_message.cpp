@@ -24,12 +24,13 @@ ClientMessage refused(Error error, json request_id = nullptr) {
   return message;
 }
 
-ClientMessage classify(std::string_view text, const CommandLimits& limits) {
+ClientMessage classify(std::string_view text, const CommandLimits& limits, PointField form) {
   auto parsed = parse_wire_json(text, json_limits_of(limits));
   if (!parsed.ok()) return refused(parsed.error());
   json& message = parsed.value();
-  if (!message.is_object()) return refused(make_error(error_code::bad_json, "expected a JSON object"));
-  json request_id = request_id_of(message);
+  if (!message.is_object())
+    return refused(make_error(error_code::bad_json, "expected a JSON object"));
+  json request_id = request_id_of(message, form);
   const auto op = message.find("op");
   if (op == message.end() || !op->is_string()) {
     return refused(make_error(error_code::unknown_op, "op: expected a string"),
@@ -53,7 +54,7 @@ ClientMessage classify(std::string_view text, const CommandLimits& limits) {
     command.mesh = it->get<std::string>();
     message.erase(it);
   }
-  auto parsed_command = parse_command(message, limits);
+  auto parsed_command = parse_command(message, limits, form);
   if (!parsed_command.ok()) return refused(parsed_command.error(), std::move(request_id));
   command.command = std::move(parsed_command).value();
   out.body = std::move(command);
@@ -73,9 +74,9 @@ CommandBatch read_body(std::string_view text, const CommandLimits& limits) {
   CommandBatch body;
   body.batch = value.is_array();
   if (body.batch && value.size() > max_batch_commands) {
-    return refused_body(make_error(error_code::too_large,
-                                   "more than " + std::to_string(max_batch_commands) +
-                                       " commands in one request"));
+    return refused_body(
+        make_error(error_code::too_large,
+                   "more than " + std::to_string(max_batch_commands) + " commands in one request"));
   }
   const std::size_t count = body.batch ? value.size() : 1;
   body.commands.reserve(count);
@@ -96,14 +97,15 @@ CommandBatch read_body(std::string_view text, const CommandLimits& limits) {
 
 }  // namespace
 
-ClientMessage parse_client_message(std::string_view text, const CommandLimits& limits) {
+ClientMessage parse_client_message(std::string_view text, const CommandLimits& limits,
+                                   PointField form) {
   try {
-    return classify(text, limits);
+    return classify(text, limits, form);
   } catch (const std::bad_alloc&) {
     throw;
   } catch (const std::exception& error) {
-    return refused(make_error(error_code::internal, std::string("reading the message failed: ") +
-                                                        error.what()));
+    return refused(make_error(error_code::internal,
+                              std::string("reading the message failed: ") + error.what()));
   }
 }
 

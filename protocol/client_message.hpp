@@ -37,9 +37,11 @@ struct ClientMessage {
 /// Parses one WebSocket text message (PROTOCOL.md section 1): JSON by parse_wire_json (at most
 /// `limits.max_text_bytes`), an object with a string "op"; hello/list/open/close by
 /// parse_session_request, anything else by parse_command after taking out "mesh" (a valid mesh
-/// id). Errors: those of parse_wire_json, parse_session_request and parse_command, and
-/// unknown_op for a missing or non-string op. Never throws (std::bad_alloc only).
-ClientMessage parse_client_message(std::string_view text, const CommandLimits& limits);
+/// id). `form`: the connection's version's (PointField::point in version 2). Errors: those of
+/// parse_wire_json, parse_session_request and parse_command, and unknown_op for a missing or
+/// non-string op. Never throws (std::bad_alloc only).
+ClientMessage parse_client_message(std::string_view text, const CommandLimits& limits,
+                                   PointField form = PointField::point_or_id);
 
 /// At most this many commands in one HTTP batch.
 inline constexpr std::size_t max_batch_commands = 1000;

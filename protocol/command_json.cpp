@@ -131,7 +131,19 @@ bool is_scalar(const json& value) {
   return value.is_null() || value.is_boolean() || value.is_number() || value.is_string();
 }
 
-Status read_move(const json& message, const CommandLimits& limits, MoveCommand& move) {
+/// The control point named by `object` (a command or a move's point): its "point", or with
+/// PointField::point_or_id and no "point", its "id" (the version 1 form).
+Status read_point(const json& object, const std::string& path, PointField form,
+                  std::uint32_t& out) {
+  const json* point = find(object, "point");
+  if (point != nullptr) return read_id(*point, join(path, "point"), out);
+  const json* id = form == PointField::point_or_id ? find(object, "id") : nullptr;
+  if (id == nullptr) return bad_argument(join(path, "point"), "missing");
+  return read_id(*id, join(path, "id"), out);
+}
+
+Status read_move(const json& message, const CommandLimits& limits, PointField form,
+                 MoveCommand& move) {
   if (auto error = check_fields(message, "", {"op", "gesture", "id", "points"})) return error;
   const json* points = nullptr;
   if (auto error = require(message, "", "points", points)) return error;
@@ -146,10 +158,15 @@ Status read_move(const json& message, const CommandLimits& limits, MoveCommand& 
     const json& point = (*points)[i];
     const std::string path = indexed("points", i);
     if (auto error = expect_object(point, path)) return error;
-    if (auto error = check_fields(point, path, {"id", "to", "by"})) return error;
-    const json* id = nullptr;
-    if (auto error = require(point, path, "id", id)) return error;
-    if (auto error = read_id(*id, join(path, "id"), move.points[i].id)) return error;
+    if (form == PointField::point) {
+      if (auto error = check_fields(point, path, {"point", "to", "by"})) return error;
+    } else {
+      if (auto error = check_fields(point, path, {"point", "id", "to", "by"})) return error;
+      if (find(point, "point") != nullptr && find(point, "id") != nullptr) {
+        return bad_argument(path, "expected one of \"point\" and \"id\", not both");
+      }
+    }
+    if (auto error = read_point(point, path, form, move.points[i].id)) return error;
     const json* to = find(point, "to");
     const json* by = find(point, "by");
     if ((to == nullptr) == (by == nullptr)) {
@@ -164,13 +181,12 @@ Status read_move(const json& message, const CommandLimits& limits, MoveCommand& 
   return std::nullopt;
 }
 
-Status read_rotate(const json& message, RotateCommand& rotate) {
-  if (auto error = check_fields(message, "", {"op", "gesture", "id", "axis", "angle"})) {
+Status read_rotate(const json& message, PointField form, RotateCommand& rotate) {
+  if (auto error = check_fields(message, "", {"op", "gesture", "id", "point", "axis", "angle"})) {
     return error;
   }
-  const json *id = nullptr, *axis = nullptr, *angle = nullptr;
-  if (auto error = require(message, "", "id", id)) return error;
-  if (auto error = read_id(*id, "id", rotate.id)) return error;
+  const json *axis = nullptr, *angle = nullptr;
+  if (auto error = read_point(message, "", form, rotate.id)) return error;
   if (auto error = require(message, "", "axis", axis)) return error;
   if (auto error = read_vec3(*axis, "axis", rotate.axis)) return error;
   if (rotate.axis[0] == 0 && rotate.axis[1] == 0 && rotate.axis[2] == 0) {
@@ -180,11 +196,12 @@ Status read_rotate(const json& message, RotateCommand& rotate) {
   return read_number(*angle, "angle", rotate.angle);
 }
 
-Status read_scale(const json& message, ScaleCommand& scale) {
-  if (auto error = check_fields(message, "", {"op", "gesture", "id", "factor"})) return error;
-  const json *id = nullptr, *factor = nullptr;
-  if (auto error = require(message, "", "id", id)) return error;
-  if (auto error = read_id(*id, "id", scale.id)) return error;
+Status read_scale(const json& message, PointField form, ScaleCommand& scale) {
+  if (auto error = check_fields(message, "", {"op", "gesture", "id", "point", "factor"})) {
+    return error;
+  }
+  const json* factor = nullptr;
+  if (auto error = read_point(message, "", form, scale.id)) return error;
   if (auto error = require(message, "", "factor", factor)) return error;
   if (factor->is_number()) {
     double uniform = 1;
@@ -322,23 +339,25 @@ Status read_twist(const json& message, const CommandLimits& limits, TwistCommand
   return std::nullopt;
 }
 
-/// rotate and scale name their control point with "id" (the format), so for them "id"
-/// is not a request id.
-bool id_is_request_id(const json& message) {
+/// In the version 1 form a rotate or scale without "point" names its control point with "id",
+/// which is then not a request id.
+bool id_is_request_id(const json& message, PointField form) {
+  if (form == PointField::point || find(message, "point") != nullptr) return true;
   const json* op = find(message, "op");
   return op == nullptr || !op->is_string() ||
          (op->get_ref<const std::string&>() != "rotate" &&
           op->get_ref<const std::string&>() != "scale");
 }
 
-Status read_body(const json& message, const CommandLimits& limits, CommandBody& body) {
+Status read_body(const json& message, const CommandLimits& limits, PointField form,
+                 CommandBody& body) {
   const json* op = find(message, "op");
   if (op == nullptr) return make_error(error_code::unknown_op, "op: missing");
   if (!op->is_string()) return make_error(error_code::unknown_op, "op: expected a string");
   const auto& name = op->get_ref<const std::string&>();
-  if (name == "move") return read_move(message, limits, body.emplace<MoveCommand>());
-  if (name == "rotate") return read_rotate(message, body.emplace<RotateCommand>());
-  if (name == "scale") return read_scale(message, body.emplace<ScaleCommand>());
+  if (name == "move") return read_move(message, limits, form, body.emplace<MoveCommand>());
+  if (name == "rotate") return read_rotate(message, form, body.emplace<RotateCommand>());
+  if (name == "scale") return read_scale(message, form, body.emplace<ScaleCommand>());
   if (name == "twist") return read_twist(message, limits, body.emplace<TwistCommand>());
   if (name == "undo") {
     body.emplace<UndoCommand>();
@@ -354,11 +373,12 @@ Status read_body(const json& message, const CommandLimits& limits, CommandBody& 
   return check_fields(message, "", {"op", "gesture", "id"});
 }
 
-Status read_command(const json& message, const CommandLimits& limits, ParsedCommand& parsed) {
+Status read_command(const json& message, const CommandLimits& limits, PointField form,
+                    ParsedCommand& parsed) {
   if (!message.is_object()) return make_error(error_code::bad_json, "expected a JSON object");
-  if (auto error = read_body(message, limits, parsed.command.body)) return error;
+  if (auto error = read_body(message, limits, form, parsed.command.body)) return error;
 
-  if (const json* id = find(message, "id"); id != nullptr && id_is_request_id(message)) {
+  if (const json* id = find(message, "id"); id != nullptr && id_is_request_id(message, form)) {
     if (!is_scalar(*id)) return bad_argument("id", "expected a string, number, boolean or null");
     if (id->dump(-1, ' ', false, json::error_handler_t::replace).size() >
         limits.max_request_id_bytes) {
@@ -399,13 +419,16 @@ json command_json(const Command& command) {
           out["op"] = "move";
           json points = json::array();
           for (const PointMove& p : body.points) {
-            points.push_back({{"id", p.id}, {p.relative ? "by" : "to", vec(p.value)}});
+            points.push_back({{"point", p.id}, {p.relative ? "by" : "to", vec(p.value)}});
           }
           out["points"] = std::move(points);
         } else if constexpr (std::is_same_v<T, RotateCommand>) {
-          out = {{"op", "rotate"}, {"id", body.id}, {"axis", vec(body.axis)}, {"angle", body.angle}};
+          out = {{"op", "rotate"},
+                 {"point", body.id},
+                 {"axis", vec(body.axis)},
+                 {"angle", body.angle}};
         } else if constexpr (std::is_same_v<T, ScaleCommand>) {
-          out = {{"op", "scale"}, {"id", body.id}, {"factor", vec(body.factors)}};
+          out = {{"op", "scale"}, {"point", body.id}, {"factor", vec(body.factors)}};
         } else if constexpr (std::is_same_v<T, TwistCommand>) {
           const TwistOptions& o = body.options;
           out = {{"op", "twist"},
@@ -443,10 +466,11 @@ json command_json(const Command& command) {
   return out;
 }
 
-Result<ParsedCommand> parse_command(const nlohmann::json& message, const CommandLimits& limits) {
+Result<ParsedCommand> parse_command(const nlohmann::json& message, const CommandLimits& limits,
+                                    PointField form) {
   try {
     ParsedCommand parsed;
-    if (Status error = read_command(message, limits, parsed)) return std::move(*error);
+    if (Status error = read_command(message, limits, form, parsed)) return std::move(*error);
     return parsed;
   } catch (const std::exception& error) {
     return internal_error(error);
@@ -455,7 +479,8 @@ Result<ParsedCommand> parse_command(const nlohmann::json& message, const Command
   }
 }
 
-Result<ParsedCommand> parse_command(std::string_view text, const CommandLimits& limits) {
+Result<ParsedCommand> parse_command(std::string_view text, const CommandLimits& limits,
+                                    PointField form) {
   try {
     if (text.size() > limits.max_text_bytes) {
       return make_error(error_code::too_large, "command of " + std::to_string(text.size()) +
@@ -466,7 +491,7 @@ Result<ParsedCommand> parse_command(std::string_view text, const CommandLimits& 
     json_limits.max_bytes = limits.max_text_bytes;
     auto message = parse_wire_json(text, json_limits);
     if (!message.ok()) return message.error();
-    return parse_command(message.value(), limits);
+    return parse_command(message.value(), limits, form);
   } catch (const std::exception& error) {
     return internal_error(error);
   } catch (...) {
@@ -474,15 +499,17 @@ Result<ParsedCommand> parse_command(std::string_view text, const CommandLimits& 
   }
 }
 
-nlohmann::json request_id_of(const nlohmann::json& message) {
-  if (!message.is_object() || !id_is_request_id(message)) return nullptr;
+nlohmann::json request_id_of(const nlohmann::json& message, PointField form) {
+  if (!message.is_object() || !id_is_request_id(message, form)) return nullptr;
   const json* id = find(message, "id");
   if (id == nullptr || !is_scalar(*id)) return nullptr;
   return *id;
 }
 
 nlohmann::json error_json(const Error& error, const nlohmann::json& request_id) {
-  return {{"id", request_id}, {"error", {{"code", error.code}, {"message", error.message}}}};
+  return {{"type", "error"},
+          {"id", request_id},
+          {"error", {{"code", error.code}, {"message", error.message}}}};
 }
 
 }  // namespace deformd::protocol

@@ -3,14 +3,13 @@
 //
 // One command is one JSON object with an "op" and, for every op, the optional fields
 // "gesture" (a string: consecutive commands with the same gesture form one history entry) and
-// "id" (the request id: any JSON scalar, echoed in the reply; except for rotate and scale,
-// whose "id" names the control point as the issues define it, so they carry no request id).
-// Vectors are arrays of 3 numbers, angles radians.
-//   {"op":"move","points":[{"id":3,"to":[x,y,z]},{"id":5,"by":[dx,dy,dz]}]}
+// "id" (the request id: any JSON scalar, echoed in the reply). A control point is named by
+// "point". Vectors are arrays of 3 numbers, angles radians.
+//   {"op":"move","points":[{"point":3,"to":[x,y,z]},{"point":5,"by":[dx,dy,dz]}]}
 //       each point has exactly one of "to" (absolute) and "by" (relative); applied in order.
-//   {"op":"rotate","id":3,"axis":[x,y,z],"angle":a}
+//   {"op":"rotate","point":3,"axis":[x,y,z],"angle":a}
 //       turns the point's frame about the axis (through the point); axis not zero.
-//   {"op":"scale","id":3,"factor":f}   or   "factor":[fx,fy,fz]      factors > 0.
+//   {"op":"scale","point":3,"factor":f}   or   "factor":[fx,fy,fz]      factors > 0.
 //   {"op":"twist","from":[x,y,z],"to":[x,y,z],"angle":a, ...}
 //       "angle" a = start 0, end a (the paper's theta); or "start_angle"/"end_angle" (a missing
 //       one is 0; not together with "angle"). Optional:
@@ -19,9 +18,11 @@
 //       "falloff":f>=0 (mesh units; default: chosen from the region's size);
 //       "mask":{"vertices":[ids...]} and/or {"sphere":{"centre":[x,y,z],"radius":r>0}}.
 //   {"op":"undo"}   {"op":"redo"}   {"op":"reset"}
-// "gesture": null is the same as no gesture. Control point and vertex ids are integers in
-// [0, 2^32). Unknown fields are rejected (bad_argument naming the field), so a typo never
-// passes silently.
+// The version 1 form (PointField::point_or_id) also names a control point by "id": a move's
+// points[k].id, and the "id" of a rotate or scale that has no "point" (which then carries no
+// request id). "gesture": null is the same as no gesture. Control point and vertex ids are integers
+// in [0, 2^32). Unknown fields are rejected (bad_argument naming the field), so a typo never passes
+// silently.
 
 #include <cstddef>
 #include <string>
@@ -43,6 +44,12 @@ struct CommandLimits {
   std::size_t max_request_id_bytes = 128;             ///< length of "id" as JSON text
 };
 
+/// Which fields name a control point (PROTOCOL.md 1.2).
+enum class PointField {
+  point_or_id,  ///< "point", or without it the version 1 "id": WebSocket version 1, HTTP, files
+  point,        ///< "point" only, "id" is always the request id: WebSocket version 2
+};
+
 struct ParsedCommand {
   Command command;
   nlohmann::json request_id;  ///< the command's "id" (a JSON scalar), null when absent
@@ -53,31 +60,36 @@ struct ParsedCommand {
 /// column; nested too deep; or not an object), unknown_op, bad_argument (message names the
 /// field, e.g. "points[1].by: expected an array of 3 numbers"; every number must be finite and
 /// within the float range, |x| <= 3.4e38), too_large. Never throws.
-Result<ParsedCommand> parse_command(std::string_view text, const CommandLimits& limits = {});
-Result<ParsedCommand> parse_command(const nlohmann::json& message,
-                                    const CommandLimits& limits = {});
+Result<ParsedCommand> parse_command(std::string_view text, const CommandLimits& limits = {},
+                                    PointField form = PointField::point_or_id);
+Result<ParsedCommand> parse_command(const nlohmann::json& message, const CommandLimits& limits = {},
+                                    PointField form = PointField::point_or_id);
 /// Text overloads, so that a string is never taken for a JSON string value.
 inline Result<ParsedCommand> parse_command(const std::string& text,
-                                           const CommandLimits& limits = {}) {
-  return parse_command(std::string_view(text), limits);
+                                           const CommandLimits& limits = {},
+                                           PointField form = PointField::point_or_id) {
+  return parse_command(std::string_view(text), limits, form);
 }
-inline Result<ParsedCommand> parse_command(const char* text, const CommandLimits& limits = {}) {
-  return parse_command(std::string_view(text), limits);
+inline Result<ParsedCommand> parse_command(const char* text, const CommandLimits& limits = {},
+                                           PointField form = PointField::point_or_id) {
+  return parse_command(std::string_view(text), limits, form);
 }
 
 /// The command as JSON that parse_command reads back to an equal Command (every double written
 /// with enough digits to come back bit for bit; the twist's start and end angle, region and,
-/// in auto mode, limits and ramp always written out; no "id"). The command must be one that
-/// parse_command could have produced (e.g. a move with at least one point). Throws only
-/// std::bad_alloc.
+/// in auto mode, limits and ramp always written out; control points as "point"; no "id"). The
+/// command must be one that parse_command could have produced (e.g. a move with at least one
+/// point). Throws only std::bad_alloc.
 nlohmann::json command_json(const Command& command);
 
-/// The request id of a message (its "id" when that is a JSON scalar and the op is not rotate or
-/// scale), else null: lets a reply to a command that failed validation still carry the
-/// client's request id. Never throws.
-nlohmann::json request_id_of(const nlohmann::json& message);
+/// The request id of a message (its "id" when that is a JSON scalar and, in the version 1 form,
+/// does not name a control point), else null: lets a reply to a command that failed validation
+/// still carry the client's request id. Never throws.
+nlohmann::json request_id_of(const nlohmann::json& message,
+                             PointField form = PointField::point_or_id);
 
-/// {"id": request_id, "error": {"code": ..., "message": ...}} (throws only std::bad_alloc).
+/// {"type":"error","id": request_id, "error": {"code": ..., "message": ...}}: an error message
+/// in the version 2 shape (wire_form.hpp gives the others). Throws only std::bad_alloc.
 nlohmann::json error_json(const Error& error, const nlohmann::json& request_id);
 
 }  // namespace deformd::protocol

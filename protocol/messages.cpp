@@ -83,12 +83,19 @@ Result<SessionRequest> parse_session_request(const json& message) {
     const auto it = message.find("version");
     if (it != message.end()) {
       if (!it->is_number_integer()) return bad_argument("version: expected an integer");
-      if (it->get<std::int64_t>() != protocol_version) {
+      const bool unsigned_value = it->is_number_unsigned();
+      const std::int64_t version =
+          unsigned_value && it->get<std::uint64_t>() > 1000 ? -1 : it->get<std::int64_t>();
+      if (version < oldest_protocol_version || version > newest_protocol_version) {
         return make_error(session_error_code::unsupported_version,
-                          "version " + it->dump() + " not supported (this server speaks 1)");
+                          "version " + it->dump() + " not supported (this server speaks " +
+                              std::to_string(oldest_protocol_version) + " to " +
+                              std::to_string(newest_protocol_version) + ")");
       }
+      request.body = HelloRequest{static_cast<int>(version)};
+    } else {
+      request.body = HelloRequest{};
     }
-    request.body = HelloRequest{};
   } else if (op == "list") {
     if (auto error = check_fields(message, {"op", "id"})) return *error;
     request.body = ListRequest{};
@@ -125,10 +132,11 @@ Result<SessionRequest> parse_session_request(const json& message) {
   return request;
 }
 
-json pose_json(std::uint32_t id, const PointPose& pose) {
+json pose_json(std::uint32_t point, const PointPose& pose) {
   json frame = json::array();
   for (float v : pose.frame) frame.push_back(v);
-  return json{{"id", id}, {"position", vec3(pose.position.data())}, {"frame", std::move(frame)}};
+  return json{
+      {"point", point}, {"position", vec3(pose.position.data())}, {"frame", std::move(frame)}};
 }
 
 json mesh_metadata_json(const Mesh& rest_mesh, const ControlPoints& points,

@@ -21,7 +21,12 @@
 
 namespace deformd::protocol {
 
-inline constexpr int protocol_version = 1;
+/// The JSON protocol versions a connection may speak (PROTOCOL.md, "Versions"): version 1 until
+/// its `hello` asks for 2. The binary frames have their own layout version (frames.hpp).
+inline constexpr int oldest_protocol_version = 1;
+inline constexpr int newest_protocol_version = 2;
+/// The day until which version 1 stays accepted (said in version 1's hello reply).
+inline constexpr std::string_view version_1_accepted_until = "2027-12-31";
 
 /// Codes of PROTOCOL.md 1.4 that only the server uses (command_json.hpp's error_code has the
 /// others).
@@ -42,7 +47,7 @@ inline constexpr std::string_view bad_request = "bad_request";
 }  // namespace session_error_code
 
 struct HelloRequest {
-  int version = protocol_version;
+  std::optional<int> version;  ///< absent: the connection keeps the version it speaks
 };
 struct ListRequest {};
 struct OpenRequest {
@@ -77,11 +82,12 @@ bool is_session_op(std::string_view op);
 /// unsupported_version. Never throws.
 Result<SessionRequest> parse_session_request(const nlohmann::json& message);
 
-/// {"id":..,"position":[x,y,z],"frame":[9 numbers]}.
-nlohmann::json pose_json(std::uint32_t id, const PointPose& pose);
+/// {"point":..,"position":[x,y,z],"frame":[9 numbers]} (the version 2 shape; wire_form.hpp).
+nlohmann::json pose_json(std::uint32_t point, const PointPose& pose);
 
 /// Everything about a ready mesh that a client needs before the binary frames: METADATA of
-/// PROTOCOL.md 1.1 without "op" and "mesh" (the caller adds them). poses: one per control point.
+/// PROTOCOL.md 1.1 without "type" and "mesh" (the caller adds them), its control points named
+/// by "point" (version 2). poses: one per control point.
 nlohmann::json mesh_metadata_json(const Mesh& rest_mesh, const ControlPoints& points,
                                   const std::vector<PointPose>& poses,
                                   const PrecomputeTimings& timings, double load_ms,

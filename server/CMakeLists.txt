@@ -7,6 +7,16 @@ add_custom_command(
           -P ${CMAKE_CURRENT_SOURCE_DIR}/embed_text.cmake
   DEPENDS ${DEFORMD_TESTDATA_DIR}/bunny.off ${CMAKE_CURRENT_SOURCE_DIR}/embed_text.cmake
   COMMENT "Embedding the demo bunny")
+# The OpenAPI document of the HTTP API, served at GET /api/openapi.json.
+set(DEFORMD_OPENAPI_JSON ${CMAKE_SOURCE_DIR}/protocol/schema/openapi.json)
+set(DEFORMD_OPENAPI_CPP ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp)
+add_custom_command(
+  OUTPUT ${DEFORMD_OPENAPI_CPP}
+  COMMAND ${CMAKE_COMMAND} -DINPUT=${DEFORMD_OPENAPI_JSON}
+          -DOUTPUT=${DEFORMD_OPENAPI_CPP} -DFUNCTION=openapi_json
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/embed_text.cmake
+  DEPENDS ${DEFORMD_OPENAPI_JSON} ${CMAKE_CURRENT_SOURCE_DIR}/embed_text.cmake
+  COMMENT "Embedding the OpenAPI document")
 
 add_library(deformd_server STATIC
   access.cpp
@@ -29,6 +39,7 @@ add_library(deformd_server STATIC
   watchdog.cpp
   ws_session.cpp
   ${DEFORMD_DEMO_BUNNY_CPP}
+  ${DEFORMD_OPENAPI_CPP}
 )
 add_library(deformd::server ALIAS deformd_server)
 add_dependencies(deformd_server deformd_testdata)

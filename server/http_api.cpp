@@ -17,6 +17,7 @@
 #include "protocol/frames.hpp"
 #include "protocol/glb.hpp"
 #include "protocol/messages.hpp"
+#include "protocol/wire_form.hpp"
 #include "server/http_download.hpp"
 #include "server/http_text.hpp"
 #include "server/request_id.hpp"
@@ -348,6 +349,8 @@ void post_commands(ServerContext& context, const std::shared_ptr<MeshEntry>& ent
   if (batch && parsed.commands.empty()) return respond(json_response(200, json::array(), v));
   std::vector<protocol::ParsedCommand> commands = std::move(parsed.commands);
   auto done = [batch, v, respond](std::vector<json> replies) {
+    for (json& reply : replies)
+      reply = protocol::wire_message(std::move(reply), protocol::WireForm::http);
     if (batch) return respond(json_response(200, json(std::move(replies)), v));
     const json& reply = replies.front();
     const unsigned status =
@@ -410,12 +413,23 @@ void export_mesh(const std::shared_ptr<MeshEntry>& entry,
                  const HttpRequest& req, Respond respond) {
   const unsigned v = req.version();
   std::string name = "obj";
+  std::optional<std::uint64_t> revision;
   for (const auto& [key, value] : query) {
     if (key == "format") {
       name = value;
+    } else if (key == "revision") {
+      revision = parse_download_revision(value);
+      if (!revision) {
+        return respond(error_response(
+            protocol::make_error(ec::bad_argument,
+                                 "revision: expected a decimal unsigned integer below 2^64"),
+            v));
+      }
     } else {
-      return respond(error_response(
-          protocol::make_error(ec::bad_argument, "unknown query parameter (only format)"), v));
+      return respond(
+          error_response(protocol::make_error(ec::bad_argument,
+                                              "unknown query parameter (only format and revision)"),
+                         v));
     }
   }
   const auto& formats = download_formats();
@@ -430,17 +444,18 @@ void export_mesh(const std::shared_ptr<MeshEntry>& entry,
   for (const auto field : {http::field::accept_encoding, http::field::if_none_match}) {
     if (req.count(field)) headers.set(field, req[field]);
   }
-  entry->export_mesh(format->write, [mesh = entry->id(), format = *format,
-                                     headers = std::move(headers),
-                                     respond](protocol::Result<MeshEntry::Export> file) {
-    if (!file.ok()) return respond(error_response(file.error(), headers.version()));
-    try {
-      respond(download_response(mesh, std::move(file).value(), format, headers));
-    } catch (const std::exception& e) {
-      log_line("error: mesh " + mesh + ": download failed: " + e.what());
-      respond(error_response(protocol::make_error(ec::internal, e.what()), headers.version()));
-    }
-  });
+  entry->export_mesh(
+      revision, format->write,
+      [mesh = entry->id(), format = *format, headers = std::move(headers),
+       respond](protocol::Result<MeshEntry::Export> file) {
+        if (!file.ok()) return respond(error_response(file.error(), headers.version()));
+        try {
+          respond(download_response(mesh, std::move(file).value(), format, headers));
+        } catch (const std::exception& e) {
+          log_line("error: mesh " + mesh + ": download failed: " + e.what());
+          respond(error_response(protocol::make_error(ec::internal, e.what()), headers.version()));
+        }
+      });
 }
 
 }  // namespace
@@ -626,6 +641,11 @@ void route_http_request(ServerContext& context, HttpRequest&& req, Respond respo
         v));
   }
 
+  if (path == "/api/openapi.json") {
+    if (method != http::verb::get) return respond(method_not_allowed("GET, HEAD", v));
+    return respond(text_response(200, std::string(openapi_json()), "application/json", v));
+  }
+
   if (path == "/healthz") {
     if (method != http::verb::get) return respond(method_not_allowed("GET, HEAD", v));
     // Unhealthy (503) while work on a compute thread runs past --command-time-budget.
@@ -776,18 +796,18 @@ void handle_http_request(ServerContext& context, HttpRequest&& req, Respond resp
   const auto started = std::chrono::steady_clock::now();
   // `respond` is called exactly once: by the route, or here when the route throws before it.
   auto responded = std::make_shared<std::atomic<bool>>(false);
-  Respond once = [responded, head, cors_origin, request_id, log_head = std::move(log_head),
-                  started, respond = std::move(respond)](HttpResponse response) {
+  Respond once = [responded, head, cors_origin, request_id, log_head = std::move(log_head), started,
+                  respond = std::move(respond)](HttpResponse response) {
     if (responded->exchange(true)) return;
     response.set("X-Request-Id", request_id);
     if (!log_head.empty()) {
       char ms[32];
-      std::snprintf(ms, sizeof ms, "%.1f",
-                    std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() -
-                                                              started)
-                        .count());
-      log_line(log_head + " " + std::to_string(response.result_int()) + " " + ms +
-               " ms request " + request_id);
+      std::snprintf(
+          ms, sizeof ms, "%.1f",
+          std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - started)
+              .count());
+      log_line(log_head + " " + std::to_string(response.result_int()) + " " + ms + " ms request " +
+               request_id);
     }
     if (!cors_origin.empty() &&
         response.find(http::field::access_control_allow_origin) == response.end()) {

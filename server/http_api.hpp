@@ -20,6 +20,10 @@ using HttpResponse = boost::beast::http::response<boost::beast::http::string_bod
 /// Sends the answer; may be called from any thread, exactly once.
 using Respond = std::function<void(HttpResponse)>;
 
+/// protocol/schema/openapi.json, the OpenAPI 3.1 document of this API (embedded at build time by
+/// embed_text.cmake), served at GET /api/openapi.json.
+std::string_view openapi_json();
+
 /// The status of an error code (PROTOCOL.md 1.4).
 unsigned http_status_of(std::string_view code);
 

@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cctype>
+#include <charconv>
 #include <climits>
 #include <cstdio>
 #include <cstdlib>
@@ -105,6 +106,17 @@ std::string gzip_compress(std::string_view bytes) {
   if (status != Z_STREAM_END) throw std::runtime_error("gzip: deflate did not finish");
   out.resize(written);
   return out;
+}
+
+std::optional<std::uint64_t> parse_download_revision(std::string_view text) {
+  if (text.empty() ||
+      !std::all_of(text.begin(), text.end(), [](char c) { return c >= '0' && c <= '9'; })) {
+    return std::nullopt;
+  }
+  std::uint64_t value = 0;
+  const auto [end, error] = std::from_chars(text.data(), text.data() + text.size(), value);
+  if (error != std::errc() || end != text.data() + text.size()) return std::nullopt;
+  return value;
 }
 
 std::string download_disposition(std::string_view mesh, std::uint64_t revision,

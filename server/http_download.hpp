@@ -5,6 +5,7 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <string_view>
 
@@ -30,6 +31,11 @@ bool accepts_gzip(std::string_view field);
 /// `bytes` as a gzip member (RFC 1952) made with zlib at its fastest level. Throws
 /// std::runtime_error over 2 GiB or when zlib fails (out of memory).
 std::string gzip_compress(std::string_view bytes);
+
+/// The value of a download's `revision` query parameter: a decimal unsigned integer, digits
+/// only (leading zeros allowed; no sign, blank or other character), at most 2^64 - 1.
+/// nullopt when it is not one.
+std::optional<std::uint64_t> parse_download_revision(std::string_view text);
 
 /// The Content-Disposition of a download: `attachment; filename="ID-rREVISION.FORMAT"`. Mesh
 /// ids are letters, digits, `-`, `_` and `.` (PROTOCOL.md 1), so the name needs no escaping.

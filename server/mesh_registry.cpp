@@ -16,6 +16,7 @@
 #include "core/coalesce.hpp"
 #include "protocol/frames.hpp"
 #include "protocol/messages.hpp"
+#include "protocol/wire_form.hpp"
 #include "server/context.hpp"
 #include "server/run_command.hpp"
 #include "server/ws_session.hpp"
@@ -61,16 +62,37 @@ SharedText shared_bytes(std::string bytes) {
   return std::make_shared<const std::string>(std::move(bytes));
 }
 
+/// `message` (in the version 2 shape) as a session of `form` is sent it.
+SharedText shared_message(const json& message, protocol::WireForm form) {
+  return shared_json(protocol::wire_message(message, form));
+}
+
+/// A message for many sessions, serialised once for each form a session wants.
+class SharedMessage {
+ public:
+  explicit SharedMessage(json message) : message_(std::move(message)) {}
+  const SharedText& text(protocol::WireForm form) {
+    SharedText& text = form == protocol::WireForm::v2 ? v2_ : v1_;
+    if (!text) text = shared_message(message_, form);
+    return text;
+  }
+
+ private:
+  json message_;
+  SharedText v1_, v2_;
+};
+
 json with_id(json reply, const json& request_id) {
   if (!request_id.is_null()) reply["id"] = request_id;
   return reply;
 }
 
-Delivery plain(std::shared_ptr<MeshEntry> mesh, const json& message, bool completes) {
+Delivery plain(std::shared_ptr<MeshEntry> mesh, const json& message, protocol::WireForm form,
+               bool completes) {
   Delivery d;
   d.kind = Delivery::Kind::plain;
   d.mesh = std::move(mesh);
-  d.items.push_back({shared_json(message), false, false});
+  d.items.push_back({shared_message(message, form), false, false});
   d.completes_request = completes;
   return d;
 }
@@ -186,7 +208,8 @@ json MeshEntry::summary() const {
 
 json MeshEntry::state_json() const {
   json j = summary();
-  json out{{"op", "mesh_state"}, {"mesh", id_}, {"state", j["state"]}, {"progress", j["progress"]}};
+  json out{
+      {"type", "mesh_state"}, {"mesh", id_}, {"state", j["state"]}, {"progress", j["progress"]}};
   for (const char* key : {"stage", "stage_progress", "queue_position", "error"}) {
     if (j.contains(key)) out[key] = j[key];
   }
@@ -227,7 +250,7 @@ void MeshEntry::become_failed(const std::string& what, bool over, bool storage, 
     sessions_.clear();
   }
   for (const auto& s : subs) {
-    Delivery d = plain(shared_from_this(), notice, false);
+    Delivery d = plain(shared_from_this(), notice, s->wire_form(), false);
     d.kind = Delivery::Kind::deleted;  // the session no longer has it open
     s->deliver(std::move(d));
   }
@@ -283,7 +306,7 @@ void MeshEntry::become_ready(std::unique_ptr<MeshEditor> editor, double load_ms,
   }
   const json notice = state_json();
   for (const auto& s : subscribers()) {
-    s->deliver(plain(shared_from_this(), notice, false));
+    s->deliver(plain(shared_from_this(), notice, s->wire_form(), false));
     send_opened(s, Delivery{});
   }
 }
@@ -320,11 +343,11 @@ void MeshEntry::broadcast_progress() {
   if (state() != MeshState::precomputing) return;
   const auto subs = subscribers();
   if (subs.empty()) return;
-  const SharedText text = shared_json(state_json());
+  SharedMessage message(state_json());
   for (const auto& s : subs) {
     Delivery d;
     d.mesh = shared_from_this();
-    d.items.push_back({text, false, false});
+    d.items.push_back({message.text(s->wire_form()), false, false});
     s->deliver(std::move(d));
   }
 }
@@ -539,7 +562,7 @@ void MeshEntry::maybe_snapshot() {
 json MeshEntry::metadata_json() const {
   json j = protocol::mesh_metadata_json(editor_->rest_mesh(), editor_->control_points(),
                                         last_poses_, editor_->timings(), load_ms_, revision_);
-  j["op"] = "metadata";
+  j["type"] = "metadata";
   j["mesh"] = id_;
   return j;
 }
@@ -554,7 +577,7 @@ void MeshEntry::send_opened(const std::shared_ptr<WsSession>& session, Delivery 
   d.kind = Delivery::Kind::opened;
   d.mesh = shared_from_this();
   d.revision = d.base_revision = revision_;
-  d.items.push_back({shared_json(metadata_json()), false, false});
+  d.items.push_back({shared_message(metadata_json(), session->wire_form()), false, false});
   d.items.push_back({triangles_frame_, true, false});
   d.items.push_back({full_frame_, true, false});
   send_ordered([session, d = std::move(d)]() mutable { session->deliver(std::move(d)); });
@@ -570,11 +593,9 @@ void MeshEntry::open(std::shared_ptr<WsSession> session, json request_id) {
       state = self->state_;
       deleted = self->deleted_;
       if (!deleted && state != MeshState::failed) {
-        const bool known =
-            std::any_of(self->sessions_.begin(), self->sessions_.end(),
-                        [&](const Subscriber& s) {
-                          return s.key == session.get() && !s.session.expired();
-                        });
+        const bool known = std::any_of(
+            self->sessions_.begin(), self->sessions_.end(),
+            [&](const Subscriber& s) { return s.key == session.get() && !s.session.expired(); });
         if (!known) self->sessions_.push_back({session.get(), session});
       }
     }
@@ -587,20 +608,24 @@ void MeshEntry::open(std::shared_ptr<WsSession> session, json request_id) {
                             : protocol::make_error(protocol::session_error_code::not_ready,
                                                    "mesh " + self->id_ + " failed to precompute"),
                     request_id),
-                true);
+                session->wire_form(), true);
       d.kind = Delivery::Kind::deleted;
       session->deliver(std::move(d));
       return;
     }
-    const json reply = with_id(
-        json{{"op", "open"}, {"ok", true}, {"mesh", self->id_}, {"state", state_name(state)}},
-        request_id);
-    Delivery first = plain(self, reply, true);
+    const json reply = with_id(json{{"type", "reply"},
+                                    {"op", "open"},
+                                    {"ok", true},
+                                    {"mesh", self->id_},
+                                    {"state", state_name(state)}},
+                               request_id);
+    Delivery first = plain(self, reply, session->wire_form(), true);
     if (state == MeshState::ready) {
       self->send_opened(session, std::move(first));
     } else {
       // Precomputing: where it is now; the server's ticker sends the next (broadcast_progress).
-      first.items.push_back({shared_json(self->state_json()), false, false});
+      first.items.push_back(
+          {shared_message(self->state_json(), session->wire_form()), false, false});
       session->deliver(std::move(first));
     }
   });
@@ -630,10 +655,11 @@ void MeshEntry::request_full_state(std::shared_ptr<WsSession> session) {
     d.kind = Delivery::Kind::full_state;
     d.mesh = self;
     d.revision = d.base_revision = self->revision_;
-    d.items.push_back({shared_json(json{{"op", "state"},
-                                        {"mesh", self->id_},
-                                        {"revision", self->revision_},
-                                        {"points", std::move(points)}}),
+    d.items.push_back({shared_message(json{{"type", "state"},
+                                           {"mesh", self->id_},
+                                           {"revision", self->revision_},
+                                           {"points", std::move(points)}},
+                                      session->wire_form()),
                        false, true});
     d.items.push_back({self->full_frame_, true, true});
     self->send_ordered([session, d = std::move(d)]() mutable { session->deliver(std::move(d)); });
@@ -700,7 +726,7 @@ void MeshEntry::answer_only(std::vector<Queued>& items, std::vector<json>& repli
         out.emplace_back(q.origin.get(), std::move(d));
         it = std::prev(out.end());
       }
-      it->second.items.push_back({shared_json(replies[i]), false, false});
+      it->second.items.push_back({shared_message(replies[i], q.origin->wire_form()), false, false});
       ++it->second.answers;
     }
     if (q.batch) {
@@ -757,7 +783,7 @@ void MeshEntry::drain() {
   std::uint64_t generation = 0;
   bool appended = false;
   bool storage_broke = false;
-  const char* last_op = "";
+  json applied = json::array();  // the commands applied, for the update
   std::string last_by;
 
   // Applies items[k] (the representative of a group); returns its outcome, stored.
@@ -795,8 +821,8 @@ void MeshEntry::drain() {
       changed_.add(outcome.result.changed);
     }
     for (const json& pose : outcome.points)
-      changed_points.push_back(pose["id"].get<std::uint32_t>());
-    last_op = op_name(parsed.command.body);
+      changed_points.push_back(pose["point"].get<std::uint32_t>());
+    applied.push_back(protocol::command_json(parsed.command));
     last_by = items[k].origin ? items[k].origin->session_id() : std::string("http");
     return outcome;
   };
@@ -847,7 +873,8 @@ void MeshEntry::drain() {
     const bool all_changed = changed_.all();
     const std::size_t changed = changed_.size();
     const std::vector<float>& positions = editor_->positions();
-    SharedText frame, update;
+    SharedText frame;
+    std::optional<SharedMessage> update;
     const bool delta = !all_changed && protocol::delta_is_smaller(changed, vertex_count);
     if (!subs.empty()) {
       if (delta) {
@@ -865,15 +892,14 @@ void MeshEntry::drain() {
       for (const std::uint32_t j : changed_points) {
         if (j < last_poses_.size()) points.push_back(protocol::pose_json(j, last_poses_[j]));
       }
-      update = shared_json(json{{"op", "update"},
-                                {"mesh", id_},
-                                {"revision", revision},
-                                {"base_revision", before},
-                                {"command", last_op},
-                                {"by", last_by},
-                                {"commands", revision - before},
-                                {"changed", changed},
-                                {"points", std::move(points)}});
+      update.emplace(json{{"type", "update"},
+                          {"mesh", id_},
+                          {"revision", revision},
+                          {"base_revision", before},
+                          {"by", last_by},
+                          {"commands", std::move(applied)},
+                          {"changed", changed},
+                          {"points", std::move(points)}});
     }
     for (auto& s : subs) {
       Delivery d;
@@ -884,13 +910,13 @@ void MeshEntry::drain() {
       bool others = false;
       for (std::size_t k = 0; k < items.size(); ++k) {
         if (items[k].origin == s) {
-          d.items.push_back({shared_json(replies[k]), false, false});
+          d.items.push_back({shared_message(replies[k], s->wire_form()), false, false});
           ++d.answers;
         } else if (!replies[k].contains("error")) {
           others = true;
         }
       }
-      if (others) d.items.push_back({update, false, true});
+      if (others) d.items.push_back({update->text(s->wire_form()), false, true});
       d.items.push_back({frame, true, true});
       out.emplace_back(std::move(s), std::move(d));
     }
@@ -964,9 +990,9 @@ void MeshEntry::details(std::function<void(json)> done) {
     try {
       if (self->editor_ && j["state"] == "ready") {
         json meta = self->metadata_json();
-        meta.erase("op");
+        meta.erase("type");
         meta.erase("mesh");
-        j.update(meta);
+        j.update(protocol::http_body(std::move(meta)));
       }
     } catch (const std::exception& e) {
       log_line("error: mesh " + self->id_ + ": details failed: " + e.what());
@@ -975,13 +1001,14 @@ void MeshEntry::details(std::function<void(json)> done) {
   });
 }
 
-void MeshEntry::export_mesh(std::function<std::string(const Mesh&)> write,
+void MeshEntry::export_mesh(std::optional<std::uint64_t> revision,
+                            std::function<std::string(const Mesh&)> write,
                             std::function<void(protocol::Result<Export>)> done) {
   if (state() != MeshState::ready) {
     return done(protocol::make_error(protocol::session_error_code::not_ready,
                                      "mesh " + id_ + " is not ready"));
   }
-  net::post(strand_, [self = shared_from_this(), write = std::move(write),
+  net::post(strand_, [self = shared_from_this(), revision, write = std::move(write),
                       done = std::move(done)] {
     if (!self->editor_) {
       done(protocol::make_error(protocol::session_error_code::not_ready,
@@ -992,10 +1019,25 @@ void MeshEntry::export_mesh(std::function<std::string(const Mesh&)> write,
     try {
       const Watchdog::Scope watching(self->context_.watchdog, "mesh " + self->id_ + ": export");
       Mesh mesh;
-      mesh.positions = self->editor_->positions();
-      mesh.triangles = self->editor_->rest_mesh().triangles;
-      compute_vertex_normals(mesh);
-      bytes = Export{write(mesh), self->revision_};
+      std::optional<std::vector<float>> positions;
+      if (revision) positions = self->editor_->positions_at(*revision);
+      if (revision && !positions) {
+        const std::uint64_t current = self->editor_->revision();
+        bytes = *revision > current
+                    ? protocol::make_error(protocol::error_code::nothing_to_redo,
+                                           "revision " + std::to_string(*revision) +
+                                               " is above the current revision " +
+                                               std::to_string(current))
+                    : protocol::make_error(protocol::error_code::nothing_to_undo,
+                                           "revision " + std::to_string(*revision) +
+                                               " is not in the undo history (current " +
+                                               std::to_string(current) + ")");
+      } else {
+        mesh.positions = positions ? std::move(*positions) : self->editor_->positions();
+        mesh.triangles = self->editor_->rest_mesh().triangles;
+        compute_vertex_normals(mesh);
+        bytes = Export{write(mesh), revision ? *revision : self->revision_};
+      }
     } catch (const std::exception& e) {
       log_line("error: mesh " + self->id_ + ": export failed: " + e.what());
       bytes = protocol::make_error(protocol::error_code::internal, e.what());
@@ -1037,9 +1079,9 @@ void MeshEntry::mark_deleted(std::function<void(std::optional<protocol::Error>)>
       std::lock_guard lock(self->mutex_);
       self->sessions_.clear();
     }
-    const json notice{{"op", "mesh_state"}, {"mesh", self->id_}, {"state", "deleted"}};
+    const json notice{{"type", "mesh_state"}, {"mesh", self->id_}, {"state", "deleted"}};
     for (const auto& s : subs) {
-      Delivery d = plain(self, notice, false);
+      Delivery d = plain(self, notice, s->wire_form(), false);
       d.kind = Delivery::Kind::deleted;
       self->send_ordered([s, d = std::move(d)]() mutable { s->deliver(std::move(d)); });
     }

@@ -129,13 +129,17 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   void broadcast_progress();
   /// GET /api/meshes/{id}: the summary plus metadata when ready; `done` runs on the pool.
   void details(std::function<void(nlohmann::json)> done);
-  /// The current deformed mesh (positions, triangles, vertex normals) as a file made by
-  /// `write` on the mesh's strand, and the revision it shows; `done` runs on the pool.
+  /// The deformed mesh (positions, triangles, vertex normals) as a file made by `write` on the
+  /// mesh's strand, and the revision it shows; `done` runs on the pool. `revision`: the mesh
+  /// as it was at that revision (MeshEditor::positions_at: one still in its undo history, the
+  /// current one included), else the current one. Errors: not_ready; for a revision not in
+  /// the history, nothing_to_redo when it is above the current one, else nothing_to_undo.
   struct Export {
     std::string bytes;
     std::uint64_t revision = 0;
   };
-  void export_mesh(std::function<std::string(const Mesh&)> write,
+  void export_mesh(std::optional<std::uint64_t> revision,
+                   std::function<std::string(const Mesh&)> write,
                    std::function<void(protocol::Result<Export>)> done);
   /// The command log as JSON lines (only what is durable); `done` runs on the pool. Error
   /// not_found for a mesh without a store.

@@ -42,8 +42,7 @@ CommandOutcome run_command(MeshEditor& editor, const protocol::ParsedCommand& co
     } catch (const CommandError& e) {
       return failed(command, e.code(), e.what());
     } catch (const std::bad_alloc&) {
-      return failed(command, protocol::error_code::too_large,
-                    "out of memory applying the command");
+      return failed(command, protocol::error_code::too_large, "out of memory applying the command");
     }
     outcome.ok = true;
     outcome.points = json::array();
@@ -54,9 +53,10 @@ CommandOutcome run_command(MeshEditor& editor, const protocol::ParsedCommand& co
         outcome.points.push_back(protocol::pose_json(j, pose));
       }
     }
-    outcome.changed = outcome.result.all_changed ? editor.positions().size() / 3
-                                                 : outcome.result.changed.size();
-    outcome.reply = json{{"ok", true},
+    outcome.changed =
+        outcome.result.all_changed ? editor.positions().size() / 3 : outcome.result.changed.size();
+    outcome.reply = json{{"type", "reply"},
+                         {"ok", true},
                          {"op", op_name(command.command.body)},
                          {"mesh", mesh_id},
                          {"revision", editor.revision()},

@@ -198,7 +198,10 @@ void WsSessionOn<Stream>::handle_message(std::string_view text) {
   const auto received = std::chrono::steady_clock::now();
   protocol::CommandLimits limits;
   limits.max_text_bytes = context_.options.max_message_bytes;
-  protocol::ClientMessage message = protocol::parse_client_message(text, limits);
+  protocol::ClientMessage message = protocol::parse_client_message(
+      text, limits,
+      wire_form() == protocol::WireForm::v2 ? protocol::PointField::point
+                                            : protocol::PointField::point_or_id);
   if (message.error) {
     reply_error(message.error->code, std::move(message.error->message), message.request_id);
     return;
@@ -214,31 +217,44 @@ template <class Stream>
 void WsSessionOn<Stream>::handle_session_request(const protocol::SessionRequest& request) {
   const json& request_id = request.request_id;
   auto with_id = [&](json reply) {
+    reply["type"] = "reply";
     if (!request_id.is_null()) reply["id"] = request_id;
     return reply;
   };
   const ServerOptions& o = context_.options;
-  if (std::holds_alternative<protocol::HelloRequest>(request.body)) {
-    reply_now(with_id({{"op", "hello"},
-                       {"version", protocol::protocol_version},
-                       {"server", "deformd " DEFORMD_VERSION},
-                       {"session", id_},
-                       {"role", role_name(access_.role)},
-                       {"limits",
-                        {{"max_message_bytes", o.max_message_bytes},
-                         {"max_upload_bytes", o.max_upload_bytes},
-                         {"max_vertices", o.max_vertices},
-                         {"max_meshes", o.max_meshes},
-                         {"max_connections", o.max_connections},
-                         {"max_connections_per_address", o.max_connections_per_address},
-                         {"max_pending_commands", o.max_pending_commands},
-                         {"max_inflight_commands", o.max_inflight_commands},
-                         {"max_lag_ms", o.max_lag_ms},
-                         {"max_send_queue_bytes", o.max_send_queue_bytes},
-                         {"idle_timeout", o.idle_timeout_seconds},
-                         {"first_request_timeout", o.first_request_timeout_seconds},
-                         {"max_memory", o.max_memory_bytes},
-                         {"command_time_budget", o.command_time_budget_seconds}}}}));
+  if (const auto* hello = std::get_if<protocol::HelloRequest>(&request.body)) {
+    if (hello->version) {
+      form_.store(protocol::wire_form_of(*hello->version), std::memory_order_release);
+    }
+    const bool v2 = wire_form() == protocol::WireForm::v2;
+    json reply = with_id(
+        {{"op", "hello"},
+         {"version", v2 ? 2 : 1},
+         {"versions", {protocol::oldest_protocol_version, protocol::newest_protocol_version}},
+         {"server", "deformd " DEFORMD_VERSION},
+         {"session", id_},
+         {"role", role_name(access_.role)},
+         {"limits",
+          {{"max_message_bytes", o.max_message_bytes},
+           {"max_upload_bytes", o.max_upload_bytes},
+           {"max_vertices", o.max_vertices},
+           {"max_meshes", o.max_meshes},
+           {"max_connections", o.max_connections},
+           {"max_connections_per_address", o.max_connections_per_address},
+           {"max_pending_commands", o.max_pending_commands},
+           {"max_inflight_commands", o.max_inflight_commands},
+           {"max_lag_ms", o.max_lag_ms},
+           {"max_send_queue_bytes", o.max_send_queue_bytes},
+           {"idle_timeout", o.idle_timeout_seconds},
+           {"first_request_timeout", o.first_request_timeout_seconds},
+           {"max_memory", o.max_memory_bytes},
+           {"command_time_budget", o.command_time_budget_seconds}}}});
+    if (!v2) {
+      reply["deprecated"] = "protocol version 1 is accepted until " +
+                            std::string(protocol::version_1_accepted_until) +
+                            "; send {\"op\":\"hello\",\"version\":2}";
+    }
+    reply_now(std::move(reply));
   } else if (std::holds_alternative<protocol::ListRequest>(request.body)) {
     json meshes = json::array();
     for (const auto& entry : context_.registry.list()) meshes.push_back(entry->summary());
@@ -350,7 +366,7 @@ void WsSessionOn<Stream>::handle_command(protocol::CommandMessage message,
 
 template <class Stream>
 void WsSessionOn<Stream>::reply_now(json reply) {
-  Outgoing item{shared_json(reply), false, false};
+  Outgoing item{shared_json(protocol::wire_message(std::move(reply), wire_form())), false, false};
   if (reply_slots_.empty()) return enqueue(std::move(item));
   if (reply_slots_.back().command) reply_slots_.push_back(ReplySlot{});
   reply_slots_.back().items.push_back(std::move(item));

@@ -2,6 +2,7 @@
 // One WebSocket connection (PROTOCOL.md section 1): reads requests one at a time, keeps a
 // bounded send queue, and coalesces position updates to a full state when the client is slow.
 
+#include <atomic>
 #include <cstddef>
 #include <cstdint>
 #include <deque>
@@ -19,6 +20,7 @@
 #include <nlohmann/json.hpp>
 
 #include "protocol/client_message.hpp"
+#include "protocol/wire_form.hpp"
 #include "server/context.hpp"
 
 namespace deformd::server {
@@ -37,9 +39,13 @@ class WsSession : public Closable, public std::enable_shared_from_this<WsSession
   /// Thread-safe: queues what a mesh sends this session.
   virtual void deliver(Delivery delivery) = 0;
   const std::string& session_id() const { return id_; }
+  /// The shapes of the JSON it is sent: its protocol version's (v1 until its hello asks for 2).
+  /// Thread-safe.
+  protocol::WireForm wire_form() const { return form_.load(std::memory_order_acquire); }
 
  protected:
   const std::string id_;
+  std::atomic<protocol::WireForm> form_{protocol::WireForm::v1};
 };
 
 /// One WebSocket connection over `Stream` (PlainStream or TlsStream, as HttpSession).

@@ -3,12 +3,14 @@
 HTTP API (PROTOCOL.md 3) through urllib, and a WebSocket session (PROTOCOL.md 1, 2) through a
 small RFC 6455 client over `socket`, that decodes every binary frame into `array('f')` /
 `array('I')` and keeps the mesh's vertex buffer. Errors raise `DeformdError` subclasses carrying
-the protocol's error code.
+the protocol's error code. Sessions speak protocol version 2: they say
+{"op":"hello","version":2}, name control points `point` and tell replies from pushes by the
+messages' "type".
 
     import deformd
     api = deformd.Client("http://127.0.0.1:8080")
     with api.session("bunny") as s:
-        reply = s.command({"op": "move", "points": [{"id": 3, "by": [0, 0, 0.1]}]})
+        reply = s.command({"op": "move", "points": [{"point": 3, "by": [0, 0, 0.1]}]})
         s.wait_revision(reply["revision"])
         assert s.positions == api.positions("bunny")
 """
@@ -31,8 +33,10 @@ import urllib.request
 __all__ = [
     "Client", "Session", "Frame", "decode_frame", "DeformdError", "FrameError", "BadJson",
     "BadArgument", "UnknownMesh", "NotReady", "Busy", "TooLarge", "Unauthorized", "Forbidden",
-    "NotFound", "ConnectionClosed",
+    "NotFound", "ConnectionClosed", "PROTOCOL_VERSION",
 ]
+
+PROTOCOL_VERSION = 2  # the WebSocket protocol version sessions speak (PROTOCOL.md)
 
 # ---------------------------------------------------------------- errors
 
@@ -290,8 +294,11 @@ class Client:
         self._request("DELETE", "/api/meshes/" + self._id(mesh))
 
     def command(self, mesh, command):
-        """POST one command; returns its reply, raises its error."""
-        reply = self._json("POST", "/api/meshes/" + self._id(mesh) + "/commands", command)
+        """POST one command; returns its reply ({"type": "reply", ...}; its poses carry `point`
+        and, deprecated, the same number as `id`), raises its error. Control points are named
+        `point` (see Session.command; the version 1 `id` forms are rewritten the same way)."""
+        reply = self._json("POST", "/api/meshes/" + self._id(mesh) + "/commands",
+                           _wire_command(command, request_id_allowed=True))
         if "error" in reply:
             _raise_error(reply["error"])
         return reply
@@ -299,14 +306,18 @@ class Client:
     def commands(self, mesh, commands):
         """POST a batch: a reply for each command, in order (a rejected one is {"error":...}:
         the rest still ran, as PROTOCOL.md 3 says)."""
-        return self._json("POST", "/api/meshes/" + self._id(mesh) + "/commands", list(commands))
+        return self._json("POST", "/api/meshes/" + self._id(mesh) + "/commands",
+                          [_wire_command(c, request_id_allowed=True) for c in commands])
 
-    def download(self, mesh, format="ply", etag=None):
+    def download(self, mesh, format="ply", etag=None, revision=None):
         """GET the current mesh as a file: (bytes, etag). With `etag` (an earlier answer's),
-        returns (None, etag) when the mesh has not changed since (304)."""
+        returns (None, etag) when the mesh has not changed since (304). With `revision` (an
+        int), the mesh as it was at that revision, while it is in the mesh's undo history
+        (PROTOCOL.md 3); DeformdError with status 409 when it is not."""
         headers = {"If-None-Match": etag} if etag else None
+        query = f"?format={format}" + ("" if revision is None else f"&revision={int(revision)}")
         status, response_headers, payload = self._request(
-            "GET", f"/api/meshes/{self._id(mesh)}/mesh?format={format}", headers=headers)
+            "GET", f"/api/meshes/{self._id(mesh)}/mesh{query}", headers=headers)
         tag = response_headers.get("ETag") or response_headers.get("Etag")
         return (None if status == 304 else payload), tag
 
@@ -328,13 +339,38 @@ class Client:
 
 _TYPES = {"obj": "model/obj", "off": "model/x-off", "ply": "model/x-ply", "stl": "model/stl"}
 
+
+def _wire_command(command, request_id_allowed=False):
+    """`command` as protocol version 2 has it: control points named `point`. The version 1
+    forms are rewritten: a move's `points[k].id` and a rotate's or scale's `id` (without
+    `point`) become `point`. Otherwise `id` is a request id: refused unless allowed."""
+    if not isinstance(command, dict):
+        return command
+    out = dict(command)
+    op = out.get("op")
+    if op == "move" and isinstance(out.get("points"), list):
+        out["points"] = [
+            {("point" if k == "id" and "point" not in p else k): v for k, v in p.items()}
+            if isinstance(p, dict) else p for p in out["points"]]
+    if op in ("rotate", "scale") and "point" not in out and "id" in out:
+        out["point"] = out.pop("id")
+    if "id" in out and not request_id_allowed:
+        raise ValueError("the request id is the session's: leave out \"id\"")
+    return out
+
+
 # ---------------------------------------------------------------- WebSocket
 
 
 class Session:
-    """One WebSocket connection (RFC 6455, no extensions). After open(mesh) it holds the mesh's
-    `positions` (array('f')), `triangles` (array of uint32), `revision` and `metadata`, and
-    applies every frame it reads. Not thread-safe."""
+    """One WebSocket connection (RFC 6455, no extensions) speaking protocol version 2: it says
+    hello (`hello` holds the reply: session, role, limits) before anything else. After
+    open(mesh) it holds the mesh's `positions` (array('f')), `triangles` (array of uint32),
+    `revision` and `metadata` (control_points named by `point`), and applies every frame it
+    reads. Text messages are told apart by "type": "reply" and "error" answer the request sent
+    (one at a time), pushes ("update", "state", "mesh_state", and "metadata" after open) are
+    kept in `texts`; an update's "commands" are the commands it applied, as the command log
+    writes them. Not thread-safe."""
 
     _GUID = "258EAFA5-E914-47DA-95CA-C5AB0DC85B11"
 
@@ -376,6 +412,16 @@ class Session:
                   if line.lower().startswith(b"sec-websocket-accept:")]
         if accept != [expected]:
             raise ConnectionClosed("upgrade: wrong Sec-WebSocket-Accept")
+        self.hello = None
+        try:
+            self.hello = self.request({"op": "hello", "version": PROTOCOL_VERSION})
+        except BaseException:
+            self.close()
+            raise
+        if self.hello.get("version") != PROTOCOL_VERSION:
+            self.close()
+            raise DeformdError("bad_version", f"the server answered hello version "
+                               f"{self.hello.get('version')!r}, not {PROTOCOL_VERSION}")
 
     # -- context manager
     def __enter__(self):
@@ -497,8 +543,10 @@ class Session:
             self.revision = frame.revision
 
     def request(self, message):
-        """Sends `message` with a fresh request id and returns its reply (frames and other
-        messages read meanwhile are applied / kept in `texts`); raises the reply's error."""
+        """Sends `message` as it is, with a fresh request id, and returns its reply (the
+        {"type": "reply", ...} message); frames read meanwhile are applied and pushes kept in
+        `texts`. Raises the error answer's error (a "type": "error" message with this request's
+        id, or none when the server could not read it)."""
         self._next_id += 1
         request_id = f"py-{self._next_id}"
         self.send(dict(message, id=request_id))
@@ -506,24 +554,32 @@ class Session:
             kind, value = self.receive()
             if kind != "text":
                 continue
-            if value.get("id") == request_id:
-                if "error" in value:
-                    _raise_error(value["error"])
+            kind = value.get("type")
+            if kind == "reply" and value.get("id") == request_id:
                 return value
-            if "error" in value and value.get("id") is None:
-                _raise_error(value["error"])
-            self.texts.append(value)
-            del self.texts[:-1000]
+            if kind == "error" and value.get("id") in (request_id, None):
+                _raise_error(value.get("error"))
+            if kind not in ("reply", "error"):
+                self._keep(value)
+            # else: an answer to no request of ours (one at a time): dropped
+
+    def _keep(self, message):
+        if message.get("type") == "metadata" and self.mesh is not None \
+                and message.get("mesh") == self.mesh:
+            self.metadata = message
+        self.texts.append(message)
+        del self.texts[:-1000]
 
     def open(self, mesh):
         """Opens `mesh` and reads until its METADATA, TRIANGLES and POSITIONS are here."""
         self.mesh = mesh
+        self.metadata = None
         reply = self.request({"op": "open", "mesh": mesh})
         while reply.get("state") == "precomputing" or self.metadata is None:
             kind, value = self.receive(timeout=max(self.timeout, 120))
-            if kind == "text" and value.get("op") == "metadata":
+            if kind == "text" and value.get("type") == "metadata":
                 self.metadata = value
-            elif kind == "text" and value.get("op") == "mesh_state":
+            elif kind == "text" and value.get("type") == "mesh_state":
                 if value.get("state") in ("failed", "deleted"):
                     _raise_error(value.get("error", {"code": value["state"], "message": mesh}))
                 if value.get("state") == "ready":
@@ -533,24 +589,13 @@ class Session:
         return reply
 
     def command(self, command):
-        """One edit command (PROTOCOL.md 1.2): its reply (with the revision that includes it)."""
-        if "id" in command and command.get("op") not in ("rotate", "scale"):
-            raise ValueError("the request id is the session's: leave out \"id\"")
-        if command.get("op") in ("rotate", "scale"):
-            # Their "id" names the control point (protocol version 1): no request id, so the
-            # reply is the next message with "ok" or "error" (replies come in order).
-            self.send(command)
-            while True:
-                kind, value = self.receive()
-                if kind != "text":
-                    continue
-                if "error" in value:
-                    _raise_error(value["error"])
-                if value.get("ok") is True:
-                    return value
-                self.texts.append(value)
-                del self.texts[:-1000]
-        return self.request(command)
+        """One edit command (PROTOCOL.md 1.2): its reply (with the revision that includes it;
+        its poses name their control point `point`). Control points are `point`:
+        {"op": "move", "points": [{"point": 3, "to": [x, y, z]}]},
+        {"op": "rotate", "point": 3, "axis": [0, 0, 1], "angle": 0.5}. The version 1 forms (a
+        move's points[k]["id"], a rotate's or scale's "id") are rewritten to `point`; any other
+        "id" is refused: the request id is the session's."""
+        return self.request(_wire_command(command))
 
     def wait_revision(self, revision, timeout=None):
         """Reads until the vertex buffer is at `revision` or later."""
@@ -560,7 +605,6 @@ class Session:
             if left <= 0:
                 raise TimeoutError(f"revision {revision} not reached (at {self.revision})")
             kind, value = self.receive(timeout=left)
-            if kind == "text":
-                self.texts.append(value)
-                del self.texts[:-1000]
+            if kind == "text" and value.get("type") not in ("reply", "error"):
+                self._keep(value)
         return self.revision

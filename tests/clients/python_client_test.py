@@ -1,7 +1,8 @@
 """clients/python/deformd.py against a real `deformd serve --port 0 --ephemeral`:
     python3 tests/clients/python_client_test.py DEFORMD_BINARY BUNNY_OFF
-HTTP calls, typed errors, a WebSocket session whose vertex buffer ends bit for bit equal to the
-server's PLY download, and the frame decoder on every truncation and corruption of real frames."""
+HTTP calls, typed errors, a WebSocket session (protocol version 2) whose vertex buffer ends bit
+for bit equal to the server's PLY download and whose watcher's updates carry the commands sent,
+and the frame decoder on every truncation and corruption of real frames."""
 
 import array
 import os
@@ -67,16 +68,19 @@ class PythonClient(unittest.TestCase):
         self.assertEqual(summary["id"], "py-up")
         ready = self.api.wait_ready("py-up")
         self.assertEqual(ready["vertices"], 1839)
-        reply = self.api.command("py-up", {"op": "move", "points": [{"id": 1, "by": [0, 0, 0.1]}]})
+        reply = self.api.command("py-up", {"op": "move", "points": [{"point": 1, "by": [0, 0, 0.1]}]})
         self.assertEqual(reply["revision"], 1)
+        self.assertEqual(reply["type"], "reply")
+        self.assertEqual([(p["point"], p["id"]) for p in reply["points"]], [(1, 1)])
         replies = self.api.commands("py-up", [{"op": "undo"}, {"op": "undo"}])
         self.assertEqual(replies[0]["revision"], 2)
         self.assertEqual(replies[1]["error"]["code"], "nothing_to_undo")
+        self.assertEqual(replies[1]["type"], "error")
         with self.assertRaises(deformd.UnknownMesh) as caught:
             self.api.mesh("no-such-mesh")
         self.assertEqual(caught.exception.status, 404)
         with self.assertRaises(deformd.BadArgument):
-            self.api.command("py-up", {"op": "move", "points": [{"id": 1, "by": [0, 0]}]})
+            self.api.command("py-up", {"op": "move", "points": [{"point": 1, "by": [0, 0]}]})
         self.assertEqual(self.api.command("py-up", {"op": "redo"})["revision"], 3)
         with self.assertRaises(deformd.DeformdError) as redo:
             self.api.command("py-up", {"op": "redo"})
@@ -90,22 +94,42 @@ class PythonClient(unittest.TestCase):
         again, new_tag = self.api.download("py-up", "obj", etag=tag)
         self.assertIsNotNone(again)
         self.assertNotEqual(new_tag, tag)
+        # An earlier revision: the move's (1) is on the redo stack; the redo's (3) was left.
+        old, old_tag = self.api.download("py-up", "obj", revision=1)
+        self.assertEqual(old, data)
+        self.assertIn(".r1.obj.", old_tag)
+        with self.assertRaises(deformd.DeformdError) as gone:
+            self.api.download("py-up", "obj", revision=3)
+        self.assertEqual(gone.exception.status, 409)
+        # The version 1 form (a rotate's "id" names its point) is rewritten to `point`.
+        rotated = self.api.command("py-up", {"op": "rotate", "id": 2, "axis": [0, 0, 1], "angle": 0.2})
+        self.assertEqual([p["point"] for p in rotated["points"]], [2])
         self.api.delete("py-up")
         with self.assertRaises(deformd.UnknownMesh):
             self.api.mesh("py-up")
 
     def test_session_buffer_equals_the_download_bit_for_bit(self):
         with self.api.session("bunny") as session, self.api.session("bunny") as watcher:
+            self.assertEqual(session.hello["version"], 2)
+            self.assertEqual(session.hello["type"], "reply")
+            self.assertEqual(session.metadata["type"], "metadata")
+            self.assertEqual(session.metadata["control_points"][3]["point"], 3)
+            start = watcher.revision
+            sent = []
             self.assertEqual(len(session.positions), 3 * 1839)
             self.assertEqual(len(session.triangles), 3 * 3674)
             self.assertEqual(session.positions.tobytes(), self.api.positions("bunny").tobytes())
             last = None
             for k in range(20):
-                last = session.command({"op": "move", "gesture": "py-drag",
-                                        "points": [{"id": 3, "to": [0.01 * k, 0.2, 0.1]}]})
-            rotated = session.command({"op": "rotate", "id": 5, "axis": [0, 0, 1], "angle": 0.3})
-            twisted = session.command({"op": "twist", "from": [0, 0, 0], "to": [0, 1, 0],
-                                       "angle": 0.5})
+                sent.append({"op": "move", "gesture": "py-drag",
+                             "points": [{"point": 3, "to": [0.01 * k, 0.2, 0.1]}]})
+                last = session.command(sent[-1])
+            sent.append({"op": "rotate", "point": 5, "axis": [0, 0, 1], "angle": 0.3})
+            rotated = session.command(sent[-1])
+            self.assertEqual(rotated["type"], "reply")
+            self.assertEqual([p["point"] for p in rotated["points"]], [5])
+            sent.append({"op": "twist", "from": [0, 0, 0], "to": [0, 1, 0], "angle": 0.5})
+            twisted = session.command(sent[-1])
             self.assertGreater(twisted["revision"], rotated["revision"])
             self.assertGreater(rotated["revision"], last["revision"])
             session.wait_revision(twisted["revision"])
@@ -113,9 +137,24 @@ class PythonClient(unittest.TestCase):
             served = self.api.positions("bunny")
             self.assertEqual(session.positions.tobytes(), served.tobytes())
             self.assertEqual(watcher.positions.tobytes(), served.tobytes())
-            self.assertTrue(any(t.get("op") == "update" for t in watcher.texts))
+            updates = [t for t in watcher.texts if t.get("type") == "update"]
+            self.assertTrue(updates)
+            self.assertTrue(all("op" not in t for t in updates), "version 2 pushes have no op")
+            # The updates chain from revision to revision and carry the commands sent.
+            base = start
+            for update in updates:
+                self.assertEqual(update["base_revision"], base)
+                self.assertEqual(len(update["commands"]), update["revision"] - base)
+                base = update["revision"]
+            self.assertEqual(base, twisted["revision"])
+            commands = [c for u in updates for c in u["commands"]]
+            self.assertEqual([c["op"] for c in commands], [c["op"] for c in sent])
+            self.assertEqual(commands[20], sent[20])
+            self.assertEqual(commands[0]["points"][0]["point"], 3)
             with self.assertRaises(deformd.BadArgument):
-                session.command({"op": "scale", "id": 4, "factor": 0})
+                session.command({"op": "scale", "id": 4, "factor": 0})  # the v1 form: `point` 4
+            with self.assertRaises(ValueError):
+                session.command({"op": "undo", "id": 9})
 
     def test_every_truncation_and_corruption_of_real_frames_is_refused(self):
         frames = []
@@ -126,7 +165,7 @@ class PythonClient(unittest.TestCase):
                 if kind == "binary":
                     frames.append(value)
             # A DELTA: one control point moved a little.
-            raw.send({"op": "move", "points": [{"id": 2, "by": [0, 0, 0.01]}], "id": 1})
+            raw.send({"op": "move", "points": [{"point": 2, "by": [0, 0, 0.01]}], "id": 1})
             while len(frames) < 3:
                 kind, value = raw.receive()
                 if kind == "binary":

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <memory>
 #include <optional>
 #include <random>
@@ -1076,6 +1077,95 @@ TEST(MeshEditor, CorruptStatesNeverCrash) {
     for (int i = 0, n = random() % 400; i < n; ++i) bad += static_cast<char>(random());
     MeshEditor editor(model);
     EXPECT_THROW(editor.load_state(bad), std::invalid_argument);
+  }
+}
+
+
+/// positions_at(r) for r = 0 .. the current revision + 2: exactly the revisions in `kept` give
+/// positions, those recorded at r bit for bit; the others nullopt. The editor is unchanged.
+void expect_positions_at(const MeshEditor& editor, const std::vector<std::vector<float>>& at,
+                         const std::set<std::uint64_t>& kept, const std::string& what) {
+  const Snapshot before = snapshot(editor);
+  for (std::uint64_t r = 0; r <= editor.revision() + 2; ++r) {
+    const std::optional<std::vector<float>> positions = editor.positions_at(r);
+    EXPECT_EQ(positions.has_value(), kept.count(r) == 1) << what << ": revision " << r;
+    if (positions && r < at.size()) {
+      EXPECT_TRUE(same_bits(*positions, at[r])) << what << ": revision " << r;
+    }
+  }
+  EXPECT_FALSE(editor.positions_at(std::numeric_limits<std::uint64_t>::max()).has_value());
+  expect_same(snapshot(editor), before, what + ": positions_at changed the editor");
+}
+
+TEST(MeshEditor, PositionsAtEveryRevisionInTheHistoryBitForBit) {
+  MeshEditor editor(pillar_model(), EditorOptions{6, std::size_t{1} << 30});
+  std::vector<std::vector<float>> at{editor.positions()};  // at[r]: the positions at revision r
+  const auto apply = [&](const Command& command) {
+    editor.apply(command);
+    ASSERT_EQ(editor.revision(), at.size());
+    at.push_back(editor.positions());
+  };
+  expect_positions_at(editor, at, {0}, "at rest");
+  apply(move_by(0, {0.1, 0, 0}));               // 1
+  apply(move_by(3, {0, 0.2, 0.1}));             // 2
+  apply(rotate(2, {0, 0, 1}, 0.4));             // 3
+  apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 1.2));  // 4
+  for (int k = 1; k <= 3; ++k) {                // 5, 6, 7: one drag
+    apply(move_to(4, {0.1 * k, 0, 3.5}, "drag"));
+  }
+  apply(twist({0, 0, 1}, {0, 0, 3}, 0.3, "scrub"));  // 8, 9: one scrub
+  apply(twist({0, 0, 1}, {0, 0, 3}, 0.9, "scrub"));
+  expect_positions_at(editor, at, {0, 1, 2, 3, 4, 7, 9}, "gesture open");
+  apply(scale(1, {1.5, 1, 0.8}));  // 10: the seventh entry drops the first (limit 6)
+  apply(undo());                   // 11: the state of 9
+  apply(undo());                   // 12: the state of 7
+  // Undo reaches 2, 3, 4 and 7 (and 1, the state before the oldest entry kept), redo 9 and 10;
+  // 0 was dropped, 5, 6 and 8 were inside gestures, 11 was left by the next undo.
+  expect_positions_at(editor, at, {1, 2, 3, 4, 7, 9, 10, 12}, "after two undos");
+  EXPECT_TRUE(same_bits(*editor.positions_at(12), *editor.positions_at(7)));
+
+  apply(move_by(master_point, {0.05, -0.05, 0.02}));  // 13: clears the redo stack
+  expect_positions_at(editor, at, {1, 2, 3, 4, 7, 13}, "a new edit after the undos");
+  apply(reset());  // 14
+  apply(undo());   // 15: the state of 13; the reset is on the redo stack
+  expect_positions_at(editor, at, {1, 2, 3, 4, 7, 13, 14, 15}, "reset undone");
+  apply(redo());  // 16
+  expect_positions_at(editor, at, {1, 2, 3, 4, 7, 13, 14, 16}, "reset redone");
+
+  EXPECT_GT(editor.drop_oldest_history(1), 0u);  // drops the entry of 2: 1 goes, 2 stays
+  expect_positions_at(editor, at, {2, 3, 4, 7, 13, 14, 16}, "oldest entry dropped");
+
+  // A loaded state knows its own revision; which revision each entry showed is not saved.
+  MeshEditor loaded(pillar_model());
+  loaded.load_state(editor.save_state());
+  expect_positions_at(loaded, at, {16}, "loaded");
+  loaded.apply(undo());  // 17: the state of 13, now reachable by redo under 16
+  at.push_back(loaded.positions());
+  expect_positions_at(loaded, at, {16, 17}, "loaded, then undone");
+}
+
+TEST(MeshEditor, PositionsAtMatchesWhatEachRevisionShowedInARandomSession) {
+  const DeformationModel model = pillar_model();
+  for (const std::uint32_t seed : {3u, 17u, 29u}) {
+    MeshEditor editor(model, EditorOptions{25, std::size_t{1} << 30});
+    std::vector<std::vector<float>> at{editor.positions()};
+    std::size_t found = 0;
+    const std::vector<Step> steps = random_session(seed, 200, model.mesh.vertex_count());
+    for (std::size_t i = 0; i < steps.size(); ++i) {
+      run(editor, steps[i]);
+      if (editor.revision() == at.size()) at.push_back(editor.positions());
+      ASSERT_EQ(editor.revision() + 1, at.size());
+      if (i % 10 != 9) continue;
+      for (std::uint64_t r = 0; r < at.size(); ++r) {
+        const std::optional<std::vector<float>> positions = editor.positions_at(r);
+        if (!positions) continue;
+        ++found;
+        ASSERT_TRUE(same_bits(*positions, at[r]))
+            << "seed " << seed << ", revision " << r << ", at step " << i;
+      }
+      ASSERT_TRUE(editor.positions_at(editor.revision()).has_value());
+    }
+    EXPECT_GT(found, 5 * at.size() / 10) << "seed " << seed;
   }
 }
 

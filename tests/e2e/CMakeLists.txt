@@ -2,7 +2,11 @@
 #   web_client_unit  its pure parts (frames, normals, tokens, the edits sent again after a
 #                    reconnect, the client against a scripted in-memory server), no server
 #   e2e_client       its protocol client from Node against a real `deformd serve`, without and
-#                    with access tokens (edit, read, none), and the `editor:` line serve prints
+#                    with access tokens (edit, read, none), and the `editor:` line serve prints;
+#                    update commands replayed bit for bit; protocol version 2 and 1 shapes
+#   protocol_example_session  the example session of protocol/PROTOCOL.md replayed against a real
+#                    `deformd serve` (curl and a WebSocket from Node), every answer compared with
+#                    the documented one; it needs no web_client/dist
 #   e2e_browser      the editor in headless Chromium (Debian's, driven by playwright-core from
 #                    web_client/node_modules) against a real `deformd serve` on 127.0.0.1: the
 #                    editor; pages of another origin that try to edit (servers without and with
@@ -25,9 +29,10 @@ add_test(NAME web_client_build
   WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}/web_client)
 set_tests_properties(web_client_build PROPERTIES TIMEOUT 300 FIXTURES_SETUP web_client_dist)
 
-# The sanitized build (DEFORMD_SANITIZE) keeps only e2e_client, which runs the sanitized
-# `deformd serve`: web_client_unit runs no native code, and e2e_browser drives the same server
-# paths as e2e_client through a browser, at many times its cost. Both run in the Release build.
+# The sanitized build (DEFORMD_SANITIZE) keeps only e2e_client and protocol_example_session,
+# which run the sanitized `deformd serve`: web_client_unit runs no native code, and e2e_browser
+# drives the same server paths as e2e_client through a browser, at many times its cost. Both run
+# in the Release build.
 if(DEFORMD_SANITIZE)
   message(STATUS "web_client_unit and e2e_browser not added: sanitized build (they run in Release)")
 else()
@@ -43,6 +48,13 @@ add_test(NAME e2e_client
 set_tests_properties(e2e_client PROPERTIES
   ENVIRONMENT "DEFORMD_BINARY=$<TARGET_FILE:deformd>"
   FIXTURES_REQUIRED web_client_dist
+  TIMEOUT 120)
+
+# In the sanitized build too: one server, a few dozen requests.
+add_test(NAME protocol_example_session
+  COMMAND ${DEFORMD_NODE} --experimental-websocket --test ${CMAKE_CURRENT_SOURCE_DIR}/example_session.test.js)
+set_tests_properties(protocol_example_session PROPERTIES
+  ENVIRONMENT "DEFORMD_BINARY=$<TARGET_FILE:deformd>"
   TIMEOUT 120)
 
 if(DEFORMD_SANITIZE)

@@ -314,9 +314,9 @@ describe('browser editor', { timeout: 170_000 }, () => {
 
 // ---- pages of another origin -------------------------------------------------------------------
 
-const ATTACK_COMMAND = { op: 'move', points: [{ id: 0, by: [0, 0, 0.5] }] };
+const ATTACK_COMMAND = { op: 'move', points: [{ point: 0, by: [0, 0, 0.5] }] };
 // A text/plain form posts `name=value\r\n`: split a JSON command so that it stays JSON.
-const FORM_NAME = '{"op":"move","points":[{"id":0,"by":[0,0,0.5]}],"gesture":"';
+const FORM_NAME = '{"op":"move","points":[{"point":0,"by":[0,0,0.5]}],"gesture":"';
 const FORM_VALUE = 'x"}';
 
 /**
@@ -347,6 +347,7 @@ function socket(protocols) {
     const timer = setTimeout(() => { ws.close(); resolve({ ...result, timedOut: true }); }, 5000);
     ws.onopen = () => {
       result.opened = true;
+      ws.send(JSON.stringify({ op: 'hello', version: 2 }));
       ws.send(JSON.stringify({ op: 'open', mesh }));
       ws.send(JSON.stringify({ ...command, id: 1 }));
       ws.send(JSON.stringify({ op: 'reset', id: 2 }));
@@ -592,14 +593,14 @@ describe('the editor with access tokens', { timeout: 150_000 }, () => {
     await dragSomePoint(page);
     await pressKeys(page, 'Control+z');
     // Past the UI: the server itself refuses the read token's command.
-    const direct = await page.evaluate(() => window.deformd.client.move([{ id: 0, by: [0, 0, 0.5] }]).then(() => 'applied', (e) => e.code));
+    const direct = await page.evaluate(() => window.deformd.client.move([{ point: 0, by: [0, 0, 0.5] }]).then(() => 'applied', (e) => e.code));
     assert.equal(direct, 'forbidden');
     const still = await assertPageMatchesServer(page, PILLAR, secured);
     assert.equal(still.revision, before.revision, 'nothing was applied');
     assert.equal(maxDifference(still.positions, before.positions), 0, 'the mesh is unchanged');
 
     // Someone with the edit token edits over HTTP: the view-only page follows.
-    const reply = await postCommands(secured, PILLAR, { op: 'move', points: [{ id: 0, by: [0, 0, 0.4] }] });
+    const reply = await postCommands(secured, PILLAR, { op: 'move', points: [{ point: 0, by: [0, 0, 0.4] }] });
     assert.equal(reply.revision, before.revision + 1);
     await page.waitForFunction((revision) => window.deformd.revision() === revision, reply.revision, { timeout: 10_000 });
     const followed = await assertPageMatchesServer(page, PILLAR, secured);

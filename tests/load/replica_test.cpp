@@ -109,10 +109,10 @@ MeshGeometry geometry() {
   const json metadata = {{"op", "metadata"},
                          {"bbox", {{"min", {-1, 0, -2}}, {"max", {1, 10, 2}}}},
                          {"control_points",
-                          {{{"id", 0}, {"rest_position", {0.5, 1, 0}}},
-                           {{"id", 1}, {"rest_position", {0, 2, 0}}},
-                           {{"id", 2}, {"rest_position", {0, 3, 1}}},
-                           {{"id", 3}, {"rest_position", {0, 5, 0}}}}}};
+                          {{{"point", 0}, {"rest_position", {0.5, 1, 0}}},
+                           {{"point", 1}, {"rest_position", {0, 2, 0}}},
+                           {{"point", 2}, {"rest_position", {0, 3, 1}}},
+                           {{"point", 3}, {"rest_position", {0, 5, 0}}}}}};
   return geometry_from_metadata(metadata);
 }
 
@@ -130,7 +130,7 @@ TEST(EditScript, DragsItsPointOnACircleNeverTheMaster) {
       EXPECT_EQ(c["id"], 42);
       EXPECT_EQ(c["gesture"], "load-drag-" + std::to_string(client));
       ASSERT_EQ(c["points"].size(), 1u);
-      EXPECT_EQ(c["points"][0]["id"], script.control_point());
+      EXPECT_EQ(c["points"][0]["point"], script.control_point());
       const auto& rest = g.rest_positions[script.control_point()];
       const auto& to = c["points"][0]["to"];
       const double dx = to[0].get<double>() - rest[0], dy = to[1].get<double>() - rest[1];
@@ -169,7 +169,7 @@ TEST(EditScript, MetadataThatIsNotAsDocumentedIsAnError) {
                std::runtime_error);
   EXPECT_THROW(
       geometry_from_metadata({{"bbox", {{"min", {0, 0, 0}}, {"max", {1, 1, 1}}}},
-                              {"control_points", {{{"id", 1}, {"rest_position", {0, 0, 0}}}}}}),
+                              {"control_points", {{{"point", 1}, {"rest_position", {0, 0, 0}}}}}}),
       std::runtime_error);
   EXPECT_THROW(geometry_from_metadata({{"bbox", {{"min", {0, 0, "x"}}, {"max", {1, 1, 1}}}},
                                        {"control_points", json::array()}}),

@@ -171,7 +171,7 @@ TEST(CommandJson, RejectsBadMoves) {
   expect_error(a + R"({"id":2,"to":[1,2,3],"by":[1,2,3]}]})", error_code::bad_argument,
                "points[1]: expected exactly one");
   expect_error(a + R"({"id":2}]})", error_code::bad_argument, "points[1]: expected exactly one");
-  expect_error(a + R"({"by":[1,2,3]}]})", error_code::bad_argument, "points[1].id: missing");
+  expect_error(a + R"({"by":[1,2,3]}]})", error_code::bad_argument, "points[1].point: missing");
   expect_error(a + R"({"id":-1,"by":[1,2,3]}]})", error_code::bad_argument, "points[1].id");
   expect_error(a + R"({"id":4294967296,"by":[1,2,3]}]})", error_code::bad_argument, "points[1].id");
   expect_error(a + R"({"id":1.5,"by":[1,2,3]}]})", error_code::bad_argument, "points[1].id");
@@ -192,7 +192,7 @@ TEST(CommandJson, RejectsBadRotatesAndScales) {
   expect_error(R"({"op":"rotate","id":1,"axis":[0,0,1]})", error_code::bad_argument,
                "angle: missing");
   expect_error(R"({"op":"rotate","axis":[0,0,1],"angle":1})", error_code::bad_argument,
-               "id: missing");
+               "point: missing");
   expect_error(R"({"op":"rotate","id":1,"axis":[0,0,1],"angle":"1"})", error_code::bad_argument,
                "angle");
   expect_error(R"({"op":"scale","id":1,"factor":0})", error_code::bad_argument, "factor");
@@ -291,12 +291,15 @@ TEST(CommandJson, UnknownFieldNamesAreEchoedAsValidUtf8) {
 TEST(CommandJson, RequestIdOfAndErrorJson) {
   EXPECT_EQ(request_id_of(json::parse(R"({"op":"move","id":"x7"})")), "x7");
   EXPECT_TRUE(request_id_of(json::parse(R"({"op":"rotate","id":3})")).is_null());
+  EXPECT_EQ(request_id_of(json::parse(R"({"op":"rotate","point":2,"id":3})")), 3);
+  EXPECT_EQ(request_id_of(json::parse(R"({"op":"rotate","id":3})"), PointField::point), 3);
   EXPECT_TRUE(request_id_of(json::parse(R"({"op":"move","id":[1]})")).is_null());
   EXPECT_TRUE(request_id_of(json::parse("[1]")).is_null());
 
   const json reply = error_json(make_error(error_code::unknown_op, "op: unknown"), 7);
   EXPECT_EQ(reply,
-            json::parse(R"({"id":7,"error":{"code":"unknown_op","message":"op: unknown"}})"));
+            json::parse(
+                R"({"type":"error","id":7,"error":{"code":"unknown_op","message":"op: unknown"}})"));
   EXPECT_TRUE(error_json(Error{"internal", "x"}, nullptr).at("id").is_null());
 }
 
@@ -312,6 +315,63 @@ TEST(CommandJson, NeverThrowsOnGarbage) {
       std::string mutated = text;
       mutated[i] = c;
       EXPECT_NO_THROW((void)parse_command(mutated));
+    }
+  }
+}
+
+
+// Version 2 (PointField::point): "point" names the control point, "id" is only the request id.
+TEST(CommandJson, PointFieldNamesTheControlPointInBothForms) {
+  const auto point_only = [](const std::string& text) {
+    return parse_command(text, CommandLimits{}, PointField::point);
+  };
+  for (const PointField form : {PointField::point_or_id, PointField::point}) {
+    auto rotate = parse_command(R"({"op":"rotate","point":4,"axis":[0,1,0],"angle":0.5,"id":"r"})",
+                                CommandLimits{}, form);
+    ASSERT_TRUE(rotate.ok()) << rotate.error().message;
+    EXPECT_EQ(std::get<RotateCommand>(rotate.value().command.body).id, 4u);
+    EXPECT_EQ(rotate.value().request_id, "r");
+    auto scale = parse_command(R"({"op":"scale","point":5,"factor":2,"id":9})", CommandLimits{},
+                               form);
+    ASSERT_TRUE(scale.ok()) << scale.error().message;
+    EXPECT_EQ(std::get<ScaleCommand>(scale.value().command.body).id, 5u);
+    EXPECT_EQ(scale.value().request_id, 9);
+    auto move = parse_command(R"({"op":"move","points":[{"point":6,"by":[0,1,0]}],"id":1})",
+                              CommandLimits{}, form);
+    ASSERT_TRUE(move.ok()) << move.error().message;
+    EXPECT_EQ(std::get<MoveCommand>(move.value().command.body).points[0].id, 6u);
+  }
+  // Version 1 also reads "id" as the point (then no request id); version 2 does not.
+  auto v1 = parse_command(R"({"op":"scale","id":5,"factor":2})");
+  ASSERT_TRUE(v1.ok());
+  EXPECT_EQ(std::get<ScaleCommand>(v1.value().command.body).id, 5u);
+  EXPECT_TRUE(v1.value().request_id.is_null());
+  EXPECT_EQ(point_only(R"({"op":"scale","id":5,"factor":2})").error().message, "point: missing");
+  EXPECT_EQ(point_only(R"({"op":"rotate","id":5,"axis":[0,1,0],"angle":1})").error().message,
+            "point: missing");
+  const Error unknown = point_only(R"({"op":"move","points":[{"id":6,"by":[0,1,0]}]})").error();
+  EXPECT_EQ(unknown.code, error_code::bad_argument);
+  EXPECT_NE(unknown.message.find("unknown field \"id\""), std::string::npos) << unknown.message;
+  // Not both in one point.
+  expect_error(R"({"op":"move","points":[{"point":6,"id":6,"by":[0,1,0]}]})",
+               error_code::bad_argument, "not both");
+  EXPECT_EQ(point_only(R"({"op":"rotate","point":-1,"axis":[0,1,0],"angle":1})").error().message
+                .substr(0, 6),
+            "point:");
+}
+
+TEST(CommandJson, CommandJsonNamesPointsAndReadsBackInBothForms) {
+  for (const char* text : {R"({"op":"move","points":[{"id":3,"to":[1,2,3]},{"point":4,"by":[0,1,0]}]})",
+                           R"({"op":"rotate","id":3,"axis":[0,1,0],"angle":0.25,"gesture":"g"})",
+                           R"({"op":"scale","id":2,"factor":[1,2,3]})"}) {
+    auto parsed = parse_command(text);
+    ASSERT_TRUE(parsed.ok()) << text;
+    const json written = command_json(parsed.value().command);
+    EXPECT_EQ(written.dump().find("\"id\""), std::string::npos) << written.dump();
+    for (const PointField form : {PointField::point_or_id, PointField::point}) {
+      auto back = parse_command(written, CommandLimits{}, form);
+      ASSERT_TRUE(back.ok()) << written.dump() << ": " << back.error().message;
+      EXPECT_EQ(command_json(back.value().command), written);
     }
   }
 }

@@ -28,6 +28,13 @@ TEST(Messages, ParsesValidRequestsAndKeepsTheId) {
   ASSERT_TRUE(hello.ok()) << hello.error().message;
   EXPECT_TRUE(std::holds_alternative<HelloRequest>(hello.value().body));
   EXPECT_EQ(hello.value().request_id, json("a"));
+  EXPECT_EQ(std::get<HelloRequest>(hello.value().body).version, 1);
+  auto hello2 = parse(R"({"op":"hello","version":2})");
+  ASSERT_TRUE(hello2.ok()) << hello2.error().message;
+  EXPECT_EQ(std::get<HelloRequest>(hello2.value().body).version, 2);
+  auto bare = parse(R"({"op":"hello"})");
+  ASSERT_TRUE(bare.ok());
+  EXPECT_FALSE(std::get<HelloRequest>(bare.value().body).version.has_value());
 
   auto open = parse(R"({"op":"open","mesh":"bunny","id":3})");
   ASSERT_TRUE(open.ok());
@@ -54,7 +61,10 @@ TEST(Messages, ParsesValidRequestsAndKeepsTheId) {
 
 TEST(Messages, RejectsBadRequests) {
   const std::pair<const char*, std::string_view> cases[] = {
-      {R"({"op":"hello","version":2})", "unsupported_version"},
+      {R"({"op":"hello","version":3})", "unsupported_version"},
+      {R"({"op":"hello","version":0})", "unsupported_version"},
+      {R"({"op":"hello","version":-1})", "unsupported_version"},
+      {R"({"op":"hello","version":18446744073709551615})", "unsupported_version"},
       {R"({"op":"hello","version":"1"})", "bad_argument"},
       {R"({"op":"hello","extra":1})", "bad_argument"},
       {R"({"op":"open","mesh":"../etc"})", "bad_argument"},
@@ -91,7 +101,8 @@ TEST(Messages, PoseJsonShape) {
   PointPose pose;
   pose.position = {1, 2, 3};
   const json j = pose_json(7, pose);
-  EXPECT_EQ(j["id"], 7);
+  EXPECT_EQ(j["point"], 7);
+  EXPECT_FALSE(j.contains("id"));
   EXPECT_EQ(j["position"], json::array({1.0, 2.0, 3.0}));
   EXPECT_EQ(j["frame"].size(), 9u);
   EXPECT_EQ(j["frame"][0], 1.0);

@@ -22,3 +22,17 @@ deformd_add_test(test_server_options options_test.cpp LIBS deformd::server)
 deformd_add_test(test_server_access_rules access_unit_test.cpp LIBS deformd::server)
 deformd_add_test(test_server_http_download http_download_test.cpp LIBS deformd::server)
 deformd_add_test(test_server_request_id request_id_test.cpp LIBS deformd::server)
+
+# openapi_document: protocol/schema/openapi.json validated by @apidevtools/swagger-parser, its
+# paths and methods against server/http_api.cpp's routes and a real `deformd serve` (what it
+# answers, and real responses against the document's schemas with ajv). Node and its packages
+# come from web_client/ (scripts/setup.sh; `npm ci` in web_client/).
+find_program(DEFORMD_NODE node)
+if(NOT DEFORMD_NODE)
+  message(FATAL_ERROR "the OpenAPI document test needs node: run scripts/setup.sh")
+endif()
+add_test(NAME openapi_document
+  COMMAND ${DEFORMD_NODE} --test ${CMAKE_CURRENT_SOURCE_DIR}/openapi.test.js)
+set_tests_properties(openapi_document PROPERTIES
+  ENVIRONMENT "DEFORMD_BINARY=$<TARGET_FILE:deformd>"
+  TIMEOUT 120)

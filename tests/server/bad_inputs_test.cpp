@@ -84,7 +84,7 @@ TEST_F(BadInputs, WebSocketTableEachAnsweredNothingChangedConnectionOpen) {
       {"invalid mesh field", R"({"op":"move","mesh":"../x")" + move_tail, "bad_argument"},
       {"open unknown mesh", R"({"op":"open","mesh":"nope"})", "unknown_mesh"},
       {"open mesh not a string", R"({"op":"open","mesh":5})", "bad_argument"},
-      {"hello version 2", R"({"op":"hello","version":2})", "unsupported_version"},
+      {"hello version 3", R"({"op":"hello","version":3})", "unsupported_version"},
       {"list with object id", R"({"op":"list","id":{"a":1}})", "bad_argument"},
       {"redo with nothing to redo", R"({"op":"redo"})", "nothing_to_redo"},
       {"undo with nothing to undo", R"({"op":"undo"})", "nothing_to_undo"},

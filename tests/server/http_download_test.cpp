@@ -8,8 +8,10 @@
 
 #include <gtest/gtest.h>
 
+#include <cstdint>
 #include <random>
 #include <string>
+#include <string_view>
 
 namespace deformd::server {
 namespace {
@@ -79,6 +81,19 @@ TEST(Gzip, TheSystemsGzipDecodesItToTheSameBytes) {
     EXPECT_EQ(gunzip_with_system_gzip(compressed), input);
   }
   EXPECT_LT(gzip_compress(text).size(), text.size() / 3);
+}
+
+TEST(DownloadRevision, DecimalDigitsUpToTwoToTheSixtyFourMinusOne) {
+  EXPECT_EQ(parse_download_revision("0"), 0u);
+  EXPECT_EQ(parse_download_revision("42"), 42u);
+  EXPECT_EQ(parse_download_revision("007"), 7u);
+  EXPECT_EQ(parse_download_revision("18446744073709551615"), UINT64_MAX);
+  EXPECT_EQ(parse_download_revision("000000000000000000000018446744073709551615"), UINT64_MAX);
+  for (const char* bad : {"", "+1", "-1", " 1", "1 ", "1.0", "0x1", "1e2", "١", "two",
+                          "18446744073709551616", "99999999999999999999999"}) {
+    EXPECT_FALSE(parse_download_revision(bad).has_value()) << bad;
+  }
+  EXPECT_FALSE(parse_download_revision(std::string_view("1\0", 2)).has_value());
 }
 
 TEST(ContentDisposition, AnAttachmentNamedByMeshAndRevision) {

@@ -230,6 +230,99 @@ TEST_F(HttpTest, DownloadsRevalidateCompressAndNameTheirFile) {
   EXPECT_NE(undone.header("etag"), etag);
 }
 
+TEST(HttpRevisions, DownloadsEveryRevisionInTheHistoryAsItWasThen) {
+  TempDir dir;
+  ServerProcess server({"--mesh", write_small_pillar(dir), "--inner", "16", "--outer", "32",
+                        "--max-history-entries", "3"});
+  ASSERT_TRUE(server.wait_for_line("mesh pillar ready")) << server.log();
+  const std::uint16_t port = server.port();
+  const std::string url = "/api/meshes/pillar/mesh?format=ply";
+  std::vector<std::string> at{http_get(port, url).body};  // at[r]: the PLY downloaded at r
+  const auto edit = [&](const std::string& command) {
+    const HttpResult reply =
+        http_request(port, http::verb::post, "/api/meshes/pillar/commands", command);
+    ASSERT_EQ(reply.status, 200u) << reply.body;
+    ASSERT_EQ(reply.parsed()["revision"], at.size());
+    const HttpResult now = http_get(port, url);
+    ASSERT_EQ(now.header("x-deformd-revision"), std::to_string(at.size()));
+    at.push_back(now.body);
+  };
+  edit(R"({"op":"move","points":[{"id":2,"by":[0,0,0.2]}]})");            // 1
+  edit(R"({"op":"move","points":[{"id":3,"by":[0.1,0,0]}]})");            // 2
+  edit(R"({"op":"twist","from":[0,0,0.5],"to":[0,0,3.5],"angle":0.8})");  // 3
+  edit(R"({"op":"move","points":[{"id":5,"by":[0,0.1,0.1]}]})");          // 4: drops 0
+  edit(R"({"op":"undo"})");                                               // 5: shows 3
+  const auto get = [&](const std::string& revision, const Headers& headers = {}) {
+    return http_request(port, http::verb::get, url + "&revision=" + revision, "", "", headers);
+  };
+  // Undo reaches 1, 2 and 3, redo 4; 5 is the current one.
+  for (std::uint64_t r = 1; r <= 5; ++r) {
+    const HttpResult old = get(std::to_string(r));
+    ASSERT_EQ(old.status, 200u) << "revision " << r << ": " << old.body;
+    EXPECT_TRUE(old.body == at[r]) << "revision " << r;
+    EXPECT_EQ(old.header("x-deformd-revision"), std::to_string(r));
+    EXPECT_EQ(old.header("content-disposition"),
+              "attachment; filename=\"pillar-r" + std::to_string(r) + ".ply\"");
+    EXPECT_EQ(old.header("etag").rfind("\"pillar.r" + std::to_string(r) + ".ply.", 0), 0u)
+        << old.header("etag");
+  }
+  EXPECT_EQ(get("5").header("etag"), http_get(port, url).header("etag"));
+  EXPECT_TRUE(get("0003").body == at[3]);
+
+  // Revalidation, gzip and HEAD name the revision asked for.
+  const std::string etag = get("2").header("etag");
+  const HttpResult same = get("2", {{"If-None-Match", etag}});
+  EXPECT_EQ(same.status, 304u);
+  EXPECT_EQ(same.body, "");
+  EXPECT_EQ(same.header("etag"), etag);
+  EXPECT_EQ(same.header("x-deformd-revision"), "2");
+  EXPECT_EQ(get("3", {{"If-None-Match", etag}}).status, 200u);
+  const HttpResult zipped = get("2", {{"Accept-Encoding", "gzip"}});
+  ASSERT_EQ(zipped.status, 200u);
+  EXPECT_EQ(zipped.header("content-encoding"), "gzip");
+  EXPECT_EQ(zipped.header("etag"), etag.substr(0, etag.size() - 1) + "+gzip\"");
+  EXPECT_TRUE(test::gunzip_with_system_gzip(zipped.body) == at[2]);
+  const HttpResult head = http_request(port, http::verb::head, url + "&revision=2");
+  EXPECT_EQ(head.status, 200u);
+  EXPECT_EQ(head.body, "");
+  EXPECT_EQ(head.header("etag"), etag);
+  EXPECT_EQ(head.header("content-length"), std::to_string(at[2].size()));
+  const HttpResult obj = http_get(port, "/api/meshes/pillar/mesh?revision=4&format=obj");
+  EXPECT_EQ(obj.status, 200u);
+  EXPECT_EQ(obj.header("content-disposition"), "attachment; filename=\"pillar-r4.obj\"");
+
+  // Not in the history: dropped by the limit, above the current revision: 409.
+  const auto expect_refused = [&](const std::string& revision, const char* code) {
+    const HttpResult refused = get(revision);
+    EXPECT_EQ(refused.status, 409u) << revision;
+    EXPECT_EQ(refused.parsed()["error"]["code"], code) << revision << ": " << refused.body;
+    EXPECT_EQ(refused.header("etag"), "") << revision;
+    EXPECT_EQ(http_request(port, http::verb::head, url + "&revision=" + revision).status, 409u);
+  };
+  expect_refused("0", "nothing_to_undo");
+  expect_refused("6", "nothing_to_redo");
+  expect_refused("18446744073709551615", "nothing_to_redo");
+  // A new edit clears the redo stack: 4 goes, and 5 (made by undo) is left behind; 3 stays.
+  edit(R"({"op":"move","points":[{"id":7,"by":[0.1,0.1,0]}]})");  // 6
+  expect_refused("4", "nothing_to_undo");
+  expect_refused("5", "nothing_to_undo");
+  EXPECT_TRUE(get("3").body == at[3]);
+  EXPECT_TRUE(get("6").body == at[6]);
+
+  // Malformed: 400 bad_argument, as for the other parameters' values.
+  for (const std::string& revision :
+       {std::string(""), std::string("+1"), std::string("%2B1"), std::string("-1"),
+        std::string("1.0"), std::string("0x1"), std::string("1e2"), std::string("%201"),
+        std::string("1%20"), std::string("18446744073709551616"),
+        std::string("99999999999999999999999"), std::string("two")}) {
+    const HttpResult bad = get(revision);
+    EXPECT_EQ(bad.status, 400u) << revision;
+    if (bad.status == 400u) {
+      EXPECT_EQ(bad.parsed()["error"]["code"], "bad_argument") << revision << ": " << bad.body;
+    }
+  }
+}
+
 TEST_F(HttpTest, GlbDownloadHasThePlyPositionsBitForBit) {
   ASSERT_EQ(http_request(port_, http::verb::post, "/api/meshes/pillar/commands",
                          R"({"op":"move","points":[{"id":3,"by":[0.1,0,0.3]}]})")

@@ -238,7 +238,8 @@ json open_mesh(WsClient& client, MeshView& view, const std::string& mesh) {
   EXPECT_EQ(reply.value("ok", false), true) << reply.dump();
   EXPECT_EQ(reply["state"], "ready") << reply.dump();
   const json metadata = client.read_json();
-  EXPECT_EQ(metadata["op"], "metadata");
+  // Version 1 names a push by "op", version 2 by "type".
+  EXPECT_EQ(metadata.contains("type") ? metadata["type"] : metadata["op"], "metadata");
   for (int k = 0; k < 2; ++k) {
     auto m = client.read();
     if (!m || !m->binary) {

@@ -172,6 +172,125 @@ TEST_F(WsTest, TwoClientsSeeEachOthersEditsAndALateJoinerGetsTheCurrentState) {
   EXPECT_EQ(mismatch["error"]["code"], "mesh_mismatch");
 }
 
+// PROTOCOL.md section 0: a connection that says hello with version 2 gets "type" on every
+// message, names control points by "point" and has every update carry its commands; a version 1
+// connection on the same mesh meanwhile gets the version 1 shapes.
+TEST_F(WsTest, VersionTwoTypesEveryMessageAndUpdatesCarryAReplayableLog) {
+  WsClient editor(server_->port());
+  WsClient watcher(server_->port());
+  WsClient old_client(server_->port());
+  const json hello = editor.request({{"op", "hello"}, {"version", 2}, {"id", "h"}});
+  EXPECT_EQ(hello["type"], "reply");
+  EXPECT_EQ(hello["op"], "hello");
+  EXPECT_EQ(hello["id"], "h");
+  EXPECT_EQ(hello["version"], 2);
+  EXPECT_EQ(hello["versions"], json::array({1, 2}));
+  EXPECT_FALSE(hello.contains("deprecated"));
+  ASSERT_EQ(watcher.request({{"op", "hello"}, {"version", 2}})["version"], 2);
+  const json old_hello = old_client.request({{"op", "hello"}});
+  EXPECT_EQ(old_hello["version"], 1);
+  EXPECT_FALSE(old_hello.contains("type"));
+  EXPECT_NE(old_hello.value("deprecated", "").find("2027-12-31"), std::string::npos);
+
+  MeshView ve, vw, vo;
+  const json metadata = open_mesh(editor, ve, "pillar");
+  EXPECT_FALSE(metadata.contains("op"));
+  const json& points = metadata["control_points"];
+  for (std::size_t j = 0; j < points.size(); ++j) {
+    EXPECT_EQ(points[j]["point"], j);
+    EXPECT_FALSE(points[j].contains("id"));
+  }
+  open_mesh(watcher, vw, "pillar");
+  const json old_metadata = open_mesh(old_client, vo, "pillar");
+  EXPECT_EQ(old_metadata["op"], "metadata");
+  EXPECT_EQ(old_metadata["control_points"][0]["id"], 0);
+
+  const std::uint32_t inner = points[points.size() / 4]["point"];
+  const std::vector<json> commands{
+      {{"op", "move"}, {"points", {{{"point", inner}, {"by", {0.05, -0.1, 0.2}}}}}, {"id", 0}},
+      {{"op", "rotate"}, {"point", inner}, {"axis", {0, 1, 0}}, {"angle", 0.3}, {"id", "r"}},
+      {{"op", "scale"}, {"point", inner}, {"factor", {1.1, 1, 0.9}}, {"id", 2}},
+      {{"op", "twist"}, {"from", {0, 0, 0.5}}, {"to", {0, 0, 3.5}}, {"angle", 0.4},
+       {"gesture", "t"}, {"id", 3}},
+      {{"op", "twist"}, {"from", {0, 0, 0.5}}, {"to", {0, 0, 3.5}}, {"angle", 0.9},
+       {"gesture", "t"}, {"id", 4}},
+      {{"op", "undo"}, {"id", 5}},
+      {{"op", "move"}, {"points", {{{"point", inner}, {"to", {0.0, 0.1, 1.0}}}}}, {"id", 6}},
+  };
+  std::ofstream log(dir_.file("watched.jsonl"));
+  std::uint64_t revision = 0;
+  for (const json& c : commands) {
+    const json reply = command(editor, ve, c);
+    ASSERT_EQ(reply["type"], "reply") << reply.dump();
+    EXPECT_EQ(reply["id"], c["id"]);  // rotate and scale too
+    EXPECT_EQ(reply["op"], c["op"]);
+    EXPECT_EQ(reply["revision"], ++revision);
+    for (const json& p : reply["points"]) {
+      EXPECT_TRUE(p.contains("point") && !p.contains("id")) << p.dump();
+    }
+    const json update = watcher.read_json();
+    ASSERT_EQ(update["type"], "update") << update.dump();
+    EXPECT_FALSE(update.contains("op"));
+    EXPECT_EQ(update["points"], reply["points"]);
+    ASSERT_EQ(update["commands"].size(),
+              update["revision"].get<std::uint64_t>() - update["base_revision"].get<std::uint64_t>());
+    for (const json& applied : update["commands"]) {
+      EXPECT_FALSE(applied.contains("id"));
+      log << applied.dump() << '\n';
+    }
+    vw.apply(watcher.read()->data);
+    const json old_update = old_client.read_json();
+    EXPECT_EQ(old_update["op"], "update");
+    EXPECT_FALSE(old_update.contains("type"));
+    EXPECT_EQ(old_update["command"], c["op"]);
+    EXPECT_EQ(old_update["commands"], 1);
+    if (!old_update["points"].empty()) {
+      EXPECT_TRUE(old_update["points"][0].contains("id"));
+      EXPECT_FALSE(old_update["points"][0].contains("point"));
+    }
+    vo.apply(old_client.read()->data);
+  }
+  log.close();
+  EXPECT_EQ(vw.positions, ve.positions);
+  EXPECT_EQ(vo.positions, ve.positions);
+
+  // What the watcher recorded replays to the same positions, bit for bit.
+  const std::string out = dir_.file("watched.ply");
+  std::string cmd = std::string(DEFORMD_BINARY) + " apply " + pillar_ + " --commands " +
+                    dir_.file("watched.jsonl") + " --out " + out;
+  for (const auto& a : small_model) cmd += " " + a;
+  ASSERT_EQ(std::system((cmd + " > /dev/null").c_str()), 0) << cmd;
+  EXPECT_EQ(read_positions(out), ve.positions);
+
+  // Errors are typed and carry the request id; version 2 reads no control point from "id".
+  const json error = editor.request(
+      {{"op", "move"}, {"points", {{{"id", inner}, {"by", {0, 0, 0}}}}}, {"id", 7}});
+  EXPECT_EQ(error["type"], "error");
+  EXPECT_EQ(error["id"], 7);
+  EXPECT_EQ(error["error"]["code"], "bad_argument");
+  const json old_error = old_client.request({{"op", "scale"}, {"id", 99999}, {"factor", 2}});
+  EXPECT_EQ(old_error["error"]["code"], "unknown_control_point");
+  EXPECT_FALSE(old_error.contains("type"));
+  // The version 1 "id" of a scale names the point: no request id.
+  EXPECT_TRUE(!old_error.contains("id") || old_error.at("id").is_null()) << old_error.dump();
+
+  // The HTTP API gains "type" and both names of a point.
+  const HttpResult http = http_request(server_->port(), http::verb::post,
+                                       "/api/meshes/pillar/commands",
+                                       json{{"op", "scale"}, {"point", inner}, {"factor", 1.5},
+                                            {"id", "x"}}
+                                           .dump());
+  ASSERT_EQ(http.status, 200u) << http.body;
+  EXPECT_EQ(http.parsed()["type"], "reply");
+  EXPECT_EQ(http.parsed()["id"], "x");
+  EXPECT_EQ(http.parsed()["points"][0]["point"], inner);
+  EXPECT_EQ(http.parsed()["points"][0]["id"], inner);
+  const json update = watcher.read_json();
+  EXPECT_EQ(update["by"], "http");
+  EXPECT_EQ(update["commands"][0]["op"], "scale");
+  EXPECT_EQ(update["commands"][0]["point"], inner);
+}
+
 TEST(WsSlowClient, DoesNotStallAFastClientAndEndsWithTheServersState) {
   TempDir dir;
   SphereOptions sphere;

@@ -1,6 +1,10 @@
-// A client for the deformd wire protocol (protocol/PROTOCOL.md): one WebSocket bound to one
-// mesh (`/ws?mesh=ID`), the mesh's current state (positions, triangles, control points,
+// A client for the deformd wire protocol (protocol/PROTOCOL.md), version 2: one WebSocket bound
+// to one mesh (`/ws?mesh=ID`), the mesh's current state (positions, triangles, control points,
 // revision) kept exactly as the server's, automatic reconnection, and requests as promises.
+// Each connection starts with {"op":"hello","version":2}. On the wire a control point is always
+// `point` (in commands and in the server's poses) and `id` is always a request id; every server
+// text message has a `type`: "reply" and "error" answer the oldest request not answered yet
+// (the server answers in order), "metadata", "update", "state" and "mesh_state" are pushes.
 // Works in browsers and in Node (pass a WebSocket constructor, e.g. from the `ws` package or
 // Node 22's global one). The page uses it; other tools may import it.
 
@@ -10,7 +14,7 @@ import { redactToken, webSocketProtocols } from './token.js';
 
 export { decodeFrame, FrameError, FRAME_DELTA, FRAME_POSITIONS, FRAME_TRIANGLES } from './frames.js';
 
-export const PROTOCOL_VERSION = 1;
+export const PROTOCOL_VERSION = 2;
 
 /** A request the server rejected (`code` is one of PROTOCOL.md 1.4), or `disconnected`. */
 export class ProtocolError extends Error {
@@ -22,9 +26,8 @@ export class ProtocolError extends Error {
 }
 
 const EDIT_OPS = new Set(['move', 'rotate', 'scale', 'twist', 'undo', 'redo', 'reset']);
-const UNSOLICITED_OPS = new Set(['metadata', 'update', 'state', 'mesh_state']);
-// rotate and scale use "id" for the control point: their replies carry no request id.
-const OPS_WITHOUT_REQUEST_ID = new Set(['rotate', 'scale']);
+const PUSH_TYPES = new Set(['metadata', 'update', 'state', 'mesh_state']);
+const ANSWER_TYPES = new Set(['reply', 'error']);
 const LATENCY_SAMPLES = 64;
 
 /**
@@ -38,8 +41,19 @@ const LATENCY_SAMPLES = 64;
  * - `triangles`  {mesh}                  the triangles changed (first open, or another mesh)
  * - `positions`  {revision, ids}         positions applied in place; ids: Uint32Array of the
  *                                        changed vertices (DELTA), or null (all: POSITIONS)
- * - `points`     {points, revision, by}  control point poses changed (by: session id, 'http', or 'self')
- * - `update`     {message}               another client's edit (PROTOCOL.md 1.2)
+ * - `points`     {points, revision, by}  control point poses changed, as the server sent them:
+ *                                        points [{point, position, frame}] (by: session id,
+ *                                        'http', 'self', or 'state')
+ * - `update`     {message, commands, revision, baseRevision, by}  another client's edit batch
+ *                                        (PROTOCOL.md 1.2): `commands` are the commands it
+ *                                        applied, in order, as the command log writes them
+ *                                        (`point` names control points; no request id, no mesh):
+ *                                        commands.length == revision - baseRevision, so the
+ *                                        updates, chained by baseRevision, are a replayable log
+ *                                        (with `deformd apply` or POST .../commands). A `state`
+ *                                        instead of updates (a connection that fell behind) stands
+ *                                        for commands this client was not sent: its `points`
+ *                                        event says by 'state'; GET /api/meshes/{id}/history has them.
  * - `notice`     {message, level}        something the user should know (words, not codes)
  * - `protocolerror` {error}              a server message this client could not use
  */
@@ -77,6 +91,8 @@ export class DeformdClient extends EventTarget {
     this.status = 'idle';
     /** Server session id (from hello), null when not connected. */
     this.session = null;
+    /** The protocol version the server's hello reply names (2), null before. */
+    this.protocolVersion = null;
     /** Server limits (from hello). */
     this.limits = {};
     /** What this connection may do, from hello: 'edit' | 'read' (null before, or from a server without access control). */
@@ -157,8 +173,9 @@ export class DeformdClient extends EventTarget {
   }
 
   /**
-   * Sends one request and resolves with its reply (rejects with ProtocolError on an error
-   * reply or a lost connection). A request id is added unless the op uses "id" otherwise.
+   * Sends one request as it is (protocol version 2: name control points `point`) and resolves
+   * with its reply, the server's `{"type":"reply", ...}` message (rejects with ProtocolError on
+   * an error reply or a lost connection). A request id (`id`) is added unless it has one.
    */
   request(message) {
     const socket = this.socket_;
@@ -170,26 +187,36 @@ export class DeformdClient extends EventTarget {
       return Promise.reject(new ProtocolError('disconnected', 'opening the mesh again'));
     }
     const outgoing = { ...message };
-    if (!OPS_WITHOUT_REQUEST_ID.has(outgoing.op) && outgoing.id === undefined) outgoing.id = this.nextRequestId_++;
+    if (outgoing.id === undefined) outgoing.id = this.nextRequestId_++;
     return new Promise((resolve, reject) => {
       this.pending_.push({ message: outgoing, sentAt: now(), resolve, reject });
       socket.send(JSON.stringify(outgoing));
     });
   }
 
-  /** Moves control points: points = [{id, to:[x,y,z]} | {id, by:[dx,dy,dz]}]. */
+  /**
+   * Moves control points: points = [{point, to:[x,y,z]} | {point, by:[dx,dy,dz]}]. `id` is
+   * taken for `point` too (as the page's control points name themselves); on the wire it is
+   * always {"op":"move","points":[{"point":12,"to":[...]}],"id":REQUEST_ID}.
+   */
   move(points, { gesture } = {}) {
-    return this.request(withGesture({ op: 'move', points }, gesture));
+    return this.request(withGesture({ op: 'move', points: points.map(wirePoint) }, gesture));
   }
 
-  /** Turns control point `id`'s frame by `angle` radians about `axis` (through the point). */
-  rotate(id, axis, angle, { gesture } = {}) {
-    return this.request(withGesture({ op: 'rotate', id, axis, angle }, gesture));
+  /**
+   * Turns control point `point`'s frame by `angle` radians about `axis` (through the point):
+   * {"op":"rotate","point":12,"axis":[...],"angle":0.5,"id":REQUEST_ID}.
+   */
+  rotate(point, axis, angle, { gesture } = {}) {
+    return this.request(withGesture({ op: 'rotate', point, axis, angle }, gesture));
   }
 
-  /** Scales control point `id`'s frame by `factor` (a number or [fx, fy, fz]). */
-  scale(id, factor, { gesture } = {}) {
-    return this.request(withGesture({ op: 'scale', id, factor }, gesture));
+  /**
+   * Scales control point `point`'s frame by `factor` (a number or [fx, fy, fz]):
+   * {"op":"scale","point":12,"factor":1.2,"id":REQUEST_ID}.
+   */
+  scale(point, factor, { gesture } = {}) {
+    return this.request(withGesture({ op: 'scale', point, factor }, gesture));
   }
 
   /**
@@ -269,6 +296,7 @@ export class DeformdClient extends EventTarget {
     try {
       const hello = await this.request({ op: 'hello', version: PROTOCOL_VERSION });
       this.session = hello.session ?? null;
+      this.protocolVersion = hello.version ?? null;
       this.limits = hello.limits ?? {};
       this.role = hello.role ?? null;
       this.setStatus_('open', { server: hello.server, role: this.role });
@@ -341,8 +369,9 @@ export class DeformdClient extends EventTarget {
   }
 
   onText_(message) {
-    if (message && typeof message === 'object' && UNSOLICITED_OPS.has(message.op)) {
-      switch (message.op) {
+    const type = message && typeof message === 'object' ? message.type : undefined;
+    if (PUSH_TYPES.has(type)) {
+      switch (type) {
         case 'metadata': this.onMetadata_(message); break;
         case 'update': this.onUpdate_(message); break;
         case 'state': this.onState_(message); break;
@@ -350,13 +379,26 @@ export class DeformdClient extends EventTarget {
       }
       return;
     }
+    const text = () => JSON.stringify(message).slice(0, 200);
+    if (!ANSWER_TYPES.has(type)) {
+      if (type !== undefined) return; // a push this client does not know yet: ignored
+      // No "type": not protocol version 2. An error still answers (e.g. a server that refuses
+      // hello version 2), so that the request does not wait for ever.
+      this.emit_('protocolerror', { error: new Error(`a server message without "type" (not protocol version 2): ${text()}`) });
+      if (!message?.error || this.pending_.length === 0) return;
+    }
     const entry = this.pending_.shift();
     if (!entry) {
-      this.emit_('protocolerror', { error: new Error(`unexpected reply: ${JSON.stringify(message).slice(0, 200)}`) });
+      this.emit_('protocolerror', { error: new Error(`unexpected reply: ${text()}`) });
       return;
     }
-    if (message.error) {
-      entry.reject(new ProtocolError(message.error.code ?? 'internal', message.error.message ?? 'error'));
+    if (message.id !== undefined && message.id !== null && message.id !== entry.message.id) {
+      // Replies come in order: another id is a server bug; the oldest request takes it anyway.
+      this.emit_('protocolerror', { error: new Error(`reply for request ${JSON.stringify(message.id)} while request ${JSON.stringify(entry.message.id)} waits`) });
+    }
+    if (type !== 'reply' || message.error) {
+      const error = message.error ?? {};
+      entry.reject(new ProtocolError(error.code ?? 'internal', error.message ?? 'error'));
       return;
     }
     if (EDIT_OPS.has(entry.message.op)) this.onEditReply_(entry, message);
@@ -386,8 +428,9 @@ export class DeformdClient extends EventTarget {
       faceCount: message.faces,
       bbox: message.bbox,
       controlPointCounts: message.control_point_counts,
+      // `id` here is the control point's number: the wire's `point`.
       controlPoints: message.control_points.map((p) => ({
-        id: p.id,
+        id: p.point,
         kind: p.kind,
         restPosition: p.rest_position,
         position: p.position,
@@ -510,7 +553,8 @@ export class DeformdClient extends EventTarget {
       this.applyPoses_(message.points);
       this.emit_('points', { points: message.points, revision: message.revision, by: message.by });
     }
-    this.emit_('update', { message });
+    const commands = Array.isArray(message.commands) ? message.commands : [];
+    this.emit_('update', { message, commands, revision: message.revision, baseRevision: message.base_revision, by: message.by });
   }
 
   onState_(message) {
@@ -528,7 +572,7 @@ export class DeformdClient extends EventTarget {
   applyPoses_(points) {
     const list = this.mesh.controlPoints;
     for (const p of points) {
-      const cp = list[p.id];
+      const cp = list[p.point];
       if (!cp) continue;
       if (p.position) cp.position = p.position;
       if (p.frame) cp.frame = p.frame;
@@ -548,6 +592,13 @@ export class DeformdClient extends EventTarget {
   emit_(type, detail) {
     this.dispatchEvent(new CustomEvent(type, { detail }));
   }
+}
+
+/** A move's point as the wire has it: `point` names the control point (`id` taken for it). */
+function wirePoint(p) {
+  if (!p || typeof p !== 'object' || p.point !== undefined || p.id === undefined) return p;
+  const { id, ...rest } = p;
+  return { point: id, ...rest };
 }
 
 function withGesture(message, gesture) {

@@ -4,8 +4,8 @@
 // the server opens the mesh at exactly the revision this client last knew, which shows that
 // none of them was applied (nor anyone else's edit).
 
-// rotate and scale use "id" for the control point; every other op's "id" is the request id.
-const ID_IS_CONTROL_POINT = new Set(['rotate', 'scale']);
+// Commands are kept as they went on the wire (protocol version 2): `point` names a control
+// point, `id` is only ever the request id.
 
 export class EditJournal {
   constructor() {
@@ -61,9 +61,8 @@ export class EditJournal {
   }
 }
 
-/** A copy of `command` without its request id (rotate's and scale's "id" is a control point: kept). */
+/** A copy of `command` without its request id (`id`, on every op in protocol version 2). */
 export function withoutRequestId(command) {
-  if (ID_IS_CONTROL_POINT.has(command.op)) return { ...command };
   const { id, ...rest } = command;
   return rest;
 }

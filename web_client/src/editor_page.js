@@ -30,7 +30,7 @@ export class EditorPage {
     this.press = null; // pointer down not on a marker: {x, y} to tell clicks from orbits
     this.gestureCount = 0;
     this.moveStream = new LatestStream(
-      ({ id, to, gesture }) => this.client.move([{ id, to }], { gesture }),
+      ({ id, to, gesture }) => this.client.move([{ point: id, to }], { gesture }),
       { onError: (error) => this.reportCommandError_(error) },
     );
   }
@@ -120,9 +120,9 @@ export class EditorPage {
     on('positions', ({ ids }) => this.onPositions_(ids));
     on('points', ({ points }) => {
       if (!this.viewport || this.markersStale) return;
-      for (const p of points) {
-        if (this.drag?.id === p.id || (this.viewport.gizmoDragging && this.viewport.selected === p.id)) continue;
-        this.viewport.setMarkerPosition(p.id, p.position);
+      for (const p of points) { // poses as the server sends them: `point` names the control point
+        if (this.drag?.id === p.point || (this.viewport.gizmoDragging && this.viewport.selected === p.point)) continue;
+        this.viewport.setMarkerPosition(p.point, p.position);
       }
     });
     on('update', () => this.twist.endGesture()); // another editor's command closed our gesture

@@ -1,4 +1,7 @@
-// The HTTP side of the deformd protocol (protocol/PROTOCOL.md section 3).
+// The HTTP side of the deformd protocol (protocol/PROTOCOL.md section 3). HTTP is not versioned:
+// replies and errors carry "type" ("reply" / "error"), and every control point pose ("points" of
+// a reply, "control_points" of a mesh) carries `point` (read that) and the same number as a
+// deprecated `id`. Command bodies name control points with `point`, as WebSocket version 2 does.
 
 import { ProtocolError } from './client.js';
 import { authorizationHeaders } from './token.js';
@@ -60,7 +63,7 @@ export class HttpApi {
     return body.meshes;
   }
 
-  /** GET /api/meshes/{id} -> SUMMARY (plus METADATA's fields when ready). */
+  /** GET /api/meshes/{id} -> SUMMARY (plus METADATA's fields when ready; control_points [{point, ...}]). */
   getMesh(id) {
     return this.json_('GET', `/api/meshes/${encodeURIComponent(id)}`);
   }
@@ -70,7 +73,11 @@ export class HttpApi {
     await this.json_('DELETE', `/api/meshes/${encodeURIComponent(id)}`);
   }
 
-  /** POST /api/meshes/{id}/commands with one command or an array of them. */
+  /**
+   * POST /api/meshes/{id}/commands with one command or an array of them, control points named
+   * by `point` (e.g. {op: 'rotate', point: 12, axis: [0, 1, 0], angle: 0.5}) -> the reply
+   * ({type: 'reply', ok, revision, points: [{point, position, frame}], ...}), or an array of them.
+   */
   commands(id, commands) {
     return this.json_('POST', `/api/meshes/${encodeURIComponent(id)}/commands`, commands);
   }

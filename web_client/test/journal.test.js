@@ -24,15 +24,15 @@ test('unanswered edits are sent again, in order and without request ids, when th
   journal.saw(4); // a reply
   journal.saw(5); // another editor's update
   journal.dropped([
-    { op: 'move', id: 9, points: [{ id: 1, to: [0, 1, 2] }], gesture: 'drag-1' },
-    { op: 'rotate', id: 4, axis: [0, 1, 0], angle: 0.5 },
+    { op: 'move', id: 9, points: [{ point: 1, to: [0, 1, 2] }], gesture: 'drag-1' },
+    { op: 'rotate', point: 4, axis: [0, 1, 0], angle: 0.5, id: 'r1' },
     { op: 'undo', id: 10 },
   ]);
   const plan = journal.reopened(5);
   assert.equal(plan.outcome, 'same');
   assert.deepEqual(plan.resend, [
-    { op: 'move', points: [{ id: 1, to: [0, 1, 2] }], gesture: 'drag-1' },
-    { op: 'rotate', id: 4, axis: [0, 1, 0], angle: 0.5 }, // its id is the control point
+    { op: 'move', points: [{ point: 1, to: [0, 1, 2] }], gesture: 'drag-1' },
+    { op: 'rotate', point: 4, axis: [0, 1, 0], angle: 0.5 }, // version 2: its id is a request id too
     { op: 'undo' },
   ]);
   assert.deepEqual(plan.dropped, []);
@@ -43,7 +43,7 @@ test('unanswered edits are sent again, in order and without request ids, when th
 test('a server ahead of the client or behind it gets nothing sent again', () => {
   const ahead = new EditJournal();
   ahead.reopened(2);
-  ahead.dropped([{ op: 'move', id: 1, points: [{ id: 0, by: [0, 0, 1] }] }]);
+  ahead.dropped([{ op: 'move', id: 1, points: [{ point: 0, by: [0, 0, 1] }] }]);
   const planAhead = ahead.reopened(3); // it stored the edit before the connection dropped, or someone else edited
   assert.equal(planAhead.outcome, 'ahead');
   assert.deepEqual(planAhead.resend, []);
@@ -68,7 +68,7 @@ test('the known revision only grows, and ignores what is not a revision', () => 
   journal.saw(undefined);
   journal.saw(-0.5);
   assert.equal(journal.revision, 4);
-  assert.deepEqual(withoutRequestId({ op: 'scale', id: 3, factor: 2 }), { op: 'scale', id: 3, factor: 2 });
+  assert.deepEqual(withoutRequestId({ op: 'scale', point: 3, factor: 2, id: 7 }), { op: 'scale', point: 3, factor: 2 });
   assert.deepEqual(withoutRequestId({ op: 'redo', id: 'r1' }), { op: 'redo' });
 });
 
@@ -97,15 +97,18 @@ function frame(type, revision, values) {
 }
 
 /**
- * One mesh's server, in memory: answers hello and open (METADATA, TRIANGLES, POSITIONS) and
- * applies edits (revision + 1, vertex 0's x + 1), unless `hold` keeps them unanswered.
- * `restart(revision)` drops every connection; the next ones see the mesh at `revision`.
+ * One mesh's server, in memory, speaking protocol version 2 (every text message has a "type";
+ * control points are `point`): answers hello and open (METADATA, TRIANGLES, POSITIONS) and
+ * applies edits (revision + 1, vertex 0's x + 1, control point 0 moved to x = revision),
+ * unless `hold` keeps them unanswered. `restart(revision)` drops every connection; the next
+ * ones see the mesh at `revision`. `push(message)` sends a text message to every connection.
  */
 class ScriptedServer {
   constructor() {
     this.revision = 0;
     this.hold = false;
     this.received = []; // every edit command, as sent
+    this.requests = []; // every request, as sent
     this.sockets = [];
     const server = this;
     this.WebSocket = class {
@@ -128,22 +131,29 @@ class ScriptedServer {
     }
   }
 
+  push(message) {
+    for (const socket of this.sockets) socket.onmessage?.({ data: JSON.stringify(message) });
+  }
+
   onRequest_(socket, request) {
-    const reply = (message) => socket.onmessage?.({ data: JSON.stringify({ ...message, id: request.id }) });
+    this.requests.push(request);
+    const reply = (message) => socket.onmessage?.({ data: JSON.stringify({ type: 'reply', op: request.op, ...message, id: request.id }) });
     const positions = () => socket.onmessage?.({ data: frame(2, this.revision, [this.revision, 0, 0, 0, 1, 0, 1, 0, 0]) });
-    if (request.op === 'hello') return reply({ op: 'hello', version: 1, session: 's1', role: 'edit', limits: {} });
+    if (request.op === 'hello') return reply({ version: request.version, session: 's1', role: 'edit', limits: {} });
     if (request.op === 'open') {
-      reply({ op: 'open', ok: true, mesh: MESH, state: 'ready' });
-      socket.onmessage?.({ data: JSON.stringify({ op: 'metadata', mesh: MESH, revision: this.revision, vertices: VERTICES,
+      reply({ ok: true, mesh: MESH, state: 'ready' });
+      socket.onmessage?.({ data: JSON.stringify({ type: 'metadata', mesh: MESH, revision: this.revision, vertices: VERTICES,
         faces: 1, bbox: { min: [0, 0, 0], max: [1, 1, 0] }, control_point_counts: { inner: 0, outer: 0, master: 1 },
-        control_points: [{ id: 0, kind: 'master', rest_position: [0, 0, 0], position: [0, 0, 0], frame: [1, 0, 0, 0, 1, 0, 0, 0, 1], radius: 1 }] }) });
+        control_points: [{ point: 0, kind: 'master', rest_position: [0, 0, 0], position: [this.revision, 0, 0], frame: [1, 0, 0, 0, 1, 0, 0, 0, 1], radius: 1 }] }) });
       socket.onmessage?.({ data: frame(1, this.revision, [0, 1, 2]) });
       return positions();
     }
     this.received.push(request);
     if (this.hold) return undefined;
+    if (request.op === 'twirl') return socket.onmessage?.({ data: JSON.stringify({ type: 'error', id: request.id, error: { code: 'unknown_op', message: 'twirl' } }) });
     this.revision += 1;
-    reply({ ok: true, op: request.op, mesh: MESH, revision: this.revision, changed: VERTICES, points: [] });
+    reply({ ok: true, mesh: MESH, revision: this.revision, changed: VERTICES,
+      points: [{ point: 0, position: [this.revision, 0, 0], frame: [1, 0, 0, 0, 1, 0, 0, 0, 1] }] });
     return positions();
   }
 }
@@ -164,7 +174,7 @@ test('after a restart at the same revision: acknowledged edits stay, the unanswe
   const server = new ScriptedServer();
   const client = connectedClient(server);
   await client.connect();
-  await client.move([{ id: 0, by: [1, 0, 0] }]);
+  await client.move([{ point: 0, by: [1, 0, 0] }]);
   await client.undo();
   server.hold = true; // stored by nobody: the server dies before it answers
   const lost = client.redo();
@@ -183,7 +193,7 @@ test('after a restart with every edit acknowledged, nothing is sent again', asyn
   const server = new ScriptedServer();
   const client = connectedClient(server);
   await client.connect();
-  for (let k = 0; k < 3; ++k) await client.move([{ id: 0, to: [k, 0, 0] }], { gesture: 'drag-1' });
+  for (let k = 0; k < 3; ++k) await client.move([{ point: 0, to: [k, 0, 0] }], { gesture: 'drag-1' });
   server.restart(3);
   await until(() => client.status === 'open' && server.sockets.length === 1 && client.mesh.revision === 3 && client.pendingCount === 0, 'reconnected');
   await new Promise((resolve) => setTimeout(resolve, 20));
@@ -197,9 +207,9 @@ test('a server that came back ahead or behind gets nothing sent again, and the p
     const server = new ScriptedServer();
     const client = connectedClient(server);
     await client.connect();
-    await client.move([{ id: 0, by: [1, 0, 0] }]);
+    await client.move([{ point: 0, by: [1, 0, 0] }]);
     server.hold = true;
-    client.move([{ id: 0, by: [1, 0, 0] }]).catch(() => {});
+    client.move([{ point: 0, by: [1, 0, 0] }]).catch(() => {});
     await until(() => server.received.length === 2, 'the second move reached the server');
     server.hold = false;
     server.restart(revision); // 2: it had stored the second move; 0: it lost the first
@@ -228,5 +238,79 @@ test('edits wait while the mesh opens again, so the unanswered ones go first', a
   assert.equal(await early, 'disconnected', 'an edit before the mesh is open again is refused');
   assert.deepEqual(server.received.map((c) => c.op), ['twist', 'twist']);
   assert.deepEqual(withoutRequestId(server.received[1]), { op: 'twist', from: [0, 0, 0], to: [0, 0, 1], angle: 0.5, gesture: 'twist-1' });
+  client.close();
+});
+
+// ---- protocol version 2 on the wire ---------------------------------------------------------
+
+test('the client says hello version 2 and names control points `point`; every request has an id', async () => {
+  const server = new ScriptedServer();
+  const client = connectedClient(server);
+  await client.connect();
+  assert.equal(client.protocolVersion, 2);
+  assert.deepEqual(server.requests[0], { op: 'hello', version: 2, id: server.requests[0].id });
+  const moved = await client.move([{ point: 0, to: [1, 2, 3] }, { id: 0, by: [0, 0, 1] }], { gesture: 'drag-1' });
+  const [rotated, scaled] = await Promise.all([client.rotate(0, [0, 1, 0], 0.5), client.scale(0, [1, 2, 1])]);
+  await client.twist([0, 0, 0], [0, 0, 1], 0.25, { gesture: 'twist-1' });
+  await client.undo();
+  const sent = server.received.map(({ id, ...command }) => command);
+  assert.deepEqual(sent, [
+    { op: 'move', points: [{ point: 0, to: [1, 2, 3] }, { point: 0, by: [0, 0, 1] }], gesture: 'drag-1' }, // `id` goes out as `point`
+    { op: 'rotate', point: 0, axis: [0, 1, 0], angle: 0.5 },
+    { op: 'scale', point: 0, factor: [1, 2, 1] },
+    { op: 'twist', from: [0, 0, 0], to: [0, 0, 1], angle: 0.25, gesture: 'twist-1' },
+    { op: 'undo' },
+  ]);
+  const ids = server.requests.map((request) => request.id);
+  assert.ok(ids.every((id) => id !== undefined), 'rotate and scale get a request id like every other op');
+  assert.equal(new Set(ids).size, ids.length, 'request ids are unique');
+  assert.deepEqual([moved.id, rotated.id, scaled.id], [server.received[0].id, server.received[1].id, server.received[2].id]);
+  assert.equal(rotated.op, 'rotate');
+  assert.deepEqual(client.mesh.controlPoints[0].position, [5, 0, 0], 'the reply\'s pose (`point` 0) applied');
+  client.close();
+});
+
+test('replies and pushes are told apart by "type"; updates expose their commands', async () => {
+  const server = new ScriptedServer();
+  const client = connectedClient(server);
+  const updates = [];
+  const poses = [];
+  const errors = [];
+  client.addEventListener('update', (event) => updates.push(event.detail));
+  client.addEventListener('points', (event) => poses.push(event.detail));
+  client.addEventListener('protocolerror', (event) => errors.push(event.detail.error.message));
+  await client.connect();
+  assert.equal(client.mesh.controlPoints[0].id, 0, 'the page\'s control points keep `id` (the wire\'s `point`)');
+  const commands = [{ op: 'move', points: [{ point: 0, to: [7, 0, 0] }], gesture: 'g' }, { op: 'rotate', point: 0, axis: [0, 0, 1], angle: 1 }];
+  server.push({ type: 'update', mesh: MESH, revision: 2, base_revision: 0, by: 's9', changed: 3, commands,
+    points: [{ point: 0, position: [7, 0, 0], frame: [1, 0, 0, 0, 1, 0, 0, 0, 1] }] });
+  // A push while a request waits is not its answer.
+  server.hold = true;
+  const undo = client.undo();
+  server.push({ type: 'state', mesh: MESH, revision: 2, points: [{ point: 0, position: [8, 0, 0], frame: [1, 0, 0, 0, 1, 0, 0, 0, 1] }] });
+  server.push({ type: 'mesh_state', mesh: MESH, state: 'ready', progress: 1 });
+  server.push({ type: 'something_new', mesh: MESH });
+  server.hold = false;
+  server.push({ type: 'reply', op: 'undo', id: server.received.at(-1).id, ok: true, mesh: MESH, revision: 3, changed: 3,
+    points: [{ point: 0, position: [3, 0, 0], frame: [1, 0, 0, 0, 1, 0, 0, 0, 1] }] });
+  assert.equal((await undo).revision, 3);
+  await assert.rejects(client.request({ op: 'twirl' }), { code: 'unknown_op' });
+  assert.equal(updates.length, 1);
+  assert.deepEqual(updates[0].commands, commands);
+  assert.equal(updates[0].commands.at(-1).op, 'rotate');
+  assert.deepEqual([updates[0].revision, updates[0].baseRevision, updates[0].by], [2, 0, 's9']);
+  assert.equal(updates[0].message.type, 'update');
+  assert.deepEqual(poses.map((p) => [p.by, p.points[0].point, p.points[0].position[0]]), [['s9', 0, 7], ['state', 0, 8], ['self', 0, 3]]);
+  assert.deepEqual(errors, [], 'pushes and replies were all expected');
+  // A message without "type" is not version 2: reported (an error still answers the request).
+  server.hold = true;
+  const redo = client.redo();
+  server.push({ op: 'update', mesh: MESH, revision: 9, base_revision: 8, commands: 1, command: 'move' });
+  assert.equal(updates.length, 1, 'a version 1 update is not taken for one');
+  assert.equal(client.pendingCount, 1, 'nor for the answer');
+  server.push({ error: { code: 'bad_argument', message: 'version 1 only' } });
+  await assert.rejects(redo, { code: 'bad_argument' });
+  assert.equal(errors.length, 2);
+  assert.ok(errors.every((text) => /without "type"/.test(text)), errors.join(' | '));
   client.close();
 });
