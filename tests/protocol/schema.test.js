@@ -11,6 +11,9 @@
 //   invalid one fails its schema and is refused with a parse error (its code when it names one);
 // - every complete JSON request literal of the C++ tests (raw strings R"(...)" in tests/server/
 //   and tests/protocol/) gets the same verdict from the schema as from the server;
+// - every request the C++ integration tests sent in this ctest run (the server harness records
+//   them in the file DEFORMD_RECORDED_REQUESTS names: WebSocket texts with their connection's
+//   version, HTTP command bodies) gets the same verdict from the schema as from the server;
 // - every text message the server sent meanwhile validates against server-vN.
 // "Accepted by the server" means: answered without a parse error (bad_json, unknown_op,
 // bad_argument, too_large, unsupported_version); an error the mesh gives to a well-formed
@@ -558,6 +561,77 @@ describe('protocol/schema against PROTOCOL.md and the server', { timeout: 540_00
         assert.deepEqual(failures, []);
       });
     }
+
+    test('every request the C++ integration tests sent: the schema\'s verdict is the server\'s', async (t) => {
+      const file = process.env.DEFORMD_RECORDED_REQUESTS;
+      if (!file) {
+        // ctest always names the file (tests/CMakeLists.txt); a run by hand has none.
+        t.skip('DEFORMD_RECORDED_REQUESTS not set: run through ctest');
+        return;
+      }
+      assert.ok(fs.existsSync(file), `${file} exists (the server tests ran before this one)`);
+      const seen = new Set();
+      const checks = [];
+      let lines = 0;
+      let oversized = 0;
+      let notJson = 0;
+      for (const line of fs.readFileSync(file, 'utf8').split('\n')) {
+        if (!line) continue;
+        ++lines;
+        const record = JSON.parse(line);
+        if (typeof record.text !== 'string') {
+          ++oversized; // a test of a size limit: the schemas do not count bytes
+          continue;
+        }
+        const key = `${record.via} ${record.version} ${record.text}`;
+        if (seen.has(key)) continue;
+        seen.add(key);
+        if (record.via === 'ws') {
+          checks.push({ version: record.version, text: record.text });
+          continue;
+        }
+        // An HTTP command body: one command or an array of them, each read as version 1 reads
+        // a WebSocket command (without "mesh").
+        let body;
+        try {
+          body = JSON.parse(record.text);
+        } catch {
+          ++notJson; // refused as bad_json by both
+          continue;
+        }
+        for (const element of Array.isArray(body) ? body : [body]) {
+          checks.push({ version: 1, text: JSON.stringify(element) });
+        }
+      }
+      const failures = [];
+      const counted = { 1: 0, 2: 0 };
+      let valid = 0;
+      for (const { version, text } of checks) {
+        let value;
+        try {
+          value = JSON.parse(text);
+        } catch {
+          value = undefined;
+        }
+        if (value !== undefined && typeof value === 'object' && value !== null && !Array.isArray(value) &&
+            isServerMessage(value)) {
+          continue; // not a request
+        }
+        ++counted[version];
+        const errors = value === undefined ? 'not JSON' : schemaErrors('client', version, value);
+        if (!errors) ++valid;
+        const verdict = await serverVerdict(version, text, value);
+        if (!errors !== verdict.accepted) {
+          failures.push(`v${version} ${show(text)}: schema says ${errors ? `invalid (${errors})` : 'valid'}, ` +
+            `the server ${verdict.accepted ? `accepts it (${JSON.stringify(verdict.responses).slice(0, 160)})` : `refuses it (${verdict.code} ${verdict.message})`}`);
+        }
+      }
+      t.diagnostic(`${lines} requests recorded, ${seen.size} distinct: ${counted[1]} v1 and ${counted[2]} v2 messages ` +
+        `checked (${valid} valid by the schema), ${oversized} over 64 KiB and ${notJson} non-JSON HTTP bodies not checked`);
+      assert.ok(counted[1] >= 100, 'the version 1 requests of the server tests were recorded');
+      assert.ok(counted[2] >= 5, 'the version 2 requests of the server tests were recorded');
+      assert.deepEqual(failures.slice(0, 30), []);
+    });
 
     test('every text message the server sent validates against server-vN', (t) => {
       const received = Object.values(connections).flatMap((c) => c?.received ?? []);

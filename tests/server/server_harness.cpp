@@ -1,5 +1,6 @@
 #include "server_harness.hpp"
 
+#include <fcntl.h>
 #include <signal.h>
 #include <sys/prctl.h>
 #include <sys/wait.h>
@@ -7,12 +8,36 @@
 
 #include <algorithm>
 #include <cctype>
+#include <cstdlib>
 #include <regex>
 #include <stdexcept>
 
 #include "beast_harness.hpp"
 
 namespace deformd::test {
+namespace {
+
+/// With DEFORMD_RECORD_REQUESTS naming a file, appends `{"via":VIA,"version":V,"text":TEXT}`
+/// and a newline to it, in one write (O_APPEND: whole lines from parallel tests): what the
+/// protocol_schema test checks against the schemas afterwards. Texts over 64 KiB (the tests of
+/// size limits) are counted, not kept. Never fails a test.
+void record_request(std::string_view via, int version, const std::string& text) {
+  static const char* const path = std::getenv("DEFORMD_RECORD_REQUESTS");
+  if (path == nullptr || *path == '\0') return;
+  json line{{"via", via}, {"version", version}};
+  if (text.size() <= 65536) {
+    line["text"] = text;
+  } else {
+    line["bytes"] = text.size();
+  }
+  const std::string bytes = line.dump(-1, ' ', false, json::error_handler_t::replace) + "\n";
+  const int fd = ::open(path, O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
+  if (fd < 0) return;
+  [[maybe_unused]] const ssize_t written = ::write(fd, bytes.data(), bytes.size());
+  ::close(fd);
+}
+
+}  // namespace
 
 TempDir::TempDir() {
   std::string pattern = (std::filesystem::temp_directory_path() / "deformd-test-XXXXXX").string();
@@ -175,6 +200,16 @@ std::string WsClient::upgrade_header(const std::string& name) const {
 }
 
 void WsClient::send(const std::string& data, bool binary) {
+  if (!binary) {
+    record_request("ws", version_, data);
+    // The version the next requests speak (PROTOCOL.md section 0).
+    const json sent = json::parse(data, nullptr, false);
+    if (sent.is_object() && sent.value("op", json()) == "hello" && sent.contains("version") &&
+        sent["version"].is_number_integer()) {
+      const auto version = sent["version"].get<std::int64_t>();
+      if (version == 1 || version == 2) version_ = static_cast<int>(version);
+    }
+  }
   auto& ws = impl_->ws;
   ws.binary(binary);
   auto& stream = beast::get_lowest_layer(ws);
@@ -289,6 +324,9 @@ HttpResult http_request(std::uint16_t port, http::verb method, const std::string
   for (const auto& [name, value] : headers) req.set(name, value);
   req.body() = body;
   req.prepare_payload();
+  if (method == http::verb::post && target.find("/commands") != std::string::npos) {
+    record_request("http", 1, body);
+  }
   if (auto ec = run_bounded(
           io, stream, [&](auto h) { http::async_write(stream, req, h); }, 10s)) {
     // The server may answer and close before reading a body over its limit: read the answer.

@@ -136,6 +136,7 @@ class WsClient {
   struct Impl;
   std::unique_ptr<Impl> impl_;
   boost::system::error_code last_error_;
+  int version_ = 1;  ///< the protocol version its requests speak (its last hello's)
 };
 
 /// A client's copy of a mesh's positions, kept by the binary frames it receives.
