@@ -5,6 +5,7 @@ for bit equal to the server's PLY download and whose watcher's updates carry the
 and the frame decoder on every truncation and corruption of real frames."""
 
 import array
+import json
 import os
 import random
 import re
@@ -19,6 +20,49 @@ import deformd  # noqa: E402
 
 BINARY, BUNNY = sys.argv[1], sys.argv[2]
 del sys.argv[1:3]
+
+
+def record_requests(path):
+    """With DEFORMD_RECORD_REQUESTS naming a file (ctest sets it), every text frame the client
+    sends (with its session's protocol version, from its last hello) and every HTTP command body
+    is appended to it as a JSON line, as the C++ server harness records its requests:
+    protocol_schema checks them against the schemas."""
+    def record(via, version, text):
+        line = {"via": via, "version": version}
+        if len(text) <= 65536:
+            line["text"] = text
+        else:
+            line["bytes"] = len(text)
+        with open(path, "a", encoding="utf-8") as out:
+            out.write(json.dumps(line) + "\n")
+
+    send_frame = deformd.Session._send_frame
+
+    def send_frame_recorded(self, opcode, payload):
+        if opcode == 0x1:
+            text = payload.decode("utf-8", "replace")
+            record("ws", getattr(self, "_recorded_version", 1), text)
+            try:
+                sent = json.loads(text)
+            except ValueError:
+                sent = None
+            if isinstance(sent, dict) and sent.get("op") == "hello" and sent.get("version") in (1, 2):
+                self._recorded_version = sent["version"]
+        return send_frame(self, opcode, payload)
+
+    request = deformd.Client._request
+
+    def request_recorded(self, method, path, body=None, *args, **kwargs):
+        if method == "POST" and path.endswith("/commands") and body is not None:
+            record("http", 1, body.decode("utf-8", "replace"))
+        return request(self, method, path, body, *args, **kwargs)
+
+    deformd.Session._send_frame = send_frame_recorded
+    deformd.Client._request = request_recorded
+
+
+if os.environ.get("DEFORMD_RECORD_REQUESTS"):
+    record_requests(os.environ["DEFORMD_RECORD_REQUESTS"])
 
 
 class Server:

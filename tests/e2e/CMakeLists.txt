@@ -45,9 +45,11 @@ endif()
 # Node 20 has a global WebSocket behind this flag.
 add_test(NAME e2e_client
   COMMAND ${DEFORMD_NODE} --experimental-websocket --test ${CMAKE_CURRENT_SOURCE_DIR}/client.test.js)
+# It records the requests it sends for protocol_schema (tests/CMakeLists.txt).
 set_tests_properties(e2e_client PROPERTIES
-  ENVIRONMENT "DEFORMD_BINARY=$<TARGET_FILE:deformd>"
-  FIXTURES_REQUIRED web_client_dist
+  ENVIRONMENT "DEFORMD_BINARY=$<TARGET_FILE:deformd>;DEFORMD_RECORD_REQUESTS=${DEFORMD_RECORDED_REQUESTS}"
+  FIXTURES_REQUIRED "web_client_dist;recorded_requests_reset"
+  FIXTURES_SETUP recorded_requests
   TIMEOUT 120)
 
 # In the sanitized build too: one server, a few dozen requests.

@@ -19,6 +19,43 @@ export const webClientDir = path.join(repoDir, 'web_client');
 export const webRoot = process.env.DEFORMD_WEB_ROOT ?? path.join(webClientDir, 'dist');
 export const artifactsDir = process.env.DEFORMD_TEST_ARTIFACTS ?? path.join(repoDir, 'test-artifacts');
 
+// With DEFORMD_RECORD_REQUESTS naming a file (ctest sets it for e2e_client), every text this
+// process sends over a WebSocket (with its connection's protocol version, from its last hello)
+// and every HTTP command body it POSTs is appended to the file, one JSON line each, as the C++
+// server harness records its requests: protocol_schema checks them against the schemas.
+if (process.env.DEFORMD_RECORD_REQUESTS) recordRequests(process.env.DEFORMD_RECORD_REQUESTS);
+
+function recordRequests(file) {
+  const record = (via, version, text) => {
+    const line = text.length <= 65536 ? { via, version, text } : { via, version, bytes: text.length };
+    fs.appendFileSync(file, `${JSON.stringify(line)}\n`);
+  };
+  if (typeof globalThis.WebSocket === 'function') {
+    const send = globalThis.WebSocket.prototype.send;
+    globalThis.WebSocket.prototype.send = function sendRecorded(data) {
+      if (typeof data === 'string') {
+        record('ws', this.deformdVersion_ ?? 1, data);
+        let sent = null;
+        try {
+          sent = JSON.parse(data);
+        } catch {
+          // not JSON: recorded as it is
+        }
+        if (sent?.op === 'hello' && (sent.version === 1 || sent.version === 2)) this.deformdVersion_ = sent.version;
+      }
+      return send.call(this, data);
+    };
+  }
+  const fetchOriginal = globalThis.fetch;
+  globalThis.fetch = function fetchRecorded(input, init) {
+    const url = typeof input === 'string' ? input : String(input?.url ?? input);
+    if (init?.method === 'POST' && /\/commands(\?|$)/.test(url) && typeof init.body === 'string') {
+      record('http', 1, init.body);
+    }
+    return fetchOriginal.call(this, input, init);
+  };
+}
+
 const requireFromClient = createRequire(path.join(webClientDir, 'package.json'));
 const { chromium } = (() => {
   try {

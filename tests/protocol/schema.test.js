@@ -11,9 +11,11 @@
 //   invalid one fails its schema and is refused with a parse error (its code when it names one);
 // - every complete JSON request literal of the C++ tests (raw strings R"(...)" in tests/server/
 //   and tests/protocol/) gets the same verdict from the schema as from the server;
-// - every request the C++ integration tests sent in this ctest run (the server harness records
-//   them in the file DEFORMD_RECORDED_REQUESTS names: WebSocket texts with their connection's
-//   version, HTTP command bodies) gets the same verdict from the schema as from the server;
+// - every request example of PROTOCOL.md is accepted by the server;
+// - every request the integration tests sent in this ctest run (the C++ server harness, the
+//   Node client test and the Python client test record them in the file
+//   DEFORMD_RECORDED_REQUESTS names: WebSocket texts with their connection's version, HTTP
+//   command bodies) gets the same verdict from the schema as from the server;
 // - every text message the server sent meanwhile validates against server-vN.
 // "Accepted by the server" means: answered without a parse error (bad_json, unknown_op,
 // bad_argument, too_large, unsupported_version); an error the mesh gives to a well-formed
@@ -562,7 +564,22 @@ describe('protocol/schema against PROTOCOL.md and the server', { timeout: 540_00
       });
     }
 
-    test('every request the C++ integration tests sent: the schema\'s verdict is the server\'s', async (t) => {
+    test('every request example of PROTOCOL.md is accepted by the server', async (t) => {
+      const markdown = fs.readFileSync(path.join(repoDir, 'protocol', 'PROTOCOL.md'), 'utf8');
+      const requests = protocolExamples(markdown).examples.filter((e) => e.kind === 'client');
+      const failures = [];
+      for (const example of requests) {
+        const verdict = await serverVerdict(example.version, JSON.stringify(example.value), example.value);
+        if (!verdict.accepted) {
+          failures.push(`PROTOCOL.md:${example.line} ${show(example.text)} (v${example.version}): ${verdict.code} ${verdict.message}`);
+        }
+      }
+      t.diagnostic(`${requests.length} request examples sent`);
+      assert.ok(requests.length >= MIN_DOC_REQUESTS, `at least ${MIN_DOC_REQUESTS} request examples`);
+      assert.deepEqual(failures, []);
+    });
+
+    test('every request the integration tests sent: the schema\'s verdict is the server\'s', async (t) => {
       const file = process.env.DEFORMD_RECORDED_REQUESTS;
       if (!file) {
         // ctest always names the file (tests/CMakeLists.txt); a run by hand has none.
@@ -628,8 +645,8 @@ describe('protocol/schema against PROTOCOL.md and the server', { timeout: 540_00
       }
       t.diagnostic(`${lines} requests recorded, ${seen.size} distinct: ${counted[1]} v1 and ${counted[2]} v2 messages ` +
         `checked (${valid} valid by the schema), ${oversized} over 64 KiB and ${notJson} non-JSON HTTP bodies not checked`);
-      assert.ok(counted[1] >= 100, 'the version 1 requests of the server tests were recorded');
-      assert.ok(counted[2] >= 5, 'the version 2 requests of the server tests were recorded');
+      assert.ok(counted[1] >= 100, 'the version 1 requests of the C++ server tests were recorded');
+      assert.ok(counted[2] >= 50, 'the version 2 requests of the clients\' tests were recorded');
       assert.deepEqual(failures.slice(0, 30), []);
     });
 
