@@ -21,6 +21,14 @@ namespace {
 /// matches: it answers a revision above the current one before looking).
 constexpr std::uint64_t unknown_revision = std::numeric_limits<std::uint64_t>::max();
 
+/// positions[3 v, 3 v + 3) = values[3 i, 3 i + 3) for each vertices[i] = v.
+void write_vertex_values(std::vector<float>& positions, std::span<const std::uint32_t> vertices,
+                         std::span<const float> values) {
+  for (std::size_t i = 0; i < vertices.size(); ++i) {
+    std::copy_n(values.begin() + 3 * i, 3, positions.begin() + 3 * std::size_t{vertices[i]});
+  }
+}
+
 /// One undoable step, holding one copy of what it touched: the values the other side of the
 /// entry has. On the undo stack (the open entry included) `values` and `poses` are the values
 /// from before the entry; undo swaps them with the current positions and poses, which leaves
@@ -566,9 +574,7 @@ struct MeshEditor::State {
   }
 
   void write_positions(std::span<const std::uint32_t> vertices, std::span<const float> values) {
-    for (std::size_t i = 0; i < vertices.size(); ++i) {
-      std::copy_n(values.begin() + 3 * i, 3, positions.begin() + 3 * std::size_t{vertices[i]});
-    }
+    write_vertex_values(positions, vertices, values);
   }
 };
 
@@ -615,11 +621,8 @@ std::optional<std::vector<float>> MeshEditor::positions_at(std::uint64_t revisio
   const auto write = [](std::vector<float>& positions, const Entry& entry) {
     if (entry.all_vertices) {
       positions = entry.values;
-      return;
-    }
-    for (std::size_t i = 0; i < entry.vertices.size(); ++i) {
-      std::copy_n(entry.values.begin() + 3 * i, 3,
-                  positions.begin() + 3 * std::size_t{entry.vertices[i]});
+    } else {
+      write_vertex_values(positions, entry.vertices, entry.values);
     }
   };
   const std::size_t undo_count = s.history.size();
