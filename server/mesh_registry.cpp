@@ -197,8 +197,12 @@ json MeshEntry::summary() const {
   if (state_ == MeshState::precomputing) {
     j["stage"] = progress_.stage;
     j["stage_progress"] = progress_.fraction;
+    // A job the lane has just taken is out of the queue before its first stage is reported:
+    // it is still "queued" but has no position (documented minimum 1), so none is given.
     if (progress_.stage == "queued") {
-      j["queue_position"] = context_.lane.queue_position(id_);
+      if (const std::size_t position = context_.lane.queue_position(id_); position > 0) {
+        j["queue_position"] = position;
+      }
     }
   }
   if (recovered_at_) j["recovered_at_revision"] = *recovered_at_;
