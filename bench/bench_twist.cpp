@@ -42,8 +42,8 @@ void measure(const char* name, const Mesh& mesh, const TwistAxis& axis, TwistOpt
              int apply_runs) {
   TwistRegion region;
   const double region_ms = median_ms(5, [&] {
-    region =
-        twist_region(mesh.positions.data(), mesh.vertex_count(), mesh.triangles, axis, options);
+    region = twist_region(mesh.positions.data(), mesh.vertex_count(), mesh.triangles, axis,
+                          options.region);
   });
   std::vector<float> out = mesh.positions;
   double angle = 0;
@@ -84,8 +84,8 @@ int main(int argc, char** argv) {
   const TwistAxis pillar_axis{{0, 0, 0}, {0, 0, big.height}};
   TwistOptions automatic;
   TwistOptions paper;
-  paper.mode = TwistRegionMode::paper;
-  paper.paper_distance = 0.8;
+  paper.region.mode = TwistRegionMode::paper;
+  paper.region.paper_distance = 0.8;
   measure("pillar, default", pillar, pillar_axis, automatic, 41);
   measure("pillar, paper d=0.8", pillar, pillar_axis, paper, 41);
   const Mesh bunny = test::bunny();

@@ -25,8 +25,7 @@ bool supersedes(const Command& later, const Command& earlier) {
   }
   if (const auto* b = std::get_if<TwistCommand>(&later.body)) {
     const auto* a = std::get_if<TwistCommand>(&earlier.body);
-    return a && same_twist_axis(a->axis, b->axis) &&
-           same_twist_region_options(a->options, b->options);
+    return a && same_twist_axis(a->axis, b->axis) && a->options.region == b->options.region;
   }
   return false;
 }

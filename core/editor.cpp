@@ -276,9 +276,7 @@ struct MeshEditor::State {
     }
   }
 
-  void restore(const Saved& saved) {
-    write_positions(saved.vertices, saved.values);
-  }
+  void restore(const Saved& saved) { write_positions(saved.vertices, saved.values); }
 
   /// Records the values in `saved` (from before the command) of the vertices not yet in
   /// `entry`; a fresh entry is sized for them first.
@@ -367,9 +365,9 @@ struct MeshEditor::State {
     saved_poses.clear();
     for (const PoseChange& change : changes) {
       saved_poses.push_back(PoseChange{change.point, deformer.pose(change.point)});
-      save(columns.vertices.subspan(columns.offsets[change.point],
-                                    columns.offsets[change.point + 1] -
-                                        columns.offsets[change.point]),
+      save(columns.vertices.subspan(
+               columns.offsets[change.point],
+               columns.offsets[change.point + 1] - columns.offsets[change.point]),
            saved_first);
     }
     std::vector<std::uint32_t> touched;
@@ -441,7 +439,7 @@ struct MeshEditor::State {
   TwistRegion region_of(const TwistCommand& command) const {
     try {
       return twist_region(positions.data(), mesh.vertex_count(), mesh.triangles, command.axis,
-                          command.options);
+                          command.options.region);
     } catch (const std::invalid_argument& error) {
       throw CommandError("bad_argument", std::string("twist: ") + error.what());
     } catch (const std::length_error& error) {
@@ -455,7 +453,7 @@ struct MeshEditor::State {
     }
     const bool joins = gesture_open && gesture && *gesture == gesture_id && twist.active;
     if (joins && same_twist_axis(command.axis, twist.axis) &&
-        same_twist_region_options(command.options, twist.options)) {
+        command.options.region == twist.options.region) {
       // An angle scrub: the region stays, the twist restarts from the saved positions.
       saved_first.clear();
       save(twist.region.vertices, saved_first);
@@ -690,10 +688,10 @@ std::size_t MeshEditor::drop_oldest_history(std::size_t bytes) {
 std::size_t MeshEditor::memory_bytes() const {
   const State& s = *state_;
   auto held = [](const auto& v) { return v.capacity() * sizeof(v[0]); };
-  return sizeof(State) + held(s.mesh.positions) + held(s.mesh.normals) +
-         held(s.mesh.triangles) + held(s.positions) + held(s.twist_source) +
-         held(s.vertex_mark) + held(s.changed_mark) + held(s.point_mark) + held(s.slot_mark) +
-         held(s.slot_index) + s.deformer.memory_bytes() + history_bytes();
+  return sizeof(State) + held(s.mesh.positions) + held(s.mesh.normals) + held(s.mesh.triangles) +
+         held(s.positions) + held(s.twist_source) + held(s.vertex_mark) + held(s.changed_mark) +
+         held(s.point_mark) + held(s.slot_mark) + held(s.slot_index) + s.deformer.memory_bytes() +
+         history_bytes();
 }
 
 void MeshEditor::end_gesture() {
@@ -786,8 +784,8 @@ std::string MeshEditor::save_state() const {
   for (const Entry& entry : s.history) size += entry_blob_bytes(entry);
   for (const Entry& entry : s.redo) size += entry_blob_bytes(entry);
   if (twist.active) {
-    size += 6 * 8 + 2 + 6 * 8 + 4 + twist.options.mask_vertices.size() * 4 + 1 +
-            (twist.options.mask_sphere ? 4 * 8 : 0) + 4 +
+    size += 6 * 8 + 2 + 6 * 8 + 4 + twist.options.region.mask_vertices.size() * 4 + 1 +
+            (twist.options.region.mask_sphere ? 4 * 8 : 0) + 4 +
             twist.region.vertices.size() * twist_region_bytes_per_vertex;
   }
 
@@ -814,18 +812,18 @@ std::string MeshEditor::save_state() const {
     const TwistOptions& o = twist.options;
     out.put_array(twist.axis.from.data(), 3);
     out.put_array(twist.axis.to.data(), 3);
-    out.put(static_cast<std::uint8_t>(o.mode));
-    out.put<std::uint8_t>(o.smooth_ramp);
-    for (const double x :
-         {o.paper_distance, o.start_angle, o.end_angle, o.lower_limit, o.upper_limit, o.falloff}) {
+    out.put(static_cast<std::uint8_t>(o.region.mode));
+    out.put<std::uint8_t>(o.region.smooth_ramp);
+    for (const double x : {o.region.paper_distance, o.start_angle, o.end_angle,
+                           o.region.lower_limit, o.region.upper_limit, o.region.falloff}) {
       out.put(x);
     }
-    out.put(static_cast<std::uint32_t>(o.mask_vertices.size()));
-    out.put_array(o.mask_vertices.data(), o.mask_vertices.size());
-    out.put<std::uint8_t>(o.mask_sphere.has_value());
-    if (o.mask_sphere) {
-      out.put_array(o.mask_sphere->centre.data(), 3);
-      out.put(o.mask_sphere->radius);
+    out.put(static_cast<std::uint32_t>(o.region.mask_vertices.size()));
+    out.put_array(o.region.mask_vertices.data(), o.region.mask_vertices.size());
+    out.put<std::uint8_t>(o.region.mask_sphere.has_value());
+    if (o.region.mask_sphere) {
+      out.put_array(o.region.mask_sphere->centre.data(), 3);
+      out.put(o.region.mask_sphere->radius);
     }
     const TwistRegion& region = twist.region;
     out.put(static_cast<std::uint32_t>(region.vertices.size()));
@@ -916,30 +914,30 @@ void MeshEditor::load_state(std::string_view blob) {
     TwistOptions& o = twist.options;
     const auto mode = in.get<std::uint8_t>("twist mode");
     if (mode > static_cast<std::uint8_t>(TwistRegionMode::paper)) in.fail("unknown twist mode");
-    o.mode = static_cast<TwistRegionMode>(mode);
-    o.smooth_ramp = in.get_flag("twist smooth_ramp");
-    for (double* x : {&o.paper_distance, &o.start_angle, &o.end_angle, &o.lower_limit,
-                      &o.upper_limit, &o.falloff}) {
+    o.region.mode = static_cast<TwistRegionMode>(mode);
+    o.region.smooth_ramp = in.get_flag("twist smooth_ramp");
+    for (double* x : {&o.region.paper_distance, &o.start_angle, &o.end_angle, &o.region.lower_limit,
+                      &o.region.upper_limit, &o.region.falloff}) {
       *x = in.get<double>("twist options");
     }
     const std::size_t masks = in.get_count<std::uint32_t>("twist mask count", 4);
-    in.get_array(o.mask_vertices, masks, "twist mask vertices");
-    for (const std::uint32_t v : o.mask_vertices) {
+    in.get_array(o.region.mask_vertices, masks, "twist mask vertices");
+    for (const std::uint32_t v : o.region.mask_vertices) {
       if (v >= vertex_count) in.fail("twist mask vertex out of range");
     }
     if (in.get_flag("twist has_sphere")) {
-      TwistSphereMask& sphere = o.mask_sphere.emplace();
+      TwistSphereMask& sphere = o.region.mask_sphere.emplace();
       for (double& x : sphere.centre) x = in.get<double>("twist sphere");
       sphere.radius = in.get<double>("twist sphere");
       if (!finite(sphere.centre) || !std::isfinite(sphere.radius) || !(sphere.radius >= 0)) {
         in.fail("twist sphere mask not finite or of negative radius");
       }
     }
-    if (o.mode == TwistRegionMode::paper &&
-        !(std::isfinite(o.paper_distance) && o.paper_distance > 0)) {
+    if (o.region.mode == TwistRegionMode::paper &&
+        !(std::isfinite(o.region.paper_distance) && o.region.paper_distance > 0)) {
       in.fail("twist paper mode needs a finite distance > 0");
     }
-    if (!std::isfinite(o.falloff)) in.fail("twist falloff not finite");
+    if (!std::isfinite(o.region.falloff)) in.fail("twist falloff not finite");
     // apply_twist checks the axis, angles and limits before it turns anything; on an empty
     // region that is all it does: the test a later scrub's apply_twist would make.
     try {

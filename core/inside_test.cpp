@@ -1,4 +1,5 @@
 #include "inside_test.hpp"
+#include "csr.hpp"
 
 #include <CGAL/Exact_predicates_inexact_constructions_kernel.h>
 #include <tbb/blocked_range.h>
@@ -57,7 +58,6 @@ class RayParity {
 
     const std::vector<std::uint32_t>& tris = mesh.triangles;
     const float* pos = mesh.positions.data();
-    std::vector<std::uint32_t> counts(static_cast<std::size_t>(ny_ * nz_) + 1, 0);
     auto for_each_cell = [&](std::size_t f, auto&& visit) {
       const float* a = pos + 3 * std::size_t{tris[3 * f]};
       const float* b = pos + 3 * std::size_t{tris[3 * f + 1]};
@@ -72,29 +72,31 @@ class RayParity {
     };
     std::vector<std::uint8_t> flat(mesh.face_count(), 0);
     const double faces = static_cast<double>(mesh.face_count());
-    for (std::size_t f = 0; f < mesh.face_count(); ++f) {
-      // A triangle parallel to the ray (zero projected area) never holds the perturbed ray.
-      flat[f] = CGAL::orientation(yz(tris[3 * f]), yz(tris[3 * f + 1]), yz(tris[3 * f + 2])) ==
-                CGAL::COLLINEAR;
-      if (!flat[f]) for_each_cell(f, [&](std::size_t cell_index) { ++counts[cell_index + 1]; });
-      if (f % build_chunk == 0) progress.report(0.5 * static_cast<double>(f) / faces);
-    }
-    std::partial_sum(counts.begin(), counts.end(), counts.begin());
-    offsets_ = counts;
+    offsets_ = count_rows(static_cast<std::size_t>(ny_ * nz_), [&](auto&& add) {
+      for (std::size_t f = 0; f < mesh.face_count(); ++f) {
+        // A triangle parallel to the ray (zero projected area) never holds the perturbed ray.
+        flat[f] = CGAL::orientation(yz(tris[3 * f]), yz(tris[3 * f + 1]), yz(tris[3 * f + 2])) ==
+                  CGAL::COLLINEAR;
+        if (!flat[f]) for_each_cell(f, add);
+        if (f % build_chunk == 0) progress.report(0.5 * static_cast<double>(f) / faces);
+      }
+    });
     // Every entry is written below: no zeroing pass (~0.2 s for 8M entries), and the pages are
     // touched while the loop reports.
     entries_ = std::make_unique_for_overwrite<GridEntry[]>(offsets_.back());
-    for (std::size_t f = 0; f < mesh.face_count(); ++f) {
-      if (flat[f]) continue;
-      const float* a = pos + 3 * std::size_t{tris[3 * f]};
-      const float* b = pos + 3 * std::size_t{tris[3 * f + 1]};
-      const float* c = pos + 3 * std::size_t{tris[3 * f + 2]};
-      const GridEntry entry{std::min({a[1], b[1], c[1]}), std::max({a[1], b[1], c[1]}),
-                            std::min({a[2], b[2], c[2]}), std::max({a[2], b[2], c[2]}),
-                            std::max({a[0], b[0], c[0]}), static_cast<std::uint32_t>(f)};
-      for_each_cell(f, [&](std::size_t cell_index) { entries_[counts[cell_index]++] = entry; });
-      if (f % build_chunk == 0) progress.report(0.5 + 0.5 * static_cast<double>(f) / faces);
-    }
+    fill_rows(offsets_, [&](auto&& slot_of) {
+      for (std::size_t f = 0; f < mesh.face_count(); ++f) {
+        if (flat[f]) continue;
+        const float* a = pos + 3 * std::size_t{tris[3 * f]};
+        const float* b = pos + 3 * std::size_t{tris[3 * f + 1]};
+        const float* c = pos + 3 * std::size_t{tris[3 * f + 2]};
+        const GridEntry entry{std::min({a[1], b[1], c[1]}), std::max({a[1], b[1], c[1]}),
+                              std::min({a[2], b[2], c[2]}), std::max({a[2], b[2], c[2]}),
+                              std::max({a[0], b[0], c[0]}), static_cast<std::uint32_t>(f)};
+        for_each_cell(f, [&](std::size_t cell_index) { entries_[slot_of(cell_index)] = entry; });
+        if (f % build_chunk == 0) progress.report(0.5 + 0.5 * static_cast<double>(f) / faces);
+      }
+    });
   }
 
   bool inside(const double* q) const {
@@ -161,14 +163,14 @@ class PaperHeuristic {
         data_(const_cast<float*>(mesh.positions.data()), mesh.vertex_count(), 3),
         index_(data_, flann::KDTreeSingleIndexParams(12)) {
     index_.buildIndex();
-    face_offsets_.assign(mesh.vertex_count() + 1, 0);
-    for (std::uint32_t v : mesh.triangles) ++face_offsets_[v + 1];
-    std::partial_sum(face_offsets_.begin(), face_offsets_.end(), face_offsets_.begin());
-    faces_.resize(mesh.triangles.size());
-    std::vector<std::uint32_t> fill(face_offsets_.begin(), face_offsets_.end() - 1);
-    for (std::size_t k = 0; k < mesh.triangles.size(); ++k) {
-      faces_[fill[mesh.triangles[k]]++] = static_cast<std::uint32_t>(k / 3);
-    }
+    build_rows(
+        mesh.vertex_count(),
+        [&](auto&& emit) {
+          for (std::size_t k = 0; k < mesh.triangles.size(); ++k) {
+            emit(mesh.triangles[k], static_cast<std::uint32_t>(k / 3));
+          }
+        },
+        face_offsets_, faces_);
   }
 
   bool inside(const double* q) const {

@@ -1,4 +1,5 @@
 #include "mesh.hpp"
+#include "csr.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -87,18 +88,15 @@ VertexAdjacency vertex_adjacency(const std::vector<std::uint32_t>& triangles,
                                  std::size_t vertex_count) {
   const auto edges = mesh_edges(triangles);
   VertexAdjacency adj;
-  adj.offsets.assign(vertex_count + 1, 0);
-  for (const auto& e : edges) {
-    ++adj.offsets[e[0] + 1];
-    ++adj.offsets[e[1] + 1];
-  }
-  for (std::size_t i = 0; i < vertex_count; ++i) adj.offsets[i + 1] += adj.offsets[i];
-  adj.neighbours.resize(adj.offsets.back());
-  std::vector<std::uint32_t> fill(adj.offsets.begin(), adj.offsets.end() - 1);
   // Edges are sorted by (a, b): appending in this order leaves every list ascending once the
   // lower neighbours (from edges where i is the larger end) come first.
-  for (const auto& e : edges) adj.neighbours[fill[e[1]]++] = e[0];
-  for (const auto& e : edges) adj.neighbours[fill[e[0]]++] = e[1];
+  build_rows(
+      vertex_count,
+      [&](auto&& emit) {
+        for (const auto& e : edges) emit(e[1], e[0]);
+        for (const auto& e : edges) emit(e[0], e[1]);
+      },
+      adj.offsets, adj.neighbours);
   return adj;
 }
 

@@ -1,4 +1,5 @@
 #include "twist.hpp"
+#include "csr.hpp"
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
@@ -47,10 +48,9 @@ AxisLine axis_line(const TwistAxis& axis) {
   return {axis.from, scaled(d, 1 / length), length};
 }
 
-void validate_options(const TwistOptions& o, std::size_t vertex_count) {
+void validate_options(const TwistRegionOptions& o, std::size_t vertex_count) {
   require(o.mode == TwistRegionMode::automatic || o.mode == TwistRegionMode::paper,
           "unknown region mode");
-  require(std::isfinite(o.start_angle) && std::isfinite(o.end_angle), "angles must be finite");
   require(std::isfinite(o.lower_limit) && std::isfinite(o.upper_limit), "limits must be finite");
   require(o.lower_limit < o.upper_limit, "lower_limit must be below upper_limit");
   require(std::isfinite(o.falloff), "falloff must be finite");
@@ -70,7 +70,7 @@ void validate_options(const TwistOptions& o, std::size_t vertex_count) {
 
 /// Which vertices the masks let through; empty when there is no mask (everything passes).
 std::vector<char> mask_flags(const float* positions, std::size_t vertex_count,
-                             const TwistOptions& o) {
+                             const TwistRegionOptions& o) {
   if (o.mask_vertices.empty() && !o.mask_sphere) return {};
   std::vector<char> pass(vertex_count, o.mask_vertices.empty() ? 1 : 0);
   for (const std::uint32_t v : o.mask_vertices) pass[v] = 1;
@@ -94,16 +94,14 @@ struct Incidence {
 Incidence incidence(const std::vector<std::uint32_t>& triangles,
                     const std::vector<std::uint32_t>& faces, std::size_t vertex_count) {
   Incidence inc;
-  inc.offsets.assign(vertex_count + 1, 0);
-  for (const std::uint32_t f : faces) {
-    for (int k = 0; k < 3; ++k) ++inc.offsets[triangles[3 * std::size_t{f} + k] + 1];
-  }
-  for (std::size_t v = 0; v < vertex_count; ++v) inc.offsets[v + 1] += inc.offsets[v];
-  inc.faces.resize(inc.offsets.back());
-  std::vector<std::uint32_t> fill(inc.offsets.begin(), inc.offsets.end() - 1);
-  for (const std::uint32_t f : faces) {
-    for (int k = 0; k < 3; ++k) inc.faces[fill[triangles[3 * std::size_t{f} + k]]++] = f;
-  }
+  build_rows(
+      vertex_count,
+      [&](auto&& emit) {
+        for (const std::uint32_t f : faces) {
+          for (int k = 0; k < 3; ++k) emit(triangles[3 * std::size_t{f} + k], f);
+        }
+      },
+      inc.offsets, inc.faces);
   return inc;
 }
 
@@ -153,7 +151,6 @@ class TriangleGrid {
     occupied_.assign(std::size_t(block_count_[0]) * block_count_[1] * block_count_[2], 0);
     // Each face's cell range (its bounding box), counted per cell, then filled in.
     std::vector<std::array<int, 6>> ranges(faces.size());
-    offsets_.assign(n_cells + 1, 0);
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, faces.size(), 4096),
                       [&](const tbb::blocked_range<std::size_t>& part) {
                         for (std::size_t i = part.begin(); i < part.end(); ++i) {
@@ -164,13 +161,7 @@ class TriangleGrid {
                           }
                         }
                       });
-    for (std::size_t i = 0; i < faces.size(); ++i) {
-      const std::array<int, 6>& r = ranges[i];
-      for (int z = r[2]; z <= r[5]; ++z) {
-        for (int y = r[1]; y <= r[4]; ++y) {
-          for (int x = r[0]; x <= r[3]; ++x) ++offsets_[index(x, y, z) + 1];
-        }
-      }
+    for (const std::array<int, 6>& r : ranges) {
       for (int z = r[2] / block_size; z <= r[5] / block_size; ++z) {
         for (int y = r[1] / block_size; y <= r[4] / block_size; ++y) {
           for (int x = r[0] / block_size; x <= r[3] / block_size; ++x) {
@@ -179,17 +170,19 @@ class TriangleGrid {
         }
       }
     }
-    for (std::size_t i = 0; i < n_cells; ++i) offsets_[i + 1] += offsets_[i];
-    cell_faces_.resize(offsets_.back());
-    std::vector<std::uint32_t> fill(offsets_.begin(), offsets_.end() - 1);
-    for (std::size_t i = 0; i < faces.size(); ++i) {
-      const std::array<int, 6>& r = ranges[i];
-      for (int z = r[2]; z <= r[5]; ++z) {
-        for (int y = r[1]; y <= r[4]; ++y) {
-          for (int x = r[0]; x <= r[3]; ++x) cell_faces_[fill[index(x, y, z)]++] = faces[i];
-        }
-      }
-    }
+    build_rows(
+        n_cells,
+        [&](auto&& emit) {
+          for (std::size_t i = 0; i < faces.size(); ++i) {
+            const std::array<int, 6>& r = ranges[i];
+            for (int z = r[2]; z <= r[5]; ++z) {
+              for (int y = r[1]; y <= r[4]; ++y) {
+                for (int x = r[0]; x <= r[3]; ++x) emit(index(x, y, z), faces[i]);
+              }
+            }
+          }
+        },
+        offsets_, cell_faces_);
   }
 
   /// True when the segment p -> q crosses a triangle of the grid before q, leaving out the
@@ -331,7 +324,7 @@ class TriangleGrid {
 };
 
 TwistRegion paper_region(const float* positions, std::size_t vertex_count, const TwistAxis& axis,
-                         const TwistOptions& o, const std::vector<char>& pass) {
+                         const TwistRegionOptions& o, const std::vector<char>& pass) {
   // The same arithmetic, in the same order, as a literal reading of section 3.1.
   const Vec3d la = sub(axis.to, axis.from);
   const double dl = norm(la);
@@ -381,7 +374,7 @@ TwistRegion paper_region(const float* positions, std::size_t vertex_count, const
 
 TwistRegion automatic_region(const float* positions, std::size_t vertex_count,
                              const std::vector<std::uint32_t>& triangles, const TwistAxis& axis,
-                             const TwistOptions& o, const std::vector<char>& pass) {
+                             const TwistRegionOptions& o, const std::vector<char>& pass) {
   const AxisLine line = axis_line(axis);
   auto passes = [&](std::uint32_t v) { return pass.empty() || pass[v] != 0; };
   std::vector<double> t(vertex_count);
@@ -711,26 +704,17 @@ bool same_twist_axis(const TwistAxis& a, const TwistAxis& b) {
   return a.from == b.from && a.to == b.to;
 }
 
-bool same_twist_region_options(const TwistOptions& a, const TwistOptions& b) {
-  const bool same_sphere = a.mask_sphere.has_value() == b.mask_sphere.has_value() &&
-                           (!a.mask_sphere || (a.mask_sphere->centre == b.mask_sphere->centre &&
-                                               a.mask_sphere->radius == b.mask_sphere->radius));
-  return a.mode == b.mode && a.paper_distance == b.paper_distance &&
-         a.lower_limit == b.lower_limit && a.upper_limit == b.upper_limit &&
-         a.smooth_ramp == b.smooth_ramp && a.falloff == b.falloff &&
-         a.mask_vertices == b.mask_vertices && same_sphere;
-}
-
 double twist_profile(const TwistOptions& o, double t) {
-  if (o.mode == TwistRegionMode::paper) return o.start_angle + (o.end_angle - o.start_angle) * t;
-  double x = std::clamp((t - o.lower_limit) / (o.upper_limit - o.lower_limit), 0.0, 1.0);
-  if (o.smooth_ramp) x = smoothstep(x);
+  const TwistRegionOptions& r = o.region;
+  if (r.mode == TwistRegionMode::paper) return o.start_angle + (o.end_angle - o.start_angle) * t;
+  double x = std::clamp((t - r.lower_limit) / (r.upper_limit - r.lower_limit), 0.0, 1.0);
+  if (r.smooth_ramp) x = smoothstep(x);
   return o.start_angle + (o.end_angle - o.start_angle) * x;
 }
 
 TwistRegion twist_region(const float* positions, std::size_t vertex_count,
                          const std::vector<std::uint32_t>& triangles, const TwistAxis& axis,
-                         const TwistOptions& options) {
+                         const TwistRegionOptions& options) {
   axis_line(axis);
   validate_options(options, vertex_count);
   require(vertex_count < no_index, "too many vertices");
@@ -749,23 +733,24 @@ TwistRegion twist_region(const float* positions, std::size_t vertex_count,
 void apply_twist(const TwistRegion& region, const TwistAxis& axis, const TwistOptions& options,
                  const float* source, float* out) {
   const AxisLine line = axis_line(axis);
+  const TwistRegionOptions& r = options.region;
   require(std::isfinite(options.start_angle) && std::isfinite(options.end_angle),
           "angles must be finite");
-  require(std::isfinite(options.lower_limit) && std::isfinite(options.upper_limit) &&
-              options.lower_limit < options.upper_limit,
-          "limits must be finite with lower_limit below upper_limit");
+  require(
+      std::isfinite(r.lower_limit) && std::isfinite(r.upper_limit) && r.lower_limit < r.upper_limit,
+      "limits must be finite with lower_limit below upper_limit");
   require(
       region.t.size() == region.vertices.size() && region.weight.size() == region.vertices.size(),
       "region arrays differ in length");
   TurnSetup setup{line.from,           line.u,
                   options.start_angle, options.end_angle - options.start_angle,
-                  options.lower_limit, 1 / (options.upper_limit - options.lower_limit)};
-  if (options.mode == TwistRegionMode::paper) {
+                  r.lower_limit,       1 / (r.upper_limit - r.lower_limit)};
+  if (r.mode == TwistRegionMode::paper) {
     // Section 3.1: the local frame's origin is the axis midpoint.
     setup.origin = {(axis.from[0] + axis.to[0]) / 2, (axis.from[1] + axis.to[1]) / 2,
                     (axis.from[2] + axis.to[2]) / 2};
     turn_vertices<Ramp::unclamped>(region, setup, source, out);
-  } else if (options.smooth_ramp) {
+  } else if (r.smooth_ramp) {
     turn_vertices<Ramp::smooth>(region, setup, source, out);
   } else {
     turn_vertices<Ramp::linear>(region, setup, source, out);

@@ -23,7 +23,8 @@ struct TwistAxis {
 
 enum class TwistRegionMode {
   /// The part of the mesh the axis runs through, found without a distance to tune, with a
-  /// smooth falloff where twisted and untwisted vertices meet. The rule (t_i as in TwistOptions):
+  /// smooth falloff where twisted and untwisted vertices meet. The rule (t_i as in
+  /// TwistRegionOptions):
   ///  1. candidates: vertices with t_i >= lower_limit that pass the masks;
   ///  2. a candidate is seen when the segment from its foot on the axis, from +
   ///     clamp(t_i, 0.001, 0.999) (to - from) (a little inside the ends, which may lie on the
@@ -53,16 +54,18 @@ inline constexpr std::int64_t max_paper_influence_points = 1'000'000;
 struct TwistSphereMask {
   Vec3d centre{0, 0, 0};
   double radius = 0;  ///< >= 0; a vertex at distance <= radius passes
+
+  bool operator==(const TwistSphereMask&) const = default;
 };
 
-/// Everything a twist can be told besides its axis. Angles in radians; t is the axis
-/// parameter, t_i = (v_i - from) . (to - from) / |to - from|^2: 0 at `from` and 1 at `to`
-/// (the paper's alpha + 0.5).
-struct TwistOptions {
+/// What a twist can be told besides its axis and its angles: what decides the region and the
+/// shape of the profile. t is the axis parameter, t_i = (v_i - from) . (to - from) /
+/// |to - from|^2: 0 at `from` and 1 at `to` (the paper's alpha + 0.5).
+/// Two twists about the same axis whose region options compare equal (==, every field exactly)
+/// have the same region, so a twist scrub re-applies from where it started (MeshEditor::apply).
+struct TwistRegionOptions {
   TwistRegionMode mode = TwistRegionMode::automatic;
   double paper_distance = 0;  ///< d of section 3.1 (paper mode; > 0)
-  double start_angle = 0;     ///< angle at t = lower_limit (paper: 0, at t = 0)
-  double end_angle = 0;       ///< angle at t = upper_limit (paper: theta, at t = 1)
   /// Automatic mode: the angle ramps from start to end over t in [lower, upper] and is held
   /// constant beyond (Blender/Maya limits); lower < upper always (any finite values).
   double lower_limit = 0;
@@ -74,6 +77,15 @@ struct TwistOptions {
   double falloff = -1;
   std::vector<std::uint32_t> mask_vertices;    ///< if not empty: only these vertices twist
   std::optional<TwistSphereMask> mask_sphere;  ///< if set: only vertices inside it twist
+
+  bool operator==(const TwistRegionOptions&) const = default;
+};
+
+/// A twist's options: its region options and its angles (radians).
+struct TwistOptions {
+  TwistRegionOptions region;
+  double start_angle = 0;  ///< angle at t = lower_limit (paper: 0, at t = 0)
+  double end_angle = 0;    ///< angle at t = upper_limit (paper: theta, at t = 1)
 };
 
 /// A twist's region, computed once per axis and options: the vertices that move (ascending
@@ -100,7 +112,7 @@ double twist_profile(const TwistOptions& options, double t);
 /// An axis that runs outside the mesh gives an empty region (nothing moves), not an error.
 TwistRegion twist_region(const float* positions, std::size_t vertex_count,
                          const std::vector<std::uint32_t>& triangles, const TwistAxis& axis,
-                         const TwistOptions& options);
+                         const TwistRegionOptions& options);
 
 /// Turns each region vertex about the axis line (through `from`, direction from -> to,
 /// right-hand rule) by theta_i = weight_i * twist_profile(t_i), computed in double by
@@ -115,10 +127,5 @@ void apply_twist(const TwistRegion& region, const TwistAxis& axis, const TwistOp
 
 /// The same axis: equal end points (exactly).
 bool same_twist_axis(const TwistAxis& a, const TwistAxis& b);
-
-/// The same options except start_angle and end_angle (exactly): twists about the same axis with
-/// such options have the same region, so a twist scrub re-applies from where it started
-/// (MeshEditor::apply).
-bool same_twist_region_options(const TwistOptions& a, const TwistOptions& b);
 
 }  // namespace deformd

@@ -1,4 +1,5 @@
 #include "voronoi.hpp"
+#include "csr.hpp"
 
 // CGAL enables its TBB code paths (Parallel_tag triangulations) only with this macro; its
 // CMake target CGAL::TBB_support would define it, core links TBB directly instead.
@@ -248,19 +249,20 @@ std::vector<CellKey> finite_cell_keys(const std::vector<Point>& distinct,
   const detail::Progress allocating = progress.part(0.96, 0.97);
   const detail::Progress filling = progress.part(0.97, 0.985);
   const detail::Progress sorting = progress.part(0.985, 1);
-  std::vector<std::uint32_t> start(distinct.size() + 1, 0);
-  for (std::size_t c = 0; c < keys.size(); ++c) {
-    ++start[keys[c][0] + 1];
-    if (c % report_chunk == 0) counting.report(c, keys.size());
-  }
-  std::partial_sum(start.begin(), start.end(), start.begin());
+  const std::vector<std::uint32_t> start = count_rows(distinct.size(), [&](auto&& add) {
+    for (std::size_t c = 0; c < keys.size(); ++c) {
+      add(keys[c][0]);
+      if (c % report_chunk == 0) counting.report(c, keys.size());
+    }
+  });
   std::vector<CellKey> sorted;
   detail::resize_reporting(sorted, keys.size(), allocating);
-  std::vector<std::uint32_t> fill(start.begin(), start.end() - 1);
-  for (std::size_t c = 0; c < keys.size(); ++c) {
-    sorted[fill[keys[c][0]]++] = keys[c];
-    if (c % report_chunk == 0) filling.report(c, keys.size());
-  }
+  fill_rows(start, [&](auto&& slot_of) {
+    for (std::size_t c = 0; c < keys.size(); ++c) {
+      sorted[slot_of(keys[c][0])] = keys[c];
+      if (c % report_chunk == 0) filling.report(c, keys.size());
+    }
+  });
   for (std::size_t r = 0; r < distinct.size(); ++r) {
     std::sort(sorted.begin() + start[r], sorted.begin() + start[r + 1]);
     if (r % report_chunk == 0) sorting.report(r, distinct.size());

@@ -1,4 +1,5 @@
 #include "weights.hpp"
+#include "csr.hpp"
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
@@ -142,21 +143,20 @@ std::size_t Weights::bytes() const {
 }
 
 void fill_columns_from_rows(Weights& weights) {
-  weights.column_offsets.assign(weights.point_count + 1, 0);
-  for (std::uint32_t j : weights.row_points) ++weights.column_offsets[j + 1];
-  for (std::uint32_t j = 0; j < weights.point_count; ++j) {
-    weights.column_offsets[j + 1] += weights.column_offsets[j];
-  }
+  weights.column_offsets = count_rows(weights.point_count, [&](auto&& add) {
+    for (std::uint32_t j : weights.row_points) add(j);
+  });
   weights.column_vertices.resize(weights.nnz());
   weights.column_weights.resize(weights.nnz());
-  std::vector<std::uint32_t> next(weights.column_offsets.begin(), weights.column_offsets.end() - 1);
-  for (std::uint32_t i = 0; i < weights.vertex_count; ++i) {
-    for (std::uint32_t k = weights.row_offsets[i]; k < weights.row_offsets[i + 1]; ++k) {
-      const std::uint32_t slot = next[weights.row_points[k]]++;
-      weights.column_vertices[slot] = i;
-      weights.column_weights[slot] = weights.row_weights[k];
+  fill_rows(weights.column_offsets, [&](auto&& slot_of) {
+    for (std::uint32_t i = 0; i < weights.vertex_count; ++i) {
+      for (std::uint32_t k = weights.row_offsets[i]; k < weights.row_offsets[i + 1]; ++k) {
+        const std::size_t slot = slot_of(weights.row_points[k]);
+        weights.column_vertices[slot] = i;
+        weights.column_weights[slot] = weights.row_weights[k];
+      }
     }
-  }
+  });
 }
 
 Weights compute_weights(const float* positions, std::size_t vertex_count,
@@ -253,7 +253,6 @@ Weights compute_weights(const float* positions, std::size_t vertex_count,
   w.column_offsets.resize(point_count + 1);
   w.column_vertices.resize(nnz);
   w.column_weights.resize(nnz);
-  w.row_offsets.assign(vertex_count + 1, 0);
   const detail::Progress normalising = progress.part(0.85, 0.93);
   std::size_t k = 0;
   for (std::size_t j = 0; j < point_count; ++j) {
@@ -261,7 +260,6 @@ Weights compute_weights(const float* positions, std::size_t vertex_count,
     for (const Entry& e : columns[j]) {
       w.column_vertices[k] = e.vertex;
       w.column_weights[k] = static_cast<float>(e.phi / row_sum[e.vertex]);
-      ++w.row_offsets[e.vertex + 1];
       ++k;
     }
     columns[j] = {};
@@ -270,19 +268,22 @@ Weights compute_weights(const float* positions, std::size_t vertex_count,
   w.column_offsets[point_count] = static_cast<std::uint32_t>(k);
 
   // CSR by transposing CSC: columns in ascending order leave every row ascending.
-  std::partial_sum(w.row_offsets.begin(), w.row_offsets.end(), w.row_offsets.begin());
+  w.row_offsets = count_rows(vertex_count, [&](auto&& add) {
+    for (const std::uint32_t v : w.column_vertices) add(v);
+  });
   w.row_points.resize(nnz);
   w.row_weights.resize(nnz);
-  std::vector<std::uint32_t> fill(w.row_offsets.begin(), w.row_offsets.end() - 1);
   const detail::Progress transposing = progress.part(0.93, 1);
-  for (std::size_t j = 0; j < point_count; ++j) {
-    for (std::uint32_t c = w.column_offsets[j]; c < w.column_offsets[j + 1]; ++c) {
-      const std::uint32_t slot = fill[w.column_vertices[c]]++;
-      w.row_points[slot] = static_cast<std::uint32_t>(j);
-      w.row_weights[slot] = w.column_weights[c];
+  fill_rows(w.row_offsets, [&](auto&& slot_of) {
+    for (std::size_t j = 0; j < point_count; ++j) {
+      for (std::uint32_t c = w.column_offsets[j]; c < w.column_offsets[j + 1]; ++c) {
+        const std::size_t slot = slot_of(w.column_vertices[c]);
+        w.row_points[slot] = static_cast<std::uint32_t>(j);
+        w.row_weights[slot] = w.column_weights[c];
+      }
+      transposing.report(j + 1, point_count);
     }
-    transposing.report(j + 1, point_count);
-  }
+  });
   return w;
 }
 

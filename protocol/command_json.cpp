@@ -233,10 +233,10 @@ Status read_mask(const json& mask, const CommandLimits& limits, TwistOptions& op
           error_code::too_large,
           "mask.vertices: more than " + std::to_string(limits.max_mask_vertices) + " ids");
     }
-    options.mask_vertices.resize(vertices->size());
+    options.region.mask_vertices.resize(vertices->size());
     for (std::size_t i = 0; i < vertices->size(); ++i) {
-      if (auto error =
-              read_id((*vertices)[i], indexed("mask.vertices", i), options.mask_vertices[i])) {
+      if (auto error = read_id((*vertices)[i], indexed("mask.vertices", i),
+                               options.region.mask_vertices[i])) {
         return error;
       }
     }
@@ -250,7 +250,7 @@ Status read_mask(const json& mask, const CommandLimits& limits, TwistOptions& op
     if (auto error = read_vec3(*centre, "mask.sphere.centre", value.centre)) return error;
     if (auto error = require(*sphere, "mask.sphere", "radius", radius)) return error;
     if (auto error = read_positive(*radius, "mask.sphere.radius", value.radius)) return error;
-    options.mask_sphere = value;
+    options.region.mask_sphere = value;
   }
   return std::nullopt;
 }
@@ -262,14 +262,14 @@ Status read_region(const json& region, TwistOptions& options) {
   if (auto error = require(region, "region", "mode", mode)) return error;
   const json* distance = find(region, "distance");
   if (mode->is_string() && mode->get_ref<const std::string&>() == "auto") {
-    options.mode = TwistRegionMode::automatic;
+    options.region.mode = TwistRegionMode::automatic;
     if (distance != nullptr) return bad_argument("region.distance", "only in paper mode");
     return std::nullopt;
   }
   if (mode->is_string() && mode->get_ref<const std::string&>() == "paper") {
-    options.mode = TwistRegionMode::paper;
+    options.region.mode = TwistRegionMode::paper;
     if (distance == nullptr) return bad_argument("region.distance", "missing (paper mode)");
-    return read_positive(*distance, "region.distance", options.paper_distance);
+    return read_positive(*distance, "region.distance", options.region.paper_distance);
   }
   return bad_argument("region.mode", "expected \"auto\" or \"paper\"");
 }
@@ -309,15 +309,17 @@ Status read_twist(const json& message, const CommandLimits& limits, TwistCommand
   if (const json* region = find(message, "region")) {
     if (auto error = read_region(*region, options)) return error;
   }
-  const bool paper = options.mode == TwistRegionMode::paper;
+  const bool paper = options.region.mode == TwistRegionMode::paper;
   if (const json* range = find(message, "limits")) {
     if (paper) return bad_argument("limits", "only in auto region mode");
     if (!range->is_array() || range->size() != 2) {
       return bad_argument("limits", "expected an array of 2 numbers");
     }
-    if (auto error = read_number((*range)[0], "limits[0]", options.lower_limit)) return error;
-    if (auto error = read_number((*range)[1], "limits[1]", options.upper_limit)) return error;
-    if (!(options.lower_limit < options.upper_limit)) {
+    if (auto error = read_number((*range)[0], "limits[0]", options.region.lower_limit))
+      return error;
+    if (auto error = read_number((*range)[1], "limits[1]", options.region.upper_limit))
+      return error;
+    if (!(options.region.lower_limit < options.region.upper_limit)) {
       return bad_argument("limits", "expected lo < hi");
     }
   }
@@ -326,12 +328,12 @@ Status read_twist(const json& message, const CommandLimits& limits, TwistCommand
     const bool linear = ramp->is_string() && ramp->get_ref<const std::string&>() == "linear";
     const bool smooth = ramp->is_string() && ramp->get_ref<const std::string&>() == "smooth";
     if (!linear && !smooth) return bad_argument("ramp", "expected \"linear\" or \"smooth\"");
-    options.smooth_ramp = smooth;
+    options.region.smooth_ramp = smooth;
   }
   if (const json* falloff = find(message, "falloff")) {
     if (paper) return bad_argument("falloff", "only in auto region mode");
-    if (auto error = read_number(*falloff, "falloff", options.falloff)) return error;
-    if (options.falloff < 0) return bad_argument("falloff", "expected a number >= 0");
+    if (auto error = read_number(*falloff, "falloff", options.region.falloff)) return error;
+    if (options.region.falloff < 0) return bad_argument("falloff", "expected a number >= 0");
   }
   if (const json* mask = find(message, "mask")) {
     if (auto error = read_mask(*mask, limits, options)) return error;
@@ -436,20 +438,20 @@ json command_json(const Command& command) {
                  {"to", vec(body.axis.to)},
                  {"start_angle", o.start_angle},
                  {"end_angle", o.end_angle}};
-          if (o.mode == TwistRegionMode::paper) {
-            out["region"] = {{"mode", "paper"}, {"distance", o.paper_distance}};
+          if (o.region.mode == TwistRegionMode::paper) {
+            out["region"] = {{"mode", "paper"}, {"distance", o.region.paper_distance}};
           } else {
             out["region"] = {{"mode", "auto"}};
-            out["limits"] = json::array({o.lower_limit, o.upper_limit});
-            out["ramp"] = o.smooth_ramp ? "smooth" : "linear";
-            if (o.falloff >= 0) out["falloff"] = o.falloff;
+            out["limits"] = json::array({o.region.lower_limit, o.region.upper_limit});
+            out["ramp"] = o.region.smooth_ramp ? "smooth" : "linear";
+            if (o.region.falloff >= 0) out["falloff"] = o.region.falloff;
           }
-          if (!o.mask_vertices.empty() || o.mask_sphere) {
+          if (!o.region.mask_vertices.empty() || o.region.mask_sphere) {
             json mask = json::object();
-            if (!o.mask_vertices.empty()) mask["vertices"] = o.mask_vertices;
-            if (o.mask_sphere) {
-              mask["sphere"] = {{"centre", vec(o.mask_sphere->centre)},
-                                {"radius", o.mask_sphere->radius}};
+            if (!o.region.mask_vertices.empty()) mask["vertices"] = o.region.mask_vertices;
+            if (o.region.mask_sphere) {
+              mask["sphere"] = {{"centre", vec(o.region.mask_sphere->centre)},
+                                {"radius", o.region.mask_sphere->radius}};
             }
             out["mask"] = std::move(mask);
           }

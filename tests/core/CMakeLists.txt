@@ -15,6 +15,7 @@ deformd_add_test(test_core_editor editor_test.cpp LIBS deformd::core)
 deformd_add_test(test_core_model_cache model_cache_test.cpp LIBS deformd::core)
 deformd_add_test(test_core_coalesce coalesce_test.cpp LIBS deformd::core)
 deformd_add_test(test_core_id_set id_set_test.cpp LIBS deformd::core)
+deformd_add_test(test_core_csr csr_test.cpp LIBS deformd::core)
 
 # The deformation tests once more on the portable loops: the AVX2 ones run where the CPU has them.
 gtest_discover_tests(test_core_deform TEST_PREFIX "portable/" DISCOVERY_TIMEOUT 60

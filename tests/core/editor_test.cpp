@@ -285,8 +285,8 @@ TEST(MeshEditor, TwistScrubEndsAtTheSingleTwistAndIsOneEntry) {
   for (const bool paper : {false, true}) {
     TwistOptions options;
     if (paper) {
-      options.mode = TwistRegionMode::paper;
-      options.paper_distance = 0.8;
+      options.region.mode = TwistRegionMode::paper;
+      options.region.paper_distance = 0.8;
     }
     MeshEditor single(model);
     single.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 1.5, {}, options));
@@ -372,11 +372,11 @@ TEST(MeshEditor, RejectedCommandsChangeNothing) {
   expect_rejected(move_to(0, {1e39, 0, 0}), "bad_argument");
   expect_rejected(twist({1, 1, 1}, {1, 1, 1}, 1), "bad_argument");
   TwistOptions paper;
-  paper.mode = TwistRegionMode::paper;
-  paper.paper_distance = 0;
+  paper.region.mode = TwistRegionMode::paper;
+  paper.region.paper_distance = 0;
   expect_rejected(twist({0, 0, 0}, {0, 0, 1}, 1, {}, paper), "bad_argument");
   TwistOptions mask;
-  mask.mask_vertices = {1u << 30};
+  mask.region.mask_vertices = {1u << 30};
   expect_rejected(twist({0, 0, 0}, {0, 0, 1}, 1, "open", mask), "bad_argument");
   expect_rejected(redo(), "nothing_to_redo");
 
@@ -393,7 +393,7 @@ TEST(MeshEditor, RejectedTwistWithinAScrubKeepsTheScrub) {
   editor.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 0.8, "s"));
   const Snapshot before = snapshot(editor);
   TwistOptions mask;
-  mask.mask_vertices = {1u << 30};
+  mask.region.mask_vertices = {1u << 30};
   EXPECT_THROW(editor.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 0.8, "s", mask)), CommandError);
   expect_same(snapshot(editor), before, "after the rejected twist");
   editor.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 1.5, "s"));
@@ -522,7 +522,6 @@ TEST(MeshEditor, RandomEditsUndoToRest) {
   EXPECT_TRUE(same_bits(editor.positions(), model.mesh.positions));
 }
 
-
 /// A command whose result leaves the float range is refused and changes nothing: positions,
 /// poses, revision, and the undo and redo stacks.
 TEST(MeshEditor, ResultsBeyondTheFloatRangeAreRefusedAndChangeNothing) {
@@ -582,7 +581,6 @@ TEST(MeshEditor, HistoryBytesAreCountedAndTheOldestCanBeDropped) {
   EXPECT_TRUE(editor.can_undo());
   EXPECT_GT(editor.memory_bytes(), editor.positions().size() * sizeof(float));
 }
-
 
 /// An entry that a new command closes keeps the positions from before that command as its
 /// "after" state: redo after undoing across a gesture boundary restores each step exactly.
@@ -763,20 +761,20 @@ std::vector<Step> random_session(std::uint32_t seed, int count, std::size_t vert
           case 0:
             break;
           case 1:
-            o.mode = TwistRegionMode::paper;
-            o.paper_distance = 0.6 + 0.3 * std::abs(unit(random));
+            o.region.mode = TwistRegionMode::paper;
+            o.region.paper_distance = 0.6 + 0.3 * std::abs(unit(random));
             break;
           case 2:
             for (std::uint32_t v = 0; v < vertex_count; ++v) {
-              if (random() % 3 != 0) o.mask_vertices.push_back(v);
+              if (random() % 3 != 0) o.region.mask_vertices.push_back(v);
             }
-            o.mask_sphere = TwistSphereMask{{0, 0, 2}, 1.6};
+            o.region.mask_sphere = TwistSphereMask{{0, 0, 2}, 1.6};
             break;
           default:
-            o.lower_limit = 0.2;
-            o.upper_limit = 0.8;
-            o.smooth_ramp = true;
-            o.falloff = 0.3;
+            o.region.lower_limit = 0.2;
+            o.region.upper_limit = 0.8;
+            o.region.smooth_ramp = true;
+            o.region.falloff = 0.3;
             break;
         }
         o.start_angle = 0.2 * unit(random);
@@ -882,14 +880,14 @@ TEST(MeshEditor, LoadedStateContinuesAnOpenTwistScrub) {
   for (const bool paper : {false, true}) {
     TwistOptions options;
     if (paper) {
-      options.mode = TwistRegionMode::paper;
-      options.paper_distance = 0.8;
+      options.region.mode = TwistRegionMode::paper;
+      options.region.paper_distance = 0.8;
     } else {
-      options.mask_sphere = TwistSphereMask{{0, 0, 2}, 1.4};
-      options.smooth_ramp = true;
-      options.mask_vertices = {1, 2, 3};
+      options.region.mask_sphere = TwistSphereMask{{0, 0, 2}, 1.4};
+      options.region.smooth_ramp = true;
+      options.region.mask_vertices = {1, 2, 3};
       for (std::uint32_t v = 10; v < model.mesh.vertex_count(); v += 2) {
-        options.mask_vertices.push_back(v);
+        options.region.mask_vertices.push_back(v);
       }
     }
     const Vec3d from{0, 0, 0.5}, to{0, 0, 3.5};
@@ -961,9 +959,9 @@ std::vector<std::string> rich_states(const DeformationModel& model) {
   b.apply(scale(3, {1.2, 1, 0.9}));
   TwistOptions options;
   for (std::uint32_t v = 0; v < model.mesh.vertex_count(); v += 2) {
-    options.mask_vertices.push_back(v);
+    options.region.mask_vertices.push_back(v);
   }
-  options.mask_sphere = TwistSphereMask{{0, 0, 2}, 3};
+  options.region.mask_sphere = TwistSphereMask{{0, 0, 2}, 3};
   b.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 0.4, "scrub", options));
   EXPECT_FALSE(b.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 0.8, "scrub", options)).changed.empty());
   return {a.save_state(), b.save_state()};
@@ -1079,7 +1077,6 @@ TEST(MeshEditor, CorruptStatesNeverCrash) {
     EXPECT_THROW(editor.load_state(bad), std::invalid_argument);
   }
 }
-
 
 /// positions_at(r) for r = 0 .. the current revision + 2: exactly the revisions in `kept` give
 /// positions, those recorded at r bit for bit; the others nullopt. The editor is unchanged.

@@ -4,12 +4,11 @@
 
 #include <algorithm>
 #include <chrono>
-#include <stdexcept>
-#include <utility>
 #include <cmath>
 #include <limits>
 #include <numbers>
 #include <stdexcept>
+#include <utility>
 #include <vector>
 
 #include "core/generate.hpp"
@@ -35,7 +34,7 @@ TwistOptions angle_options(double angle) {
 std::vector<float> twisted(const Mesh& mesh, const TwistAxis& axis, const TwistOptions& o) {
   std::vector<float> out = mesh.positions;
   const TwistRegion region =
-      twist_region(mesh.positions.data(), mesh.vertex_count(), mesh.triangles, axis, o);
+      twist_region(mesh.positions.data(), mesh.vertex_count(), mesh.triangles, axis, o.region);
   apply_twist(region, axis, o, mesh.positions.data(), out.data());
   return out;
 }
@@ -133,8 +132,8 @@ TEST(TwistPaper, MatchesSection31OnThePillar) {
   const Mesh pillar = make_square_pillar();
   const TwistAxis axis{{0, 0, 0.5}, {0, 0, 3.5}};
   TwistOptions o = angle_options(quarter_turn);
-  o.mode = TwistRegionMode::paper;
-  o.paper_distance = 0.8;
+  o.region.mode = TwistRegionMode::paper;
+  o.region.paper_distance = 0.8;
   const std::vector<float> ours = twisted(pillar, axis, o);
   const std::vector<float> reference = paper_reference(pillar.positions, axis, quarter_turn, 0.8);
   EXPECT_LT(max_coordinate_difference(ours, reference), 1e-5);
@@ -147,10 +146,10 @@ TEST(TwistPaper, TurnsRegionVerticesBeyondTheAxisEndsLiterally) {
   const Mesh pillar = make_square_pillar();
   const TwistAxis axis{{0, 0, 1}, {0, 0, 3}};
   TwistOptions o = angle_options(quarter_turn);
-  o.mode = TwistRegionMode::paper;
-  o.paper_distance = 1.2;
-  const TwistRegion region =
-      twist_region(pillar.positions.data(), pillar.vertex_count(), pillar.triangles, axis, o);
+  o.region.mode = TwistRegionMode::paper;
+  o.region.paper_distance = 1.2;
+  const TwistRegion region = twist_region(pillar.positions.data(), pillar.vertex_count(),
+                                          pillar.triangles, axis, o.region);
   EXPECT_TRUE(std::any_of(region.t.begin(), region.t.end(), [](double t) { return t < 0; }));
   EXPECT_TRUE(std::any_of(region.t.begin(), region.t.end(), [](double t) { return t > 1; }));
   const std::vector<float> ours = twisted(pillar, axis, o);
@@ -164,10 +163,10 @@ TEST(TwistPaper, ShortAxisHasNoInfluencePoint) {
   const Mesh pillar = make_square_pillar();
   const TwistAxis axis{{0, 0, 1.75}, {0, 0, 2.25}};
   TwistOptions o = angle_options(quarter_turn);
-  o.mode = TwistRegionMode::paper;
-  o.paper_distance = 0.8;
-  const TwistRegion region =
-      twist_region(pillar.positions.data(), pillar.vertex_count(), pillar.triangles, axis, o);
+  o.region.mode = TwistRegionMode::paper;
+  o.region.paper_distance = 0.8;
+  const TwistRegion region = twist_region(pillar.positions.data(), pillar.vertex_count(),
+                                          pillar.triangles, axis, o.region);
   EXPECT_TRUE(region.vertices.empty());
   EXPECT_EQ(twisted(pillar, axis, o), paper_reference(pillar.positions, axis, quarter_turn, 0.8));
 }
@@ -182,10 +181,10 @@ TEST(TwistPaper, DistanceIsInclusive) {
   mesh.triangles = {0, 1, 2, 0, 2, 3};
   const TwistAxis axis{{0, 0, 0}, {0, 0, 4}};
   TwistOptions o = angle_options(quarter_turn);
-  o.mode = TwistRegionMode::paper;
-  o.paper_distance = 1.25;
+  o.region.mode = TwistRegionMode::paper;
+  o.region.paper_distance = 1.25;
   const TwistRegion region =
-      twist_region(mesh.positions.data(), mesh.vertex_count(), mesh.triangles, axis, o);
+      twist_region(mesh.positions.data(), mesh.vertex_count(), mesh.triangles, axis, o.region);
   EXPECT_EQ(region.vertices, (std::vector<std::uint32_t>{0, 1}));
   EXPECT_LT(max_coordinate_difference(twisted(mesh, axis, o),
                                       paper_reference(mesh.positions, axis, quarter_turn, 1.25)),
@@ -194,7 +193,7 @@ TEST(TwistPaper, DistanceIsInclusive) {
 
 TEST(TwistPaper, StartAndEndAngleMapOntoTheLinearProfile) {
   TwistOptions o;
-  o.mode = TwistRegionMode::paper;
+  o.region.mode = TwistRegionMode::paper;
   o.start_angle = 0.25;
   o.end_angle = 1.25;
   EXPECT_DOUBLE_EQ(twist_profile(o, 0.5), 0.75);
@@ -239,7 +238,7 @@ TEST(TwistAutomatic, PillarRegionHasWeightOneEverywhereFromTheLowerLimitOn) {
   const Mesh pillar = make_square_pillar();
   const TwistAxis axis{{0, 0, 0.5}, {0, 0, 3.5}};
   const TwistRegion region = twist_region(pillar.positions.data(), pillar.vertex_count(),
-                                          pillar.triangles, axis, angle_options(1));
+                                          pillar.triangles, axis, angle_options(1).region);
   std::size_t at_or_past_from = 0;
   for (std::size_t v = 0; v < pillar.vertex_count(); ++v) {
     if (pillar.positions[3 * v + 2] >= 0.5f) ++at_or_past_from;
@@ -287,8 +286,8 @@ TEST(TwistAutomatic, ZeroAngleIsTheIdentity) {
   EXPECT_EQ(twisted(bunny, axis, angle_options(0)), bunny.positions);
   const Mesh pillar = make_square_pillar();
   TwistOptions paper = angle_options(0);
-  paper.mode = TwistRegionMode::paper;
-  paper.paper_distance = 0.8;
+  paper.region.mode = TwistRegionMode::paper;
+  paper.region.paper_distance = 0.8;
   EXPECT_EQ(twisted(pillar, {{0, 0, 0.5}, {0, 0, 3.5}}, paper), pillar.positions);
 }
 
@@ -298,8 +297,8 @@ TEST(TwistAutomatic, LimitsRampBetweenAndHoldBeyond) {
   TwistOptions o;
   o.start_angle = 0.2;
   o.end_angle = 1.2;
-  o.lower_limit = 0.25;
-  o.upper_limit = 0.75;
+  o.region.lower_limit = 0.25;
+  o.region.upper_limit = 0.75;
   const std::vector<float> out = twisted(pillar, axis, o);
   int checked = 0;
   for (std::size_t v = 0; v < pillar.vertex_count(); ++v) {
@@ -327,12 +326,12 @@ TEST(TwistAutomatic, LimitsRampBetweenAndHoldBeyond) {
 TEST(TwistAutomatic, SmoothRampIsASmoothstep) {
   TwistOptions o;
   o.end_angle = 2;
-  o.smooth_ramp = true;
+  o.region.smooth_ramp = true;
   EXPECT_DOUBLE_EQ(twist_profile(o, 0.5), 1);
   EXPECT_DOUBLE_EQ(twist_profile(o, 0.25), 2 * 0.15625);
   EXPECT_DOUBLE_EQ(twist_profile(o, -1), 0);
   EXPECT_DOUBLE_EQ(twist_profile(o, 3), 2);
-  o.smooth_ramp = false;
+  o.region.smooth_ramp = false;
   EXPECT_DOUBLE_EQ(twist_profile(o, 0.25), 0.5);
 }
 
@@ -340,7 +339,7 @@ TEST(TwistAutomatic, VertexMaskLimitsWhatMoves) {
   const Mesh pillar = make_square_pillar();
   const TwistAxis axis{{0, 0, 0.5}, {0, 0, 3.5}};
   TwistOptions o = angle_options(1);
-  for (std::uint32_t v = 0; v < pillar.vertex_count(); v += 3) o.mask_vertices.push_back(v);
+  for (std::uint32_t v = 0; v < pillar.vertex_count(); v += 3) o.region.mask_vertices.push_back(v);
   const std::vector<float> out = twisted(pillar, axis, o);
   const std::vector<float> full = twisted(pillar, axis, angle_options(1));
   for (std::size_t v = 0; v < pillar.vertex_count(); ++v) {
@@ -360,11 +359,11 @@ TEST(TwistAutomatic, SphereMaskAndPaperModeIntersect) {
   const TwistAxis axis{{0, 0, 0.5}, {0, 0, 3.5}};
   for (const TwistRegionMode mode : {TwistRegionMode::automatic, TwistRegionMode::paper}) {
     TwistOptions o = angle_options(1);
-    o.mode = mode;
-    o.paper_distance = 0.8;
-    o.mask_sphere = TwistSphereMask{{0.5, 0, 2}, 0.6};
-    const TwistRegion region =
-        twist_region(pillar.positions.data(), pillar.vertex_count(), pillar.triangles, axis, o);
+    o.region.mode = mode;
+    o.region.paper_distance = 0.8;
+    o.region.mask_sphere = TwistSphereMask{{0.5, 0, 2}, 0.6};
+    const TwistRegion region = twist_region(pillar.positions.data(), pillar.vertex_count(),
+                                            pillar.triangles, axis, o.region);
     EXPECT_FALSE(region.vertices.empty());
     const std::vector<float> out = twisted(pillar, axis, o);
     for (std::size_t v = 0; v < pillar.vertex_count(); ++v) {
@@ -380,7 +379,7 @@ TEST(TwistAutomatic, AxisOutsideTheMeshGivesAnEmptyRegion) {
   const Mesh pillar = make_square_pillar();
   const TwistAxis beside{{3, 0, 0.5}, {3, 0, 3.5}};
   const TwistRegion region = twist_region(pillar.positions.data(), pillar.vertex_count(),
-                                          pillar.triangles, beside, angle_options(1));
+                                          pillar.triangles, beside, angle_options(1).region);
   EXPECT_TRUE(region.vertices.empty());
   EXPECT_EQ(twisted(pillar, beside, angle_options(1)), pillar.positions);
 }
@@ -394,8 +393,9 @@ TEST(TwistAutomatic, BunnyEarTwistsTheEarOnly) {
                   axis.from[2] + (axis.to[2] - axis.from[2]) * s};
     ASSERT_NEAR(winding_number(bunny, q), 1, 1e-6) << "the ear axis leaves the ear at " << s;
   }
-  const TwistRegion region = twist_region(bunny.positions.data(), bunny.vertex_count(),
-                                          bunny.triangles, axis, angle_options(quarter_turn));
+  const TwistRegion region =
+      twist_region(bunny.positions.data(), bunny.vertex_count(), bunny.triangles, axis,
+                   angle_options(quarter_turn).region);
   std::size_t full = 0;
   for (std::size_t i = 0; i < region.vertices.size(); ++i) full += region.weight[i] == 1;
   EXPECT_GT(full, 40u);
@@ -445,8 +445,8 @@ TEST(TwistSeam, DefaultKeepsStretchBelowOneAndAHalfWherePaperModeTears) {
   for (const Case& c : cases) {
     const TwistOptions automatic = angle_options(quarter_turn);
     TwistOptions paper = automatic;
-    paper.mode = TwistRegionMode::paper;
-    paper.paper_distance = c.paper_distance;
+    paper.region.mode = TwistRegionMode::paper;
+    paper.region.paper_distance = c.paper_distance;
     const SeamFigures a = seam(c.mesh, c.axis, automatic);
     const SeamFigures p = seam(c.mesh, c.axis, paper);
     std::printf(
@@ -480,8 +480,8 @@ TEST(TwistRobustness, OtherShapesStayFinite) {
   for (const Case& c : cases) {
     for (const TwistRegionMode mode : {TwistRegionMode::automatic, TwistRegionMode::paper}) {
       TwistOptions o = angle_options(2.5);
-      o.mode = mode;
-      o.paper_distance = 0.3;
+      o.region.mode = mode;
+      o.region.paper_distance = 0.3;
       const std::vector<float> out = twisted(c.mesh, c.axis, o);
       for (const float x : out) ASSERT_TRUE(std::isfinite(x));
       EXPECT_TRUE(std::isfinite(max_edge_stretch(c.mesh.positions, out, c.mesh.triangles)));
@@ -493,7 +493,8 @@ TEST(TwistRobustness, BadInputThrows) {
   const Mesh pillar = make_square_pillar();
   const TwistAxis axis{{0, 0, 0.5}, {0, 0, 3.5}};
   auto region_of = [&](const TwistAxis& a, const TwistOptions& o) {
-    return twist_region(pillar.positions.data(), pillar.vertex_count(), pillar.triangles, a, o);
+    return twist_region(pillar.positions.data(), pillar.vertex_count(), pillar.triangles, a,
+                        o.region);
   };
   const double nan = std::numeric_limits<double>::quiet_NaN();
   const double inf = std::numeric_limits<double>::infinity();
@@ -501,30 +502,27 @@ TEST(TwistRobustness, BadInputThrows) {
   EXPECT_THROW(region_of({{0, nan, 0}, {0, 0, 1}}, {}), std::invalid_argument);
   EXPECT_THROW(region_of({{0, 0, 0}, {0, 0, inf}}, {}), std::invalid_argument);
   TwistOptions o;
-  o.end_angle = inf;
-  EXPECT_THROW(region_of(axis, o), std::invalid_argument);
-  o = {};
-  o.mode = TwistRegionMode::paper;
+  o.region.mode = TwistRegionMode::paper;
   EXPECT_THROW(region_of(axis, o), std::invalid_argument);  // distance 0
-  o.paper_distance = -1;
+  o.region.paper_distance = -1;
   EXPECT_THROW(region_of(axis, o), std::invalid_argument);
-  o.paper_distance = nan;
-  EXPECT_THROW(region_of(axis, o), std::invalid_argument);
-  o = {};
-  o.mode = static_cast<TwistRegionMode>(7);
+  o.region.paper_distance = nan;
   EXPECT_THROW(region_of(axis, o), std::invalid_argument);
   o = {};
-  o.lower_limit = 0.5;
-  o.upper_limit = 0.5;
+  o.region.mode = static_cast<TwistRegionMode>(7);
   EXPECT_THROW(region_of(axis, o), std::invalid_argument);
   o = {};
-  o.falloff = nan;
+  o.region.lower_limit = 0.5;
+  o.region.upper_limit = 0.5;
   EXPECT_THROW(region_of(axis, o), std::invalid_argument);
   o = {};
-  o.mask_vertices = {static_cast<std::uint32_t>(pillar.vertex_count())};
+  o.region.falloff = nan;
   EXPECT_THROW(region_of(axis, o), std::invalid_argument);
   o = {};
-  o.mask_sphere = TwistSphereMask{{0, 0, 0}, -1};
+  o.region.mask_vertices = {static_cast<std::uint32_t>(pillar.vertex_count())};
+  EXPECT_THROW(region_of(axis, o), std::invalid_argument);
+  o = {};
+  o.region.mask_sphere = TwistSphereMask{{0, 0, 0}, -1};
   EXPECT_THROW(region_of(axis, o), std::invalid_argument);
   std::vector<float> bad = pillar.positions;
   bad[7] = static_cast<float>(nan);
@@ -538,10 +536,17 @@ TEST(TwistRobustness, BadInputThrows) {
 
   const TwistRegion region = region_of(axis, {});
   std::vector<float> out = pillar.positions;
-  o = {};
-  o.end_angle = nan;
-  EXPECT_THROW(apply_twist(region, axis, o, pillar.positions.data(), out.data()),
-               std::invalid_argument);
+  // The angles are apply_twist's to check (the region does not depend on them).
+  for (const double bad_angle : {nan, inf}) {
+    o = {};
+    o.end_angle = bad_angle;
+    EXPECT_THROW(apply_twist(region, axis, o, pillar.positions.data(), out.data()),
+                 std::invalid_argument);
+    o = {};
+    o.start_angle = bad_angle;
+    EXPECT_THROW(apply_twist(region, axis, o, pillar.positions.data(), out.data()),
+                 std::invalid_argument);
+  }
   EXPECT_THROW(apply_twist(region, {{0, 0, 1}, {0, 0, 1}}, {}, pillar.positions.data(), out.data()),
                std::invalid_argument);
   TwistRegion broken = region;
@@ -556,7 +561,7 @@ TEST(TwistAutomatic, ScrubbingReusesTheRegion) {
   const Mesh bunny = test::bunny();
   const TwistAxis axis = test::bunny_ear_axis(bunny);
   const TwistRegion region = twist_region(bunny.positions.data(), bunny.vertex_count(),
-                                          bunny.triangles, axis, angle_options(0));
+                                          bunny.triangles, axis, angle_options(0).region);
   std::vector<float> out = bunny.positions;
   for (const double angle : {0.1, -0.7, 1.3}) {
     apply_twist(region, axis, angle_options(angle), bunny.positions.data(), out.data());
@@ -575,11 +580,11 @@ TEST(TwistApply, MatchesRodriguesFormulaAtAnyAngle) {
   for (std::uint32_t v = 0; v < pillar.vertex_count(); v += 2) every_other.push_back(v);
   for (const bool gaps : {false, true}) {
     TwistOptions o;
-    o.smooth_ramp = gaps;
-    o.falloff = 0.5;
-    if (gaps) o.mask_vertices = every_other;
-    const TwistRegion region =
-        twist_region(pillar.positions.data(), pillar.vertex_count(), pillar.triangles, axis, o);
+    o.region.smooth_ramp = gaps;
+    o.region.falloff = 0.5;
+    if (gaps) o.region.mask_vertices = every_other;
+    const TwistRegion region = twist_region(pillar.positions.data(), pillar.vertex_count(),
+                                            pillar.triangles, axis, o.region);
     ASSERT_FALSE(region.vertices.empty());
     const Vec3d la = sub(axis.to, axis.from);
     const double length = norm(la);
@@ -612,7 +617,6 @@ TEST(TwistApply, MatchesRodriguesFormulaAtAnyAngle) {
   }
 }
 
-
 TEST(TwistPaper, InfluencePointsAreBoundedBeforeAnyWork) {
   // A distance tiny against the axis: M_e would pass 2^53 (a double counter stops counting).
   const Mesh pillar = make_square_pillar();
@@ -622,20 +626,20 @@ TEST(TwistPaper, InfluencePointsAreBoundedBeforeAnyWork) {
         std::pair{TwistAxis{{0, 0, 0}, {0, 0, 1e15}}, 0.1},
         std::pair{TwistAxis{{0, 0, 0}, {0, 0, 3}}, 3.0 / (0.8 * 2e6)}}) {
     TwistOptions o = angle_options(quarter_turn);
-    o.mode = TwistRegionMode::paper;
-    o.paper_distance = distance;
+    o.region.mode = TwistRegionMode::paper;
+    o.region.paper_distance = distance;
     const auto started = std::chrono::steady_clock::now();
     EXPECT_THROW(twist_region(pillar.positions.data(), pillar.vertex_count(), pillar.triangles,
-                              axis, o),
+                              axis, o.region),
                  std::length_error);
     EXPECT_LT(std::chrono::steady_clock::now() - started, std::chrono::seconds(1));
   }
   // Just under the bound is still computed.
   TwistOptions o = angle_options(quarter_turn);
-  o.mode = TwistRegionMode::paper;
-  o.paper_distance = 3.0 / (0.8 * 0.9e6);
+  o.region.mode = TwistRegionMode::paper;
+  o.region.paper_distance = 3.0 / (0.8 * 0.9e6);
   EXPECT_NO_THROW(twist_region(pillar.positions.data(), pillar.vertex_count(), pillar.triangles,
-                               TwistAxis{{0, 0, 0}, {0, 0, 3}}, o));
+                               TwistAxis{{0, 0, 0}, {0, 0, 3}}, o.region));
 }
 
 }  // namespace

@@ -70,14 +70,14 @@ TEST(CommandJson, ParsesTwistDefaultsAndEveryOption) {
   EXPECT_EQ(t.axis.to, (Vec3d{0, 0, 3.5}));
   EXPECT_EQ(t.options.start_angle, 0);
   EXPECT_EQ(t.options.end_angle, 1.5);
-  EXPECT_EQ(t.options.mode, TwistRegionMode::automatic);
+  EXPECT_EQ(t.options.region.mode, TwistRegionMode::automatic);
   const TwistOptions defaults;
-  EXPECT_EQ(t.options.lower_limit, defaults.lower_limit);
-  EXPECT_EQ(t.options.upper_limit, defaults.upper_limit);
-  EXPECT_EQ(t.options.falloff, defaults.falloff);
-  EXPECT_FALSE(t.options.smooth_ramp);
-  EXPECT_TRUE(t.options.mask_vertices.empty());
-  EXPECT_FALSE(t.options.mask_sphere.has_value());
+  EXPECT_EQ(t.options.region.lower_limit, defaults.region.lower_limit);
+  EXPECT_EQ(t.options.region.upper_limit, defaults.region.upper_limit);
+  EXPECT_EQ(t.options.region.falloff, defaults.region.falloff);
+  EXPECT_FALSE(t.options.region.smooth_ramp);
+  EXPECT_TRUE(t.options.region.mask_vertices.empty());
+  EXPECT_FALSE(t.options.region.mask_sphere.has_value());
 
   const auto full = parse_ok(
       R"({"op":"twist","from":[0,0,0],"to":[0,0,1],"start_angle":0.25,"end_angle":-1,
@@ -87,14 +87,14 @@ TEST(CommandJson, ParsesTwistDefaultsAndEveryOption) {
   const auto& o = std::get<TwistCommand>(full.command.body).options;
   EXPECT_EQ(o.start_angle, 0.25);
   EXPECT_EQ(o.end_angle, -1);
-  EXPECT_EQ(o.lower_limit, 0.1);
-  EXPECT_EQ(o.upper_limit, 0.9);
-  EXPECT_TRUE(o.smooth_ramp);
-  EXPECT_EQ(o.falloff, 0.3);
-  EXPECT_EQ(o.mask_vertices, (std::vector<std::uint32_t>{1, 2, 7}));
-  ASSERT_TRUE(o.mask_sphere.has_value());
-  EXPECT_EQ(o.mask_sphere->centre, (Vec3d{1, 2, 3}));
-  EXPECT_EQ(o.mask_sphere->radius, 4);
+  EXPECT_EQ(o.region.lower_limit, 0.1);
+  EXPECT_EQ(o.region.upper_limit, 0.9);
+  EXPECT_TRUE(o.region.smooth_ramp);
+  EXPECT_EQ(o.region.falloff, 0.3);
+  EXPECT_EQ(o.region.mask_vertices, (std::vector<std::uint32_t>{1, 2, 7}));
+  ASSERT_TRUE(o.region.mask_sphere.has_value());
+  EXPECT_EQ(o.region.mask_sphere->centre, (Vec3d{1, 2, 3}));
+  EXPECT_EQ(o.region.mask_sphere->radius, 4);
   EXPECT_EQ(full.command.gesture, "scrub-1");
   EXPECT_EQ(full.request_id, 17);
 
@@ -105,8 +105,8 @@ TEST(CommandJson, ParsesTwistDefaultsAndEveryOption) {
   const auto paper = parse_ok(
       R"({"op":"twist","from":[0,0,0],"to":[0,0,1],"angle":1,"region":{"mode":"paper","distance":0.8}})");
   const auto& p = std::get<TwistCommand>(paper.command.body).options;
-  EXPECT_EQ(p.mode, TwistRegionMode::paper);
-  EXPECT_EQ(p.paper_distance, 0.8);
+  EXPECT_EQ(p.region.mode, TwistRegionMode::paper);
+  EXPECT_EQ(p.region.paper_distance, 0.8);
 }
 
 TEST(CommandJson, ParsesHistoryOpsAndRequestIds) {
@@ -146,10 +146,10 @@ TEST(CommandJson, RejectsBadJsonWithPosition) {
   EXPECT_EQ(parse_error(R"({"op":"undo"} {"op":"redo"})").code, error_code::bad_json);
   // Numbers past double's range: refused while parsing, naming the field, so no Inf reaches
   // the checks; past float's range: refused by the checks, naming the field too.
-  expect_error(R"({"op":"rotate","id":1,"axis":[0,0,1],"angle":1e400})",
-               error_code::bad_argument, "angle: number out of range");
-  expect_error(R"({"op":"rotate","id":1,"axis":[0,0,1],"angle":1e300})",
-               error_code::bad_argument, "angle: expected a finite number within the float");
+  expect_error(R"({"op":"rotate","id":1,"axis":[0,0,1],"angle":1e400})", error_code::bad_argument,
+               "angle: number out of range");
+  expect_error(R"({"op":"rotate","id":1,"axis":[0,0,1],"angle":1e300})", error_code::bad_argument,
+               "angle: expected a finite number within the float");
   expect_error(R"({"op":"scale","id":1,"factor":[1,1,-1e39]})", error_code::bad_argument,
                "factor: expected finite numbers within the float range");
   EXPECT_EQ(parse_error("{\"op\":\"undo\",\"gesture\":\"\xff\"}").code, error_code::bad_json);
@@ -297,9 +297,10 @@ TEST(CommandJson, RequestIdOfAndErrorJson) {
   EXPECT_TRUE(request_id_of(json::parse("[1]")).is_null());
 
   const json reply = error_json(make_error(error_code::unknown_op, "op: unknown"), 7);
-  EXPECT_EQ(reply,
-            json::parse(
-                R"({"type":"error","id":7,"error":{"code":"unknown_op","message":"op: unknown"}})"));
+  EXPECT_EQ(
+      reply,
+      json::parse(
+          R"({"type":"error","id":7,"error":{"code":"unknown_op","message":"op: unknown"}})"));
   EXPECT_TRUE(error_json(Error{"internal", "x"}, nullptr).at("id").is_null());
 }
 
@@ -319,7 +320,6 @@ TEST(CommandJson, NeverThrowsOnGarbage) {
   }
 }
 
-
 // Version 2 (PointField::point): "point" names the control point, "id" is only the request id.
 TEST(CommandJson, PointFieldNamesTheControlPointInBothForms) {
   const auto point_only = [](const std::string& text) {
@@ -331,8 +331,8 @@ TEST(CommandJson, PointFieldNamesTheControlPointInBothForms) {
     ASSERT_TRUE(rotate.ok()) << rotate.error().message;
     EXPECT_EQ(std::get<RotateCommand>(rotate.value().command.body).id, 4u);
     EXPECT_EQ(rotate.value().request_id, "r");
-    auto scale = parse_command(R"({"op":"scale","point":5,"factor":2,"id":9})", CommandLimits{},
-                               form);
+    auto scale =
+        parse_command(R"({"op":"scale","point":5,"factor":2,"id":9})", CommandLimits{}, form);
     ASSERT_TRUE(scale.ok()) << scale.error().message;
     EXPECT_EQ(std::get<ScaleCommand>(scale.value().command.body).id, 5u);
     EXPECT_EQ(scale.value().request_id, 9);
@@ -355,15 +355,17 @@ TEST(CommandJson, PointFieldNamesTheControlPointInBothForms) {
   // Not both in one point.
   expect_error(R"({"op":"move","points":[{"point":6,"id":6,"by":[0,1,0]}]})",
                error_code::bad_argument, "not both");
-  EXPECT_EQ(point_only(R"({"op":"rotate","point":-1,"axis":[0,1,0],"angle":1})").error().message
-                .substr(0, 6),
+  EXPECT_EQ(point_only(R"({"op":"rotate","point":-1,"axis":[0,1,0],"angle":1})")
+                .error()
+                .message.substr(0, 6),
             "point:");
 }
 
 TEST(CommandJson, CommandJsonNamesPointsAndReadsBackInBothForms) {
-  for (const char* text : {R"({"op":"move","points":[{"id":3,"to":[1,2,3]},{"point":4,"by":[0,1,0]}]})",
-                           R"({"op":"rotate","id":3,"axis":[0,1,0],"angle":0.25,"gesture":"g"})",
-                           R"({"op":"scale","id":2,"factor":[1,2,3]})"}) {
+  for (const char* text :
+       {R"({"op":"move","points":[{"id":3,"to":[1,2,3]},{"point":4,"by":[0,1,0]}]})",
+        R"({"op":"rotate","id":3,"axis":[0,1,0],"angle":0.25,"gesture":"g"})",
+        R"({"op":"scale","id":2,"factor":[1,2,3]})"}) {
     auto parsed = parse_command(text);
     ASSERT_TRUE(parsed.ok()) << text;
     const json written = command_json(parsed.value().command);

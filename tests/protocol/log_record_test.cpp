@@ -63,16 +63,16 @@ Command random_command(std::mt19937& rng) {
       twist.options.start_angle = value(rng);
       twist.options.end_angle = value(rng) / 3;
       if (rng() % 2) {
-        twist.options.mode = TwistRegionMode::paper;
-        twist.options.paper_distance = 0.1 + std::abs(value(rng));
+        twist.options.region.mode = TwistRegionMode::paper;
+        twist.options.region.paper_distance = 0.1 + std::abs(value(rng));
       } else {
-        twist.options.lower_limit = -0.25;
-        twist.options.upper_limit = 0.75 + 1e-9;
-        twist.options.smooth_ramp = rng() % 2 == 0;
-        if (rng() % 2) twist.options.falloff = std::abs(value(rng));
+        twist.options.region.lower_limit = -0.25;
+        twist.options.region.upper_limit = 0.75 + 1e-9;
+        twist.options.region.smooth_ramp = rng() % 2 == 0;
+        if (rng() % 2) twist.options.region.falloff = std::abs(value(rng));
       }
-      if (rng() % 2) twist.options.mask_vertices = {id(rng), id(rng)};
-      if (rng() % 2) twist.options.mask_sphere = TwistSphereMask{vec(), 0.5};
+      if (rng() % 2) twist.options.region.mask_vertices = {id(rng), id(rng)};
+      if (rng() % 2) twist.options.region.mask_sphere = TwistSphereMask{vec(), 0.5};
       c.body = twist;
       break;
     }
@@ -116,19 +116,19 @@ void expect_same(const Command& a, const Command& b) {
     EXPECT_EQ(tw->axis.from, u.axis.from);
     EXPECT_EQ(tw->axis.to, u.axis.to);
     const TwistOptions &o = tw->options, &p = u.options;
-    EXPECT_EQ(o.mode, p.mode);
-    EXPECT_EQ(o.paper_distance, p.paper_distance);
+    EXPECT_EQ(o.region.mode, p.region.mode);
+    EXPECT_EQ(o.region.paper_distance, p.region.paper_distance);
     EXPECT_EQ(o.start_angle, p.start_angle);
     EXPECT_EQ(o.end_angle, p.end_angle);
-    EXPECT_EQ(o.lower_limit, p.lower_limit);
-    EXPECT_EQ(o.upper_limit, p.upper_limit);
-    EXPECT_EQ(o.smooth_ramp, p.smooth_ramp);
-    EXPECT_EQ(o.falloff, p.falloff);
-    EXPECT_EQ(o.mask_vertices, p.mask_vertices);
-    ASSERT_EQ(o.mask_sphere.has_value(), p.mask_sphere.has_value());
-    if (o.mask_sphere) {
-      EXPECT_EQ(o.mask_sphere->centre, p.mask_sphere->centre);
-      EXPECT_EQ(o.mask_sphere->radius, p.mask_sphere->radius);
+    EXPECT_EQ(o.region.lower_limit, p.region.lower_limit);
+    EXPECT_EQ(o.region.upper_limit, p.region.upper_limit);
+    EXPECT_EQ(o.region.smooth_ramp, p.region.smooth_ramp);
+    EXPECT_EQ(o.region.falloff, p.region.falloff);
+    EXPECT_EQ(o.region.mask_vertices, p.region.mask_vertices);
+    ASSERT_EQ(o.region.mask_sphere.has_value(), p.region.mask_sphere.has_value());
+    if (o.region.mask_sphere) {
+      EXPECT_EQ(o.region.mask_sphere->centre, p.region.mask_sphere->centre);
+      EXPECT_EQ(o.region.mask_sphere->radius, p.region.mask_sphere->radius);
     }
   }
 }
