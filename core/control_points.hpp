@@ -18,8 +18,8 @@ const char* control_point_kind_name(ControlPointKind kind);
 
 /// Settings for place_control_points(); the defaults are the paper's where it gives one.
 /// The counts (the paper leaves them to the user) are chosen so that a vertex lies in about 6-7
-/// local regions: 6.6 on the bunny, 7.3 on the default pillar, 6.3 on the torus, 5.9 on a
-/// sphere, and no vertex is held by the master alone. More outer points than inner ones lower
+/// local regions and no vertex is held by the master alone (the figures per mesh are
+/// bench_precompute's local/v, docs/BENCHMARKS.md). More outer points than inner ones lower
 /// that overlap: their radii shrink while their offset from the surface stays.
 /// The largest radius_factor accepted: 10 x the distance to the nearest other point already
 /// makes most regions hold most of a mesh (the weights grow with its cube).

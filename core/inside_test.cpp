@@ -11,6 +11,7 @@
 #include <flann/flann.hpp>
 #include <memory>
 #include <numeric>
+#include <stdexcept>
 
 namespace deformd {
 namespace {
@@ -248,6 +249,11 @@ std::vector<std::uint8_t> points_inside_mesh(const Mesh& mesh, const double* poi
   const detail::Progress building = progress.part(0, build_share);
   const detail::Progress classifying = progress.part(build_share, 1);
   if (test == InsideTest::paper) {
+    if (mesh.normals.size() != mesh.positions.size()) {
+      throw std::invalid_argument(
+          "points_inside_mesh: the paper heuristic needs one normal per vertex "
+          "(compute_vertex_normals)");
+    }
     const PaperHeuristic heuristic(mesh);
     building.report(1.0);
     return classify(heuristic, points, count, classifying);

@@ -25,7 +25,8 @@ enum class InsideTest {
 
 /// result[k] = 1 when point k (points[3k..3k+3), doubles) is inside `mesh`, else 0. Runs on all
 /// cores (TBB; limit with a tbb::task_arena). A mesh without triangles holds no point.
-/// Pre-condition: mesh.normals filled (compute_vertex_normals) for InsideTest::paper.
+/// Pre-condition, checked: mesh.normals filled (compute_vertex_normals) for InsideTest::paper,
+/// else std::invalid_argument.
 /// `progress` (internal, for precompute_model) receives the fraction done, every few ms of work
 /// (for InsideTest::paper not while FLANN builds its k-d tree of the vertices), and may throw
 /// PrecomputeCancelled; it changes nothing computed.

@@ -46,8 +46,7 @@ void compute_vertex_normals(Mesh& mesh);
 
 /// Same, into a caller-owned array of 3*vertex_count floats (no allocation).
 void compute_vertex_normals(const float* positions, std::size_t vertex_count,
-                            const std::uint32_t* triangles, std::size_t face_count,
-                            float* normals);
+                            const std::uint32_t* triangles, std::size_t face_count, float* normals);
 
 /// Vertex-to-vertex adjacency in CSR form: the neighbours of vertex i are
 /// neighbours[offsets[i] .. offsets[i+1]), ascending, without duplicates.

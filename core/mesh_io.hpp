@@ -15,8 +15,8 @@
 // per-call state); everything else runs in parallel. OpenMesh's console output is disabled.
 
 #include <cstddef>
-#include <limits>
 #include <cstdint>
+#include <limits>
 #include <optional>
 #include <stdexcept>
 #include <string>

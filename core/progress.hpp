@@ -98,8 +98,9 @@ class Progress {
   double begin_ = 0, span_ = 1;
 };
 
-/// v.resize(n) for an empty `v`, reporting between steps of 4 MB when `progress` is active:
-/// zeroing (and first touching) 100 MB takes 30-100 ms. Same contents and capacity either way.
+/// v.resize(n) for an empty `v`, reporting between steps of 4 MB when `progress` is active (so
+/// that zeroing and first touching a large array is not a silent stretch). Same contents and
+/// capacity either way.
 template <typename T>
 void resize_reporting(std::vector<T>& v, std::size_t n, const Progress& progress) {
   if (!progress.active()) {

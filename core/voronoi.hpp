@@ -10,10 +10,9 @@ namespace deformd {
 
 struct VoronoiOptions {
   /// Build the Delaunay triangulation with CGAL's parallel (TBB, Parallel_tag) algorithm. Off by
-  /// default: on this 2-core machine while other work ran (load 6-10) it took 2-5x longer than
-  /// the sequential build (100k-vertex meshes: 1.8-4.6 s against 0.8-1.6 s; the bunny 99 ms
-  /// against 9 ms), as its lock-based insertion spins when the cores are busy. The lead measured
-  /// 1.6 s against 3.2 s for 437k points on an idle machine.
+  /// default: its lock-based insertion spins when the cores are busy, and on a loaded machine it
+  /// was slower than the sequential build (docs/BENCHMARKS.md, Precompute). The output is the
+  /// same either way.
   bool parallel = false;
 };
 
@@ -27,7 +26,7 @@ struct VoronoiOptions {
 /// threads of the calling tbb::task_arena; in an arena of one thread the sequential build runs,
 /// the same output at less cost).
 /// `progress` (internal, for precompute_model) receives the fraction done, every few ms of work
-/// but while the triangulation is freed (~40 ms for 470k points), and may throw
+/// but while the triangulation is freed (one call, no reports), and may throw
 /// PrecomputeCancelled; it changes nothing computed.
 std::vector<double> voronoi_vertices(const float* points, std::size_t n,
                                      const VoronoiOptions& options = {},

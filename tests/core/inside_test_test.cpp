@@ -8,6 +8,7 @@
 #include <numbers>
 #include <random>
 #include <set>
+#include <stdexcept>
 #include <vector>
 
 #include "core/generate.hpp"
@@ -169,6 +170,20 @@ TEST(InsideTest, NoPointsGiveAnEmptyResult) {
   const Mesh sphere = make_sphere({});
   EXPECT_TRUE(points_inside_mesh(sphere, nullptr, 0, InsideTest::robust).empty());
   EXPECT_TRUE(points_inside_mesh(sphere, nullptr, 0, InsideTest::paper).empty());
+}
+
+TEST(InsideTest, PaperHeuristicRefusesAMeshWithoutNormals) {
+  Mesh sphere = make_sphere({});
+  ASSERT_EQ(sphere.normals.size(), sphere.positions.size());
+  const double centre[3] = {0, 0, 0};
+  EXPECT_EQ(points_inside_mesh(sphere, centre, 1, InsideTest::paper), std::vector<std::uint8_t>{1});
+  sphere.normals.clear();
+  EXPECT_THROW(points_inside_mesh(sphere, centre, 1, InsideTest::paper), std::invalid_argument);
+  sphere.normals.resize(sphere.positions.size() - 3);
+  EXPECT_THROW(points_inside_mesh(sphere, centre, 1, InsideTest::paper), std::invalid_argument);
+  // The robust test does not read normals.
+  EXPECT_EQ(points_inside_mesh(sphere, centre, 1, InsideTest::robust),
+            std::vector<std::uint8_t>{1});
 }
 
 }  // namespace
