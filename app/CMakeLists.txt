@@ -7,7 +7,6 @@ target_include_directories(deformd_app_arguments PUBLIC ${CMAKE_SOURCE_DIR})
 
 add_executable(deformd
   main.cpp
-  model_options.cpp
   cli_model.cpp
   info_command.cpp
   apply_command.cpp

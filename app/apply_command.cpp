@@ -11,7 +11,7 @@
 
 #include "app/arguments.hpp"
 #include "app/cli_model.hpp"
-#include "app/model_options.hpp"
+#include "protocol/model_options.hpp"
 #include "app/subcommand.hpp"
 #include "core/editor.hpp"
 #include "core/mesh_io.hpp"
@@ -101,7 +101,7 @@ std::string apply_usage() {
          "\n"
          "  --commands FILE             the commands\n"
          "  --out OUT                   the output mesh\n" +
-         model_options_help();
+         protocol::model_options_help();
 }
 
 int run_apply(std::span<const std::string_view> args) {

@@ -3,15 +3,15 @@
 #include <chrono>
 #include <utility>
 
-#include "app/model_options.hpp"
 #include "app/subcommand.hpp"
+#include "protocol/model_options.hpp"
 
 namespace deformd::app {
 
 std::vector<std::string_view> model_option_flags() {
   static const std::vector<std::string> dashed = [] {
     std::vector<std::string> names;
-    for (const ModelOptionInfo& option : model_option_table()) {
+    for (const protocol::ModelOptionSpec& option : protocol::model_option_table()) {
       names.push_back("--" + std::string(option.name));
     }
     return names;
@@ -22,12 +22,15 @@ std::vector<std::string_view> model_option_flags() {
 ModelOptions model_options_from(const Arguments& args) {
   ModelOptions options;
   for (const auto& [flag, value] : args.values) {
-    for (const ModelOptionInfo& option : model_option_table()) {
-      if (flag.substr(2) != option.name) continue;
-      if (auto error = set_model_option(options, option.name, value)) throw UsageError(*error);
+    const std::string_view name = std::string_view(flag).substr(2);
+    if (!protocol::find_model_option(name)) continue;  // not a model option
+    if (auto error = protocol::set_model_option(options, name, value)) {
+      throw UsageError("--" + *error);
     }
   }
-  if (auto error = check_model_options(options)) throw UsageError(*error);
+  if (auto error = protocol::check_model_options(options)) {
+    throw UsageError("bad options: " + *error);
+  }
   return options;
 }
 

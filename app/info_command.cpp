@@ -9,7 +9,7 @@
 
 #include "app/arguments.hpp"
 #include "app/cli_model.hpp"
-#include "app/model_options.hpp"
+#include "protocol/model_options.hpp"
 #include "app/subcommand.hpp"
 
 namespace deformd::app {
@@ -105,7 +105,7 @@ std::string info_usage() {
          "  --json                      one JSON object: vertices, faces, control_points,\n"
          "                              weights_nnz, timings_ms, read_report, ...\n"
          "  --list-control-points       also every control point (id, kind, position, radius)\n" +
-         model_options_help();
+         protocol::model_options_help();
 }
 
 int run_info(std::span<const std::string_view> args) {

@@ -7,6 +7,7 @@ add_library(deformd_protocol STATIC
   glb.cpp
   log_record.cpp
   messages.cpp
+  model_options.cpp
   wire_form.cpp
   wire_json.cpp
 )

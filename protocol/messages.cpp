@@ -13,9 +13,6 @@ namespace {
 using nlohmann::json;
 
 constexpr std::size_t max_request_id_bytes = 128;
-constexpr std::size_t max_model_count = 10'000'000;
-constexpr double max_sigma_factor = 100;  // sigma beyond 100 radii: phi is flat, as at 100
-constexpr double max_outer_offset = 10;   // x the bounding-box diagonal
 
 Error bad_argument(std::string message) {
   return make_error("bad_argument", std::move(message));
@@ -38,22 +35,6 @@ json vec3(const float* v) {
 }
 json vec3(const Vec3d& v) {
   return json::array({v[0], v[1], v[2]});
-}
-
-std::optional<double> to_number(const std::string& text) {
-  double value = 0;
-  const char* end = text.data() + text.size();
-  const auto [ptr, ec] = std::from_chars(text.data(), end, value);
-  if (ec != std::errc() || ptr != end || !std::isfinite(value)) return std::nullopt;
-  return value;
-}
-
-std::optional<std::size_t> to_count(const std::string& text) {
-  std::size_t value = 0;
-  const char* end = text.data() + text.size();
-  const auto [ptr, ec] = std::from_chars(text.data(), end, value);
-  if (ec != std::errc() || ptr != end || text.empty()) return std::nullopt;
-  return value;
 }
 
 }  // namespace
@@ -169,65 +150,6 @@ json mesh_metadata_json(const Mesh& rest_mesh, const ControlPoints& points,
                 {"total", load_ms + timings.total_ms()}}}};
 }
 
-std::optional<std::string> set_model_option(ModelOptions& options, std::string_view name,
-                                            std::string_view value) {
-  const std::string text(value);
-  const std::string shown_name = shown(name);
-  auto invalid = [&](std::string_view expected) {
-    return shown_name + ": invalid value \"" + shown(value) + "\" (expected " +
-           std::string(expected) + ")";
-  };
-  if (name == "inner" || name == "outer") {
-    const auto count = to_count(text);
-    if (!count || *count > max_model_count) return invalid("an integer from 0 to 10000000");
-    (name == "inner" ? options.control_points.inner_count : options.control_points.outer_count) =
-        *count;
-  } else if (name == "radius-factor") {
-    const auto number = to_number(text);
-    if (!number || !(*number > 0 && *number <= max_radius_factor)) {
-      return invalid("a number > 0 and <= 10");
-    }
-    options.control_points.radius_factor = *number;
-  } else if (name == "sigma-factor") {
-    const auto number = to_number(text);
-    if (!number || !(*number > 0 && *number <= max_sigma_factor)) {
-      return invalid("a number > 0 and <= 100");
-    }
-    options.weights.sigma_factor = *number;
-  } else if (name == "offset") {
-    const auto number = to_number(text);
-    if (!number || !(*number >= 0 && *number <= max_outer_offset)) {
-      return invalid("a number >= 0 and <= 10");
-    }
-    options.control_points.outer_offset = *number;
-  } else if (name == "inside") {
-    if (value != "robust" && value != "paper") return invalid("robust or paper");
-    options.control_points.inside_test = value == "robust" ? InsideTest::robust : InsideTest::paper;
-  } else if (name == "falloff") {
-    if (value != "smooth" && value != "paper") return invalid("smooth or paper");
-    options.weights.falloff = value == "smooth" ? Falloff::smooth : Falloff::paper;
-  } else {
-    return "unknown model option " + shown_name;
-  }
-  return std::nullopt;
-}
-
-std::vector<std::pair<std::string, std::string>> model_option_values(const ModelOptions& options) {
-  const auto number = [](double value) {
-    char text[40];
-    std::snprintf(text, sizeof text, "%.17g", value);
-    return std::string(text);
-  };
-  const ControlPointOptions& c = options.control_points;
-  return {{"inner", std::to_string(c.inner_count)},
-          {"outer", std::to_string(c.outer_count)},
-          {"radius-factor", number(c.radius_factor)},
-          {"sigma-factor", number(options.weights.sigma_factor)},
-          {"offset", number(c.outer_offset)},
-          {"inside", c.inside_test == InsideTest::robust ? "robust" : "paper"},
-          {"falloff", options.weights.falloff == Falloff::smooth ? "smooth" : "paper"}};
-}
-
 Result<ModelOptions> parse_model_query(
     const std::vector<std::pair<std::string, std::string>>& parameters,
     const std::vector<std::string_view>& ignored) {
@@ -240,8 +162,8 @@ Result<ModelOptions> parse_model_query(
       return bad_argument("query parameter " + *problem);
     }
   }
-  if (options.control_points.inner_count == 0 && options.control_points.outer_count == 0) {
-    return bad_argument("query parameters inner and outer: not both 0");
+  if (auto problem = check_model_options(options)) {
+    return bad_argument("query parameters " + *problem);
   }
   return options;
 }

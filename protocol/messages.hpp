@@ -18,6 +18,7 @@
 #include "core/mesh.hpp"
 #include "core/model.hpp"
 #include "protocol/error.hpp"
+#include "protocol/model_options.hpp"
 
 namespace deformd::protocol {
 
@@ -92,18 +93,6 @@ nlohmann::json mesh_metadata_json(const Mesh& rest_mesh, const ControlPoints& po
                                   const std::vector<PointPose>& poses,
                                   const PrecomputeTimings& timings, double load_ms,
                                   std::uint64_t revision);
-
-/// Sets one model option from text, with the names and checks of `deformd`'s flags (without
-/// the dashes): inner, outer (counts 0..10^7; a precompute uses at most the vertex count of
-/// each), radius-factor (0 < F <= max_radius_factor = 10), sigma-factor (0 < F <= 100), offset
-/// (0 <= F <= 10), inside (robust|paper), falloff (smooth|paper). Returns nullopt, or a message
-/// naming the option and what it accepts (then `options` is unchanged). Never throws.
-std::optional<std::string> set_model_option(ModelOptions& options, std::string_view name,
-                                            std::string_view value);
-
-/// Every model option of set_model_option as (name, value) text that set_model_option reads
-/// back to the same options (numbers with 17 significant digits). Throws only std::bad_alloc.
-std::vector<std::pair<std::string, std::string>> model_option_values(const ModelOptions& options);
 
 /// Model options from upload query parameters (PROTOCOL.md section 3), by set_model_option.
 /// Parameters named in `ignored` (e.g. "format") are skipped. Errors: bad_argument naming the

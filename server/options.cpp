@@ -36,11 +36,7 @@ double to_double(const std::string& flag, const std::string& text, double min) {
 }
 
 bool is_model_option(const std::string& flag) {
-  for (const char* name : {"--inner", "--outer", "--radius-factor", "--offset", "--inside",
-                           "--sigma-factor", "--falloff"}) {
-    if (flag == name) return true;
-  }
-  return false;
+  return flag.starts_with("--") && protocol::find_model_option(std::string_view(flag).substr(2));
 }
 
 }  // namespace
@@ -48,8 +44,6 @@ bool is_model_option(const std::string& flag) {
 std::string serve_usage() {
   // Every default shown is read from ServerOptions and ModelOptions, so help cannot drift.
   const ServerOptions d;
-  const ControlPointOptions& c = d.model.control_points;
-  const WeightOptions& w = d.model.weights;
   auto n = [](auto value) { return std::to_string(value); };
   auto f = [](double value) {
     char text[32];
@@ -65,26 +59,8 @@ std::string serve_usage() {
          "; 0 picks a free one)\n"
          "  --mesh FILE               serve this mesh (repeatable; default: the demo bunny and "
          "pillar)\n"
-         "  --web-root DIR            static files at / (default: the built web client)\n"
-         "  --inner N --outer N       control points wanted (defaults " +
-         n(c.inner_count) + ", " + n(c.outer_count) +
-         "; at most the vertex count)\n"
-         "  --radius-factor F         influence radius = F x distance to the nearest point (" +
-         f(c.radius_factor) + "; <= " + f(max_radius_factor) +
-         ")\n"
-         "  --offset F                outer points' offset along the normal, x bbox diagonal (" +
-         f(c.outer_offset) +
-         ")\n"
-         "  --inside robust|paper     inside test for Voronoi points (" +
-         (c.inside_test == InsideTest::robust ? "robust" : "paper") +
-         ")\n"
-         "  --sigma-factor F          Gaussian sigma = F x influence radius (" +
-         f(w.sigma_factor) +
-         ")\n"
-         "  --falloff smooth|paper    weight falloff at the influence radius (" +
-         (w.falloff == Falloff::smooth ? "smooth" : "paper") +
-         ")\n"
-         "  --io-threads N --compute-threads N              (" +
+         "  --web-root DIR            static files at / (default: the built web client)\n" +
+         protocol::model_options_help(28) + "  --io-threads N --compute-threads N              (" +
          n(d.io_threads) + ", " + n(d.compute_threads) +
          ")\n"
          "  --max-precomputes N       precomputes at once, on threads of their own; more wait (" +
@@ -292,8 +268,8 @@ ServerOptions parse_serve_options(const std::vector<std::string>& args) {
       throw std::invalid_argument("unknown option \"" + flag + "\"");
     }
   }
-  if (o.model.control_points.inner_count == 0 && o.model.control_points.outer_count == 0) {
-    throw std::invalid_argument("--inner and --outer cannot both be 0");
+  if (auto problem = protocol::check_model_options(o.model)) {
+    throw std::invalid_argument("bad options: " + *problem);
   }
   if (o.tls_cert.empty() != o.tls_key.empty()) {
     throw std::invalid_argument("--tls-cert and --tls-key go together");

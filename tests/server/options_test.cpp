@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include "protocol/model_options.hpp"
 #include "server/options.hpp"
 
 namespace deformd::server {
@@ -18,10 +19,24 @@ namespace {
 TEST(ServeOptions, HelpListsEveryFlagWithTheDefaultsTheCodeUses) {
   const std::string usage = serve_usage();
   const ServerOptions d;
+  // The model options' lines come from their table, with the defaults of ModelOptions{}.
+  for (const protocol::ModelOptionSpec& option : protocol::model_option_table()) {
+    const std::string line = "--" + std::string(option.name) + " " + std::string(option.value_name);
+    const std::size_t at = usage.find(line);
+    ASSERT_NE(at, std::string::npos) << line << "\n" << usage;
+    const std::string rest = usage.substr(at, usage.find('\n', at) - at);
+    EXPECT_NE(rest.find("(default " + protocol::model_option_default_text(option) + ")"),
+              std::string::npos)
+        << rest;
+  }
+  EXPECT_NE(usage.find("--inner N                 inner (Voronoi) control points wanted"),
+            std::string::npos)
+      << usage;
+  EXPECT_NE(usage.find("(default 64)"), std::string::npos);
+  EXPECT_NE(usage.find("(default 1.5)"), std::string::npos);
   for (const std::string shown :
-       {"(defaults 64, 64;", "(1.5; <= 10)", "(0.1)", "(robust)", "(0.5)", "(smooth)", "(2, 2)",
-        "(1048576)", "(67108864)", "(2000000)", "(32)", "(1024)", "(64; 0: no limit)", "(300)",
-        "(16777216)", "first byte (10)", "stuck (10)"}) {
+       {"(2, 2)", "(1048576)", "(67108864)", "(2000000)", "(32)", "(1024)", "(64; 0: no limit)",
+        "(300)", "(16777216)", "first byte (10)", "stuck (10)"}) {
     EXPECT_NE(usage.find(shown), std::string::npos) << shown << "\n" << usage;
   }
   EXPECT_EQ(d.model.control_points.inner_count, 64u);
