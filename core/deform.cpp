@@ -153,10 +153,6 @@ bool is_identity(const Mat3f& frame) {
   return frame == identity3f;
 }
 
-bool same_pose(const PointPose& a, const PointPose& b) {
-  return a.position == b.position && a.frame == b.frame;
-}
-
 void check_offsets(const std::vector<std::uint32_t>& offsets, std::size_t count, std::size_t nnz,
                    const char* name) {
   if (offsets.size() != count + 1 || offsets.front() != 0 || offsets.back() != nnz ||
@@ -443,7 +439,7 @@ void ControlPointDeformer::update(std::span<const PoseChange> changes, float* po
   touched.resize(touched_count + most_touched);
   for (const PoseChange& change : changes) {
     const PointPose from = poses_[change.point];
-    if (same_pose(from, change.pose)) continue;
+    if (from == change.pose) continue;
     if (!is_identity(from.frame)) --framed_points_;
     poses_[change.point] = change.pose;
     refresh_point(change.point);

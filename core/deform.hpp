@@ -22,6 +22,9 @@ inline constexpr Mat3f identity3f{1, 0, 0, 0, 1, 0, 0, 0, 1};
 struct PointPose {
   Vec3f position{0, 0, 0};
   Mat3f frame = identity3f;
+
+  /// The same pose: every component equal (exactly).
+  bool operator==(const PointPose&) const = default;
 };
 
 /// One control point's new pose.

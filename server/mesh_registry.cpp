@@ -53,11 +53,6 @@ void trim_heap() {
 #endif
 }
 
-SharedText shared_json(const json& value) {
-  return std::make_shared<const std::string>(
-      value.dump(-1, ' ', false, json::error_handler_t::replace));
-}
-
 SharedText shared_bytes(std::string bytes) {
   return std::make_shared<const std::string>(std::move(bytes));
 }
@@ -109,6 +104,11 @@ double seconds_since(std::chrono::steady_clock::time_point start) {
 }
 
 }  // namespace
+
+SharedText shared_json(const json& value) {
+  return std::make_shared<const std::string>(
+      value.dump(-1, ' ', false, json::error_handler_t::replace));
+}
 
 MeshEntry::MeshEntry(ServerContext& context, std::string id, std::string source,
                      std::uint64_t fingerprint, std::size_t vertices, std::size_t faces,

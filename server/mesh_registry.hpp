@@ -32,6 +32,10 @@ class MeshEntry;
 
 using SharedText = std::shared_ptr<const std::string>;
 
+/// `value` serialised once, to be shared by every session it goes to (compact; text that is not
+/// UTF-8 is replaced, so it never throws on message content).
+SharedText shared_json(const nlohmann::json& value);
+
 /// One message to a WebSocket client, shared by every client it goes to.
 struct Outgoing {
   SharedText data;

@@ -12,10 +12,6 @@ namespace {
 
 using nlohmann::json;
 
-bool same_pose(const PointPose& a, const PointPose& b) {
-  return a.position == b.position && a.frame == b.frame;
-}
-
 CommandOutcome failed(const protocol::ParsedCommand& command, std::string_view code,
                       std::string message) {
   CommandOutcome outcome;
@@ -48,7 +44,7 @@ CommandOutcome run_command(MeshEditor& editor, const protocol::ParsedCommand& co
     outcome.points = json::array();
     for (std::uint32_t j = 0; j < last_poses.size(); ++j) {
       const PointPose& pose = editor.pose(j);
-      if (!same_pose(pose, last_poses[j])) {
+      if (pose != last_poses[j]) {
         last_poses[j] = pose;
         outcome.points.push_back(protocol::pose_json(j, pose));
       }

@@ -19,11 +19,6 @@ namespace beast = boost::beast;
 namespace websocket = beast::websocket;
 namespace net = boost::asio;
 
-SharedText shared_json(const json& value) {
-  return std::make_shared<const std::string>(
-      value.dump(-1, ' ', false, json::error_handler_t::replace));
-}
-
 /// Replies waiting for a client that does not read: stop reading its requests past this.
 constexpr std::size_t max_queued_replies = 1024;
 
