@@ -77,11 +77,6 @@ class SharedMessage {
   SharedText v1_, v2_;
 };
 
-json with_id(json reply, const json& request_id) {
-  if (!request_id.is_null()) reply["id"] = request_id;
-  return reply;
-}
-
 Delivery plain(std::shared_ptr<MeshEntry> mesh, const json& message, protocol::WireForm form,
                bool completes) {
   Delivery d;
@@ -180,44 +175,41 @@ MeshState MeshEntry::state() const {
   return state_;
 }
 
-json MeshEntry::summary() const {
+protocol::MeshSummary MeshEntry::summary_fields() const {
   std::lock_guard lock(mutex_);
-  std::size_t clients = 0;
-  for (const auto& s : sessions_) clients += s.session.expired() ? 0 : 1;
-  json j{{"id", id_},
-         {"state", state_name(state_)},
-         {"progress", state_ == MeshState::precomputing ? progress_.overall : 1.0},
-         {"vertices", vertices_},
-         {"faces", faces_},
-         {"control_points", control_points_},
-         {"revision", revision_},
-         {"clients", clients},
-         {"source", source_},
-         {"stored", store_ != nullptr}};
+  protocol::MeshSummary m;
+  m.id = id_;
+  m.state = state_name(state_);
+  m.progress = state_ == MeshState::precomputing ? progress_.overall : 1.0;
+  m.vertices = vertices_;
+  m.faces = faces_;
+  m.control_points = control_points_;
+  m.revision = revision_;
+  for (const auto& s : sessions_) m.clients += s.session.expired() ? 0 : 1;
+  m.source = source_;
+  m.stored = store_ != nullptr;
   if (state_ == MeshState::precomputing) {
-    j["stage"] = progress_.stage;
-    j["stage_progress"] = progress_.fraction;
+    m.stage = progress_.stage;
+    m.stage_progress = progress_.fraction;
     // A job the lane has just taken is out of the queue before its first stage is reported:
     // it is still "queued" but has no position (documented minimum 1), so none is given.
     if (progress_.stage == "queued") {
       if (const std::size_t position = context_.lane.queue_position(id_); position > 0) {
-        j["queue_position"] = position;
+        m.queue_position = position;
       }
     }
   }
-  if (recovered_at_) j["recovered_at_revision"] = *recovered_at_;
-  if (failure_) j["error"] = {{"code", failure_->code}, {"message", failure_->message}};
-  return j;
+  m.recovered_at_revision = recovered_at_;
+  if (failure_) m.error = *failure_;
+  return m;
+}
+
+json MeshEntry::summary() const {
+  return protocol::mesh_summary_json(summary_fields());
 }
 
 json MeshEntry::state_json() const {
-  json j = summary();
-  json out{
-      {"type", "mesh_state"}, {"mesh", id_}, {"state", j["state"]}, {"progress", j["progress"]}};
-  for (const char* key : {"stage", "stage_progress", "queue_position", "error"}) {
-    if (j.contains(key)) out[key] = j[key];
-  }
-  return out;
+  return protocol::mesh_state_json(summary_fields());
 }
 
 std::vector<std::shared_ptr<WsSession>> MeshEntry::subscribers() const {
@@ -617,12 +609,7 @@ void MeshEntry::open(std::shared_ptr<WsSession> session, json request_id) {
       session->deliver(std::move(d));
       return;
     }
-    const json reply = with_id(json{{"type", "reply"},
-                                    {"op", "open"},
-                                    {"ok", true},
-                                    {"mesh", self->id_},
-                                    {"state", state_name(state)}},
-                               request_id);
+    const json reply = protocol::open_reply_json(self->id_, state_name(state), request_id);
     Delivery first = plain(self, reply, session->wire_form(), true);
     if (state == MeshState::ready) {
       self->send_opened(session, std::move(first));
@@ -659,12 +646,10 @@ void MeshEntry::request_full_state(std::shared_ptr<WsSession> session) {
     d.kind = Delivery::Kind::full_state;
     d.mesh = self;
     d.revision = d.base_revision = self->revision_;
-    d.items.push_back({shared_message(json{{"type", "state"},
-                                           {"mesh", self->id_},
-                                           {"revision", self->revision_},
-                                           {"points", std::move(points)}},
-                                      session->wire_form()),
-                       false, true});
+    d.items.push_back(
+        {shared_message(protocol::state_message_json(self->id_, self->revision_, std::move(points)),
+                        session->wire_form()),
+         false, true});
     d.items.push_back({self->full_frame_, true, true});
     self->send_ordered([session, d = std::move(d)]() mutable { session->deliver(std::move(d)); });
   });
@@ -896,14 +881,8 @@ void MeshEntry::drain() {
       for (const std::uint32_t j : changed_points) {
         if (j < last_poses_.size()) points.push_back(protocol::pose_json(j, last_poses_[j]));
       }
-      update.emplace(json{{"type", "update"},
-                          {"mesh", id_},
-                          {"revision", revision},
-                          {"base_revision", before},
-                          {"by", last_by},
-                          {"commands", std::move(applied)},
-                          {"changed", changed},
-                          {"points", std::move(points)}});
+      update.emplace(protocol::update_json(
+          {id_, revision, before, last_by, std::move(applied), changed, std::move(points)}));
     }
     for (auto& s : subs) {
       Delivery d;
@@ -1083,7 +1062,7 @@ void MeshEntry::mark_deleted(std::function<void(std::optional<protocol::Error>)>
       std::lock_guard lock(self->mutex_);
       self->sessions_.clear();
     }
-    const json notice{{"type", "mesh_state"}, {"mesh", self->id_}, {"state", "deleted"}};
+    const json notice = protocol::mesh_deleted_json(self->id_);
     for (const auto& s : subs) {
       Delivery d = plain(self, notice, s->wire_form(), false);
       d.kind = Delivery::Kind::deleted;

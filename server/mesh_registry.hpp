@@ -22,6 +22,7 @@
 #include "core/mesh_io.hpp"
 #include "protocol/command_json.hpp"
 #include "protocol/error.hpp"
+#include "protocol/server_messages.hpp"
 #include "server/mesh_store.hpp"
 
 namespace deformd::server {
@@ -217,6 +218,8 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   void send_opened(const std::shared_ptr<WsSession>& session, Delivery reply_first);
   nlohmann::json metadata_json() const;
   nlohmann::json state_json() const;
+  /// What summary() and state_json() tell, read under the lock.
+  protocol::MeshSummary summary_fields() const;
 
   ServerContext& context_;
   const std::string id_;

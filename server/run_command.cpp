@@ -6,6 +6,7 @@
 #include <string>
 
 #include "protocol/messages.hpp"
+#include "protocol/server_messages.hpp"
 
 namespace deformd::server {
 namespace {
@@ -51,14 +52,9 @@ CommandOutcome run_command(MeshEditor& editor, const protocol::ParsedCommand& co
     }
     outcome.changed =
         outcome.result.all_changed ? editor.positions().size() / 3 : outcome.result.changed.size();
-    outcome.reply = json{{"type", "reply"},
-                         {"ok", true},
-                         {"op", op_name(command.command.body)},
-                         {"mesh", mesh_id},
-                         {"revision", editor.revision()},
-                         {"changed", outcome.changed},
-                         {"points", outcome.points}};
-    if (!command.request_id.is_null()) outcome.reply["id"] = command.request_id;
+    outcome.reply =
+        protocol::edit_reply_json(op_name(command.command.body), mesh_id, editor.revision(),
+                                  outcome.changed, outcome.points, command.request_id);
     return outcome;
   } catch (const std::exception& e) {
     return failed(command, protocol::error_code::internal,

@@ -9,6 +9,7 @@
 #include "protocol/client_message.hpp"
 #include "protocol/frames.hpp"
 #include "protocol/messages.hpp"
+#include "protocol/server_messages.hpp"
 #include "server/http_session.hpp"
 
 namespace deformd::server {
@@ -211,49 +212,35 @@ void WsSessionOn<Stream>::handle_message(std::string_view text) {
 template <class Stream>
 void WsSessionOn<Stream>::handle_session_request(const protocol::SessionRequest& request) {
   const json& request_id = request.request_id;
-  auto with_id = [&](json reply) {
-    reply["type"] = "reply";
-    if (!request_id.is_null()) reply["id"] = request_id;
-    return reply;
-  };
   const ServerOptions& o = context_.options;
   if (const auto* hello = std::get_if<protocol::HelloRequest>(&request.body)) {
     if (hello->version) {
       form_.store(protocol::wire_form_of(*hello->version), std::memory_order_release);
     }
-    const bool v2 = wire_form() == protocol::WireForm::v2;
-    json reply = with_id(
-        {{"op", "hello"},
-         {"version", v2 ? 2 : 1},
-         {"versions", {protocol::oldest_protocol_version, protocol::newest_protocol_version}},
-         {"server", "deformd " DEFORMD_VERSION},
-         {"session", id_},
-         {"role", role_name(access_.role)},
-         {"limits",
-          {{"max_message_bytes", o.max_message_bytes},
-           {"max_upload_bytes", o.max_upload_bytes},
-           {"max_vertices", o.max_vertices},
-           {"max_meshes", o.max_meshes},
-           {"max_connections", o.max_connections},
-           {"max_connections_per_address", o.max_connections_per_address},
-           {"max_pending_commands", o.max_pending_commands},
-           {"max_inflight_commands", o.max_inflight_commands},
-           {"max_lag_ms", o.max_lag_ms},
-           {"max_send_queue_bytes", o.max_send_queue_bytes},
-           {"idle_timeout", o.idle_timeout_seconds},
-           {"first_request_timeout", o.first_request_timeout_seconds},
-           {"max_memory", o.max_memory_bytes},
-           {"command_time_budget", o.command_time_budget_seconds}}}});
-    if (!v2) {
-      reply["deprecated"] = "protocol version 1 is accepted until " +
-                            std::string(protocol::version_1_accepted_until) +
-                            "; send {\"op\":\"hello\",\"version\":2}";
-    }
-    reply_now(std::move(reply));
+    protocol::HelloReply hello_reply;
+    hello_reply.version = wire_form() == protocol::WireForm::v2 ? 2 : 1;
+    hello_reply.server = "deformd " DEFORMD_VERSION;
+    hello_reply.session = id_;
+    hello_reply.role = std::string(role_name(access_.role));
+    hello_reply.limits = {{"max_message_bytes", o.max_message_bytes},
+                          {"max_upload_bytes", o.max_upload_bytes},
+                          {"max_vertices", o.max_vertices},
+                          {"max_meshes", o.max_meshes},
+                          {"max_connections", o.max_connections},
+                          {"max_connections_per_address", o.max_connections_per_address},
+                          {"max_pending_commands", o.max_pending_commands},
+                          {"max_inflight_commands", o.max_inflight_commands},
+                          {"max_lag_ms", o.max_lag_ms},
+                          {"max_send_queue_bytes", o.max_send_queue_bytes},
+                          {"idle_timeout", o.idle_timeout_seconds},
+                          {"first_request_timeout", o.first_request_timeout_seconds},
+                          {"max_memory", o.max_memory_bytes},
+                          {"command_time_budget", o.command_time_budget_seconds}};
+    reply_now(protocol::hello_reply_json(hello_reply, request_id));
   } else if (std::holds_alternative<protocol::ListRequest>(request.body)) {
     json meshes = json::array();
     for (const auto& entry : context_.registry.list()) meshes.push_back(entry->summary());
-    reply_now(with_id({{"op", "list"}, {"meshes", std::move(meshes)}}));
+    reply_now(protocol::list_reply_json(std::move(meshes), request_id));
   } else if (const auto* open = std::get_if<protocol::OpenRequest>(&request.body)) {
     const std::optional<std::string> name =
         open->mesh.empty() ? url_mesh_ : std::optional<std::string>(open->mesh);
@@ -290,7 +277,7 @@ void WsSessionOn<Stream>::handle_session_request(const protocol::SessionRequest&
   } else {
     json name = open_mesh_ ? json(open_mesh_->id()) : json(nullptr);
     close_open_mesh();
-    reply_now(with_id({{"op", "close"}, {"ok", true}, {"mesh", std::move(name)}}));
+    reply_now(protocol::close_reply_json(name, request_id));
   }
 }
 

@@ -2,6 +2,7 @@ deformd_add_test(test_protocol_command_json command_json_test.cpp LIBS deformd::
 deformd_add_test(test_protocol_frames frames_test.cpp LIBS deformd::protocol)
 deformd_add_test(test_protocol_messages messages_test.cpp LIBS deformd::protocol)
 deformd_add_test(test_protocol_model_options model_options_test.cpp LIBS deformd::protocol)
+deformd_add_test(test_protocol_server_messages server_messages_test.cpp LIBS deformd::protocol)
 deformd_add_test(test_protocol_wire_json wire_json_test.cpp LIBS deformd::protocol)
 deformd_add_test(test_protocol_wire_form wire_form_test.cpp LIBS deformd::protocol)
 deformd_add_test(test_protocol_client_message client_message_test.cpp LIBS deformd::protocol)
