@@ -31,39 +31,9 @@ std::string indexed(const std::string& path, std::size_t index) {
   return path + "[" + std::to_string(index) + "]";
 }
 
-/// Text from the wire echoed in a message: at most 64 bytes, cut at a UTF-8 code point
-/// boundary so that the message stays valid UTF-8 (json::dump throws on invalid UTF-8).
-std::string echoed(std::string_view text) {
-  constexpr std::size_t max_bytes = 64;
-  std::size_t cut = text.size();
-  if (cut > max_bytes) {
-    cut = max_bytes;
-    while (cut > 0 && (static_cast<unsigned char>(text[cut]) & 0xC0) == 0x80) --cut;
-  }
-  std::string result(1, '"');
-  result.append(text.substr(0, cut));
-  if (cut < text.size()) result.append("...");
-  result.push_back('"');
-  return result;
-}
-
 const json* find(const json& object, std::string_view key) {
   const auto it = object.find(std::string(key));
   return it == object.end() ? nullptr : &*it;
-}
-
-/// Rejects any field of `object` not in `allowed`.
-Status check_fields(const json& object, const std::string& path,
-                    std::initializer_list<std::string_view> allowed) {
-  for (const auto& [key, value] : object.items()) {
-    bool known = false;
-    for (const std::string_view name : allowed) known = known || key == name;
-    if (!known) {
-      return make_error(error_code::bad_argument,
-                        (path.empty() ? "" : path + ": ") + "unknown field " + echoed(key));
-    }
-  }
-  return std::nullopt;
 }
 
 Status expect_object(const json& value, const std::string& path) {
@@ -369,7 +339,7 @@ Status read_body(const json& message, const CommandLimits& limits, PointField fo
     body.emplace<ResetCommand>();
   } else {
     return make_error(error_code::unknown_op,
-                      "op: unknown " + echoed(name) +
+                      "op: unknown \"" + shown(name) + "\"" +
                           " (expected move, rotate, scale, twist, undo, redo or reset)");
   }
   return check_fields(message, "", {"op", "gesture", "id"});

@@ -18,18 +18,6 @@ Error bad_argument(std::string message) {
   return make_error("bad_argument", std::move(message));
 }
 
-std::optional<Error> check_fields(const json& message,
-                                  std::initializer_list<std::string_view> allowed) {
-  for (const auto& [key, value] : message.items()) {
-    bool known = false;
-    for (std::string_view name : allowed) known = known || key == name;
-    if (!known) {
-      return bad_argument("unknown field \"" + shown(key) + "\"");
-    }
-  }
-  return std::nullopt;
-}
-
 json vec3(const float* v) {
   return json::array({v[0], v[1], v[2]});
 }
@@ -38,13 +26,6 @@ json vec3(const Vec3d& v) {
 }
 
 }  // namespace
-
-std::string shown(std::string_view text) {
-  std::string out;
-  for (char c : text.substr(0, 64)) out += (c >= 0x20 && c <= 0x7e) ? c : '?';
-  if (text.size() > 64) out += "...";
-  return out;
-}
 
 bool is_session_op(std::string_view op) {
   return op == "hello" || op == "list" || op == "open" || op == "close" || op == "ack";
@@ -60,7 +41,7 @@ Result<SessionRequest> parse_session_request(const json& message) {
   }
   const std::string op = message.at("op").get<std::string>();
   if (op == "hello") {
-    if (auto error = check_fields(message, {"op", "id", "version"})) return *error;
+    if (auto error = check_fields(message, "", {"op", "id", "version"})) return *error;
     const auto it = message.find("version");
     if (it != message.end()) {
       if (!it->is_number_integer()) return bad_argument("version: expected an integer");
@@ -78,10 +59,10 @@ Result<SessionRequest> parse_session_request(const json& message) {
       request.body = HelloRequest{};
     }
   } else if (op == "list") {
-    if (auto error = check_fields(message, {"op", "id"})) return *error;
+    if (auto error = check_fields(message, "", {"op", "id"})) return *error;
     request.body = ListRequest{};
   } else if (op == "open") {
-    if (auto error = check_fields(message, {"op", "id", "mesh"})) return *error;
+    if (auto error = check_fields(message, "", {"op", "id", "mesh"})) return *error;
     OpenRequest open;
     if (const auto it = message.find("mesh"); it != message.end()) {
       if (!it->is_string() || !is_valid_mesh_id(it->get_ref<const std::string&>())) {
@@ -92,7 +73,7 @@ Result<SessionRequest> parse_session_request(const json& message) {
     request.body = std::move(open);
   } else if (op == "ack") {
     // No id: an ack is never answered (but when it is refused).
-    if (auto error = check_fields(message, {"op", "mesh", "revision"})) return *error;
+    if (auto error = check_fields(message, "", {"op", "mesh", "revision"})) return *error;
     const auto mesh = message.find("mesh");
     if (mesh == message.end() || !mesh->is_string() ||
         !is_valid_mesh_id(mesh->get_ref<const std::string&>())) {
@@ -107,7 +88,7 @@ Result<SessionRequest> parse_session_request(const json& message) {
     request.body.emplace<AckRequest>(
         AckRequest{mesh->get<std::string>(), revision->get<std::uint64_t>()});
   } else {
-    if (auto error = check_fields(message, {"op", "id"})) return *error;
+    if (auto error = check_fields(message, "", {"op", "id"})) return *error;
     request.body = CloseRequest{};
   }
   return request;

@@ -19,6 +19,7 @@
 #include "core/model.hpp"
 #include "protocol/error.hpp"
 #include "protocol/model_options.hpp"
+#include "protocol/wire_json.hpp"
 
 namespace deformd::protocol {
 
@@ -69,10 +70,6 @@ struct SessionRequest {
   SessionRequestBody body;
   nlohmann::json request_id;  ///< null when absent
 };
-
-/// Wire text to quote in an error message: printable ASCII only (other bytes become '?'), at
-/// most 64 bytes (then "..."), so the message is valid UTF-8 whatever the input.
-std::string shown(std::string_view text);
 
 /// True when `op` is hello, list, open, close or ack.
 bool is_session_op(std::string_view op);

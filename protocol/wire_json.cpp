@@ -1,6 +1,7 @@
 #include "protocol/wire_json.hpp"
 
 #include <exception>
+#include <initializer_list>
 #include <string>
 #include <utility>
 #include <vector>
@@ -104,8 +105,8 @@ class WireJsonBuilder final : public nlohmann::json_sax<json> {
 
   bool open(json container) {
     if (static_cast<int>(levels_.size()) >= max_depth_) {
-      error_ = make_error(error_code::bad_json, "JSON nested deeper than " +
-                                                    std::to_string(max_depth_) + " levels");
+      error_ = make_error(error_code::bad_json,
+                          "JSON nested deeper than " + std::to_string(max_depth_) + " levels");
       return false;
     }
     json* placed = place(std::move(container));
@@ -145,6 +146,26 @@ Result<json> parse_wire_json(std::string_view text, const WireJsonLimits& limits
   } catch (const std::exception& error) {
     return make_error(error_code::internal, std::string("reading JSON failed: ") + error.what());
   }
+}
+
+std::string shown(std::string_view text) {
+  std::string out;
+  for (char c : text.substr(0, 64)) out += (c >= 0x20 && c <= 0x7e) ? c : '?';
+  if (text.size() > 64) out += "...";
+  return out;
+}
+
+std::optional<Error> check_fields(const nlohmann::json& object, std::string_view path,
+                                  std::initializer_list<std::string_view> allowed) {
+  for (const auto& [key, value] : object.items()) {
+    bool known = false;
+    for (const std::string_view name : allowed) known = known || key == name;
+    if (!known) {
+      return make_error("bad_argument", (path.empty() ? std::string() : std::string(path) + ": ") +
+                                            "unknown field \"" + shown(key) + "\"");
+    }
+  }
+  return std::nullopt;
 }
 
 }  // namespace deformd::protocol

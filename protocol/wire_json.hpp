@@ -3,6 +3,9 @@
 // nlohmann::json value: the one complete defence every entry point shares.
 
 #include <cstddef>
+#include <initializer_list>
+#include <optional>
+#include <string>
 #include <string_view>
 
 #include <nlohmann/json.hpp>
@@ -26,5 +29,16 @@ struct WireJsonLimits {
 ///   where it is: "points[0].to[1]: number out of range" ("(top level)" for a bare number).
 /// Duplicate keys: the last one wins (as nlohmann's own parser does).
 Result<nlohmann::json> parse_wire_json(std::string_view text, const WireJsonLimits& limits = {});
+
+/// Wire text to quote in an error message: printable ASCII only (other bytes become '?'), at
+/// most 64 bytes (then "..."), so the message is valid UTF-8 whatever the input. The one
+/// sanitiser of protocol/: every name or value from the wire quoted in a message goes through it.
+std::string shown(std::string_view text);
+
+/// The one field checker of protocol/: bad_argument "PATH: unknown field \"NAME\"" (no
+/// "PATH: " when `path` is empty; NAME through shown()) for the first member of `object` whose
+/// name is not in `allowed`, else nullopt. `object` must be an object. Never throws.
+std::optional<Error> check_fields(const nlohmann::json& object, std::string_view path,
+                                  std::initializer_list<std::string_view> allowed);
 
 }  // namespace deformd::protocol

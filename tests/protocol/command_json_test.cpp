@@ -279,13 +279,15 @@ TEST(CommandJson, EnforcesSizeLimits) {
 }
 
 TEST(CommandJson, UnknownFieldNamesAreEchoedAsValidUtf8) {
-  // A 100-byte key of 2-byte characters: the echo is cut on a character boundary.
+  // A 100-byte key of 2-byte characters: quoted as printable ASCII (shown(): '?' for each
+  // other byte), cut at 64 bytes, as every message quotes wire text.
   std::string key;
   for (int i = 0; i < 50; ++i) key += "\xc3\xa9";
   const Error error = parse_error(R"({"op":"undo",")" + key + R"(":1})");
   EXPECT_EQ(error.code, error_code::bad_argument);
   EXPECT_NO_THROW((void)error_json(error, nullptr).dump());
-  EXPECT_LT(error.message.size(), 120u);
+  EXPECT_EQ(error.message, "unknown field \"" + std::string(64, '?') + "...\"");
+  EXPECT_EQ(parse_error(R"({"op":"tw\u00efst"})").message.rfind("op: unknown \"tw??st\" (", 0), 0u);
 }
 
 TEST(CommandJson, RequestIdOfAndErrorJson) {
