@@ -372,65 +372,91 @@ TwistRegion paper_region(const float* positions, std::size_t vertex_count, const
   return region;
 }
 
-TwistRegion automatic_region(const float* positions, std::size_t vertex_count,
-                             const std::vector<std::uint32_t>& triangles, const TwistAxis& axis,
-                             const TwistRegionOptions& o, const std::vector<char>& pass) {
-  const AxisLine line = axis_line(axis);
-  auto passes = [&](std::uint32_t v) { return pass.empty() || pass[v] != 0; };
+/// True when vertex v passes the masks (`pass` empty: no mask, every vertex passes).
+bool passes_masks(const std::vector<char>& pass, std::uint32_t v) {
+  return pass.empty() || pass[v] != 0;
+}
+
+/// The axis parameter t of every vertex.
+std::vector<double> axis_parameters(const float* positions, std::size_t vertex_count,
+                                    const AxisLine& line) {
   std::vector<double> t(vertex_count);
   for (std::size_t v = 0; v < vertex_count; ++v) {
     t[v] = dot(sub(vertex_at(positions, static_cast<std::uint32_t>(v)), line.from), line.u) /
            line.length;
   }
-  // Every segment foot -> candidate lies in t >= min(lower, 1); only triangles reaching into
-  // that half-space can block one.
-  const double t_cut = std::min(o.lower_limit, 1.0);
-  auto faces_reaching = [&](double t_min) {
-    std::vector<std::uint32_t> faces;
-    for (std::size_t f = 0; 3 * f + 2 < triangles.size(); ++f) {
-      const std::uint32_t* c = triangles.data() + 3 * f;
-      if (std::max({t[c[0]], t[c[1]], t[c[2]]}) >= t_min) {
-        faces.push_back(static_cast<std::uint32_t>(f));
-      }
+  return t;
+}
+
+/// The triangles with a corner at t >= t_min (ascending ids).
+std::vector<std::uint32_t> faces_reaching(const std::vector<std::uint32_t>& triangles,
+                                          const std::vector<double>& t, double t_min) {
+  std::vector<std::uint32_t> faces;
+  for (std::size_t f = 0; 3 * f + 2 < triangles.size(); ++f) {
+    const std::uint32_t* c = triangles.data() + 3 * f;
+    if (std::max({t[c[0]], t[c[1]], t[c[2]]}) >= t_min) {
+      faces.push_back(static_cast<std::uint32_t>(f));
     }
-    return faces;
-  };
-  const std::vector<std::uint32_t> candidate_faces = faces_reaching(t_cut);
-  std::vector<std::uint32_t> candidates;
-  std::vector<std::uint32_t> local(vertex_count, no_index);
-  for (const std::uint32_t f : candidate_faces) {
+  }
+  return faces;
+}
+
+/// Step 1's candidates: the corners of `faces` with t >= lower that pass the masks, in the
+/// order met; local[v] is v's index among them (no_index for the others).
+struct Candidates {
+  std::vector<std::uint32_t> vertices;
+  std::vector<std::uint32_t> local;
+};
+
+Candidates find_candidates(const std::vector<std::uint32_t>& triangles,
+                           const std::vector<std::uint32_t>& faces, const std::vector<double>& t,
+                           double lower, const std::vector<char>& pass) {
+  Candidates c;
+  c.local.assign(t.size(), no_index);
+  for (const std::uint32_t f : faces) {
     for (int k = 0; k < 3; ++k) {
       const std::uint32_t v = triangles[3 * std::size_t{f} + k];
-      if (local[v] == no_index && t[v] >= o.lower_limit && passes(v)) {
-        local[v] = static_cast<std::uint32_t>(candidates.size());
-        candidates.push_back(v);
+      if (c.local[v] == no_index && t[v] >= lower && passes_masks(pass, v)) {
+        c.local[v] = static_cast<std::uint32_t>(c.vertices.size());
+        c.vertices.push_back(v);
       }
     }
   }
-  TwistRegion region;
-  if (candidates.empty()) return region;
-  // Area-weighted normals of the candidates (all their triangles are candidate faces).
-  std::vector<Vec3d> normal(candidates.size(), Vec3d{0, 0, 0});
-  for (const std::uint32_t f : candidate_faces) {
+  return c;
+}
+
+/// Area-weighted normals of the candidates (all their triangles are among `faces`).
+std::vector<Vec3d> candidate_normals(const float* positions,
+                                     const std::vector<std::uint32_t>& triangles,
+                                     const std::vector<std::uint32_t>& faces,
+                                     const Candidates& candidates) {
+  std::vector<Vec3d> normal(candidates.vertices.size(), Vec3d{0, 0, 0});
+  for (const std::uint32_t f : faces) {
     const std::uint32_t* c = triangles.data() + 3 * std::size_t{f};
     const Vec3d a = vertex_at(positions, c[0]);
     const Vec3d n = cross(sub(vertex_at(positions, c[1]), a), sub(vertex_at(positions, c[2]), a));
     for (int k = 0; k < 3; ++k) {
-      const std::uint32_t l = local[c[k]];
+      const std::uint32_t l = candidates.local[c[k]];
       if (l == no_index) continue;
       for (int j = 0; j < 3; ++j) normal[l][j] += n[j];
     }
   }
-  const TriangleGrid grid(positions, triangles, candidate_faces);
+  return normal;
+}
+
+/// Step 2: which candidates are seen from their foot on the axis (1) and which not (0).
+std::vector<char> seen_candidates(const float* positions, const AxisLine& line,
+                                  const std::vector<double>& t, const Candidates& candidates,
+                                  const std::vector<Vec3d>& normal, const TriangleGrid& grid) {
   // Feet stay a little inside the axis ends, which users often put on the surface (an end cap
   // would otherwise be seen edge-on from a foot in its own plane).
   constexpr double foot_margin = 1e-3;
-  std::vector<char> seen(candidates.size(), 0);
+  std::vector<char> seen(candidates.vertices.size(), 0);
   tbb::parallel_for(
-      tbb::blocked_range<std::size_t>(0, candidates.size(), 256),
+      tbb::blocked_range<std::size_t>(0, candidates.vertices.size(), 256),
       [&](const tbb::blocked_range<std::size_t>& r) {
         for (std::size_t i = r.begin(); i < r.end(); ++i) {
-          const std::uint32_t v = candidates[i];
+          const std::uint32_t v = candidates.vertices[i];
           const Vec3d q = vertex_at(positions, v);
           const double foot_t = std::clamp(t[v], foot_margin, 1 - foot_margin) * line.length;
           const Vec3d foot{line.from[0] + line.u[0] * foot_t, line.from[1] + line.u[1] * foot_t,
@@ -443,90 +469,99 @@ TwistRegion automatic_region(const float* positions, std::size_t vertex_count,
           }
         }
       });
-  // Falloff width: given, or the mean distance to the axis of the seen vertices between the
-  // axis ends (of all seen vertices if none is between them).
-  double falloff = o.falloff;
-  if (falloff < 0) {
-    double sum = 0, sum_all = 0;
-    std::size_t count = 0, count_all = 0;
-    for (std::size_t i = 0; i < candidates.size(); ++i) {
-      if (!seen[i]) continue;
-      const std::uint32_t v = candidates[i];
-      const Vec3d w = sub(vertex_at(positions, v), line.from);
-      const double s = dot(w, line.u);
-      const double r = std::sqrt(std::max(0.0, dot(w, w) - s * s));
-      sum_all += r;
-      ++count_all;
-      if (t[v] >= 0 && t[v] <= 1) {
-        sum += r;
-        ++count;
-      }
-    }
-    falloff = count > 0 ? sum / count : count_all > 0 ? sum_all / count_all : 0;
-  }
-  // Weight 1: seen, plus the part past `to` joined to them through candidates with t > 1.
-  std::vector<double> weight(vertex_count, 0.0);
-  std::vector<std::uint32_t> queue;
-  for (std::size_t i = 0; i < candidates.size(); ++i) {
-    if (seen[i]) {
-      weight[candidates[i]] = 1;
-      queue.push_back(candidates[i]);
+  return seen;
+}
+
+/// The automatic falloff width: the mean distance to the axis of the seen vertices between the
+/// axis ends (of all seen vertices if none is between them; 0 if none is seen).
+double automatic_falloff(const float* positions, const AxisLine& line, const std::vector<double>& t,
+                         const Candidates& candidates, const std::vector<char>& seen) {
+  double sum = 0, sum_all = 0;
+  std::size_t count = 0, count_all = 0;
+  for (std::size_t i = 0; i < candidates.vertices.size(); ++i) {
+    if (!seen[i]) continue;
+    const std::uint32_t v = candidates.vertices[i];
+    const Vec3d w = sub(vertex_at(positions, v), line.from);
+    const double s = dot(w, line.u);
+    const double r = std::sqrt(std::max(0.0, dot(w, w) - s * s));
+    sum_all += r;
+    ++count_all;
+    if (t[v] >= 0 && t[v] <= 1) {
+      sum += r;
+      ++count;
     }
   }
-  if (queue.empty()) return region;
-  // A geodesic distance >= the distance along the axis: the band lies in t >= t_cut - margin.
-  const Incidence inc =
-      incidence(triangles, faces_reaching(t_cut - falloff / line.length), vertex_count);
-  for (std::size_t head = 0; head < queue.size(); ++head) {
-    const std::uint32_t v = queue[head];
+  return count > 0 ? sum / count : count_all > 0 ? sum_all / count_all : 0;
+}
+
+/// Step 3: adds to `full` (weight 1 in `weight`) the candidates with t > 1 joined by edges to
+/// one of them through such candidates (breadth first, appended in the order reached).
+void join_past_to(const std::vector<std::uint32_t>& triangles, const Incidence& inc,
+                  const std::vector<double>& t, const Candidates& candidates,
+                  std::vector<double>& weight, std::vector<std::uint32_t>& full) {
+  for (std::size_t head = 0; head < full.size(); ++head) {
+    const std::uint32_t v = full[head];
     for (std::uint32_t j = inc.offsets[v]; j < inc.offsets[v + 1]; ++j) {
       const std::uint32_t* c = triangles.data() + 3 * std::size_t{inc.faces[j]};
       for (int k = 0; k < 3; ++k) {
         const std::uint32_t n = c[k];
-        if (weight[n] == 0 && t[n] > 1 && local[n] != no_index) {
+        if (weight[n] == 0 && t[n] > 1 && candidates.local[n] != no_index) {
           weight[n] = 1;
-          queue.push_back(n);
+          full.push_back(n);
         }
       }
     }
   }
-  // The band: Dijkstra along edges from the weight-1 vertices, up to `falloff`.
+}
+
+/// Step 4, the band: Dijkstra along edges from the weight-1 vertices `full`, up to `falloff`
+/// (> 0), over vertices that pass the masks; sets their weight to 1 - smoothstep(g / falloff)
+/// and returns them in the order first reached.
+std::vector<std::uint32_t> falloff_band(const float* positions,
+                                        const std::vector<std::uint32_t>& triangles,
+                                        const Incidence& inc, const std::vector<char>& pass,
+                                        double falloff, const std::vector<std::uint32_t>& full,
+                                        std::vector<double>& weight) {
   std::vector<std::uint32_t> band;
-  if (falloff > 0) {
-    std::vector<double> dist(vertex_count, std::numeric_limits<double>::infinity());
-    using Entry = std::pair<double, std::uint32_t>;
-    std::priority_queue<Entry, std::vector<Entry>, std::greater<>> heap;
-    auto relax = [&](std::uint32_t from, double base) {
-      const Vec3d p = vertex_at(positions, from);
-      for (std::uint32_t j = inc.offsets[from]; j < inc.offsets[from + 1]; ++j) {
-        const std::uint32_t* c = triangles.data() + 3 * std::size_t{inc.faces[j]};
-        for (int k = 0; k < 3; ++k) {
-          const std::uint32_t n = c[k];
-          if (weight[n] == 1 || !passes(n)) continue;
-          const double g = base + norm(sub(vertex_at(positions, n), p));
-          if (g < dist[n] && g < falloff) {
-            if (dist[n] == std::numeric_limits<double>::infinity()) band.push_back(n);
-            dist[n] = g;
-            heap.emplace(g, n);
-          }
+  std::vector<double> dist(weight.size(), std::numeric_limits<double>::infinity());
+  using Entry = std::pair<double, std::uint32_t>;
+  std::priority_queue<Entry, std::vector<Entry>, std::greater<>> heap;
+  auto relax = [&](std::uint32_t from, double base) {
+    const Vec3d p = vertex_at(positions, from);
+    for (std::uint32_t j = inc.offsets[from]; j < inc.offsets[from + 1]; ++j) {
+      const std::uint32_t* c = triangles.data() + 3 * std::size_t{inc.faces[j]};
+      for (int k = 0; k < 3; ++k) {
+        const std::uint32_t n = c[k];
+        if (weight[n] == 1 || !passes_masks(pass, n)) continue;
+        const double g = base + norm(sub(vertex_at(positions, n), p));
+        if (g < dist[n] && g < falloff) {
+          if (dist[n] == std::numeric_limits<double>::infinity()) band.push_back(n);
+          dist[n] = g;
+          heap.emplace(g, n);
         }
       }
-    };
-    for (const std::uint32_t v : queue) relax(v, 0);
-    while (!heap.empty()) {
-      const auto [g, v] = heap.top();
-      heap.pop();
-      if (g > dist[v]) continue;
-      relax(v, g);
     }
-    for (const std::uint32_t v : band) weight[v] = 1 - smoothstep(dist[v] / falloff);
+  };
+  for (const std::uint32_t v : full) relax(v, 0);
+  while (!heap.empty()) {
+    const auto [g, v] = heap.top();
+    heap.pop();
+    if (g > dist[v]) continue;
+    relax(v, g);
   }
-  std::vector<std::uint32_t> members = std::move(queue);
+  for (const std::uint32_t v : band) weight[v] = 1 - smoothstep(dist[v] / falloff);
+  return band;
+}
+
+/// The region of the weight-1 vertices and the band's vertices of weight > 0, ascending.
+TwistRegion collect_region(std::vector<std::uint32_t> full, const std::vector<std::uint32_t>& band,
+                           const std::vector<double>& t, const std::vector<double>& weight) {
   for (const std::uint32_t v : band) {
-    if (weight[v] > 0) members.push_back(v);
+    if (weight[v] > 0) full.push_back(v);
   }
-  std::sort(members.begin(), members.end());
-  region.vertices = std::move(members);
+  std::sort(full.begin(), full.end());
+  TwistRegion region;
+  region.vertices = std::move(full);
   region.t.reserve(region.vertices.size());
   region.weight.reserve(region.vertices.size());
   for (const std::uint32_t v : region.vertices) {
@@ -534,6 +569,43 @@ TwistRegion automatic_region(const float* positions, std::size_t vertex_count,
     region.weight.push_back(weight[v]);
   }
   return region;
+}
+
+/// The automatic mode's rule (TwistRegionMode::automatic, steps 1-4), stage by stage.
+TwistRegion automatic_region(const float* positions, std::size_t vertex_count,
+                             const std::vector<std::uint32_t>& triangles, const TwistAxis& axis,
+                             const TwistRegionOptions& o, const std::vector<char>& pass) {
+  const AxisLine line = axis_line(axis);
+  const std::vector<double> t = axis_parameters(positions, vertex_count, line);
+  // Every segment foot -> candidate lies in t >= min(lower, 1); only triangles reaching into
+  // that half-space can block one.
+  const double t_cut = std::min(o.lower_limit, 1.0);
+  const std::vector<std::uint32_t> candidate_faces = faces_reaching(triangles, t, t_cut);
+  const Candidates candidates = find_candidates(triangles, candidate_faces, t, o.lower_limit, pass);
+  if (candidates.vertices.empty()) return {};
+  const std::vector<Vec3d> normal =
+      candidate_normals(positions, triangles, candidate_faces, candidates);
+  const TriangleGrid grid(positions, triangles, candidate_faces);
+  const std::vector<char> seen = seen_candidates(positions, line, t, candidates, normal, grid);
+  const double falloff =
+      o.falloff >= 0 ? o.falloff : automatic_falloff(positions, line, t, candidates, seen);
+  // Weight 1: seen, plus the part past `to` joined to them through candidates with t > 1.
+  std::vector<double> weight(vertex_count, 0.0);
+  std::vector<std::uint32_t> full;
+  for (std::size_t i = 0; i < candidates.vertices.size(); ++i) {
+    if (seen[i]) {
+      weight[candidates.vertices[i]] = 1;
+      full.push_back(candidates.vertices[i]);
+    }
+  }
+  if (full.empty()) return {};
+  // A geodesic distance >= the distance along the axis: the band lies in t >= t_cut - margin.
+  const Incidence inc = incidence(
+      triangles, faces_reaching(triangles, t, t_cut - falloff / line.length), vertex_count);
+  join_past_to(triangles, inc, t, candidates, weight, full);
+  std::vector<std::uint32_t> band;
+  if (falloff > 0) band = falloff_band(positions, triangles, inc, pass, falloff, full, weight);
+  return collect_region(std::move(full), band, t, weight);
 }
 
 /// The angle profile of apply_twist in a form the per-frame loop inlines: theta(t) = start +
