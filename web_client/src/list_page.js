@@ -165,8 +165,41 @@ export class ListPage {
     this.refresh();
   }
 
-  /** Uploads one file and follows its precomputation until it is ready or failed. */
+  /**
+   * Uploads one file and follows its precomputation until it is ready or failed. Resolves with
+   * its record in hooks.uploads (state 'ready' or 'failed'); never rejects.
+   */
   async upload(file) {
+    const entry = this.addUploadEntry_(file);
+    const format = formatOfFileName(file.name);
+    const refusal = this.uploadRefusal_(file, format);
+    if (refusal) {
+      entry.fail(refusal);
+      return entry.record;
+    }
+    this.activeUploads++;
+    try {
+      const summary = await this.send_(file, format, entry);
+      entry.record.id = summary.id;
+      entry.label.textContent = `${file.name} → ${summary.id}`;
+      this.refresh();
+      const final = await this.follow_(summary, entry.show);
+      this.showOutcome_(file, summary, final, entry);
+    } catch (error) {
+      entry.fail(`Upload of "${file.name}" failed: ${describeError(error)}`);
+    } finally {
+      this.activeUploads--;
+      this.refresh();
+    }
+    return entry.record;
+  }
+
+  /**
+   * Adds the upload's record to hooks.uploads and its item (name, progress bar, message) to the
+   * top of the upload list. Returns them with show(state, text, progress) (a new phase:
+   * progress null is indeterminate) and fail(text) (the record and the item say it failed).
+   */
+  addUploadEntry_(file) {
     const record = { name: file.name, id: null, state: 'uploading', phases: [], error: null };
     this.hooks.uploads.push(record);
     const item = document.createElement('li');
@@ -196,63 +229,72 @@ export class ListPage {
       message.textContent = text;
       message.setAttribute('role', 'alert');
     };
-
-    const format = formatOfFileName(file.name);
-    if (this.access.readOnly) {
-      fail(`"${file.name}" was not uploaded: this access token is view only.`);
-      return record;
-    }
-    if (!format) {
-      fail(`"${file.name}" is not an OBJ, OFF, PLY or STL file (by its name), so it was not uploaded.`);
-      return record;
-    }
-    this.activeUploads++;
-    try {
-      const taken = new Set(this.meshes.map((m) => m.id));
-      const base = meshIdFromFileName(file.name);
-      let id = base;
-      for (let n = 2; taken.has(id) && n < 1000; ++n) id = `${base}-${n}`;
-      const modelOptions = {
-        inner: document.getElementById('upload-inner').value,
-        outer: document.getElementById('upload-outer').value,
-      };
-      show('uploading', 'Uploading… 0%', 0);
-      let summary;
-      const onProgress = (fraction) => show('uploading', `Uploading… ${Math.round(100 * fraction)}%`, fraction);
-      try {
-        summary = await this.api.upload(file, { format, id, modelOptions, onProgress });
-      } catch (error) {
-        if (error.code !== 'mesh_exists') throw error;
-        summary = await this.api.upload(file, { format, modelOptions, onProgress }); // server picks the id
-      }
-      record.id = summary.id;
-      label.textContent = `${file.name} → ${summary.id}`;
-      this.refresh();
-      const final = await this.follow_(summary, show);
-      if (final.state === 'ready') {
-        bar.hidden = true;
-        const open = document.createElement('a');
-        open.className = 'button';
-        open.href = `?mesh=${encodeURIComponent(summary.id)}`;
-        open.textContent = `Open ${summary.id}`;
-        open.addEventListener('click', (event) => {
-          if (event.button !== 0 || event.ctrlKey || event.metaKey || event.shiftKey) return;
-          event.preventDefault();
-          this.open(summary.id);
-        });
-        message.replaceChildren('Ready. ', open);
-      } else if (final.state === 'failed') {
-        fail(`The server could not prepare "${file.name}": ${describeError(final.error)}`);
-      }
-    } catch (error) {
-      fail(`Upload of "${file.name}" failed: ${describeError(error)}`);
-    } finally {
-      this.activeUploads--;
-      this.refresh();
-    }
-    return record;
+    return { record, label, bar, message, show, fail };
   }
 
+  /** Why `file` is not sent (a view-only token, or a name of no mesh format), or null. */
+  uploadRefusal_(file, format) {
+    if (this.access.readOnly) return `"${file.name}" was not uploaded: this access token is view only.`;
+    if (!format) return `"${file.name}" is not an OBJ, OFF, PLY or STL file (by its name), so it was not uploaded.`;
+    return null;
+  }
+
+  /** A mesh id for `fileName` that no listed mesh has: its name's id, else with -2, -3, ... */
+  freeMeshId_(fileName) {
+    const taken = new Set(this.meshes.map((m) => m.id));
+    const base = meshIdFromFileName(fileName);
+    let id = base;
+    for (let n = 2; taken.has(id) && n < 1000; ++n) id = `${base}-${n}`;
+    return id;
+  }
+
+  /**
+   * Sends the file with the form's model options under a free id, showing the upload's
+   * progress; if that id was taken meanwhile, again with the id left to the server. Resolves
+   * with the server's mesh summary; rejects with the API's error.
+   */
+  async send_(file, format, { show }) {
+    const id = this.freeMeshId_(file.name);
+    const modelOptions = {
+      inner: document.getElementById('upload-inner').value,
+      outer: document.getElementById('upload-outer').value,
+    };
+    show('uploading', 'Uploading… 0%', 0);
+    const onProgress = (fraction) => show('uploading', `Uploading… ${Math.round(100 * fraction)}%`, fraction);
+    try {
+      return await this.api.upload(file, { format, id, modelOptions, onProgress });
+    } catch (error) {
+      if (error.code !== 'mesh_exists') throw error;
+      return this.api.upload(file, { format, modelOptions, onProgress }); // server picks the id
+    }
+  }
+
+  /**
+   * Shows how the server's preparation ended: ready offers "Open ID" (in this tab), failed says
+   * why; any other state (the page went away meanwhile) changes nothing.
+   */
+  showOutcome_(file, summary, final, { bar, message, fail }) {
+    if (final.state === 'ready') {
+      bar.hidden = true;
+      const open = document.createElement('a');
+      open.className = 'button';
+      open.href = `?mesh=${encodeURIComponent(summary.id)}`;
+      open.textContent = `Open ${summary.id}`;
+      open.addEventListener('click', (event) => {
+        if (event.button !== 0 || event.ctrlKey || event.metaKey || event.shiftKey) return;
+        event.preventDefault();
+        this.open(summary.id);
+      });
+      message.replaceChildren('Ready. ', open);
+    } else if (final.state === 'failed') {
+      fail(`The server could not prepare "${file.name}": ${describeError(final.error)}`);
+    }
+  }
+
+  /**
+   * Polls the mesh until it is ready or failed (or the page goes), showing each precomputation
+   * stage and its progress. Resolves with the last summary.
+   */
   async follow_(summary, show) {
     let current = summary;
     for (;;) {
