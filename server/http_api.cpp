@@ -159,11 +159,11 @@ void serve_static(ServerContext& context, const HttpRequest& req, std::string_vi
   respond(text_response(200, std::move(body), content_type_of_file(file), v));
 }
 
-/// Reads an upload's mesh and starts its precompute (on the upload lane).
-void store_upload(ServerContext& context, const std::string& id, MeshFormat format,
-                  const ModelOptions& options, std::uint64_t fingerprint, const std::string& body,
-                  unsigned v, const Respond& respond) {
-  const auto start = std::chrono::steady_clock::now();
+/// Reads an upload's mesh within the server's limits, holding the read's memory (4 bytes per
+/// byte read) from --max-memory while it runs: too_large over a limit or the budget, bad_mesh for
+/// a file that does not parse.
+protocol::Result<Mesh> read_upload(ServerContext& context, const std::string& id, MeshFormat format,
+                                   const std::string& body) {
   MeshLimits limits;
   limits.max_bytes = context.options.max_upload_bytes;
   limits.max_vertices = context.options.max_vertices;
@@ -172,32 +172,28 @@ void store_upload(ServerContext& context, const std::string& id, MeshFormat form
   constexpr std::size_t read_bytes_per_byte = 4;
   const std::size_t read_bytes = read_bytes_per_byte * body.size();
   if (!context.memory.try_reserve(MemoryUse::meshes, read_bytes)) {
-    return respond(error_response(
-        protocol::make_error(ec::too_large, "reading an upload of " + std::to_string(body.size()) +
-                                                " bytes does not fit in --max-memory now"),
-        v));
+    return protocol::make_error(ec::too_large, "reading an upload of " +
+                                                   std::to_string(body.size()) +
+                                                   " bytes does not fit in --max-memory now");
   }
-  // Given back once reading ends (before any answer), or if reading throws.
+  // Given back once reading ends, or if reading throws.
   struct Release {
     MemoryBudget& memory;
     std::size_t bytes;
-    void now() { memory.release(MemoryUse::meshes, std::exchange(bytes, 0)); }
-    ~Release() { now(); }
+    ~Release() { memory.release(MemoryUse::meshes, bytes); }
   } release_read{context.memory, read_bytes};
-  Mesh mesh;
   try {
-    mesh = read_mesh(body, format, "upload " + id, limits);
-    release_read.now();
+    return read_mesh(body, format, "upload " + id, limits);
   } catch (const MeshError& e) {
-    release_read.now();
     // tests/server/http_test.cpp checks that an upload over the limits gets too_large.
     const bool over = e.kind() == MeshError::Kind::over_limit;
-    respond(error_response(
-        protocol::make_error(over ? std::string_view(ec::too_large) : sc::bad_mesh, e.what()), v));
-    return;
+    return protocol::make_error(over ? std::string_view(ec::too_large) : sc::bad_mesh, e.what());
   }
-  const double load_ms =
-      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+}
+
+/// What the data directory records of an upload (storage.hpp).
+StoredMesh upload_record(const std::string& id, MeshFormat format, const std::string& body,
+                         std::uint64_t fingerprint, const Mesh& mesh, const ModelOptions& options) {
   StoredMesh meta;
   meta.id = id;
   meta.source = "upload";
@@ -208,6 +204,21 @@ void store_upload(ServerContext& context, const std::string& id, MeshFormat form
   meta.vertices = mesh.vertex_count();
   meta.faces = mesh.face_count();
   meta.options = protocol::model_option_values(options);
+  return meta;
+}
+
+/// Reads an upload's mesh, registers it, stores it (201 promises the file is fsync'd in the data
+/// directory) and starts its precompute. Runs on the upload lane.
+void store_upload(ServerContext& context, const std::string& id, MeshFormat format,
+                  const ModelOptions& options, std::uint64_t fingerprint, const std::string& body,
+                  unsigned v, const Respond& respond) {
+  const auto start = std::chrono::steady_clock::now();
+  protocol::Result<Mesh> read = read_upload(context, id, format, body);
+  if (!read.ok()) return respond(error_response(read.error(), v));
+  Mesh mesh = std::move(read).value();
+  const double load_ms =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  const StoredMesh meta = upload_record(id, format, body, fingerprint, mesh, options);
   auto store = context.make_store(meta);
   auto entry = std::make_shared<MeshEntry>(context, id, "upload", fingerprint, mesh.vertex_count(),
                                            mesh.face_count(), store);
@@ -247,13 +258,14 @@ void store_upload(ServerContext& context, const std::string& id, MeshFormat form
   respond(std::move(res));
 }
 
-void upload(ServerContext& context, HttpRequest&& req, std::optional<std::string> put_id,
-            const std::vector<std::pair<std::string, std::string>>& query, Respond respond) {
-  const unsigned v = req.version();
-  auto fail = [&](std::string_view code, std::string message) {
-    respond(error_response(protocol::make_error(code, std::move(message)), v));
+/// An upload's format (PROTOCOL.md 3): a mesh Content-Type names it, and ?format= may repeat it;
+/// application/octet-stream needs ?format=. Anything else (no type, text/plain, form types: what
+/// a cross-site page may send without asking) is refused with bad_format.
+protocol::Result<MeshFormat> upload_format(
+    const HttpRequest& req, const std::vector<std::pair<std::string, std::string>>& query) {
+  const auto refuse = [](std::string message) {
+    return protocol::Result<MeshFormat>(protocol::make_error(sc::bad_format, std::move(message)));
   };
-  std::optional<MeshFormat> format;
   std::string format_param;
   for (const auto& [name, value] : query) {
     if (name == "format") format_param = value;
@@ -261,57 +273,70 @@ void upload(ServerContext& context, HttpRequest&& req, std::optional<std::string
   std::optional<MeshFormat> query_format;
   if (!format_param.empty()) {
     query_format = parse_mesh_format(format_param);
-    if (!query_format) return fail(sc::bad_format, "format: expected obj, off, ply or stl");
+    if (!query_format) return refuse("format: expected obj, off, ply or stl");
   }
-  // A mesh type names the format; application/octet-stream needs ?format=. Anything else (no
-  // type, text/plain, form types: what a cross-site page may send without asking) is refused.
   const std::string_view content_type = req[http::field::content_type];
   if (media_type(content_type) == "application/octet-stream") {
-    if (!query_format) {
-      return fail(sc::bad_format,
-                  "Content-Type application/octet-stream needs ?format=obj|off|ply|stl");
-    }
-    format = query_format;
-  } else {
-    format = format_of_content_type(content_type);
-    if (!format) {
-      return fail(sc::bad_format,
-                  "an upload needs a mesh Content-Type (model/obj, model/x-off, model/x-ply, "
-                  "model/stl) or application/octet-stream with ?format=; got " +
-                      (content_type.empty() ? std::string("none")
-                                            : "\"" + protocol::shown(content_type) + "\""));
-    }
-    if (query_format && *query_format != *format) {
-      return fail(sc::bad_format, "?format=" + format_param + " contradicts the Content-Type");
-    }
+    if (!query_format)
+      return refuse("Content-Type application/octet-stream needs ?format=obj|off|ply|stl");
+    return *query_format;
   }
-  auto options = protocol::parse_model_query(query, {"format"});
-  if (!options.ok()) return fail(options.error().code, options.error().message);
+  const std::optional<MeshFormat> format = format_of_content_type(content_type);
+  if (!format) {
+    return refuse(
+        "an upload needs a mesh Content-Type (model/obj, model/x-off, model/x-ply, "
+        "model/stl) or application/octet-stream with ?format=; got " +
+        (content_type.empty() ? std::string("none") : "\"" + protocol::shown(content_type) + "\""));
+  }
+  if (query_format && *query_format != *format) {
+    return refuse("?format=" + format_param + " contradicts the Content-Type");
+  }
+  return *format;
+}
 
+/// What makes two uploads the same: the format, the other query parameters (sorted) and the
+/// body. A PUT of the same fingerprint under an existing id answers 200.
+std::uint64_t upload_fingerprint(MeshFormat format,
+                                 const std::vector<std::pair<std::string, std::string>>& query,
+                                 std::string_view body) {
   std::vector<std::pair<std::string, std::string>> sorted = query;
   std::sort(sorted.begin(), sorted.end());
-  std::string canonical(mesh_format_name(*format));
+  std::string canonical(mesh_format_name(format));
   for (const auto& [name, value] : sorted) {
     if (name != "format") canonical += "&" + name + "=" + value;
   }
-  const std::uint64_t fingerprint = fnv1a(req.body(), fnv1a(canonical));
+  return fnv1a(body, fnv1a(canonical));
+}
+
+/// POST /api/meshes or PUT /api/meshes/{put_id}: checks the format, the model options, the id
+/// and --max-meshes here, then reads the mesh on the upload lane (store_upload), never on the
+/// threads that apply commands (PROTOCOL.md 4).
+void upload(ServerContext& context, HttpRequest&& req, std::optional<std::string> put_id,
+            const std::vector<std::pair<std::string, std::string>>& query, Respond respond) {
+  const unsigned v = req.version();
+  auto fail = [&](const protocol::Error& error) { respond(error_response(error, v)); };
+  const auto format = upload_format(req, query);
+  if (!format.ok()) return fail(format.error());
+  auto options = protocol::parse_model_query(query, {"format"});
+  if (!options.ok()) return fail(options.error());
+  const std::uint64_t fingerprint = upload_fingerprint(format.value(), query, req.body());
   if (put_id) {
     if (auto existing = context.registry.find(*put_id)) {
       if (existing->fingerprint() == fingerprint) {
         return respond(json_response(200, existing->summary(), v));
       }
-      return fail(sc::mesh_exists,
-                  "mesh " + *put_id + " exists with other content; DELETE it first");
+      return fail(protocol::make_error(
+          sc::mesh_exists, "mesh " + *put_id + " exists with other content; DELETE it first"));
     }
   }
   if (context.registry.list().size() >= context.options.max_meshes) {
-    return fail(sc::too_many_meshes,
-                "the server holds --max-meshes " + std::to_string(context.options.max_meshes));
+    return fail(protocol::make_error(
+        sc::too_many_meshes,
+        "the server holds --max-meshes " + std::to_string(context.options.max_meshes)));
   }
   const std::string id = put_id ? *put_id : context.registry.new_id();
-  // Read on the upload lane: never on the threads that apply commands (PROTOCOL.md 4).
-  context.uploads.post(id, [&context, id, format = *format, options = std::move(options).value(),
-                            fingerprint,
+  context.uploads.post(id, [&context, id, format = format.value(),
+                            options = std::move(options).value(), fingerprint,
                             body = std::make_shared<std::string>(std::move(req.body())), v,
                             respond = std::move(respond)](bool stopping) {
     if (stopping) {
@@ -611,11 +636,239 @@ HttpResponse answer_options(ServerContext& context, const HttpRequest& req) {
   return res;
 }
 
+using Query = std::vector<std::pair<std::string, std::string>>;
+
+/// What a route's handler is given: the request (its body may be moved from), its decoded query,
+/// the `{id}` of a /api/meshes/{id} path (checked by protocol::is_valid_mesh_id; empty for other
+/// routes), the caller's role and the one `respond` to call.
+struct RouteCall {
+  ServerContext& context;
+  HttpRequest& req;
+  const Query& query;
+  std::string id;
+  Role role;
+  Respond respond;
+  unsigned version() const { return req.version(); }
+  void fail(std::string_view code, std::string message) {
+    respond(error_response(protocol::make_error(code, std::move(message)), version()));
+  }
+};
+
+using RouteHandler = void (*)(RouteCall&);
+
+/// One method of a route; GET also answers HEAD (handle_http_request drops the body).
+struct RouteMethod {
+  http::verb verb;
+  RouteHandler handler;
+};
+
+/// One path of the API (PROTOCOL.md 3). `path` is exact but for a `{id}` segment, which stands
+/// for one mesh id. `any_method` routes answer every method with their first handler.
+struct Route {
+  std::string_view path;
+  std::vector<RouteMethod> methods;
+  bool any_method = false;
+};
+
+/// GET /api/access: the caller's role and whether the server needs tokens.
+void answer_access(RouteCall& call) {
+  call.respond(json_response(
+      200,
+      {{"role", role_name(call.role)}, {"auth", call.context.tokens.required() ? "token" : "none"}},
+      call.version()));
+}
+
+/// GET /api/openapi.json.
+void answer_openapi(RouteCall& call) {
+  call.respond(text_response(200, std::string(openapi_json()), "application/json", call.version()));
+}
+
+/// GET /healthz: 503 while work on a compute thread runs past --command-time-budget.
+void answer_health(RouteCall& call) {
+  ServerContext& context = call.context;
+  const auto stuck =
+      context.watchdog.running_longer_than(context.options.command_time_budget_seconds);
+  json health{{"status", stuck.empty() ? "ok" : "stuck"},
+              {"meshes", context.registry.list().size()},
+              {"connections", context.metrics.connections.load()},
+              {"memory",
+               {{"budget_bytes", context.memory.limit()}, {"used_bytes", context.memory.used()}}}};
+  if (!stuck.empty()) {
+    json list = json::array();
+    for (const auto& work : stuck) list.push_back({{"work", work.what}, {"seconds", work.seconds}});
+    health["stuck"] = std::move(list);
+  }
+  call.respond(json_response(stuck.empty() ? 200 : 503, health, call.version()));
+}
+
+/// GET /metrics: the counters of Metrics, then the memory budget, log syncs and stuck work.
+void answer_metrics(RouteCall& call) {
+  ServerContext& context = call.context;
+  std::string text = context.metrics.render(context.registry.count_by_state());
+  text +=
+      "# HELP deformd_memory_budget_bytes --max-memory: what meshes, history and send "
+      "queues may use.\n# TYPE deformd_memory_budget_bytes gauge\n";
+  text += "deformd_memory_budget_bytes " + std::to_string(context.memory.limit()) + "\n";
+  text +=
+      "# HELP deformd_memory_budget_used_bytes Drawn from the memory budget, by use.\n"
+      "# TYPE deformd_memory_budget_used_bytes gauge\n";
+  for (const MemoryUse use : {MemoryUse::meshes, MemoryUse::history, MemoryUse::send_queues}) {
+    text += std::string("deformd_memory_budget_used_bytes{use=\"") + memory_use_name(use) + "\"} " +
+            std::to_string(context.memory.used(use)) + "\n";
+  }
+  text +=
+      "# HELP deformd_log_syncs_total Group commits of the command logs (one per mesh log "
+      "each).\n# TYPE deformd_log_syncs_total counter\n";
+  text += "deformd_log_syncs_total " + std::to_string(context.journal.syncs()) + "\n";
+  text +=
+      "# HELP deformd_stuck_work Work running past --command-time-budget.\n"
+      "# TYPE deformd_stuck_work gauge\n";
+  text += "deformd_stuck_work " +
+          std::to_string(
+              context.watchdog.running_longer_than(context.options.command_time_budget_seconds)
+                  .size()) +
+          "\n";
+  call.respond(text_response(200, std::move(text), "text/plain; version=0.0.4", call.version()));
+}
+
+/// /ws without an upgrade, any method: 426.
+void answer_ws_without_upgrade(RouteCall& call) {
+  HttpResponse res = error_response(
+      protocol::make_error(sc::bad_request, "/ws takes a WebSocket upgrade"), call.version());
+  res.result(http::status::upgrade_required);
+  res.set(http::field::upgrade, "websocket");
+  call.respond(std::move(res));
+}
+
+/// GET /api/meshes: every mesh's summary.
+void list_meshes(RouteCall& call) {
+  json meshes = json::array();
+  for (const auto& entry : call.context.registry.list()) meshes.push_back(entry->summary());
+  call.respond(json_response(200, {{"meshes", std::move(meshes)}}, call.version()));
+}
+
+/// POST /api/meshes: an upload under a new id.
+void post_mesh(RouteCall& call) {
+  upload(call.context, std::move(call.req), std::nullopt, call.query, std::move(call.respond));
+}
+
+/// PUT /api/meshes/{id}: an upload under the caller's id.
+void put_mesh(RouteCall& call) {
+  upload(call.context, std::move(call.req), call.id, call.query, std::move(call.respond));
+}
+
+/// DELETE /api/meshes/{id}: answered 204 once the mesh's files are gone.
+void delete_mesh(RouteCall& call) {
+  auto entry = call.context.registry.remove(call.id);
+  if (!entry) return call.fail(ec::unknown_mesh, "no mesh " + call.id);
+  entry->mark_deleted([id = call.id, v = call.version(),
+                       respond = std::move(call.respond)](std::optional<protocol::Error> e) {
+    if (e) return respond(error_response(*e, v));
+    log_line("mesh " + id + " deleted");
+    HttpResponse res{http::status::no_content, v};
+    res.set(http::field::server, "deformd " DEFORMD_VERSION);
+    respond(std::move(res));
+  });
+}
+
+/// The mesh of a /api/meshes/{id} route, or nullptr after answering unknown_mesh.
+std::shared_ptr<MeshEntry> find_mesh(RouteCall& call) {
+  auto entry = call.context.registry.find(call.id);
+  if (!entry) call.fail(ec::unknown_mesh, "no mesh " + call.id);
+  return entry;
+}
+
+/// GET /api/meshes/{id}: the mesh's details.
+void mesh_details(RouteCall& call) {
+  const auto entry = find_mesh(call);
+  if (!entry) return;
+  entry->details([v = call.version(), respond = std::move(call.respond)](json details) {
+    respond(json_response(200, details, v));
+  });
+}
+
+/// GET /api/meshes/{id}/mesh: a download (export_mesh).
+void download_mesh(RouteCall& call) {
+  if (const auto entry = find_mesh(call))
+    export_mesh(entry, call.query, call.req, std::move(call.respond));
+}
+
+/// GET /api/meshes/{id}/history: the edit log as JSON lines.
+void download_history(RouteCall& call) {
+  const auto entry = find_mesh(call);
+  if (!entry) return;
+  entry->history([id = call.id, v = call.version(),
+                  respond = std::move(call.respond)](protocol::Result<std::string> text) {
+    if (!text.ok()) return respond(error_response(text.error(), v));
+    HttpResponse res = text_response(200, std::move(text).value(), "application/x-ndjson", v);
+    res.set(http::field::content_disposition, "attachment; filename=\"" + id + "-edits.jsonl\"");
+    respond(std::move(res));
+  });
+}
+
+/// POST /api/meshes/{id}/commands.
+void post_mesh_commands(RouteCall& call) {
+  if (const auto entry = find_mesh(call))
+    post_commands(call.context, entry, call.req, std::move(call.respond));
+}
+
+/// Every route of PROTOCOL.md 3 but the editor's static files (any other GET outside /api/).
+const std::vector<Route>& routes() {
+  using http::verb;
+  static const std::vector<Route> table{
+      {"/api/access", {{verb::get, &answer_access}}},
+      {"/api/openapi.json", {{verb::get, &answer_openapi}}},
+      {"/healthz", {{verb::get, &answer_health}}},
+      {"/metrics", {{verb::get, &answer_metrics}}},
+      {"/ws", {{verb::get, &answer_ws_without_upgrade}}, true},
+      {"/api/meshes", {{verb::get, &list_meshes}, {verb::post, &post_mesh}}},
+      {"/api/meshes/{id}",
+       {{verb::get, &mesh_details}, {verb::put, &put_mesh}, {verb::delete_, &delete_mesh}}},
+      {"/api/meshes/{id}/mesh", {{verb::get, &download_mesh}}},
+      {"/api/meshes/{id}/history", {{verb::get, &download_history}}},
+      {"/api/meshes/{id}/commands", {{verb::post, &post_mesh_commands}}},
+  };
+  return table;
+}
+
+/// Whether `path` matches `pattern`, segment by segment; `{id}` matches any one segment (even an
+/// empty one, which the id check then refuses) and is stored in `id`.
+bool route_matches(std::string_view pattern, std::string_view path, std::string& id) {
+  constexpr std::string_view id_segment = "/{id}";
+  while (true) {
+    const std::size_t p = pattern.find('/', 1), q = path.find('/', 1);
+    const std::string_view want = pattern.substr(0, p), got = path.substr(0, q);
+    if (want == id_segment) {
+      if (got.empty() || got.front() != '/') return false;
+      id = std::string(got.substr(1));
+    } else if (want != got) {
+      return false;
+    }
+    if (p == std::string_view::npos || q == std::string_view::npos) {
+      return p == std::string_view::npos && q == std::string_view::npos;
+    }
+    pattern.remove_prefix(p);
+    path.remove_prefix(q);
+  }
+}
+
+/// The Allow header of a route: its methods in table order, HEAD after GET.
+std::string allow_header(const Route& route) {
+  std::string allow;
+  for (const RouteMethod& m : route.methods) {
+    if (!allow.empty()) allow += ", ";
+    allow += m.verb == http::verb::get ? "GET, HEAD" : std::string(http::to_string(m.verb));
+  }
+  return allow;
+}
+
+/// Routes one request, after the access rules: the table's route (404 for another /api/ path,
+/// 400 for a bad mesh id, 405 with Allow for a method the route lacks), else a static file.
 void route_http_request(ServerContext& context, HttpRequest&& req, Respond respond) {
   const unsigned v = req.version();
   const std::string_view target = req.target();
   const std::size_t question = target.find('?');
-  const std::string_view path = target.substr(0, question);
+  const std::string path(target.substr(0, question));
   const auto query = parse_query(question == std::string_view::npos ? std::string_view()
                                                                     : target.substr(question + 1));
   if (!query) {
@@ -624,153 +877,30 @@ void route_http_request(ServerContext& context, HttpRequest&& req, Respond respo
   }
   // HEAD is GET without the body (handle_http_request drops it).
   const http::verb method = req.method() == http::verb::head ? http::verb::get : req.method();
-  const auto error = [&](std::string_view code, std::string message) {
-    respond(error_response(protocol::make_error(code, std::move(message)), v));
-  };
-  const Need need = need_of(path, req.method());
   const bool reading = method == http::verb::get || method == http::verb::options;
-  AccessResult access = check_access(context, req, need, header_token(req), !reading);
+  AccessResult access =
+      check_access(context, req, need_of(path, req.method()), header_token(req), !reading);
   if (access.refusal) return respond(std::move(*access.refusal));
   if (method == http::verb::options) return respond(answer_options(context, req));
 
-  if (path == "/api/access") {
-    if (method != http::verb::get) return respond(method_not_allowed("GET, HEAD", v));
-    return respond(json_response(
-        200,
-        {{"role", role_name(access.role)}, {"auth", context.tokens.required() ? "token" : "none"}},
-        v));
+  for (const Route& route : routes()) {
+    std::string id;
+    if (!route_matches(route.path, path, id)) continue;
+    RouteCall call{context, req, *query, std::move(id), access.role, std::move(respond)};
+    if (route.path.find("{id}") != std::string_view::npos && !protocol::is_valid_mesh_id(call.id)) {
+      return call.fail(sc::bad_request, "mesh id: 1-64 of A-Z a-z 0-9 . _ - (not starting with .)");
+    }
+    const auto handler =
+        std::find_if(route.methods.begin(), route.methods.end(),
+                     [&](const RouteMethod& m) { return route.any_method || m.verb == method; });
+    if (handler == route.methods.end()) {
+      return call.respond(method_not_allowed(allow_header(route), v));
+    }
+    return handler->handler(call);
   }
-
-  if (path == "/api/openapi.json") {
-    if (method != http::verb::get) return respond(method_not_allowed("GET, HEAD", v));
-    return respond(text_response(200, std::string(openapi_json()), "application/json", v));
+  if (path.substr(0, 5) == "/api/" || path == "/api") {
+    return respond(error_response(protocol::make_error(sc::not_found, "no such path"), v));
   }
-
-  if (path == "/healthz") {
-    if (method != http::verb::get) return respond(method_not_allowed("GET, HEAD", v));
-    // Unhealthy (503) while work on a compute thread runs past --command-time-budget.
-    const auto stuck =
-        context.watchdog.running_longer_than(context.options.command_time_budget_seconds);
-    json health{
-        {"status", stuck.empty() ? "ok" : "stuck"},
-        {"meshes", context.registry.list().size()},
-        {"connections", context.metrics.connections.load()},
-        {"memory",
-         {{"budget_bytes", context.memory.limit()}, {"used_bytes", context.memory.used()}}}};
-    if (!stuck.empty()) {
-      json list = json::array();
-      for (const auto& work : stuck)
-        list.push_back({{"work", work.what}, {"seconds", work.seconds}});
-      health["stuck"] = std::move(list);
-    }
-    return respond(json_response(stuck.empty() ? 200 : 503, health, v));
-  }
-  if (path == "/metrics") {
-    if (method != http::verb::get) return respond(method_not_allowed("GET, HEAD", v));
-    std::string text = context.metrics.render(context.registry.count_by_state());
-    text +=
-        "# HELP deformd_memory_budget_bytes --max-memory: what meshes, history and send "
-        "queues may use.\n# TYPE deformd_memory_budget_bytes gauge\n";
-    text += "deformd_memory_budget_bytes " + std::to_string(context.memory.limit()) + "\n";
-    text +=
-        "# HELP deformd_memory_budget_used_bytes Drawn from the memory budget, by use.\n"
-        "# TYPE deformd_memory_budget_used_bytes gauge\n";
-    for (const MemoryUse use : {MemoryUse::meshes, MemoryUse::history, MemoryUse::send_queues}) {
-      text += std::string("deformd_memory_budget_used_bytes{use=\"") + memory_use_name(use) +
-              "\"} " + std::to_string(context.memory.used(use)) + "\n";
-    }
-    text +=
-        "# HELP deformd_log_syncs_total Group commits of the command logs (one per mesh log "
-        "each).\n# TYPE deformd_log_syncs_total counter\n";
-    text += "deformd_log_syncs_total " + std::to_string(context.journal.syncs()) + "\n";
-    text +=
-        "# HELP deformd_stuck_work Work running past --command-time-budget.\n"
-        "# TYPE deformd_stuck_work gauge\n";
-    text += "deformd_stuck_work " +
-            std::to_string(
-                context.watchdog.running_longer_than(context.options.command_time_budget_seconds)
-                    .size()) +
-            "\n";
-    return respond(text_response(200, std::move(text), "text/plain; version=0.0.4", v));
-  }
-  if (path == "/ws") {
-    HttpResponse res =
-        error_response(protocol::make_error(sc::bad_request, "/ws takes a WebSocket upgrade"), v);
-    res.result(http::status::upgrade_required);
-    res.set(http::field::upgrade, "websocket");
-    return respond(std::move(res));
-  }
-  if (path == "/api/meshes") {
-    if (method == http::verb::get) {
-      json meshes = json::array();
-      for (const auto& entry : context.registry.list()) meshes.push_back(entry->summary());
-      return respond(json_response(200, {{"meshes", std::move(meshes)}}, v));
-    }
-    if (method == http::verb::post) {
-      return upload(context, std::move(req), std::nullopt, *query, std::move(respond));
-    }
-    return respond(method_not_allowed("GET, HEAD, POST", v));
-  }
-  constexpr std::string_view prefix = "/api/meshes/";
-  if (path.substr(0, prefix.size()) == prefix) {
-    const std::string_view rest = path.substr(prefix.size());
-    const std::size_t slash = rest.find('/');
-    const std::string id(rest.substr(0, slash));
-    const std::string_view sub =
-        slash == std::string_view::npos ? std::string_view() : rest.substr(slash + 1);
-    if (sub.find('/') != std::string_view::npos ||
-        (slash != std::string_view::npos && sub.empty()) ||
-        (!sub.empty() && sub != "mesh" && sub != "commands" && sub != "history")) {
-      return error(sc::not_found, "no such path");
-    }
-    if (!protocol::is_valid_mesh_id(id)) {
-      return error(sc::bad_request, "mesh id: 1-64 of A-Z a-z 0-9 . _ - (not starting with .)");
-    }
-    if (sub.empty()) {
-      if (method == http::verb::put)
-        return upload(context, std::move(req), id, *query, std::move(respond));
-      if (method != http::verb::get && method != http::verb::delete_) {
-        return respond(method_not_allowed("GET, HEAD, PUT, DELETE", v));
-      }
-    } else if ((sub == "mesh" || sub == "history") && method != http::verb::get) {
-      return respond(method_not_allowed("GET, HEAD", v));
-    } else if (sub == "commands" && method != http::verb::post) {
-      return respond(method_not_allowed("POST", v));
-    }
-    if (method == http::verb::delete_) {
-      auto entry = context.registry.remove(id);
-      if (!entry) return error(ec::unknown_mesh, "no mesh " + id);
-      // Answered once the mesh's files are gone.
-      entry->mark_deleted([id, v, respond = std::move(respond)](std::optional<protocol::Error> e) {
-        if (e) return respond(error_response(*e, v));
-        log_line("mesh " + id + " deleted");
-        HttpResponse res{http::status::no_content, v};
-        res.set(http::field::server, "deformd " DEFORMD_VERSION);
-        respond(std::move(res));
-      });
-      return;
-    }
-    auto entry = context.registry.find(id);
-    if (!entry) return error(ec::unknown_mesh, "no mesh " + id);
-    if (sub.empty()) {
-      return entry->details([v, respond = std::move(respond)](json details) {
-        respond(json_response(200, details, v));
-      });
-    }
-    if (sub == "mesh") return export_mesh(entry, *query, req, std::move(respond));
-    if (sub == "history") {
-      return entry->history([id, v,
-                             respond = std::move(respond)](protocol::Result<std::string> text) {
-        if (!text.ok()) return respond(error_response(text.error(), v));
-        HttpResponse res = text_response(200, std::move(text).value(), "application/x-ndjson", v);
-        res.set(http::field::content_disposition,
-                "attachment; filename=\"" + id + "-edits.jsonl\"");
-        respond(std::move(res));
-      });
-    }
-    return post_commands(context, entry, req, std::move(respond));
-  }
-  if (path.substr(0, 5) == "/api/" || path == "/api") return error(sc::not_found, "no such path");
   if (method != http::verb::get) return respond(method_not_allowed("GET, HEAD", v));
   serve_static(context, req, path, respond);
 }

@@ -242,21 +242,25 @@ test('GET /api/openapi.json is the file, byte for byte; HEAD its headers', async
 });
 
 test('the document\'s paths are the routes of server/http_api.cpp, with the methods the server allows', async () => {
-  // The route table is route_http_request's chain of `path == "..."` tests and, under the prefix
-  // "/api/meshes/", `sub == "..."`; what is not /api falls through to the static files.
+  // The route table is routes() in server/http_api.cpp: rows {"PATH", {{verb::METHOD, &handler}, ...}};
+  // what is not /api falls through to the static files.
   const source = fs.readFileSync(path.join(repoDir, 'server', 'http_api.cpp'), 'utf8');
-  const start = source.indexOf('void route_http_request(');
-  assert.ok(start >= 0, 'route_http_request in server/http_api.cpp');
+  const start = source.indexOf('const std::vector<Route>& routes()');
+  assert.ok(start >= 0, 'routes() in server/http_api.cpp');
   const body = source.slice(start, source.indexOf('\n}\n', start));
-  const literal = (re) => [...new Set([...body.matchAll(re)].map((m) => m[1]))];
-  const codePaths = new Set(literal(/\bpath == "([^"]+)"/g).filter((p) => p !== '/api')); // "/api": the 404 for the rest of /api
-  const prefix = /constexpr std::string_view prefix = "([^"]+)\/"/.exec(body);
-  assert.ok(prefix, 'the /api/meshes/ prefix');
-  codePaths.add(`${prefix[1]}/{id}`);
-  for (const sub of literal(/\bsub == "([^"]+)"/g)) codePaths.add(`${prefix[1]}/{id}/${sub}`);
-  assert.match(body, /serve_static\(/);
-  codePaths.add('/');
-  codePaths.add('/{file}');
+  const codeRoutes = new Map();
+  for (const row of body.matchAll(/\{"(\/[^"]*)",\s*\{((?:\{verb::[a-z_]+, &[a-z_]+\},?\s*)+)\}/g)) {
+    const verbs = [...row[2].matchAll(/verb::([a-z]+)_?/g)].map((m) => m[1]);
+    codeRoutes.set(row[1], verbs);
+  }
+  assert.ok(codeRoutes.size >= 10, [...codeRoutes.keys()].join(' '));
+  // The document's methods are the table's (/ws: its GET takes the upgrade).
+  for (const [route, verbs] of codeRoutes) {
+    assert.ok(doc.paths[route], `${route} is in the document`);
+    assert.deepEqual(METHODS.filter((m) => doc.paths[route][m]), verbs.filter((m) => METHODS.includes(m)).sort((a, b) => METHODS.indexOf(a) - METHODS.indexOf(b)), `${route}: the table's methods`);
+  }
+  assert.match(source.slice(source.indexOf('void route_http_request(')), /serve_static\(/);
+  const codePaths = new Set([...codeRoutes.keys(), '/', '/{file}']);
   assert.ok(codePaths.size >= 12, [...codePaths].join(' '));
   assert.deepEqual(Object.keys(doc.paths).sort(), [...codePaths].sort(), 'document paths = code routes');
 
