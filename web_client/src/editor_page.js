@@ -494,6 +494,15 @@ export class EditorPage {
       },
       pagePositionOfPoint: (xyz) => viewport.toPage({ x: xyz[0], y: xyz[1], z: xyz[2] }),
       pixelStats: () => viewport.pixelStats(),
+      /** The mesh alone rendered now: {width, height, rgba} (base64 of the RGBA rows, bottom first). */
+      meshPixels: () => {
+        const { width, height, pixels } = viewport.readMeshPixels();
+        let text = '';
+        for (let k = 0; k < pixels.length; k += 0x8000) text += String.fromCharCode(...pixels.subarray(k, k + 0x8000));
+        return { width, height, rgba: btoa(text) };
+      },
+      /** The last vertex buffer update: {changed, position, normal} (the GPU update ranges), or null. */
+      lastPositionUpdate: () => viewport.lastPositionUpdate ?? null,
       latencyMs: () => client.latencyMs(),
       readOnly: () => this.readOnly,
       /** Resolves with true once every command the page sent has been answered (false after 10 s). */

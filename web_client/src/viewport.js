@@ -46,6 +46,8 @@ export class Viewport {
     this.raycaster = new THREE.Raycaster();
     this.mesh = null;
     this.normals = null;
+    this.wholeUploadPending = false; // the next render uploads the whole vertex buffers
+    this.lastPositionUpdate = null;
     this.markers = {}; // kind -> {mesh: InstancedMesh, ids: number[]}
     this.markerOf = new Map(); // control point id -> {kind, index}
     this.markerVisible = { inner: true, outer: true, master: true };
@@ -127,6 +129,9 @@ export class Viewport {
     geometry.setAttribute('position', position);
     geometry.setAttribute('normal', normal);
     geometry.setIndex(new THREE.BufferAttribute(triangles, 1));
+    // Created whole at the first render; from then on, until updatePositions(null), in ranges.
+    this.wholeUploadPending = true;
+    position.onUpload(() => { this.wholeUploadPending = false; });
     this.normals = new VertexNormals(triangles, positions.length / 3);
     this.normals.computeAll(positions, normal.array);
     const material = new THREE.MeshStandardMaterial({
@@ -142,20 +147,31 @@ export class Viewport {
     this.requestRender();
   }
 
-  /** The vertex buffer changed: all of it (ids null) or the vertices in ids (ascending). */
+  /**
+   * The vertex buffer changed: all of it (ids null) or the vertices in ids (ascending). Only
+   * the changed runs go to the GPU at the next render; the runs of every call since the last
+   * render add up (three.js clears them once uploaded), and a whole upload still waiting
+   * covers them all.
+   */
   updatePositions(ids) {
     if (!this.mesh) return;
     const { position, normal } = this.mesh.geometry.attributes;
-    position.clearUpdateRanges();
-    normal.clearUpdateRanges();
     if (ids === null) {
       this.normals.computeAll(position.array, normal.array);
+      position.clearUpdateRanges(); // no ranges: the whole buffer
+      normal.clearUpdateRanges();
+      this.wholeUploadPending = true;
     } else {
       if (ids.length === 0) return;
-      addRanges(position, vertexRuns(ids));
       const touched = this.normals.updateAround(ids, position.array, normal.array);
-      addRanges(normal, vertexRuns(touched));
+      if (!this.wholeUploadPending) {
+        addRanges(position, vertexRuns(ids));
+        addRanges(normal, vertexRuns(touched));
+      }
     }
+    // For tests: what goes to the GPU at the next render (no ranges: the whole buffers).
+    const ranges = (attribute) => attribute.updateRanges.map(({ start, count }) => ({ start, count }));
+    this.lastPositionUpdate = { changed: ids === null ? null : ids.length, position: ranges(position), normal: ranges(normal) };
     position.needsUpdate = true;
     normal.needsUpdate = true;
     this.requestRender();
@@ -400,10 +416,10 @@ export class Viewport {
   // ---- for tests ----------------------------------------------------------------------------
 
   /**
-   * Renders now and counts the canvas pixels that are not background.
-   * @returns {{width, height, meshPixels, fraction, distinctColours}}
+   * Renders the mesh alone now (no markers, axis or gizmo) and reads the drawing buffer back.
+   * @returns {{width, height, pixels: Uint8Array}} RGBA rows, bottom row first (gl.readPixels)
    */
-  pixelStats() {
+  readMeshPixels() {
     const markersShown = Object.values(this.markers).map((m) => m.mesh.visible);
     const axisShown = this.axis.visible;
     Object.values(this.markers).forEach((m) => { m.mesh.visible = false; });
@@ -419,6 +435,15 @@ export class Viewport {
     this.axis.visible = axisShown;
     this.gizmo.getHelper().visible = Boolean(this.gizmo.object);
     this.requestRender();
+    return { width, height, pixels };
+  }
+
+  /**
+   * Renders now and counts the canvas pixels that are not background.
+   * @returns {{width, height, meshPixels, fraction, distinctColours}}
+   */
+  pixelStats() {
+    const { width, height, pixels } = this.readMeshPixels();
     const [br, bg8, bb] = [(BACKGROUND >> 16) & 255, (BACKGROUND >> 8) & 255, BACKGROUND & 255];
     let meshPixels = 0;
     const colours = new Set();
