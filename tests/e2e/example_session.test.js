@@ -623,12 +623,12 @@ describe('PROTOCOL.md example session against a real deformd serve', { timeout: 
   });
 
   for (const block of blocks) {
-    test(block.name, async (t) => {
+    test(block.name, async () => {
       if (block.kind === 'session-server') {
         server = await startDocumentedServer(block);
         return;
       }
-      if (!server) return t.skip('no server');
+      assert.ok(server, 'the session\'s server started (its block comes first)');
       if (block.kind === 'session-http') await runHttpBlock(block, server, vars, cwd);
       else if (block.kind === 'session-ws') await runWsBlock(block, server);
     });
