@@ -16,6 +16,9 @@
 #                    `deformd serve` again on the same port and --data-dir; the page comes back
 #                    at the same revision, undo and the edit log download work; an
 #                    --ephemeral server's editor offers no edit log.
+#   e2e_browser_shuffled  e2e_browser's editor suites with each suite's tests in another order
+#                    (DEFORMD_E2E_SHUFFLE, a fixed seed it prints): no test needs another's state.
+# DEFORMD_E2E_ONLY=TEXT runs only the tests whose name holds TEXT (tests/e2e/harness.js).
 # web_client_build (npm run build) runs first: both e2e tests serve web_client/dist.
 find_program(DEFORMD_NODE node)
 if(NOT DEFORMD_NODE)
@@ -62,10 +65,12 @@ set_tests_properties(protocol_example_session PROPERTIES
 if(DEFORMD_SANITIZE)
   return()
 endif()
+# Without chromium the browser tests are still added, and fail (the harness says what is
+# missing): a missing browser must not pass as a shorter test run.
 find_program(DEFORMD_CHROMIUM NAMES chromium chromium-browser PATHS /usr/bin)
 if(NOT DEFORMD_CHROMIUM)
-  message(WARNING "e2e_browser test not added: it needs chromium (scripts/setup.sh --browser)")
-  return()
+  message(WARNING "no chromium found: e2e_browser and e2e_browser_restart will fail (scripts/setup.sh --browser)")
+  set(DEFORMD_CHROMIUM /usr/bin/chromium)
 endif()
 add_test(NAME e2e_browser
   COMMAND ${DEFORMD_NODE} --test ${CMAKE_CURRENT_SOURCE_DIR}/editor.test.js
@@ -82,4 +87,13 @@ set_tests_properties(e2e_browser_restart PROPERTIES
   ENVIRONMENT "DEFORMD_BINARY=$<TARGET_FILE:deformd>;DEFORMD_CHROMIUM=${DEFORMD_CHROMIUM}"
   FIXTURES_REQUIRED web_client_dist
   TIMEOUT 200
+  PROCESSORS 2)
+# The same tests in another order (the seed is fixed, and printed with the order it gives).
+add_test(NAME e2e_browser_shuffled
+  COMMAND ${DEFORMD_NODE} --test ${CMAKE_CURRENT_SOURCE_DIR}/editor.test.js
+  WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
+set_tests_properties(e2e_browser_shuffled PROPERTIES
+  ENVIRONMENT "DEFORMD_BINARY=$<TARGET_FILE:deformd>;DEFORMD_CHROMIUM=${DEFORMD_CHROMIUM};DEFORMD_E2E_SHUFFLE=20240611;DEFORMD_TEST_ARTIFACTS=${CMAKE_BINARY_DIR}/test-artifacts-shuffled"
+  FIXTURES_REQUIRED web_client_dist
+  TIMEOUT 300
   PROCESSORS 2)

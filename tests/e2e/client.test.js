@@ -7,12 +7,12 @@
 
 import assert from 'node:assert/strict';
 import fs from 'node:fs';
-import { after, before, describe, test } from 'node:test';
 import { DeformdClient, ProtocolError } from '../../web_client/src/client.js';
 import { HttpApi } from '../../web_client/src/http_api.js';
 import { GLTFLoader } from '../../web_client/node_modules/three/examples/jsm/loaders/GLTFLoader.js';
 import {
-  freshDataDir, getJson, maxDifference, postCommands, randomToken, serverPositions, sphereObj, startServer, writeTokenFile,
+  after, before, describe, freshDataDir, getJson, maxDifference, postCommands, randomToken, serverPositions, sphereObj,
+  startServer, test, writeTokenFile,
 } from './harness.js';
 
 const MESH = 'pillar';
@@ -312,7 +312,9 @@ describe('protocol client across a server crash', { timeout: 60_000 }, () => {
     const deadline = Date.now() + 20_000;
     while (client.mesh.revision !== first.revision + 1 && Date.now() < deadline) await new Promise((resolve) => setTimeout(resolve, 20));
     assert.equal(client.mesh.revision, first.revision + 1, 'back at the acknowledged revision, then the second move applied');
-    await new Promise((resolve) => setTimeout(resolve, 300));
+    // Nothing left unanswered, so nothing more to send again: the server's revision is final.
+    for (let i = 0; i < 500 && client.pendingCount > 0; ++i) await new Promise((resolve) => setTimeout(resolve, 20));
+    assert.equal(client.pendingCount, 0, 'every command answered');
     assert.equal((await getJson(server, `/api/meshes/${MESH}`)).revision, first.revision + 1, 'each move applied once');
     const moved = client.mesh.controlPoints[0].position;
     assert.ok(Math.abs(moved[2] - rest[2] - 0.5) < 1e-5, `the point moved by 0.3 + 0.2: ${moved[2] - rest[2]}`);

@@ -7,11 +7,10 @@
 import assert from 'node:assert/strict';
 import fs from 'node:fs';
 import http from 'node:http';
-import { after, before, describe, test } from 'node:test';
 import {
-  assertEditLog, downloadEditLog, ensureClientBuilt, getJson, grabbablePoint, launchBrowser, maxDifference, metricSum,
+  after, assertEditLog, before, describe, downloadEditLog, ensureClientBuilt, getJson, grabbablePoint, launchBrowser, maxDifference, metricSum,
   mouseDrag, newPage, openEditor, objToOff, pageMatchesServer, postCommands, randomToken, screenshot, serverPositions,
-  sphereObj, startOriginServer, startServer, waitForEditorReady, withToken,
+  sphereObj, startOriginServer, startServer, test, waitForEditorReady, withToken,
 } from './harness.js';
 
 const BUNNY = 'bunny';
@@ -47,22 +46,41 @@ async function pressKeys(page, keys) {
   await page.keyboard.press(keys);
 }
 
-describe('browser editor', { timeout: 170_000 }, () => {
-  let editor;
-  let rest;
-  let afterDrag;
-  let dragged;
-  let restarted;
+describe('browser editor', { timeout: 240_000 }, () => {
+  // The demo meshes' rest shapes as OBJ, read before any test edits them: each test that edits
+  // uploads its own copy (ownCopy), so no test sees another's edits or history.
+  const restObj = {};
 
   before(async () => {
     ensureClientBuilt();
     [server, browser] = await Promise.all([startServer(), launchBrowser()]);
+    for (const mesh of [BUNNY, PILLAR]) {
+      const response = await fetch(`${server.url}/api/meshes/${mesh}/mesh?format=obj`);
+      assert.equal(response.status, 200, `the ${mesh} OBJ`);
+      restObj[mesh] = await response.text();
+    }
   });
 
   after(async () => {
     await browser?.close();
     await server?.stop();
   });
+
+  /** Uploads the rest shape of demo mesh `of` as the new mesh `id` (at revision 0, no history). */
+  async function ownCopy(of, id) {
+    const put = await fetch(`${server.url}/api/meshes/${id}?format=obj`, {
+      method: 'PUT', headers: withToken(server, { 'Content-Type': 'application/octet-stream' }), body: restObj[of],
+    });
+    assert.equal(put.status, 201, await put.text());
+    return id;
+  }
+
+  /** A new page with the editor open on `mesh` (drawn and at the server's revision). */
+  async function editorOn(mesh) {
+    const page = await openPage();
+    await openEditor(page, server, mesh);
+    return page;
+  }
 
   test('the mesh list loads without console errors', async () => {
     const page = await openPage();
@@ -74,27 +92,29 @@ describe('browser editor', { timeout: 170_000 }, () => {
   });
 
   test('the editor opens from a deep link, draws the mesh and frames it', async () => {
-    editor = await openPage();
-    await openEditor(editor, server, BUNNY);
+    const editor = await editorOn(BUNNY);
     const stats = await editor.evaluate(() => window.deformd.pixelStats());
     assert.ok(stats.fraction > 0.05 && stats.fraction < 0.9, `mesh covers ${(100 * stats.fraction).toFixed(1)}% of the canvas`);
     assert.ok(stats.distinctColours > 20, `shaded: ${stats.distinctColours} colours`);
-    ({ positions: rest } = await assertPageMatchesServer(editor, BUNNY));
+    await assertPageMatchesServer(editor, BUNNY);
     await screenshot(editor, 'editor-before-edit.png');
     assert.deepEqual(unexpectedErrors(editor), []);
+    await editor.close();
   });
 
   test('dragging a control point with the mouse deforms the mesh as the server does', async () => {
-    dragged = await grabbablePoint(editor);
+    const mesh = await ownCopy(BUNNY, 'drag-bunny');
+    const editor = await editorOn(mesh);
+    const { positions: rest } = await assertPageMatchesServer(editor, mesh);
+    const dragged = await grabbablePoint(editor);
     assert.ok(dragged, 'a control point on screen to grab');
     const before = await editor.evaluate(() => window.deformd.revision());
     await mouseDrag(editor, dragged, 70, -50);
-    const { revision, positions } = await assertPageMatchesServer(editor, BUNNY);
+    const { revision, positions } = await assertPageMatchesServer(editor, mesh);
     assert.ok(revision > before, 'the drag was applied');
     assert.ok(maxDifference(positions, rest) > 0.05, 'the mesh changed');
     const moved = await editor.evaluate((id) => window.deformd.controlPoints()[id].position, dragged.id);
     assert.ok(Math.hypot(...moved.map((c, k) => c - dragged.position[k])) > 0.05, 'the control point moved');
-    afterDrag = positions;
     await screenshot(editor, 'editor-after-drag.png');
 
     const hover = await editor.textContent('#hover-info');
@@ -104,14 +124,19 @@ describe('browser editor', { timeout: 170_000 }, () => {
     assert.equal(obj.split('\n').filter((line) => line.startsWith('v ')).length, rest.length / 3, 'the OBJ download has every vertex');
     // The edit log, through a plain link (the server has no tokens): the drag's commands.
     const log = await downloadEditLog(editor);
-    assert.equal(log.fileName, `${BUNNY}-edits.jsonl`);
-    assert.equal(new URL(log.href, server.url).pathname, `/api/meshes/${BUNNY}/history`);
+    assert.equal(log.fileName, `${mesh}-edits.jsonl`);
+    assert.equal(new URL(log.href, server.url).pathname, `/api/meshes/${mesh}/history`);
     const revisions = assertEditLog(log.records);
     assert.ok(log.records.length > 0 && revisions.at(-1) === revision, `the log ends at revision ${revision}: ${revisions.join(' ')}`);
     assert.ok(log.records.every((record) => record.op === 'move'), 'a drag is moves');
+    assert.deepEqual(unexpectedErrors(editor), []);
+    await editor.close();
   });
 
   test('the twist slider twists live, as one undoable step', async () => {
+    const mesh = await ownCopy(BUNNY, 'twist-bunny');
+    const editor = await editorOn(mesh);
+    const { positions: start } = await assertPageMatchesServer(editor, mesh);
     const bbox = await editor.evaluate(() => window.deformd.client.mesh.bbox);
     const centre = [0, 1, 2].map((k) => (bbox.min[k] + bbox.max[k]) / 2);
     const height = bbox.max[1] - bbox.min[1];
@@ -127,6 +152,7 @@ describe('browser editor', { timeout: 170_000 }, () => {
     await editor.click('#pick-from');
     for (const at of overMesh) await editor.mouse.click(at.x, at.y);
     const typed = await editor.$$eval('.axis-end input', (inputs) => inputs.map((i) => i.value));
+    assert.equal(typed.length, 6, 'three coordinates for each end');
     assert.ok(typed.every((v) => v !== ''), `both ends picked: ${typed}`);
     const picked = typed.map(Number);
     for (let k = 0; k < 6; ++k) {
@@ -146,50 +172,67 @@ describe('browser editor', { timeout: 170_000 }, () => {
     assert.ok(axisShown, 'the axis is drawn');
     const slider = editor.locator('#twist-angle');
     await slider.focus();
-    const revisions = new Set();
+    // Live: after every 8 steps of the slider (still moving) the mesh reaches a new revision.
+    let seen = await editor.evaluate(() => window.deformd.revision());
+    const revisions = [];
     for (let k = 0; k < 40; ++k) {
       await slider.press('ArrowRight');
       if (k % 8 === 7) {
-        await editor.waitForTimeout(40);
-        revisions.add(await editor.evaluate(() => window.deformd.revision()));
+        await editor.waitForFunction((revision) => window.deformd.revision() > revision, seen, { timeout: 10_000 });
+        seen = await editor.evaluate(() => window.deformd.revision());
+        revisions.push(seen);
       }
     }
     assert.equal(await editor.inputValue('#twist-angle'), '40');
-    assert.ok(revisions.size >= 2, 'the mesh updated while the slider moved');
-    const { positions } = await assertPageMatchesServer(editor, BUNNY);
-    assert.ok(maxDifference(positions, afterDrag) > 0.05, 'the twist changed the mesh');
+    assert.equal(revisions.length, 5, `the mesh updated while the slider moved: revisions ${revisions.join(' ')}`);
+    const { positions } = await assertPageMatchesServer(editor, mesh);
+    assert.ok(maxDifference(positions, start) > 0.05, 'the twist changed the mesh');
     await screenshot(editor, 'editor-after-twist.png');
 
     await editor.click('#undo');
-    const undone = await assertPageMatchesServer(editor, BUNNY);
-    assert.equal(maxDifference(undone.positions, afterDrag), 0, 'one undo removes the whole twist');
+    const undone = await assertPageMatchesServer(editor, mesh);
+    assert.equal(maxDifference(undone.positions, start), 0, 'one undo removes the whole twist');
     assert.equal(await editor.inputValue('#twist-angle'), '0', 'the slider starts again');
+    assert.deepEqual(unexpectedErrors(editor), []);
+    await editor.close();
   });
 
   test('undo and redo from the keyboard restore the states', async () => {
+    const mesh = await ownCopy(BUNNY, 'undo-bunny');
+    const editor = await editorOn(mesh);
+    const { positions: rest } = await assertPageMatchesServer(editor, mesh);
+    const point = await grabbablePoint(editor);
+    assert.ok(point, 'a control point on screen to grab');
+    await mouseDrag(editor, point, 70, -50);
+    const { positions: afterDrag } = await assertPageMatchesServer(editor, mesh);
+    assert.ok(maxDifference(afterDrag, rest) > 0.05, 'the drag changed the mesh');
     await pressKeys(editor, 'Control+z');
-    const undone = await assertPageMatchesServer(editor, BUNNY);
+    const undone = await assertPageMatchesServer(editor, mesh);
     assert.equal(maxDifference(undone.positions, rest), 0, 'undoing the drag restores the rest shape');
     await pressKeys(editor, 'Control+Shift+z');
-    const redone = await assertPageMatchesServer(editor, BUNNY);
+    const redone = await assertPageMatchesServer(editor, mesh);
     assert.equal(maxDifference(redone.positions, afterDrag), 0, 'redo brings the drag back');
     await editor.click('#reset');
-    const reset = await assertPageMatchesServer(editor, BUNNY);
+    const reset = await assertPageMatchesServer(editor, mesh);
     assert.equal(maxDifference(reset.positions, rest), 0, 'reset goes back to the rest shape');
     await editor.click('#undo');
-    const back = await assertPageMatchesServer(editor, BUNNY);
+    const back = await assertPageMatchesServer(editor, mesh);
     assert.equal(maxDifference(back.positions, afterDrag), 0, 'reset is undoable');
+    assert.deepEqual(unexpectedErrors(editor), []);
+    await editor.close();
   });
 
   test('a second page sees the first page\'s edits live', async () => {
-    const second = await openPage();
-    await openEditor(second, server, BUNNY);
-    const start = await assertPageMatchesServer(second, BUNNY);
+    const mesh = await ownCopy(BUNNY, 'shared-bunny');
+    const editor = await editorOn(mesh);
+    const second = await editorOn(mesh);
+    const start = await assertPageMatchesServer(second, mesh);
     await editor.bringToFront(); // a tab in the background gets no animation frames
     const point = await grabbablePoint(editor);
+    assert.ok(point, 'a control point on screen to grab');
     await mouseDrag(editor, point, -60, 40);
-    const first = await assertPageMatchesServer(editor, BUNNY);
-    const seen = await assertPageMatchesServer(second, BUNNY);
+    const first = await assertPageMatchesServer(editor, mesh);
+    const seen = await assertPageMatchesServer(second, mesh);
     assert.ok(maxDifference(seen.positions, start.positions) > 0.05, 'the second page changed');
     assert.equal(maxDifference(seen.positions, first.positions), 0);
     const poses = await Promise.all([editor, second].map((p) =>
@@ -197,7 +240,80 @@ describe('browser editor', { timeout: 170_000 }, () => {
     assert.deepEqual(poses[1], poses[0], 'the second page shows the moved control point');
     await screenshot(second, 'second-page-after-edit.png');
     assert.deepEqual(unexpectedErrors(second), []);
+    assert.deepEqual(unexpectedErrors(editor), []);
     await second.close();
+    await editor.close();
+  });
+
+  test('after edits the changed ranges uploaded to the GPU draw what a full upload of the same positions draws', async (t) => {
+    const mesh = await ownCopy(BUNNY, 'pixels-bunny');
+    const edited = await editorOn(mesh);
+    const before = await meshPixels(edited);
+    // Two control points apart on screen (the highest and the lowest marker in view).
+    const [high, low] = await edited.evaluate(() => {
+      const d = window.deformd;
+      const rect = d.viewport.canvas.getBoundingClientRect();
+      const inView = d.controlPoints().filter((p) => p.kind !== 'master').map((p) => ({ id: p.id, ...d.pagePositionOf(p.id) }))
+        .filter((p) => p.x > rect.left + 100 && p.x < rect.right - 100 && p.y > rect.top + 100 && p.y < rect.bottom - 100)
+        .sort((a, b) => a.y - b.y);
+      return [inView[0], inView.at(-1)].map((p) => p?.id ?? null);
+    });
+    assert.ok(high !== null && low !== null && high !== low, `two control points in view: ${high} ${low}`);
+    // Two edits, each its own DELTA, with no frame drawn between them (the page's render loop
+    // is held): both deltas' ranges must reach the GPU at the next render.
+    const framesBefore = await edited.evaluate(() => {
+      const v = window.deformd.viewport;
+      cancelAnimationFrame(v.animationFrame);
+      return v.renderer.info.render.frame;
+    });
+    const updates = [];
+    for (const [point, by] of [[high, [0.9, 0.5, 0.6]], [low, [-0.8, 0.4, 0.7]]]) {
+      const reply = await postCommands(server, mesh, { op: 'move', points: [{ point, by }] });
+      await edited.waitForFunction((revision) => window.deformd.revision() === revision, reply.revision, { polling: 20 });
+      updates.push(await edited.evaluate(() => window.deformd.lastPositionUpdate()));
+    }
+    const framesBetween = await edited.evaluate(() => {
+      const v = window.deformd.viewport;
+      v.animationFrame = requestAnimationFrame(v.loop_);
+      return v.renderer.info.render.frame;
+    });
+    assert.equal(framesBetween, framesBefore, 'no frame was drawn between the two edits');
+    const vertices = await edited.evaluate(() => window.deformd.client.mesh.vertexCount);
+    for (const update of updates) {
+      assert.ok(update && update.changed > 0 && update.position.length > 0, `a partial update: ${JSON.stringify(update)}`);
+      const uploaded = update.position.reduce((sum, range) => sum + range.count, 0);
+      assert.ok(uploaded < 3 * vertices, `only part of the buffer goes to the GPU (${uploaded / 3} of ${vertices} vertices)`);
+    }
+    const { positions } = await assertPageMatchesServer(edited, mesh);
+    const after = await meshPixels(edited);
+    // The reference: a page opened now gets the same positions in one POSITIONS frame, uploaded
+    // whole; the same canvas size and the same camera (framed on the same box).
+    const reference = await editorOn(mesh);
+    assert.equal(maxDifference((await assertPageMatchesServer(reference, mesh)).positions, positions), 0, 'the same positions');
+    const camera = (page) => page.evaluate(() => {
+      const c = window.deformd.viewport.camera;
+      c.updateMatrixWorld();
+      return [...c.matrixWorld.elements, ...c.projectionMatrix.elements];
+    });
+    const bbox = await edited.evaluate(() => window.deformd.viewport.bbox);
+    await reference.evaluate((box) => window.deformd.viewport.frame(box), bbox);
+    assert.deepEqual(await camera(reference), await camera(edited), 'the same camera');
+    const full = await meshPixels(reference);
+    assert.deepEqual([full.width, full.height], [after.width, after.height], 'the same canvas size');
+
+    const changed = pixelDifference(before, full);
+    const difference = pixelDifference(after, full);
+    t.diagnostic(`${changed.pixels} pixels changed by the edits; against the full upload ${difference.pixels} differ (by at most ${difference.largest})`);
+    // SwiftShader renders the same inputs to the same pixels; the normals differ only by float
+    // rounding (recomputed around the changed vertices, not for the whole mesh), which may turn
+    // a channel by one step on a few pixels. A range the GPU did not get moves whole triangles.
+    assert.ok(difference.largest <= 1 && difference.pixels <= 50,
+      `the partially updated page draws what the fully uploaded one does: ${difference.pixels} pixels differ, by up to ${difference.largest}`);
+    assert.ok(changed.pixels > 1000, `the edits show (else the comparison proves nothing): ${changed.pixels} pixels changed`);
+    assert.deepEqual(unexpectedErrors(edited), []);
+    assert.deepEqual(unexpectedErrors(reference), []);
+    await reference.close();
+    await edited.close();
   });
 
   test('an upload shows its progress, then the new mesh; bad files get errors in words', async () => {
@@ -244,39 +360,53 @@ describe('browser editor', { timeout: 170_000 }, () => {
   });
 
   test('a server that comes back without the page\'s edits: the page shows its state and says so, sending nothing again', async () => {
-    const page = await openPage();
-    await openEditor(page, server, PILLAR);
-    const rest = await assertPageMatchesServer(page, PILLAR);
-    assert.equal(rest.revision, 0);
-    const point = await grabbablePoint(page);
-    await mouseDrag(page, point, 50, -40);
-    const edited = await assertPageMatchesServer(page, PILLAR);
-    assert.ok(edited.revision > 0);
+    // Its own server, which it restarts: the other tests' server stays as it is.
+    let own = await startServer();
+    try {
+      const page = await openPage();
+      await openEditor(page, own, PILLAR);
+      const rest = await assertPageMatchesServer(page, PILLAR, own);
+      assert.equal(rest.revision, 0);
+      const watcher = await openPage(); // a page on another mesh, not edited
+      await openEditor(watcher, own, BUNNY);
+      await page.bringToFront();
+      const point = await grabbablePoint(page);
+      assert.ok(point, 'a control point on screen to grab');
+      await mouseDrag(page, point, 50, -40);
+      const edited = await assertPageMatchesServer(page, PILLAR, own);
+      assert.ok(edited.revision > 0);
 
-    // The same port, a new empty data directory (or none): the server forgot every edit.
-    const port = server.port;
-    await server.stop();
-    await page.waitForFunction(() => window.deformd.status() === 'reconnecting');
-    server = await startServer({ port });
-    await page.waitForFunction(() => window.deformd.status() === 'open' && window.deformd.revision() === 0, null, { timeout: 30_000 });
-    await waitForEditorReady(page);
-    const warning = await page.waitForSelector('#toasts .toast.warning');
-    assert.match(await warning.textContent(), new RegExp(`at revision 0, behind revision ${edited.revision}`));
-    const shown = await assertPageMatchesServer(page, PILLAR);
-    assert.equal(shown.revision, 0, 'no acknowledged edit was sent again');
-    assert.equal(maxDifference(shown.positions, rest.positions), 0, 'the page shows the server\'s (rest) state');
-    await screenshot(page, 'editor-after-restart.png');
-    assert.deepEqual(unexpectedErrors(page, [FAILED_WEBSOCKET, SERVER_DOWN]), []);
-    // The first editor reconnected too: it shows the server's state.
-    await waitForEditorReady(editor);
-    await assertPageMatchesServer(editor, BUNNY);
-    restarted = page;
+      // The same port, a new empty data directory (or none): the server forgot every edit.
+      const port = own.port;
+      await own.stop();
+      await page.waitForFunction(() => window.deformd.status() === 'reconnecting');
+      own = await startServer({ port });
+      await page.waitForFunction(() => window.deformd.status() === 'open' && window.deformd.revision() === 0, null, { timeout: 30_000 });
+      await waitForEditorReady(page);
+      const warning = await page.waitForSelector('#toasts .toast.warning');
+      assert.match(await warning.textContent(), new RegExp(`at revision 0, behind revision ${edited.revision}`));
+      const shown = await assertPageMatchesServer(page, PILLAR, own);
+      assert.equal(shown.revision, 0, 'no acknowledged edit was sent again');
+      assert.equal(maxDifference(shown.positions, rest.positions), 0, 'the page shows the server\'s (rest) state');
+      await screenshot(page, 'editor-after-restart.png');
+      assert.deepEqual(unexpectedErrors(page, [FAILED_WEBSOCKET, SERVER_DOWN]), []);
+      // The other page reconnected too: it shows the server's state.
+      await waitForEditorReady(watcher);
+      await assertPageMatchesServer(watcher, BUNNY, own);
+      assert.deepEqual(unexpectedErrors(watcher, [FAILED_WEBSOCKET, SERVER_DOWN]), []);
+      await watcher.close();
+      await page.close();
+    } finally {
+      await own.stop();
+    }
   });
 
   test('the axis gizmo moves a control point along one axis', async () => {
-    const page = restarted;
+    const mesh = await ownCopy(PILLAR, 'gizmo-pillar');
+    const page = await editorOn(mesh);
     await page.check('input[name="drag-mode"][value="gizmo"]');
     const point = await grabbablePoint(page);
+    assert.ok(point, 'a control point on screen to select');
     await page.mouse.click(point.x, point.y);
     assert.equal(await page.evaluate(() => window.deformd.viewport.selected), point.id);
     // Find the gizmo's x handle along the screen direction of +x.
@@ -294,23 +424,40 @@ describe('browser editor', { timeout: 170_000 }, () => {
       if (await page.evaluate(() => window.deformd.viewport.gizmo.axis) === 'X') handle = at;
     }
     assert.ok(handle, 'the gizmo\'s x handle is on screen');
-    const before = await assertPageMatchesServer(page, PILLAR);
+    const before = await assertPageMatchesServer(page, mesh);
     await mouseDrag(page, handle, 40 * direction.x, 40 * direction.y, 8);
-    const moved = await assertPageMatchesServer(page, PILLAR);
+    const moved = await assertPageMatchesServer(page, mesh);
     assert.ok(maxDifference(moved.positions, before.positions) > 0.01, 'the mesh changed');
     const pose = await page.evaluate((id) => window.deformd.controlPoints()[id].position, point.id);
     assert.ok(pose[0] - point.position[0] > 0.01, 'moved along +x');
     assert.ok(Math.abs(pose[1] - point.position[1]) < 1e-6 && Math.abs(pose[2] - point.position[2]) < 1e-6, 'and only along x');
     await page.click('#undo');
-    const undone = await assertPageMatchesServer(page, PILLAR);
+    const undone = await assertPageMatchesServer(page, mesh);
     assert.equal(maxDifference(undone.positions, before.positions), 0, 'the gizmo drag is one undoable step');
-    assert.deepEqual(unexpectedErrors(page, [FAILED_WEBSOCKET, SERVER_DOWN]), []);
-  });
-
-  test('no console errors on the editor page', () => {
-    assert.deepEqual(unexpectedErrors(editor, [FAILED_WEBSOCKET, SERVER_DOWN]), []);
+    assert.deepEqual(unexpectedErrors(page), []);
+    await page.close();
   });
 });
+
+/** The mesh alone as the page renders it now: {width, height, rgba: Buffer}. */
+async function meshPixels(page) {
+  const { width, height, rgba } = await page.evaluate(() => window.deformd.meshPixels());
+  return { width, height, rgba: Buffer.from(rgba, 'base64') };
+}
+
+/** How many pixels of two renderings of one size differ, and the largest channel difference. */
+function pixelDifference(a, b) {
+  assert.equal(a.rgba.length, b.rgba.length, 'renderings of one size');
+  let pixels = 0;
+  let largest = 0;
+  for (let i = 0; i < a.rgba.length; i += 4) {
+    let d = 0;
+    for (let c = 0; c < 4; ++c) d = Math.max(d, Math.abs(a.rgba[i + c] - b.rgba[i + c]));
+    if (d > 0) ++pixels;
+    largest = Math.max(largest, d);
+  }
+  return { pixels, largest };
+}
 
 // ---- pages of another origin -------------------------------------------------------------------
 
@@ -655,25 +802,31 @@ describe('the editor with access tokens', { timeout: 150_000 }, () => {
   });
 
   test('a stored token the server no longer takes: the editor asks again and reconnects', async () => {
-    const page = await tab();
-    await page.goto(`${secured.url}/?mesh=${PILLAR}#token=${EDIT}`);
-    await waitForEditorReady(page);
-    // The server restarts with other tokens: the page's WebSocket is refused from now on.
-    const port = secured.port;
-    await secured.stop();
-    const NEW_EDIT = randomToken();
-    secured = await startServer({ port, tokens: { edit: NEW_EDIT, read: READ } });
-    await page.waitForSelector('#token-dialog[open]', { timeout: 20_000 });
-    assert.match(await page.textContent('#token-dialog-message'), /did not accept/);
-    await page.getByLabel('Token', { exact: true }).fill(NEW_EDIT);
-    await page.click('#token-ok');
-    await waitForEditorReady(page);
-    assert.equal(await storedToken(page), NEW_EDIT);
-    const start = await assertPageMatchesServer(page, PILLAR, secured);
-    await dragSomePoint(page);
-    const edited = await assertPageMatchesServer(page, PILLAR, secured);
-    assert.ok(edited.revision > start.revision, 'the edit applied on the restarted server');
-    assert.deepEqual(unexpectedErrors(page, [REFUSED_REQUEST, FAILED_WEBSOCKET, SERVER_DOWN]), []);
-    await page.close();
+    // Its own server, restarted with another edit token: the other tests' server keeps its tokens.
+    let own = await startServer({ tokens: { edit: EDIT, read: READ } });
+    try {
+      const page = await tab();
+      await page.goto(`${own.url}/?mesh=${PILLAR}#token=${EDIT}`);
+      await waitForEditorReady(page);
+      // The server restarts with other tokens: the page's WebSocket is refused from now on.
+      const port = own.port;
+      await own.stop();
+      const NEW_EDIT = randomToken();
+      own = await startServer({ port, tokens: { edit: NEW_EDIT, read: READ } });
+      await page.waitForSelector('#token-dialog[open]', { timeout: 20_000 });
+      assert.match(await page.textContent('#token-dialog-message'), /did not accept/);
+      await page.getByLabel('Token', { exact: true }).fill(NEW_EDIT);
+      await page.click('#token-ok');
+      await waitForEditorReady(page);
+      assert.equal(await storedToken(page), NEW_EDIT);
+      const start = await assertPageMatchesServer(page, PILLAR, own);
+      await dragSomePoint(page);
+      const edited = await assertPageMatchesServer(page, PILLAR, own);
+      assert.ok(edited.revision > start.revision, 'the edit applied on the restarted server');
+      assert.deepEqual(unexpectedErrors(page, [REFUSED_REQUEST, FAILED_WEBSOCKET, SERVER_DOWN]), []);
+      await page.close();
+    } finally {
+      await own.stop();
+    }
   });
 });

@@ -3,6 +3,13 @@
 // test names one), headless Chromium (Debian's, through playwright-core), a page on another
 // origin, reading meshes back over the HTTP API (with the server's edit token when it has
 // one), and driving the editor with the mouse. Every wait is bounded.
+//
+// The test files take describe, test and the hooks from here (node:test's, wrapped) so that
+// one test can run alone or all in another order; each test sets up what it needs itself:
+//   DEFORMD_E2E_ONLY=TEXT      runs only the tests whose full name ("suite > test") contains
+//                              TEXT (a suite with none of them does not start at all); none
+//                              matching fails the run
+//   DEFORMD_E2E_SHUFFLE=SEED   runs each suite's tests in an order drawn from SEED (printed)
 
 import assert from 'node:assert/strict';
 import { execFileSync, spawn } from 'node:child_process';
@@ -12,6 +19,7 @@ import http from 'node:http';
 import { createRequire } from 'node:module';
 import os from 'node:os';
 import path from 'node:path';
+import * as nodeTest from 'node:test';
 import { fileURLToPath } from 'node:url';
 
 export const repoDir = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '../..');
@@ -56,6 +64,98 @@ function recordRequests(file) {
   };
 }
 
+// ---- selecting and ordering tests ----------------------------------------------------------------
+
+const ONLY = process.env.DEFORMD_E2E_ONLY ?? '';
+const SHUFFLE_SEED = process.env.DEFORMD_E2E_SHUFFLE ?? '';
+let collecting = null; // the suite whose body is being read: {name, hooks, items}
+let selectedCount = 0;
+if (ONLY) {
+  process.on('exit', () => {
+    if (selectedCount > 0) return;
+    process.stderr.write(`DEFORMD_E2E_ONLY=${JSON.stringify(ONLY)} matches no test\n`);
+    process.exitCode = 1;
+  });
+}
+
+/** A generator of numbers in [0, 1) drawn from a text seed (mulberry32 of its FNV-1a hash). */
+export function seededRandom(seed) {
+  let state = 2166136261;
+  for (const char of String(seed)) state = Math.imul(state ^ char.codePointAt(0), 16777619) >>> 0;
+  return () => {
+    state = (state + 0x6d2b79f5) >>> 0;
+    let t = state;
+    t = Math.imul(t ^ (t >>> 15), t | 1);
+    t ^= t + Math.imul(t ^ (t >>> 7), t | 61);
+    return ((t ^ (t >>> 14)) >>> 0) / 4294967296;
+  };
+}
+
+/** `items` in an order drawn from `seed` (Fisher-Yates): a new array. */
+export function shuffled(items, seed) {
+  const random = seededRandom(seed);
+  const out = items.slice();
+  for (let k = out.length - 1; k > 0; --k) {
+    const j = Math.floor(random() * (k + 1));
+    [out[k], out[j]] = [out[j], out[k]];
+  }
+  return out;
+}
+
+function fullName(name) {
+  return collecting ? `${collecting.name} > ${name}` : name;
+}
+
+/**
+ * node:test's describe: its body is read at once, then the suite is registered with its hooks
+ * and the tests DEFORMD_E2E_ONLY selects, in the order DEFORMD_E2E_SHUFFLE draws (or as
+ * written); a suite with no selected test is not registered, so its hooks do not run.
+ */
+export function describe(name, options, fn) {
+  if (typeof options === 'function') [options, fn] = [{}, options];
+  const suite = { name: fullName(name), hooks: [], items: [] };
+  const outer = collecting;
+  collecting = suite;
+  try {
+    fn();
+  } finally {
+    collecting = outer;
+  }
+  if (suite.items.length === 0) return;
+  let items = suite.items;
+  if (SHUFFLE_SEED) {
+    items = shuffled(items, `${SHUFFLE_SEED}/${suite.name}`);
+    process.stdout.write(`DEFORMD_E2E_SHUFFLE=${SHUFFLE_SEED}: ${suite.name}: ${items.map((item) => item.name).join(' | ')}\n`);
+  }
+  register({ name, register: () => nodeTest.describe(name, options, () => {
+    for (const { kind, args } of suite.hooks) nodeTest[kind](...args);
+    for (const item of items) item.register();
+  }) });
+}
+
+/** node:test's test, registered only when DEFORMD_E2E_ONLY selects it (in its suite's order). */
+export function test(name, ...rest) {
+  const whole = fullName(name);
+  if (ONLY && !whole.includes(ONLY)) return;
+  selectedCount++;
+  if (ONLY) process.stdout.write(`DEFORMD_E2E_ONLY selects: ${whole}\n`);
+  register({ name, register: () => nodeTest.test(name, ...rest) });
+}
+
+function register(item) {
+  if (collecting) collecting.items.push(item);
+  else item.register();
+}
+
+const hook = (kind) => (...args) => {
+  if (collecting) collecting.hooks.push({ kind, args });
+  else nodeTest[kind](...args);
+};
+export const before = hook('before');
+export const after = hook('after');
+export const beforeEach = hook('beforeEach');
+export const afterEach = hook('afterEach');
+
 const requireFromClient = createRequire(path.join(webClientDir, 'package.json'));
 const { chromium } = (() => {
   try {
@@ -65,7 +165,7 @@ const { chromium } = (() => {
   }
 })();
 
-const CHROMIUM = process.env.DEFORMD_CHROMIUM ?? '/usr/bin/chromium';
+const CHROMIUM = process.env.DEFORMD_CHROMIUM || '/usr/bin/chromium';
 const CHROMIUM_ARGS = [
   '--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
   '--disable-background-networking', '--disable-component-update', '--disable-sync',
@@ -220,6 +320,7 @@ function stopProcess(child, graceMs = 5000, signal = 'SIGTERM') {
 
 /** Headless Chromium with a fresh profile. close() removes the profile. */
 export async function launchBrowser() {
+  if (!fs.existsSync(CHROMIUM)) throw new Error(`no Chromium at ${CHROMIUM}: install it (scripts/setup.sh --browser) or set DEFORMD_CHROMIUM`);
   const profile = fs.mkdtempSync(path.join(os.tmpdir(), 'deformd-e2e-chromium-'));
   const context = await chromium.launchPersistentContext(profile, {
     executablePath: CHROMIUM,
@@ -430,13 +531,14 @@ export async function grabbablePoint(page, kinds = ['outer', 'inner']) {
   }, kinds);
 }
 
-/** Drags with the mouse from (x, y) by (dx, dy) pixels in `steps` moves. */
+/** Drags with the mouse from (x, y) by (dx, dy) pixels in `steps` moves, one animation frame each. */
 export async function mouseDrag(page, { x, y }, dx, dy, steps = 12) {
   await page.mouse.move(x, y);
   await page.mouse.down();
   for (let k = 1; k <= steps; ++k) {
     await page.mouse.move(x + (dx * k) / steps, y + (dy * k) / steps);
-    await page.waitForTimeout(16);
+    // The page sends the latest drag position once per frame: a frame for every move.
+    await page.evaluate(() => new Promise((resolve) => requestAnimationFrame(() => resolve())));
   }
   await page.mouse.up();
 }

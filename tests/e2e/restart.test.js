@@ -11,11 +11,10 @@ import { execFileSync } from 'node:child_process';
 import fs from 'node:fs';
 import os from 'node:os';
 import path from 'node:path';
-import { after, before, describe, test } from 'node:test';
 import {
-  assertEditLog, deformdBinary, downloadEditLog, ensureClientBuilt, freshDataDir, getJson, grabbablePoint, launchBrowser,
+  after, assertEditLog, before, describe, deformdBinary, downloadEditLog, ensureClientBuilt, freshDataDir, getJson, grabbablePoint, launchBrowser,
   maxDifference, mouseDrag, newPage, pageMatchesServer, parseBinaryPlyPositions, randomToken, screenshot,
-  serverPositions, sphereObj, startServer, waitForEditorReady, withToken,
+  serverPositions, sphereObj, startServer, test, waitForEditorReady, withToken,
 } from './harness.js';
 
 const MESH = 'ball';
@@ -77,7 +76,10 @@ describe('the editor across a server crash', { timeout: 150_000 }, () => {
     const back = await pageMatchesServer(page, server, MESH);
     assert.equal(back.revision, edited.revision, 'the same revision');
     assert.equal(maxDifference(back.positions, edited.positions), 0, 'the same positions');
-    await new Promise((resolve) => setTimeout(resolve, 300));
+    // Nothing waits to be sent again: every command the page sent is answered, and the server
+    // is still at the revision of the crash.
+    assert.equal(await page.evaluate(() => window.deformd.idle()), true, 'the page has nothing unanswered');
+    assert.equal(await page.evaluate(() => window.deformd.client.pendingCount), 0);
     assert.equal((await getJson(server, `/api/meshes/${MESH}`)).revision, edited.revision, 'no edit was sent again');
     assert.equal(await page.locator('#toasts .toast.warning, #toasts .toast.error').count(), 0, 'no warning: nothing was lost');
     await screenshot(page, 'editor-after-crash.png');
