@@ -12,7 +12,7 @@ import { HttpApi } from '../../web_client/src/http_api.js';
 import { GLTFLoader } from '../../web_client/node_modules/three/examples/jsm/loaders/GLTFLoader.js';
 import {
   after, before, describe, freshDataDir, getJson, maxDifference, postCommands, randomToken, serverPositions, sphereObj,
-  startServer, test, writeTokenFile,
+  startServer, test, waitForMeshReady, writeTokenFile,
 } from './harness.js';
 
 const MESH = 'pillar';
@@ -86,6 +86,7 @@ describe('protocol client in Node', { timeout: 60_000 }, () => {
   });
 
   test('the GLB download reads in three.js GLTFLoader with the PLY\'s positions', async () => {
+    await waitForMeshReady(server, MESH);
     const response = await fetch(`${server.url}/api/meshes/${MESH}/mesh?format=glb`);
     assert.equal(response.status, 200);
     assert.equal(response.headers.get('content-type'), 'model/gltf-binary');
@@ -194,6 +195,7 @@ describe('protocol client in Node', { timeout: 60_000 }, () => {
   });
 
   test('version 2 on the wire: a "type" on every message, `point` for control points', async () => {
+    await waitForMeshReady(server, MESH); // else open answers mesh_state (precomputing) first
     const ws = await rawSocket(server);
     try {
       ws.send({ op: 'hello', version: 2, id: 'h' });
@@ -236,6 +238,7 @@ describe('protocol client in Node', { timeout: 60_000 }, () => {
   });
 
   test('version 1 still works: no hello, or hello version 1, gets version 1\'s shapes', async () => {
+    await waitForMeshReady(server, MESH); // else open answers mesh_state (precomputing) first
     for (const hello of [null, 1]) {
       const ws = await rawSocket(server);
       try {

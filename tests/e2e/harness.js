@@ -381,6 +381,17 @@ export async function settle(page, server, mesh) {
   }
 }
 
+/** Resolves once the server reports `mesh` ready (a demo mesh is still precomputing just after the start). */
+export async function waitForMeshReady(server, mesh, timeoutMs = 30_000) {
+  const deadline = Date.now() + timeoutMs;
+  for (;;) {
+    const { state } = await getJson(server, `/api/meshes/${mesh}`);
+    if (state === 'ready') return;
+    if (Date.now() > deadline) throw new Error(`${mesh} still ${state} after ${timeoutMs} ms`);
+    await new Promise((resolve) => setTimeout(resolve, 50));
+  }
+}
+
 /** Request headers with the server's (edit) token, if it has one, and `headers`. */
 export function withToken(server, headers = {}) {
   return server.token ? { Authorization: `Bearer ${server.token}`, ...headers } : { ...headers };
