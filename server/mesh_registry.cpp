@@ -94,6 +94,18 @@ EditorOptions history_options(const ServerOptions& o) {
   return options;
 }
 
+/// `reply` with `request_id` as its "id" (none when null): one outcome answering each command of
+/// a coalesced group.
+json reply_with_id(const json& reply, const json& request_id) {
+  json r = reply;
+  if (request_id.is_null()) {
+    r.erase("id");
+  } else {
+    r["id"] = request_id;
+  }
+  return r;
+}
+
 double seconds_since(std::chrono::steady_clock::time_point start) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 }
@@ -734,176 +746,149 @@ void MeshEntry::answer_only(std::vector<Queued>& items, std::vector<json>& repli
   for (const auto& batch : batches) batch->done(std::move(batch->replies));
 }
 
-void MeshEntry::drain() {
+std::vector<MeshEntry::Queued> MeshEntry::take_inbox(bool& deleted) {
   std::vector<Queued> items;
-  bool deleted;
-  {
-    std::lock_guard lock(mutex_);
-    items.swap(inbox_);
-    drain_posted_ = false;
-    pending_ -= items.size();
-    deleted = deleted_;
-  }
-  if (items.empty()) return;
-  const auto self = shared_from_this();
+  std::lock_guard lock(mutex_);
+  items.swap(inbox_);
+  drain_posted_ = false;
+  pending_ -= items.size();
+  deleted = deleted_;
+  return items;
+}
+
+void MeshEntry::refuse_batch(std::vector<Queued> items, const protocol::Error& error) {
   std::vector<json> replies(items.size());
-  auto fail_all = [&](const protocol::Error& error) {
-    for (std::size_t i = 0; i < items.size(); ++i) {
-      replies[i] = protocol::error_json(error, items[i].parsed.request_id);
-    }
-    send_ordered([self, items = std::move(items), replies = std::move(replies)]() mutable {
-      self->answer_only(items, replies);
-    });
-  };
-  if (deleted || !editor_) {
-    return fail_all(
-        protocol::make_error(protocol::error_code::unknown_mesh, "mesh " + id_ + " was deleted"));
+  for (std::size_t i = 0; i < items.size(); ++i) {
+    replies[i] = protocol::error_json(error, items[i].parsed.request_id);
   }
-  if (!restore_durable()) {
-    return fail_all(protocol::make_error(
-        storage_failed,
-        "mesh " + id_ + ": the command log cannot be written; nothing was applied"));
+  send_ordered([self = shared_from_this(), items = std::move(items),
+                replies = std::move(replies)]() mutable { self->answer_only(items, replies); });
+}
+
+CommandOutcome MeshEntry::apply_queued(const Queued& item, BatchApplied& batch) {
+  const protocol::ParsedCommand& parsed = item.parsed;
+  const Watchdog::Scope watching(context_.watchdog,
+                                 "mesh " + id_ + ": " + op_name(parsed.command.body));
+  if (context_.test_command_delay_ms > 0) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(context_.test_command_delay_ms));
   }
-
-  const std::uint64_t before = editor_->revision();
-  const std::size_t vertex_count = editor_->positions().size() / 3;
-  changed_.reset(vertex_count);
-  std::vector<std::uint32_t> changed_points;
-  std::uint64_t generation = 0;
-  bool appended = false;
-  bool storage_broke = false;
-  json applied = json::array();  // the commands applied, for the update
-  std::string last_by;
-
-  // Applies items[k] (the representative of a group); returns its outcome, stored.
-  auto apply = [&](std::size_t k) -> CommandOutcome {
-    const protocol::ParsedCommand& parsed = items[k].parsed;
-    const Watchdog::Scope watching(context_.watchdog,
-                                   "mesh " + id_ + ": " + op_name(parsed.command.body));
-    if (context_.test_command_delay_ms > 0) {
-      std::this_thread::sleep_for(std::chrono::milliseconds(context_.test_command_delay_ms));
+  const auto applying = std::chrono::steady_clock::now();
+  CommandOutcome outcome = run_command(*editor_, parsed, id_, last_poses_);
+  const double apply_seconds = seconds_since(applying);
+  charge_history();
+  if (!outcome.ok) {
+    if (outcome.reply["error"]["code"] == protocol::error_code::internal) {
+      log_line("error: mesh " + id_ + ": " + outcome.reply["error"]["message"].get<std::string>());
     }
-    const auto applying = std::chrono::steady_clock::now();
-    CommandOutcome outcome = run_command(*editor_, parsed, id_, last_poses_);
-    const double apply_seconds = seconds_since(applying);
-    charge_history();
-    if (!outcome.ok) {
-      if (outcome.reply["error"]["code"] == protocol::error_code::internal) {
-        log_line("error: mesh " + id_ + ": " +
-                 outcome.reply["error"]["message"].get<std::string>());
-      }
+    return outcome;
+  }
+  if (store_) {
+    try {
+      batch.generation = store_->append(editor_->revision(), parsed.command, apply_seconds);
+      batch.appended = true;
+    } catch (const std::exception& e) {
+      log_line(std::string("error: mesh ") + id_ + ": " + e.what());
+      batch.storage_broke = true;
       return outcome;
     }
-    if (store_) {
-      try {
-        generation = store_->append(editor_->revision(), parsed.command, apply_seconds);
-        appended = true;
-      } catch (const std::exception& e) {
-        log_line(std::string("error: mesh ") + id_ + ": " + e.what());
-        storage_broke = true;
-        return outcome;
-      }
-    }
-    if (outcome.result.all_changed) {
-      changed_.add_all();
-    } else {
-      changed_.add(outcome.result.changed);
-    }
-    for (const json& pose : outcome.points)
-      changed_points.push_back(pose["point"].get<std::uint32_t>());
-    applied.push_back(protocol::command_json(parsed.command));
-    last_by = items[k].origin ? items[k].origin->session_id() : std::string("http");
-    return outcome;
-  };
-  auto reply_for = [](const json& reply, const json& request_id) {
-    json r = reply;
-    if (request_id.is_null()) {
-      r.erase("id");
-    } else {
-      r["id"] = request_id;
-    }
-    return r;
-  };
+  }
+  if (outcome.result.all_changed) {
+    changed_.add_all();
+  } else {
+    changed_.add(outcome.result.changed);
+  }
+  for (const json& pose : outcome.points)
+    batch.changed_points.push_back(pose["point"].get<std::uint32_t>());
+  batch.applied.push_back(protocol::command_json(parsed.command));
+  batch.last_by = item.origin ? item.origin->session_id() : std::string("http");
+  return outcome;
+}
 
-  for (std::size_t i = 0; i < items.size() && !storage_broke;) {
+void MeshEntry::apply_batch(const std::vector<Queued>& items, std::vector<json>& replies,
+                            BatchApplied& batch) {
+  for (std::size_t i = 0; i < items.size() && !batch.storage_broke;) {
     // The group [i, j]: each command superseded by the next one.
     std::size_t j = i;
     while (j + 1 < items.size() &&
            supersedes(items[j + 1].parsed.command, items[j].parsed.command)) {
       ++j;
     }
-    CommandOutcome outcome = apply(j);
+    CommandOutcome outcome = apply_queued(items[j], batch);
     if (!outcome.ok && j > i) {
       // The last one failed alone (it changed nothing): apply them one by one instead, as if
       // nothing were coalesced.
-      for (std::size_t k = i; k <= j && !storage_broke; ++k) replies[k] = apply(k).reply;
+      for (std::size_t k = i; k <= j && !batch.storage_broke; ++k) {
+        replies[k] = apply_queued(items[k], batch).reply;
+      }
     } else {
       for (std::size_t k = i; k <= j; ++k) {
-        replies[k] = reply_for(outcome.reply, items[k].parsed.request_id);
+        replies[k] = reply_with_id(outcome.reply, items[k].parsed.request_id);
       }
       context_.metrics.commands_coalesced.fetch_add(j - i);
     }
     i = j + 1;
   }
+}
 
-  if (storage_broke) {
-    // What this batch applied is not stored: back to the durable state, every command refused.
-    needs_restore_ = true;
-    restore_durable();
-    return fail_all(protocol::make_error(
-        storage_failed, "mesh " + id_ + ": the command could not be stored; nothing was applied"));
-  }
-
-  // One frame and one update for the batch (the positions are this revision's).
+MeshEntry::Deliveries MeshEntry::batch_deliveries(const std::vector<Queued>& items,
+                                                  const std::vector<json>& replies,
+                                                  std::uint64_t before, BatchApplied& batch) {
   const std::uint64_t revision = editor_->revision();
   auto subs = subscribers();
-  std::vector<std::pair<std::shared_ptr<WsSession>, Delivery>> out;
-  if (revision > before) {
-    const bool all_changed = changed_.all();
-    const std::size_t changed = changed_.size();
-    const std::vector<float>& positions = editor_->positions();
-    SharedText frame;
-    std::optional<SharedMessage> update;
-    const bool delta = !all_changed && protocol::delta_is_smaller(changed, vertex_count);
-    if (!subs.empty()) {
-      if (delta) {
-        frame = shared_bytes(
-            protocol::encode_delta_frame(id_, revision, before, positions, changed_.sorted()));
-      } else {
-        frame = shared_bytes(protocol::encode_positions_frame(id_, revision, positions));
-        full_frame_ = frame;
-        full_frame_revision_ = revision;
-      }
-      std::sort(changed_points.begin(), changed_points.end());
-      changed_points.erase(std::unique(changed_points.begin(), changed_points.end()),
-                           changed_points.end());
-      json points = json::array();
-      for (const std::uint32_t j : changed_points) {
-        if (j < last_poses_.size()) points.push_back(protocol::pose_json(j, last_poses_[j]));
-      }
-      update.emplace(protocol::update_json(
-          {id_, revision, before, last_by, std::move(applied), changed, std::move(points)}));
+  Deliveries out;
+  if (revision <= before) return out;
+  const std::size_t vertex_count = editor_->positions().size() / 3;
+  const bool all_changed = changed_.all();
+  const std::size_t changed = changed_.size();
+  const std::vector<float>& positions = editor_->positions();
+  SharedText frame;
+  std::optional<SharedMessage> update;
+  const bool delta = !all_changed && protocol::delta_is_smaller(changed, vertex_count);
+  if (!subs.empty()) {
+    if (delta) {
+      frame = shared_bytes(
+          protocol::encode_delta_frame(id_, revision, before, positions, changed_.sorted()));
+    } else {
+      frame = shared_bytes(protocol::encode_positions_frame(id_, revision, positions));
+      full_frame_ = frame;
+      full_frame_revision_ = revision;
     }
-    for (auto& s : subs) {
-      Delivery d;
-      d.kind = Delivery::Kind::change;
-      d.mesh = self;
-      d.revision = revision;
-      d.base_revision = delta ? before : revision;
-      bool others = false;
-      for (std::size_t k = 0; k < items.size(); ++k) {
-        if (items[k].origin == s) {
-          d.items.push_back({shared_message(replies[k], s->wire_form()), false, false});
-          ++d.answers;
-        } else if (!replies[k].contains("error")) {
-          others = true;
-        }
-      }
-      if (others) d.items.push_back({update->text(s->wire_form()), false, true});
-      d.items.push_back({frame, true, true});
-      out.emplace_back(std::move(s), std::move(d));
+    std::vector<std::uint32_t>& points_changed = batch.changed_points;
+    std::sort(points_changed.begin(), points_changed.end());
+    points_changed.erase(std::unique(points_changed.begin(), points_changed.end()),
+                         points_changed.end());
+    json points = json::array();
+    for (const std::uint32_t j : points_changed) {
+      if (j < last_poses_.size()) points.push_back(protocol::pose_json(j, last_poses_[j]));
     }
+    update.emplace(protocol::update_json({id_, revision, before, batch.last_by,
+                                          std::move(batch.applied), changed, std::move(points)}));
   }
+  const auto self = shared_from_this();
+  for (auto& s : subs) {
+    Delivery d;
+    d.kind = Delivery::Kind::change;
+    d.mesh = self;
+    d.revision = revision;
+    d.base_revision = delta ? before : revision;
+    bool others = false;
+    for (std::size_t k = 0; k < items.size(); ++k) {
+      if (items[k].origin == s) {
+        d.items.push_back({shared_message(replies[k], s->wire_form()), false, false});
+        ++d.answers;
+      } else if (!replies[k].contains("error")) {
+        others = true;
+      }
+    }
+    if (others) d.items.push_back({update->text(s->wire_form()), false, true});
+    d.items.push_back({frame, true, true});
+    out.emplace_back(std::move(s), std::move(d));
+  }
+  return out;
+}
+
+std::function<void()> MeshEntry::batch_publisher(const std::vector<Queued>& items,
+                                                 const std::vector<json>& replies, Deliveries out) {
   // Senders without the mesh open and HTTP batches are answered by answer_only; the
   // subscribed senders' replies are in their deliveries (counted here).
   std::vector<Queued> rest;
@@ -924,9 +909,9 @@ void MeshEntry::drain() {
       subscribed_received.push_back(items[k].received);
     }
   }
-  auto publish = [this, self, out = std::move(out), rest = std::move(rest),
-                  rest_replies = std::move(rest_replies), revision, subscribed_ok, subscribed_error,
-                  subscribed_received = std::move(subscribed_received)]() mutable {
+  return [this, self = shared_from_this(), out = std::move(out), rest = std::move(rest),
+          rest_replies = std::move(rest_replies), revision = editor_->revision(), subscribed_ok,
+          subscribed_error, subscribed_received = std::move(subscribed_received)]() mutable {
     {
       std::lock_guard lock(mutex_);
       revision_ = std::max(revision_, revision);
@@ -939,11 +924,14 @@ void MeshEntry::drain() {
     }
     answer_only(rest, rest_replies);
   };
-  if (!store_ || !appended) return send_ordered(std::move(publish));
+}
+
+void MeshEntry::commit_batch(std::vector<Queued> items, std::vector<json> replies,
+                             std::uint64_t generation, std::function<void()> publish) {
   maybe_snapshot();
   context_.journal.commit(
       store_->log(), generation,
-      [this, self, publish = std::move(publish), items = std::move(items),
+      [this, self = shared_from_this(), publish = std::move(publish), items = std::move(items),
        replies = std::move(replies)](bool stored) mutable {
         if (stored) return publish();
         // Nothing of the batch is stored: every command that applied is refused.
@@ -963,6 +951,43 @@ void MeshEntry::drain() {
           self->restore_durable();
         });
       });
+}
+
+void MeshEntry::drain() {
+  bool deleted = false;
+  std::vector<Queued> items = take_inbox(deleted);
+  if (items.empty()) return;
+  if (deleted || !editor_) {
+    return refuse_batch(std::move(items), protocol::make_error(protocol::error_code::unknown_mesh,
+                                                               "mesh " + id_ + " was deleted"));
+  }
+  if (!restore_durable()) {
+    return refuse_batch(
+        std::move(items),
+        protocol::make_error(storage_failed, "mesh " + id_ +
+                                                 ": the command log cannot be written; nothing "
+                                                 "was applied"));
+  }
+  const std::uint64_t before = editor_->revision();
+  changed_.reset(editor_->positions().size() / 3);
+  std::vector<json> replies(items.size());
+  BatchApplied batch;
+  apply_batch(items, replies, batch);
+  if (batch.storage_broke) {
+    // What this batch applied is not stored: back to the durable state, every command refused.
+    needs_restore_ = true;
+    restore_durable();
+    return refuse_batch(
+        std::move(items),
+        protocol::make_error(storage_failed, "mesh " + id_ +
+                                                 ": the command could not be stored; nothing was "
+                                                 "applied"));
+  }
+  // One frame and one update for the batch (the positions are this revision's).
+  Deliveries out = batch_deliveries(items, replies, before, batch);
+  auto publish = batch_publisher(items, replies, std::move(out));
+  if (!store_ || !batch.appended) return send_ordered(std::move(publish));
+  commit_batch(std::move(items), std::move(replies), batch.generation, std::move(publish));
 }
 
 void MeshEntry::details(std::function<void(json)> done) {

@@ -24,6 +24,7 @@
 #include "protocol/error.hpp"
 #include "protocol/server_messages.hpp"
 #include "server/mesh_store.hpp"
+#include "server/run_command.hpp"
 
 namespace deformd::server {
 
@@ -168,9 +169,45 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
     std::size_t slot = 0;
     std::chrono::steady_clock::time_point received;
   };
+  /// What one drain() has applied so far (strand).
+  struct BatchApplied {
+    std::uint64_t generation = 0;  ///< the log generation of the last command appended
+    bool appended = false;         ///< a command was appended to the log
+    bool storage_broke = false;    ///< an append failed: the batch is undone and refused
+    std::vector<std::uint32_t> changed_points;         ///< the points whose poses changed
+    nlohmann::json applied = nlohmann::json::array();  ///< the commands applied, for the update
+    std::string last_by;  ///< the session id (or "http") of the last command applied
+  };
+  /// Per subscriber, what one batch sends it: its replies, the update, the frame.
+  using Deliveries = std::vector<std::pair<std::shared_ptr<WsSession>, Delivery>>;
   /// Applies everything in the inbox as one batch (strand): superseded commands coalesced
-  /// (core/coalesce.hpp), each command answered, one update and frame for the batch.
+  /// (core/coalesce.hpp), each command answered, one update and frame for the batch. Its stages
+  /// are the functions below, in order.
   void drain();
+  /// The inbox, emptied under the lock; `deleted` tells whether the mesh was deleted.
+  std::vector<Queued> take_inbox(bool& deleted);
+  /// Answers every command of `items` with `error`, once what was applied before is durable.
+  void refuse_batch(std::vector<Queued> items, const protocol::Error& error);
+  /// Runs `item`'s command (watched by the watchdog), charges the history, appends it to the
+  /// log and records what it changed in changed_ and `batch`. Never throws.
+  CommandOutcome apply_queued(const Queued& item, BatchApplied& batch);
+  /// Applies `items` in order, each run of superseded commands as its last one (one by one if
+  /// that fails); replies[i] answers items[i]. Stops at a storage failure.
+  void apply_batch(const std::vector<Queued>& items, std::vector<nlohmann::json>& replies,
+                   BatchApplied& batch);
+  /// When the batch moved the mesh past `before`: one frame (delta or full) and one update, and
+  /// for each subscriber its replies, the update (if others' commands applied) and the frame.
+  Deliveries batch_deliveries(const std::vector<Queued>& items,
+                              const std::vector<nlohmann::json>& replies, std::uint64_t before,
+                              BatchApplied& batch);
+  /// What to run once the batch is durable: the deliveries, the other replies (answer_only),
+  /// the revision and the command metrics.
+  std::function<void()> batch_publisher(const std::vector<Queued>& items,
+                                        const std::vector<nlohmann::json>& replies, Deliveries out);
+  /// Group-commits the log up to `generation`, then publishes; if the commit fails, every
+  /// command that applied is refused with storage_failed and the editor restored.
+  void commit_batch(std::vector<Queued> items, std::vector<nlohmann::json> replies,
+                    std::uint64_t generation, std::function<void()> publish);
   /// Sends the replies `replies[i]` of `items[i]` (no frames): to their sessions and batches.
   void answer_only(std::vector<Queued>& items, std::vector<nlohmann::json>& replies);
   /// The lane job of a precompute: the model (or failure) handed to the strand.
