@@ -351,14 +351,9 @@ Status read_command(const json& message, const CommandLimits& limits, PointField
   if (auto error = read_body(message, limits, form, parsed.command.body)) return error;
 
   if (const json* id = find(message, "id"); id != nullptr && id_is_request_id(message, form)) {
-    if (!is_scalar(*id)) return bad_argument("id", "expected a string, number, boolean or null");
-    if (id->dump(-1, ' ', false, json::error_handler_t::replace).size() >
-        limits.max_request_id_bytes) {
-      return make_error(
-          error_code::too_large,
-          "id: longer than " + std::to_string(limits.max_request_id_bytes) + " bytes of JSON");
-    }
-    parsed.request_id = *id;
+    auto request_id = read_request_id(*id, limits.max_request_id_bytes);
+    if (!request_id.ok()) return request_id.error();
+    parsed.request_id = std::move(request_id).value();
   }
   if (const json* gesture = find(message, "gesture"); gesture != nullptr && !gesture->is_null()) {
     if (!gesture->is_string()) return bad_argument("gesture", "expected a string");

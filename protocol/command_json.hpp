@@ -32,6 +32,7 @@
 
 #include "core/commands.hpp"
 #include "protocol/error.hpp"
+#include "protocol/wire_json.hpp"
 
 namespace deformd::protocol {
 
@@ -41,7 +42,7 @@ struct CommandLimits {
   std::size_t max_points = 65536;                     ///< entries of a move's "points"
   std::size_t max_mask_vertices = 1'000'000;          ///< entries of a twist's mask
   std::size_t max_gesture_bytes = 256;                ///< length of "gesture"
-  std::size_t max_request_id_bytes = 128;             ///< length of "id" as JSON text
+  std::size_t max_request_id_bytes = protocol::max_request_id_bytes;  ///< "id" as JSON text
 };
 
 /// Which fields name a control point (PROTOCOL.md 1.2).

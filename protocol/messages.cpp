@@ -12,8 +12,6 @@ namespace {
 
 using nlohmann::json;
 
-constexpr std::size_t max_request_id_bytes = 128;
-
 Error bad_argument(std::string message) {
   return make_error("bad_argument", std::move(message));
 }
@@ -34,10 +32,9 @@ bool is_session_op(std::string_view op) {
 Result<SessionRequest> parse_session_request(const json& message) {
   SessionRequest request;
   if (const auto it = message.find("id"); it != message.end()) {
-    if (!it->is_primitive() || it->is_null())
-      return bad_argument("id: expected a string or number");
-    if (it->dump().size() > max_request_id_bytes) return bad_argument("id: longer than 128 bytes");
-    request.request_id = *it;
+    auto request_id = read_request_id(*it);
+    if (!request_id.ok()) return request_id.error();
+    request.request_id = std::move(request_id).value();
   }
   const std::string op = message.at("op").get<std::string>();
   if (op == "hello") {

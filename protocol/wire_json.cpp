@@ -168,4 +168,15 @@ std::optional<Error> check_fields(const nlohmann::json& object, std::string_view
   return std::nullopt;
 }
 
+Result<json> read_request_id(const json& id, std::size_t max_bytes) {
+  if (!(id.is_null() || id.is_boolean() || id.is_number() || id.is_string())) {
+    return make_error("bad_argument", "id: expected a string, number, boolean or null");
+  }
+  if (id.dump(-1, ' ', false, json::error_handler_t::replace).size() > max_bytes) {
+    return make_error("too_large",
+                      "id: longer than " + std::to_string(max_bytes) + " bytes of JSON");
+  }
+  return id;
+}
+
 }  // namespace deformd::protocol

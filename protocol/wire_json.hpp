@@ -41,4 +41,15 @@ std::string shown(std::string_view text);
 std::optional<Error> check_fields(const nlohmann::json& object, std::string_view path,
                                   std::initializer_list<std::string_view> allowed);
 
+/// The longest request id, in bytes of its JSON text (PROTOCOL.md 1.1).
+inline constexpr std::size_t max_request_id_bytes = 128;
+
+/// The one rule for a request id, of commands and session requests alike (PROTOCOL.md 1.1):
+/// any JSON scalar (string, number, boolean or null; null is the same as no id) of at most
+/// `max_bytes` bytes as JSON text. Returns the id, or bad_argument "id: expected a string,
+/// number, boolean or null" for an array or object, too_large "id: longer than N bytes of JSON"
+/// for a longer one. Never throws.
+Result<nlohmann::json> read_request_id(const nlohmann::json& id,
+                                       std::size_t max_bytes = max_request_id_bytes);
+
 }  // namespace deformd::protocol

@@ -34,6 +34,44 @@ TEST(ClientMessage, SessionRequestsAndCommandsAreTold) {
   EXPECT_FALSE(std::get<CommandMessage>(plain.body).mesh.has_value());
 }
 
+TEST(ClientMessage, OneRequestIdRuleForSessionRequestsAndCommands) {
+  // Each id, in a session request and in a command: the same outcome (PROTOCOL.md 1.1).
+  const std::string long_string(126, 'a');
+  const std::pair<std::string, std::string> ids[] = {
+      {R"("r1")", ""},
+      {"7", ""},
+      {"-2.5", ""},
+      {"true", ""},
+      {"false", ""},
+      {"null", ""},
+      {"\"" + long_string + "\"", ""},
+      {"\"" + long_string + "a\"", "too_large"},
+      {"[1]", "bad_argument"},
+      {R"({"a":1})", "bad_argument"},
+      {"[]", "bad_argument"},
+  };
+  for (const auto& [id, code] : ids) {
+    for (const std::string& text :
+         {R"({"op":"hello","id":)" + id + "}", R"({"op":"list","id":)" + id + "}",
+          R"({"op":"undo","id":)" + id + "}",
+          R"({"op":"move","points":[{"point":0,"by":[0,0,1]}],"id":)" + id + "}"}) {
+      SCOPED_TRACE(text);
+      const ClientMessage m = parse(text);
+      if (code.empty()) {
+        ASSERT_FALSE(m.error) << m.error->message;
+        const json& got = std::holds_alternative<SessionRequest>(m.body)
+                              ? std::get<SessionRequest>(m.body).request_id
+                              : std::get<CommandMessage>(m.body).command.request_id;
+        EXPECT_EQ(got, json::parse(id));
+      } else {
+        ASSERT_TRUE(m.error);
+        EXPECT_EQ(m.error->code, code);
+        EXPECT_EQ(m.error->message.substr(0, 4), "id: ");
+      }
+    }
+  }
+}
+
 TEST(ClientMessage, RefusalsCarryTheCodeAndTheRequestId) {
   const std::pair<std::string, std::string> cases[] = {
       {"not json", "bad_json"},
