@@ -599,137 +599,209 @@ std::string_view ply_count_type(std::string_view type) {
   return {};
 }
 
+/// The MeshError for `problem` found at line `line` of a PLY header.
+MeshError ply_header_error(std::string_view source, const std::string& problem, std::size_t line) {
+  return MeshError(std::string(source),
+                   problem + " (PLY header line " + std::to_string(line) + ")");
+}
+
+/// The MeshError (Kind::over_limit) for a header declaring `count` `what`, over `limit`.
+MeshError ply_over_limit(std::string_view source, std::uint32_t count, const char* what,
+                         std::size_t limit) {
+  return MeshError(std::string(source),
+                   "the header declares " + std::to_string(count) + " " + what +
+                       ", over the limit of " + std::to_string(limit),
+                   MeshError::Kind::over_limit);
+}
+
+enum class PlyElement { none, vertex, face, other };
+
+/// What the PLY header has declared so far: the element being declared, what it and the ones
+/// before it hold, the format, and the element and property lines rewritten.
+struct PlyHeader {
+  PlyElement element = PlyElement::none;
+  bool seen_face = false;
+  int coordinates = 0;
+  bool has_indices = false;
+  std::string format;
+  std::string declarations;
+  std::uint32_t element_size = 0;
+  int element_properties = 0;
+};
+
+/// Throws unless the element being declared is complete: properties if it has records, x, y
+/// and z for the vertex element, a corner list for the face element. `line`: for the message.
+void check_ply_element_complete(const PlyHeader& header, std::string_view source,
+                                std::size_t line) {
+  if (header.element_size > 0 && header.element_properties == 0) {
+    // OpenMesh would loop over its records without reading anything.
+    throw ply_header_error(source, "an element without properties", line);
+  }
+  if (header.element == PlyElement::vertex && header.coordinates != 3) {
+    throw ply_header_error(source, "the vertex element needs properties x, y and z", line);
+  }
+  if (header.element == PlyElement::face && !header.has_indices) {
+    throw ply_header_error(source, "the face element needs a 'vertex_indices' list", line);
+  }
+}
+
+/// Throws if a header line holds a character that is neither printable nor a tab or a CR.
+void check_ply_header_characters(std::string_view text, std::string_view source, std::size_t line) {
+  for (const char c : text) {
+    if (!std::isprint(static_cast<unsigned char>(c)) && c != '\t' && c != '\r') {
+      throw ply_header_error(source, "not a PLY header: it holds a binary character", line);
+    }
+  }
+}
+
+/// Reads a "format" line (`rest`: what follows the keyword) into header.format; throws for a
+/// repeated or misplaced one, big-endian binary or an unknown format.
+void read_ply_format(std::string_view rest, PlyHeader& header, std::string_view source,
+                     std::size_t line) {
+  const std::string_view type = next_token(rest);
+  if (!header.format.empty() || header.element != PlyElement::none) {
+    throw ply_header_error(source, "misplaced or repeated 'format'", line);
+  }
+  if (type == "binary_big_endian") {
+    throw ply_header_error(source, "big-endian binary PLY is not supported", line);
+  }
+  if (type != "ascii" && type != "binary_little_endian") {
+    throw ply_header_error(source, "unknown PLY format " + quoted(type), line);
+  }
+  header.format = type;
+}
+
+/// Reads an "element" line (`text`; `rest`: what follows the keyword): checks that the previous
+/// element is complete and the count is within `limits`, starts the new element and appends
+/// its declaration.
+void read_ply_element(std::string_view text, std::string_view rest, PlyHeader& header,
+                      std::string_view source, const MeshLimits& limits, std::size_t line) {
+  check_ply_element_complete(header, source, line);
+  const std::string_view name = next_token(rest);
+  const std::string_view count_text = next_token(rest);
+  std::uint32_t count = 0;
+  const auto [end, ec] =
+      std::from_chars(count_text.data(), count_text.data() + count_text.size(), count);
+  if (name.empty() || count_text.empty() || ec != std::errc() ||
+      end != count_text.data() + count_text.size() || !next_token(rest).empty()) {
+    throw ply_header_error(source, "bad element line " + quoted(trim(text)), line);
+  }
+  header.element = name == "vertex" ? PlyElement::vertex
+                   : name == "face" ? PlyElement::face
+                                    : PlyElement::other;
+  if (header.element == PlyElement::vertex && count > limits.max_vertices) {
+    throw ply_over_limit(source, count, "vertices", limits.max_vertices);
+  }
+  if (header.element == PlyElement::face && count > limits.max_faces) {
+    throw ply_over_limit(source, count, "faces", limits.max_faces);
+  }
+  header.seen_face = header.seen_face || header.element == PlyElement::face;
+  header.element_size = count;
+  header.element_properties = 0;
+  header.declarations += "element " + std::string(name) + " " + std::to_string(count) + "\n";
+}
+
+/// Reads a list property (`text`; `rest`: what follows "property list"): the face corner list,
+/// or any list of an element after the faces; appends its declaration with the count type
+/// OpenMesh reads.
+void read_ply_list_property(std::string_view text, std::string_view rest, PlyHeader& header,
+                            std::string_view source, std::size_t line) {
+  const std::string_view count_type = ply_count_type(next_token(rest));
+  const std::string_view entry_type = next_token(rest);
+  const std::string_view name = next_token(rest);
+  if (count_type.empty() || !is_ply_scalar_type(entry_type) || name.empty()) {
+    throw ply_header_error(source, "bad list property " + quoted(trim(text)), line);
+  }
+  // OpenMesh reads the face corner list only and misreads other lists, except after
+  // the faces, where it stops reading.
+  const bool corners = header.element == PlyElement::face && !header.has_indices &&
+                       (name == "vertex_indices" || name == "vertex_index");
+  if (!corners && !(header.seen_face && header.element == PlyElement::other)) {
+    throw ply_header_error(source, "unsupported list property " + quoted(name), line);
+  }
+  header.has_indices = header.has_indices || corners;
+  header.declarations += "property list " + std::string(count_type) + " " +
+                         std::string(entry_type) + " " + std::string(name) + "\n";
+}
+
+/// Reads a scalar property of type `type` (`text`; `rest`: what follows the type): counts the
+/// vertex coordinates and appends its declaration; throws for one OpenMesh would misread.
+void read_ply_scalar_property(std::string_view text, std::string_view type, std::string_view rest,
+                              PlyHeader& header, std::string_view source, std::size_t line) {
+  const std::string_view name = next_token(rest);
+  if (!is_ply_scalar_type(type) || name.empty()) {
+    throw ply_header_error(source, "bad property " + quoted(trim(text)), line);
+  }
+  if (header.element == PlyElement::face && !header.has_indices) {
+    // OpenMesh's ascii reader loses its place on these.
+    throw ply_header_error(source, "face properties before 'vertex_indices' are not supported",
+                           line);
+  }
+  if (header.element == PlyElement::vertex && (name == "x" || name == "y" || name == "z")) {
+    ++header.coordinates;
+  }
+  header.declarations += "property " + std::string(type) + " " + std::string(name) + "\n";
+}
+
+/// Reads a "property" line (`text`; `rest`: what follows the keyword) of the current element.
+void read_ply_property(std::string_view text, std::string_view rest, PlyHeader& header,
+                       std::string_view source, std::size_t line) {
+  if (header.element == PlyElement::none) {
+    throw ply_header_error(source, "a property before any element", line);
+  }
+  ++header.element_properties;
+  const std::string_view type = next_token(rest);
+  if (type == "list") {
+    read_ply_list_property(text, rest, header, source, line);
+  } else {
+    read_ply_scalar_property(text, type, rest, header, source, line);
+  }
+}
+
+/// Reads header line number `line` (after "ply") into `header`; returns true at end_header,
+/// once the last element is checked complete. Comments and blank lines are skipped.
+bool read_ply_header_line(std::string_view text, PlyHeader& header, std::string_view source,
+                          const MeshLimits& limits, std::size_t line) {
+  check_ply_header_characters(text, source, line);
+  std::string_view rest = text;
+  const std::string_view keyword = next_token(rest);
+  if (keyword.empty() || keyword == "comment" || keyword == "obj_info") return false;
+  if (keyword == "end_header") {
+    check_ply_element_complete(header, source, line);
+    return true;
+  }
+  if (keyword == "format") {
+    read_ply_format(rest, header, source, line);
+  } else if (keyword == "element") {
+    read_ply_element(text, rest, header, source, limits, line);
+  } else if (keyword == "property") {
+    read_ply_property(text, rest, header, source, line);
+  } else {
+    throw ply_header_error(source, "unknown PLY header keyword " + quoted(keyword), line);
+  }
+  return false;
+}
+
+/// Checks the PLY header of `bytes` and rewrites it (PlyText); throws MeshError for a header
+/// OpenMesh's reader would crash, loop on or misread, or declaring counts over `limits`.
 PlyText prepare_ply(std::string_view bytes, std::string_view source, const MeshLimits& limits) {
-  const auto fail = [&](const std::string& problem, std::size_t line) {
-    return MeshError(std::string(source),
-                     problem + " (PLY header line " + std::to_string(line) + ")");
-  };
-  const auto over_limit = [&](std::uint32_t count, const char* what, std::size_t limit) {
-    return MeshError(std::string(source), "the header declares " + std::to_string(count) + " " +
-                                              what + ", over the limit of " +
-                                              std::to_string(limit),
-                    MeshError::Kind::over_limit);
-  };
   LineCursor lines(bytes);
   std::string_view line;
   if (!lines.next(line) || trim(line) != "ply") {
     throw MeshError(std::string(source), "not a PLY file: it does not start with 'ply'");
   }
-  enum class Element { none, vertex, face, other };
-  Element element = Element::none;
-  bool seen_face = false;
-  int coordinates = 0;
-  bool has_indices = false;
-  std::string format;
-  std::string declarations;  // the element and property lines, rewritten
-  std::uint32_t element_size = 0;
-  int element_properties = 0;
-  const auto check_element_complete = [&](std::size_t number) {
-    if (element_size > 0 && element_properties == 0) {
-      // OpenMesh would loop over its records without reading anything.
-      throw fail("an element without properties", number);
-    }
-    if (element == Element::vertex && coordinates != 3) {
-      throw fail("the vertex element needs properties x, y and z", number);
-    }
-    if (element == Element::face && !has_indices) {
-      throw fail("the face element needs a 'vertex_indices' list", number);
-    }
-  };
-  while (true) {
+  PlyHeader header;
+  do {
     if (!lines.next(line)) {
       throw MeshError(std::string(source), "the PLY header has no end_header (truncated file?)");
     }
-    const std::size_t number = lines.number();
-    for (const char c : line) {
-      if (!std::isprint(static_cast<unsigned char>(c)) && c != '\t' && c != '\r') {
-        throw fail("not a PLY header: it holds a binary character", number);
-      }
-    }
-    std::string_view rest = line;
-    const std::string_view keyword = next_token(rest);
-    if (keyword.empty() || keyword == "comment" || keyword == "obj_info") continue;
-    if (keyword == "end_header") {
-      check_element_complete(number);
-      break;
-    }
-    if (keyword == "format") {
-      const std::string_view type = next_token(rest);
-      if (!format.empty() || element != Element::none) {
-        throw fail("misplaced or repeated 'format'", number);
-      }
-      if (type == "binary_big_endian") throw fail("big-endian binary PLY is not supported", number);
-      if (type != "ascii" && type != "binary_little_endian") {
-        throw fail("unknown PLY format " + quoted(type), number);
-      }
-      format = type;
-    } else if (keyword == "element") {
-      check_element_complete(number);
-      const std::string_view name = next_token(rest);
-      const std::string_view count_text = next_token(rest);
-      std::uint32_t count = 0;
-      const auto [end, ec] =
-          std::from_chars(count_text.data(), count_text.data() + count_text.size(), count);
-      if (name.empty() || count_text.empty() || ec != std::errc() ||
-          end != count_text.data() + count_text.size() || !next_token(rest).empty()) {
-        throw fail("bad element line " + quoted(trim(line)), number);
-      }
-      element = name == "vertex" ? Element::vertex
-                : name == "face" ? Element::face
-                                 : Element::other;
-      if (element == Element::vertex && count > limits.max_vertices) {
-        throw over_limit(count, "vertices", limits.max_vertices);
-      }
-      if (element == Element::face && count > limits.max_faces) {
-        throw over_limit(count, "faces", limits.max_faces);
-      }
-      seen_face = seen_face || element == Element::face;
-      element_size = count;
-      element_properties = 0;
-      declarations += "element " + std::string(name) + " " + std::to_string(count) + "\n";
-    } else if (keyword == "property") {
-      if (element == Element::none) throw fail("a property before any element", number);
-      ++element_properties;
-      const std::string_view type = next_token(rest);
-      if (type == "list") {
-        const std::string_view count_type = ply_count_type(next_token(rest));
-        const std::string_view entry_type = next_token(rest);
-        const std::string_view name = next_token(rest);
-        if (count_type.empty() || !is_ply_scalar_type(entry_type) || name.empty()) {
-          throw fail("bad list property " + quoted(trim(line)), number);
-        }
-        // OpenMesh reads the face corner list only and misreads other lists, except after
-        // the faces, where it stops reading.
-        const bool corners = element == Element::face && !has_indices &&
-                             (name == "vertex_indices" || name == "vertex_index");
-        if (!corners && !(seen_face && element == Element::other)) {
-          throw fail("unsupported list property " + quoted(name), number);
-        }
-        has_indices = has_indices || corners;
-        declarations += "property list " + std::string(count_type) + " " + std::string(entry_type) +
-                        " " + std::string(name) + "\n";
-      } else {
-        const std::string_view name = next_token(rest);
-        if (!is_ply_scalar_type(type) || name.empty()) {
-          throw fail("bad property " + quoted(trim(line)), number);
-        }
-        if (element == Element::face && !has_indices) {
-          // OpenMesh's ascii reader loses its place on these.
-          throw fail("face properties before 'vertex_indices' are not supported", number);
-        }
-        if (element == Element::vertex && (name == "x" || name == "y" || name == "z")) {
-          ++coordinates;
-        }
-        declarations += "property " + std::string(type) + " " + std::string(name) + "\n";
-      }
-    } else {
-      throw fail("unknown PLY header keyword " + quoted(keyword), number);
-    }
+  } while (!read_ply_header_line(line, header, source, limits, lines.number()));
+  if (header.format.empty()) {
+    throw MeshError(std::string(source), "the PLY header has no format line");
   }
-  if (format.empty()) throw MeshError(std::string(source), "the PLY header has no format line");
   PlyText ply;
-  ply.binary = format != "ascii";
-  ply.header = "ply\nformat " + format + " 1.0\n" + declarations + "end_header\n";
+  ply.binary = header.format != "ascii";
+  ply.header = "ply\nformat " + header.format + " 1.0\n" + header.declarations + "end_header\n";
   ply.body_offset = std::min(bytes.size(), lines.line_start() + line.size() + 1);
   ply.body = bytes.substr(ply.body_offset);
   ply.body_first_line = lines.number() + 1;
