@@ -84,6 +84,152 @@ Pair next_pair(const std::vector<Vec>& group) {
   return best;
 }
 
+/// The bounding box of `points` (3*n doubles): lo and hi corners.
+struct Bounds {
+  Vec lo, hi;
+};
+
+/// The bounding box of the n = points.size() / 3 points; throws std::invalid_argument at the
+/// first non-finite coordinate.
+Bounds checked_bounds(const std::vector<double>& points, const detail::Progress& progress) {
+  const std::size_t n = points.size() / 3;
+  Vec lo{std::numeric_limits<double>::infinity(), std::numeric_limits<double>::infinity(),
+         std::numeric_limits<double>::infinity()};
+  Vec hi{-lo[0], -lo[1], -lo[2]};
+  for (std::size_t i = 0; i < 3 * n; ++i) {
+    if (!std::isfinite(points[i])) {
+      throw std::invalid_argument("prune_points_octree: non-finite coordinate");
+    }
+    lo[i % 3] = std::min(lo[i % 3], points[i]);
+    hi[i % 3] = std::max(hi[i % 3], points[i]);
+    if (i % report_chunk == 0) progress.report(i, 3 * n);
+  }
+  return {lo, hi};
+}
+
+/// Morton codes of the points at `depth` in the bounding cube of `bounds` (its largest side),
+/// each with its point's index, in input order.
+std::vector<Coded> morton_codes(const std::vector<double>& points, const Bounds& bounds, int depth,
+                                const detail::Progress& progress) {
+  const std::size_t n = points.size() / 3;
+  const Vec& lo = bounds.lo;
+  const Vec& hi = bounds.hi;
+  const double side = std::max({hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]});
+  const double cells_per_side = static_cast<double>(std::uint64_t{1} << depth);
+  const double scale = side > 0 ? cells_per_side / side : 0.0;
+  std::vector<Coded> coded(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    std::uint64_t code = 0;
+    for (int k = 0; k < 3; ++k) {
+      const double cell =
+          std::min(std::floor((points[3 * i + k] - lo[k]) * scale), cells_per_side - 1);
+      code |= spread_bits(static_cast<std::uint64_t>(cell)) << k;
+    }
+    coded[i] = {code, static_cast<std::uint32_t>(i)};
+    if (i % report_chunk == 0) progress.report(i, n);
+  }
+  return coded;
+}
+
+/// first_split[L] for the sorted codes: how many consecutive pairs are first in different
+/// cells at level L, 0..depth + 1 (level depth + 1 separates equal codes).
+std::vector<std::size_t> first_splits(const std::vector<Coded>& coded, int depth,
+                                      const detail::Progress& progress) {
+  const std::size_t n = coded.size();
+  std::vector<std::size_t> first_split(depth + 2, 0);
+  for (std::size_t k = 1; k < n; ++k) {
+    const std::uint64_t diff = coded[k].code ^ coded[k - 1].code;
+    const int level = diff == 0 ? depth + 1 : depth - (63 - std::countl_zero(diff)) / 3;
+    ++first_split[level];
+    if (k % report_chunk == 0) progress.report(k, n);
+  }
+  return first_split;
+}
+
+/// The coarsest level L whose non-empty cells, cells(L) = 1 + splits at levels <= L, number
+/// at least `target` (>= 1, below the point count), and that count.
+std::pair<int, std::size_t> coarsest_level(const std::vector<std::size_t>& first_split,
+                                           std::size_t target) {
+  int level = 0;
+  std::size_t cells = 1;
+  while (cells < target) cells += first_split[++level];
+  return {level, cells};
+}
+
+/// The code's cell at `at_level` (the code itself past `depth`).
+std::uint64_t cell_prefix(std::uint64_t code, int at_level, int depth) {
+  return at_level > depth ? code : code >> (3 * (depth - at_level));
+}
+
+/// The centroids of the level-`level` cells of the sorted codes, in their order, grouped by
+/// their level-(level - 1) parent cell. At level 0: one group holding the centroid of all.
+std::vector<std::vector<Vec>> cell_centroids(const std::vector<double>& points,
+                                             const std::vector<Coded>& coded, int level, int depth,
+                                             const detail::Progress& progress) {
+  const std::size_t n = coded.size();
+  std::vector<std::vector<Vec>> groups;
+  std::size_t begin = 0;
+  while (begin < n) {
+    std::size_t end = begin + 1;
+    if (level <= depth) {
+      while (end < n && cell_prefix(coded[end].code, level, depth) ==
+                            cell_prefix(coded[begin].code, level, depth)) {
+        ++end;
+      }
+    }
+    Vec sum{0, 0, 0};
+    for (std::size_t k = begin; k < end; ++k) {
+      for (int c = 0; c < 3; ++c) sum[c] += points[3 * std::size_t{coded[k].index} + c];
+    }
+    const double count = static_cast<double>(end - begin);
+    const Vec centroid{sum[0] / count, sum[1] / count, sum[2] / count};
+    if (level == 0) return {{centroid}};
+    if (begin == 0 || cell_prefix(coded[begin].code, level - 1, depth) !=
+                          cell_prefix(coded[begin - 1].code, level - 1, depth)) {
+      groups.emplace_back();
+    }
+    groups.back().push_back(centroid);
+    if (end / report_chunk != begin / report_chunk) progress.report(end, n);
+    begin = end;
+  }
+  return groups;
+}
+
+/// Replaces, `merges` times, the closest pair of points within one group by its midpoint
+/// (ties: the lower group). Pre-condition: `merges` <= the points in the groups minus the
+/// number of groups (every group keeps a point).
+void merge_closest_pairs(std::vector<std::vector<Vec>>& groups, std::size_t merges,
+                         const detail::Progress& progress) {
+  using Entry = std::tuple<double, std::size_t>;
+  std::priority_queue<Entry, std::vector<Entry>, std::greater<>> heap;
+  for (std::size_t g = 0; g < groups.size(); ++g) {
+    if (groups[g].size() > 1) heap.emplace(next_pair(groups[g]).distance_squared, g);
+  }
+  const std::size_t total = merges;
+  for (; merges > 0; --merges) {
+    const std::size_t g = std::get<1>(heap.top());
+    heap.pop();
+    std::vector<Vec>& group = groups[g];
+    const Pair pair = next_pair(group);
+    Vec& kept = group[pair.first];
+    const Vec& removed = group[pair.second];
+    kept = {(kept[0] + removed[0]) / 2, (kept[1] + removed[1]) / 2, (kept[2] + removed[2]) / 2};
+    group.erase(group.begin() + static_cast<std::ptrdiff_t>(pair.second));
+    if (group.size() > 1) heap.emplace(next_pair(group).distance_squared, g);
+    if (merges % report_chunk == 0) progress.report(total - merges, total);
+  }
+}
+
+/// The groups' points, in order, as 3*count doubles (`count`: how many there are).
+std::vector<double> concatenated(const std::vector<std::vector<Vec>>& groups, std::size_t count) {
+  std::vector<double> result;
+  result.reserve(3 * count);
+  for (const std::vector<Vec>& group : groups) {
+    for (const Vec& p : group) result.insert(result.end(), p.begin(), p.end());
+  }
+  return result;
+}
+
 }  // namespace
 
 std::vector<double> prune_points_octree(std::vector<double> points, std::size_t target,
@@ -97,103 +243,22 @@ std::vector<double> prune_points_octree(std::vector<double> points, std::size_t 
   const detail::Progress checking = progress.part(0, 0.1), coding = progress.part(0.1, 0.3),
                          sorting = progress.part(0.3, 0.7), splitting = progress.part(0.7, 0.75),
                          grouping = progress.part(0.75, 0.95), merging = progress.part(0.95, 1);
-  Vec lo{std::numeric_limits<double>::infinity(), std::numeric_limits<double>::infinity(),
-         std::numeric_limits<double>::infinity()};
-  Vec hi{-lo[0], -lo[1], -lo[2]};
-  for (std::size_t i = 0; i < 3 * n; ++i) {
-    if (!std::isfinite(points[i])) {
-      throw std::invalid_argument("prune_points_octree: non-finite coordinate");
-    }
-    lo[i % 3] = std::min(lo[i % 3], points[i]);
-    hi[i % 3] = std::max(hi[i % 3], points[i]);
-    if (i % report_chunk == 0) checking.report(i, 3 * n);
-  }
+  const Bounds bounds = checked_bounds(points, checking);
   if (n <= target) return points;
   if (target == 0) return {};
 
   // Morton codes in the bounding cube, sorted (stable, so equal codes keep input order).
   const int depth = options.max_depth;
-  const double side = std::max({hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]});
-  const double cells_per_side = static_cast<double>(std::uint64_t{1} << depth);
-  const double scale = side > 0 ? cells_per_side / side : 0.0;
-  std::vector<Coded> coded(n);
-  for (std::size_t i = 0; i < n; ++i) {
-    std::uint64_t code = 0;
-    for (int k = 0; k < 3; ++k) {
-      const double cell =
-          std::min(std::floor((points[3 * i + k] - lo[k]) * scale), cells_per_side - 1);
-      code |= spread_bits(static_cast<std::uint64_t>(cell)) << k;
-    }
-    coded[i] = {code, static_cast<std::uint32_t>(i)};
-    if (i % report_chunk == 0) coding.report(i, n);
-  }
+  std::vector<Coded> coded = morton_codes(points, bounds, depth, coding);
   radix_sort(coded, 3 * depth, sorting);
-
-  // first_split[L]: consecutive sorted points first in different cells at level L
-  // (level depth + 1 separates equal codes). cells(L) = 1 + splits at levels <= L.
-  std::vector<std::size_t> first_split(depth + 2, 0);
-  for (std::size_t k = 1; k < n; ++k) {
-    const std::uint64_t diff = coded[k].code ^ coded[k - 1].code;
-    const int level = diff == 0 ? depth + 1 : depth - (63 - std::countl_zero(diff)) / 3;
-    ++first_split[level];
-    if (k % report_chunk == 0) splitting.report(k, n);
-  }
-  int level = 0;
-  std::size_t cells = 1;
-  while (cells < target) cells += first_split[++level];
+  const auto [level, cells] = coarsest_level(first_splits(coded, depth, splitting), target);
 
   // Level-L cells become their centroid; they are grouped by their level-(L-1) parent.
-  auto prefix = [&](std::uint64_t code, int at_level) {
-    return at_level > depth ? code : code >> (3 * (depth - at_level));
-  };
-  std::vector<std::vector<Vec>> groups;
-  std::size_t begin = 0;
-  while (begin < n) {
-    std::size_t end = begin + 1;
-    if (level <= depth) {
-      while (end < n && prefix(coded[end].code, level) == prefix(coded[begin].code, level)) ++end;
-    }
-    Vec sum{0, 0, 0};
-    for (std::size_t k = begin; k < end; ++k) {
-      for (int c = 0; c < 3; ++c) sum[c] += points[3 * std::size_t{coded[k].index} + c];
-    }
-    const double count = static_cast<double>(end - begin);
-    const Vec centroid{sum[0] / count, sum[1] / count, sum[2] / count};
-    if (level == 0) return {centroid[0], centroid[1], centroid[2]};
-    if (begin == 0 ||
-        prefix(coded[begin].code, level - 1) != prefix(coded[begin - 1].code, level - 1)) {
-      groups.emplace_back();
-    }
-    groups.back().push_back(centroid);
-    if (end / report_chunk != begin / report_chunk) grouping.report(end, n);
-    begin = end;
-  }
-
+  std::vector<std::vector<Vec>> groups = cell_centroids(points, coded, level, depth, grouping);
+  if (level == 0) return concatenated(groups, 1);
   // Closest pairs within a parent cell merge first; ties go to the lower group.
-  using Entry = std::tuple<double, std::size_t>;
-  std::priority_queue<Entry, std::vector<Entry>, std::greater<>> heap;
-  for (std::size_t g = 0; g < groups.size(); ++g) {
-    if (groups[g].size() > 1) heap.emplace(next_pair(groups[g]).distance_squared, g);
-  }
-  for (std::size_t merges = cells - target; merges > 0; --merges) {
-    const std::size_t g = std::get<1>(heap.top());
-    heap.pop();
-    std::vector<Vec>& group = groups[g];
-    const Pair pair = next_pair(group);
-    Vec& kept = group[pair.first];
-    const Vec& removed = group[pair.second];
-    kept = {(kept[0] + removed[0]) / 2, (kept[1] + removed[1]) / 2, (kept[2] + removed[2]) / 2};
-    group.erase(group.begin() + static_cast<std::ptrdiff_t>(pair.second));
-    if (group.size() > 1) heap.emplace(next_pair(group).distance_squared, g);
-    if (merges % report_chunk == 0) merging.report(cells - target - merges, cells - target);
-  }
-
-  std::vector<double> result;
-  result.reserve(3 * target);
-  for (const std::vector<Vec>& group : groups) {
-    for (const Vec& p : group) result.insert(result.end(), p.begin(), p.end());
-  }
-  return result;
+  merge_closest_pairs(groups, cells - target, merging);
+  return concatenated(groups, target);
 }
 
 }  // namespace deformd
