@@ -963,6 +963,17 @@ std::size_t count_unreferenced(std::size_t vertex_count,
   return std::size_t(std::count(used.begin(), used.end(), false));
 }
 
+/// Throws MeshError for no bytes (malformed) or more than limits.max_bytes (over_limit).
+void check_byte_count(std::string_view bytes, std::string_view source, const MeshLimits& limits) {
+  if (bytes.size() > limits.max_bytes) {
+    throw MeshError(std::string(source),
+                    "size " + std::to_string(bytes.size()) + " bytes is over the limit of " +
+                        std::to_string(limits.max_bytes) + " bytes",
+                    MeshError::Kind::over_limit);
+  }
+  if (bytes.empty()) throw MeshError(std::string(source), "empty file (0 bytes)");
+}
+
 /// The extension by which OpenMesh's IOManager picks its reader or writer module.
 std::string openmesh_extension(MeshFormat format) {
   std::string extension(mesh_format_name(format));
@@ -1178,16 +1189,33 @@ std::string_view mesh_format_name(MeshFormat format) {
   return "unknown";
 }
 
+void validate_mesh_bytes(std::string_view bytes, MeshFormat format, std::string_view source,
+                         const MeshLimits& limits) {
+  check_byte_count(bytes, source, limits);
+  switch (format) {
+    case MeshFormat::obj:
+      scan_obj(bytes, source, limits);
+      break;
+    case MeshFormat::off:
+      prepare_off(bytes, source);
+      break;
+    case MeshFormat::ply:
+      prepare_ply(bytes, source, limits);
+      break;
+    case MeshFormat::stl:
+      if (stl_is_binary(bytes, source)) {
+        check_binary_stl(bytes, source, limits);
+      } else {
+        check_ascii_stl(bytes, source, limits);
+      }
+      break;
+  }
+}
+
 Mesh read_mesh(std::string_view bytes, MeshFormat format, std::string_view source,
                const MeshLimits& limits, MeshReadReport* report) {
   const std::string source_name(source);
-  if (bytes.size() > limits.max_bytes) {
-    throw MeshError(source_name, "size " + std::to_string(bytes.size()) +
-                                     " bytes is over the limit of " +
-                                     std::to_string(limits.max_bytes) + " bytes",
-                    MeshError::Kind::over_limit);
-  }
-  if (bytes.empty()) throw MeshError(source_name, "empty file (0 bytes)");
+  check_byte_count(bytes, source, limits);
 
   ArrayImporter importer(source, limits, bytes.size());
   // Faces the reader drops without telling the importer (fewer than three distinct corners).

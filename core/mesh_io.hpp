@@ -87,6 +87,13 @@ Mesh read_mesh(const std::string& path, const MeshLimits& limits = {},
 Mesh read_mesh(std::string_view bytes, MeshFormat format, std::string_view source,
                const MeshLimits& limits = {}, MeshReadReport* report = nullptr);
 
+/// The checks read_mesh(bytes, ...) makes before OpenMesh parses anything (the size, then the
+/// pre-scan: OBJ vertex and face lines, the OFF or PLY header, the STL size and ascii corners
+/// or binary coordinates), alone: throws the MeshError read_mesh would throw for what they find,
+/// and nothing for problems only the parse itself finds. Reads no mesh.
+void validate_mesh_bytes(std::string_view bytes, MeshFormat format, std::string_view source,
+                         const MeshLimits& limits = {});
+
 /// Writes `mesh` to `path` (format from the extension: obj, off or ply; ply is binary
 /// little-endian, written by OpenMesh; obj and off text print each coordinate as the shortest
 /// decimal that reads back as the same float32, so positions round-trip exactly and values read

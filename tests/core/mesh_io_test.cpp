@@ -576,6 +576,56 @@ TEST(MeshIoRobustness, EveryTruncationAndByteCorruption) {
   EXPECT_LT(valid, reads);
 }
 
+TEST(MeshIo, ValidationAloneThrowsWhatTheReadThrowsBeforeParsing) {
+  const MeshLimits limits{.max_bytes = 1 << 20, .max_vertices = 10'000, .max_faces = 10'000};
+  const Mesh sphere = make_sphere({.subdivisions = 0});
+  const std::vector<std::pair<MeshFormat, std::string>> fixtures = {
+      {MeshFormat::obj, write_mesh(sphere, MeshFormat::obj)},
+      {MeshFormat::off, square_off},
+      {MeshFormat::ply, square_ply_ascii},
+      {MeshFormat::ply, square_ply_binary()},
+      {MeshFormat::stl, square_stl_ascii},
+      {MeshFormat::stl, square_stl_binary()},
+  };
+  // The pre-scan's own refusals, one per format (and the size).
+  EXPECT_THROW(validate_mesh_bytes("", MeshFormat::off, "u"), MeshError);
+  EXPECT_THROW(validate_mesh_bytes(square_off, MeshFormat::off, "u", {.max_bytes = 5}), MeshError);
+  EXPECT_THROW(validate_mesh_bytes("v 0 0\nf 1 2 3\n", MeshFormat::obj, "u"), MeshError);
+  EXPECT_THROW(validate_mesh_bytes("OFF BINARY\n", MeshFormat::off, "u"), MeshError);
+  EXPECT_THROW(validate_mesh_bytes("ply\nformat ascii 1.0\n", MeshFormat::ply, "u"), MeshError);
+  EXPECT_THROW(validate_mesh_bytes("solid s\nouter loop\nvertex 0 0 nan\n", MeshFormat::stl, "u"),
+               MeshError);
+  // Data only the parse reads: the pre-scan lets it through, the read refuses it.
+  const std::string short_off = "OFF\n4 2 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n3 0 1 2\n";
+  EXPECT_NO_THROW(validate_mesh_bytes(short_off, MeshFormat::off, "u"));
+  EXPECT_THROW(read_mesh(short_off, MeshFormat::off, "u"), MeshError);
+  // On every truncation of the fixtures: a refusal by validation alone is the read's refusal,
+  // with the same message; what validation passes, the read may still refuse.
+  std::size_t refused = 0, passed = 0;
+  for (const auto& [format, bytes] : fixtures) {
+    SCOPED_TRACE(bytes.substr(0, 20));
+    EXPECT_NO_THROW(validate_mesh_bytes(bytes, format, "v", limits));
+    for (std::size_t length = 0; length <= bytes.size(); ++length) {
+      const std::string cut = bytes.substr(0, length);
+      try {
+        validate_mesh_bytes(cut, format, "v", limits);
+        ++passed;
+      } catch (const MeshError& e) {
+        ++refused;
+        try {
+          read_mesh(cut, format, "v", limits);
+          ADD_FAILURE() << "validation refused what the read accepts: " << e.what();
+        } catch (const MeshError& read_error) {
+          EXPECT_STREQ(read_error.what(), e.what());
+          EXPECT_EQ(read_error.kind(), e.kind());
+        }
+      }
+    }
+  }
+  EXPECT_GT(refused, 0u);
+  EXPECT_GT(passed, 0u);
+}
+
 TEST(MeshIo, ConcurrentReadsAgree) {
   const std::string bunny = slurp(test::testdata_path("bunny.off"));
   const std::string obj = write_mesh(read_mesh(bunny, MeshFormat::off, "bunny"), MeshFormat::obj);
