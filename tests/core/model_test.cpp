@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <stdexcept>
@@ -24,7 +25,10 @@ namespace {
 void check_model(Mesh mesh) {
   const std::size_t vertices = mesh.vertex_count();
   mesh.normals.clear();  // precompute_model computes them
+  const auto started = std::chrono::steady_clock::now();
   const DeformationModel model = precompute_model(std::move(mesh));
+  const double elapsed_ms =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - started).count();
   EXPECT_EQ(model.mesh.vertex_count(), vertices);
   EXPECT_EQ(model.mesh.normals.size(), 3 * vertices);
   EXPECT_EQ(model.weights.vertex_count, vertices);
@@ -33,7 +37,8 @@ void check_model(Mesh mesh) {
   EXPECT_GT(model.timings.inside_vertices, 0u);
   EXPECT_GT(model.timings.voronoi_ms, 0.0);
   EXPECT_GT(model.timings.weights_ms, 0.0);
-  EXPECT_GE(model.timings.total_ms(), model.timings.voronoi_ms + model.timings.weights_ms);
+  // The stages run one after another within the call: their times add up to no more than it.
+  EXPECT_LE(model.timings.total_ms(), elapsed_ms);
 
   // Partition of unity, and how many local (non-master) points a vertex has.
   const std::size_t master = model.points.size() - 1;
@@ -86,7 +91,11 @@ TEST(PrecomputeEstimate, CoversTheModelOnGeneratedAndScannedMeshes) {
       EXPECT_LE(model.weights.nnz(), e.weights);
       const MeshEditor editor(model);
       EXPECT_LE(editor.memory_bytes(), e.model_bytes);
-      EXPECT_LE(e.model_bytes, e.peak_bytes + e.model_bytes);
+      // The precompute ends holding the mesh and the weights at once: the peak covers them.
+      const std::size_t mesh_bytes =
+          (model.mesh.positions.size() + model.mesh.normals.size()) * sizeof(float) +
+          model.mesh.triangles.size() * sizeof(std::uint32_t);
+      EXPECT_GE(e.peak_bytes, mesh_bytes + model.weights.bytes());
     }
   }
   // Counts above the vertex count count as the vertex count; the weights grow with the factor.
