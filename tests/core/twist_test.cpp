@@ -3,11 +3,12 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <limits>
 #include <numbers>
 #include <stdexcept>
+#include <string>
+#include <tuple>
 #include <utility>
 #include <vector>
 
@@ -619,20 +620,28 @@ TEST(TwistApply, MatchesRodriguesFormulaAtAnyAngle) {
 
 TEST(TwistPaper, InfluencePointsAreBoundedBeforeAnyWork) {
   // A distance tiny against the axis: M_e would pass 2^53 (a double counter stops counting).
+  // The refusal is the bound's: its message names the count needed and the limit.
   const Mesh pillar = make_square_pillar();
-  for (const auto& [axis, distance] :
-       {std::pair{TwistAxis{{0, 0, 0}, {0, 0, 3}}, 1e-17},
-        std::pair{TwistAxis{{0, 0, 0}, {0, 0, 3}}, 5e-324},
-        std::pair{TwistAxis{{0, 0, 0}, {0, 0, 1e15}}, 0.1},
-        std::pair{TwistAxis{{0, 0, 0}, {0, 0, 3}}, 3.0 / (0.8 * 2e6)}}) {
+  for (const auto& [axis, distance, needed] :
+       {std::tuple{TwistAxis{{0, 0, 0}, {0, 0, 3}}, 1e-17, "3.75e+17"},
+        std::tuple{TwistAxis{{0, 0, 0}, {0, 0, 3}}, 5e-324, "inf"},
+        std::tuple{TwistAxis{{0, 0, 0}, {0, 0, 1e15}}, 0.1, "1.25e+16"},
+        std::tuple{TwistAxis{{0, 0, 0}, {0, 0, 3}}, 3.0 / (0.8 * 2e6), "2e+06"}}) {
     TwistOptions o = angle_options(quarter_turn);
     o.region.mode = TwistRegionMode::paper;
     o.region.paper_distance = distance;
-    const auto started = std::chrono::steady_clock::now();
-    EXPECT_THROW(twist_region(pillar.positions.data(), pillar.vertex_count(), pillar.triangles,
-                              axis, o.region),
-                 std::length_error);
-    EXPECT_LT(std::chrono::steady_clock::now() - started, std::chrono::seconds(1));
+    try {
+      twist_region(pillar.positions.data(), pillar.vertex_count(), pillar.triangles, axis,
+                   o.region);
+      ADD_FAILURE() << "distance " << distance << " was not refused";
+    } catch (const std::length_error& e) {
+      const std::string what = e.what();
+      EXPECT_NE(what.find(std::string("needs ") + needed + " influence points"), std::string::npos)
+          << what;
+      EXPECT_NE(what.find("more than " + std::to_string(max_paper_influence_points)),
+                std::string::npos)
+          << what;
+    }
   }
   // Just under the bound is still computed.
   TwistOptions o = angle_options(quarter_turn);
