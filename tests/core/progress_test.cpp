@@ -75,13 +75,16 @@ TEST(ProgressReporter, NeverCallsTwiceAtOnce) {
   ProgressReporter reporter(control);
   reporter.begin_stage(PrecomputeStage::weights);
   const Progress progress(&reporter);
-  const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(300);
+  // Every thread reports until the callback has run a few times (the stage's start included),
+  // however slowly the threads are scheduled; the deadline only stops a reporter that is broken.
+  constexpr int wanted = 8;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
   tbb::parallel_for(tbb::blocked_range<int>(0, 64, 1), [&](const tbb::blocked_range<int>&) {
-    while (std::chrono::steady_clock::now() < until) progress.report(0.5);
+    while (calls < wanted && std::chrono::steady_clock::now() < deadline) progress.report(0.5);
   });
   reporter.end_stage();
   EXPECT_EQ(overlaps, 0);
-  EXPECT_GE(calls, 3);
+  EXPECT_GE(calls, wanted);
 }
 
 TEST(ProgressReporter, ThrowsOnceRefusedAndCallsNoMore) {
