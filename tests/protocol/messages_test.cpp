@@ -119,13 +119,16 @@ TEST(Messages, MetadataListsEveryControlPoint) {
   for (int j = 0; j < 3; ++j) {
     for (int c = 0; c < 3; ++c) poses[j].position[c] = points.positions[3 * j + c];
   }
+  poses[1].position = {0.5f, -1, 3};  // moved away from its rest position (0, 0, 2)
   const json m = mesh_metadata_json(mesh, points, poses, PrecomputeTimings{}, 1.5, 4);
   EXPECT_EQ(m["revision"], 4);
   EXPECT_EQ(m["vertices"], mesh.vertex_count());
   EXPECT_EQ(m["faces"], mesh.face_count());
   ASSERT_EQ(m["control_points"].size(), 3u);
   EXPECT_EQ(m["control_points"][2]["kind"], "master");
-  EXPECT_EQ(m["control_points"][1]["rest_position"], m["control_points"][1]["position"]);
+  EXPECT_EQ(m["control_points"][1]["rest_position"], json::array({0.0, 0.0, 2.0}));
+  EXPECT_EQ(m["control_points"][1]["position"], json::array({0.5, -1.0, 3.0}));
+  EXPECT_EQ(m["control_points"][0]["position"], json::array({0.0, 0.0, 1.0}));
   EXPECT_EQ(m["control_point_counts"]["inner"], 1);
   const Box3 box = bounding_box(mesh);
   EXPECT_EQ(m["bbox"]["min"][2], box.min[2]);
