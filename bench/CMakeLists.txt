@@ -23,3 +23,6 @@ add_dependencies(bench_editor deformd_testdata)
 
 add_executable(make_scan_mesh make_scan_mesh.cpp)
 target_link_libraries(make_scan_mesh PRIVATE deformd::core)
+
+add_executable(bench_mesh_io bench_mesh_io.cpp)
+target_link_libraries(bench_mesh_io PRIVATE deformd::core)
