@@ -119,6 +119,9 @@ std::array<double, 9> rotation(const Vec3d& u, double angle) {
           t * y * z - s * x, t * x * z - s * y, t * y * z + s * x, t * z * z + c};
 }
 
+/// What load_state has read from a blob before its commit (defined with the state blobs).
+struct LoadedState;
+
 }  // namespace
 
 struct MeshEditor::State {
@@ -574,6 +577,11 @@ struct MeshEditor::State {
   void write_positions(std::span<const std::uint32_t> vertices, std::span<const float> values) {
     write_vertex_values(positions, vertices, values);
   }
+
+  /// load_state's last stage: replaces the mutable state by `loaded` (read and checked, its
+  /// twist_source sized if it had to be), copies the twist's source values in, and renews the
+  /// open entry's markers. Does not throw or allocate: it only copies, swaps and moves.
+  void commit_load(LoadedState& loaded);
 };
 
 MeshEditor::MeshEditor(DeformationModel model, const EditorOptions& options)
@@ -767,6 +775,247 @@ void check_ids(byte_codec::Reader& in, std::span<const std::uint32_t> ids, std::
   }
 }
 
+/// The bytes write_twist_options and write_twist_region write for `twist`: 0 unless active.
+std::size_t twist_blob_bytes(const GestureTwist& twist) {
+  if (!twist.active) return 0;
+  return 6 * 8 + 2 + 6 * 8 + 4 + twist.options.region.mask_vertices.size() * 4 + 1 +
+         (twist.options.region.mask_sphere ? 4 * 8 : 0) + 4 +
+         twist.region.vertices.size() * twist_region_bytes_per_vertex;
+}
+
+/// Writes a u64 count, then each of `entries` in order (write_entry): the blob's undo history
+/// or redo stack. The mirror of read_entries.
+template <class Entries>
+void write_entries(byte_codec::Writer& out, const Entries& entries) {
+  out.put(static_cast<std::uint64_t>(entries.size()));
+  for (const Entry& entry : entries) write_entry(out, entry);
+}
+
+/// Writes the first part of an active twist: the axis, then the options (mode, smooth_ramp, the
+/// six doubles, the mask vertices, the sphere mask). The mirror of read_twist_options.
+void write_twist_options(byte_codec::Writer& out, const GestureTwist& twist) {
+  const TwistOptions& o = twist.options;
+  out.put_array(twist.axis.from.data(), 3);
+  out.put_array(twist.axis.to.data(), 3);
+  out.put(static_cast<std::uint8_t>(o.region.mode));
+  out.put<std::uint8_t>(o.region.smooth_ramp);
+  for (const double x : {o.region.paper_distance, o.start_angle, o.end_angle, o.region.lower_limit,
+                         o.region.upper_limit, o.region.falloff}) {
+    out.put(x);
+  }
+  out.put(static_cast<std::uint32_t>(o.region.mask_vertices.size()));
+  out.put_array(o.region.mask_vertices.data(), o.region.mask_vertices.size());
+  out.put<std::uint8_t>(o.region.mask_sphere.has_value());
+  if (o.region.mask_sphere) {
+    out.put_array(o.region.mask_sphere->centre.data(), 3);
+    out.put(o.region.mask_sphere->radius);
+  }
+}
+
+/// Writes the second part of an active twist: its region (size, vertices, t, weights), then
+/// `twist_source` (3 V floats) at the region's vertices, in region order. The mirror of
+/// read_twist_region.
+void write_twist_region(byte_codec::Writer& out, const TwistRegion& region,
+                        const std::vector<float>& twist_source) {
+  out.put(static_cast<std::uint32_t>(region.vertices.size()));
+  out.put_array(region.vertices.data(), region.vertices.size());
+  out.put_array(region.t.data(), region.t.size());
+  out.put_array(region.weight.data(), region.weight.size());
+  for (const std::uint32_t v : region.vertices) {
+    out.put_array(twist_source.data() + 3 * std::size_t{v}, 3);
+  }
+}
+
+/// What load_state needs of the editor before its commit: the model's counts, and the scratch
+/// markers it may renew (State::changed_mark for vertex ids, State::slot_mark for control point
+/// ids; every command renews them before use), as check_ids takes them.
+struct LoadContext {
+  std::size_t vertex_count;
+  std::size_t point_count;
+  std::vector<std::uint32_t>& vertex_marks;
+  std::uint32_t& vertex_epoch;
+  std::vector<std::uint32_t>& point_marks;
+  std::uint32_t& point_epoch;
+};
+
+/// Everything load_state reads and checks, held until its commit (State::commit_load). The
+/// positions and the twist's source values are not copied: they point into the blob.
+struct LoadedState {
+  std::uint64_t revision = 0;
+  const char* positions = nullptr;  ///< 3 V floats
+  std::vector<PointPose> poses;
+  bool entry_open = false;
+  bool gesture_open = false;
+  bool twist_active = false;
+  std::string gesture_id;
+  std::deque<Entry> history;
+  std::size_t history_bytes = 0;  ///< of the closed entries, as State::history_bytes
+  std::vector<Entry> redo;
+  std::size_t redo_bytes = 0;
+  GestureTwist twist;
+  const char* source = nullptr;  ///< 3 floats a vertex of twist.region, in region order
+  /// 3 V floats when the editor's twist_source has not that size yet (then swapped in), else
+  /// empty: allocated before the commit, which must not allocate.
+  std::vector<float> twist_source;
+};
+
+/// load_state's first stage: reads the magic and version, the vertex and control point counts
+/// (which must be context's), the revision, the positions (only located: loaded.positions),
+/// the poses, the flags entry_open, gesture_open and twist_active, and the gesture id. Checks
+/// that an open gesture has an open entry and an active twist an open gesture, and that a
+/// gesture id is at most max_saved_gesture_bytes long and only there with an open gesture.
+/// Throws std::invalid_argument (byte_codec::Reader::fail).
+void read_header(byte_codec::Reader& in, const LoadContext& context, LoadedState& loaded) {
+  const std::size_t vertex_count = context.vertex_count;
+  const std::size_t point_count = context.point_count;
+  in.expect_header(state_magic, state_version);
+  const auto stored_vertices = in.get<std::uint32_t>("vertex count");
+  const auto stored_points = in.get<std::uint32_t>("control point count");
+  if (stored_vertices != vertex_count || stored_points != point_count) {
+    in.fail("the state is of a mesh with " + std::to_string(stored_vertices) + " vertices and " +
+            std::to_string(stored_points) + " control points; this editor's has " +
+            std::to_string(vertex_count) + " and " + std::to_string(point_count));
+  }
+  loaded.revision = in.get<std::uint64_t>("revision");
+  loaded.positions = in.take(3 * vertex_count, sizeof(float), "positions");
+  in.get_array(loaded.poses, point_count, "poses");
+  loaded.entry_open = in.get_flag("entry_open");
+  loaded.gesture_open = in.get_flag("gesture_open");
+  loaded.twist_active = in.get_flag("twist_active");
+  if (loaded.gesture_open && !loaded.entry_open) in.fail("a gesture is open but no entry");
+  if (loaded.twist_active && !loaded.gesture_open) {
+    in.fail("a gesture twist is active but no gesture");
+  }
+  const std::size_t id_bytes = in.get_count<std::uint32_t>("gesture id", 1);
+  if (id_bytes > max_saved_gesture_bytes) in.fail("gesture id longer than the bound");
+  if (id_bytes != 0 && !loaded.gesture_open) in.fail("a gesture id without an open gesture");
+  loaded.gesture_id.assign(in.take(id_bytes, 1, "gesture id"), id_bytes);
+}
+
+/// Reads a u64 count (named `what`; each entry takes at least min_entry_bytes), then that many
+/// entries, appended to `entries`. Checks every entry's vertex and control point ids in range
+/// and each once (check_ids, with context's markers). Returns the bytes the entries read hold
+/// (Entry::bytes). Throws std::invalid_argument (byte_codec::Reader::fail).
+template <class Entries>
+std::size_t read_entries(byte_codec::Reader& in, const LoadContext& context, Entries& entries,
+                         const char* what) {
+  const std::size_t count = in.get_count<std::uint64_t>(what, min_entry_bytes);
+  std::size_t bytes = 0;
+  for (std::size_t i = 0; i < count; ++i) {
+    Entry& entry = entries.emplace_back();
+    entry.all_vertices = in.get_flag("entry kind");
+    if (entry.all_vertices) {
+      in.get_array(entry.values, 3 * context.vertex_count, "reset entry positions");
+    } else {
+      const std::size_t k = in.get_count<std::uint32_t>("entry vertex count",
+                                                        sizeof(std::uint32_t) + 3 * sizeof(float));
+      in.get_array(entry.vertices, k, "entry vertices");
+      in.get_array(entry.values, 3 * k, "entry positions");
+      check_ids(in, entry.vertices, context.vertex_count, context.vertex_marks,
+                context.vertex_epoch, "entry vertices");
+    }
+    const std::size_t m =
+        in.get_count<std::uint32_t>("entry point count", sizeof(std::uint32_t) + pose_bytes);
+    in.get_array(entry.points, m, "entry points");
+    in.get_array(entry.poses, m, "entry poses");
+    check_ids(in, entry.points, context.point_count, context.point_marks, context.point_epoch,
+              "entry points");
+    bytes += entry.bytes();
+  }
+  return bytes;
+}
+
+/// load_state's second stage: reads the undo entries, then the redo entries (read_entries),
+/// into loaded.history and loaded.redo with their byte counts (the open entry not counted in
+/// loaded.history_bytes). Checks that, when loaded.entry_open, the undo history is not empty,
+/// its last entry (the open one) is not a reset, and the redo stack is empty. Throws
+/// std::invalid_argument (byte_codec::Reader::fail).
+void read_history(byte_codec::Reader& in, const LoadContext& context, LoadedState& loaded) {
+  loaded.history_bytes = read_entries(in, context, loaded.history, "undo entry count");
+  if (loaded.entry_open) {
+    if (loaded.history.empty()) in.fail("an entry is open but the undo history is empty");
+    if (loaded.history.back().all_vertices) in.fail("the open entry is a reset");
+    loaded.history_bytes -= loaded.history.back().bytes();  // the open entry is counted apart
+  }
+  loaded.redo_bytes = read_entries(in, context, loaded.redo, "redo entry count");
+  if (loaded.entry_open && !loaded.redo.empty()) {
+    in.fail("an entry is open and the redo stack is not empty");
+  }
+}
+
+/// load_state's third stage, first part (only for an active twist): reads the axis and the
+/// options (mode, smooth_ramp, the six doubles, the mask vertices, the sphere mask) into
+/// `twist`, marked active. Checks them as a twist command is checked: a known mode, mask
+/// vertices below `vertex_count`, a finite sphere mask of radius >= 0, a finite distance > 0 in
+/// paper mode, a finite falloff, then apply_twist's checks of the axis, angles and limits (its
+/// message after "gesture "). Throws std::invalid_argument (byte_codec::Reader::fail).
+void read_twist_options(byte_codec::Reader& in, std::size_t vertex_count, GestureTwist& twist) {
+  twist.active = true;
+  for (double& x : twist.axis.from) x = in.get<double>("twist axis");
+  for (double& x : twist.axis.to) x = in.get<double>("twist axis");
+  TwistOptions& o = twist.options;
+  const auto mode = in.get<std::uint8_t>("twist mode");
+  if (mode > static_cast<std::uint8_t>(TwistRegionMode::paper)) in.fail("unknown twist mode");
+  o.region.mode = static_cast<TwistRegionMode>(mode);
+  o.region.smooth_ramp = in.get_flag("twist smooth_ramp");
+  for (double* x : {&o.region.paper_distance, &o.start_angle, &o.end_angle, &o.region.lower_limit,
+                    &o.region.upper_limit, &o.region.falloff}) {
+    *x = in.get<double>("twist options");
+  }
+  const std::size_t masks = in.get_count<std::uint32_t>("twist mask count", 4);
+  in.get_array(o.region.mask_vertices, masks, "twist mask vertices");
+  for (const std::uint32_t v : o.region.mask_vertices) {
+    if (v >= vertex_count) in.fail("twist mask vertex out of range");
+  }
+  if (in.get_flag("twist has_sphere")) {
+    TwistSphereMask& sphere = o.region.mask_sphere.emplace();
+    for (double& x : sphere.centre) x = in.get<double>("twist sphere");
+    sphere.radius = in.get<double>("twist sphere");
+    if (!deformd::finite(sphere.centre) || !std::isfinite(sphere.radius) || !(sphere.radius >= 0)) {
+      in.fail("twist sphere mask not finite or of negative radius");
+    }
+  }
+  if (o.region.mode == TwistRegionMode::paper &&
+      !(std::isfinite(o.region.paper_distance) && o.region.paper_distance > 0)) {
+    in.fail("twist paper mode needs a finite distance > 0");
+  }
+  if (!std::isfinite(o.region.falloff)) in.fail("twist falloff not finite");
+  // apply_twist checks the axis, angles and limits before it turns anything; on an empty
+  // region that is all it does: the test a later scrub's apply_twist would make.
+  try {
+    apply_twist(TwistRegion{}, twist.axis, o, nullptr, nullptr);
+  } catch (const std::invalid_argument& error) {
+    in.fail(std::string("gesture ") + error.what());
+  }
+}
+
+/// load_state's third stage, second part: reads the twist region (size, vertices, t, weights)
+/// into `region` and returns where its source values (3 floats a vertex, in region order) are
+/// in the blob. Checks the vertices ascending distinct ids below context.vertex_count (which
+/// apply_twist relies on), each in `open`, the open entry (whose values undo the twist); uses
+/// context's vertex markers. Throws std::invalid_argument (byte_codec::Reader::fail).
+const char* read_twist_region(byte_codec::Reader& in, const LoadContext& context, const Entry& open,
+                              TwistRegion& region) {
+  const std::size_t n =
+      in.get_count<std::uint32_t>("twist region size", twist_region_bytes_per_vertex);
+  in.get_array(region.vertices, n, "twist region vertices");
+  in.get_array(region.t, n, "twist region t");
+  in.get_array(region.weight, n, "twist region weights");
+  const char* source = in.take(3 * n, sizeof(float), "twist source positions");
+  next_epoch(context.vertex_marks, context.vertex_epoch);
+  for (const std::uint32_t v : open.vertices) context.vertex_marks[v] = context.vertex_epoch;
+  for (std::size_t i = 0; i < n; ++i) {
+    const std::uint32_t v = region.vertices[i];
+    if (v >= context.vertex_count || (i > 0 && v <= region.vertices[i - 1])) {
+      in.fail("twist region vertices not ascending ids in range");
+    }
+    if (context.vertex_marks[v] != context.vertex_epoch) {
+      in.fail("twist region vertex not in the open entry");
+    }
+  }
+  return source;
+}
+
 }  // namespace
 
 std::string MeshEditor::save_state() const {
@@ -778,16 +1027,11 @@ std::string MeshEditor::save_state() const {
     throw std::length_error("save_state: the open gesture's id is longer than " +
                             std::to_string(max_saved_gesture_bytes) + " bytes");
   }
-  const GestureTwist& twist = s.twist;
   std::size_t size = state_magic.size() + 4 + 4 + 4 + 8 + 3 * vertex_count * sizeof(float) +
                      point_count * pose_bytes + 3 + 4 + gesture_id.size() + 8 + 8;
   for (const Entry& entry : s.history) size += entry_blob_bytes(entry);
   for (const Entry& entry : s.redo) size += entry_blob_bytes(entry);
-  if (twist.active) {
-    size += 6 * 8 + 2 + 6 * 8 + 4 + twist.options.region.mask_vertices.size() * 4 + 1 +
-            (twist.options.region.mask_sphere ? 4 * 8 : 0) + 4 +
-            twist.region.vertices.size() * twist_region_bytes_per_vertex;
-  }
+  size += twist_blob_bytes(s.twist);
 
   std::string blob;
   blob.reserve(size);
@@ -801,200 +1045,68 @@ std::string MeshEditor::save_state() const {
   out.put_array(s.deformer.poses().data(), point_count);
   out.put<std::uint8_t>(s.entry_open);
   out.put<std::uint8_t>(s.gesture_open);
-  out.put<std::uint8_t>(twist.active);
+  out.put<std::uint8_t>(s.twist.active);
   out.put(static_cast<std::uint32_t>(gesture_id.size()));
   out.put_bytes(gesture_id);
-  out.put(static_cast<std::uint64_t>(s.history.size()));
-  for (const Entry& entry : s.history) write_entry(out, entry);
-  out.put(static_cast<std::uint64_t>(s.redo.size()));
-  for (const Entry& entry : s.redo) write_entry(out, entry);
-  if (twist.active) {
-    const TwistOptions& o = twist.options;
-    out.put_array(twist.axis.from.data(), 3);
-    out.put_array(twist.axis.to.data(), 3);
-    out.put(static_cast<std::uint8_t>(o.region.mode));
-    out.put<std::uint8_t>(o.region.smooth_ramp);
-    for (const double x : {o.region.paper_distance, o.start_angle, o.end_angle,
-                           o.region.lower_limit, o.region.upper_limit, o.region.falloff}) {
-      out.put(x);
-    }
-    out.put(static_cast<std::uint32_t>(o.region.mask_vertices.size()));
-    out.put_array(o.region.mask_vertices.data(), o.region.mask_vertices.size());
-    out.put<std::uint8_t>(o.region.mask_sphere.has_value());
-    if (o.region.mask_sphere) {
-      out.put_array(o.region.mask_sphere->centre.data(), 3);
-      out.put(o.region.mask_sphere->radius);
-    }
-    const TwistRegion& region = twist.region;
-    out.put(static_cast<std::uint32_t>(region.vertices.size()));
-    out.put_array(region.vertices.data(), region.vertices.size());
-    out.put_array(region.t.data(), region.t.size());
-    out.put_array(region.weight.data(), region.weight.size());
-    for (const std::uint32_t v : region.vertices) {
-      out.put_array(s.twist_source.data() + 3 * std::size_t{v}, 3);
-    }
+  write_entries(out, s.history);
+  write_entries(out, s.redo);
+  if (s.twist.active) {
+    write_twist_options(out, s.twist);
+    write_twist_region(out, s.twist.region, s.twist_source);
   }
   return blob;
 }
 
-void MeshEditor::load_state(std::string_view blob) {
-  State& s = *state_;
-  const std::size_t vertex_count = s.mesh.vertex_count();
-  const std::size_t point_count = s.deformer.point_count();
-  byte_codec::Reader in(blob, "load_state");
-
-  // Everything is read and checked into locals first; the scratch markers changed_mark and
-  // slot_mark (which every command renews before use) are the only state touched before the
-  // commit at the end, which cannot throw.
-  in.expect_header(state_magic, state_version);
-  const auto stored_vertices = in.get<std::uint32_t>("vertex count");
-  const auto stored_points = in.get<std::uint32_t>("control point count");
-  if (stored_vertices != vertex_count || stored_points != point_count) {
-    in.fail("the state is of a mesh with " + std::to_string(stored_vertices) + " vertices and " +
-            std::to_string(stored_points) + " control points; this editor's has " +
-            std::to_string(vertex_count) + " and " + std::to_string(point_count));
-  }
-  const auto revision = in.get<std::uint64_t>("revision");
-  const char* positions = in.take(3 * vertex_count, sizeof(float), "positions");
-  std::vector<PointPose> poses;
-  in.get_array(poses, point_count, "poses");
-  const bool entry_open = in.get_flag("entry_open");
-  const bool gesture_open = in.get_flag("gesture_open");
-  const bool twist_active = in.get_flag("twist_active");
-  if (gesture_open && !entry_open) in.fail("a gesture is open but no entry");
-  if (twist_active && !gesture_open) in.fail("a gesture twist is active but no gesture");
-  const std::size_t id_bytes = in.get_count<std::uint32_t>("gesture id", 1);
-  if (id_bytes > max_saved_gesture_bytes) in.fail("gesture id longer than the bound");
-  if (id_bytes != 0 && !gesture_open) in.fail("a gesture id without an open gesture");
-  std::string gesture_id(in.take(id_bytes, 1, "gesture id"), id_bytes);
-
-  auto read_entries = [&](auto& entries, const char* what) {
-    const std::size_t count = in.get_count<std::uint64_t>(what, min_entry_bytes);
-    std::size_t bytes = 0;
-    for (std::size_t i = 0; i < count; ++i) {
-      Entry& entry = entries.emplace_back();
-      entry.all_vertices = in.get_flag("entry kind");
-      if (entry.all_vertices) {
-        in.get_array(entry.values, 3 * vertex_count, "reset entry positions");
-      } else {
-        const std::size_t k = in.get_count<std::uint32_t>(
-            "entry vertex count", sizeof(std::uint32_t) + 3 * sizeof(float));
-        in.get_array(entry.vertices, k, "entry vertices");
-        in.get_array(entry.values, 3 * k, "entry positions");
-        check_ids(in, entry.vertices, vertex_count, s.changed_mark, s.changed_epoch,
-                  "entry vertices");
-      }
-      const std::size_t m =
-          in.get_count<std::uint32_t>("entry point count", sizeof(std::uint32_t) + pose_bytes);
-      in.get_array(entry.points, m, "entry points");
-      in.get_array(entry.poses, m, "entry poses");
-      check_ids(in, entry.points, point_count, s.slot_mark, s.slot_epoch, "entry points");
-      bytes += entry.bytes();
-    }
-    return bytes;
-  };
-  std::deque<Entry> history;
-  std::size_t history_bytes = read_entries(history, "undo entry count");
-  if (entry_open) {
-    if (history.empty()) in.fail("an entry is open but the undo history is empty");
-    if (history.back().all_vertices) in.fail("the open entry is a reset");
-    history_bytes -= history.back().bytes();  // the open entry is counted apart
-  }
-  std::vector<Entry> redo;
-  const std::size_t redo_bytes = read_entries(redo, "redo entry count");
-  if (entry_open && !redo.empty()) in.fail("an entry is open and the redo stack is not empty");
-
-  GestureTwist twist;
-  const char* source = nullptr;
-  std::vector<float> twist_source;
-  if (twist_active) {
-    twist.active = true;
-    for (double& x : twist.axis.from) x = in.get<double>("twist axis");
-    for (double& x : twist.axis.to) x = in.get<double>("twist axis");
-    TwistOptions& o = twist.options;
-    const auto mode = in.get<std::uint8_t>("twist mode");
-    if (mode > static_cast<std::uint8_t>(TwistRegionMode::paper)) in.fail("unknown twist mode");
-    o.region.mode = static_cast<TwistRegionMode>(mode);
-    o.region.smooth_ramp = in.get_flag("twist smooth_ramp");
-    for (double* x : {&o.region.paper_distance, &o.start_angle, &o.end_angle, &o.region.lower_limit,
-                      &o.region.upper_limit, &o.region.falloff}) {
-      *x = in.get<double>("twist options");
-    }
-    const std::size_t masks = in.get_count<std::uint32_t>("twist mask count", 4);
-    in.get_array(o.region.mask_vertices, masks, "twist mask vertices");
-    for (const std::uint32_t v : o.region.mask_vertices) {
-      if (v >= vertex_count) in.fail("twist mask vertex out of range");
-    }
-    if (in.get_flag("twist has_sphere")) {
-      TwistSphereMask& sphere = o.region.mask_sphere.emplace();
-      for (double& x : sphere.centre) x = in.get<double>("twist sphere");
-      sphere.radius = in.get<double>("twist sphere");
-      if (!finite(sphere.centre) || !std::isfinite(sphere.radius) || !(sphere.radius >= 0)) {
-        in.fail("twist sphere mask not finite or of negative radius");
-      }
-    }
-    if (o.region.mode == TwistRegionMode::paper &&
-        !(std::isfinite(o.region.paper_distance) && o.region.paper_distance > 0)) {
-      in.fail("twist paper mode needs a finite distance > 0");
-    }
-    if (!std::isfinite(o.region.falloff)) in.fail("twist falloff not finite");
-    // apply_twist checks the axis, angles and limits before it turns anything; on an empty
-    // region that is all it does: the test a later scrub's apply_twist would make.
-    try {
-      apply_twist(TwistRegion{}, twist.axis, o, nullptr, nullptr);
-    } catch (const std::invalid_argument& error) {
-      in.fail(std::string("gesture ") + error.what());
-    }
-    TwistRegion& region = twist.region;
-    const std::size_t n =
-        in.get_count<std::uint32_t>("twist region size", twist_region_bytes_per_vertex);
-    in.get_array(region.vertices, n, "twist region vertices");
-    in.get_array(region.t, n, "twist region t");
-    in.get_array(region.weight, n, "twist region weights");
-    source = in.take(3 * n, sizeof(float), "twist source positions");
-    // Ascending distinct ids (apply_twist relies on it), each in the open entry (whose values
-    // undo the twist).
-    const Entry& open = history.back();
-    next_epoch(s.changed_mark, s.changed_epoch);
-    for (const std::uint32_t v : open.vertices) s.changed_mark[v] = s.changed_epoch;
-    for (std::size_t i = 0; i < n; ++i) {
-      const std::uint32_t v = region.vertices[i];
-      if (v >= vertex_count || (i > 0 && v <= region.vertices[i - 1])) {
-        in.fail("twist region vertices not ascending ids in range");
-      }
-      if (s.changed_mark[v] != s.changed_epoch)
-        in.fail("twist region vertex not in the open entry");
-    }
-    if (s.twist_source.size() != 3 * vertex_count) twist_source.resize(3 * vertex_count);
-  }
-  in.expect_end();
-
-  // Commit: nothing below throws or allocates.
-  std::memcpy(s.positions.data(), positions, 3 * vertex_count * sizeof(float));
-  s.deformer.set_poses(std::move(poses));  // one pose per point: does not throw
-  s.revision = revision;
-  s.history.swap(history);
-  s.redo.swap(redo);
-  s.history_bytes = history_bytes;
-  s.redo_bytes = redo_bytes;
-  s.entry_open = entry_open;
-  s.gesture_open = gesture_open;
-  s.gesture_id.swap(gesture_id);
-  s.twist = std::move(twist);
-  if (!twist_source.empty()) s.twist_source.swap(twist_source);
-  for (std::size_t i = 0; i < s.twist.region.vertices.size(); ++i) {
-    std::memcpy(s.twist_source.data() + 3 * std::size_t{s.twist.region.vertices[i]},
-                source + 3 * i * sizeof(float), 3 * sizeof(float));
+void MeshEditor::State::commit_load(LoadedState& loaded) {
+  std::memcpy(positions.data(), loaded.positions, 3 * mesh.vertex_count() * sizeof(float));
+  deformer.set_poses(std::move(loaded.poses));  // one pose per point: does not throw
+  revision = loaded.revision;
+  history.swap(loaded.history);
+  redo.swap(loaded.redo);
+  history_bytes = loaded.history_bytes;
+  redo_bytes = loaded.redo_bytes;
+  entry_open = loaded.entry_open;
+  gesture_open = loaded.gesture_open;
+  gesture_id.swap(loaded.gesture_id);
+  twist = std::move(loaded.twist);
+  if (!loaded.twist_source.empty()) twist_source.swap(loaded.twist_source);
+  for (std::size_t i = 0; i < twist.region.vertices.size(); ++i) {
+    std::memcpy(twist_source.data() + 3 * std::size_t{twist.region.vertices[i]},
+                loaded.source + 3 * i * sizeof(float), 3 * sizeof(float));
   }
   // Which revision each entry showed is not in the blob; the current state's is.
-  s.base_revision = s.history.empty() ? s.revision : unknown_revision;
-  if (!s.history.empty()) s.history.back().revision = s.revision;
-  next_epoch(s.vertex_mark, s.vertex_epoch);
-  next_epoch(s.point_mark, s.point_epoch);
+  base_revision = history.empty() ? revision : unknown_revision;
+  if (!history.empty()) history.back().revision = revision;
+  next_epoch(vertex_mark, vertex_epoch);
+  next_epoch(point_mark, point_epoch);
   if (entry_open) {
-    for (const std::uint32_t v : s.history.back().vertices) s.vertex_mark[v] = s.vertex_epoch;
-    for (const std::uint32_t j : s.history.back().points) s.point_mark[j] = s.point_epoch;
+    for (const std::uint32_t v : history.back().vertices) vertex_mark[v] = vertex_epoch;
+    for (const std::uint32_t j : history.back().points) point_mark[j] = point_epoch;
   }
+}
+
+void MeshEditor::load_state(std::string_view blob) {
+  State& s = *state_;
+  const LoadContext context{s.mesh.vertex_count(), s.deformer.point_count(),
+                            s.changed_mark,        s.changed_epoch,
+                            s.slot_mark,           s.slot_epoch};
+  byte_codec::Reader in(blob, "load_state");
+
+  // Everything is read and checked into `loaded` first; the scratch markers changed_mark and
+  // slot_mark (which every command renews before use) are the only state touched before the
+  // commit at the end, which cannot throw.
+  LoadedState loaded;
+  read_header(in, context, loaded);
+  read_history(in, context, loaded);
+  if (loaded.twist_active) {
+    read_twist_options(in, context.vertex_count, loaded.twist);
+    loaded.source = read_twist_region(in, context, loaded.history.back(), loaded.twist.region);
+    if (s.twist_source.size() != 3 * context.vertex_count) {
+      loaded.twist_source.resize(3 * context.vertex_count);
+    }
+  }
+  in.expect_end();
+  s.commit_load(loaded);
 }
 
 }  // namespace deformd
