@@ -8,6 +8,7 @@ add_library(deformd_protocol STATIC
   log_record.cpp
   messages.cpp
   model_options.cpp
+  number_text.cpp
   server_messages.cpp
   wire_form.cpp
   wire_json.cpp

@@ -6,6 +6,7 @@
 #include <cstdio>
 
 #include "protocol/messages.hpp"
+#include "protocol/number_text.hpp"
 
 namespace deformd::protocol {
 namespace {
@@ -103,26 +104,15 @@ std::string shortest(double value) {
 
 /// The value `text` gives `spec`, or nullopt when it is not one `spec` accepts.
 std::optional<double> parse_value(const ModelOptionSpec& spec, std::string_view text) {
-  const char* begin = text.data();
-  const char* end = text.data() + text.size();
   switch (spec.kind) {
-    case Kind::count: {
-      std::size_t value = 0;
-      const auto [ptr, ec] = std::from_chars(begin, end, value);
-      if (text.empty() || ec != std::errc() || ptr != end) return std::nullopt;
-      if (double(value) < spec.minimum || double(value) > spec.maximum) return std::nullopt;
-      return double(value);
-    }
-    case Kind::number: {
-      double value = 0;
-      const auto [ptr, ec] = std::from_chars(begin, end, value);
-      if (text.empty() || ec != std::errc() || ptr != end || !std::isfinite(value)) {
-        return std::nullopt;
+    case Kind::count:
+      if (const auto value = read_count(text, static_cast<std::uint64_t>(spec.minimum),
+                                        static_cast<std::uint64_t>(spec.maximum))) {
+        return double(*value);
       }
-      const bool above = spec.exclusive_minimum ? value > spec.minimum : value >= spec.minimum;
-      if (!above || !(value <= spec.maximum)) return std::nullopt;
-      return value;
-    }
+      return std::nullopt;
+    case Kind::number:
+      return read_number(text, spec.minimum, spec.maximum, spec.exclusive_minimum);
     case Kind::choice:
       for (int k = 0; k < 2; ++k) {
         if (text == spec.choices[k]) return double(k);

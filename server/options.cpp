@@ -3,36 +3,164 @@
 #include <charconv>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
+#include <limits>
 #include <stdexcept>
+#include <type_traits>
 
 #include "protocol/messages.hpp"
+#include "protocol/number_text.hpp"
 #include "server/access.hpp"
 #include "server/http_text.hpp"
 
 namespace deformd::server {
 namespace {
 
-std::size_t to_size(const std::string& flag, const std::string& text, std::size_t min,
-                    std::size_t max) {
-  std::size_t value = 0;
-  const char* end = text.data() + text.size();
-  const auto [ptr, ec] = std::from_chars(text.data(), end, value);
-  if (text.empty() || ec != std::errc() || ptr != end || value < min || value > max) {
-    throw std::invalid_argument(flag + ": expected an integer in [" + std::to_string(min) + ", " +
-                                std::to_string(max) + "], got \"" + text + "\"");
+using nlohmann::json;
+using Kind = ServerOptionKind;
+
+/// get and set of one field of ServerOptions, for the table.
+template <auto Field>
+double get_field(const ServerOptions& o) {
+  return static_cast<double>(o.*Field);
+}
+template <auto Field>
+void set_field(ServerOptions& o, double value) {
+  using T = std::remove_reference_t<decltype(o.*Field)>;
+  o.*Field = static_cast<T>(value);
+}
+#define DEFORMD_FIELD(name) &get_field<&ServerOptions::name>, &set_field<&ServerOptions::name>
+
+constexpr double big = double(std::uint64_t{1} << 40);
+constexpr double unbounded = std::numeric_limits<double>::infinity();
+
+const ServerOptionSpec table[] = {
+    {"--io-threads", "N", "threads running sockets", Kind::count, 1, 64, false, "",
+     DEFORMD_FIELD(io_threads)},
+    {"--compute-threads", "N", "threads applying commands to ready meshes", Kind::count, 1, 64,
+     false, "", DEFORMD_FIELD(compute_threads)},
+    {"--max-precomputes", "N", "precomputes at once, on threads of their own; more wait",
+     Kind::count, 1, 64, false, "", DEFORMD_FIELD(max_precomputes)},
+    {"--precompute-nice", "N", "nice value (0-19) of the precompute and upload threads",
+     Kind::count, 0, 19, false, "", DEFORMD_FIELD(precompute_nice)},
+    {"--precompute-threads", "N", "threads one precompute may use", Kind::count, 1, 256, false, "",
+     DEFORMD_FIELD(precompute_threads)},
+    {"--max-inflight-commands", "N", "per WebSocket connection, then busy", Kind::count, 1, 100'000,
+     false, "max_inflight_commands", DEFORMD_FIELD(max_inflight_commands)},
+    {"--max-lag-ms", "MS", "older queued frames of a connection are replaced by its\nnewest state",
+     Kind::number, 1, unbounded, false, "max_lag_ms", DEFORMD_FIELD(max_lag_ms)},
+    {"--max-socket-unsent-bytes", "N",
+     "unsent bytes a WebSocket socket may hold; more wait in its\nqueue (0: the system's default)",
+     Kind::count, 0, double(std::uint64_t{1} << 30), false, "",
+     DEFORMD_FIELD(max_socket_unsent_bytes)},
+    {"--max-message-bytes", "N", "WebSocket text message", Kind::count, 256, big, false,
+     "max_message_bytes", DEFORMD_FIELD(max_message_bytes)},
+    {"--max-upload-bytes", "N", "HTTP body", Kind::count, 256, big, false, "max_upload_bytes",
+     DEFORMD_FIELD(max_upload_bytes)},
+    {"--max-vertices", "N", "uploaded mesh", Kind::count, 3, 1e9, false, "max_vertices",
+     DEFORMD_FIELD(max_vertices)},
+    {"--max-meshes", "N", "meshes held at once", Kind::count, 1, 1e6, false, "max_meshes",
+     DEFORMD_FIELD(max_meshes)},
+    {"--max-connections", "N", "open TCP connections", Kind::count, 1, 1e6, false,
+     "max_connections", DEFORMD_FIELD(max_connections)},
+    {"--max-connections-per-address", "N", "from one IP address (0: no limit)", Kind::count, 0, 1e6,
+     false, "max_connections_per_address", DEFORMD_FIELD(max_connections_per_address)},
+    {"--max-pending-commands", "N", "queued commands per mesh", Kind::count, 1, 1e6, false,
+     "max_pending_commands", DEFORMD_FIELD(max_pending_commands)},
+    {"--max-send-queue-bytes", "N", "per connection before coalescing", Kind::count, 1024, big,
+     false, "max_send_queue_bytes", DEFORMD_FIELD(max_send_queue_bytes)},
+    {"--idle-timeout", "SECONDS", "nothing received for this long closes a connection",
+     Kind::number, 0.1, unbounded, false, "idle_timeout", DEFORMD_FIELD(idle_timeout_seconds)},
+    {"--first-request-timeout", "SECONDS",
+     "accept to the first request's header; also any\nrequest's header from its first byte",
+     Kind::number, 0.1, unbounded, false, "first_request_timeout",
+     DEFORMD_FIELD(first_request_timeout_seconds)},
+    {"--max-memory", "BYTES",
+     "meshes, weights, history and send queues together; work\nthat would not fit is refused "
+     "(default: half the\nphysical memory, here:",
+     Kind::count, double(std::uint64_t{1} << 20), double(std::uint64_t{1} << 50), false,
+     "max_memory", DEFORMD_FIELD(max_memory_bytes)},
+    {"--command-time-budget", "SECONDS",
+     "work on a mesh running longer makes /healthz\nreport the server stuck", Kind::number, 0.001,
+     unbounded, false, "command_time_budget", DEFORMD_FIELD(command_time_budget_seconds)},
+    {"--max-history-entries", "N", "undo entries per mesh, oldest dropped first", Kind::count, 1,
+     1e8, true, "", DEFORMD_FIELD(max_history_entries)},
+    {"--max-history-bytes", "N", "undo and redo bytes per mesh", Kind::count, 0, big, true, "",
+     DEFORMD_FIELD(max_history_bytes)},
+    {"--max-history-total-bytes", "N", "history of all meshes together", Kind::count, 0, big, true,
+     "", DEFORMD_FIELD(max_history_total_bytes)},
+    {"--snapshot-commands", "N", "fold a mesh's log into a snapshot after N records,", Kind::count,
+     1, 1e8, true, "", DEFORMD_FIELD(snapshot_commands)},
+    {"--snapshot-bytes", "N", "or N bytes of records,", Kind::count, 1, big, true, "",
+     DEFORMD_FIELD(snapshot_bytes)},
+    {"--snapshot-seconds", "S", "or S seconds spent applying them", Kind::number, 0.001, unbounded,
+     true, "", DEFORMD_FIELD(snapshot_seconds)},
+};
+#undef DEFORMD_FIELD
+
+/// `value` as the help and messages show it: an integer in full ("2000000"), else the shortest
+/// text that reads back as it.
+std::string shown_number(double value) {
+  if (value == std::floor(value) && std::fabs(value) < 1e15) {
+    char text[32];
+    std::snprintf(text, sizeof text, "%.0f", value);
+    return text;
   }
-  return value;
+  char text[32];
+  const auto result = std::to_chars(text, text + sizeof text, value);
+  return std::string(text, result.ptr);
 }
 
-double to_double(const std::string& flag, const std::string& text, double min) {
-  double value = 0;
-  const char* end = text.data() + text.size();
-  const auto [ptr, ec] = std::from_chars(text.data(), end, value);
-  if (text.empty() || ec != std::errc() || ptr != end || !std::isfinite(value) || value < min) {
-    throw std::invalid_argument(flag + ": expected a number >= " + std::to_string(min) +
-                                ", got \"" + text + "\"");
+/// What `spec` accepts, in words, for its error message.
+std::string accepts(const ServerOptionSpec& spec) {
+  if (spec.kind == Kind::count) {
+    return "an integer in [" + shown_number(spec.minimum) + ", " + shown_number(spec.maximum) + "]";
   }
-  return value;
+  return "a number >= " + shown_number(spec.minimum) +
+         (std::isinf(spec.maximum) ? std::string() : " and <= " + shown_number(spec.maximum));
+}
+
+/// Sets `spec`'s field from `text`; throws std::invalid_argument naming the flag and what it
+/// accepts.
+void set_from_text(const ServerOptionSpec& spec, ServerOptions& o, const std::string& text) {
+  std::optional<double> value;
+  if (spec.kind == Kind::count) {
+    if (const auto count = protocol::read_count(text, static_cast<std::uint64_t>(spec.minimum),
+                                                static_cast<std::uint64_t>(spec.maximum))) {
+      value = double(*count);
+    }
+  } else {
+    value = protocol::read_number(text, spec.minimum, spec.maximum);
+  }
+  if (!value) {
+    throw std::invalid_argument(std::string(spec.flag) + ": expected " + accepts(spec) +
+                                ", got \"" + protocol::shown(text) + "\"");
+  }
+  spec.set(o, *value);
+}
+
+/// One help line (or more, for a help with '\n'): the flag at column 2, the help at `column`
+/// (after two spaces when the flag is longer), then "(DEFAULT)".
+std::string help_line(const ServerOptionSpec& spec, const ServerOptions& defaults,
+                      std::size_t column) {
+  std::string line = "  " + std::string(spec.flag) + " " + std::string(spec.value_name);
+  line += line.size() + 1 < column ? std::string(column - line.size(), ' ') : "  ";
+  for (const char c : spec.help) {
+    line += c;
+    if (c == '\n') line += std::string(column, ' ');
+  }
+  const std::string value = shown_number(spec.get(defaults));
+  line += spec.help.ends_with(':') ? " " + value + ")\n" : " (" + value + ")\n";
+  return line;
+}
+
+/// The help lines of the table's options in one section.
+std::string table_help(bool durability, const ServerOptions& defaults) {
+  std::string out;
+  for (const ServerOptionSpec& spec : table) {
+    if (spec.durability == durability) out += help_line(spec, defaults, 28);
+  }
+  return out;
 }
 
 bool is_model_option(const std::string& flag) {
@@ -41,15 +169,35 @@ bool is_model_option(const std::string& flag) {
 
 }  // namespace
 
+std::span<const ServerOptionSpec> server_option_table() {
+  return table;
+}
+
+const ServerOptionSpec* find_server_option(std::string_view flag) {
+  for (const ServerOptionSpec& spec : table) {
+    if (spec.flag == flag) return &spec;
+  }
+  return nullptr;
+}
+
+json hello_limits(const ServerOptions& options) {
+  json limits = json::object();
+  for (const ServerOptionSpec& spec : table) {
+    if (spec.hello_limit.empty()) continue;
+    const double value = spec.get(options);
+    if (spec.kind == Kind::count) {
+      limits[std::string(spec.hello_limit)] = static_cast<std::uint64_t>(value);
+    } else {
+      limits[std::string(spec.hello_limit)] = value;
+    }
+  }
+  return limits;
+}
+
 std::string serve_usage() {
   // Every default shown is read from ServerOptions and ModelOptions, so help cannot drift.
   const ServerOptions d;
   auto n = [](auto value) { return std::to_string(value); };
-  auto f = [](double value) {
-    char text[32];
-    std::snprintf(text, sizeof text, "%g", value);
-    return std::string(text);
-  };
   return "usage: deformd serve [options]\n"
          "  --host ADDR               address to bind (default " +
          d.host +
@@ -60,69 +208,7 @@ std::string serve_usage() {
          "  --mesh FILE               serve this mesh (repeatable; default: the demo bunny and "
          "pillar)\n"
          "  --web-root DIR            static files at / (default: the built web client)\n" +
-         protocol::model_options_help(28) + "  --io-threads N --compute-threads N              (" +
-         n(d.io_threads) + ", " + n(d.compute_threads) +
-         ")\n"
-         "  --max-precomputes N       precomputes at once, on threads of their own; more wait (" +
-         n(d.max_precomputes) +
-         ")\n"
-         "  --precompute-nice N       nice value (0-19) of the precompute and upload threads (" +
-         n(static_cast<std::size_t>(d.precompute_nice)) +
-         ")\n"
-         "  --precompute-threads N    threads one precompute may use (" +
-         n(d.precompute_threads) +
-         ")\n"
-         "  --max-inflight-commands N  per WebSocket connection, then busy (" +
-         n(d.max_inflight_commands) +
-         ")\n"
-         "  --max-lag-ms MS           older queued frames of a connection are replaced by its "
-         "newest state (" +
-         f(d.max_lag_ms) +
-         ")\n"
-         "  --max-socket-unsent-bytes N  unsent bytes a WebSocket socket may hold; more wait "
-         "in its queue (0: the system's default) (" +
-         n(d.max_socket_unsent_bytes) +
-         ")\n"
-         "  --max-message-bytes N     WebSocket text message (" +
-         n(d.max_message_bytes) +
-         ")\n"
-         "  --max-upload-bytes N      HTTP body (" +
-         n(d.max_upload_bytes) +
-         ")\n"
-         "  --max-vertices N          uploaded mesh (" +
-         n(d.max_vertices) +
-         ")\n"
-         "  --max-meshes N            (" +
-         n(d.max_meshes) +
-         ")\n"
-         "  --max-connections N       (" +
-         n(d.max_connections) +
-         ")\n"
-         "  --max-connections-per-address N  from one IP address (" +
-         n(d.max_connections_per_address) +
-         "; 0: no limit)\n"
-         "  --max-pending-commands N  per mesh (" +
-         n(d.max_pending_commands) +
-         ")\n"
-         "  --max-send-queue-bytes N  per connection before coalescing (" +
-         n(d.max_send_queue_bytes) +
-         ")\n"
-         "  --idle-timeout SECONDS    (" +
-         f(d.idle_timeout_seconds) +
-         ")\n"
-         "  --first-request-timeout SECONDS  accept to the first request's header; also any\n"
-         "                            request's header from its first byte (" +
-         f(d.first_request_timeout_seconds) +
-         ")\n"
-         "  --max-memory BYTES        meshes, weights, history and send queues together; work\n"
-         "                            that would not fit is refused (default: half the\n"
-         "                            physical memory, here " +
-         n(d.max_memory_bytes) +
-         ")\n"
-         "  --command-time-budget SECONDS  work on a mesh running longer makes /healthz\n"
-         "                            report the server stuck (" +
-         f(d.command_time_budget_seconds) +
-         ")\n"
+         protocol::model_options_help(28) + table_help(false, d) +
          "access (PROTOCOL.md 5):\n"
          "  --token-file FILE         tokens, one a line: \"edit TOKEN\" or \"read TOKEN\" (# "
          "starts a\n"
@@ -140,29 +226,12 @@ std::string serve_usage() {
          d.data_dir +
          ", created if missing)\n"
          "  --ephemeral               keep nothing on disk (a restart forgets every mesh and "
-         "edit)\n"
-         "  --max-history-entries N   undo entries per mesh, oldest dropped first (" +
-         n(d.max_history_entries) +
-         ")\n"
-         "  --max-history-bytes N     undo and redo bytes per mesh (" +
-         n(d.max_history_bytes) +
-         ")\n"
-         "  --max-history-total-bytes N  history of all meshes together (" +
-         n(d.max_history_total_bytes) +
-         ")\n"
-         "  --snapshot-commands N     fold a mesh's log into a snapshot after N records (" +
-         n(d.snapshot_commands) +
-         "),\n"
-         "  --snapshot-bytes N        or N bytes of records (" +
-         n(d.snapshot_bytes) +
-         "),\n"
-         "  --snapshot-seconds S      or S seconds spent applying them (" +
-         f(d.snapshot_seconds) + ")\n";
+         "edit)\n" +
+         table_help(true, d);
 }
 
 ServerOptions parse_serve_options(const std::vector<std::string>& args) {
   ServerOptions o;
-  constexpr std::size_t big = std::size_t{1} << 40;
   for (std::size_t i = 0; i < args.size(); ++i) {
     // "--flag=value" is "--flag value".
     const std::size_t equals = args[i].find('=');
@@ -177,54 +246,24 @@ ServerOptions parse_serve_options(const std::vector<std::string>& args) {
     if (flag == "--host") {
       o.host = value();
     } else if (flag == "--port") {
-      o.port = static_cast<std::uint16_t>(to_size(flag, value(), 0, 65535));
+      const std::string& text = value();
+      const auto port = protocol::read_count(text, 0, 65535);
+      if (!port) {
+        throw std::invalid_argument("--port: expected an integer in [0, 65535], got \"" +
+                                    protocol::shown(text) + "\"");
+      }
+      o.port = static_cast<std::uint16_t>(*port);
     } else if (flag == "--mesh") {
       o.mesh_files.push_back(value());
     } else if (flag == "--web-root") {
       o.web_root = value();
+    } else if (const ServerOptionSpec* spec = find_server_option(flag)) {
+      set_from_text(*spec, o, value());
     } else if (is_model_option(flag)) {
       const std::string& v = value();
       if (auto problem = protocol::set_model_option(o.model, std::string_view(flag).substr(2), v)) {
         throw std::invalid_argument("--" + *problem);
       }
-    } else if (flag == "--io-threads") {
-      o.io_threads = static_cast<unsigned>(to_size(flag, value(), 1, 64));
-    } else if (flag == "--compute-threads") {
-      o.compute_threads = static_cast<unsigned>(to_size(flag, value(), 1, 64));
-    } else if (flag == "--max-precomputes") {
-      o.max_precomputes = static_cast<unsigned>(to_size(flag, value(), 1, 64));
-    } else if (flag == "--precompute-nice") {
-      o.precompute_nice = static_cast<int>(to_size(flag, value(), 0, 19));
-    } else if (flag == "--precompute-threads") {
-      o.precompute_threads = static_cast<unsigned>(to_size(flag, value(), 1, 256));
-    } else if (flag == "--max-inflight-commands") {
-      o.max_inflight_commands = to_size(flag, value(), 1, 100'000);
-    } else if (flag == "--max-lag-ms") {
-      o.max_lag_ms = to_double(flag, value(), 1);
-    } else if (flag == "--max-socket-unsent-bytes") {
-      o.max_socket_unsent_bytes = to_size(flag, value(), 0, std::size_t{1} << 30);
-    } else if (flag == "--max-message-bytes") {
-      o.max_message_bytes = to_size(flag, value(), 256, big);
-    } else if (flag == "--max-upload-bytes") {
-      o.max_upload_bytes = to_size(flag, value(), 256, big);
-    } else if (flag == "--max-vertices") {
-      o.max_vertices = to_size(flag, value(), 3, 1'000'000'000);
-    } else if (flag == "--max-meshes") {
-      o.max_meshes = to_size(flag, value(), 1, 1'000'000);
-    } else if (flag == "--max-connections") {
-      o.max_connections = to_size(flag, value(), 1, 1'000'000);
-    } else if (flag == "--max-connections-per-address") {
-      o.max_connections_per_address = to_size(flag, value(), 0, 1'000'000);
-    } else if (flag == "--max-pending-commands") {
-      o.max_pending_commands = to_size(flag, value(), 1, 1'000'000);
-    } else if (flag == "--max-send-queue-bytes") {
-      o.max_send_queue_bytes = to_size(flag, value(), 1024, big);
-    } else if (flag == "--idle-timeout") {
-      o.idle_timeout_seconds = to_double(flag, value(), 0.1);
-    } else if (flag == "--max-memory") {
-      o.max_memory_bytes = to_size(flag, value(), std::size_t{1} << 20, std::size_t{1} << 50);
-    } else if (flag == "--command-time-budget") {
-      o.command_time_budget_seconds = to_double(flag, value(), 0.001);
     } else if (flag == "--token-file") {
       o.token_file = value();
       if (o.token_file.empty()) throw std::invalid_argument("--token-file: empty file name");
@@ -250,20 +289,6 @@ ServerOptions parse_serve_options(const std::vector<std::string>& args) {
     } else if (flag == "--ephemeral") {
       if (joined) throw std::invalid_argument("--ephemeral takes no value");
       o.ephemeral = true;
-    } else if (flag == "--max-history-entries") {
-      o.max_history_entries = to_size(flag, value(), 1, 100'000'000);
-    } else if (flag == "--max-history-bytes") {
-      o.max_history_bytes = to_size(flag, value(), 0, big);
-    } else if (flag == "--max-history-total-bytes") {
-      o.max_history_total_bytes = to_size(flag, value(), 0, big);
-    } else if (flag == "--snapshot-commands") {
-      o.snapshot_commands = to_size(flag, value(), 1, 100'000'000);
-    } else if (flag == "--snapshot-bytes") {
-      o.snapshot_bytes = to_size(flag, value(), 1, big);
-    } else if (flag == "--snapshot-seconds") {
-      o.snapshot_seconds = to_double(flag, value(), 0.001);
-    } else if (flag == "--first-request-timeout") {
-      o.first_request_timeout_seconds = to_double(flag, value(), 0.1);
     } else {
       throw std::invalid_argument("unknown option \"" + flag + "\"");
     }

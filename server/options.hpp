@@ -3,8 +3,12 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <span>
 #include <string>
+#include <string_view>
 #include <vector>
+
+#include <nlohmann/json.hpp>
 
 #include "core/model.hpp"
 #include "server/memory_budget.hpp"
@@ -74,6 +78,41 @@ struct ServerOptions {
   std::size_t snapshot_bytes = std::size_t{8} << 20;           ///< log bytes between snapshots
   double snapshot_seconds = 2;  ///< time spent applying the records since the last snapshot
 };
+
+/// How a numeric flag's value is read (protocol/number_text.hpp).
+enum class ServerOptionKind {
+  count,   ///< an unsigned integer in [minimum, maximum]
+  number,  ///< a finite number in [minimum, maximum]
+};
+
+/// One numeric flag of `deformd serve`: the table the parser, the help, hello's "limits" and the
+/// tests of PROTOCOL.md all read. (Flags with text values or none, such as --host, --mesh,
+/// --token-file or --ephemeral, are parsed by name: each has a rule of its own.) get/set read
+/// and write the field of ServerOptions as a double; set is only called with checked values.
+struct ServerOptionSpec {
+  std::string_view flag;        ///< "--max-meshes"
+  std::string_view value_name;  ///< for the help: "N"
+  /// The help; '\n' continues it on a line of its own. The default follows as " (D)", or as
+  /// " D)" when the help ends with ':' (it opened the parenthesis itself).
+  std::string_view help;
+  ServerOptionKind kind = ServerOptionKind::count;
+  double minimum = 0;
+  double maximum = 0;
+  bool durability = false;       ///< listed under "durability" in the help
+  std::string_view hello_limit;  ///< its name in hello's "limits" (PROTOCOL.md 1.1), or ""
+  double (*get)(const ServerOptions&) = nullptr;
+  void (*set)(ServerOptions&, double) = nullptr;
+};
+
+/// Every numeric flag, in the order the help lists them.
+std::span<const ServerOptionSpec> server_option_table();
+
+/// The table's entry for `flag` ("--max-meshes"), or nullptr.
+const ServerOptionSpec* find_server_option(std::string_view flag);
+
+/// hello's "limits": each option with a hello_limit name and its value in `options` (counts as
+/// integers).
+nlohmann::json hello_limits(const ServerOptions& options);
 
 /// Usage text of `deformd serve`.
 std::string serve_usage();

@@ -303,87 +303,115 @@ std::uint16_t Server::port() const {
   return listener_->local_endpoint().port();
 }
 
-int Server::run() {
-  ServerContext& c = *context_;
-  net::signal_set signals(c.io, SIGINT, SIGTERM);
-  net::steady_timer watch_timer(c.io);
-  Clock::time_point began;
-  bool hard = false;
-  std::function<void()> watch = [&] {
-    watch_timer.expires_after(std::chrono::milliseconds(50));
-    watch_timer.async_wait([&](boost::system::error_code ec) {
-      if (ec || c.tcp_connections.load() == 0) return;
-      const auto waited = Clock::now() - began;
-      if (waited > std::chrono::seconds(3) && !hard) {
-        hard = true;
-        c.close_all(true);
+namespace {
+
+/// The server's own signals and timers on the I/O context, for the length of Server::run: stop
+/// on SIGINT/SIGTERM (connections closed gently, then hard after 3 s, the I/O stopped after 8 s),
+/// tokens re-read on SIGHUP, stuck work logged, precompute progress broadcast.
+class ServerLoops {
+ public:
+  ServerLoops(ServerContext& c, Listener& listener) : c_(c), listener_(listener) {}
+
+  /// Arms every signal and timer (on the I/O threads once they run).
+  void start() {
+    wait_hangup();
+    wait_stop();
+    check_stuck();
+    tick_progress();
+  }
+
+ private:
+  /// SIGINT or SIGTERM: stop listening, close connections, then watch_shutdown.
+  void wait_stop() {
+    signals_.async_wait([this](boost::system::error_code ec, int signal) {
+      if (ec) return;
+      hangup_.cancel();
+      log_line(std::string("stopping (") + (signal == SIGINT ? "SIGINT" : "SIGTERM") + ")");
+      c_.stopping = true;
+      listener_.stop();
+      c_.close_all(false);
+      began_ = Clock::now();
+      watch_shutdown();
+    });
+  }
+
+  /// Every 50 ms while connections remain: after 3 s they are closed hard; after 8 s the I/O
+  /// context stops without them.
+  void watch_shutdown() {
+    watch_timer_.expires_after(std::chrono::milliseconds(50));
+    watch_timer_.async_wait([this](boost::system::error_code ec) {
+      if (ec || c_.tcp_connections.load() == 0) return;
+      const auto waited = Clock::now() - began_;
+      if (waited > std::chrono::seconds(3) && !hard_) {
+        hard_ = true;
+        c_.close_all(true);
       }
       if (waited > std::chrono::seconds(8)) {
         log_line("error: connections did not close; stopping anyway");
-        c.io.stop();
+        c_.io.stop();
         return;
       }
-      watch();
+      watch_shutdown();
     });
-  };
-  // SIGHUP re-reads the tokens; connections whose token lost its role close.
-  net::signal_set hangup(c.io, SIGHUP);
-  std::function<void()> wait_hangup = [&] {
-    hangup.async_wait([&](boost::system::error_code ec, int) {
-      if (ec || c.stopping) return;
-      if (auto error = c.tokens.reload()) {
+  }
+
+  /// SIGHUP re-reads the tokens; connections whose token lost its role close.
+  void wait_hangup() {
+    hangup_.async_wait([this](boost::system::error_code ec, int) {
+      if (ec || c_.stopping) return;
+      if (auto error = c_.tokens.reload()) {
         log_line("error: SIGHUP: tokens not reloaded, the old ones stay: " + *error);
       } else {
-        log_line("SIGHUP: tokens reloaded (" + std::to_string(c.tokens.current()->size()) + ")");
-        c.recheck_access_all();
+        log_line("SIGHUP: tokens reloaded (" + std::to_string(c_.tokens.current()->size()) + ")");
+        c_.recheck_access_all();
       }
       wait_hangup();
     });
-  };
-  wait_hangup();
-  signals.async_wait([&](boost::system::error_code ec, int signal) {
-    if (ec) return;
-    hangup.cancel();
-    log_line(std::string("stopping (") + (signal == SIGINT ? "SIGINT" : "SIGTERM") + ")");
-    c.stopping = true;
-    listener_->stop();
-    c.close_all(false);
-    began = Clock::now();
-    watch();
-  });
-  // The watchdog: work on the compute pool running past --command-time-budget is logged once
-  // (and /healthz reports it while it runs).
-  net::steady_timer stuck_timer(c.io);
-  std::size_t stuck_reported = 0;
-  std::function<void()> check_stuck = [&] {
-    stuck_timer.expires_after(std::chrono::milliseconds(250));
-    stuck_timer.async_wait([&](boost::system::error_code ec) {
-      if (ec || c.stopping) return;
-      const auto stuck = c.watchdog.running_longer_than(c.options.command_time_budget_seconds);
-      if (stuck.size() > stuck_reported) {
+  }
+
+  /// The watchdog: work on the compute pool running past --command-time-budget is logged once
+  /// (and /healthz reports it while it runs).
+  void check_stuck() {
+    stuck_timer_.expires_after(std::chrono::milliseconds(250));
+    stuck_timer_.async_wait([this](boost::system::error_code ec) {
+      if (ec || c_.stopping) return;
+      const auto stuck = c_.watchdog.running_longer_than(c_.options.command_time_budget_seconds);
+      if (stuck.size() > stuck_reported_) {
         log_line("error: stuck: " + stuck.front().what + " has run for " +
                  std::to_string(static_cast<long>(stuck.front().seconds)) +
                  " s (--command-time-budget " +
-                 std::to_string(c.options.command_time_budget_seconds) + " s)");
+                 std::to_string(c_.options.command_time_budget_seconds) + " s)");
       }
-      stuck_reported = stuck.size();
+      stuck_reported_ = stuck.size();
       check_stuck();
     });
-  };
-  check_stuck();
-  // Precomputing meshes tell the sessions that have them open where they are, 5 times a second.
-  net::steady_timer progress_timer(c.io);
-  std::function<void()> tick_progress = [&] {
-    progress_timer.expires_after(std::chrono::milliseconds(200));
-    progress_timer.async_wait([&](boost::system::error_code ec) {
-      if (ec || c.stopping) return;
-      for (const auto& entry : c.registry.list()) entry->broadcast_progress();
+  }
+
+  /// Precomputing meshes tell the sessions that have them open where they are, 5 times a second.
+  void tick_progress() {
+    progress_timer_.expires_after(std::chrono::milliseconds(200));
+    progress_timer_.async_wait([this](boost::system::error_code ec) {
+      if (ec || c_.stopping) return;
+      for (const auto& entry : c_.registry.list()) entry->broadcast_progress();
       tick_progress();
     });
-  };
-  tick_progress();
+  }
 
-  // A handler that throws must not end the server: it is logged and the thread runs on.
+  ServerContext& c_;
+  Listener& listener_;
+  net::signal_set signals_{c_.io, SIGINT, SIGTERM};
+  net::signal_set hangup_{c_.io, SIGHUP};
+  net::steady_timer watch_timer_{c_.io};
+  net::steady_timer stuck_timer_{c_.io};
+  net::steady_timer progress_timer_{c_.io};
+  Clock::time_point began_;
+  bool hard_ = false;
+  std::size_t stuck_reported_ = 0;
+};
+
+/// Runs the I/O context on --io-threads threads (this one included) until it stops. A handler
+/// that throws must not end the server: it is logged and the thread runs on.
+void run_io_threads(ServerContext& c) {
   auto run_io = [&c] {
     for (;;) {
       try {
@@ -400,8 +428,12 @@ int Server::run() {
   for (unsigned i = 1; i < c.options.io_threads; ++i) threads.emplace_back(run_io);
   run_io();
   for (auto& t : threads) t.join();
-  // Queued jobs refuse to start (stopping); a running one finishes, within a deadline: a
-  // command stuck in a compute thread must not keep the process from stopping.
+}
+
+/// After the I/O stopped: queued jobs refuse to start (stopping); a running one finishes within
+/// compute_stop_deadline, else the process exits (1) without it: a command stuck in a compute
+/// thread must not keep the process from stopping.
+void join_work(ServerContext& c) {
   std::promise<void> drained;
   std::future<void> compute_done = drained.get_future();
   std::thread joiner([&c, &drained] {
@@ -418,6 +450,16 @@ int Server::run() {
     std::_Exit(1);
   }
   joiner.join();
+}
+
+}  // namespace
+
+int Server::run() {
+  ServerContext& c = *context_;
+  ServerLoops loops(c, *listener_);
+  loops.start();
+  run_io_threads(c);
+  join_work(c);
   // Commands applied before the stop are made durable and answered; snapshots finish.
   c.journal.stop();
   c.background.join();

@@ -222,20 +222,7 @@ void WsSessionOn<Stream>::handle_session_request(const protocol::SessionRequest&
     hello_reply.server = "deformd " DEFORMD_VERSION;
     hello_reply.session = id_;
     hello_reply.role = std::string(role_name(access_.role));
-    hello_reply.limits = {{"max_message_bytes", o.max_message_bytes},
-                          {"max_upload_bytes", o.max_upload_bytes},
-                          {"max_vertices", o.max_vertices},
-                          {"max_meshes", o.max_meshes},
-                          {"max_connections", o.max_connections},
-                          {"max_connections_per_address", o.max_connections_per_address},
-                          {"max_pending_commands", o.max_pending_commands},
-                          {"max_inflight_commands", o.max_inflight_commands},
-                          {"max_lag_ms", o.max_lag_ms},
-                          {"max_send_queue_bytes", o.max_send_queue_bytes},
-                          {"idle_timeout", o.idle_timeout_seconds},
-                          {"first_request_timeout", o.first_request_timeout_seconds},
-                          {"max_memory", o.max_memory_bytes},
-                          {"command_time_budget", o.command_time_budget_seconds}};
+    hello_reply.limits = hello_limits(o);
     reply_now(protocol::hello_reply_json(hello_reply, request_id));
   } else if (std::holds_alternative<protocol::ListRequest>(request.body)) {
     json meshes = json::array();

@@ -4,6 +4,7 @@ deformd_add_test(test_protocol_messages messages_test.cpp LIBS deformd::protocol
 deformd_add_test(test_protocol_model_options model_options_test.cpp LIBS deformd::protocol)
 deformd_add_test(test_protocol_server_messages server_messages_test.cpp LIBS deformd::protocol)
 deformd_add_test(test_protocol_wire_json wire_json_test.cpp LIBS deformd::protocol)
+deformd_add_test(test_protocol_number_text number_text_test.cpp LIBS deformd::protocol)
 deformd_add_test(test_protocol_wire_form wire_form_test.cpp LIBS deformd::protocol)
 deformd_add_test(test_protocol_client_message client_message_test.cpp LIBS deformd::protocol)
 deformd_add_test(test_protocol_log_record log_record_test.cpp LIBS deformd::protocol)
