@@ -907,27 +907,30 @@ void route_http_request(ServerContext& context, HttpRequest&& req, Respond respo
 
 }  // namespace
 
-void handle_http_request(ServerContext& context, HttpRequest&& req, Respond respond) {
-  // Every answer: no body for HEAD (its length stays), and CORS headers for an --allow-origin
-  // page (a page of the server's own origin needs none; others get none).
+namespace {
+
+/// `respond` wrapped with what every answer gets: called at most once (later calls are
+/// ignored); X-Request-Id `request_id`; the log line of an /api/ request ("http METHOD PATH
+/// STATUS MS ms request ID"); CORS headers for a listed --allow-origin page (a page of the
+/// server's own origin needs none; others get none); no body for HEAD (its length stays).
+Respond answer_once(ServerContext& context, const HttpRequest& req, std::string request_id,
+                    std::shared_ptr<std::atomic<bool>> responded, Respond respond) {
   const bool head = req.method() == http::verb::head;
   std::string cors_origin;
   if (const auto origin = req.find(http::field::origin);
       origin != req.end() && origin_listed(context.site, origin->value())) {
     cors_origin = std::string(origin->value());
   }
-  // The request id: echoed on the answer and in the log line of an API request.
-  std::string request_id = request_id_for(req["X-Request-Id"]);
   const std::string_view target = req.target();
   const std::string path(target.substr(0, target.find('?')));
-  const bool logged = path.substr(0, 5) == "/api/" || path == "/api";
   std::string log_head;
-  if (logged) log_head = "http " + std::string(req.method_string()) + " " + protocol::shown(path);
-  const auto started = std::chrono::steady_clock::now();
-  // `respond` is called exactly once: by the route, or here when the route throws before it.
-  auto responded = std::make_shared<std::atomic<bool>>(false);
-  Respond once = [responded, head, cors_origin, request_id, log_head = std::move(log_head), started,
-                  respond = std::move(respond)](HttpResponse response) {
+  if (path.substr(0, 5) == "/api/" || path == "/api") {
+    log_head = "http " + std::string(req.method_string()) + " " + protocol::shown(path);
+  }
+  return [responded = std::move(responded), head, cors_origin = std::move(cors_origin),
+          request_id = std::move(request_id), log_head = std::move(log_head),
+          started = std::chrono::steady_clock::now(),
+          respond = std::move(respond)](HttpResponse response) {
     if (responded->exchange(true)) return;
     response.set("X-Request-Id", request_id);
     if (!log_head.empty()) {
@@ -955,6 +958,16 @@ void handle_http_request(ServerContext& context, HttpRequest&& req, Respond resp
     }
     respond(std::move(response));
   };
+}
+
+}  // namespace
+
+void handle_http_request(ServerContext& context, HttpRequest&& req, Respond respond) {
+  // The request id: echoed on the answer and in the log line of an API request.
+  const std::string request_id = request_id_for(req["X-Request-Id"]);
+  // `respond` is called exactly once: by the route, or here when the route throws before it.
+  auto responded = std::make_shared<std::atomic<bool>>(false);
+  Respond once = answer_once(context, req, request_id, responded, std::move(respond));
   const unsigned v = req.version();
   try {
     route_http_request(context, std::move(req), once);
