@@ -200,15 +200,9 @@ bool wait_until(Clock::time_point deadline, Done done) {
   }
 }
 
-}  // namespace
-
-LoadReport run_load_test(const LoadOptions& o, std::FILE* progress) {
-  const HttpClient http(o.url, o.token);
-  if (!o.upload_file.empty()) upload(http, o, progress);
-  const std::vector<MeshInfo> meshes = wait_until_ready(http, o.meshes, progress);
-
-  // Every connection keeps a copy of its mesh and decodes frames as large: refuse a run that
-  // would take more than half the machine's memory.
+/// Every connection keeps a copy of its mesh and decodes frames as large: refuses (throws
+/// std::runtime_error) a run that would take more than half the machine's memory.
+void check_memory(const LoadOptions& o, const std::vector<MeshInfo>& meshes) {
   const std::size_t connections = o.clients + o.watchers;
   std::size_t needed = 0;
   for (std::size_t c = 0; c < connections; ++c) {
@@ -219,11 +213,237 @@ LoadReport run_load_test(const LoadOptions& o, std::FILE* progress) {
                              std::to_string(needed >> 20) +
                              " MiB for their copies, over half the machine's memory");
   }
+}
+
+/// Connection `c`'s settings: round-robin over the meshes (watchers from the first mesh again);
+/// in mixed mode alternate rounds drag and twist.
+ClientConfig client_config(const LoadOptions& o, const std::vector<MeshInfo>& meshes,
+                           std::size_t c) {
+  ClientConfig config;
+  config.index = c;
+  config.watcher = c >= o.clients;
+  const std::size_t k = meshes.size();
+  const std::size_t slot = config.watcher ? c - o.clients : c;
+  const MeshInfo& mesh = meshes[slot % k];
+  config.mesh = mesh.id;
+  const bool drag = o.mode == LoadMode::drag || (o.mode == LoadMode::mixed && (slot / k) % 2 == 0);
+  config.edit = drag ? EditKind::drag : EditKind::twist;
+  config.url = o.url;
+  config.token = o.token;
+  config.rate_hz = o.rate_hz;
+  config.ack = o.ack;
+  config.read_message_max =
+      (std::size_t{4} << 20) + 16 * mesh.vertices + 1024 * mesh.control_points;
+  return config;
+}
+
+using Clients = std::vector<std::shared_ptr<LoadClient>>;
+
+/// Waits until every client has its mesh (or failed); after open_timeout_seconds the others
+/// fail. Reports how many are ready on `progress` (if not null).
+void wait_opened(const Clients& clients, const LoadOptions& o, std::FILE* progress) {
+  const auto opened = [&] {
+    for (const auto& c : clients) {
+      const auto phase = c->phase();
+      if (phase == LoadClient::Phase::connecting || phase == LoadClient::Phase::opening) {
+        return false;
+      }
+    }
+    return true;
+  };
+  if (!wait_until(Clock::now() + milliseconds_of(open_timeout_seconds), opened)) {
+    for (const auto& c : clients) {
+      c->fail_unless_ready("did not receive its mesh within " +
+                           std::to_string(static_cast<int>(open_timeout_seconds)) + " s");
+    }
+    wait_until(Clock::now() + 2s, opened);
+  }
+  if (progress != nullptr) {
+    std::size_t ready = 0;
+    for (const auto& c : clients) ready += c->phase() == LoadClient::Phase::ready;
+    std::fprintf(progress,
+                 "deformd load: %zu of %zu connections have their mesh; sending for %g s\n", ready,
+                 clients.size(), o.duration_seconds);
+    std::fflush(progress);
+  }
+}
+
+/// The sending window: [begin, end).
+struct Window {
+  Clock::time_point begin, end;
+};
+
+/// Sends for o.duration_seconds. All clients run on one clock, a little ahead of now; client
+/// i's ticks are i/N of a period after the first's, so that the N clients do not all send at the
+/// same instant. Returns when the window ends.
+Window send_for_duration(const Clients& clients, const LoadOptions& o) {
+  const Clock::time_point begin = Clock::now() + 20ms;
+  const Clock::time_point end = begin + std::chrono::duration_cast<Clock::duration>(
+                                            std::chrono::duration<double>(o.duration_seconds));
+  for (const auto& c : clients) {
+    const std::size_t i = c->config().index;
+    const double stagger =
+        c->config().watcher ? 0.0
+                            : static_cast<double>(i) / static_cast<double>(o.clients) / o.rate_hz;
+    c->start_sending(
+        begin + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(stagger)),
+        end);
+  }
+  std::this_thread::sleep_until(end);
+  return {begin, end};
+}
+
+/// After the window: every reply and its frame (within drain_timeout_seconds), then every
+/// connection of a mesh at the newest revision any of them has (watchers may lag behind): with
+/// the senders drained, that is the server's (check_consistency confirms it). Over the
+/// WebSockets alone: HTTP requests now could exceed the server's per-address limit. Returns
+/// when that holds or its deadline passed.
+Clock::time_point settle(const Clients& clients, const std::vector<MeshInfo>& meshes,
+                         Clock::time_point end) {
+  const Clock::time_point drain_deadline = end + milliseconds_of(drain_timeout_seconds);
+  wait_until(drain_deadline, [&] {
+    for (const auto& c : clients) {
+      if (c->phase() == LoadClient::Phase::failed) continue;
+      if (!c->sending_done() || c->unsettled() != 0) return false;
+    }
+    return true;
+  });
+  const Clock::time_point catch_up_deadline = std::max(drain_deadline, Clock::now() + 2s);
+  wait_until(catch_up_deadline, [&] {
+    for (const MeshInfo& mesh : meshes) {
+      std::uint64_t newest = 0;
+      std::uint64_t oldest = std::numeric_limits<std::uint64_t>::max();
+      for (const auto& c : clients) {
+        if (c->config().mesh != mesh.id || c->phase() == LoadClient::Phase::failed) continue;
+        newest = std::max(newest, c->revision());
+        oldest = std::min(oldest, c->revision());
+      }
+      if (oldest != std::numeric_limits<std::uint64_t>::max() && oldest < newest) return false;
+    }
+    return true;
+  });
+  return Clock::now();
+}
+
+/// Each client's results (throws when one does not answer within 10 s), then every client
+/// closed (waiting up to 2 s).
+std::vector<ClientResult> collect_results(const Clients& clients) {
+  std::vector<ClientResult> results;
+  for (const auto& c : clients) {
+    auto future = c->result();
+    if (future.wait_for(10s) != std::future_status::ready) {
+      throw std::runtime_error("a client did not answer for its results");
+    }
+    results.push_back(future.get());
+  }
+  for (const auto& c : clients) c->close();
+  wait_until(Clock::now() + 2s, [&] {
+    for (const auto& c : clients) {
+      if (!c->closed()) return false;
+    }
+    return true;
+  });
+  return results;
+}
+
+/// The report's counts, latencies (overall and p99 by tenth of the run) and rates over the
+/// window from its begin to `settled`.
+LoadReport summarize(const LoadOptions& o, const std::vector<ClientResult>& results,
+                     const Window& window, Clock::time_point settled) {
+  LoadReport report;
+  report.clients = o.clients;
+  report.watchers = o.watchers;
+  report.meshes = o.meshes;
+  report.mode = std::string(mode_name(o.mode));
+  report.rate_hz = o.rate_hz;
+  report.duration_s = std::chrono::duration<double>(window.end - window.begin).count();
+  std::vector<double> latencies;
+  std::vector<TimedLatency> timed;
+  std::uint64_t frames = 0;
+  std::uint64_t bytes = 0;
+  for (const ClientResult& r : results) {
+    report.commands += r.commands;
+    report.errors += r.errors;
+    report.busy += r.busy;
+    report.throttled += r.throttled;
+    report.late += r.late;
+    for (const auto& [kind, count] : r.error_kinds) report.error_kinds[kind] += count;
+    for (const std::string& sample : r.error_samples) {
+      if (report.error_samples.size() < 10) {
+        report.error_samples.push_back(client_name(r, o.clients) + ": " + sample);
+      }
+    }
+    latencies.insert(latencies.end(), r.latencies_ms.begin(), r.latencies_ms.end());
+    for (std::size_t k = 0; k < r.latencies_ms.size() && k < r.sent_s.size(); ++k) {
+      timed.push_back({r.sent_s[k], r.latencies_ms[k]});
+    }
+    frames += r.frames;
+    bytes += r.bytes;
+  }
+  report.latency_ms = summarize_latencies(std::move(latencies));
+  report.p99_by_tenth_ms = p99_by_part(timed, report.duration_s, 10);
+  const double seconds = std::chrono::duration<double>(settled - window.begin).count();
+  report.updates_per_s = seconds > 0 ? static_cast<double>(frames) / seconds : 0;
+  report.mb_per_s = seconds > 0 ? static_cast<double>(bytes) / 1e6 / seconds : 0;
+  return report;
+}
+
+/// The check: each mesh's PLY export against every connection's copy of it (and its revision
+/// unchanged during the download). Sets report.consistent and lists each difference.
+void check_consistency(const HttpClient& http, const std::vector<MeshInfo>& meshes,
+                       const std::vector<ClientResult>& results, std::size_t clients,
+                       LoadReport& report) {
+  report.consistent = true;
+  for (const MeshInfo& mesh : meshes) {
+    const std::string& id = mesh.id;
+    const std::uint64_t revision = revision_of(mesh_summary(http, id), id);
+    const HttpAnswer answer = get_retrying(http, "/api/meshes/" + id + "/mesh?format=ply", 300s);
+    if (answer.status != 200) {
+      throw std::runtime_error("GET /api/meshes/" + id +
+                               "/mesh?format=ply: " + describe_http_error(answer));
+    }
+    PlyPositions server;
+    try {
+      server = read_ply_positions(answer.body);
+    } catch (const PlyError& e) {
+      throw std::runtime_error("GET /api/meshes/" + id + "/mesh?format=ply: " + e.what());
+    }
+    const std::uint64_t after = revision_of(mesh_summary(http, id), id);
+    if (after != revision) {
+      report.consistent = false;
+      report.inconsistencies.push_back("mesh " + id + ": its revision went from " +
+                                       std::to_string(revision) + " to " + std::to_string(after) +
+                                       " during the check (another client editing?)");
+    }
+    for (const ClientResult& r : results) {
+      if (r.mesh != id) continue;
+      std::optional<std::string> difference;
+      if (!r.has_positions) {
+        difference = "never received its mesh";
+      } else {
+        difference = describe_difference(r.positions, r.revision, server.positions, revision);
+        if (difference && !r.connected) *difference += " (its connection was lost)";
+      }
+      if (difference) {
+        report.consistent = false;
+        report.inconsistencies.push_back(client_name(r, clients) + ": " + *difference);
+      }
+    }
+  }
+}
+
+}  // namespace
+
+LoadReport run_load_test(const LoadOptions& o, std::FILE* progress) {
+  const HttpClient http(o.url, o.token);
+  if (!o.upload_file.empty()) upload(http, o, progress);
+  const std::vector<MeshInfo> meshes = wait_until_ready(http, o.meshes, progress);
+  check_memory(o, meshes);
 
   net::io_context io;
   auto work = net::make_work_guard(io);
   std::vector<std::thread> threads;
-  std::vector<std::shared_ptr<LoadClient>> clients;
+  Clients clients;
   const auto stop_io = [&] {
     work.reset();
     io.stop();
@@ -232,188 +452,17 @@ LoadReport run_load_test(const LoadOptions& o, std::FILE* progress) {
   };
   for (unsigned t = 0; t < io_threads; ++t) threads.emplace_back([&io] { io.run(); });
   try {
-    for (std::size_t c = 0; c < connections; ++c) {
-      ClientConfig config;
-      config.index = c;
-      config.watcher = c >= o.clients;
-      const std::size_t k = meshes.size();
-      // Round-robin over the meshes, watchers from the first mesh again.
-      const std::size_t slot = config.watcher ? c - o.clients : c;
-      const MeshInfo& mesh = meshes[slot % k];
-      config.mesh = mesh.id;
-      const bool drag =
-          o.mode == LoadMode::drag || (o.mode == LoadMode::mixed && (slot / k) % 2 == 0);
-      config.edit = drag ? EditKind::drag : EditKind::twist;
-      config.url = o.url;
-      config.token = o.token;
-      config.rate_hz = o.rate_hz;
-      config.ack = o.ack;
-      config.read_message_max =
-          (std::size_t{4} << 20) + 16 * mesh.vertices + 1024 * mesh.control_points;
-      clients.push_back(std::make_shared<LoadClient>(io, std::move(config)));
+    for (std::size_t c = 0; c < o.clients + o.watchers; ++c) {
+      clients.push_back(std::make_shared<LoadClient>(io, client_config(o, meshes, c)));
       clients.back()->start();
     }
-    const auto opened = [&] {
-      for (const auto& c : clients) {
-        const auto phase = c->phase();
-        if (phase == LoadClient::Phase::connecting || phase == LoadClient::Phase::opening) {
-          return false;
-        }
-      }
-      return true;
-    };
-    if (!wait_until(Clock::now() + milliseconds_of(open_timeout_seconds), opened)) {
-      for (const auto& c : clients) {
-        c->fail_unless_ready("did not receive its mesh within " +
-                             std::to_string(static_cast<int>(open_timeout_seconds)) + " s");
-      }
-      wait_until(Clock::now() + 2s, opened);
-    }
-    if (progress != nullptr) {
-      std::size_t ready = 0;
-      for (const auto& c : clients) ready += c->phase() == LoadClient::Phase::ready;
-      std::fprintf(progress,
-                   "deformd load: %zu of %zu connections have their mesh; sending for %g s\n",
-                   ready, clients.size(), o.duration_seconds);
-      std::fflush(progress);
-    }
-
-    // Send. All clients run on one clock, a little ahead of now; client i's ticks are i/N of a
-    // period after the first's, so that the N clients do not all send at the same instant.
-    const Clock::time_point begin = Clock::now() + 20ms;
-    const Clock::time_point end = begin + std::chrono::duration_cast<Clock::duration>(
-                                              std::chrono::duration<double>(o.duration_seconds));
-    for (const auto& c : clients) {
-      const std::size_t i = c->config().index;
-      const double stagger =
-          c->config().watcher ? 0.0
-                              : static_cast<double>(i) / static_cast<double>(o.clients) / o.rate_hz;
-      c->start_sending(begin + std::chrono::duration_cast<Clock::duration>(
-                                   std::chrono::duration<double>(stagger)),
-                       end);
-    }
-    std::this_thread::sleep_until(end);
-
-    // Drain: every reply and its frame.
-    const Clock::time_point drain_deadline = end + milliseconds_of(drain_timeout_seconds);
-    wait_until(drain_deadline, [&] {
-      for (const auto& c : clients) {
-        if (c->phase() == LoadClient::Phase::failed) continue;
-        if (!c->sending_done() || c->unsettled() != 0) return false;
-      }
-      return true;
-    });
-
-    // Every connection of a mesh reaches the newest revision any of them has (watchers may lag
-    // behind): with the senders drained, that is the server's (the check below confirms it).
-    // Over the WebSockets alone: HTTP requests now could exceed the server's per-address limit.
-    const Clock::time_point catch_up_deadline = std::max(drain_deadline, Clock::now() + 2s);
-    wait_until(catch_up_deadline, [&] {
-      for (const MeshInfo& mesh : meshes) {
-        std::uint64_t newest = 0;
-        std::uint64_t oldest = std::numeric_limits<std::uint64_t>::max();
-        for (const auto& c : clients) {
-          if (c->config().mesh != mesh.id || c->phase() == LoadClient::Phase::failed) continue;
-          newest = std::max(newest, c->revision());
-          oldest = std::min(oldest, c->revision());
-        }
-        if (oldest != std::numeric_limits<std::uint64_t>::max() && oldest < newest) return false;
-      }
-      return true;
-    });
-    const Clock::time_point window_end = Clock::now();
-
-    std::vector<ClientResult> results;
-    for (const auto& c : clients) {
-      auto future = c->result();
-      if (future.wait_for(10s) != std::future_status::ready) {
-        throw std::runtime_error("a client did not answer for its results");
-      }
-      results.push_back(future.get());
-    }
-    for (const auto& c : clients) c->close();
-    wait_until(Clock::now() + 2s, [&] {
-      for (const auto& c : clients) {
-        if (!c->closed()) return false;
-      }
-      return true;
-    });
+    wait_opened(clients, o, progress);
+    const Window window = send_for_duration(clients, o);
+    const Clock::time_point settled = settle(clients, meshes, window.end);
+    const std::vector<ClientResult> results = collect_results(clients);
     stop_io();
-
-    LoadReport report;
-    report.clients = o.clients;
-    report.watchers = o.watchers;
-    report.meshes = o.meshes;
-    report.mode = std::string(mode_name(o.mode));
-    report.rate_hz = o.rate_hz;
-    report.duration_s = std::chrono::duration<double>(end - begin).count();
-    std::vector<double> latencies;
-    std::vector<TimedLatency> timed;
-    std::uint64_t frames = 0;
-    std::uint64_t bytes = 0;
-    for (const ClientResult& r : results) {
-      report.commands += r.commands;
-      report.errors += r.errors;
-      report.busy += r.busy;
-      report.throttled += r.throttled;
-      report.late += r.late;
-      for (const auto& [kind, count] : r.error_kinds) report.error_kinds[kind] += count;
-      for (const std::string& sample : r.error_samples) {
-        if (report.error_samples.size() < 10) {
-          report.error_samples.push_back(client_name(r, o.clients) + ": " + sample);
-        }
-      }
-      latencies.insert(latencies.end(), r.latencies_ms.begin(), r.latencies_ms.end());
-      for (std::size_t k = 0; k < r.latencies_ms.size() && k < r.sent_s.size(); ++k) {
-        timed.push_back({r.sent_s[k], r.latencies_ms[k]});
-      }
-      frames += r.frames;
-      bytes += r.bytes;
-    }
-    report.latency_ms = summarize_latencies(std::move(latencies));
-    report.p99_by_tenth_ms = p99_by_part(timed, report.duration_s, 10);
-    const double window = std::chrono::duration<double>(window_end - begin).count();
-    report.updates_per_s = window > 0 ? static_cast<double>(frames) / window : 0;
-    report.mb_per_s = window > 0 ? static_cast<double>(bytes) / 1e6 / window : 0;
-
-    // The check: each mesh's export against every connection's copy of it.
-    report.consistent = true;
-    for (std::size_t m = 0; m < meshes.size(); ++m) {
-      const std::string& id = meshes[m].id;
-      const std::uint64_t revision = revision_of(mesh_summary(http, id), id);
-      const HttpAnswer answer = get_retrying(http, "/api/meshes/" + id + "/mesh?format=ply", 300s);
-      if (answer.status != 200) {
-        throw std::runtime_error("GET /api/meshes/" + id +
-                                 "/mesh?format=ply: " + describe_http_error(answer));
-      }
-      PlyPositions server;
-      try {
-        server = read_ply_positions(answer.body);
-      } catch (const PlyError& e) {
-        throw std::runtime_error("GET /api/meshes/" + id + "/mesh?format=ply: " + e.what());
-      }
-      const std::uint64_t after = revision_of(mesh_summary(http, id), id);
-      if (after != revision) {
-        report.consistent = false;
-        report.inconsistencies.push_back("mesh " + id + ": its revision went from " +
-                                         std::to_string(revision) + " to " + std::to_string(after) +
-                                         " during the check (another client editing?)");
-      }
-      for (const ClientResult& r : results) {
-        if (r.mesh != id) continue;
-        std::optional<std::string> difference;
-        if (!r.has_positions) {
-          difference = "never received its mesh";
-        } else {
-          difference = describe_difference(r.positions, r.revision, server.positions, revision);
-          if (difference && !r.connected) *difference += " (its connection was lost)";
-        }
-        if (difference) {
-          report.consistent = false;
-          report.inconsistencies.push_back(client_name(r, o.clients) + ": " + *difference);
-        }
-      }
-    }
+    LoadReport report = summarize(o, results, window, settled);
+    check_consistency(http, meshes, results, o.clients, report);
     return report;
   } catch (...) {
     for (const auto& c : clients) c->close();
