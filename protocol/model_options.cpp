@@ -96,12 +96,6 @@ constexpr ModelOptionSpec table[] = {
      }},
 };
 
-std::string shortest(double value) {
-  char buffer[32];
-  const auto result = std::to_chars(buffer, buffer + sizeof buffer, value);
-  return std::string(buffer, result.ptr);
-}
-
 /// The value `text` gives `spec`, or nullopt when it is not one `spec` accepts.
 std::optional<double> parse_value(const ModelOptionSpec& spec, std::string_view text) {
   switch (spec.kind) {
@@ -138,10 +132,10 @@ const ModelOptionSpec* find_model_option(std::string_view name) {
 std::string model_option_accepts(const ModelOptionSpec& spec) {
   switch (spec.kind) {
     case Kind::count:
-      return "an integer from " + shortest(spec.minimum) + " to " + shortest(spec.maximum);
+      return "an integer from " + number_text(spec.minimum) + " to " + number_text(spec.maximum);
     case Kind::number:
       return std::string("a number ") + (spec.exclusive_minimum ? "> " : ">= ") +
-             shortest(spec.minimum) + " and <= " + shortest(spec.maximum);
+             number_text(spec.minimum) + " and <= " + number_text(spec.maximum);
     case Kind::choice:
       return std::string(spec.choices[0]) + " or " + std::string(spec.choices[1]);
   }
@@ -166,7 +160,7 @@ std::string model_option_text(const ModelOptionSpec& spec, const ModelOptions& o
 
 std::string model_option_default_text(const ModelOptionSpec& spec) {
   const ModelOptions defaults;
-  if (spec.kind == Kind::number) return shortest(spec.get(defaults));
+  if (spec.kind == Kind::number) return number_text(spec.get(defaults));
   return model_option_text(spec, defaults);
 }
 

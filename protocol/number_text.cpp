@@ -2,6 +2,7 @@
 
 #include <charconv>
 #include <cmath>
+#include <cstdio>
 
 namespace deformd::protocol {
 
@@ -26,6 +27,16 @@ std::optional<double> read_number(std::string_view text, double minimum, double 
   const bool above = exclusive_minimum ? value > minimum : value >= minimum;
   if (!above || !(value <= maximum)) return std::nullopt;
   return value;
+}
+
+std::string number_text(double value) {
+  char text[32];
+  if (value == std::floor(value) && std::fabs(value) < 1e15) {
+    std::snprintf(text, sizeof text, "%.0f", value);
+    return text;
+  }
+  const auto result = std::to_chars(text, text + sizeof text, value);
+  return std::string(text, result.ptr);
 }
 
 }  // namespace deformd::protocol

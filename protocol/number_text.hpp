@@ -4,6 +4,7 @@
 
 #include <cstdint>
 #include <optional>
+#include <string>
 #include <string_view>
 
 namespace deformd::protocol {
@@ -18,5 +19,10 @@ std::optional<std::uint64_t> read_count(std::string_view text, std::uint64_t min
 /// otherwise (NaN and infinities included). Never throws.
 std::optional<double> read_number(std::string_view text, double minimum, double maximum,
                                   bool exclusive_minimum = false);
+
+/// `value` as help and messages show it: a whole number in full ("10000000", not "1e+07"),
+/// anything else as the shortest text that reads back as it ("1.5", "0.001"). Throws only
+/// std::bad_alloc.
+std::string number_text(double value);
 
 }  // namespace deformd::protocol

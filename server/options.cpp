@@ -98,26 +98,15 @@ const ServerOptionSpec table[] = {
 };
 #undef DEFORMD_FIELD
 
-/// `value` as the help and messages show it: an integer in full ("2000000"), else the shortest
-/// text that reads back as it.
-std::string shown_number(double value) {
-  if (value == std::floor(value) && std::fabs(value) < 1e15) {
-    char text[32];
-    std::snprintf(text, sizeof text, "%.0f", value);
-    return text;
-  }
-  char text[32];
-  const auto result = std::to_chars(text, text + sizeof text, value);
-  return std::string(text, result.ptr);
-}
-
 /// What `spec` accepts, in words, for its error message.
 std::string accepts(const ServerOptionSpec& spec) {
   if (spec.kind == Kind::count) {
-    return "an integer in [" + shown_number(spec.minimum) + ", " + shown_number(spec.maximum) + "]";
+    return "an integer in [" + protocol::number_text(spec.minimum) + ", " +
+           protocol::number_text(spec.maximum) + "]";
   }
-  return "a number >= " + shown_number(spec.minimum) +
-         (std::isinf(spec.maximum) ? std::string() : " and <= " + shown_number(spec.maximum));
+  return "a number >= " + protocol::number_text(spec.minimum) +
+         (std::isinf(spec.maximum) ? std::string()
+                                   : " and <= " + protocol::number_text(spec.maximum));
 }
 
 /// Sets `spec`'s field from `text`; throws std::invalid_argument naming the flag and what it
@@ -149,7 +138,7 @@ std::string help_line(const ServerOptionSpec& spec, const ServerOptions& default
     line += c;
     if (c == '\n') line += std::string(column, ' ');
   }
-  const std::string value = shown_number(spec.get(defaults));
+  const std::string value = protocol::number_text(spec.get(defaults));
   line += spec.help.ends_with(':') ? " " + value + ")\n" : " (" + value + ")\n";
   return line;
 }
