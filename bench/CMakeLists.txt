@@ -26,3 +26,8 @@ target_link_libraries(make_scan_mesh PRIVATE deformd::core)
 
 add_executable(bench_mesh_io bench_mesh_io.cpp)
 target_link_libraries(bench_mesh_io PRIVATE deformd::core)
+
+add_executable(bench_inside bench_inside.cpp)
+target_link_libraries(bench_inside PRIVATE deformd::core TBB::tbb)
+target_compile_definitions(bench_inside PRIVATE DEFORMD_TESTDATA_DIR="${DEFORMD_TESTDATA_DIR}")
+add_dependencies(bench_inside deformd_testdata)

@@ -9,6 +9,7 @@
 #include <atomic>
 #include <cmath>
 #include <flann/flann.hpp>
+#include <limits>
 #include <memory>
 #include <numeric>
 #include <stdexcept>
@@ -29,94 +30,109 @@ int perturbed_orientation(const Kernel::Point_2& a, const Kernel::Point_2& b,
   return b.x() > a.x() ? 1 : (b.x() < a.x() ? -1 : 0);
 }
 
-/// Triangles between two progress reports while the grid is built (~1-5 ms).
-constexpr std::size_t build_chunk = 16384;
+/// Triangles a task streams between two progress reports (~1-5 ms).
+constexpr std::size_t triangle_chunk = 16384;
 
-/// One triangle as seen by the rays: its (y, z) bounds and largest x, for quick rejects.
-struct GridEntry {
-  float y_min, y_max, z_min, z_max, x_max;
-  std::uint32_t triangle;
-};
-
-/// Ray parity along +x. The triangles are bucketed in a uniform grid over their (y, z)
-/// projection; a ray from q meets only the triangles of q's grid cell.
+/// Ray parity along +x, the triangles streamed past the points: the points that can lie
+/// inside (within the mesh's box in y and z, x at most its largest x) are bucketed in a
+/// uniform grid over their (y, z), about one point a cell; each triangle then visits the cells
+/// its (y, z) bounds cover and flips the parity of every point there whose ray +x crosses it.
+/// The work is one pass over the triangles plus the (triangle, nearby point) pairs, with no
+/// structure built over the triangles, so a finer mesh of the same surface costs about its
+/// extra triangles, not more per point (docs/BENCHMARKS.md, Precompute).
 class RayParity {
  public:
-  RayParity(const Mesh& mesh, const detail::Progress& progress) : mesh_(mesh) {
+  RayParity(const Mesh& mesh, const double* points, std::size_t count) : mesh_(mesh) {
     const Box3 box = bounding_box(mesh);
+    x_max_ = box.max[0];
     y0_ = box.min[1];
     z0_ = box.min[2];
-    x_max_ = box.max[0];
-    const double height = std::max(box.max[1] - box.min[1], 1e-30);
-    const double depth = std::max(box.max[2] - box.min[2], 1e-30);
-    // About one cell per triangle in the projection: a few triangles per cell on each layer.
-    const double cells = std::max<double>(1.0, static_cast<double>(mesh.face_count()));
+    y1_ = box.max[1];
+    z1_ = box.max[2];
+    std::vector<std::uint32_t> candidates;
+    for (std::size_t k = 0; k < count; ++k) {
+      if (may_be_inside(points + 3 * k)) candidates.push_back(static_cast<std::uint32_t>(k));
+    }
+    const double height = std::max(y1_ - y0_, 1e-30);
+    const double depth = std::max(z1_ - z0_, 1e-30);
+    // About one point a cell, and no fewer cells than half the triangles, so that a fine mesh's
+    // small triangles each meet few points (the cost stays the pass over the triangles).
+    const double cells = std::max({1.0, static_cast<double>(candidates.size()),
+                                   0.5 * static_cast<double>(mesh.face_count())});
     const double cell = std::sqrt(height * depth / cells);
     ny_ = std::clamp<long>(static_cast<long>(height / cell) + 1, 1, 4096);
     nz_ = std::clamp<long>(static_cast<long>(depth / cell) + 1, 1, 4096);
     inv_y_ = static_cast<double>(ny_) / height;
     inv_z_ = static_cast<double>(nz_) / depth;
-
-    const std::vector<std::uint32_t>& tris = mesh.triangles;
-    const float* pos = mesh.positions.data();
-    auto for_each_cell = [&](std::size_t f, auto&& visit) {
-      const float* a = pos + 3 * std::size_t{tris[3 * f]};
-      const float* b = pos + 3 * std::size_t{tris[3 * f + 1]};
-      const float* c = pos + 3 * std::size_t{tris[3 * f + 2]};
-      const long y_lo = cell_y(std::min({a[1], b[1], c[1]}));
-      const long y_hi = cell_y(std::max({a[1], b[1], c[1]}));
-      const long z_lo = cell_z(std::min({a[2], b[2], c[2]}));
-      const long z_hi = cell_z(std::max({a[2], b[2], c[2]}));
-      for (long y = y_lo; y <= y_hi; ++y) {
-        for (long z = z_lo; z <= z_hi; ++z) visit(static_cast<std::size_t>(y * nz_ + z));
-      }
-    };
-    std::vector<std::uint8_t> flat(mesh.face_count(), 0);
-    const double faces = static_cast<double>(mesh.face_count());
+    // The points in cell order: those of a cell, and of the cells next to it, side by side.
     offsets_ = count_rows(static_cast<std::size_t>(ny_ * nz_), [&](auto&& add) {
-      for (std::size_t f = 0; f < mesh.face_count(); ++f) {
-        // A triangle parallel to the ray (zero projected area) never holds the perturbed ray.
-        flat[f] = CGAL::orientation(yz(tris[3 * f]), yz(tris[3 * f + 1]), yz(tris[3 * f + 2])) ==
-                  CGAL::COLLINEAR;
-        if (!flat[f]) for_each_cell(f, add);
-        if (f % build_chunk == 0) progress.report(0.5 * static_cast<double>(f) / faces);
-      }
+      for (const std::uint32_t k : candidates) add(cell_of(points + 3 * std::size_t{k}));
     });
-    // Every entry is written below: no zeroing pass (~0.2 s for 8M entries), and the pages are
-    // touched while the loop reports.
-    entries_ = std::make_unique_for_overwrite<GridEntry[]>(offsets_.back());
+    slots_.resize(candidates.size());
     fill_rows(offsets_, [&](auto&& slot_of) {
-      for (std::size_t f = 0; f < mesh.face_count(); ++f) {
-        if (flat[f]) continue;
-        const float* a = pos + 3 * std::size_t{tris[3 * f]};
-        const float* b = pos + 3 * std::size_t{tris[3 * f + 1]};
-        const float* c = pos + 3 * std::size_t{tris[3 * f + 2]};
-        const GridEntry entry{std::min({a[1], b[1], c[1]}), std::max({a[1], b[1], c[1]}),
-                              std::min({a[2], b[2], c[2]}), std::max({a[2], b[2], c[2]}),
-                              std::max({a[0], b[0], c[0]}), static_cast<std::uint32_t>(f)};
-        for_each_cell(f, [&](std::size_t cell_index) { entries_[slot_of(cell_index)] = entry; });
-        if (f % build_chunk == 0) progress.report(0.5 + 0.5 * static_cast<double>(f) / faces);
+      for (const std::uint32_t k : candidates) {
+        const double* q = points + 3 * std::size_t{k};
+        slots_[slot_of(cell_of(q))] = Slot{{q[0], q[1], q[2]}, k};
       }
     });
   }
 
-  bool inside(const double* q) const {
-    if (!(q[0] <= x_max_)) return false;
-    const double qy = q[1], qz = q[2];
-    if (!(qy >= y0_ && qz >= z0_)) return false;
-    const long y = cell_y(qy), z = cell_z(qz);
-    const std::size_t cell = static_cast<std::size_t>(y * nz_ + z);
-    const Kernel::Point_2 p(qy, qz);
-    bool parity = false;
-    for (std::uint32_t k = offsets_[cell]; k < offsets_[cell + 1]; ++k) {
-      const GridEntry& e = entries_[k];
-      if (qy < e.y_min || qy > e.y_max || qz < e.z_min || qz > e.z_max || q[0] > e.x_max) continue;
-      if (crosses(e.triangle, q, p)) parity = !parity;
-    }
-    return parity;
+  /// result[k] = 1 for the points inside, 0 for the others (result: count entries, zeroed).
+  void classify(std::uint8_t* result, const detail::Progress& progress) const {
+    std::vector<std::uint8_t> parity(slots_.size(), 0);
+    const std::size_t faces = mesh_.face_count();
+    std::atomic<std::size_t> done{0};
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, faces, triangle_chunk),
+                      [&](const tbb::blocked_range<std::size_t>& range) {
+                        for (std::size_t begin = range.begin(); begin < range.end();
+                             begin += triangle_chunk) {
+                          const std::size_t end = std::min(range.end(), begin + triangle_chunk);
+                          for (std::size_t f = begin; f != end; ++f) flip_crossed(f, parity);
+                          progress.report(done.fetch_add(end - begin) + (end - begin), faces);
+                        }
+                      });
+    for (std::size_t s = 0; s < slots_.size(); ++s) result[slots_[s].point] = parity[s];
   }
 
  private:
+  struct Slot {
+    double q[3];
+    std::uint32_t point;  ///< its index in the caller's points
+  };
+
+  /// Whether a ray +x from q can meet the mesh at all (inside its box in y and z, not past its
+  /// largest x); a point that fails is outside.
+  bool may_be_inside(const double* q) const {
+    return q[0] <= x_max_ && q[1] >= y0_ && q[1] <= y1_ && q[2] >= z0_ && q[2] <= z1_;
+  }
+
+  /// Flips the parity of every bucketed point whose ray crosses triangle f.
+  void flip_crossed(std::size_t f, std::vector<std::uint8_t>& parity) const {
+    const std::uint32_t* t = mesh_.triangles.data() + 3 * f;
+    const float* a = mesh_.positions.data() + 3 * std::size_t{t[0]};
+    const float* b = mesh_.positions.data() + 3 * std::size_t{t[1]};
+    const float* c = mesh_.positions.data() + 3 * std::size_t{t[2]};
+    const float y_min = std::min({a[1], b[1], c[1]}), y_max = std::max({a[1], b[1], c[1]});
+    const float z_min = std::min({a[2], b[2], c[2]}), z_max = std::max({a[2], b[2], c[2]});
+    const float x_max = std::max({a[0], b[0], c[0]});
+    const long y_lo = cell_y(y_min), y_hi = cell_y(y_max);
+    const long z_lo = cell_z(z_min), z_hi = cell_z(z_max);
+    int side = 2;  // the triangle's (y, z) orientation, found at its first nearby point
+    for (long y = y_lo; y <= y_hi; ++y) {
+      const std::size_t row = static_cast<std::size_t>(y * nz_);
+      for (std::uint32_t s = offsets_[row + z_lo]; s < offsets_[row + z_hi + 1]; ++s) {
+        const double* q = slots_[s].q;
+        if (q[1] < y_min || q[1] > y_max || q[2] < z_min || q[2] > z_max || q[0] > x_max) {
+          continue;
+        }
+        if (side == 2) side = static_cast<int>(CGAL::orientation(yz(t[0]), yz(t[1]), yz(t[2])));
+        // A triangle parallel to the ray (zero projected area) never holds the perturbed ray.
+        if (side == 0) return;
+        if (crosses(t, side, q)) std::atomic_ref<std::uint8_t>(parity[s]).fetch_xor(1);
+      }
+    }
+  }
+
   // Monotone in the coordinate, so a triangle's cell range always holds the cell of any point
   // inside its (y, z) bounds, whatever the rounding.
   static long clamped_cell(double scaled, long count) {
@@ -124,6 +140,9 @@ class RayParity {
   }
   long cell_y(double y) const { return clamped_cell((y - y0_) * inv_y_, ny_); }
   long cell_z(double z) const { return clamped_cell((z - z0_) * inv_z_, nz_); }
+  std::size_t cell_of(const double* q) const {
+    return static_cast<std::size_t>(cell_y(q[1]) * nz_ + cell_z(q[2]));
+  }
   Kernel::Point_2 yz(std::uint32_t v) const {
     return {mesh_.positions[3 * std::size_t{v} + 1], mesh_.positions[3 * std::size_t{v} + 2]};
   }
@@ -132,11 +151,11 @@ class RayParity {
     return {p[0], p[1], p[2]};
   }
 
-  /// Whether the ray q + t (1, 0, 0), t >= 0, with q's (y, z) perturbed, crosses triangle f.
-  bool crosses(std::uint32_t f, const double* q, const Kernel::Point_2& p) const {
-    const std::uint32_t* t = mesh_.triangles.data() + 3 * std::size_t{f};
+  /// Whether the ray q + t (1, 0, 0), t >= 0, with q's (y, z) perturbed, crosses the triangle
+  /// t (corner ids) whose (y, z) orientation is `side` (not 0).
+  bool crosses(const std::uint32_t* t, int side, const double* q) const {
     const Kernel::Point_2 a = yz(t[0]), b = yz(t[1]), c = yz(t[2]);
-    const int side = static_cast<int>(CGAL::orientation(a, b, c));
+    const Kernel::Point_2 p(q[1], q[2]);
     if (perturbed_orientation(a, b, p) != side || perturbed_orientation(b, c, p) != side ||
         perturbed_orientation(c, a, p) != side) {
       return false;
@@ -149,10 +168,10 @@ class RayParity {
   }
 
   const Mesh& mesh_;
-  double y0_ = 0, z0_ = 0, x_max_ = 0, inv_y_ = 1, inv_z_ = 1;
+  double x_max_ = 0, y0_ = 0, z0_ = 0, y1_ = 0, z1_ = 0, inv_y_ = 1, inv_z_ = 1;
   long ny_ = 1, nz_ = 1;
   std::vector<std::uint32_t> offsets_;
-  std::unique_ptr<GridEntry[]> entries_;
+  std::vector<Slot> slots_;
 };
 
 /// The paper's three conditions (2.2.1) around the nearest vertex r of q.
@@ -258,9 +277,15 @@ std::vector<std::uint8_t> points_inside_mesh(const Mesh& mesh, const double* poi
     building.report(1.0);
     return classify(heuristic, points, count, classifying);
   }
-  const RayParity parity(mesh, building);
+  if (count > std::numeric_limits<std::uint32_t>::max()) {
+    throw std::length_error("points_inside_mesh: 2^32 points or more");
+  }
+  std::vector<std::uint8_t> result(count, 0);
+  if (count == 0) return result;
+  const RayParity parity(mesh, points, count);
   building.report(1.0);
-  return classify(parity, points, count, classifying);
+  parity.classify(result.data(), classifying);
+  return result;
 }
 
 }  // namespace deformd

@@ -154,6 +154,53 @@ TEST(InsideTest, RobustAgreesWithTheWindingNumberOnTheBunny) {
   EXPECT_GT(inside_count, n / 20);
 }
 
+TEST(InsideTest, RobustGivesTheSameAnswersOnASubdividedSurface) {
+  // Midpoint subdivision leaves the surface where it is (vertices on the old edges), so every
+  // point keeps its answer: the Voronoi vertices the precompute tests, and random points.
+  const Mesh bunny = test::bunny();
+  std::vector<double> points = random_points(20000, bounding_box(bunny), 0.2, 7);
+  for (std::size_t v = 0; v < bunny.vertex_count(); v += 7) {
+    for (int k = 0; k < 3; ++k) points.push_back(bunny.positions[3 * v + k] * 0.97);
+  }
+  const std::size_t n = points.size() / 3;
+  const std::vector<std::uint8_t> coarse =
+      points_inside_mesh(bunny, points.data(), n, InsideTest::robust);
+  const std::size_t inside = static_cast<std::size_t>(std::count(coarse.begin(), coarse.end(), 1));
+  EXPECT_GT(inside, n / 20);
+  EXPECT_LT(inside, n - n / 20);
+  for (int levels = 1; levels <= 2; ++levels) {
+    const Mesh fine = subdivide_midpoint(bunny, levels);
+    EXPECT_EQ(points_inside_mesh(fine, points.data(), n, InsideTest::robust), coarse) << levels;
+  }
+}
+
+TEST(InsideTest, RobustIgnoresDegenerateTriangles) {
+  // Zero-area triangles (a point, a segment parallel to the ray, a segment across it) added to
+  // a closed mesh change no answer: a ray never crosses a triangle of zero projected area.
+  const Mesh sphere = make_sphere({.radius = 1.0, .subdivisions = 3});
+  auto points = random_points(5000, bounding_box(sphere), 0.3, 8);
+  // Points whose rays meet the degenerate triangles' projections exactly.
+  for (const double x : {-1.2, -0.6, -0.1, 0.0, 0.2}) {
+    for (const double yz : {0.0, 0.125, 0.25, 0.5}) {
+      for (const double c : {x, yz, yz}) points.push_back(c);
+    }
+    for (const double c : {x, 0.0, 0.0}) points.push_back(c);
+  }
+  const std::size_t n = points.size() / 3;
+  const std::vector<std::uint8_t> expected =
+      points_inside_mesh(sphere, points.data(), n, InsideTest::robust);
+  Mesh degenerate = sphere;
+  const std::uint32_t base = static_cast<std::uint32_t>(degenerate.vertex_count());
+  for (const float c : {0.0f, 0.0f, 0.0f, 0.5f, 0.0f, 0.0f, 0.0f, 0.5f, 0.5f}) {
+    degenerate.positions.push_back(c);
+  }
+  degenerate.normals.clear();
+  for (const std::uint32_t t : {base, base, base, base, base + 1, base, base, base + 2, base + 2}) {
+    degenerate.triangles.push_back(t);
+  }
+  EXPECT_EQ(points_inside_mesh(degenerate, points.data(), n, InsideTest::robust), expected);
+}
+
 TEST(InsideTest, PaperHeuristicAgreesOnMostPoints) {
   const Mesh sphere = make_sphere({.radius = 1.0, .subdivisions = 4});
   const auto sphere_points = random_points(20000, bounding_box(sphere), 0.3, 5);
