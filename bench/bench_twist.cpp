@@ -1,13 +1,17 @@
 // Twist timings: twist_region (once per axis and options) and apply_twist (once per frame of a
-// scrub) on a ~437k-vertex square pillar and on a bunny ear, in both region modes; with
-// `--blender` also Blender's SimpleDeform twist re-evaluation of the same pillar, side by side
-// (needs `blender` on PATH; runs bench/blender_twist.py).
-//   bench_twist [--blender]
+// scrub) on a ~437k-vertex square pillar and on a bunny ear, in both region modes, and on mesh
+// files; with `--blender` also Blender's SimpleDeform twist re-evaluation of the same pillar,
+// side by side (needs `blender` on PATH; runs bench/blender_twist.py).
+//   bench_twist [--blender] [MESH ...]
+// A mesh file is twisted about the line through its bounding box's centre along the box's
+// longest side, from one face of the box to the other (most of the mesh moves), and about the
+// test bunny's ear axis when it is the bunny or a subdivided, noisy copy (make_scan_mesh).
 
 #include <tbb/global_control.h>
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -64,7 +68,7 @@ void measure(const char* name, const Mesh& mesh, const TwistAxis& axis, TwistOpt
   const double dihedral = max_dihedral_change(mesh.positions, out, mesh.triangles);
   const double per_vertex = region.vertices.empty() ? 0 : 1e6 / region.vertices.size();
   std::printf(
-      "%-22s V=%7zu region=%7zu | twist_region %8.2f ms (%6.1f ns/v of mesh) | apply_twist "
+      "%-30s V=%7zu region=%7zu | twist_region %8.2f ms (%6.1f ns/v of mesh) | apply_twist "
       "%7.3f ms (%5.2f ns/v), 1 thread %7.3f ms (%5.2f ns/v) | 90 deg: stretch %.3f, "
       "dihedral %.3f rad\n",
       name, mesh.vertex_count(), region.vertices.size(), region_ms,
@@ -74,8 +78,50 @@ void measure(const char* name, const Mesh& mesh, const TwistAxis& axis, TwistOpt
 
 }  // namespace
 
+/// The axis along the longest side of the mesh's bounding box, through its centre.
+TwistAxis long_axis(const Mesh& mesh) {
+  const Box3 box = bounding_box(mesh);
+  int longest = 0;
+  for (int k = 1; k < 3; ++k) {
+    if (box.max[k] - box.min[k] > box.max[longest] - box.min[longest]) longest = k;
+  }
+  TwistAxis axis;
+  for (int k = 0; k < 3; ++k) axis.from[k] = axis.to[k] = 0.5 * (box.min[k] + box.max[k]);
+  axis.from[longest] = box.min[longest];
+  axis.to[longest] = box.max[longest];
+  return axis;
+}
+
+void measure_file(const std::string& path, const Mesh& bunny) {
+  const Mesh mesh = read_mesh(path);
+  const std::size_t slash = path.find_last_of('/');
+  const std::string name = path.substr(slash == std::string::npos ? 0 : slash + 1);
+  TwistOptions automatic;
+  measure((name + ", long axis").c_str(), mesh, long_axis(mesh), automatic, 21);
+  const Box3 a = bounding_box(mesh), b = bounding_box(bunny);
+  bool bunny_like = true;
+  for (int k = 0; k < 3; ++k) {
+    const double size = b.max[k] - b.min[k];
+    bunny_like = bunny_like && std::abs(a.min[k] - b.min[k]) < 0.05 * size &&
+                 std::abs(a.max[k] - b.max[k]) < 0.05 * size;
+  }
+  if (bunny_like)
+    measure((name + ", ear").c_str(), mesh, test::bunny_ear_axis(bunny), automatic, 21);
+}
+
 int main(int argc, char** argv) {
-  const bool with_blender = argc > 1 && std::strcmp(argv[1], "--blender") == 0;
+  bool with_blender = false;
+  std::vector<std::string> files;
+  for (int k = 1; k < argc; ++k) {
+    if (std::strcmp(argv[k], "--blender") == 0) {
+      with_blender = true;
+    } else if (argv[k][0] != '-') {
+      files.emplace_back(argv[k]);
+    } else {
+      std::fprintf(stderr, "usage: bench_twist [--blender] [MESH ...]\n");
+      return 2;
+    }
+  }
   // 128 x 820 cells a side: 452k vertices, about Blender's 437k-vertex figure.
   PillarOptions big;
   big.across = 128;
@@ -92,6 +138,7 @@ int main(int argc, char** argv) {
   const TwistAxis ear = test::bunny_ear_axis(bunny);
   measure("bunny ear, default", bunny, ear, automatic, 201);
   measure("bunny ear, paper d=0.8", bunny, ear, paper, 201);
+  for (const std::string& path : files) measure_file(path, bunny);
   if (with_blender) {
     const std::string path = "/tmp/deformd_bench_twist_pillar.off";
     write_mesh(pillar, path);
