@@ -1,7 +1,7 @@
 # Benchmark programs: each prints its figures (see docs/BENCHMARKS.md for the commands).
 
 add_executable(bench_deform bench_deform.cpp)
-target_link_libraries(bench_deform PRIVATE deformd::core Eigen3::Eigen)
+target_link_libraries(bench_deform PRIVATE deformd::core)
 
 add_executable(bench_precompute bench_precompute.cpp)
 target_link_libraries(bench_precompute PRIVATE deformd::core CGAL::CGAL)

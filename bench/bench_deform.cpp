@@ -1,11 +1,8 @@
-// PB-FFD deformation figures (paper eq. 3 and 4): full evaluation on one and two threads next to
-// Eigen's sparse product on the same weights, one control point moved through update(), and the
-// memory held per vertex.
+// PB-FFD deformation figures (paper eq. 3 and 4): one control point moved through update()
+// (eq. 4, the path every drag takes), and the memory held per vertex.
 //
-// Usage: bench_deform [--vertices N] [--repeats R] [--weights real|synthetic]
-
-#include <Eigen/Dense>
-#include <Eigen/Sparse>
+// Usage: bench_deform [--vertices N] [--repeats R] [--weights real|synthetic] [--mesh FILE]
+//   --mesh: an obj, off, ply or stl file instead of the generated torus (--vertices ignored).
 
 #include <algorithm>
 #include <chrono>
@@ -20,6 +17,7 @@
 
 #include "core/deform.hpp"
 #include "core/generate.hpp"
+#include "core/mesh_io.hpp"
 #include "core/model.hpp"
 #include "core/weights.hpp"
 
@@ -29,6 +27,7 @@ using namespace deformd;
 using Clock = std::chrono::steady_clock;
 
 struct Settings {
+  std::string mesh;  ///< a mesh file, or empty for the generated torus
   std::size_t vertices = 400000;
   int repeats = 21;
   bool real_weights = true;
@@ -36,7 +35,8 @@ struct Settings {
 
 [[noreturn]] void usage() {
   std::fprintf(stderr,
-               "usage: bench_deform [--vertices N] [--repeats R] [--weights real|synthetic]\n");
+               "usage: bench_deform [--vertices N] [--repeats R] [--weights real|synthetic] "
+               "[--mesh FILE]\n");
   std::exit(2);
 }
 
@@ -50,6 +50,8 @@ Settings parse(int argc, char** argv) {
       settings.vertices = std::strtoull(value.c_str(), nullptr, 10);
     } else if (arg == "--repeats") {
       settings.repeats = std::max(1, std::atoi(value.c_str()));
+    } else if (arg == "--mesh") {
+      settings.mesh = value;
     } else if (arg == "--weights" && (value == "real" || value == "synthetic")) {
       settings.real_weights = value == "real";
     } else {
@@ -152,10 +154,10 @@ std::size_t bytes_of(const std::vector<T>& v) {
 
 int main(int argc, char** argv) {
   const Settings settings = parse(argc, argv);
-  Mesh mesh = make_mesh(settings.vertices);
+  Mesh mesh = settings.mesh.empty() ? make_mesh(settings.vertices) : read_mesh(settings.mesh);
   const std::size_t vertex_count = mesh.vertex_count();
-  std::printf("evaluation loops: %s\n", evaluation_kernel());
-  std::printf("mesh: torus split twice at edge midpoints, %zu vertices, %zu triangles\n",
+  std::printf("mesh: %s, %zu vertices, %zu triangles\n",
+              settings.mesh.empty() ? "torus split twice at edge midpoints" : settings.mesh.c_str(),
               vertex_count, mesh.face_count());
 
   const auto precompute_start = Clock::now();
@@ -172,82 +174,9 @@ int main(int argc, char** argv) {
 
   ControlPointDeformer deformer(model.mesh.positions, model.points, weights);
   const std::size_t point_count = deformer.point_count();
-  std::mt19937 random(1);
-  std::uniform_real_distribution<float> offset(-0.05f, 0.05f);
-  std::vector<PointPose> poses = deformer.poses();
-  for (PointPose& pose : poses) {
-    for (float& x : pose.position) x += offset(random);
-  }
-  deformer.set_poses(poses);
-
-  // Eigen on the same weights: W (V x M, row-major) times the displacements D (M x 3).
-  const auto rows = Eigen::Index(vertex_count), columns = Eigen::Index(point_count);
-  Eigen::SparseMatrix<float, Eigen::RowMajor> w_eigen(rows, columns);
-  {
-    std::vector<Eigen::Triplet<float>> triplets;
-    triplets.reserve(weights.nnz());
-    for (std::uint32_t i = 0; i < weights.vertex_count; ++i) {
-      for (std::uint32_t k = weights.row_offsets[i]; k < weights.row_offsets[i + 1]; ++k) {
-        triplets.emplace_back(i, weights.row_points[k], weights.row_weights[k]);
-      }
-    }
-    w_eigen.setFromTriplets(triplets.begin(), triplets.end());
-  }
-  Eigen::Matrix<float, Eigen::Dynamic, 3> displacements(columns, 3);
-  for (std::size_t j = 0; j < point_count; ++j) {
-    for (int axis = 0; axis < 3; ++axis) {
-      displacements(Eigen::Index(j), axis) =
-          poses[j].position[axis] - model.points.positions[3 * j + axis];
-    }
-  }
-  const Eigen::Matrix<float, Eigen::Dynamic, 3, Eigen::RowMajor> displacement_rows = displacements;
-  Eigen::Matrix<float, Eigen::Dynamic, 3> product(rows, 3);
-  Eigen::Matrix<float, Eigen::Dynamic, 3, Eigen::RowMajor> product_rows(rows, 3);
-
-  std::vector<float> out(3 * vertex_count), check(3 * vertex_count);
-  const double per_vertex = 1.0 / double(vertex_count);
-  std::printf(
-      "\nfull evaluation, every control point translated (median of %d interleaved rounds):\n",
-      settings.repeats);
-  const std::vector<double> full = interleaved_medians(
-      settings.repeats,
-      {[&] { deformer.evaluate(out.data(), 1); }, [&] { deformer.evaluate(check.data(), 2); },
-       [&] { product.noalias() = w_eigen * displacements; },
-       [&] { product_rows.noalias() = w_eigen * displacement_rows; }});
-  const double ours_1 = full[0] * per_vertex, ours_2 = full[1] * per_vertex;
-  const double eigen_default = full[2] * per_vertex, eigen_rows = full[3] * per_vertex;
-  double largest_gap = 0;
-  for (std::size_t i = 0; i < vertex_count; ++i) {
-    for (int axis = 0; axis < 3; ++axis) {
-      const float eigen_value = model.mesh.positions[3 * i + axis] + product(Eigen::Index(i), axis);
-      largest_gap = std::max(largest_gap, double(std::abs(eigen_value - out[3 * i + axis])));
-    }
-  }
-  std::printf("  ours, 1 thread:   %6.2f ns/vertex (%.2f ms)\n", ours_1,
-              ours_1 * vertex_count * 1e-6);
-  std::printf("  ours, 2 threads:  %6.2f ns/vertex (%.2f ms)%s\n", ours_2,
-              ours_2 * vertex_count * 1e-6, out == check ? "" : "  RESULTS DIFFER");
-  std::printf(
-      "  Eigen SparseMatrix<float,RowMajor> * Matrix<float,Dynamic,3> (product only, 1 thread):\n"
-      "                    %6.2f ns/vertex: ours %.1fx faster on 1 thread, %.1fx on 2;"
-      " largest difference %.1e\n",
-      eigen_default, eigen_default / ours_1, eigen_default / ours_2, largest_gap);
-  std::printf(
-      "  Eigen with row-major dense matrices: %.2f ns/vertex (ours %.1fx faster on 1 thread)\n",
-      eigen_rows, eigen_rows / ours_1);
-
-  poses[0].frame = {0.9f, -0.1f, 0, 0.1f, 0.9f, 0, 0, 0, 1};
-  deformer.set_poses(poses);
-  const std::vector<double> framed = interleaved_medians(
-      settings.repeats,
-      {[&] { deformer.evaluate(out.data(), 1); }, [&] { deformer.evaluate(check.data(), 2); }});
-  std::printf("  one frame rotated (general path): %.2f ns/vertex 1 thread, %.2f 2 threads%s\n",
-              framed[0] * per_vertex, framed[1] * per_vertex,
-              out == check ? "" : "  RESULTS DIFFER");
 
   // One control point dragged: the local point whose column is the median size, moved back and
   // forth (warm: its column stays in cache between repeats).
-  deformer.reset_poses();
   std::vector<float> positions = model.mesh.positions;
   std::vector<std::uint32_t> locals;
   for (std::uint32_t j = 0; j < point_count; ++j) {
@@ -299,7 +228,7 @@ int main(int argc, char** argv) {
   const double index_bytes = double(bytes_of(model.mesh.triangles)) / v;
   std::printf(
       "\nmemory per vertex (bytes): rest positions %.1f, current positions %.1f,"
-      " weights (CSC and evaluation slices) %.1f, triangle indices %.1f, touch markers %.1f;"
+      " weights (CSC) %.1f, triangle indices %.1f, touch markers %.1f;"
       " total %.1f\n",
       rest_bytes, current_bytes, weight_bytes, index_bytes, marker_bytes,
       rest_bytes + current_bytes + weight_bytes + index_bytes + marker_bytes);

@@ -1,153 +1,11 @@
 #include "deform.hpp"
 
-#include <tbb/blocked_range.h>
-#include <tbb/parallel_for.h>
-#include <tbb/partitioner.h>
-
 #include <algorithm>
-#include <cstdlib>
-#include <cstring>
-#include <limits>
-#include <memory>
 #include <stdexcept>
 #include <string>
-#include <string_view>
-#include <type_traits>
 
 namespace deformd {
 namespace {
-
-// Below this many rows per thread, handing rows to another thread costs more than it saves.
-constexpr std::size_t min_rows_per_thread = 16384;
-// Vertices per slice of the evaluation layout (RowSlices): the four lanes of one weight load.
-constexpr std::size_t slice_rows = 4;
-
-// Four floats in one SSE register (GCC/Clang vector extension): one load per control point.
-using Float4 = float __attribute__((vector_size(16)));
-
-// Lane is 16-byte aligned: the load can fold into the multiplication that uses it.
-// (std::assume_aligned: clang 14 crashes on __builtin_assume_aligned as memcpy's argument when
-// UBSan checks alignment.)
-template <typename Lane>
-[[gnu::always_inline]] inline Float4 load4(const Lane& lane) {
-  Float4 value;
-  std::memcpy(&value, std::assume_aligned<16>(lane.v), sizeof value);
-  return value;
-}
-
-// The evaluation layout of RowSlices as plain arrays.
-template <typename PointId>
-struct SliceRows {
-  const std::uint32_t* offsets;
-  const float* weights;
-  const PointId* points;
-  const float* rest;
-  std::size_t vertex_count;
-};
-
-// v + sum_j w_ij d_j for the vertices of slices [begin, end). Lane: four floats, the
-// translation d_j and a zero. Always inlined, so that each caller's target compiles it.
-template <typename PointId, typename Lane>
-[[gnu::always_inline]] inline void translate_slices(const SliceRows<PointId>& rows,
-                                                    const Lane* displacements, float* out,
-                                                    std::size_t begin, std::size_t end) {
-  const PointId* points = rows.points;
-  for (std::size_t s = begin; s < end; ++s) {
-    // Named sums, not an array indexed in the loop: they must stay in registers.
-    Float4 sum0 = {0, 0, 0, 0}, sum1 = sum0, sum2 = sum0, sum3 = sum0;
-    for (std::size_t k = rows.offsets[s], slice_end = rows.offsets[s + 1]; k < slice_end;
-         k += slice_rows) {
-      const float* w = rows.weights + k;
-      sum0 += w[0] * load4(displacements[points[k]]);
-      sum1 += w[1] * load4(displacements[points[k + 1]]);
-      sum2 += w[2] * load4(displacements[points[k + 2]]);
-      sum3 += w[3] * load4(displacements[points[k + 3]]);
-    }
-    const Float4 sums[slice_rows] = {sum0, sum1, sum2, sum3};
-    const std::size_t first = slice_rows * s;
-    const std::size_t count = std::min(slice_rows, rows.vertex_count - first);
-    for (std::size_t c = 0; c < count; ++c) {
-      const std::size_t i = 3 * (first + c);
-      out[i] = rows.rest[i] + sums[c][0];
-      out[i + 1] = rows.rest[i + 1] + sums[c][1];
-      out[i + 2] = rows.rest[i + 2] + sums[c][2];
-    }
-  }
-}
-
-// v + (sum_j w_ij A_j) v + sum_j w_ij b_j for the vertices of slices [begin, end). Affine:
-// A_j's three columns and b_j, four floats each.
-template <typename PointId, typename Affine>
-[[gnu::always_inline]] inline void transform_slices(const SliceRows<PointId>& rows,
-                                                    const Affine* affines, float* out,
-                                                    std::size_t begin, std::size_t end) {
-  for (std::size_t s = begin; s < end; ++s) {
-    // Two rows of the slice at a time: four sums a row would not fit in the registers.
-    for (std::size_t pair = 0; pair < slice_rows; pair += 2) {
-      Float4 ax[2] = {}, ay[2] = {}, az[2] = {}, offset[2] = {};
-      for (std::size_t k = rows.offsets[s] + pair, slice_end = rows.offsets[s + 1]; k < slice_end;
-           k += slice_rows) {
-        for (std::size_t c = 0; c < 2; ++c) {
-          const Affine& affine = affines[rows.points[k + c]];
-          const float w = rows.weights[k + c];
-          ax[c] += w * load4(affine.a_columns[0]);
-          ay[c] += w * load4(affine.a_columns[1]);
-          az[c] += w * load4(affine.a_columns[2]);
-          offset[c] += w * load4(affine.offset);
-        }
-      }
-      for (std::size_t c = 0; c < 2; ++c) {
-        const std::size_t vertex = slice_rows * s + pair + c;
-        if (vertex >= rows.vertex_count) break;
-        const float* v = rows.rest + 3 * vertex;
-        const Float4 change = ax[c] * v[0] + ay[c] * v[1] + az[c] * v[2] + offset[c];
-        out[3 * vertex] = v[0] + change[0];
-        out[3 * vertex + 1] = v[1] + change[1];
-        out[3 * vertex + 2] = v[2] + change[2];
-      }
-    }
-  }
-}
-
-template <typename PointId, typename Lane, typename Affine>
-[[gnu::always_inline]] inline void evaluate_rows(const SliceRows<PointId>& rows,
-                                                 const Lane* displacements, const Affine* affines,
-                                                 bool framed, float* out, std::size_t begin,
-                                                 std::size_t end) {
-  if (framed) {
-    transform_slices(rows, affines, out, begin, end);
-  } else {
-    translate_slices(rows, displacements, out, begin, end);
-  }
-}
-
-#if defined(__x86_64__) && defined(__GNUC__)
-#define DEFORMD_AVX2_FMA_BUILD 1
-// The same loops compiled for AVX2 with FMA: VEX broadcasts and fused multiply-adds take a
-// third fewer instructions per weight. Fused rounding differs from the portable build's in the
-// last bit: results are the same bit for bit on one machine, not across machines.
-template <typename PointId, typename Lane, typename Affine>
-__attribute__((target("avx2,fma"))) void evaluate_avx2_fma(const SliceRows<PointId>& rows,
-                                                           const Lane* displacements,
-                                                           const Affine* affines, bool framed,
-                                                           float* out, std::size_t begin,
-                                                           std::size_t end) {
-  evaluate_rows(rows, displacements, affines, framed, out, begin, end);
-}
-#endif
-
-bool use_avx2_fma() {
-#ifdef DEFORMD_AVX2_FMA_BUILD
-  static const bool chosen = [] {
-    const char* choice = std::getenv("DEFORMD_SIMD");
-    if (choice != nullptr && std::string_view(choice) == "portable") return false;
-    return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
-  }();
-  return chosen;
-#else
-  return false;
-#endif
-}
 
 bool is_identity(const Mat3f& frame) {
   return frame == identity3f;
@@ -180,10 +38,6 @@ void check_weights(const Weights& weights) {
 
 }  // namespace
 
-const char* evaluation_kernel() {
-  return use_avx2_fma() ? "avx2+fma" : "portable";
-}
-
 ControlPointDeformer::ControlPointDeformer(std::vector<float> rest_positions, ControlPoints points,
                                            Weights weights)
     : rest_(std::move(rest_positions)), points_(std::move(points)), weights_(std::move(weights)) {
@@ -194,11 +48,9 @@ ControlPointDeformer::ControlPointDeformer(std::vector<float> rest_positions, Co
   }
   check_weights(weights_);
   poses_.resize(points_.size());
-  displacements_.resize(points_.size());
-  affines_.resize(points_.size());
   reset_poses();
   mark_.assign(weights_.vertex_count, 0);
-  build_slices();
+  // update() reads W by column only.
   weights_.row_offsets = {};
   weights_.row_points = {};
   weights_.row_weights = {};
@@ -209,15 +61,14 @@ ControlPointDeformer::Columns ControlPointDeformer::columns() const {
 }
 
 std::size_t ControlPointDeformer::weight_bytes() const {
-  return weights_.bytes() + slices_.bytes();
+  return weights_.bytes();
 }
 
 std::size_t ControlPointDeformer::memory_bytes() const {
   return weight_bytes() + rest_.capacity() * sizeof(float) +
          points_.positions.capacity() * sizeof(float) + points_.radii.capacity() * sizeof(float) +
          points_.kinds.capacity() * sizeof(ControlPointKind) +
-         poses_.capacity() * sizeof(PointPose) + displacements_.capacity() * sizeof(Lane4) +
-         affines_.capacity() * sizeof(PointAffine) + mark_.capacity() * sizeof(std::uint32_t);
+         poses_.capacity() * sizeof(PointPose) + mark_.capacity() * sizeof(std::uint32_t);
 }
 
 bool ControlPointDeformer::moved() const {
@@ -236,10 +87,7 @@ void ControlPointDeformer::reset_poses() {
   for (std::size_t j = 0; j < poses_.size(); ++j) {
     const float* rest = &points_.positions[3 * j];
     poses_[j] = PointPose{{rest[0], rest[1], rest[2]}, identity3f};
-    displacements_[j] = Lane4{};
-    affines_[j] = PointAffine{};
   }
-  framed_points_ = 0;
 }
 
 void ControlPointDeformer::set_poses(std::vector<PointPose> poses) {
@@ -247,127 +95,6 @@ void ControlPointDeformer::set_poses(std::vector<PointPose> poses) {
     throw std::invalid_argument("ControlPointDeformer::set_poses: one pose per control point");
   }
   poses_ = std::move(poses);
-  framed_points_ = 0;
-  for (std::uint32_t j = 0; j < poses_.size(); ++j) refresh_point(j);
-}
-
-// Recomputes the evaluation data of `point` from poses_[point] and counts it if framed.
-// Pre-condition for keeping framed_points_ right: the point was not counted before, or the
-// caller uncounted it.
-void ControlPointDeformer::refresh_point(std::uint32_t point) {
-  const PointPose& pose = poses_[point];
-  const float* rest = &points_.positions[3 * point];
-  const double d[3] = {double(pose.position[0]) - rest[0], double(pose.position[1]) - rest[1],
-                       double(pose.position[2]) - rest[2]};
-  displacements_[point] = Lane4{{float(d[0]), float(d[1]), float(d[2]), 0.0f}};
-  PointAffine& affine = affines_[point];
-  for (int row = 0; row < 3; ++row) {
-    double a_times_p = 0;
-    for (int column = 0; column < 3; ++column) {
-      const double a = double(pose.frame[3 * row + column]) - (row == column ? 1.0 : 0.0);
-      affine.a_columns[column].v[row] = float(a);
-      a_times_p += a * rest[column];
-    }
-    affine.offset.v[row] = float(d[row] - a_times_p);
-  }
-  if (!is_identity(pose.frame)) ++framed_points_;
-}
-
-std::size_t ControlPointDeformer::RowSlices::bytes() const {
-  return offsets.size() * sizeof(std::uint32_t) + weights.size() * sizeof(float) +
-         points16.size() * sizeof(std::uint16_t) + points32.size() * sizeof(std::uint32_t);
-}
-
-void ControlPointDeformer::build_slices() {
-  const std::size_t rows = weights_.vertex_count;
-  const std::size_t slice_count = (rows + slice_rows - 1) / slice_rows;
-  const std::uint32_t* row_offsets = weights_.row_offsets.data();
-  const auto row_length = [&](std::size_t i) {
-    return i < rows ? std::size_t{row_offsets[i + 1] - row_offsets[i]} : std::size_t{0};
-  };
-  std::vector<std::uint32_t>& offsets = slices_.offsets;
-  offsets.resize(slice_count + 1);
-  offsets[0] = 0;
-  for (std::size_t s = 0; s < slice_count; ++s) {
-    std::size_t longest = 0;
-    for (std::size_t c = 0; c < slice_rows; ++c) {
-      longest = std::max(longest, row_length(slice_rows * s + c));
-    }
-    if (offsets[s] + slice_rows * longest > std::numeric_limits<std::uint32_t>::max()) {
-      throw std::length_error("ControlPointDeformer: too many weights");
-    }
-    offsets[s + 1] = std::uint32_t(offsets[s] + slice_rows * longest);
-  }
-  const bool narrow = weights_.point_count <= std::size_t{1} << 16;
-  slices_.weights.assign(offsets.back(), 0.0f);
-  if (narrow) {
-    slices_.points16.assign(offsets.back(), 0);
-  } else {
-    slices_.points32.assign(offsets.back(), 0);
-  }
-  for (std::size_t s = 0; s < slice_count; ++s) {
-    for (std::size_t c = 0; c < slice_rows; ++c) {
-      const std::size_t i = slice_rows * s + c;
-      for (std::size_t t = 0; t < row_length(i); ++t) {
-        const std::size_t from = row_offsets[i] + t, to = offsets[s] + slice_rows * t + c;
-        slices_.weights[to] = weights_.row_weights[from];
-        if (narrow) {
-          slices_.points16[to] = std::uint16_t(weights_.row_points[from]);
-        } else {
-          slices_.points32[to] = weights_.row_points[from];
-        }
-      }
-    }
-  }
-}
-
-void ControlPointDeformer::evaluate_slices(float* out, std::size_t begin, std::size_t end) const {
-  const auto run = [&](const auto* points) {
-    // Template argument spelt out: clang before 17 deduces none for an aggregate.
-    using PointId = std::remove_cvref_t<decltype(*points)>;
-    const SliceRows<PointId> rows{slices_.offsets.data(), slices_.weights.data(), points,
-                                  rest_.data(), vertex_count()};
-#ifdef DEFORMD_AVX2_FMA_BUILD
-    if (use_avx2_fma()) {
-      evaluate_avx2_fma(rows, displacements_.data(), affines_.data(), framed_points_ != 0, out,
-                        begin, end);
-      return;
-    }
-#endif
-    evaluate_rows(rows, displacements_.data(), affines_.data(), framed_points_ != 0, out, begin,
-                  end);
-  };
-  if (slices_.points32.empty()) {
-    run(slices_.points16.data());
-  } else {
-    run(slices_.points32.data());
-  }
-}
-
-void ControlPointDeformer::evaluate(float* out, unsigned threads) const {
-  const std::size_t slice_count = slices_.offsets.size() - 1;
-  const std::size_t parts = std::clamp<std::size_t>(
-      threads, 1, std::max<std::size_t>(1, vertex_count() / min_rows_per_thread));
-  if (parts == 1) {
-    evaluate_slices(out, 0, slice_count);
-    return;
-  }
-  // Split by weights rather than rows: rows near many control points cost more. TBB's threads
-  // are already running: starting a thread per call would cost about 70 us.
-  const auto& offsets = slices_.offsets;
-  const auto bound = [&](std::size_t part) -> std::size_t {
-    if (part == parts) return slice_count;
-    const std::size_t target = std::size_t{offsets.back()} * part / parts;
-    return std::lower_bound(offsets.begin(), offsets.end(), target) - offsets.begin();
-  };
-  tbb::parallel_for(
-      tbb::blocked_range<std::size_t>(0, parts, 1),
-      [&](const tbb::blocked_range<std::size_t>& range) {
-        for (std::size_t part = range.begin(); part != range.end(); ++part) {
-          evaluate_slices(out, bound(part), bound(part + 1));
-        }
-      },
-      tbb::static_partitioner());
 }
 
 void ControlPointDeformer::add_point_change(std::uint32_t point, const PointPose& from,
@@ -440,9 +167,7 @@ void ControlPointDeformer::update(std::span<const PoseChange> changes, float* po
   for (const PoseChange& change : changes) {
     const PointPose from = poses_[change.point];
     if (from == change.pose) continue;
-    if (!is_identity(from.frame)) --framed_points_;
     poses_[change.point] = change.pose;
-    refresh_point(change.point);
     add_point_change(change.point, from, change.pose, positions, touched.data(), use_marks,
                      touched_count);
   }

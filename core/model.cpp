@@ -19,12 +19,12 @@ constexpr std::size_t mesh_bytes_per_vertex = 24;          // positions + normal
 constexpr std::size_t mesh_bytes_per_face = 12;            // three indices
 constexpr std::size_t delaunay_bytes_per_vertex = 900;
 constexpr std::size_t voronoi_list_bytes_per_vertex = 200;  // ~7 Voronoi vertices x 3 doubles
-constexpr std::size_t inside_bytes_per_face = 160;
-constexpr std::size_t search_bytes_per_vertex = 64;  // k-d tree, row sums
-constexpr std::size_t build_bytes_per_weight = 40;   // column entries + CSC + CSR at once
-constexpr std::size_t held_bytes_per_vertex = 100;   // rest, current positions, marks, frames
-constexpr std::size_t held_bytes_per_face = 24;      // triangles and their frame
-constexpr std::size_t held_bytes_per_weight = 16;    // CSC + the evaluation slices
+constexpr std::size_t inside_bytes_per_vertex = 240;  // ~6.2 points x (32 B slot, index, parity)
+constexpr std::size_t search_bytes_per_vertex = 64;   // k-d tree, row sums
+constexpr std::size_t build_bytes_per_weight = 40;    // column entries + CSC + CSR at once
+constexpr std::size_t held_bytes_per_vertex = 100;    // rest, current positions, marks, frames
+constexpr std::size_t held_bytes_per_face = 24;       // triangles and their frame
+constexpr std::size_t held_bytes_per_weight = 8;      // CSC: vertex id and weight
 
 std::size_t saturating_multiply(std::size_t a, std::size_t b) {
   if (a != 0 && b > SIZE_MAX / a) return SIZE_MAX;
@@ -56,7 +56,7 @@ PrecomputeEstimate estimate_precompute(std::size_t vertices, std::size_t faces,
   if (c.inner_count > 0) {
     placement = saturating_add(saturating_multiply(vertices, voronoi_list_bytes_per_vertex),
                                std::max(saturating_multiply(vertices, delaunay_bytes_per_vertex),
-                                        saturating_multiply(faces, inside_bytes_per_face)));
+                                        saturating_multiply(vertices, inside_bytes_per_vertex)));
   }
   const std::size_t weights_stage =
       saturating_add(saturating_multiply(vertices, search_bytes_per_vertex),

@@ -17,6 +17,3 @@ deformd_add_test(test_core_coalesce coalesce_test.cpp LIBS deformd::core)
 deformd_add_test(test_core_id_set id_set_test.cpp LIBS deformd::core)
 deformd_add_test(test_core_csr csr_test.cpp LIBS deformd::core)
 
-# The deformation tests once more on the portable loops: the AVX2 ones run where the CPU has them.
-gtest_discover_tests(test_core_deform TEST_PREFIX "portable/" DISCOVERY_TIMEOUT 60
-                     PROPERTIES TIMEOUT 600 ENVIRONMENT DEFORMD_SIMD=portable)

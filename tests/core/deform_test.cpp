@@ -137,9 +137,30 @@ double max_difference(const std::vector<float>& a, const std::vector<float>& b) 
   return most;
 }
 
-std::vector<float> evaluated(const ControlPointDeformer& deformer, unsigned threads = 2) {
-  std::vector<float> out(3 * deformer.vertex_count());
-  deformer.evaluate(out.data(), threads);
+// eq. (3) for the poses, summed in double straight from the CSR rows of the setup's weights
+// (which the deformer does not keep), in the additive form v_i + sum_j w_ij ((M_j - I)(v_i -
+// p_j) + (p'_j - p_j)) so that rest poses give v_i exactly: the oracle of update().
+std::vector<float> equation_three(const DeformSetup& setup, const std::vector<PointPose>& poses) {
+  const Weights& weights = setup.weights;
+  std::vector<float> out(3 * std::size_t{weights.vertex_count});
+  for (std::uint32_t i = 0; i < weights.vertex_count; ++i) {
+    const float* v = &setup.positions[3 * i];
+    double sum[3] = {0, 0, 0};
+    for (std::uint32_t k = weights.row_offsets[i]; k < weights.row_offsets[i + 1]; ++k) {
+      const std::uint32_t j = weights.row_points[k];
+      const float* p = &setup.points.positions[3 * j];
+      const PointPose& pose = poses[j];
+      for (int row = 0; row < 3; ++row) {
+        double change = double(pose.position[row]) - p[row];
+        for (int column = 0; column < 3; ++column) {
+          const double a = double(pose.frame[3 * row + column]) - (row == column ? 1.0 : 0.0);
+          change += a * (double(v[column]) - p[column]);
+        }
+        sum[row] += double(weights.row_weights[k]) * change;
+      }
+    }
+    for (int row = 0; row < 3; ++row) out[3 * i + row] = float(v[row] + sum[row]);
+  }
   return out;
 }
 
@@ -151,7 +172,7 @@ class DeformTest : public testing::TestWithParam<std::string> {
 TEST_P(DeformTest, NothingMovedGivesTheRestPositionsExactly) {
   ControlPointDeformer deformer = make_deformer(setup());
   EXPECT_FALSE(deformer.moved());
-  EXPECT_EQ(evaluated(deformer), setup().positions);
+  EXPECT_EQ(equation_three(setup(), deformer.poses()), setup().positions);
 
   std::vector<std::uint32_t> touched;
   const PoseChange change{0, {{1, 2, 3}, rotation(0.3, {0, 0, 1})}};
@@ -159,7 +180,7 @@ TEST_P(DeformTest, NothingMovedGivesTheRestPositionsExactly) {
   EXPECT_TRUE(deformer.moved());
   deformer.reset_poses();
   EXPECT_FALSE(deformer.moved());
-  EXPECT_EQ(evaluated(deformer), setup().positions);
+  EXPECT_EQ(equation_three(setup(), deformer.poses()), setup().positions);
 }
 
 TEST_P(DeformTest, MovingEveryPointByOneVectorTranslatesTheMesh) {
@@ -175,7 +196,7 @@ TEST_P(DeformTest, MovingEveryPointByOneVectorTranslatesTheMesh) {
   deformer.update(changes, positions.data(), touched);
   EXPECT_EQ(touched.size(), deformer.vertex_count());
 
-  const std::vector<float> full = evaluated(deformer);
+  const std::vector<float> full = equation_three(setup(), deformer.poses());
   for (std::size_t i = 0; i < deformer.vertex_count(); ++i) {
     for (int axis = 0; axis < 3; ++axis) {
       const float expected = setup().positions[3 * i + axis] + shift[axis];
@@ -197,7 +218,7 @@ TEST_P(DeformTest, RotatingEveryPointAboutACentreRotatesTheMesh) {
     poses.push_back({{float(c[0] + r[0]), float(c[1] + r[1]), float(c[2] + r[2])}, turn});
   }
   deformer.set_poses(poses);
-  const std::vector<float> full = evaluated(deformer);
+  const std::vector<float> full = equation_three(setup(), deformer.poses());
   const double tolerance = 1e-4 * setup().scale;
   for (std::size_t i = 0; i < deformer.vertex_count(); ++i) {
     const float* v = &setup().positions[3 * i];
@@ -222,7 +243,7 @@ TEST_P(DeformTest, MovingOnePointMovesOnlyItsColumnAndNoFartherThanThePoint) {
     std::vector<float> positions = setup().positions;
     std::vector<std::uint32_t> touched;
     deformer.update({&change, 1}, positions.data(), touched);
-    const std::vector<float> full = evaluated(deformer);
+    const std::vector<float> full = equation_three(setup(), deformer.poses());
     const double moved_by = std::sqrt(2.0) * step;
     for (std::size_t i = 0; i < deformer.vertex_count(); ++i) {
       const float* rest = &setup().positions[3 * i];
@@ -242,7 +263,7 @@ TEST_P(DeformTest, MovingOnePointMovesOnlyItsColumnAndNoFartherThanThePoint) {
   }
 }
 
-TEST_P(DeformTest, IncrementalUpdatesAgreeWithFullEvaluation) {
+TEST_P(DeformTest, IncrementalUpdatesAgreeWithEquationThree) {
   ControlPointDeformer deformer = make_deformer(setup());
   std::vector<float> positions = setup().positions;
   std::mt19937 random(7);
@@ -275,7 +296,8 @@ TEST_P(DeformTest, IncrementalUpdatesAgreeWithFullEvaluation) {
         ASSERT_TRUE(unique.count(std::uint32_t(i))) << "round " << round << " vertex " << i;
       }
     }
-    ASSERT_LE(max_difference(positions, evaluated(deformer)), 1e-5) << "round " << round;
+    ASSERT_LE(max_difference(positions, equation_three(setup(), deformer.poses())), 1e-5)
+        << "round " << round;
   }
 }
 
@@ -295,102 +317,6 @@ TEST_P(DeformTest, OutOfRangeUpdateThrowsAndChangesNothing) {
 INSTANTIATE_TEST_SUITE_P(HandBuiltWeights, DeformTest,
                          testing::Values("synthetic_sphere", "synthetic_pillar"));
 INSTANTIATE_TEST_SUITE_P(RealWeights, DeformTest, testing::Values("bunny", "pillar", "torus"));
-
-TEST(DeformThreads, OneAndTwoThreadsGiveIdenticalResults) {
-  // Big enough for evaluate() to split the rows.
-  const DeformSetup setup =
-      synthetic_setup(make_sphere({.radius = 2.0, .subdivisions = 6}), 100, 3);
-  ControlPointDeformer deformer = make_deformer(setup);
-  std::mt19937 random(11);
-  std::uniform_real_distribution<float> offset(-0.3f, 0.3f);
-  std::vector<PointPose> poses = deformer.poses();
-  for (PointPose& pose : poses) {
-    for (float& x : pose.position) x += offset(random);
-  }
-  deformer.set_poses(poses);
-  const std::vector<float> translated = evaluated(deformer, 1);
-  EXPECT_NE(translated, setup.positions);
-  EXPECT_EQ(evaluated(deformer, 2), translated);
-  EXPECT_EQ(evaluated(deformer, 3), translated);
-
-  poses[5].frame = rotation(0.4, {0, 1, 0});
-  deformer.set_poses(poses);
-  const std::vector<float> framed = evaluated(deformer, 1);
-  EXPECT_NE(framed, translated);
-  EXPECT_EQ(evaluated(deformer, 2), framed);
-  EXPECT_EQ(evaluated(deformer, 0), framed);
-}
-
-// eq. (3) summed in double straight from the CSR rows: v'_i = sum_j w_ij (p'_j + M_j (v_i - p_j)).
-std::vector<double> reference_evaluation(const DeformSetup& setup,
-                                         const std::vector<PointPose>& poses) {
-  const Weights& weights = setup.weights;
-  std::vector<double> out(3 * std::size_t{weights.vertex_count}, 0.0);
-  for (std::uint32_t i = 0; i < weights.vertex_count; ++i) {
-    const float* v = &setup.positions[3 * i];
-    for (std::uint32_t k = weights.row_offsets[i]; k < weights.row_offsets[i + 1]; ++k) {
-      const std::uint32_t j = weights.row_points[k];
-      const float* p = &setup.points.positions[3 * j];
-      const PointPose& pose = poses[j];
-      for (int row = 0; row < 3; ++row) {
-        double moved = pose.position[row];
-        for (int column = 0; column < 3; ++column) {
-          moved += double(pose.frame[3 * row + column]) * (double(v[column]) - p[column]);
-        }
-        out[3 * i + row] += double(weights.row_weights[k]) * moved;
-      }
-    }
-  }
-  return out;
-}
-
-// Every vertex count modulo the four rows of an evaluation slice, point ids that fit 16 bits
-// and ones that do not, translations alone and with frames: evaluate() gives eq. (3).
-TEST(DeformEvaluation, MatchesEquationThreeForEveryRowLayout) {
-  for (const std::uint32_t local_points : {30u, 70000u}) {
-    for (std::size_t vertex_count = 21; vertex_count <= 24; ++vertex_count) {
-      std::mt19937 random{std::uint32_t(vertex_count)};
-      std::uniform_real_distribution<float> unit(-1, 1);
-      Mesh cloud;
-      for (std::size_t k = 0; k < 3 * vertex_count; ++k) cloud.positions.push_back(unit(random));
-      const DeformSetup setup = synthetic_setup(cloud, local_points, 7);
-      ControlPointDeformer deformer = make_deformer(setup);
-      std::vector<PointPose> poses = deformer.poses();
-      for (PointPose& pose : poses) {
-        for (float& x : pose.position) x += 0.2f * unit(random);
-      }
-      for (const bool framed : {false, true}) {
-        if (framed) {
-          for (std::uint32_t j = 0; j < poses.size(); j += 3) {
-            poses[j].frame = rotation(unit(random), {unit(random), 1, unit(random)});
-          }
-        }
-        deformer.set_poses(poses);
-        const std::vector<double> expected = reference_evaluation(setup, poses);
-        const std::vector<float> full = evaluated(deformer, 1);
-        for (std::size_t k = 0; k < expected.size(); ++k) {
-          ASSERT_NEAR(full[k], expected[k], 1e-5)
-              << local_points << " points, " << vertex_count << " vertices, "
-              << (framed ? "framed" : "translated") << ", coordinate " << k;
-        }
-      }
-    }
-  }
-}
-
-TEST(DeformEvaluation, KernelFollowsTheCpuAndTheEnvironment) {
-  const char* choice = std::getenv("DEFORMD_SIMD");
-  if (choice != nullptr && std::string(choice) == "portable") {
-    EXPECT_STREQ(evaluation_kernel(), "portable");
-    return;
-  }
-#if defined(__x86_64__)
-  const bool avx2_fma = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
-  EXPECT_STREQ(evaluation_kernel(), avx2_fma ? "avx2+fma" : "portable");
-#else
-  EXPECT_STREQ(evaluation_kernel(), "portable");
-#endif
-}
 
 TEST(DeformConstruction, RejectsSizesThatDisagree) {
   const DeformSetup& setup = setup_named("synthetic_sphere");
