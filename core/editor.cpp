@@ -693,13 +693,20 @@ std::size_t MeshEditor::drop_oldest_history(std::size_t bytes) {
   return freed;
 }
 
-std::size_t MeshEditor::memory_bytes() const {
+EditorMemory MeshEditor::memory() const {
   const State& s = *state_;
   auto held = [](const auto& v) { return v.capacity() * sizeof(v[0]); };
-  return sizeof(State) + held(s.mesh.positions) + held(s.mesh.normals) + held(s.mesh.triangles) +
-         held(s.positions) + held(s.twist_source) + held(s.vertex_mark) + held(s.changed_mark) +
-         held(s.point_mark) + held(s.slot_mark) + held(s.slot_index) + s.deformer.memory_bytes() +
-         history_bytes();
+  EditorMemory m;
+  m.rest_mesh = held(s.mesh.positions) + held(s.mesh.normals) + held(s.mesh.triangles);
+  m.positions = held(s.positions);
+  m.weights = s.deformer.weight_bytes();
+  m.deformer = s.deformer.memory_bytes() - m.weights;
+  m.markers = held(s.vertex_mark) + held(s.changed_mark) + held(s.point_mark) + held(s.slot_mark) +
+              held(s.slot_index);
+  m.twist = held(s.twist_source);
+  m.history = history_bytes();
+  m.fixed = sizeof(State);
+  return m;
 }
 
 void MeshEditor::end_gesture() {

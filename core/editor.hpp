@@ -54,6 +54,25 @@ struct EditResult {
 /// with the current positions and poses, so both restore exactly (bit for bit), at a cost in
 /// proportion to what the entry touched. An entry holds 16 bytes a vertex (an id and 3 floats;
 /// a reset: 12 bytes a vertex of the mesh, no ids) and 52 a control point, plus a fixed part.
+/// Bytes a MeshEditor holds, by what holds them (the capacities of its arrays; per vertex at V
+/// vertices, F faces, N weights: docs/BENCHMARKS.md, Memory of a ready mesh).
+struct EditorMemory {
+  std::size_t rest_mesh = 0;  ///< the rest mesh: positions, normals (12 V each), triangles (12 F)
+  std::size_t positions = 0;  ///< the current positions (12 V)
+  std::size_t weights = 0;    ///< W by control point, CSC (8 N + offsets)
+  /// The deformer's own copy of the rest positions (12 V), its control points and their poses,
+  /// and its per-vertex touch markers (4 V).
+  std::size_t deformer = 0;
+  std::size_t markers = 0;  ///< the editor's per-vertex (8 V) and per-point markers
+  std::size_t twist = 0;    ///< the gesture twist's source positions (12 V once a twist ran)
+  std::size_t history = 0;  ///< undo and redo entries (history_bytes())
+  std::size_t fixed = 0;    ///< the editor's state object itself
+
+  std::size_t total() const {
+    return rest_mesh + positions + weights + deformer + markers + twist + history + fixed;
+  }
+};
+
 class MeshEditor {
  public:
   explicit MeshEditor(DeformationModel model, const EditorOptions& options = {});
@@ -119,8 +138,9 @@ class MeshEditor {
   /// Drops the oldest undo entries until at least `bytes` are freed or only the newest closed
   /// entry (and the open one) is left; returns the bytes freed. For a memory budget.
   std::size_t drop_oldest_history(std::size_t bytes);
-  /// Bytes held in all: the mesh, positions, weights and deformer, markers and history.
-  std::size_t memory_bytes() const;
+  /// Bytes held, by part; memory_bytes() is their total.
+  EditorMemory memory() const;
+  std::size_t memory_bytes() const { return memory().total(); }
 
   /// The editor's whole mutable state as a binary blob, for a snapshot: the revision, the
   /// current positions, every control point's pose, the undo history (the open entry

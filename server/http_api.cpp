@@ -701,7 +701,43 @@ void answer_health(RouteCall& call) {
   call.respond(json_response(stuck.empty() ? 200 : 503, health, call.version()));
 }
 
-/// GET /metrics: the counters of Metrics, then the memory budget, log syncs and stuck work.
+/// The bytes each ready mesh holds, by part (MeshEntry::Memory), and its vertex count, so that
+/// bytes per vertex can be read off.
+std::string mesh_memory_metrics(const MeshRegistry& registry) {
+  std::string bytes =
+      "# HELP deformd_mesh_memory_bytes What a ready mesh holds, by part (docs/BENCHMARKS.md, "
+      "Memory of a ready mesh).\n# TYPE deformd_mesh_memory_bytes gauge\n";
+  std::string vertices =
+      "# HELP deformd_mesh_vertices Vertices of a ready mesh.\n"
+      "# TYPE deformd_mesh_vertices gauge\n";
+  for (const auto& entry : registry.list()) {
+    const std::optional<MeshEntry::Memory> memory = entry->memory();
+    if (!memory) continue;
+    // Mesh ids are letters, digits, ., _ and - (is_valid_mesh_id): nothing to escape.
+    const std::string mesh = "{mesh=\"" + entry->id() + "\"";
+    const EditorMemory& e = memory->editor;
+    for (const auto& [part, value] : {std::pair{"rest_mesh", e.rest_mesh},
+                                      {"positions", e.positions},
+                                      {"weights", e.weights},
+                                      {"deformer", e.deformer},
+                                      {"markers", e.markers},
+                                      {"twist", e.twist},
+                                      {"history", e.history},
+                                      {"fixed", e.fixed},
+                                      {"triangles_frame", memory->triangles_frame},
+                                      {"positions_frame", memory->positions_frame}}) {
+      bytes += "deformd_mesh_memory_bytes" + mesh + ",part=\"" + part + "\"} " +
+               std::to_string(value) + "\n";
+    }
+    bytes += "deformd_mesh_memory_bytes" + mesh + ",part=\"total\"} " +
+             std::to_string(memory->total()) + "\n";
+    vertices += "deformd_mesh_vertices" + mesh + "} " + std::to_string(memory->vertices) + "\n";
+  }
+  return bytes + vertices;
+}
+
+/// GET /metrics: the counters of Metrics, then the memory budget, per-mesh memory, log syncs
+/// and stuck work.
 void answer_metrics(RouteCall& call) {
   ServerContext& context = call.context;
   std::string text = context.metrics.render(context.registry.count_by_state());
@@ -716,6 +752,7 @@ void answer_metrics(RouteCall& call) {
     text += std::string("deformd_memory_budget_used_bytes{use=\"") + memory_use_name(use) + "\"} " +
             std::to_string(context.memory.used(use)) + "\n";
   }
+  text += mesh_memory_metrics(context.registry);
   text +=
       "# HELP deformd_log_syncs_total Group commits of the command logs (one per mesh log "
       "each).\n# TYPE deformd_log_syncs_total counter\n";

@@ -167,6 +167,9 @@ void MeshEntry::charge_history() {
       context_.memory.release(MemoryUse::history, history_charged_ - bytes);
     }
     history_charged_ = bytes;
+    const EditorMemory memory = editor_->memory();
+    std::lock_guard lock(mutex_);
+    memory_.editor = memory;
   };
   charge();
   // Over the memory budget, or the history of all meshes over --max-history-total-bytes.
@@ -180,6 +183,12 @@ void MeshEntry::charge_history() {
     editor_->drop_oldest_history(history - context_.options.max_history_total_bytes);
     charge();
   }
+}
+
+std::optional<MeshEntry::Memory> MeshEntry::memory() const {
+  std::lock_guard lock(mutex_);
+  if (state_ != MeshState::ready) return std::nullopt;
+  return memory_;
 }
 
 MeshState MeshEntry::state() const {
@@ -277,13 +286,17 @@ void MeshEntry::become_ready(std::unique_ptr<MeshEditor> editor, double load_ms,
   triangles_frame_ = shared_bytes(protocol::encode_triangles_frame(
       id_, 0, static_cast<std::uint32_t>(rest.vertex_count()), rest.triangles));
   // From the estimate to what the model holds (and a full frame, built on demand).
-  const std::size_t held = e.memory_bytes() + triangles_frame_->size() + 12 * rest.vertex_count();
+  Memory memory{rest.vertex_count(), e.memory(), triangles_frame_->size(),
+                12 * rest.vertex_count()};
+  const std::size_t held = memory.total() - memory.editor.history;
   context_.memory.release(MemoryUse::meshes, reserved_bytes_);
   context_.memory.add(MemoryUse::meshes, held);
   reserved_bytes_ = held;
   charge_history();
   {
     std::lock_guard lock(mutex_);
+    memory_ = memory;
+    memory_.editor = e.memory();  // after charge_history, which may have dropped history
     state_ = MeshState::ready;
     control_points_ = points.size();
     vertices_ = rest.vertex_count();

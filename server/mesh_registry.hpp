@@ -107,6 +107,18 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   MeshState state() const;
   /// SUMMARY of PROTOCOL.md 3 (thread-safe).
   nlohmann::json summary() const;
+  /// What a ready mesh holds, by part, for /metrics (thread-safe): its editor's arrays (as
+  /// when the history was last charged to the budget, after every batch) and the frames kept
+  /// for new clients.
+  struct Memory {
+    std::size_t vertices = 0;
+    EditorMemory editor;
+    std::size_t triangles_frame = 0;  ///< the encoded triangles frame every open sends
+    std::size_t positions_frame = 0;  ///< reserved for a full positions frame (12 V)
+    std::size_t total() const { return editor.total() + triangles_frame + positions_frame; }
+  };
+  /// Empty unless the mesh is ready.
+  std::optional<Memory> memory() const;
 
   /// Queues precompute_model on the precompute lane (ServerContext::lane), then tells the
   /// sessions that have it open. With a store: writes the weights cache and the first snapshot
@@ -278,6 +290,7 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   bool delete_waits_for_lane_ = false;
   std::optional<protocol::Error> failure_;
   std::optional<std::uint64_t> recovered_at_;  ///< a damaged log stopped the replay here
+  Memory memory_;  ///< of a ready mesh: set when it becomes ready, the editor's on each charge
   /// The connections with the mesh open. Under mutex_ a session is never turned into a strong
   /// reference that could be its last: its destructor unsubscribes, under the same lock. So
   /// `key` (the address, never dereferenced) finds it and `session.expired()` prunes.

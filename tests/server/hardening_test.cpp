@@ -5,6 +5,9 @@
 #include <sys/stat.h>
 #include <fstream>
 #include <iterator>
+#include <map>
+#include <regex>
+#include <sstream>
 
 #include "server_harness.hpp"
 
@@ -20,9 +23,44 @@ std::size_t rss_bytes_of(pid_t pid) {
 
 class Hardening : public ::testing::Test {
  protected:
+  /// /metrics' per-mesh memory of a ready mesh: every part listed, the total their sum, and
+  /// each array at least what its count makes (the log line's weights, the metadata's sizes).
+  void expect_mesh_memory(const std::string& metrics, const std::string& mesh) {
+    std::map<std::string, double> part;
+    const std::string prefix = "deformd_mesh_memory_bytes{mesh=\"" + mesh + "\",part=\"";
+    std::istringstream lines(metrics);
+    for (std::string line; std::getline(lines, line);) {
+      if (line.rfind(prefix, 0) != 0) continue;
+      const std::size_t end = line.find('"', prefix.size());
+      part[line.substr(prefix.size(), end - prefix.size())] = std::stod(line.substr(end + 3));
+    }
+    double sum = 0;
+    for (const char* name : {"rest_mesh", "positions", "weights", "deformer", "markers", "twist",
+                             "history", "fixed", "triangles_frame", "positions_frame"}) {
+      ASSERT_TRUE(part.count(name)) << name << "\n" << metrics;
+      sum += part[name];
+    }
+    EXPECT_EQ(part["total"], sum);
+    const json meta = http_get(server_->port(), "/api/meshes/" + mesh).parsed();
+    const double vertices = meta["vertices"], faces = meta["faces"];
+    EXPECT_NE(metrics.find("deformd_mesh_vertices{mesh=\"" + mesh + "\"} " +
+                           std::to_string(static_cast<std::size_t>(vertices))),
+              std::string::npos);
+    std::smatch ready;
+    const std::string log = server_->log();
+    ASSERT_TRUE(
+        std::regex_search(log, ready, std::regex("mesh " + mesh + " ready.* ([0-9]+) weights")));
+    EXPECT_GE(part["weights"], 8 * std::stod(ready[1]));
+    EXPECT_GE(part["rest_mesh"], 24 * vertices + 12 * faces);
+    EXPECT_GE(part["positions"], 12 * vertices);
+    EXPECT_GE(part["deformer"], 16 * vertices);  // its rest copy and touch markers
+    EXPECT_GE(part["triangles_frame"], 12 * faces);
+    EXPECT_EQ(part["positions_frame"], 12 * vertices);
+  }
+
   void start(std::vector<std::string> extra = {}) {
-    std::vector<std::string> args{"--mesh", write_small_pillar(dir_), "--inner", "16",
-                                  "--outer", "32"};
+    std::vector<std::string> args{"--mesh", write_small_pillar(dir_), "--inner", "16", "--outer",
+                                  "32"};
     args.insert(args.end(), extra.begin(), extra.end());
     server_ = std::make_unique<ServerProcess>(args);
     ASSERT_TRUE(server_->wait_for_line("mesh pillar ready")) << server_->log();
@@ -59,8 +97,8 @@ std::vector<HostileCase> hostile_commands() {
       {"bare 1e400", "1e400", "bad_argument", "number out of range"},
       {"bare -1e400", "-1e400", "bad_argument", "number out of range"},
       {"array [1e400]", "[1e400]", "bad_argument", "[0]"},
-      {"1e309 in a vector", R"({"op":"move","points":[{"id":0,"by":[0,1e309,0]}]})",
-       "bad_argument", "points[0].by[1]"},
+      {"1e309 in a vector", R"({"op":"move","points":[{"id":0,"by":[0,1e309,0]}]})", "bad_argument",
+       "points[0].by[1]"},
       {"400-digit integer", R"({"op":"move","points":[{"id":)" + digits400 + R"(,"by":[0,0,1]}]})",
        "bad_argument", "points[0].id"},
       {"object {\"x\":1e400}", R"({"x":1e400})", "bad_argument", "x"},
@@ -81,8 +119,8 @@ std::vector<HostileCase> hostile_commands() {
       {"paper twist axis 1e15 long",
        R"({"op":"twist","from":[0,0,0],"to":[0,0,1e15],"angle":1,"region":{"mode":"paper","distance":0.1}})",
        "too_large", "influence points"},
-      {"scale the master point by 3e38",
-       R"({"op":"scale","id":MASTER,"factor":3e38})", "bad_argument", "non-finite"},
+      {"scale the master point by 3e38", R"({"op":"scale","id":MASTER,"factor":3e38})",
+       "bad_argument", "non-finite"},
   };
 }
 
@@ -148,9 +186,9 @@ TEST_F(Hardening, HostileCommandsOverHttpAnsweredNothingChanged) {
     }
   }
   // Query options beyond their ranges, and a huge request id.
-  const HttpResult huge_factor = http_request(
-      server_->port(), http::verb::put, "/api/meshes/x?format=off&radius-factor=1000",
-      "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n");
+  const HttpResult huge_factor =
+      http_request(server_->port(), http::verb::put, "/api/meshes/x?format=off&radius-factor=1000",
+                   "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n");
   EXPECT_EQ(huge_factor.status, 400u) << huge_factor.body;
   EXPECT_NE(huge_factor.body.find("radius-factor"), std::string::npos) << huge_factor.body;
   // Uploads the readers refuse, naming the place.
@@ -215,10 +253,9 @@ TEST_F(Hardening, UploadsOverTheMemoryBudgetAreRefusedBeforeTheyAllocate) {
   std::ifstream in(path, std::ios::binary);
   const std::string body((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   const std::size_t rss_before = rss_bytes_of(server_->pid());
-  const HttpResult refused =
-      http_request(server_->port(), http::verb::put,
-                   "/api/meshes/big?format=off&inner=10000000&outer=10000000&radius-factor=10",
-                   body);
+  const HttpResult refused = http_request(
+      server_->port(), http::verb::put,
+      "/api/meshes/big?format=off&inner=10000000&outer=10000000&radius-factor=10", body);
   EXPECT_EQ(refused.status, 413u) << refused.body;
   EXPECT_EQ(refused.parsed()["error"]["code"], "too_large");
   EXPECT_NE(refused.body.find("max-memory"), std::string::npos) << refused.body;
@@ -237,9 +274,11 @@ TEST_F(Hardening, UploadsOverTheMemoryBudgetAreRefusedBeforeTheyAllocate) {
   EXPECT_NE(metrics.find("deformd_memory_budget_bytes 67108864"), std::string::npos) << metrics;
   EXPECT_NE(metrics.find("deformd_memory_budget_used_bytes{use=\"meshes\"}"), std::string::npos);
   EXPECT_GT(http_get(server_->port(), "/healthz").parsed()["memory"]["used_bytes"], used_before);
+  expect_mesh_memory(metrics, "small");
   EXPECT_EQ(http_request(server_->port(), http::verb::delete_, "/api/meshes/small").status, 204u);
-  for (int i = 0; i < 50 && http_get(server_->port(), "/healthz").parsed()["memory"]["used_bytes"] !=
-                                used_before;
+  for (int i = 0;
+       i < 50 &&
+       http_get(server_->port(), "/healthz").parsed()["memory"]["used_bytes"] != used_before;
        ++i) {
     std::this_thread::sleep_for(20ms);
   }
