@@ -6,6 +6,7 @@
 
 #include <boost/asio/post.hpp>
 #include <boost/asio/strand.hpp>
+#include <boost/asio/write.hpp>
 #include <boost/beast/websocket.hpp>
 
 #include "protocol/frames.hpp"
@@ -90,16 +91,15 @@ void HttpSession<Stream>::start() {
   net::dispatch(stream_.get_executor(), [self = this->shared_from_this()] {
     if constexpr (tls) {
       // The handshake counts against the first request's deadline.
-      self->lowest().expires_at(self->accepted_ +
-                                seconds_option(self->context_.options.first_request_timeout_seconds));
-      self->stream_.async_handshake(net::ssl::stream_base::server,
-                                    [self](beast::error_code ec) {
-                                      if (ec) {
-                                        self->context_.metrics.tls_handshake_failures.fetch_add(1);
-                                        return;  // not TLS, or a failed one: nothing to answer
-                                      }
-                                      self->begin();
-                                    });
+      self->lowest().expires_at(
+          self->accepted_ + seconds_option(self->context_.options.first_request_timeout_seconds));
+      self->stream_.async_handshake(net::ssl::stream_base::server, [self](beast::error_code ec) {
+        if (ec) {
+          self->context_.metrics.tls_handshake_failures.fetch_add(1);
+          return;  // not TLS, or a failed one: nothing to answer
+        }
+        self->begin();
+      });
     } else {
       self->begin();
     }
@@ -146,21 +146,22 @@ void HttpSession<Stream>::read_request() {
   if (buffer_.size() > 0) return read_header(std::chrono::steady_clock::now() + header_timeout);
   // Keep-alive: the next request may take --idle-timeout to begin.
   lowest().expires_after(seconds_option(context_.options.idle_timeout_seconds));
-  stream_.async_read_some(
-      buffer_.prepare(4096), [self = this->shared_from_this()](beast::error_code ec, std::size_t bytes) {
-        self->buffer_.commit(bytes);
-        if (ec) return self->on_read(ec == net::error::eof ? http::error::end_of_stream : ec);
-        self->read_header(std::chrono::steady_clock::now() +
-                          seconds_option(self->context_.options.first_request_timeout_seconds));
-      });
+  stream_.async_read_some(buffer_.prepare(4096), [self = this->shared_from_this()](
+                                                     beast::error_code ec, std::size_t bytes) {
+    self->buffer_.commit(bytes);
+    if (ec) return self->on_read(ec == net::error::eof ? http::error::end_of_stream : ec);
+    self->read_header(std::chrono::steady_clock::now() +
+                      seconds_option(self->context_.options.first_request_timeout_seconds));
+  });
 }
 
 template <class Stream>
 void HttpSession<Stream>::read_header(std::chrono::steady_clock::time_point deadline) {
   lowest().expires_at(deadline);
-  http::async_read_header(
-      stream_, buffer_, *parser_,
-      [self = this->shared_from_this()](beast::error_code ec, std::size_t) { self->on_header(ec); });
+  http::async_read_header(stream_, buffer_, *parser_,
+                          [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
+                            self->on_header(ec);
+                          });
 }
 
 template <class Stream>
@@ -168,15 +169,34 @@ void HttpSession<Stream>::on_header(beast::error_code ec) {
   if (ec) return on_read(ec);
   ++requests_;
   if (parser_->is_done()) return on_read({});
+  // A client that asks (curl does for bodies over 1 MiB) waits for 100 Continue before it sends
+  // the body, or for a second if none comes. The header passed its checks (size, a body within
+  // --max-upload-bytes when it has a length); the request itself is judged once read.
+  const HttpRequest& request = parser_->get();
+  if (request.version() >= 11 && beast::iequals(request[http::field::expect], "100-continue")) {
+    return send_continue();
+  }
   body_started_ = std::chrono::steady_clock::now();
   read_body();
+}
+
+template <class Stream>
+void HttpSession<Stream>::send_continue() {
+  static constexpr std::string_view interim = "HTTP/1.1 100 Continue\r\n\r\n";
+  lowest().expires_after(seconds_option(context_.options.first_request_timeout_seconds));
+  net::async_write(stream_, net::buffer(interim.data(), interim.size()),
+                   [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
+                     if (ec) return;  // the connection is gone: nothing to answer
+                     self->body_started_ = std::chrono::steady_clock::now();
+                     self->read_body();
+                   });
 }
 
 template <class Stream>
 void HttpSession<Stream>::read_body() {
   const std::size_t received = parser_->get().body().size();
   lowest().expires_at(body_started_ + body_grace +
-                     std::chrono::milliseconds(received * 1000 / body_min_rate));
+                      std::chrono::milliseconds(received * 1000 / body_min_rate));
   http::async_read_some(stream_, buffer_, *parser_,
                         [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
                           if (ec || self->parser_->is_done()) return self->on_read(ec);
@@ -275,9 +295,8 @@ void HttpSession<Stream>::upgrade(HttpRequest&& request) {
   if (access.refusal) return send(std::move(*access.refusal), true);
   lowest().expires_never();
   WsAccess ws_access{access.role, token.value_or(""), offered.deformd};
-  auto session = std::make_shared<WsSessionOn<Stream>>(context_, std::move(slot_),
-                                                       std::move(stream_), std::move(mesh), peer_,
-                                                       std::move(ws_access));
+  auto session = std::make_shared<WsSessionOn<Stream>>(
+      context_, std::move(slot_), std::move(stream_), std::move(mesh), peer_, std::move(ws_access));
   session->start(std::move(request));
 }
 
@@ -356,29 +375,29 @@ void Listener::stop() {
 }
 
 void Listener::accept_next() {
-  acceptor_.async_accept(
-      net::make_strand(context_.io),
-      [self = shared_from_this()](beast::error_code ec, tcp::socket socket) {
-        if (ec == net::error::operation_aborted) return;
-        if (ec) return self->back_off(ec);
-        if (self->accept_errors_ > 0) {
-          log_line("accept: resumed after " + std::to_string(self->accept_errors_) +
-                   (self->accept_errors_ == 1 ? " error" : " errors"));
-          self->accept_errors_ = 0;
-          self->backoff_ = std::chrono::milliseconds(0);
-        }
-        beast::error_code ignored;
-        socket.set_option(tcp::no_delay(true), ignored);
-        self->start_session(std::move(socket));
-        if (self->acceptor_.is_open()) self->accept_next();
-      });
+  acceptor_.async_accept(net::make_strand(context_.io),
+                         [self = shared_from_this()](beast::error_code ec, tcp::socket socket) {
+                           if (ec == net::error::operation_aborted) return;
+                           if (ec) return self->back_off(ec);
+                           if (self->accept_errors_ > 0) {
+                             log_line("accept: resumed after " +
+                                      std::to_string(self->accept_errors_) +
+                                      (self->accept_errors_ == 1 ? " error" : " errors"));
+                             self->accept_errors_ = 0;
+                             self->backoff_ = std::chrono::milliseconds(0);
+                           }
+                           beast::error_code ignored;
+                           socket.set_option(tcp::no_delay(true), ignored);
+                           self->start_session(std::move(socket));
+                           if (self->acceptor_.is_open()) self->accept_next();
+                         });
 }
 
 void Listener::start_session(tcp::socket socket) {
   auto [slot, refusal] = admit(context_, socket);
   if (context_.tls) {
-    std::make_shared<HttpSession<TlsStream>>(
-        context_, TlsStream(std::move(socket), *context_.tls), std::move(slot), refusal)
+    std::make_shared<HttpSession<TlsStream>>(context_, TlsStream(std::move(socket), *context_.tls),
+                                             std::move(slot), refusal)
         ->start();
   } else {
     std::make_shared<HttpSession<PlainStream>>(context_, PlainStream(std::move(socket)),

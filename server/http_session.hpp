@@ -59,6 +59,8 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
   void read_request();
   void read_header(std::chrono::steady_clock::time_point deadline);
   void on_header(boost::beast::error_code ec);
+  /// Answers "Expect: 100-continue" with an interim 100 Continue, then reads the body.
+  void send_continue();
   void read_body();
   void on_read(boost::beast::error_code ec);
   void upgrade(HttpRequest&& request);

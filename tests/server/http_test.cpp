@@ -6,6 +6,11 @@
 
 #include <tiny_gltf.h>
 
+#include <boost/asio/connect.hpp>
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/ip/tcp.hpp>
+#include <boost/asio/write.hpp>
+
 #include <cstring>
 
 #include "server/gunzip.hpp"
@@ -13,6 +18,8 @@
 
 namespace deformd::test {
 namespace {
+
+namespace net = boost::asio;
 
 std::string pillar_off(int along = 12) {
   PillarOptions options;
@@ -135,6 +142,65 @@ TEST_F(HttpTest, PutIsIdempotentPostPicksAnIdAndProgressIsVisible) {
   EXPECT_EQ(http_request(port_, http::verb::delete_, "/api/meshes/up1").status, 404u);
 }
 
+/// Sends `head` on a new connection, reads what comes within `wait`; then, when `body` is not
+/// empty, sends it and reads the rest until the server's answer is complete (Content-Length).
+struct RawExchange {
+  std::string before_body, after_body;
+};
+RawExchange raw_exchange(std::uint16_t port, const std::string& head, const std::string& body,
+                         std::chrono::milliseconds wait) {
+  net::io_context io;
+  net::ip::tcp::socket socket(io);
+  socket.connect({net::ip::make_address("127.0.0.1"), port});
+  net::write(socket, net::buffer(head));
+  RawExchange out;
+  auto read_for = [&](std::string& into, std::chrono::milliseconds limit, bool until_answer) {
+    const auto deadline = std::chrono::steady_clock::now() + limit;
+    socket.non_blocking(true);
+    char chunk[4096];
+    while (std::chrono::steady_clock::now() < deadline) {
+      boost::system::error_code ec;
+      const std::size_t n = socket.read_some(net::buffer(chunk), ec);
+      if (n > 0) into.append(chunk, n);
+      if (ec && ec != net::error::would_block) break;
+      if (until_answer && into.find("\r\n\r\n{") != std::string::npos && into.back() == '\n') {
+        break;
+      }
+      if (n == 0) std::this_thread::sleep_for(5ms);
+    }
+  };
+  read_for(out.before_body, wait, false);
+  if (!body.empty()) {
+    socket.non_blocking(false);
+    net::write(socket, net::buffer(body));
+    read_for(out.after_body, 10s, true);
+  }
+  return out;
+}
+
+TEST_F(HttpTest, AnExpectedContinueIsSentBeforeTheBody) {
+  // curl asks for 100 Continue before a body over 1 MiB and would wait a second without it.
+  const std::string body = pillar_off();
+  const std::string head =
+      "PUT /api/meshes/continued?format=off HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+      "Content-Type: application/octet-stream\r\nContent-Length: " +
+      std::to_string(body.size()) + "\r\n";
+  const RawExchange asked = raw_exchange(port_, head + "Expect: 100-continue\r\n\r\n", body, 2s);
+  EXPECT_EQ(asked.before_body, "HTTP/1.1 100 Continue\r\n\r\n");
+  EXPECT_EQ(asked.after_body.rfind("HTTP/1.1 201 ", 0), 0u) << asked.after_body;
+  EXPECT_EQ(wait_ready(port_, "continued")["state"], "ready");
+
+  // Not asked for: nothing before the body. Over the upload limit: refused, with no 100.
+  const RawExchange plain = raw_exchange(port_, head + "\r\n", "", 300ms);
+  EXPECT_EQ(plain.before_body, "");
+  const RawExchange big = raw_exchange(
+      port_,
+      "PUT /api/meshes/big?format=off HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: "
+      "application/octet-stream\r\nContent-Length: 5000000\r\nExpect: 100-continue\r\n\r\n",
+      "", 2s);
+  EXPECT_EQ(big.before_body.rfind("HTTP/1.1 413 ", 0), 0u) << big.before_body;
+}
+
 TEST_F(HttpTest, CommandsSingleAndBatchAndExport) {
   const HttpResult one = http_request(port_, http::verb::post, "/api/meshes/pillar/commands",
                                       R"({"op":"move","points":[{"id":2,"by":[0,0,0.2]}],"id":7})");
@@ -202,10 +268,9 @@ TEST_F(HttpTest, DownloadsRevalidateCompressAndNameTheirFile) {
                          {{"Accept-Encoding", "gzip"}, {"If-None-Match", zipped.header("etag")}})
                 .status,
             304u);
-  EXPECT_EQ(
-      http_request(port_, http::verb::get, url, "", "", {{"Accept-Encoding", "gzip;q=0"}})
-          .header("content-encoding"),
-      "");
+  EXPECT_EQ(http_request(port_, http::verb::get, url, "", "", {{"Accept-Encoding", "gzip;q=0"}})
+                .header("content-encoding"),
+            "");
 
   // An edit: the old tag no longer matches; the new one names revision 1 and other bytes.
   ASSERT_EQ(http_request(port_, http::verb::post, "/api/meshes/pillar/commands",
@@ -335,17 +400,16 @@ TEST_F(HttpTest, GlbDownloadHasThePlyPositionsBitForBit) {
   tinygltf::Model model;
   tinygltf::TinyGLTF loader;
   std::string error, warning;
-  ASSERT_TRUE(loader.LoadBinaryFromMemory(
-      &model, &error, &warning, reinterpret_cast<const unsigned char*>(glb.body.data()),
-      static_cast<unsigned>(glb.body.size())))
+  ASSERT_TRUE(loader.LoadBinaryFromMemory(&model, &error, &warning,
+                                          reinterpret_cast<const unsigned char*>(glb.body.data()),
+                                          static_cast<unsigned>(glb.body.size())))
       << error;
   const auto& primitive = model.meshes.at(0).primitives.at(0);
   const auto& accessor = model.accessors.at(primitive.attributes.at("POSITION"));
   const auto& view = model.bufferViews.at(accessor.bufferView);
   std::vector<float> positions(accessor.count * 3);
   ASSERT_EQ(view.byteLength, positions.size() * sizeof(float));
-  std::memcpy(positions.data(), model.buffers.at(0).data.data() + view.byteOffset,
-              view.byteLength);
+  std::memcpy(positions.data(), model.buffers.at(0).data.data() + view.byteOffset, view.byteLength);
   std::ofstream(dir_.file("now.ply"), std::ios::binary)
       << http_get(port_, "/api/meshes/pillar/mesh?format=ply").body;
   const Mesh ply = read_mesh(dir_.file("now.ply"));
