@@ -6,10 +6,13 @@
 
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <bit>
 #include <cmath>
 #include <cstdio>
 #include <limits>
+#include <numbers>
+#include <optional>
 #include <queue>
 #include <stdexcept>
 #include <string>
@@ -103,6 +106,34 @@ Incidence incidence(const std::vector<std::uint32_t>& triangles,
       },
       inc.offsets, inc.faces);
   return inc;
+}
+
+/// Moller-Trumbore, slightly inclusive at triangle edges so that a segment through a shared
+/// edge or vertex is caught by one of the triangles there: whether the segment p -> p + d
+/// crosses triangle f before its end, leaving out the triangles of `endpoint` (the vertex at
+/// the end) and hits within a 1e-7 share of the length of the end (a different vertex at the
+/// same place).
+bool segment_crosses(const float* positions, const std::vector<std::uint32_t>& triangles,
+                     const Vec3d& p, const Vec3d& d, std::uint32_t f, std::uint32_t endpoint) {
+  const std::uint32_t* t = triangles.data() + 3 * std::size_t{f};
+  if (t[0] == endpoint || t[1] == endpoint || t[2] == endpoint) return false;
+  const Vec3d a = vertex_at(positions, t[0]), b = vertex_at(positions, t[1]),
+              c = vertex_at(positions, t[2]);
+  const Vec3d e1 = sub(b, a), e2 = sub(c, a);
+  const Vec3d pv = cross(d, e2);
+  const double det = dot(e1, pv);
+  // Parallel: |det| <= 1e-14 |e1| |e2| |d|, squared (no square roots per test).
+  if (det * det <= 1e-28 * dot(e1, e1) * dot(e2, e2) * dot(d, d)) return false;
+  const double inv = 1 / det;
+  const Vec3d tv = sub(p, a);
+  const double bu = dot(tv, pv) * inv;
+  constexpr double edge_slack = 1e-9;
+  if (bu < -edge_slack || bu > 1 + edge_slack) return false;
+  const Vec3d qv = cross(tv, e1);
+  const double bv = dot(d, qv) * inv;
+  if (bv < -edge_slack || bu + bv > 1 + edge_slack) return false;
+  const double s = dot(e2, qv) * inv;
+  return s >= 0 && s <= 1 - 1e-7;
 }
 
 /// Uniform grid over a set of triangles, answering "does this segment cross one of them".
@@ -290,27 +321,8 @@ class TriangleGrid {
     return (std::size_t(z) * count_[1] + y) * count_[0] + x;
   }
 
-  /// Moller-Trumbore, slightly inclusive at triangle edges so that a segment through a shared
-  /// edge or vertex is caught by one of the triangles there.
   bool crosses(const Vec3d& p, const Vec3d& d, std::uint32_t f, std::uint32_t endpoint) const {
-    const std::uint32_t* t = triangles_.data() + 3 * std::size_t{f};
-    if (t[0] == endpoint || t[1] == endpoint || t[2] == endpoint) return false;
-    const auto [a, b, c] = corners(f);
-    const Vec3d e1 = sub(b, a), e2 = sub(c, a);
-    const Vec3d pv = cross(d, e2);
-    const double det = dot(e1, pv);
-    // Parallel: |det| <= 1e-14 |e1| |e2| |d|, squared (no square roots per test).
-    if (det * det <= 1e-28 * dot(e1, e1) * dot(e2, e2) * dot(d, d)) return false;
-    const double inv = 1 / det;
-    const Vec3d tv = sub(p, a);
-    const double bu = dot(tv, pv) * inv;
-    constexpr double edge_slack = 1e-9;
-    if (bu < -edge_slack || bu > 1 + edge_slack) return false;
-    const Vec3d qv = cross(tv, e1);
-    const double bv = dot(d, qv) * inv;
-    if (bv < -edge_slack || bu + bv > 1 + edge_slack) return false;
-    const double s = dot(e2, qv) * inv;
-    return s >= 0 && s <= 1 - 1e-7;
+    return segment_crosses(positions_, triangles_, p, d, f, endpoint);
   }
 
   const float* positions_;
@@ -444,32 +456,302 @@ std::vector<Vec3d> candidate_normals(const float* positions,
   return normal;
 }
 
-/// Step 2: which candidates are seen from their foot on the axis (1) and which not (0).
-std::vector<char> seen_candidates(const float* positions, const AxisLine& line,
-                                  const std::vector<double>& t, const Candidates& candidates,
-                                  const std::vector<Vec3d>& normal, const TriangleGrid& grid) {
-  // Feet stay a little inside the axis ends, which users often put on the surface (an end cap
-  // would otherwise be seen edge-on from a foot in its own plane).
-  constexpr double foot_margin = 1e-3;
-  std::vector<char> seen(candidates.vertices.size(), 0);
-  tbb::parallel_for(
-      tbb::blocked_range<std::size_t>(0, candidates.vertices.size(), 256),
-      [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t i = r.begin(); i < r.end(); ++i) {
-          const std::uint32_t v = candidates.vertices[i];
-          const Vec3d q = vertex_at(positions, v);
-          const double foot_t = std::clamp(t[v], foot_margin, 1 - foot_margin) * line.length;
-          const Vec3d foot{line.from[0] + line.u[0] * foot_t, line.from[1] + line.u[1] * foot_t,
-                           line.from[2] + line.u[2] * foot_t};
-          const Vec3d d = sub(q, foot);
-          if (norm(d) <= 1e-9 * line.length) {
-            seen[i] = 1;  // on the axis itself
-          } else {
-            seen[i] = dot(d, normal[i]) > 0 && !grid.blocked(foot, q, v);
+/// Feet stay a little inside the axis ends, which users often put on the surface (an end cap
+/// would otherwise be seen edge-on from a foot in its own plane).
+constexpr double foot_margin = 1e-3;
+
+/// Step 2's segment of a candidate: from its foot on the axis (t clamped to [foot_margin,
+/// 1 - foot_margin]) to the vertex q, as d = q - foot.
+struct Segment {
+  Vec3d foot, d;
+};
+
+Segment candidate_segment(const float* positions, const AxisLine& line, double t_v,
+                          std::uint32_t v) {
+  const Vec3d q = vertex_at(positions, v);
+  const double foot_t = std::clamp(t_v, foot_margin, 1 - foot_margin) * line.length;
+  const Vec3d foot{line.from[0] + line.u[0] * foot_t, line.from[1] + line.u[1] * foot_t,
+                   line.from[2] + line.u[2] * foot_t};
+  return {foot, sub(q, foot)};
+}
+
+/// The visibility test of the candidates whose foot is their own projection on the axis (t in
+/// [foot_margin, 1 - foot_margin]): each segment runs at right angles to the axis, at the
+/// vertex's axis parameter t and angle phi about the axis, so only a triangle whose t range and
+/// angular range (as seen from the axis) hold the vertex's can cross it. The vertices are
+/// bucketed by (t, phi) and every triangle is tested against the vertices of the cells its
+/// ranges cover (padded for rounding; a triangle around the axis covers every angle), with the
+/// same segment/triangle test as the grid walk: the same answers, in one pass over the
+/// triangles instead of a walk per vertex.
+class RadialVisibility {
+ public:
+  /// `tested`: the candidates' vertices to test (each with t in the radial range).
+  RadialVisibility(const float* positions, const std::vector<std::uint32_t>& triangles,
+                   const AxisLine& line, const std::vector<double>& t,
+                   const std::vector<std::uint32_t>& tested)
+      : positions_(positions), triangles_(triangles), line_(line), t_(t) {
+    // An orthonormal frame (e1, e2) at right angles to the axis.
+    const Vec3d helper = std::abs(line.u[0]) < 0.9 ? Vec3d{1, 0, 0} : Vec3d{0, 1, 0};
+    const Vec3d c = cross(line.u, helper);
+    e1_ = scaled(c, 1 / norm(c));
+    e2_ = cross(line.u, e1_);
+    // Every vertex's coordinates in that frame and its angle, once (triangles read their
+    // corners'); atan2 is most of the cost otherwise.
+    const std::size_t vertex_count = t.size();
+    planar_.resize(vertex_count);
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, vertex_count, 16384),
+                      [&](const tbb::blocked_range<std::size_t>& range) {
+                        for (std::size_t v = range.begin(); v != range.end(); ++v) {
+                          const Vec3d w = sub(vertex_at(positions_, v), line_.from);
+                          const double x = dot(w, e1_), y = dot(w, e2_);
+                          planar_[v] = {x, y, std::atan2(y, x), norm(w)};
+                        }
+                      });
+    t_lo_ = std::numeric_limits<double>::max();
+    t_hi_ = std::numeric_limits<double>::lowest();
+    double radius_sum = 0;
+    for (const std::uint32_t v : tested) {
+      t_lo_ = std::min(t_lo_, t[v]);
+      t_hi_ = std::max(t_hi_, t[v]);
+      radius_sum += std::hypot(planar_[v].x, planar_[v].y);
+    }
+    // Cells about as long along the axis as around it, about one vertex a cell.
+    const double n = std::max<double>(1, static_cast<double>(tested.size()));
+    const double along = std::max((t_hi_ - t_lo_) * line.length, 1e-30);
+    const double around = std::max(2 * std::numbers::pi * radius_sum / n, 1e-30);
+    const double cell = std::sqrt(along * around / n);
+    rows_ = std::clamp(static_cast<long>(along / cell) + 1, 1L, 1L << 16);
+    columns_ = std::clamp(static_cast<long>(around / cell) + 1, 1L, 1L << 16);
+    offsets_ = count_rows(static_cast<std::size_t>(rows_ * columns_), [&](auto&& add) {
+      for (const std::uint32_t v : tested) add(cell_of(v));
+    });
+    slots_.resize(tested.size());
+    fill_rows(offsets_, [&](auto&& slot) {
+      for (const std::uint32_t v : tested) slots_[slot(cell_of(v))] = {t[v], planar_[v].phi, v};
+    });
+  }
+
+  /// blocked[v] = 1 for each tested vertex whose segment one of `faces` crosses (blocked: one
+  /// entry a vertex of the mesh, zeroed by the caller).
+  void mark_blocked(const std::vector<std::uint32_t>& faces, std::vector<char>& blocked) const {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, faces.size(), 4096),
+                      [&](const tbb::blocked_range<std::size_t>& range) {
+                        for (std::size_t i = range.begin(); i != range.end(); ++i) {
+                          test_face(faces[i], blocked);
+                        }
+                      });
+  }
+
+ private:
+  /// A vertex in the axis frame: x, y at right angles to the axis, the angle atan2(y, x) in
+  /// [-pi, pi], and its distance to `from`.
+  struct Planar {
+    double x, y, phi, extent;
+  };
+  long row_of(double t) const {
+    const double scaled =
+        (t - t_lo_) / std::max(t_hi_ - t_lo_, 1e-300) * static_cast<double>(rows_);
+    return static_cast<long>(std::clamp(std::floor(scaled), 0.0, static_cast<double>(rows_ - 1)));
+  }
+  long column_of(double phi) const {
+    const double scaled =
+        (phi + std::numbers::pi) / (2 * std::numbers::pi) * static_cast<double>(columns_);
+    return static_cast<long>(
+        std::clamp(std::floor(scaled), 0.0, static_cast<double>(columns_ - 1)));
+  }
+  std::size_t cell_of(std::uint32_t v) const {
+    return static_cast<std::size_t>(row_of(t_[v]) * columns_ + column_of(planar_[v].phi));
+  }
+
+  /// The angular range [lo, hi] (radians, lo in [-pi, pi], hi - lo < 2 pi) of triangle f about
+  /// the axis, padded; none when it may surround the axis (every angle).
+  std::optional<std::pair<double, double>> angular_range(const std::uint32_t* corner) const {
+    double x[3], y[3], a[3], r_min = std::numeric_limits<double>::max(), extent = 0;
+    for (int k = 0; k < 3; ++k) {
+      const Planar& p = planar_[corner[k]];
+      x[k] = p.x;
+      y[k] = p.y;
+      a[k] = p.phi;
+      r_min = std::min(r_min, std::sqrt(x[k] * x[k] + y[k] * y[k]));
+      extent = std::max(extent, p.extent);
+    }
+    // Rounding of the float corners and of the frame moves an angle by about 1e-7 * extent / r.
+    const double pad = 1e-9 + 1e-6 * (extent + line_.length) / std::max(r_min, 1e-300);
+    if (!(pad < 0.5)) return std::nullopt;
+    // The axis inside the projected triangle (or on its edge): every angle.
+    const double o0 = x[0] * y[1] - x[1] * y[0], o1 = x[1] * y[2] - x[2] * y[1],
+                 o2 = x[2] * y[0] - x[0] * y[2];
+    if ((o0 >= 0 && o1 >= 0 && o2 >= 0) || (o0 <= 0 && o1 <= 0 && o2 <= 0)) return std::nullopt;
+    std::sort(a, a + 3);
+    // The arc holding the three directions is the circle less its widest gap.
+    const double gaps[3] = {a[1] - a[0], a[2] - a[1], a[0] + 2 * std::numbers::pi - a[2]};
+    const int widest =
+        gaps[0] >= gaps[1] ? (gaps[0] >= gaps[2] ? 0 : 2) : (gaps[1] >= gaps[2] ? 1 : 2);
+    double lo = widest == 0 ? a[1] : widest == 1 ? a[2] : a[0];
+    double hi = widest == 0   ? a[0] + 2 * std::numbers::pi
+                : widest == 1 ? a[1] + 2 * std::numbers::pi
+                              : a[2];
+    if (hi - lo + 2 * pad >= 2 * std::numbers::pi) return std::nullopt;
+    return std::pair{lo - pad, hi + pad};
+  }
+
+  /// Tests triangle f against the vertices of the cells its t and angular ranges cover.
+  void test_face(std::uint32_t f, std::vector<char>& blocked) const {
+    const std::uint32_t* corner = triangles_.data() + 3 * std::size_t{f};
+    const double t0 = t_[corner[0]], t1 = t_[corner[1]], t2 = t_[corner[2]];
+    const double t_pad = 1e-9 * (1 + std::abs(t0) + std::abs(t1) + std::abs(t2));
+    const double t_min = std::min({t0, t1, t2}) - t_pad, t_max = std::max({t0, t1, t2}) + t_pad;
+    if (t_max < t_lo_ || t_min > t_hi_) return;
+    const long row_lo = row_of(t_min), row_hi = row_of(t_max);
+    const auto range = angular_range(corner);
+    // Column spans [c0, c1] with their angles [lo, hi] (one, or two when the range wraps past
+    // pi; every angle when the triangle may surround the axis).
+    struct Span {
+      long first = 0, last = -1;
+      double lo = -std::numbers::pi, hi = std::numbers::pi;
+    };
+    Span spans[2];
+    spans[0].last = columns_ - 1;
+    if (range) {
+      auto [lo, hi] = *range;
+      if (lo < -std::numbers::pi) {
+        lo += 2 * std::numbers::pi;
+        hi += 2 * std::numbers::pi;
+      }
+      spans[0] = {column_of(lo), column_of(std::min(hi, std::numbers::pi)), lo, hi};
+      if (hi > std::numbers::pi) {
+        spans[1] = {0, column_of(hi - 2 * std::numbers::pi), -std::numbers::pi,
+                    hi - 2 * std::numbers::pi};
+      }
+    }
+    for (long row = row_lo; row <= row_hi; ++row) {
+      for (const Span& span : spans) {
+        if (span.first > span.last) continue;
+        const std::size_t first = static_cast<std::size_t>(row * columns_ + span.first);
+        const std::size_t last = static_cast<std::size_t>(row * columns_ + span.last);
+        for (std::uint32_t k = offsets_[first]; k < offsets_[last + 1]; ++k) {
+          const Slot& slot = slots_[k];
+          if (slot.t < t_min || slot.t > t_max || slot.phi < span.lo || slot.phi > span.hi) {
+            continue;
+          }
+          const std::uint32_t v = slot.vertex;
+          if (v == corner[0] || v == corner[1] || v == corner[2]) continue;  // its own triangle
+          std::atomic_ref<char> mark(blocked[v]);
+          if (mark.load(std::memory_order_relaxed)) continue;
+          const Segment segment = candidate_segment(positions_, line_, slot.t, v);
+          if (segment_crosses(positions_, triangles_, segment.foot, segment.d, f, v)) {
+            mark.store(1, std::memory_order_relaxed);
           }
         }
-      });
-  return seen;
+      }
+    }
+  }
+
+  const float* positions_;
+  const std::vector<std::uint32_t>& triangles_;
+  const AxisLine& line_;
+  const std::vector<double>& t_;
+  Vec3d e1_{}, e2_{};
+  std::vector<Planar> planar_;  ///< per vertex of the mesh
+  double t_lo_ = 0, t_hi_ = 0;
+  long rows_ = 1, columns_ = 1;
+  /// A tested vertex in its cell, with what the triangles filter on.
+  struct Slot {
+    double t, phi;
+    std::uint32_t vertex;
+  };
+  std::vector<std::uint32_t> offsets_;
+  std::vector<Slot> slots_;
+};
+
+/// Which candidates need the visibility test (the others are decided by their normal or by
+/// lying on the axis), split by the kind of their segment.
+struct VisibilityWork {
+  std::vector<char> seen;              ///< per candidate: 1 decided seen, 0 otherwise
+  std::vector<std::uint32_t> radial;   ///< candidate indices, foot their projection
+  std::vector<std::uint32_t> clamped;  ///< candidate indices, foot at an axis end
+};
+
+VisibilityWork visibility_work(const float* positions, const AxisLine& line,
+                               const std::vector<double>& t, const Candidates& candidates,
+                               const std::vector<Vec3d>& normal) {
+  VisibilityWork work;
+  work.seen.assign(candidates.vertices.size(), 0);
+  for (std::size_t i = 0; i < candidates.vertices.size(); ++i) {
+    const std::uint32_t v = candidates.vertices[i];
+    const Segment segment = candidate_segment(positions, line, t[v], v);
+    if (norm(segment.d) <= 1e-9 * line.length) {
+      work.seen[i] = 1;  // on the axis itself
+    } else if (dot(segment.d, normal[i]) > 0) {
+      const bool radial = t[v] >= foot_margin && t[v] <= 1 - foot_margin;
+      (radial ? work.radial : work.clamped).push_back(static_cast<std::uint32_t>(i));
+    }
+  }
+  return work;
+}
+
+/// The faces whose t range meets [lo, hi] (padded for rounding).
+std::vector<std::uint32_t> faces_in_slab(const std::vector<std::uint32_t>& triangles,
+                                         const std::vector<std::uint32_t>& faces,
+                                         const std::vector<double>& t, double lo, double hi) {
+  std::vector<std::uint32_t> out;
+  const double pad = 1e-9 * (1 + std::abs(lo) + std::abs(hi));
+  for (const std::uint32_t f : faces) {
+    const std::uint32_t* c = triangles.data() + 3 * std::size_t{f};
+    if (std::max({t[c[0]], t[c[1]], t[c[2]]}) >= lo - pad &&
+        std::min({t[c[0]], t[c[1]], t[c[2]]}) <= hi + pad) {
+      out.push_back(f);
+    }
+  }
+  return out;
+}
+
+/// Step 2: which candidates are seen from their foot on the axis (1) and which not (0): the
+/// vertex's normal faces the foot and the segment foot -> vertex crosses none of `faces` (the
+/// triangles reaching t >= min(lower, 1)). Segments at right angles to the axis go through
+/// RadialVisibility; those from a clamped foot (t near or past an axis end) walk a grid of
+/// the triangles that reach the slab of t they lie in.
+std::vector<char> seen_candidates(const float* positions,
+                                  const std::vector<std::uint32_t>& triangles,
+                                  const std::vector<std::uint32_t>& faces, const AxisLine& line,
+                                  const std::vector<double>& t, const Candidates& candidates,
+                                  const std::vector<Vec3d>& normal) {
+  VisibilityWork work = visibility_work(positions, line, t, candidates, normal);
+  std::vector<char> blocked(t.size(), 0);
+  if (!work.radial.empty()) {
+    std::vector<std::uint32_t> tested;
+    tested.reserve(work.radial.size());
+    for (const std::uint32_t i : work.radial) tested.push_back(candidates.vertices[i]);
+    const RadialVisibility radial(positions, triangles, line, t, tested);
+    radial.mark_blocked(faces, blocked);
+    for (const std::uint32_t i : work.radial) work.seen[i] = !blocked[candidates.vertices[i]];
+  }
+  // A clamped segment runs between its foot's t and its vertex's: only triangles reaching that
+  // slab of t can cross it. The two axis ends, each with a grid of its own slab's triangles.
+  for (const bool low_end : {true, false}) {
+    std::vector<std::uint32_t> clamped;
+    double lo = std::numeric_limits<double>::max(), hi = std::numeric_limits<double>::lowest();
+    for (const std::uint32_t i : work.clamped) {
+      const double tv = t[candidates.vertices[i]];
+      if ((tv < foot_margin) != low_end) continue;
+      clamped.push_back(i);
+      const double foot = std::clamp(tv, foot_margin, 1 - foot_margin);
+      lo = std::min({lo, tv, foot});
+      hi = std::max({hi, tv, foot});
+    }
+    if (clamped.empty()) continue;
+    const TriangleGrid grid(positions, triangles, faces_in_slab(triangles, faces, t, lo, hi));
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, clamped.size(), 256),
+                      [&](const tbb::blocked_range<std::size_t>& r) {
+                        for (std::size_t k = r.begin(); k < r.end(); ++k) {
+                          const std::uint32_t i = clamped[k];
+                          const std::uint32_t v = candidates.vertices[i];
+                          const Segment segment = candidate_segment(positions, line, t[v], v);
+                          work.seen[i] = !grid.blocked(segment.foot, vertex_at(positions, v), v);
+                        }
+                      });
+  }
+  return work.seen;
 }
 
 /// The automatic falloff width: the mean distance to the axis of the seen vertices between the
@@ -494,60 +776,102 @@ double automatic_falloff(const float* positions, const AxisLine& line, const std
   return count > 0 ? sum / count : count_all > 0 ? sum_all / count_all : 0;
 }
 
+/// True when vertex n shares a triangle of `inc` with a vertex of weight 1.
+bool touches_full(const std::vector<std::uint32_t>& triangles, const Incidence& inc,
+                  const std::vector<double>& weight, std::uint32_t n) {
+  for (std::uint32_t j = inc.offsets[n]; j < inc.offsets[n + 1]; ++j) {
+    const std::uint32_t* c = triangles.data() + 3 * std::size_t{inc.faces[j]};
+    if (weight[c[0]] == 1 || weight[c[1]] == 1 || weight[c[2]] == 1) return true;
+  }
+  return false;
+}
+
 /// Step 3: adds to `full` (weight 1 in `weight`) the candidates with t > 1 joined by edges to
-/// one of them through such candidates (breadth first, appended in the order reached).
+/// one of them through such candidates: those touching a weight-1 vertex, then breadth first
+/// through the others (only candidates past `to` are looked at, not every weight-1 vertex).
 void join_past_to(const std::vector<std::uint32_t>& triangles, const Incidence& inc,
                   const std::vector<double>& t, const Candidates& candidates,
                   std::vector<double>& weight, std::vector<std::uint32_t>& full) {
-  for (std::size_t head = 0; head < full.size(); ++head) {
-    const std::uint32_t v = full[head];
+  auto joins = [&](std::uint32_t n) { return weight[n] == 0 && t[n] > 1; };
+  std::vector<std::uint32_t> reached;
+  for (const std::uint32_t n : candidates.vertices) {
+    if (joins(n) && touches_full(triangles, inc, weight, n)) reached.push_back(n);
+  }
+  for (const std::uint32_t n : reached) weight[n] = 1;
+  for (std::size_t head = 0; head < reached.size(); ++head) {
+    const std::uint32_t v = reached[head];
     for (std::uint32_t j = inc.offsets[v]; j < inc.offsets[v + 1]; ++j) {
       const std::uint32_t* c = triangles.data() + 3 * std::size_t{inc.faces[j]};
       for (int k = 0; k < 3; ++k) {
         const std::uint32_t n = c[k];
-        if (weight[n] == 0 && t[n] > 1 && candidates.local[n] != no_index) {
+        if (joins(n) && candidates.local[n] != no_index) {
           weight[n] = 1;
-          full.push_back(n);
+          reached.push_back(n);
         }
       }
     }
   }
+  full.insert(full.end(), reached.begin(), reached.end());
 }
 
-/// Step 4, the band: Dijkstra along edges from the weight-1 vertices `full`, up to `falloff`
-/// (> 0), over vertices that pass the masks; sets their weight to 1 - smoothstep(g / falloff)
-/// and returns them in the order first reached.
+/// Step 4, the band: Dijkstra along edges from the weight-1 vertices, up to `falloff` (> 0),
+/// over vertices that pass the masks; sets their weight to 1 - smoothstep(g / falloff) and
+/// returns them. The vertices next to a weight-1 vertex start at their shortest edge to one
+/// (found in parallel, over the vertices that are not weight 1 only); the distances are those
+/// of any Dijkstra order, as a vertex's is the least of its settled neighbours' plus the edge.
 std::vector<std::uint32_t> falloff_band(const float* positions,
                                         const std::vector<std::uint32_t>& triangles,
                                         const Incidence& inc, const std::vector<char>& pass,
-                                        double falloff, const std::vector<std::uint32_t>& full,
-                                        std::vector<double>& weight) {
-  std::vector<std::uint32_t> band;
-  std::vector<double> dist(weight.size(), std::numeric_limits<double>::infinity());
+                                        double falloff, std::vector<double>& weight) {
+  const std::size_t vertex_count = weight.size();
+  std::vector<double> dist(vertex_count, std::numeric_limits<double>::infinity());
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, vertex_count, 16384),
+                    [&](const tbb::blocked_range<std::size_t>& range) {
+                      for (std::size_t n = range.begin(); n != range.end(); ++n) {
+                        if (weight[n] == 1 || inc.offsets[n] == inc.offsets[n + 1] ||
+                            !passes_masks(pass, static_cast<std::uint32_t>(n))) {
+                          continue;
+                        }
+                        const Vec3d q = vertex_at(positions, n);
+                        double best = std::numeric_limits<double>::infinity();
+                        for (std::uint32_t j = inc.offsets[n]; j < inc.offsets[n + 1]; ++j) {
+                          const std::uint32_t* c = triangles.data() + 3 * std::size_t{inc.faces[j]};
+                          for (int k = 0; k < 3; ++k) {
+                            if (weight[c[k]] != 1) continue;
+                            best = std::min(best, norm(sub(q, vertex_at(positions, c[k]))));
+                          }
+                        }
+                        if (best < falloff) dist[n] = best;
+                      }
+                    });
   using Entry = std::pair<double, std::uint32_t>;
-  std::priority_queue<Entry, std::vector<Entry>, std::greater<>> heap;
-  auto relax = [&](std::uint32_t from, double base) {
-    const Vec3d p = vertex_at(positions, from);
-    for (std::uint32_t j = inc.offsets[from]; j < inc.offsets[from + 1]; ++j) {
-      const std::uint32_t* c = triangles.data() + 3 * std::size_t{inc.faces[j]};
-      for (int k = 0; k < 3; ++k) {
-        const std::uint32_t n = c[k];
-        if (weight[n] == 1 || !passes_masks(pass, n)) continue;
-        const double g = base + norm(sub(vertex_at(positions, n), p));
-        if (g < dist[n] && g < falloff) {
-          if (dist[n] == std::numeric_limits<double>::infinity()) band.push_back(n);
-          dist[n] = g;
-          heap.emplace(g, n);
-        }
-      }
-    }
-  };
-  for (const std::uint32_t v : full) relax(v, 0);
+  std::vector<Entry> seeds;
+  std::vector<std::uint32_t> band;
+  for (std::size_t n = 0; n < vertex_count; ++n) {
+    if (dist[n] == std::numeric_limits<double>::infinity()) continue;
+    seeds.emplace_back(dist[n], static_cast<std::uint32_t>(n));
+    band.push_back(static_cast<std::uint32_t>(n));
+  }
+  std::priority_queue<Entry, std::vector<Entry>, std::greater<>> heap(std::greater<>{},
+                                                                      std::move(seeds));
   while (!heap.empty()) {
     const auto [g, v] = heap.top();
     heap.pop();
     if (g > dist[v]) continue;
-    relax(v, g);
+    const Vec3d p = vertex_at(positions, v);
+    for (std::uint32_t j = inc.offsets[v]; j < inc.offsets[v + 1]; ++j) {
+      const std::uint32_t* c = triangles.data() + 3 * std::size_t{inc.faces[j]};
+      for (int k = 0; k < 3; ++k) {
+        const std::uint32_t n = c[k];
+        if (weight[n] == 1 || !passes_masks(pass, n)) continue;
+        const double d = g + norm(sub(vertex_at(positions, n), p));
+        if (d < dist[n] && d < falloff) {
+          if (dist[n] == std::numeric_limits<double>::infinity()) band.push_back(n);
+          dist[n] = d;
+          heap.emplace(d, n);
+        }
+      }
+    }
   }
   for (const std::uint32_t v : band) weight[v] = 1 - smoothstep(dist[v] / falloff);
   return band;
@@ -585,8 +909,8 @@ TwistRegion automatic_region(const float* positions, std::size_t vertex_count,
   if (candidates.vertices.empty()) return {};
   const std::vector<Vec3d> normal =
       candidate_normals(positions, triangles, candidate_faces, candidates);
-  const TriangleGrid grid(positions, triangles, candidate_faces);
-  const std::vector<char> seen = seen_candidates(positions, line, t, candidates, normal, grid);
+  const std::vector<char> seen =
+      seen_candidates(positions, triangles, candidate_faces, line, t, candidates, normal);
   const double falloff =
       o.falloff >= 0 ? o.falloff : automatic_falloff(positions, line, t, candidates, seen);
   // Weight 1: seen, plus the part past `to` joined to them through candidates with t > 1.
@@ -604,7 +928,7 @@ TwistRegion automatic_region(const float* positions, std::size_t vertex_count,
       triangles, faces_reaching(triangles, t, t_cut - falloff / line.length), vertex_count);
   join_past_to(triangles, inc, t, candidates, weight, full);
   std::vector<std::uint32_t> band;
-  if (falloff > 0) band = falloff_band(positions, triangles, inc, pass, falloff, full, weight);
+  if (falloff > 0) band = falloff_band(positions, triangles, inc, pass, falloff, weight);
   return collect_region(std::move(full), band, t, weight);
 }
 

@@ -29,7 +29,8 @@ enum class TwistRegionMode {
   ///  2. a candidate is seen when the segment from its foot on the axis, from +
   ///     clamp(t_i, 0.001, 0.999) (to - from) (a little inside the ends, which may lie on the
   ///     surface), to the vertex crosses no triangle (exact-enough segment/triangle tests over
-  ///     the triangles of the candidate part only, in a uniform grid) and arrives at the vertex
+  ///     the triangles of the candidate part only, found by the triangles' ranges of t and of
+  ///     angle about the axis, or for a clamped foot in a uniform grid) and arrives at the vertex
   ///     from the inside (segment . vertex normal > 0), so a foot outside the mesh sees nothing;
   ///  3. the part past `to`: candidates with t_i > 1 joined by mesh edges to a seen vertex
   ///     through candidates with t_i > 1 (that part turns rigidly even where `to` cannot see it);
