@@ -430,6 +430,98 @@ SeamFigures seam(const Mesh& mesh, const TwistAxis& axis, const TwistOptions& o)
           max_dihedral_change(mesh.positions, out, mesh.triangles)};
 }
 
+/// Step 2 by brute force, for an axis whose ends lie beyond the mesh (every t in (0.001,
+/// 0.999): every foot is the vertex's projection, every vertex a candidate): a vertex is seen
+/// when it lies on the axis, or its area-weighted normal faces away from its foot and no
+/// triangle but its own crosses the segment foot -> vertex (the rule's segment test, every
+/// triangle tried). With falloff 0 the region is exactly the seen vertices.
+std::vector<std::uint32_t> seen_by_brute_force(const Mesh& mesh, const TwistAxis& axis) {
+  const Vec3d along = sub(axis.to, axis.from);
+  const double length = norm(along);
+  const Vec3d u = scaled(along, 1 / length);
+  const std::size_t n = mesh.vertex_count(), faces = mesh.face_count();
+  const float* positions = mesh.positions.data();
+  std::vector<Vec3d> normal(n, Vec3d{0, 0, 0});
+  for (std::size_t f = 0; f < faces; ++f) {
+    const std::uint32_t* c = &mesh.triangles[3 * f];
+    const Vec3d a = vertex_at(positions, c[0]);
+    const Vec3d face =
+        cross(sub(vertex_at(positions, c[1]), a), sub(vertex_at(positions, c[2]), a));
+    for (int k = 0; k < 3; ++k) {
+      for (int j = 0; j < 3; ++j) normal[c[k]][j] += face[j];
+    }
+  }
+  auto crosses = [&](const Vec3d& p, const Vec3d& d, std::size_t f, std::uint32_t endpoint) {
+    const std::uint32_t* t = &mesh.triangles[3 * f];
+    if (t[0] == endpoint || t[1] == endpoint || t[2] == endpoint) return false;
+    const Vec3d a = vertex_at(positions, t[0]), b = vertex_at(positions, t[1]),
+                c = vertex_at(positions, t[2]);
+    const Vec3d e1 = sub(b, a), e2 = sub(c, a);
+    const Vec3d pv = cross(d, e2);
+    const double det = dot(e1, pv);
+    if (det * det <= 1e-28 * dot(e1, e1) * dot(e2, e2) * dot(d, d)) return false;
+    const double inv = 1 / det;
+    const Vec3d tv = sub(p, a);
+    const double bu = dot(tv, pv) * inv;
+    if (bu < -1e-9 || bu > 1 + 1e-9) return false;
+    const Vec3d qv = cross(tv, e1);
+    const double bv = dot(d, qv) * inv;
+    if (bv < -1e-9 || bu + bv > 1 + 1e-9) return false;
+    const double s = dot(e2, qv) * inv;
+    return s >= 0 && s <= 1 - 1e-7;
+  };
+  std::vector<std::uint32_t> seen;
+  for (std::uint32_t v = 0; v < n; ++v) {
+    const Vec3d q = vertex_at(positions, v);
+    const double t = dot(sub(q, axis.from), u) / length;
+    EXPECT_TRUE(t > 0.001 && t < 0.999) << "the axis must run past the mesh";
+    const double foot_t = t * length;
+    const Vec3d foot{axis.from[0] + u[0] * foot_t, axis.from[1] + u[1] * foot_t,
+                     axis.from[2] + u[2] * foot_t};
+    const Vec3d d = sub(q, foot);
+    bool visible = norm(d) <= 1e-9 * length;
+    if (!visible && dot(d, normal[v]) > 0) {
+      visible = true;
+      for (std::size_t f = 0; f < faces && visible; ++f) visible = !crosses(foot, d, f, v);
+    }
+    if (visible) seen.push_back(v);
+  }
+  return seen;
+}
+
+TEST(TwistAutomatic, SeenVerticesMatchABruteForceSegmentTest) {
+  // Axes through a sphere's poles (triangles around the axis: every angle), off-centre and
+  // tilted through the bunny (angles wrapping past pi, several layers of surface).
+  const Mesh sphere = make_sphere({.radius = 1.0, .subdivisions = 3});
+  const Mesh bunny = test::bunny();
+  const Box3 box = bounding_box(bunny);
+  const Vec3d c = box.centre();
+  const double h = box.max[1] - box.min[1];
+  const std::vector<std::pair<const Mesh*, TwistAxis>> cases = {
+      {&sphere, {{0, 0, -2}, {0, 0, 2}}},
+      {&sphere, {{0.3, -0.2, -2}, {0.1, 0.4, 2}}},
+      {&bunny, {{c[0], box.min[1] - h, c[2]}, {c[0], box.max[1] + h, c[2]}}},
+      {&bunny,
+       {{c[0] - 0.3 * h, box.min[1] - h, c[2] + 0.1 * h},
+        {c[0] + 0.2 * h, box.max[1] + h, c[2] - 0.2 * h}}},
+      {&bunny, {{box.min[0] - h, c[1], c[2]}, {box.max[0] + h, c[1] + 0.3 * h, c[2]}}},
+  };
+  TwistRegionOptions hard;
+  hard.falloff = 0;
+  for (std::size_t k = 0; k < cases.size(); ++k) {
+    const auto& [mesh, axis] = cases[k];
+    const TwistRegion region =
+        twist_region(mesh->positions.data(), mesh->vertex_count(), mesh->triangles, axis, hard);
+    const std::vector<std::uint32_t> expected = seen_by_brute_force(*mesh, axis);
+    EXPECT_GT(expected.size(), mesh->vertex_count() / 10) << k;
+    // The sphere is convex (every vertex seen); the bunny hides part of itself.
+    if (mesh == &bunny) {
+      EXPECT_LT(expected.size(), mesh->vertex_count() * 9 / 10) << k;
+    }
+    EXPECT_EQ(region.vertices, expected) << "case " << k;
+  }
+}
+
 TEST(TwistSeam, DefaultKeepsStretchBelowOneAndAHalfWherePaperModeTears) {
   const Mesh pillar = make_square_pillar();
   const Mesh bunny = test::bunny();
