@@ -475,6 +475,16 @@ Segment candidate_segment(const float* positions, const AxisLine& line, double t
   return {foot, sub(q, foot)};
 }
 
+/// The range of t over a triangle (its corners' least and greatest), widened by 1e-7 x (1 + the
+/// corners' |t|): enough for the rounding of t and for the segment test's slack at triangle
+/// edges (1e-9 of an edge, which in t is at most 1e-9 x the corners' spread of t).
+std::pair<double, double> padded_t_range(const std::uint32_t* corner,
+                                         const std::vector<double>& t) {
+  const double t0 = t[corner[0]], t1 = t[corner[1]], t2 = t[corner[2]];
+  const double pad = 1e-7 * (1 + std::abs(t0) + std::abs(t1) + std::abs(t2));
+  return {std::min({t0, t1, t2}) - pad, std::max({t0, t1, t2}) + pad};
+}
+
 /// The visibility test of the candidates whose foot is their own projection on the axis (t in
 /// [foot_margin, 1 - foot_margin]): each segment runs at right angles to the axis, at the
 /// vertex's axis parameter t and angle phi about the axis, so only a triangle whose t range and
@@ -566,22 +576,31 @@ class RadialVisibility {
   /// The angular range [lo, hi] (radians, lo in [-pi, pi], hi - lo < 2 pi) of triangle f about
   /// the axis, padded; none when it may surround the axis (every angle).
   std::optional<std::pair<double, double>> angular_range(const std::uint32_t* corner) const {
-    double x[3], y[3], a[3], r_min = std::numeric_limits<double>::max(), extent = 0;
+    double x[3], y[3], a[3], extent = 0;
     for (int k = 0; k < 3; ++k) {
       const Planar& p = planar_[corner[k]];
       x[k] = p.x;
       y[k] = p.y;
       a[k] = p.phi;
-      r_min = std::min(r_min, std::sqrt(x[k] * x[k] + y[k] * y[k]));
       extent = std::max(extent, p.extent);
     }
-    // Rounding of the float corners and of the frame moves an angle by about 1e-7 * extent / r.
-    const double pad = 1e-9 + 1e-6 * (extent + line_.length) / std::max(r_min, 1e-300);
-    if (!(pad < 0.5)) return std::nullopt;
     // The axis inside the projected triangle (or on its edge): every angle.
     const double o0 = x[0] * y[1] - x[1] * y[0], o1 = x[1] * y[2] - x[2] * y[1],
                  o2 = x[2] * y[0] - x[0] * y[2];
     if ((o0 >= 0 && o1 >= 0 && o2 >= 0) || (o0 <= 0 && o1 <= 0 && o2 <= 0)) return std::nullopt;
+    // Rounding (of the float corners, the frame, the segment) and the segment test's slack at
+    // triangle edges move a crossing by about 1e-7 x extent, so its angle by that over the
+    // triangle's distance to the axis in projection (its nearest edge's).
+    double near = std::numeric_limits<double>::max();
+    for (int k = 0; k < 3; ++k) {
+      const int j = (k + 1) % 3;
+      const double ex = x[j] - x[k], ey = y[j] - y[k];
+      const double length2 = ex * ex + ey * ey;
+      const double s = length2 > 0 ? std::clamp(-(x[k] * ex + y[k] * ey) / length2, 0.0, 1.0) : 0.0;
+      near = std::min(near, std::hypot(x[k] + s * ex, y[k] + s * ey));
+    }
+    const double pad = 1e-9 + 1e-6 * (extent + line_.length) / std::max(near, 1e-300);
+    if (!(pad < 0.5)) return std::nullopt;
     std::sort(a, a + 3);
     // The arc holding the three directions is the circle less its widest gap.
     const double gaps[3] = {a[1] - a[0], a[2] - a[1], a[0] + 2 * std::numbers::pi - a[2]};
@@ -598,9 +617,7 @@ class RadialVisibility {
   /// Tests triangle f against the vertices of the cells its t and angular ranges cover.
   void test_face(std::uint32_t f, std::vector<char>& blocked) const {
     const std::uint32_t* corner = triangles_.data() + 3 * std::size_t{f};
-    const double t0 = t_[corner[0]], t1 = t_[corner[1]], t2 = t_[corner[2]];
-    const double t_pad = 1e-9 * (1 + std::abs(t0) + std::abs(t1) + std::abs(t2));
-    const double t_min = std::min({t0, t1, t2}) - t_pad, t_max = std::max({t0, t1, t2}) + t_pad;
+    const auto [t_min, t_max] = padded_t_range(corner, t_);
     if (t_max < t_lo_ || t_min > t_hi_) return;
     const long row_lo = row_of(t_min), row_hi = row_of(t_max);
     const auto range = angular_range(corner);
@@ -690,18 +707,14 @@ VisibilityWork visibility_work(const float* positions, const AxisLine& line,
   return work;
 }
 
-/// The faces whose t range meets [lo, hi] (padded for rounding).
+/// The faces whose t range (padded_t_range) meets [lo, hi].
 std::vector<std::uint32_t> faces_in_slab(const std::vector<std::uint32_t>& triangles,
                                          const std::vector<std::uint32_t>& faces,
                                          const std::vector<double>& t, double lo, double hi) {
   std::vector<std::uint32_t> out;
-  const double pad = 1e-9 * (1 + std::abs(lo) + std::abs(hi));
   for (const std::uint32_t f : faces) {
-    const std::uint32_t* c = triangles.data() + 3 * std::size_t{f};
-    if (std::max({t[c[0]], t[c[1]], t[c[2]]}) >= lo - pad &&
-        std::min({t[c[0]], t[c[1]], t[c[2]]}) <= hi + pad) {
-      out.push_back(f);
-    }
+    const auto [t_min, t_max] = padded_t_range(triangles.data() + 3 * std::size_t{f}, t);
+    if (t_max >= lo && t_min <= hi) out.push_back(f);
   }
   return out;
 }
