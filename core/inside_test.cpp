@@ -60,8 +60,9 @@ class RayParity {
     const double cells = std::max({1.0, static_cast<double>(candidates.size()),
                                    0.5 * static_cast<double>(mesh.face_count())});
     const double cell = std::sqrt(height * depth / cells);
-    ny_ = std::clamp<long>(static_cast<long>(height / cell) + 1, 1, 4096);
-    nz_ = std::clamp<long>(static_cast<long>(depth / cell) + 1, 1, 4096);
+    // Clamped as doubles: height / cell can be far beyond a long for a flat box.
+    ny_ = static_cast<long>(std::clamp(std::floor(height / cell) + 1, 1.0, 4096.0));
+    nz_ = static_cast<long>(std::clamp(std::floor(depth / cell) + 1, 1.0, 4096.0));
     inv_y_ = static_cast<double>(ny_) / height;
     inv_z_ = static_cast<double>(nz_) / depth;
     // The points in cell order: those of a cell, and of the cells next to it, side by side.

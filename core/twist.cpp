@@ -530,8 +530,9 @@ class RadialVisibility {
     const double along = std::max((t_hi_ - t_lo_) * line.length, 1e-30);
     const double around = std::max(2 * std::numbers::pi * radius_sum / n, 1e-30);
     const double cell = std::sqrt(along * around / n);
-    rows_ = std::clamp(static_cast<long>(along / cell) + 1, 1L, 1L << 16);
-    columns_ = std::clamp(static_cast<long>(around / cell) + 1, 1L, 1L << 16);
+    // Clamped as doubles: along / cell can be far beyond a long (a thin part near the axis).
+    rows_ = static_cast<long>(std::clamp(std::floor(along / cell) + 1, 1.0, 65536.0));
+    columns_ = static_cast<long>(std::clamp(std::floor(around / cell) + 1, 1.0, 65536.0));
     offsets_ = count_rows(static_cast<std::size_t>(rows_ * columns_), [&](auto&& add) {
       for (const std::uint32_t v : tested) add(cell_of(v));
     });
