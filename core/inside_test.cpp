@@ -30,6 +30,23 @@ int perturbed_orientation(const Kernel::Point_2& a, const Kernel::Point_2& b,
   return b.x() > a.x() ? 1 : (b.x() < a.x() ? -1 : 0);
 }
 
+/// Calls body(begin, end) over [0, count) in chunks of `chunk` items on all cores, reporting
+/// the items done to `progress` after each chunk. A task's range may hold many chunks (TBB
+/// splits ranges only as far as it needs to).
+template <typename Body>
+void for_each_chunk(std::size_t count, std::size_t chunk, const detail::Progress& progress,
+                    Body&& body) {
+  std::atomic<std::size_t> done{0};
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, count, chunk),
+                    [&](const tbb::blocked_range<std::size_t>& range) {
+                      for (std::size_t begin = range.begin(); begin < range.end(); begin += chunk) {
+                        const std::size_t end = std::min(range.end(), begin + chunk);
+                        body(begin, end);
+                        progress.report(done.fetch_add(end - begin) + (end - begin), count);
+                      }
+                    });
+}
+
 /// Triangles a task streams between two progress reports (~1-5 ms).
 constexpr std::size_t triangle_chunk = 16384;
 
@@ -81,17 +98,10 @@ class RayParity {
   /// result[k] = 1 for the points inside, 0 for the others (result: count entries, zeroed).
   void classify(std::uint8_t* result, const detail::Progress& progress) const {
     std::vector<std::uint8_t> parity(slots_.size(), 0);
-    const std::size_t faces = mesh_.face_count();
-    std::atomic<std::size_t> done{0};
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, faces, triangle_chunk),
-                      [&](const tbb::blocked_range<std::size_t>& range) {
-                        for (std::size_t begin = range.begin(); begin < range.end();
-                             begin += triangle_chunk) {
-                          const std::size_t end = std::min(range.end(), begin + triangle_chunk);
-                          for (std::size_t f = begin; f != end; ++f) flip_crossed(f, parity);
-                          progress.report(done.fetch_add(end - begin) + (end - begin), faces);
-                        }
-                      });
+    for_each_chunk(mesh_.face_count(), triangle_chunk, progress,
+                   [&](std::size_t begin, std::size_t end) {
+                     for (std::size_t f = begin; f != end; ++f) flip_crossed(f, parity);
+                   });
     for (std::size_t s = 0; s < slots_.size(); ++s) result[slots_[s].point] = parity[s];
   }
 
@@ -240,19 +250,11 @@ template <typename Classifier>
 std::vector<std::uint8_t> classify(const Classifier& classifier, const double* points,
                                    std::size_t count, const detail::Progress& progress) {
   std::vector<std::uint8_t> result(count, 0);
-  std::atomic<std::size_t> done{0};
-  // A task's range may hold many chunks (TBB splits ranges only as far as it needs to).
-  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, count, classify_chunk),
-                    [&](const tbb::blocked_range<std::size_t>& range) {
-                      for (std::size_t begin = range.begin(); begin < range.end();
-                           begin += classify_chunk) {
-                        const std::size_t end = std::min(range.end(), begin + classify_chunk);
-                        for (std::size_t k = begin; k != end; ++k) {
-                          result[k] = classifier.inside(points + 3 * k) ? 1 : 0;
-                        }
-                        progress.report(done.fetch_add(end - begin) + (end - begin), count);
-                      }
-                    });
+  for_each_chunk(count, classify_chunk, progress, [&](std::size_t begin, std::size_t end) {
+    for (std::size_t k = begin; k != end; ++k) {
+      result[k] = classifier.inside(points + 3 * k) ? 1 : 0;
+    }
+  });
   return result;
 }
 
