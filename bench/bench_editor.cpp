@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "bench_timing.hpp"
 #include "core/editor.hpp"
 #include "core/generate.hpp"
 #include "core/mesh_io.hpp"
@@ -15,11 +16,8 @@
 namespace {
 
 using deformd::Command;
-using Clock = std::chrono::steady_clock;
-
-double ms_since(Clock::time_point start) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
-}
+using deformd::bench::Clock;
+using deformd::bench::ms_since;
 
 double median(std::vector<double> values) {
   std::sort(values.begin(), values.end());

@@ -19,6 +19,7 @@
 #include <string>
 #include <vector>
 
+#include "bench_timing.hpp"
 #include "core/generate.hpp"
 #include "core/inside_test.hpp"
 #include "core/mesh_io.hpp"
@@ -27,11 +28,8 @@
 namespace {
 
 using namespace deformd;
-using Clock = std::chrono::steady_clock;
-
-double ms_since(Clock::time_point start) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
-}
+using bench::Clock;
+using bench::ms_since;
 
 [[noreturn]] void usage() {
   std::fprintf(stderr, "usage: bench_inside [--paper] [--threads N] [--levels L] [MESH ...]\n");

@@ -21,6 +21,7 @@
 #include <string>
 #include <vector>
 
+#include "bench_timing.hpp"
 #include "core/generate.hpp"
 #include "core/mesh_io.hpp"
 #include "core/model.hpp"
@@ -28,11 +29,8 @@
 namespace {
 
 using namespace deformd;
-using Clock = std::chrono::steady_clock;
-
-double ms_since(Clock::time_point start) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
-}
+using bench::Clock;
+using bench::ms_since;
 
 [[noreturn]] void usage() {
   std::fprintf(stderr, "usage: bench_precompute [--sizes N,N,...] [--sequential] [MESH ...]\n");
