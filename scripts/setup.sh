@@ -4,8 +4,8 @@
 #   scripts/setup.sh --browser   also Chromium for the browser tests
 #   scripts/setup.sh --sanitize  also clang, its sanitizer and libFuzzer runtimes and
 #                                llvm-symbolizer (the sanitized build and the fuzz targets)
-#   scripts/setup.sh --services  also the servers the tests start on loopback ports (nginx);
-#                                their packages' own services are not started
+#   scripts/setup.sh --services  also the servers the tests start on loopback ports (nginx,
+#                                PostgreSQL); their packages' own services are not started
 # The options combine.
 # Package lists live here only; the Dockerfile calls this script too.
 set -euo pipefail
@@ -16,7 +16,7 @@ packages=(
   libboost-dev libboost-system-dev libssl-dev openssl zlib1g-dev libtinygltf-dev python3
   libopenmesh-dev nlohmann-json3-dev libflann-dev liblz4-dev
   libcgal-dev libgmp-dev libmpfr-dev libeigen3-dev libtbb-dev
-  libgtest-dev libgmock-dev libbenchmark-dev
+  libgtest-dev libgmock-dev libbenchmark-dev libpq-dev
 )
 # Node.js (>= 20 for the web client's build tools): Debian's packages only where none is installed
 # (an existing Node.js from another source brings its own npm, which Debian's npm conflicts with).
@@ -26,9 +26,9 @@ for option in "$@"; do
   case $option in
     --browser) packages+=(chromium chromium-driver) ;;
     --sanitize) packages+=(clang libclang-rt-14-dev llvm) ;;
-    --services) packages+=(nginx) ;;
+    --services) packages+=(nginx postgresql) ;;
     *)
-      echo "usage: scripts/setup.sh [--browser] [--sanitize]" >&2
+      echo "usage: scripts/setup.sh [--browser] [--sanitize] [--services]" >&2
       exit 2
       ;;
   esac

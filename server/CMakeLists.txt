@@ -20,6 +20,7 @@ add_custom_command(
 
 add_library(deformd_server STATIC
   access.cpp
+  cluster.cpp
   context.cpp
   demo_meshes.cpp
   http_api.cpp
@@ -30,6 +31,8 @@ add_library(deformd_server STATIC
   mesh_store.cpp
   metrics.cpp
   options.cpp
+  pg_connection.cpp
+  pg_store.cpp
   precompute_lane.cpp
   request_id.cpp
   run_command.cpp
@@ -42,10 +45,13 @@ add_library(deformd_server STATIC
   ${DEFORMD_OPENAPI_CPP}
 )
 add_library(deformd::server ALIAS deformd_server)
+# libpq (libpq-dev) for the shared store (pg_store.hpp).
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(LIBPQ REQUIRED IMPORTED_TARGET libpq)
 add_dependencies(deformd_server deformd_testdata)
 target_include_directories(deformd_server PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(deformd_server PUBLIC deformd::protocol deformd::core Boost::system
-  OpenSSL::SSL OpenSSL::Crypto Threads::Threads TBB::tbb ZLIB::ZLIB)
+  OpenSSL::SSL OpenSSL::Crypto Threads::Threads TBB::tbb ZLIB::ZLIB PkgConfig::LIBPQ)
 target_compile_definitions(deformd_server PRIVATE
   DEFORMD_VERSION="${PROJECT_VERSION}"
   DEFORMD_DEFAULT_WEB_ROOT="${CMAKE_SOURCE_DIR}/web_client/dist")

@@ -3,6 +3,8 @@
 #include <cstdio>
 #include <cstdlib>
 
+#include <unistd.h>
+
 namespace deformd::server {
 
 void log_line(const std::string& line) {
@@ -36,6 +38,13 @@ void ServerContext::track(const std::shared_ptr<Closable>& connection) {
   connections_.push_back(connection);
 }
 
+std::string default_instance_name(const ServerOptions& options) {
+  if (!options.instance_name.empty()) return options.instance_name;
+  char host[256] = {};
+  if (::gethostname(host, sizeof host - 1) != 0 || !*host) std::snprintf(host, sizeof host, "host");
+  return std::string(host) + "-" + std::to_string(::getpid());
+}
+
 TokenSources token_sources(const ServerOptions& options) {
   const auto env = [](const char* name) {
     const char* value = std::getenv(name);
@@ -61,13 +70,17 @@ void ServerContext::recheck_access_all() {
   for (const auto& c : live_connections()) c->recheck_access();
 }
 
-std::shared_ptr<MeshStore> ServerContext::make_store(StoredMesh meta) const {
-  if (!data_dir) return nullptr;
+SnapshotPolicy ServerContext::snapshot_policy() const {
   SnapshotPolicy policy;
   policy.commands = options.snapshot_commands;
   policy.bytes = options.snapshot_bytes;
   policy.apply_seconds = options.snapshot_seconds;
-  return std::make_shared<MeshStore>(*data_dir, std::move(meta), policy);
+  return policy;
+}
+
+std::shared_ptr<MeshStore> ServerContext::make_store(StoredMesh meta) const {
+  if (!data_dir) return nullptr;
+  return std::make_shared<DirMeshStore>(*data_dir, std::move(meta), snapshot_policy());
 }
 
 }  // namespace deformd::server

@@ -21,6 +21,7 @@
 #include "server/mesh_registry.hpp"
 #include "server/metrics.hpp"
 #include "server/options.hpp"
+#include "server/pg_store.hpp"
 #include "server/precompute_lane.hpp"
 #include "server/storage.hpp"
 #include "server/watchdog.hpp"
@@ -92,10 +93,14 @@ class ConnectionSlot {
 /// The token sources of `options` and the environment (DEFORMD_TOKEN, DEFORMD_READ_TOKEN).
 TokenSources token_sources(const ServerOptions& options);
 
+/// --instance-name, else "HOST-PID".
+std::string default_instance_name(const ServerOptions& options);
+
 struct ServerContext {
   explicit ServerContext(ServerOptions opts)
       : options(std::move(opts)),
         compute(options.compute_threads),
+        instance_name(default_instance_name(options)),
         registry(options.max_meshes),
         memory(options.max_memory_bytes),
         tokens(token_sources(options)),
@@ -113,8 +118,14 @@ struct ServerContext {
   Journal journal;
   /// Snapshot and cache writes, off the compute threads.
   boost::asio::thread_pool background{1};
-  /// --data-dir opened (Server::start); null with --ephemeral.
+  /// --data-dir opened (Server::start); null with --ephemeral or --store-url.
   std::unique_ptr<DataDir> data_dir;
+  /// --store-url connected (Server::start): this instance is one of a cluster. Null otherwise.
+  std::unique_ptr<PgStore> shared_store;
+  /// --instance-name, or the host name and the process id.
+  std::string instance_name;
+  /// Held while a mesh is claimed from the shared store or given up (cluster.cpp).
+  std::mutex claim_mutex;
   Metrics metrics;
   MeshRegistry registry;
   std::filesystem::path web_root;  ///< empty: the built-in page
@@ -134,6 +145,8 @@ struct ServerContext {
 
   /// A store for the mesh `meta` describes in the data directory; null with --ephemeral.
   std::shared_ptr<MeshStore> make_store(StoredMesh meta) const;
+  /// --snapshot-commands, --snapshot-bytes and --snapshot-seconds.
+  SnapshotPolicy snapshot_policy() const;
 
   /// Registers a live connection (kept weakly) so shutdown can close it.
   void track(const std::shared_ptr<Closable>& connection);

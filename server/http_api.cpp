@@ -18,6 +18,7 @@
 #include "protocol/glb.hpp"
 #include "protocol/messages.hpp"
 #include "protocol/wire_form.hpp"
+#include "server/cluster.hpp"
 #include "server/http_download.hpp"
 #include "server/http_text.hpp"
 #include "server/request_id.hpp"
@@ -207,11 +208,58 @@ StoredMesh upload_record(const std::string& id, MeshFormat format, const std::st
   return meta;
 }
 
+/// An upload in a cluster (read and checked): stored in the shared store (201 promises it is
+/// committed). A PUT, which the proxy routed here by its id, is claimed at once (its precompute
+/// starts here); a POST's mesh is loaded by the instance that gets the first request for it.
+void share_upload(ServerContext& context, const StoredMesh& meta, const std::string& body,
+                  bool put, unsigned v, const Respond& respond) {
+  StoredMesh existing;
+  bool created = false;
+  try {
+    created = context.shared_store->create_mesh(meta, body, &existing);
+  } catch (const std::exception& e) {
+    log_line(std::string("error: upload ") + meta.id + " not stored: " + e.what());
+    return respond(error_response(
+        protocol::make_error(storage_failed,
+                             std::string("the upload could not be stored: ") + e.what()),
+        v));
+  }
+  if (!created && existing.fingerprint != meta.fingerprint) {
+    return respond(error_response(
+        protocol::make_error(sc::mesh_exists,
+                             "mesh " + meta.id + " exists with other content; DELETE it first"),
+        v));
+  }
+  log_line("mesh " + meta.id + " uploaded to the shared store: " + std::to_string(meta.vertices) +
+           " vertices, " + std::to_string(meta.faces) + " faces (" + meta.format + ", " +
+           std::to_string(body.size()) + " bytes)");
+  json summary;
+  if (put) {
+    auto found = find_mesh(context, meta.id);
+    if (!found.ok()) return respond(error_response(found.error(), v));
+    summary = found.value()->summary();
+  } else {
+    protocol::MeshSummary m;
+    m.id = meta.id;
+    m.state = "stored";
+    m.vertices = meta.vertices;
+    m.faces = meta.faces;
+    m.source = meta.source;
+    m.stored = true;
+    summary = protocol::mesh_summary_json(m);
+    summary.erase("clients");
+    summary.erase("control_points");
+  }
+  HttpResponse res = json_response(created ? 201 : 200, summary, v);
+  res.set(http::field::location, "/api/meshes/" + meta.id);
+  respond(std::move(res));
+}
+
 /// Reads an upload's mesh, registers it, stores it (201 promises the file is fsync'd in the data
 /// directory) and starts its precompute. Runs on the upload lane.
 void store_upload(ServerContext& context, const std::string& id, MeshFormat format,
                   const ModelOptions& options, std::uint64_t fingerprint, const std::string& body,
-                  unsigned v, const Respond& respond) {
+                  bool put, unsigned v, const Respond& respond) {
   const auto start = std::chrono::steady_clock::now();
   protocol::Result<Mesh> read = read_upload(context, id, format, body);
   if (!read.ok()) return respond(error_response(read.error(), v));
@@ -219,6 +267,7 @@ void store_upload(ServerContext& context, const std::string& id, MeshFormat form
   const double load_ms =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
   const StoredMesh meta = upload_record(id, format, body, fingerprint, mesh, options);
+  if (context.shared_store) return share_upload(context, meta, body, put, v, respond);
   auto store = context.make_store(meta);
   auto entry = std::make_shared<MeshEntry>(context, id, "upload", fingerprint, mesh.vertex_count(),
                                            mesh.face_count(), store);
@@ -335,7 +384,8 @@ void upload(ServerContext& context, HttpRequest&& req, std::optional<std::string
         "the server holds --max-meshes " + std::to_string(context.options.max_meshes)));
   }
   const std::string id = put_id ? *put_id : context.registry.new_id();
-  context.uploads.post(id, [&context, id, format = format.value(),
+  const bool put = put_id.has_value();
+  context.uploads.post(id, [&context, id, put, format = format.value(),
                             options = std::move(options).value(), fingerprint,
                             body = std::make_shared<std::string>(std::move(req.body())), v,
                             respond = std::move(respond)](bool stopping) {
@@ -343,7 +393,7 @@ void upload(ServerContext& context, HttpRequest&& req, std::optional<std::string
       return respond(error_response(protocol::make_error(ec::busy, "the server is stopping"), v));
     }
     try {
-      store_upload(context, id, format, options, fingerprint, *body, v, respond);
+      store_upload(context, id, format, options, fingerprint, *body, put, v, respond);
     } catch (const std::exception& e) {
       log_line("error: upload " + id + " failed: " + e.what());
       respond(error_response(
@@ -505,6 +555,7 @@ unsigned http_status_of(std::string_view code) {
                                                                      {"too_many_connections", 503},
                                                                      {"busy", 503},
                                                                      {"storage_failed", 503},
+                                                                     {"mesh_moved", 503},
                                                                      {"method_not_allowed", 405},
                                                                      {"unauthorized", 401},
                                                                      {"forbidden", 403},
@@ -710,7 +761,12 @@ std::string mesh_memory_metrics(const MeshRegistry& registry) {
   std::string vertices =
       "# HELP deformd_mesh_vertices Vertices of a ready mesh.\n"
       "# TYPE deformd_mesh_vertices gauge\n";
+  std::string commands =
+      "# HELP deformd_mesh_commands_total Commands a held mesh applied here (since this "
+      "instance began to serve it).\n# TYPE deformd_mesh_commands_total counter\n";
   for (const auto& entry : registry.list()) {
+    commands += "deformd_mesh_commands_total{mesh=\"" + entry->id() + "\"} " +
+                std::to_string(entry->commands_ok()) + "\n";
     const std::optional<MeshEntry::Memory> memory = entry->memory();
     if (!memory) continue;
     // Mesh ids are letters, digits, ., _ and - (is_valid_mesh_id): nothing to escape.
@@ -733,7 +789,7 @@ std::string mesh_memory_metrics(const MeshRegistry& registry) {
              std::to_string(memory->total()) + "\n";
     vertices += "deformd_mesh_vertices" + mesh + "} " + std::to_string(memory->vertices) + "\n";
   }
-  return bytes + vertices;
+  return bytes + vertices + commands;
 }
 
 /// GET /metrics: the counters of Metrics, then the memory budget, per-mesh memory, log syncs
@@ -741,6 +797,12 @@ std::string mesh_memory_metrics(const MeshRegistry& registry) {
 void answer_metrics(RouteCall& call) {
   ServerContext& context = call.context;
   std::string text = context.metrics.render(context.registry.count_by_state());
+  if (context.shared_store) {
+    text +=
+        "# HELP deformd_instance_info This instance of a cluster (--instance-name).\n"
+        "# TYPE deformd_instance_info gauge\ndeformd_instance_info{instance=\"" +
+        context.instance_name + "\"} 1\n";
+  }
   text +=
       "# HELP deformd_memory_budget_bytes --max-memory: what meshes, history and send "
       "queues may use.\n# TYPE deformd_memory_budget_bytes gauge\n";
@@ -779,8 +841,12 @@ void answer_ws_without_upgrade(RouteCall& call) {
 
 /// GET /api/meshes: every mesh's summary.
 void list_meshes(RouteCall& call) {
-  json meshes = json::array();
-  for (const auto& entry : call.context.registry.list()) meshes.push_back(entry->summary());
+  json meshes;
+  try {
+    meshes = mesh_list_json(call.context);
+  } catch (const std::exception& e) {
+    return call.fail(storage_failed, std::string("the shared store failed: ") + e.what());
+  }
   call.respond(json_response(200, {{"meshes", std::move(meshes)}}, call.version()));
 }
 
@@ -794,8 +860,12 @@ void put_mesh(RouteCall& call) {
   upload(call.context, std::move(call.req), call.id, call.query, std::move(call.respond));
 }
 
+std::shared_ptr<MeshEntry> find_route_mesh(RouteCall& call);
+
 /// DELETE /api/meshes/{id}: answered 204 once the mesh's files are gone.
 void delete_mesh(RouteCall& call) {
+  // A shared store's mesh is claimed first: its owner deletes it.
+  if (!find_route_mesh(call)) return;
   auto entry = call.context.registry.remove(call.id);
   if (!entry) return call.fail(ec::unknown_mesh, "no mesh " + call.id);
   entry->mark_deleted([id = call.id, v = call.version(),
@@ -808,16 +878,20 @@ void delete_mesh(RouteCall& call) {
   });
 }
 
-/// The mesh of a /api/meshes/{id} route, or nullptr after answering unknown_mesh.
-std::shared_ptr<MeshEntry> find_mesh(RouteCall& call) {
-  auto entry = call.context.registry.find(call.id);
-  if (!entry) call.fail(ec::unknown_mesh, "no mesh " + call.id);
-  return entry;
+/// The mesh of a /api/meshes/{id} route (claimed from a shared store when not held:
+/// cluster.hpp), or nullptr after answering the error.
+std::shared_ptr<MeshEntry> find_route_mesh(RouteCall& call) {
+  auto found = find_mesh(call.context, call.id);
+  if (!found.ok()) {
+    call.respond(error_response(found.error(), call.version()));
+    return nullptr;
+  }
+  return std::move(found).value();
 }
 
 /// GET /api/meshes/{id}: the mesh's details.
 void mesh_details(RouteCall& call) {
-  const auto entry = find_mesh(call);
+  const auto entry = find_route_mesh(call);
   if (!entry) return;
   entry->details([v = call.version(), respond = std::move(call.respond)](json details) {
     respond(json_response(200, details, v));
@@ -826,13 +900,13 @@ void mesh_details(RouteCall& call) {
 
 /// GET /api/meshes/{id}/mesh: a download (export_mesh).
 void download_mesh(RouteCall& call) {
-  if (const auto entry = find_mesh(call))
+  if (const auto entry = find_route_mesh(call))
     export_mesh(entry, call.query, call.req, std::move(call.respond));
 }
 
 /// GET /api/meshes/{id}/history: the edit log as JSON lines.
 void download_history(RouteCall& call) {
-  const auto entry = find_mesh(call);
+  const auto entry = find_route_mesh(call);
   if (!entry) return;
   entry->history([id = call.id, v = call.version(),
                   respond = std::move(call.respond)](protocol::Result<std::string> text) {
@@ -845,7 +919,7 @@ void download_history(RouteCall& call) {
 
 /// POST /api/meshes/{id}/commands.
 void post_mesh_commands(RouteCall& call) {
-  if (const auto entry = find_mesh(call))
+  if (const auto entry = find_route_mesh(call))
     post_commands(call.context, entry, call.req, std::move(call.respond));
 }
 
@@ -964,12 +1038,15 @@ Respond answer_once(ServerContext& context, const HttpRequest& req, std::string 
   if (path.substr(0, 5) == "/api/" || path == "/api") {
     log_head = "http " + std::string(req.method_string()) + " " + protocol::shown(path);
   }
+  // In a cluster every answer names the instance that gave it.
+  std::string instance = context.shared_store ? context.instance_name : std::string();
   return [responded = std::move(responded), head, cors_origin = std::move(cors_origin),
           request_id = std::move(request_id), log_head = std::move(log_head),
-          started = std::chrono::steady_clock::now(),
+          instance = std::move(instance), started = std::chrono::steady_clock::now(),
           respond = std::move(respond)](HttpResponse response) {
     if (responded->exchange(true)) return;
     response.set("X-Request-Id", request_id);
+    if (!instance.empty()) response.set("X-Deformd-Instance", instance);
     if (!log_head.empty()) {
       char ms[32];
       std::snprintf(
@@ -984,7 +1061,7 @@ Respond answer_once(ServerContext& context, const HttpRequest& req, std::string 
       response.set(http::field::access_control_allow_origin, cors_origin);
       response.set(http::field::access_control_expose_headers,
                    "Location, WWW-Authenticate, ETag, Content-Disposition, X-Deformd-Revision, "
-                   "X-Request-Id");
+                   "X-Request-Id, X-Deformd-Instance");
       const std::string vary(response[http::field::vary]);
       response.set(http::field::vary, vary.empty() ? std::string("Origin") : vary + ", Origin");
     }

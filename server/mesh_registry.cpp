@@ -259,6 +259,7 @@ void MeshEntry::become_failed(const std::string& what, bool over, bool storage, 
                                     what);
   }
   if (deleted) return;
+  if (store_) store_->announce("failed");
   log_line("error: mesh " + id_ + " failed to " + stage + ": " + what);
   const json notice = state_json();
   const auto subs = subscribers();
@@ -325,6 +326,7 @@ void MeshEntry::become_ready(std::unique_ptr<MeshEditor> editor, double load_ms,
                   load_ms + t.total_ms());
     log_line(line);
   }
+  if (store_) store_->announce("ready");
   const json notice = state_json();
   for (const auto& s : subscribers()) {
     s->deliver(plain(shared_from_this(), notice, s->wire_form(), false));
@@ -684,6 +686,7 @@ std::optional<protocol::Error> MeshEntry::submit(std::vector<protocol::ParsedCom
                                                  std::shared_ptr<WsSession> origin, BatchDone done,
                                                  std::chrono::steady_clock::time_point received) {
   std::lock_guard lock(mutex_);
+  if (moved_) return protocol::make_error(mesh_moved, "mesh " + id_ + " is served elsewhere now");
   if (deleted_) {
     return protocol::make_error(protocol::error_code::unknown_mesh, "mesh " + id_ + " was deleted");
   }
@@ -729,6 +732,7 @@ void MeshEntry::answer_only(std::vector<Queued>& items, std::vector<json>& repli
       context_.metrics.commands_error.fetch_add(1);
     } else {
       context_.metrics.commands_ok.fetch_add(1);
+      commands_ok_.fetch_add(1);
       context_.metrics.observe_command(seconds_since(q.received));
     }
     if (q.origin) {
@@ -931,6 +935,7 @@ std::function<void()> MeshEntry::batch_publisher(const std::vector<Queued>& item
     }
     for (auto& [s, d] : out) s->deliver(std::move(d));
     context_.metrics.commands_ok.fetch_add(subscribed_ok);
+    commands_ok_.fetch_add(subscribed_ok);
     context_.metrics.commands_error.fetch_add(subscribed_error);
     for (const auto& received : subscribed_received) {
       context_.metrics.observe_command(seconds_since(received));
@@ -948,17 +953,26 @@ void MeshEntry::commit_batch(std::vector<Queued> items, std::vector<json> replie
        replies = std::move(replies)](bool stored) mutable {
         if (stored) return publish();
         // Nothing of the batch is stored: every command that applied is refused.
+        const bool moved = !store_->owned();
         for (std::size_t k = 0; k < items.size(); ++k) {
           if (!replies[k].contains("error")) {
             replies[k] = protocol::error_json(
-                protocol::make_error(
-                    storage_failed,
-                    "mesh " + id_ + ": the command could not be stored; nothing was applied"),
+                moved ? protocol::make_error(mesh_moved, "mesh " + id_ +
+                                                             " is served by another instance "
+                                                             "now; nothing was applied")
+                      : protocol::make_error(storage_failed, "mesh " + id_ +
+                                                                 ": the command could not be "
+                                                                 "stored; nothing was applied"),
                 items[k].parsed.request_id);
           }
         }
         answer_only(items, replies);
-        log_line("error: mesh " + id_ + ": commands could not be stored (fdatasync failed)");
+        if (moved) {
+          log_line("mesh " + id_ + ": another instance holds its lease; it is no longer served here");
+          if (context_.registry.remove_if(id_, self.get())) self->evict("its lease was lost");
+          return;
+        }
+        log_line("error: mesh " + id_ + ": commands could not be stored");
         net::post(strand_, [self] {
           self->needs_restore_ = true;
           self->restore_durable();
@@ -971,8 +985,16 @@ void MeshEntry::drain() {
   std::vector<Queued> items = take_inbox(deleted);
   if (items.empty()) return;
   if (deleted || !editor_) {
-    return refuse_batch(std::move(items), protocol::make_error(protocol::error_code::unknown_mesh,
-                                                               "mesh " + id_ + " was deleted"));
+    bool moved;
+    {
+      std::lock_guard lock(mutex_);
+      moved = moved_;
+    }
+    return refuse_batch(std::move(items),
+                        moved ? protocol::make_error(mesh_moved, "mesh " + id_ +
+                                                                     " is served elsewhere now")
+                              : protocol::make_error(protocol::error_code::unknown_mesh,
+                                                     "mesh " + id_ + " was deleted"));
   }
   if (!restore_durable()) {
     return refuse_batch(
@@ -1121,6 +1143,33 @@ void MeshEntry::mark_deleted(std::function<void(std::optional<protocol::Error>)>
   });
 }
 
+void MeshEntry::evict(const std::string& why) {
+  {
+    std::lock_guard lock(mutex_);
+    if (moved_) return;
+    deleted_ = true;
+    moved_ = true;
+  }
+  log_line("mesh " + id_ + " no longer served here: " + why);
+  net::post(strand_, [self = shared_from_this()] {
+    const auto subs = self->subscribers();
+    {
+      std::lock_guard lock(self->mutex_);
+      self->sessions_.clear();
+    }
+    for (const auto& s : subs) self->send_ordered([s] { s->close_moved(); });
+    {
+      std::lock_guard lock(self->mutex_);
+      if (self->in_lane_) {
+        self->delete_waits_for_lane_ = true;
+        self->delete_after_lane_ = [](std::optional<protocol::Error>) {};
+        return;
+      }
+    }
+    self->finish_delete({});
+  });
+}
+
 void MeshEntry::finish_delete(std::function<void(std::optional<protocol::Error>)> done) {
   {
     // A precompute that was stopped (or never started) ends here: no longer precomputing.
@@ -1132,7 +1181,15 @@ void MeshEntry::finish_delete(std::function<void(std::optional<protocol::Error>)
     }
   }
   std::optional<protocol::Error> error;
-  if (store_) {
+  bool moved;
+  {
+    std::lock_guard lock(mutex_);
+    moved = moved_;
+  }
+  if (store_ && moved) {
+    // Evicted: the store keeps the mesh; the lease goes back once what was applied is stored.
+    send_ordered([store = store_] { store->release(); });
+  } else if (store_) {
     try {
       store_->remove();
     } catch (const std::exception& e) {
@@ -1146,6 +1203,14 @@ void MeshEntry::finish_delete(std::function<void(std::optional<protocol::Error>)
   release_memory();
   trim_heap();
   if (done) send_ordered([done, error] { done(error); });
+}
+
+bool MeshRegistry::remove_if(const std::string& id, const MeshEntry* entry) {
+  std::lock_guard lock(mutex_);
+  const auto it = meshes_.find(id);
+  if (it == meshes_.end() || it->second.get() != entry) return false;
+  meshes_.erase(it);
+  return true;
 }
 
 std::shared_ptr<MeshEntry> MeshRegistry::find(const std::string& id) const {

@@ -2,6 +2,7 @@
 // The meshes a server holds: each with its editor, its place on the compute pool (a strand, so
 // that its commands apply one at a time in order) and the WebSocket sessions that have it open.
 
+#include <atomic>
 #include <chrono>
 #include <cstddef>
 #include <cstdint>
@@ -83,6 +84,9 @@ using BatchDone = std::function<void(std::vector<nlohmann::json>)>;
 
 /// The error of a command that could not be stored (HTTP 503): nothing was applied.
 inline constexpr std::string_view storage_failed = "storage_failed";
+/// The error of a command on a mesh another instance serves now (shared store; HTTP 503): nothing
+/// was applied; a retry through the proxy reaches the new owner.
+inline constexpr std::string_view mesh_moved = "mesh_moved";
 
 class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
  public:
@@ -166,6 +170,16 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   /// tells its sessions and removes its files; then done (if given) with nullopt or the
   /// storage error.
   void mark_deleted(std::function<void(std::optional<protocol::Error>)> done = {});
+  /// This instance stops serving the mesh, which stays stored (a shared store's lease was lost,
+  /// or another instance asked for it): refuses new work with mesh_moved, stops a precompute,
+  /// closes the WebSocket connections that have it open (1012, "mesh moved": they reconnect),
+  /// then gives the lease back once what was applied is stored. The caller has removed it from
+  /// the registry.
+  void evict(const std::string& why);
+  /// Commands this entry applied and answered ok (for /metrics; any thread).
+  std::uint64_t commands_ok() const { return commands_ok_.load(); }
+  /// True while the store still lets this instance serve the mesh.
+  bool owned() const { return !store_ || store_->owned(); }
 
  private:
   /// Replies of one HTTP batch, filled in as its commands are answered.
@@ -279,6 +293,8 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   mutable std::mutex mutex_;  // guards the fields below up to the strand-only ones
   MeshState state_ = MeshState::precomputing;
   bool deleted_ = false;
+  bool moved_ = false;  ///< evicted: deleted_ is set too, but the store keeps the mesh
+  std::atomic<std::uint64_t> commands_ok_{0};
   std::size_t vertices_ = 0, faces_ = 0, control_points_ = 0;
   std::uint64_t revision_ = 0;
   std::size_t pending_ = 0;  ///< commands in the inbox
@@ -328,6 +344,8 @@ class MeshRegistry {
   /// Adds `entry`; fails with mesh_exists / too_many_meshes.
   std::optional<protocol::Error> insert(std::shared_ptr<MeshEntry> entry);
   std::shared_ptr<MeshEntry> remove(const std::string& id);
+  /// Removes `id` when it is `entry`; false when it is not (gone, or another entry now).
+  bool remove_if(const std::string& id, const MeshEntry* entry);
   /// An id not in use, e.g. "m-3fa91c2b0d11".
   std::string new_id() const;
   std::map<std::string, std::size_t> count_by_state() const;

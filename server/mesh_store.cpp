@@ -21,8 +21,6 @@ constexpr std::string_view model_kind = "MODL";
 constexpr std::uint32_t model_version = 1;
 constexpr std::string_view snapshot_kind = "SNAP";
 constexpr std::uint32_t snapshot_version = 1;
-/// How many snapshots a mesh keeps (the newest, and one to fall back on).
-constexpr std::size_t kept_snapshots = 2;
 
 void put_u64(std::string& out, std::uint64_t v) {
   for (int i = 0; i < 8; ++i) out.push_back(static_cast<char>((v >> (8 * i)) & 0xff));
@@ -46,18 +44,67 @@ void truncate_file(const fs::path& path, std::uint64_t size, const StorageFaults
 
 }  // namespace
 
-MeshStore::MeshStore(const DataDir& dir, StoredMesh meta, SnapshotPolicy policy)
-    : dir_(dir), meta_(std::move(meta)), policy_(policy) {}
+std::uint64_t MeshStore::append(std::uint64_t revision, const Command& command,
+                                double apply_seconds) {
+  const std::string record = protocol::encode_log_record(revision, command);
+  const std::uint64_t generation = log_->append(revision, record);
+  ++commands_since_;
+  bytes_since_ += record.size();
+  seconds_since_ += apply_seconds;
+  return generation;
+}
 
-std::optional<DeformationModel> MeshStore::load_model_cache(std::string* why) const {
-  const fs::path path = dir_.mesh_dir(id()) / "model.bin";
-  std::error_code ec;
-  if (!fs::exists(path, ec)) {
-    *why = "no weights cache";
-    return std::nullopt;
+bool MeshStore::snapshot_due() const {
+  return commands_since_ >= policy_.commands || bytes_since_ >= policy_.bytes ||
+         seconds_since_ >= policy_.apply_seconds;
+}
+
+void MeshStore::begin_snapshot(std::uint64_t revision) {
+  commands_since_ = bytes_since_ = 0;
+  seconds_since_ = 0;
+  start_log_after(revision);
+}
+
+void MeshStore::reset_counts(std::size_t replayed) {
+  commands_since_ = replayed;
+  bytes_since_ = 0;
+  seconds_since_ = 0;
+}
+
+Mesh load_demo_mesh(const StoredMesh& meta) {
+  for (auto& demo : demo_meshes()) {
+    if (demo.id == meta.id) return std::move(demo.mesh);
   }
+  throw std::runtime_error("no demo mesh " + meta.id + " in this build");
+}
+
+Mesh read_stored_mesh(const StoredMesh& meta, const std::string& bytes, const std::string& name,
+                      const MeshLimits& limits) {
+  if (bytes.size() != meta.mesh_bytes || protocol::crc32c(bytes) != meta.mesh_crc32c) {
+    throw std::runtime_error(name +
+                             " is not the file the mesh was stored from (its size "
+                             "or CRC-32C differs)");
+  }
+  const auto format = parse_mesh_format(meta.format);
+  if (!format) throw std::runtime_error("unknown mesh format " + meta.format);
+  return read_mesh(bytes, *format, name, limits);
+}
+
+DirMeshStore::DirMeshStore(const DataDir& dir, StoredMesh meta, SnapshotPolicy policy)
+    : MeshStore(std::move(meta), policy), dir_(dir) {}
+
+std::string encode_model_cache(const StoredMesh& meta, const DeformationModel& model) {
+  const std::string key = meta.model_key();
+  std::string payload;
+  put_u64(payload, key.size());
+  payload += key;
+  payload += encode_model(model);
+  return frame_file(model_kind, model_version, payload);
+}
+
+std::optional<DeformationModel> decode_model_cache(const StoredMesh& meta, std::string_view bytes,
+                                                   std::string* why) {
   try {
-    const std::string bytes = read_whole_file(path);
     const auto payload = unframe_file(bytes, model_kind, model_version, why);
     if (!payload) return std::nullopt;
     if (payload->size() < 8) {
@@ -69,7 +116,7 @@ std::optional<DeformationModel> MeshStore::load_model_cache(std::string* why) co
       *why = "truncated key";
       return std::nullopt;
     }
-    if (payload->substr(8, key_length) != meta_.model_key()) {
+    if (payload->substr(8, key_length) != meta.model_key()) {
       *why = "made for another mesh file or other options";
       return std::nullopt;
     }
@@ -80,41 +127,57 @@ std::optional<DeformationModel> MeshStore::load_model_cache(std::string* why) co
   }
 }
 
-void MeshStore::save_model_cache(const DeformationModel& model) const {
-  const std::string key = meta_.model_key();
+std::string encode_snapshot(std::uint64_t revision, std::string_view state) {
   std::string payload;
-  put_u64(payload, key.size());
-  payload += key;
-  payload += encode_model(model);
-  write_file_durably(dir_.mesh_dir(id()) / "model.bin",
-                     frame_file(model_kind, model_version, payload), dir_.faults());
+  payload.reserve(8 + state.size());
+  put_u64(payload, revision);
+  payload += state;
+  return frame_file(snapshot_kind, snapshot_version, payload);
 }
 
-Mesh MeshStore::load_mesh(const MeshLimits& limits) const {
-  if (meta_.source == "demo") {
-    for (auto& demo : demo_meshes()) {
-      if (demo.id == meta_.id) return std::move(demo.mesh);
-    }
-    throw std::runtime_error("no demo mesh " + meta_.id + " in this build");
+std::optional<std::string_view> decode_snapshot(std::string_view bytes, std::uint64_t revision,
+                                                std::string* why) {
+  const auto payload = unframe_file(bytes, snapshot_kind, snapshot_version, why);
+  if (!payload) return std::nullopt;
+  if (payload->size() < 8 || get_u64(*payload) != revision) {
+    *why = "it names another revision";
+    return std::nullopt;
   }
+  return payload->substr(8);
+}
+
+std::optional<DeformationModel> DirMeshStore::load_model_cache(std::string* why) const {
+  const fs::path path = dir_.mesh_dir(id()) / "model.bin";
+  std::error_code ec;
+  if (!fs::exists(path, ec)) {
+    *why = "no weights cache";
+    return std::nullopt;
+  }
+  try {
+    return decode_model_cache(meta_, read_whole_file(path), why);
+  } catch (const std::exception& e) {
+    *why = e.what();
+    return std::nullopt;
+  }
+}
+
+void DirMeshStore::save_model_cache(const DeformationModel& model) const {
+  write_file_durably(dir_.mesh_dir(id()) / "model.bin", encode_model_cache(meta_, model),
+                     dir_.faults());
+}
+
+Mesh DirMeshStore::load_mesh(const MeshLimits& limits) const {
+  if (meta_.source == "demo") return load_demo_mesh(meta_);
   const fs::path path = meta_.source == "upload" ? dir_.mesh_dir(id()) / ("mesh." + meta_.format)
                                                  : fs::path(meta_.mesh_path);
-  const std::string bytes = read_whole_file(path, limits.max_bytes);
-  if (bytes.size() != meta_.mesh_bytes || protocol::crc32c(bytes) != meta_.mesh_crc32c) {
-    throw std::runtime_error(path.string() +
-                             " is not the file the mesh was stored from (its size "
-                             "or CRC-32C differs)");
-  }
-  const auto format = parse_mesh_format(meta_.format);
-  if (!format) throw std::runtime_error("unknown mesh format " + meta_.format);
-  return read_mesh(bytes, *format, path.string(), limits);
+  return read_stored_mesh(meta_, read_whole_file(path, limits.max_bytes), path.string(), limits);
 }
 
-void MeshStore::open_new_log() {
-  log_ = std::make_shared<CommandLog>(dir_.mesh_dir(id()), 0, 0, dir_.faults());
+void DirMeshStore::open_new_log() {
+  log_ = std::make_shared<SegmentLog>(dir_.mesh_dir(id()), 0, 0, dir_.faults());
 }
 
-std::uint64_t MeshStore::load_newest_snapshot(MeshEditor& editor, RecoveryReport& report,
+std::uint64_t DirMeshStore::load_newest_snapshot(MeshEditor& editor, RecoveryReport& report,
                                               bool repair) {
   const MeshFiles files = dir_.list_files(id());
   for (auto it = files.snapshots.rbegin(); it != files.snapshots.rend(); ++it) {
@@ -122,13 +185,10 @@ std::uint64_t MeshStore::load_newest_snapshot(MeshEditor& editor, RecoveryReport
     std::string why;
     try {
       const std::string bytes = read_whole_file(dir_.mesh_dir(id()) / name);
-      const auto payload = unframe_file(bytes, snapshot_kind, snapshot_version, &why);
-      if (payload && payload->size() >= 8 && get_u64(*payload) == *it) {
-        editor.load_state(payload->substr(8));
+      if (const auto state = decode_snapshot(bytes, *it, &why)) {
+        editor.load_state(*state);
         if (editor.revision() == *it) return *it;
         why = "its state is at revision " + std::to_string(editor.revision());
-      } else if (payload) {
-        why = "it names another revision";
       }
     } catch (const std::exception& e) {
       why = e.what();
@@ -143,7 +203,7 @@ std::uint64_t MeshStore::load_newest_snapshot(MeshEditor& editor, RecoveryReport
   return 0;
 }
 
-std::uint64_t MeshStore::replay_from(MeshEditor& editor, std::uint64_t snapshot_revision,
+std::uint64_t DirMeshStore::replay_from(MeshEditor& editor, std::uint64_t snapshot_revision,
                                      RecoveryReport& report, bool repair) {
   const fs::path dir = dir_.mesh_dir(id());
   const MeshFiles files = dir_.list_files(id());
@@ -161,7 +221,7 @@ std::uint64_t MeshStore::replay_from(MeshEditor& editor, std::uint64_t snapshot_
     const fs::path path = dir / name;
     // The current segment: only what is durable (the rest is being cut back).
     std::string bytes = read_whole_file(path);
-    if (!repair && log_ && files.segments[i] == log_->segment()) bytes.resize(log_->durable_size());
+    if (!repair && log_ && files.segments[i] == segments().segment()) bytes.resize(segments().durable_size());
     const bool last = i + 1 == files.segments.size();
     std::size_t pos = 0;
     std::string damage;
@@ -227,55 +287,32 @@ std::uint64_t MeshStore::replay_from(MeshEditor& editor, std::uint64_t snapshot_
     break;
   }
   if (repair) {
-    log_ = std::make_shared<CommandLog>(dir, last_segment, last_size, dir_.faults());
+    log_ = std::make_shared<SegmentLog>(dir, last_segment, last_size, dir_.faults());
   }
   return editor.revision();
 }
 
-RecoveryReport MeshStore::recover(MeshEditor& editor) {
+RecoveryReport DirMeshStore::recover(MeshEditor& editor) {
   RecoveryReport report;
   report.snapshot_revision = load_newest_snapshot(editor, report, true);
   report.revision = replay_from(editor, report.snapshot_revision, report, true);
-  commands_since_ = report.replayed;
-  bytes_since_ = 0;
-  seconds_since_ = 0;
+  reset_counts(report.replayed);
   return report;
 }
 
-void MeshStore::restore_durable(MeshEditor& editor) {
+void DirMeshStore::restore_durable(MeshEditor& editor) {
   RecoveryReport report;
   const std::uint64_t snapshot = load_newest_snapshot(editor, report, false);
   replay_from(editor, snapshot, report, false);
 }
 
-std::uint64_t MeshStore::append(std::uint64_t revision, const Command& command,
-                                double apply_seconds) {
-  const std::string record = protocol::encode_log_record(revision, command);
-  const std::uint64_t generation = log_->append(record);
-  ++commands_since_;
-  bytes_since_ += record.size();
-  seconds_since_ += apply_seconds;
-  return generation;
+void DirMeshStore::start_log_after(std::uint64_t revision) {
+  if (segments().segment() != revision) segments().start_segment(revision);
 }
 
-bool MeshStore::snapshot_due() const {
-  return commands_since_ >= policy_.commands || bytes_since_ >= policy_.bytes ||
-         seconds_since_ >= policy_.apply_seconds;
-}
-
-void MeshStore::begin_snapshot(std::uint64_t revision) {
-  commands_since_ = bytes_since_ = 0;
-  seconds_since_ = 0;
-  if (log_->segment() != revision) log_->start_segment(revision);
-}
-
-void MeshStore::write_snapshot(std::uint64_t revision, std::string_view state) const {
-  std::string payload;
-  payload.reserve(8 + state.size());
-  put_u64(payload, revision);
-  payload += state;
+void DirMeshStore::write_snapshot(std::uint64_t revision, std::string_view state) const {
   write_file_durably(dir_.mesh_dir(id()) / snapshot_name(revision),
-                     frame_file(snapshot_kind, snapshot_version, payload), dir_.faults());
+                     encode_snapshot(revision, state), dir_.faults());
   const MeshFiles files = dir_.list_files(id());
   for (std::size_t i = 0; i + kept_snapshots < files.snapshots.size(); ++i) {
     std::error_code ec;
@@ -283,19 +320,19 @@ void MeshStore::write_snapshot(std::uint64_t revision, std::string_view state) c
   }
 }
 
-std::string MeshStore::history() const {
+std::string DirMeshStore::history() const {
   const MeshFiles files = dir_.list_files(id());
   std::string out;
   for (const std::uint64_t segment : files.segments) {
     std::string bytes = read_whole_file(dir_.mesh_dir(id()) / segment_name(segment));
-    if (log_ && segment == log_->segment())
-      bytes.resize(std::min<std::size_t>(bytes.size(), log_->durable_size()));
+    if (log_ && segment == segments().segment())
+      bytes.resize(std::min<std::size_t>(bytes.size(), segments().durable_size()));
     out += bytes;
   }
   return out;
 }
 
-void MeshStore::remove() const {
+void DirMeshStore::remove() const {
   dir_.remove_mesh(id());
 }
 

@@ -95,6 +95,9 @@ const ServerOptionSpec table[] = {
      DEFORMD_FIELD(snapshot_bytes)},
     {"--snapshot-seconds", "S", "or S seconds spent applying them", Kind::number, 0.001, unbounded,
      true, "", DEFORMD_FIELD(snapshot_seconds)},
+    {"--lease-seconds", "S",
+     "with --store-url: a mesh's lease not renewed for S\nseconds may be taken by another "
+     "instance", Kind::number, 0.2, 3600, true, "", DEFORMD_FIELD(lease_seconds)},
 };
 #undef DEFORMD_FIELD
 
@@ -215,7 +218,14 @@ std::string serve_usage() {
          d.data_dir +
          ", created if missing)\n"
          "  --ephemeral               keep nothing on disk (a restart forgets every mesh and "
-         "edit)\n" +
+         "edit)\n"
+         "  --store-url URL           the shared store instead of --data-dir: PostgreSQL "
+         "(libpq URL,\n"
+         "                            e.g. postgresql://USER@HOST:PORT/DB); this instance is "
+         "then one\n"
+         "                            of a cluster behind a proxy (docs/SCALING.md)\n"
+         "  --instance-name NAME      this instance in leases, logs and X-Deformd-Instance\n"
+         "                            (default: HOST-PID)\n" +
          table_help(true, d);
 }
 
@@ -274,7 +284,17 @@ ServerOptions parse_serve_options(const std::vector<std::string>& args) {
       o.tls_key = value();
     } else if (flag == "--data-dir") {
       o.data_dir = value();
+      o.data_dir_given = true;
       if (o.data_dir.empty()) throw std::invalid_argument("--data-dir: empty directory name");
+    } else if (flag == "--store-url") {
+      o.store_url = value();
+      if (o.store_url.empty()) throw std::invalid_argument("--store-url: empty URL");
+    } else if (flag == "--instance-name") {
+      o.instance_name = value();
+      if (o.instance_name.empty() || o.instance_name.size() > 64 ||
+          o.instance_name.find_first_of(" \t\r\n\"\\") != std::string::npos) {
+        throw std::invalid_argument("--instance-name: 1-64 characters, no spaces or quotes");
+      }
     } else if (flag == "--ephemeral") {
       if (joined) throw std::invalid_argument("--ephemeral takes no value");
       o.ephemeral = true;
@@ -287,6 +307,9 @@ ServerOptions parse_serve_options(const std::vector<std::string>& args) {
   }
   if (o.tls_cert.empty() != o.tls_key.empty()) {
     throw std::invalid_argument("--tls-cert and --tls-key go together");
+  }
+  if (!o.store_url.empty() && (o.ephemeral || o.data_dir_given)) {
+    throw std::invalid_argument("--store-url replaces --data-dir and --ephemeral");
   }
   return o;
 }

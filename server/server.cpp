@@ -18,6 +18,8 @@
 #include "protocol/crc32c.hpp"
 #include "protocol/frames.hpp"
 #include "protocol/messages.hpp"
+#include "protocol/number_text.hpp"
+#include "server/cluster.hpp"
 #include "server/context.hpp"
 #include "server/demo_meshes.hpp"
 #include "server/http_session.hpp"
@@ -90,6 +92,7 @@ struct Loaded {
   std::optional<Mesh> mesh;  ///< parsed (not needed when a stored copy of it is restored)
   StoredMesh meta;           ///< what the data directory would store about it
   double load_ms = 0;
+  std::string bytes;  ///< a --mesh file's bytes, for the shared store (--store-url) only
 };
 
 std::vector<Loaded> command_line_meshes(const ServerContext& c) {
@@ -99,7 +102,7 @@ std::vector<Loaded> command_line_meshes(const ServerContext& c) {
   base.options = protocol::model_option_values(o.model);
   if (o.mesh_files.empty()) {
     for (auto& demo : demo_meshes()) {
-      Loaded l{demo.id, "demo", std::move(demo.mesh), base, 0};
+      Loaded l{demo.id, "demo", std::move(demo.mesh), base, 0, {}};
       const Mesh& m = *l.mesh;
       const std::string_view p(reinterpret_cast<const char*>(m.positions.data()),
                                m.positions.size() * sizeof(float));
@@ -124,7 +127,7 @@ std::vector<Loaded> command_line_meshes(const ServerContext& c) {
       } catch (const StorageError& e) {
         throw std::runtime_error(std::string("--mesh ") + e.what());
       }
-      Loaded l{"", "file", std::nullopt, base, 0};
+      Loaded l{"", "file", std::nullopt, base, 0, {}};
       l.meta.format = mesh_format_name(*format);
       l.meta.mesh_path = fs::absolute(path).lexically_normal().string();
       l.meta.mesh_crc32c = protocol::crc32c(bytes);
@@ -148,6 +151,7 @@ std::vector<Loaded> command_line_meshes(const ServerContext& c) {
         }
       }
       if (!stored_same) l.mesh = read_mesh(bytes, *format, path, limits);
+      if (!o.store_url.empty()) l.bytes = std::move(bytes);
       l.load_ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
       loaded.push_back(std::move(l));
     }
@@ -163,24 +167,35 @@ std::vector<Loaded> command_line_meshes(const ServerContext& c) {
   return loaded;
 }
 
-/// Model options from what a data directory stored (model_option_values).
-ModelOptions stored_options(const StoredMesh& meta) {
-  ModelOptions options;
-  for (const auto& [name, value] : meta.options) {
-    if (auto problem = protocol::set_model_option(options, name, value)) {
-      throw StorageError("mesh " + meta.id + ": stored option " + *problem);
-    }
-  }
-  return options;
-}
-
 /// Starts serving the command line's meshes (or the demo meshes) and every stored mesh: a
 /// stored mesh is restored; a command-line mesh whose stored copy has other content or options
 /// puts that copy aside and starts anew. A stored mesh that cannot be read is logged and left
 /// alone: it never stops the server from starting.
+/// With a shared store: the command line's meshes are stored unless a mesh of that id is (the
+/// stored one stays: the cluster's instances may have been started with other flags); none is
+/// loaded here: a mesh is loaded by the instance that gets the first request for it.
+void store_meshes(ServerContext& c, std::vector<Loaded> loaded) {
+  for (Loaded& l : loaded) {
+    if (l.mesh) {
+      l.meta.vertices = l.mesh->vertex_count();
+      l.meta.faces = l.mesh->face_count();
+    }
+    StoredMesh existing;
+    if (c.shared_store->create_mesh(l.meta, l.bytes, &existing)) {
+      log_line("mesh " + l.id + ": stored in the shared store (" + l.source + ")");
+    } else if (existing.model_key() != l.meta.model_key() || existing.source != l.source) {
+      log_line("warning: the shared store's mesh " + l.id + " has other content or options than " +
+               (l.source == "file" ? "--mesh " + l.meta.mesh_path
+                                   : std::string("the demo mesh")) +
+               "; the stored one is served");
+    }
+  }
+}
+
 void load_meshes(ServerContext& c) {
   const ServerOptions& o = c.options;
   std::vector<Loaded> loaded = command_line_meshes(c);
+  if (c.shared_store) return store_meshes(c, std::move(loaded));
   std::vector<std::string> restore;
   if (c.data_dir) restore = c.data_dir->stored_ids();
   for (Loaded& l : loaded) {
@@ -261,7 +276,19 @@ void Server::start() {
     c.web_root = DEFORMD_DEFAULT_WEB_ROOT;
   }
 
-  if (!o.ephemeral) {
+  if (!o.store_url.empty()) {
+    SharedStoreOptions store;
+    store.url = o.store_url;
+    store.instance = c.instance_name;
+    store.lease_seconds = o.lease_seconds;
+    try {
+      c.shared_store = std::make_unique<PgStore>(store);
+    } catch (const StorageError& e) {
+      throw std::runtime_error(std::string("--store-url: ") + e.what());
+    }
+    log_line("shared store: PostgreSQL; this instance is " + c.instance_name + ", leases of " +
+             protocol::number_text(o.lease_seconds) + " s");
+  } else if (!o.ephemeral) {
     StorageFaults faults;
     if (const char* fault = std::getenv("DEFORMD_TEST_STORAGE_FAULT"); fault && *fault) {
       faults.path = fault;
@@ -274,6 +301,7 @@ void Server::start() {
     log_line("--ephemeral: nothing is stored; a restart forgets every mesh and edit");
   }
   load_meshes(c);
+  if (c.shared_store) start_cluster(c);
 
   net::ip::tcp::endpoint endpoint;
   try {

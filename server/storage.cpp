@@ -270,26 +270,50 @@ std::vector<std::string> DataDir::stored_ids() const {
   return ids;
 }
 
+std::string stored_mesh_json(const StoredMesh& meta) {
+  json options = json::object();
+  for (const auto& [name, value] : meta.options) options[name] = value;
+  char fingerprint[32];
+  std::snprintf(fingerprint, sizeof fingerprint, "%016llx",
+                static_cast<unsigned long long>(meta.fingerprint));
+  const json j{{"format_version", 1},
+               {"id", meta.id},
+               {"source", meta.source},
+               {"format", meta.format},
+               {"mesh_path", meta.mesh_path},
+               {"mesh_crc32c", meta.mesh_crc32c},
+               {"mesh_bytes", meta.mesh_bytes},
+               {"fingerprint", fingerprint},
+               {"vertices", meta.vertices},
+               {"faces", meta.faces},
+               {"options", options}};
+  return j.dump(2) + "\n";
+}
+
+StoredMesh parse_stored_mesh(std::string_view text, const std::string& id) {
+  const json j = json::parse(text);
+  StoredMesh meta;
+  meta.id = j.at("id").get<std::string>();
+  meta.source = j.at("source").get<std::string>();
+  meta.format = j.at("format").get<std::string>();
+  meta.mesh_path = j.value("mesh_path", std::string());
+  meta.mesh_crc32c = j.at("mesh_crc32c").get<std::uint32_t>();
+  meta.mesh_bytes = j.at("mesh_bytes").get<std::uint64_t>();
+  meta.fingerprint = std::stoull(j.at("fingerprint").get<std::string>(), nullptr, 16);
+  meta.vertices = j.at("vertices").get<std::uint64_t>();
+  meta.faces = j.at("faces").get<std::uint64_t>();
+  for (const auto& [name, value] : j.at("options").items()) {
+    meta.options.emplace_back(name, value.get<std::string>());
+  }
+  if (meta.id != id) throw std::runtime_error("its id is " + meta.id);
+  return meta;
+}
+
 StoredMesh DataDir::read_meta(const std::string& id) const {
   const fs::path path = mesh_dir(id) / "meta.json";
   const std::string text = read_whole_file(path, 1 << 20);
   try {
-    const json j = json::parse(text);
-    StoredMesh meta;
-    meta.id = j.at("id").get<std::string>();
-    meta.source = j.at("source").get<std::string>();
-    meta.format = j.at("format").get<std::string>();
-    meta.mesh_path = j.value("mesh_path", std::string());
-    meta.mesh_crc32c = j.at("mesh_crc32c").get<std::uint32_t>();
-    meta.mesh_bytes = j.at("mesh_bytes").get<std::uint64_t>();
-    meta.fingerprint = std::stoull(j.at("fingerprint").get<std::string>(), nullptr, 16);
-    meta.vertices = j.at("vertices").get<std::uint64_t>();
-    meta.faces = j.at("faces").get<std::uint64_t>();
-    for (const auto& [name, value] : j.at("options").items()) {
-      meta.options.emplace_back(name, value.get<std::string>());
-    }
-    if (meta.id != id) throw std::runtime_error("its id is " + meta.id);
-    return meta;
+    return parse_stored_mesh(text, id);
   } catch (const std::exception& e) {
     throw StorageError(path.string() + ": " + e.what());
   }
@@ -304,23 +328,7 @@ void DataDir::create_mesh(const StoredMesh& meta, std::string_view upload_bytes)
     throw StorageError("cannot create " + temporary.string() + ": " + ec.message());
   }
   try {
-    json options = json::object();
-    for (const auto& [name, value] : meta.options) options[name] = value;
-    char fingerprint[32];
-    std::snprintf(fingerprint, sizeof fingerprint, "%016llx",
-                  static_cast<unsigned long long>(meta.fingerprint));
-    const json j{{"format_version", 1},
-                 {"id", meta.id},
-                 {"source", meta.source},
-                 {"format", meta.format},
-                 {"mesh_path", meta.mesh_path},
-                 {"mesh_crc32c", meta.mesh_crc32c},
-                 {"mesh_bytes", meta.mesh_bytes},
-                 {"fingerprint", fingerprint},
-                 {"vertices", meta.vertices},
-                 {"faces", meta.faces},
-                 {"options", options}};
-    write_file_durably(temporary / "meta.json", j.dump(2) + "\n", faults_);
+    write_file_durably(temporary / "meta.json", stored_mesh_json(meta), faults_);
     if (!upload_bytes.empty()) {
       write_file_durably(temporary / ("mesh." + meta.format), upload_bytes, faults_);
     }
@@ -398,13 +406,13 @@ std::shared_ptr<FileHandle> open_segment(const fs::path& path, std::uint64_t siz
 
 }  // namespace
 
-CommandLog::CommandLog(fs::path dir, std::uint64_t segment, std::uint64_t size,
+SegmentLog::SegmentLog(fs::path dir, std::uint64_t segment, std::uint64_t size,
                        const StorageFaults& faults)
     : dir_(std::move(dir)), faults_(faults), segment_(segment), written_(size), durable_(size) {
   file_ = open_segment(dir_ / segment_name(segment), size);
 }
 
-std::uint64_t CommandLog::append(std::string_view record) {
+std::uint64_t SegmentLog::append(std::uint64_t, std::string_view record) {
   std::lock_guard lock(mutex_);
   try {
     if (failed_)
@@ -419,12 +427,12 @@ std::uint64_t CommandLog::append(std::string_view record) {
   }
 }
 
-std::uint64_t CommandLog::generation() const {
+std::uint64_t SegmentLog::generation() const {
   std::lock_guard lock(mutex_);
   return generation_;
 }
 
-bool CommandLog::sync() {
+bool SegmentLog::sync() {
   std::shared_ptr<FileHandle> file;
   std::uint64_t upto;
   {
@@ -450,7 +458,7 @@ bool CommandLog::sync() {
   return !failed_;
 }
 
-void CommandLog::start_segment(std::uint64_t revision) {
+void SegmentLog::start_segment(std::uint64_t revision) {
   std::lock_guard lock(mutex_);
   if (failed_) throw StorageError("the command log failed earlier");
   if (durable_ != written_) {
@@ -474,7 +482,7 @@ void CommandLog::start_segment(std::uint64_t revision) {
   written_ = durable_ = 0;
 }
 
-void CommandLog::rollback() {
+void SegmentLog::rollback() {
   std::lock_guard lock(mutex_);
   faults_.check(file_->path());
   if (::ftruncate(file_->fd(), static_cast<off_t>(durable_)) != 0 ||
@@ -487,15 +495,15 @@ void CommandLog::rollback() {
   failed_ = false;
 }
 
-std::uint64_t CommandLog::segment() const {
+std::uint64_t SegmentLog::segment() const {
   std::lock_guard lock(mutex_);
   return segment_;
 }
-std::uint64_t CommandLog::durable_size() const {
+std::uint64_t SegmentLog::durable_size() const {
   std::lock_guard lock(mutex_);
   return durable_;
 }
-std::uint64_t CommandLog::written_size() const {
+std::uint64_t SegmentLog::written_size() const {
   std::lock_guard lock(mutex_);
   return written_;
 }

@@ -77,6 +77,12 @@ struct StoredMesh {
   std::string model_key() const;
 };
 
+/// meta.json's text for `meta`.
+std::string stored_mesh_json(const StoredMesh& meta);
+/// The StoredMesh of meta.json's `text`, which must name `id`. Throws std::exception (nlohmann's
+/// or std::runtime_error) when it does not parse.
+StoredMesh parse_stored_mesh(std::string_view text, const std::string& id);
+
 /// The segments and snapshots of one mesh directory, by revision, ascending.
 struct MeshFiles {
   std::vector<std::uint64_t> segments;   ///< log-R.jsonl: records from revision R + 1
@@ -136,31 +142,44 @@ class FileHandle {
   std::filesystem::path path_;
 };
 
-/// One mesh's command log: appends go to the current segment at once (write(2)); sync()
-/// (fdatasync) makes them durable. After any failure the log is failed: every later sync fails
-/// too, until rollback() cuts the segment back to what was durable. Thread-safe: append,
-/// start_segment and rollback on the mesh's strand, sync on the journal's thread.
+/// One mesh's command log, as the journal sees it: records are appended (in revision order) and
+/// later made durable by sync(). After any failure the log is failed: every later sync fails
+/// too, until rollback() drops what was not durable. Thread-safe: append and rollback on the
+/// mesh's strand, sync on the journal's thread. Implementations: SegmentLog (a data directory's
+/// files) and the shared store's (pg_store.hpp).
 class CommandLog {
  public:
-  /// Opens DIR/log-`segment`.jsonl for appending; its first `size` bytes are durable.
-  CommandLog(std::filesystem::path dir, std::uint64_t segment, std::uint64_t size,
-             const StorageFaults& faults);
-
-  /// Appends one record (whole, or fails) and returns the log's generation, which a later
-  /// rollback() changes: a record of an older generation was cut off. Throws StorageError
-  /// (then the log is failed).
-  std::uint64_t append(std::string_view record);
-  std::uint64_t generation() const;
+  virtual ~CommandLog() = default;
+  /// Appends the record of `revision` (whole, or fails) and returns the log's generation, which
+  /// a later rollback() changes: a record of an older generation was dropped. Throws
+  /// StorageError (then the log is failed).
+  virtual std::uint64_t append(std::uint64_t revision, std::string_view record) = 0;
+  virtual std::uint64_t generation() const = 0;
   /// Makes everything appended so far durable. Returns false when this or an earlier
   /// operation failed (logged once by the caller).
-  bool sync();
+  virtual bool sync() = 0;
+  /// After a failure: drops what was not durable and clears the failure. Throws StorageError
+  /// when that fails too (the log stays failed).
+  virtual void rollback() = 0;
+  virtual bool failed() const = 0;
+};
+
+/// A data directory's command log: appends go to the current segment file at once (write(2));
+/// sync() is an fdatasync; rollback() cuts the segment back to its durable size.
+class SegmentLog final : public CommandLog {
+ public:
+  /// Opens DIR/log-`segment`.jsonl for appending; its first `size` bytes are durable.
+  SegmentLog(std::filesystem::path dir, std::uint64_t segment, std::uint64_t size,
+             const StorageFaults& faults);
+
+  std::uint64_t append(std::uint64_t revision, std::string_view record) override;
+  std::uint64_t generation() const override;
+  bool sync() override;
   /// Syncs the current segment and starts log-`revision`.jsonl (the records after `revision`).
   /// Throws StorageError (then the old segment stays current).
   void start_segment(std::uint64_t revision);
-  /// After a failure: truncates the segment to its durable size and clears the failure.
-  /// Throws StorageError when that fails too (the log stays failed).
-  void rollback();
-  bool failed() const { return failed_.load(); }
+  void rollback() override;
+  bool failed() const override { return failed_.load(); }
   std::uint64_t segment() const;
   /// Bytes of the current segment known durable.
   std::uint64_t durable_size() const;

@@ -10,6 +10,7 @@
 #include "protocol/frames.hpp"
 #include "protocol/messages.hpp"
 #include "protocol/server_messages.hpp"
+#include "server/cluster.hpp"
 #include "server/http_session.hpp"
 
 namespace deformd::server {
@@ -107,6 +108,18 @@ void WsSessionOn<Stream>::close_for_shutdown(bool hard) {
     self->close_reason_ = "server stopping";
     if (!hard)
       self->ws_.async_close(websocket::close_code::going_away, [self](beast::error_code) {});
+  });
+}
+
+template <class Stream>
+void WsSessionOn<Stream>::close_moved() {
+  net::post(ws_.get_executor(), [self = self()] {
+    if (self->closed_ || !self->accepted_) return;
+    self->closed_ = true;
+    self->close_reason_ = "its mesh moved to another instance";
+    self->ws_.async_close(
+        websocket::close_reason(websocket::close_code::service_restart, "mesh moved"),
+        [self](beast::error_code) {});
   });
 }
 
@@ -225,8 +238,13 @@ void WsSessionOn<Stream>::handle_session_request(const protocol::SessionRequest&
     hello_reply.limits = hello_limits(o);
     reply_now(protocol::hello_reply_json(hello_reply, request_id));
   } else if (std::holds_alternative<protocol::ListRequest>(request.body)) {
-    json meshes = json::array();
-    for (const auto& entry : context_.registry.list()) meshes.push_back(entry->summary());
+    json meshes;
+    try {
+      meshes = mesh_list_json(context_);
+    } catch (const std::exception& e) {
+      reply_error(storage_failed, std::string("the shared store failed: ") + e.what(), request_id);
+      return;
+    }
     reply_now(protocol::list_reply_json(std::move(meshes), request_id));
   } else if (const auto* open = std::get_if<protocol::OpenRequest>(&request.body)) {
     const std::optional<std::string> name =
@@ -240,11 +258,12 @@ void WsSessionOn<Stream>::handle_session_request(const protocol::SessionRequest&
                   "this connection is bound to mesh " + *url_mesh_ + " by its URL", request_id);
       return;
     }
-    auto entry = context_.registry.find(*name);
-    if (!entry) {
-      reply_error(protocol::error_code::unknown_mesh, "no mesh " + *name, request_id);
+    auto found = find_mesh(context_, *name);
+    if (!found.ok()) {
+      reply_error(found.error().code, found.error().message, request_id);
       return;
     }
+    auto entry = std::move(found).value();
     if (entry->state() == MeshState::failed) {
       reply_error(protocol::session_error_code::not_ready,
                   "mesh " + *name + " failed to precompute", request_id);
@@ -282,14 +301,18 @@ void WsSessionOn<Stream>::handle_command(protocol::CommandMessage message,
                 "this connection is bound to mesh " + *url_mesh_ + " by its URL", request_id);
     return;
   }
-  std::shared_ptr<MeshEntry> target = name ? context_.registry.find(*name) : open_mesh_;
-  if (!name && !target) {
-    reply_error(protocol::session_error_code::no_mesh_open,
-                "no mesh open: send open first or name the mesh in \"mesh\"", request_id);
-    return;
+  std::shared_ptr<MeshEntry> target = open_mesh_;
+  if (name && (!open_mesh_ || open_mesh_->id() != *name)) {
+    auto found = find_mesh(context_, *name);
+    if (!found.ok()) {
+      reply_error(found.error().code, found.error().message, request_id);
+      return;
+    }
+    target = std::move(found).value();
   }
   if (!target) {
-    reply_error(protocol::error_code::unknown_mesh, "no mesh " + *name, request_id);
+    reply_error(protocol::session_error_code::no_mesh_open,
+                "no mesh open: send open first or name the mesh in \"mesh\"", request_id);
     return;
   }
   if (in_flight_ > 0 && target != in_flight_mesh_) {

@@ -38,6 +38,9 @@ class WsSession : public Closable, public std::enable_shared_from_this<WsSession
   explicit WsSession(std::string id) : id_(std::move(id)) {}
   /// Thread-safe: queues what a mesh sends this session.
   virtual void deliver(Delivery delivery) = 0;
+  /// Closes the connection with 1012 (service restart), reason "mesh moved": its mesh is served
+  /// by another instance now, which a reconnect through the proxy reaches.
+  virtual void close_moved() = 0;
   const std::string& session_id() const { return id_; }
   /// The shapes of the JSON it is sent: its protocol version's (v1 until its hello asks for 2).
   /// Thread-safe.
@@ -63,6 +66,7 @@ class WsSessionOn : public WsSession {
   void start(boost::beast::http::request<boost::beast::http::string_body> upgrade);
   void deliver(Delivery delivery) override;
   void close_for_shutdown(bool hard) override;
+  void close_moved() override;
   /// Closes the connection (policy violation) when its token no longer has the role it had.
   void recheck_access() override;
 

@@ -17,6 +17,7 @@ deformd_add_test(test_server_access access_test.cpp RECORDS_REQUESTS LIBS ${DEFO
 deformd_add_test(test_server_tls tls_test.cpp RECORDS_REQUESTS LIBS ${DEFORMD_SERVER_TEST_LIBS} OpenSSL::SSL)
 deformd_add_test(test_server_nginx nginx_test.cpp RECORDS_REQUESTS LIBS ${DEFORMD_SERVER_TEST_LIBS} OpenSSL::SSL)
 deformd_add_test(test_server_durability durability_test.cpp RECORDS_REQUESTS LIBS ${DEFORMD_SERVER_TEST_LIBS})
+deformd_add_test(test_server_cluster cluster_test.cpp RECORDS_REQUESTS LIBS ${DEFORMD_SERVER_TEST_LIBS})
 deformd_add_test(test_server_responsiveness responsiveness_test.cpp RECORDS_REQUESTS LIBS ${DEFORMD_SERVER_TEST_LIBS})
 deformd_add_test(test_server_options options_test.cpp LIBS deformd::server)
 deformd_add_test(test_server_access_rules access_unit_test.cpp LIBS deformd::server)

@@ -308,6 +308,9 @@ export class DeformdClient extends EventTarget {
         this.setMeshState_({ state: 'missing', error: { code: error.code, message: error.message } });
       } else if (error.code === 'not_ready') {
         this.setMeshState_({ state: 'failed', error: { code: error.code, message: error.message } });
+      } else if (error.code === 'mesh_moved') {
+        // A cluster's instance that is handing the mesh over: try again (through the proxy).
+        this.socket_?.close(1000, 'mesh moved');
       } else {
         this.emit_('protocolerror', { error });
       }
@@ -329,7 +332,8 @@ export class DeformdClient extends EventTarget {
       if (this.stopped_) return;
     }
     const reason = event?.code === 1001 ? 'the server closed the idle connection'
-      : event?.code === 1009 ? 'a message was too large' : 'connection lost';
+      : event?.code === 1009 ? 'a message was too large'
+        : event?.code === 1012 ? 'the mesh moved to another server' : 'connection lost';
     this.scheduleReconnect_(reason);
   }
 
