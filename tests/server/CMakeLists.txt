@@ -20,6 +20,7 @@ deformd_add_test(test_server_durability durability_test.cpp RECORDS_REQUESTS LIB
 deformd_add_test(test_server_cluster cluster_test.cpp RECORDS_REQUESTS LIBS ${DEFORMD_SERVER_TEST_LIBS})
 deformd_add_test(test_server_responsiveness responsiveness_test.cpp RECORDS_REQUESTS LIBS ${DEFORMD_SERVER_TEST_LIBS})
 deformd_add_test(test_server_options options_test.cpp LIBS deformd::server)
+deformd_add_test(test_server_pg_store pg_store_test.cpp LIBS deformd::server)
 deformd_add_test(test_server_access_rules access_unit_test.cpp LIBS deformd::server)
 deformd_add_test(test_server_http_download http_download_test.cpp LIBS deformd::server)
 deformd_add_test(test_server_request_id request_id_test.cpp LIBS deformd::server)
