@@ -81,6 +81,26 @@ protocol::Result<std::shared_ptr<MeshEntry>> find_mesh(ServerContext& c, const s
   }
 }
 
+std::optional<protocol::Error> delete_stored_mesh(ServerContext& c, const std::string& id) {
+  std::lock_guard claiming(c.claim_mutex);
+  try {
+    if (!c.shared_store->find(id)) {
+      return protocol::make_error(protocol::error_code::unknown_mesh, "no mesh " + id);
+    }
+    const Claim claim = c.shared_store->acquire(id);
+    if (!claim.taken) {
+      return protocol::make_error(mesh_moved, "mesh " + id + " is served by instance " +
+                                                  claim.holder +
+                                                  ", which was asked to hand it over; retry");
+    }
+    c.shared_store->remove_mesh(id);
+    return std::nullopt;
+  } catch (const std::exception& e) {
+    return protocol::make_error(storage_failed,
+                                "mesh " + id + ": the shared store failed: " + e.what());
+  }
+}
+
 nlohmann::json mesh_list_json(ServerContext& c) {
   nlohmann::json meshes = nlohmann::json::array();
   if (!c.shared_store) {

@@ -25,6 +25,11 @@ ModelOptions stored_options(const StoredMesh& meta);
 /// Blocks for the store's round trips when it claims (a few milliseconds on a local network).
 protocol::Result<std::shared_ptr<MeshEntry>> find_mesh(ServerContext& c, const std::string& id);
 
+/// DELETE of a mesh this instance does not hold, with a shared store: removed from the store
+/// when its lease can be taken (without loading it). Errors: unknown_mesh, mesh_moved (another
+/// live instance holds it: it was asked to hand it over), storage_failed. nullopt: removed.
+std::optional<protocol::Error> delete_stored_mesh(ServerContext& c, const std::string& id);
+
 /// GET /api/meshes and the WebSocket list: the held meshes' summaries; with a shared store every
 /// stored mesh (the same through every instance): a held one as its owner last recorded it
 /// ("instance" names the owner), one nobody holds as state "stored". Throws StorageError.

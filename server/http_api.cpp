@@ -860,13 +860,19 @@ void put_mesh(RouteCall& call) {
   upload(call.context, std::move(call.req), call.id, call.query, std::move(call.respond));
 }
 
-std::shared_ptr<MeshEntry> find_route_mesh(RouteCall& call);
-
 /// DELETE /api/meshes/{id}: answered 204 once the mesh's files are gone.
 void delete_mesh(RouteCall& call) {
-  // A shared store's mesh is claimed first: its owner deletes it.
-  if (!find_route_mesh(call)) return;
   auto entry = call.context.registry.remove(call.id);
+  if (!entry && call.context.shared_store) {
+    // Not held here: removed from the store under its lease, without loading it.
+    if (auto error = delete_stored_mesh(call.context, call.id)) {
+      return call.respond(error_response(*error, call.version()));
+    }
+    log_line("mesh " + call.id + " deleted from the shared store");
+    HttpResponse res{http::status::no_content, call.version()};
+    res.set(http::field::server, "deformd " DEFORMD_VERSION);
+    return call.respond(std::move(res));
+  }
   if (!entry) return call.fail(ec::unknown_mesh, "no mesh " + call.id);
   entry->mark_deleted([id = call.id, v = call.version(),
                        respond = std::move(call.respond)](std::optional<protocol::Error> e) {

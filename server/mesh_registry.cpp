@@ -583,23 +583,29 @@ void MeshEntry::maybe_snapshot() {
 }
 
 json MeshEntry::metadata_json() const {
+  // The editor's revision, which the poses are of (it may be ahead of the last one published:
+  // what sends this orders it after that revision's commit).
   json j = protocol::mesh_metadata_json(editor_->rest_mesh(), editor_->control_points(),
-                                        last_poses_, editor_->timings(), load_ms_, revision_);
+                                        last_poses_, editor_->timings(), load_ms_,
+                                        editor_->revision());
   j["type"] = "metadata";
   j["mesh"] = id_;
   return j;
 }
 
 void MeshEntry::send_opened(const std::shared_ptr<WsSession>& session, Delivery reply_first) {
-  if (!full_frame_ || full_frame_revision_ != revision_) {
+  // The editor's state now, delivered after its commit: the batches applied before the session
+  // subscribed have no frame for it, those after it start from here.
+  const std::uint64_t revision = editor_->revision();
+  if (!full_frame_ || full_frame_revision_ != revision) {
     full_frame_ =
-        shared_bytes(protocol::encode_positions_frame(id_, revision_, editor_->positions()));
-    full_frame_revision_ = revision_;
+        shared_bytes(protocol::encode_positions_frame(id_, revision, editor_->positions()));
+    full_frame_revision_ = revision;
   }
   Delivery d = std::move(reply_first);
   d.kind = Delivery::Kind::opened;
   d.mesh = shared_from_this();
-  d.revision = d.base_revision = revision_;
+  d.revision = d.base_revision = revision;
   d.items.push_back({shared_message(metadata_json(), session->wire_form()), false, false});
   d.items.push_back({triangles_frame_, true, false});
   d.items.push_back({full_frame_, true, false});
@@ -660,10 +666,14 @@ void MeshEntry::unsubscribe(const WsSession* session) {
 void MeshEntry::request_full_state(std::shared_ptr<WsSession> session) {
   net::post(strand_, [self = shared_from_this(), session = std::move(session)] {
     if (!self->editor_) return;
-    if (!self->full_frame_ || self->full_frame_revision_ != self->revision_) {
+    // The editor's state now: its revision may be ahead of the last one published (commands
+    // applied, their commit queued). send_ordered delivers it after that commit and after the
+    // frames of the revisions before it, so the session goes on from here with the next delta.
+    const std::uint64_t revision = self->editor_->revision();
+    if (!self->full_frame_ || self->full_frame_revision_ != revision) {
       self->full_frame_ = shared_bytes(
-          protocol::encode_positions_frame(self->id_, self->revision_, self->editor_->positions()));
-      self->full_frame_revision_ = self->revision_;
+          protocol::encode_positions_frame(self->id_, revision, self->editor_->positions()));
+      self->full_frame_revision_ = revision;
     }
     json points = json::array();
     for (std::uint32_t j = 0; j < self->last_poses_.size(); ++j) {
@@ -672,9 +682,9 @@ void MeshEntry::request_full_state(std::shared_ptr<WsSession> session) {
     Delivery d;
     d.kind = Delivery::Kind::full_state;
     d.mesh = self;
-    d.revision = d.base_revision = self->revision_;
+    d.revision = d.base_revision = revision;
     d.items.push_back(
-        {shared_message(protocol::state_message_json(self->id_, self->revision_, std::move(points)),
+        {shared_message(protocol::state_message_json(self->id_, revision, std::move(points)),
                         session->wire_form()),
          false, true});
     d.items.push_back({self->full_frame_, true, true});
@@ -1036,6 +1046,7 @@ void MeshEntry::details(std::function<void(json)> done) {
         meta.erase("type");
         meta.erase("mesh");
         j.update(protocol::http_body(std::move(meta)));
+        j["revision"] = self->editor_->revision();  // sent once it is stored, as its poses
       }
     } catch (const std::exception& e) {
       log_line("error: mesh " + self->id_ + ": details failed: " + e.what());

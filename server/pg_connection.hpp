@@ -6,6 +6,7 @@
 #include <libpq-fe.h>
 
 #include <cstdint>
+#include <cstdlib>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -50,6 +51,11 @@ class PgResult {
             static_cast<std::size_t>(PQgetlength(result_.get(), row, column))};
   }
   std::string text(int row, int column) const { return std::string(get(row, column)); }
+  /// Rows an INSERT, UPDATE or DELETE touched.
+  std::uint64_t affected() const {
+    const char* text = PQcmdTuples(result_.get());
+    return text && *text ? std::strtoull(text, nullptr, 10) : 0;
+  }
   /// A cell holding a decimal integer. Throws PgError when it is not one.
   std::int64_t integer(int row, int column) const;
 

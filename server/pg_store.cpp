@@ -25,8 +25,15 @@ CREATE TABLE IF NOT EXISTS deformd.model_cache (
 CREATE TABLE IF NOT EXISTS deformd.snapshots (
   mesh_id text NOT NULL REFERENCES deformd.meshes ON DELETE CASCADE,
   revision bigint NOT NULL,
-  data bytea NOT NULL,
+  parts integer NOT NULL,
+  bytes bigint NOT NULL,
   PRIMARY KEY (mesh_id, revision));
+CREATE TABLE IF NOT EXISTS deformd.snapshot_parts (
+  mesh_id text NOT NULL REFERENCES deformd.meshes ON DELETE CASCADE,
+  revision bigint NOT NULL,
+  part integer NOT NULL,
+  data bytea NOT NULL,
+  PRIMARY KEY (mesh_id, revision, part));
 CREATE TABLE IF NOT EXISTS deformd.commands (
   mesh_id text NOT NULL REFERENCES deformd.meshes ON DELETE CASCADE,
   revision bigint NOT NULL,
@@ -53,6 +60,11 @@ CREATE TABLE IF NOT EXISTS deformd.leases (
   owner_started timestamptz NOT NULL,
   state text NOT NULL DEFAULT 'loading',
   wanted_by text);
+-- Positions and weights compress poorly: stored out of line as they are, not through pglz
+-- (which cost most of a snapshot's write time).
+ALTER TABLE deformd.meshes ALTER COLUMN file SET STORAGE EXTERNAL;
+ALTER TABLE deformd.model_cache ALTER COLUMN data SET STORAGE EXTERNAL;
+ALTER TABLE deformd.snapshot_parts ALTER COLUMN data SET STORAGE EXTERNAL;
 )sql";
 
 /// A lease is live when it has not expired and its holder's session is still connected.
@@ -102,6 +114,9 @@ class PgCommandLog final : public CommandLog {
   }
 
   bool sync() override {
+    // One sync at a time (the journal's, and a snapshot's on the strand): each stores what the
+    // last one left pending.
+    std::lock_guard syncing(sync_mutex_);
     Pending batch;
     {
       std::lock_guard lock(mutex_);
@@ -111,23 +126,19 @@ class PgCommandLog final : public CommandLog {
     }
     bool ok = true, fenced = false;
     try {
+      // One statement, so one round trip and one commit: the lease row is locked (FOR SHARE)
+      // and checked, then the records inserted, or none when the lease is not this epoch's.
       auto db = store_.pool().get();
-      PgTransaction transaction(*db);
-      const PgResult lease = db->exec(
-          "SELECT 1 FROM deformd.leases WHERE mesh_id = $1 AND owner = $2 AND epoch = $3 "
-          "AND expires_at > now() FOR SHARE",
-          {P::text(mesh_), P::text(store_.options().instance), P::text(epoch_)});
-      if (lease.rows() != 1) {
-        fenced = true;
-      } else {
-        db->exec(
-            "INSERT INTO deformd.commands (mesh_id, revision, record, written_by, epoch) "
-            "SELECT $1, $2::bigint + u.n - 1, u.line, $3, $4::bigint "
-            "FROM unnest(string_to_array($5, E'\\n')) WITH ORDINALITY AS u(line, n)",
-            {P::text(mesh_), P::text(std::to_string(batch.first)),
-             P::text(store_.options().instance), P::text(epoch_), P::text(batch.lines)});
-        transaction.commit();
-      }
+      const PgResult inserted = db->exec(
+          "WITH lease AS (SELECT 1 FROM deformd.leases WHERE mesh_id = $1 AND owner = $2 AND "
+          "epoch = $3::bigint AND expires_at > now() FOR SHARE) "
+          "INSERT INTO deformd.commands (mesh_id, revision, record, written_by, epoch) "
+          "SELECT $1, $4::bigint + u.n - 1, u.line, $2, $3::bigint "
+          "FROM unnest(string_to_array($5, E'\\n')) WITH ORDINALITY AS u(line, n) "
+          "WHERE EXISTS (SELECT 1 FROM lease)",
+          {P::text(mesh_), P::text(store_.options().instance), P::text(epoch_),
+           P::text(std::to_string(batch.first)), P::text(batch.lines)});
+      if (inserted.affected() != batch.count) fenced = true;
     } catch (const PgError& e) {
       ok = false;
       fenced = e.unique_violation();  // another instance wrote one of these revisions
@@ -175,6 +186,7 @@ class PgCommandLog final : public CommandLog {
   PgStore& store_;
   const std::string mesh_;
   const std::string epoch_;
+  std::mutex sync_mutex_;
   mutable std::mutex mutex_;
   Pending pending_;
   std::uint64_t durable_ = 0;  ///< the newest revision stored
@@ -285,27 +297,50 @@ class PgMeshStore final : public MeshStore {
 
   void write_snapshot(std::uint64_t revision, std::string_view state) const override {
     const std::string bytes = encode_snapshot(revision, state);
+    const std::string rev = std::to_string(revision);
     auto db = store_.pool().get();
+    // Parts first, each its own commit: commands' commits wait for the WAL written before
+    // them, so a snapshot of many megabytes written at once would hold them up that long.
+    db->exec("DELETE FROM deformd.snapshot_parts WHERE mesh_id = $1 AND revision = $2",
+             {P::text(id()), P::text(rev)});
+    const std::size_t part_bytes = std::max<std::size_t>(1, store_.options().snapshot_part_bytes);
+    const std::size_t parts = (bytes.size() + part_bytes - 1) / part_bytes;
+    for (std::size_t k = 0; k < parts; ++k) {
+      const std::string_view part = std::string_view(bytes).substr(k * part_bytes, part_bytes);
+      db->exec(
+          "INSERT INTO deformd.snapshot_parts (mesh_id, revision, part, data) "
+          "VALUES ($1, $2, $3, $4)",
+          {P::text(id()), P::text(rev), P::text(std::to_string(k)), P::bytes(part)});
+    }
+    // Then its head, which makes it count: only the owner's, and only of a revision that is
+    // stored (the log was flushed first).
     PgTransaction transaction(*db);
-    // Only the owner, and only of a revision that is stored (the log is flushed first).
     const PgResult lease = db->exec(
         "SELECT 1 FROM deformd.leases WHERE mesh_id = $1 AND owner = $2 AND epoch = $3 "
         "AND expires_at > now() AND ($4::bigint = 0 OR EXISTS (SELECT 1 FROM deformd.commands "
         "WHERE mesh_id = $1 AND revision = $4::bigint)) FOR SHARE",
         {P::text(id()), P::text(store_.options().instance), P::text(std::to_string(epoch_)),
-         P::text(std::to_string(revision))});
+         P::text(rev)});
     if (lease.rows() != 1) {
-      throw StorageError("mesh " + id() + ": snapshot of revision " + std::to_string(revision) +
+      throw StorageError("mesh " + id() + ": snapshot of revision " + rev +
                          " not written: the lease is gone or the revision is not stored");
     }
     db->exec(
-        "INSERT INTO deformd.snapshots (mesh_id, revision, data) VALUES ($1, $2, $3) "
-        "ON CONFLICT (mesh_id, revision) DO UPDATE SET data = excluded.data",
-        {P::text(id()), P::text(std::to_string(revision)), P::bytes(bytes)});
+        "INSERT INTO deformd.snapshots (mesh_id, revision, parts, bytes) VALUES ($1, $2, $3, $4) "
+        "ON CONFLICT (mesh_id, revision) DO UPDATE SET parts = excluded.parts, bytes = "
+        "excluded.bytes",
+        {P::text(id()), P::text(rev), P::text(std::to_string(parts)),
+         P::text(std::to_string(bytes.size()))});
     db->exec(
         "DELETE FROM deformd.snapshots WHERE mesh_id = $1 AND revision NOT IN (SELECT revision "
         "FROM deformd.snapshots WHERE mesh_id = $1 ORDER BY revision DESC LIMIT $2)",
         {P::text(id()), P::text(std::to_string(kept_snapshots))});
+    // The parts of dropped snapshots, and of older ones whose head never came.
+    db->exec(
+        "DELETE FROM deformd.snapshot_parts p WHERE p.mesh_id = $1 AND p.revision < $2 AND NOT "
+        "EXISTS (SELECT 1 FROM deformd.snapshots s WHERE s.mesh_id = p.mesh_id AND s.revision "
+        "= p.revision)",
+        {P::text(id()), P::text(rev)});
     transaction.commit();
   }
 
@@ -360,16 +395,19 @@ class PgMeshStore final : public MeshStore {
   std::uint64_t load_newest_snapshot(MeshEditor& editor, RecoveryReport& report) const {
     auto db = store_.pool().get();
     const PgResult revisions = db->exec(
-        "SELECT revision FROM deformd.snapshots WHERE mesh_id = $1 ORDER BY revision DESC",
+        "SELECT revision, parts FROM deformd.snapshots WHERE mesh_id = $1 ORDER BY revision DESC",
         {P::text(id())});
     for (int i = 0; i < revisions.rows(); ++i) {
       const auto revision = static_cast<std::uint64_t>(revisions.integer(i, 0));
+      const auto parts = revisions.integer(i, 1);
       const PgResult r = db->exec(
-          "SELECT data FROM deformd.snapshots WHERE mesh_id = $1 AND revision = $2",
+          "SELECT data FROM deformd.snapshot_parts WHERE mesh_id = $1 AND revision = $2 "
+          "ORDER BY part",
           {P::text(id()), P::text(std::to_string(revision))}, true);
-      std::string why = "gone";
-      if (r.rows() == 1) {
-        const std::string bytes(r.get(0, 0));
+      std::string why = "parts missing";
+      if (r.rows() == parts) {
+        std::string bytes;
+        for (int k = 0; k < r.rows(); ++k) bytes += r.get(k, 0);
         try {
           if (const auto state = decode_snapshot(bytes, revision, &why)) {
             editor.load_state(*state);

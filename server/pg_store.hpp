@@ -4,7 +4,9 @@
 //
 //   deformd.meshes       (id, meta, file)                    meta as meta.json; the mesh file
 //   deformd.model_cache  (mesh_id, data)                     the weights cache (model.bin's bytes)
-//   deformd.snapshots    (mesh_id, revision, data)           the two newest (snapshot-R.bin's)
+//   deformd.snapshots    (mesh_id, revision, parts, bytes)   the two newest snapshots' heads
+//   deformd.snapshot_parts (mesh_id, revision, part, data)   their bytes (snapshot-R.bin's), in
+//                                                            parts (snapshot_part_bytes)
 //   deformd.commands     (mesh_id, revision, record, ...)    PRIMARY KEY (mesh_id, revision)
 //   deformd.commands_aside                                   records a recovery could not apply
 //   deformd.leases       (mesh_id, owner, epoch, expires_at, owner_pid, owner_started, state,
@@ -40,6 +42,9 @@ struct SharedStoreOptions {
   /// A lease not renewed for this long may be taken by another instance. Renewals run every
   /// quarter of it (at most every second).
   double lease_seconds = 10;
+  /// A snapshot is stored in parts of this many bytes, each its own commit (commands' commits
+  /// wait for the WAL written before them: one part at most, not the whole snapshot).
+  std::size_t snapshot_part_bytes = std::size_t{1} << 20;
 };
 
 /// What the mesh list shows of a stored mesh: the same through every instance.

@@ -205,6 +205,42 @@ TEST_F(SharedStore, ALostLeaseFencesItsHolderAndTheKeyRefusesASecondWrite) {
                          protocol::encode_log_record(2, move_to(2, 0.7)));
 }
 
+TEST_F(SharedStore, ASnapshotInManyPartsRestoresTheEditorBitForBit) {
+  SharedStoreOptions options = options_for(pg_, "a", 30);
+  options.snapshot_part_bytes = 1000;  // many parts, the last one short
+  PgStore a(options);
+  const StoredPillar pillar = stored_pillar("s");
+  ASSERT_TRUE(a.create_mesh(pillar.meta, pillar.bytes, nullptr));
+  const Claim claim = a.acquire("s");
+  ASSERT_TRUE(claim.taken);
+  const DeformationModel model =
+      precompute_model(read_mesh(pillar.bytes, MeshFormat::off, "pillar", MeshLimits{}));
+  MeshEditor editor(model);
+  auto store = a.open(pillar.meta, {}, claim.epoch);
+  store->open_new_log();
+  for (std::uint64_t r = 1; r <= 3; ++r) {
+    const Command command = move_to(static_cast<std::uint32_t>(r), 0.2 * double(r));
+    editor.apply(command);
+    store->append(r, command, 0);
+  }
+  store->begin_snapshot(3);  // stores the records first
+  const std::string state = editor.save_state();
+  ASSERT_GT(state.size(), 3 * options.snapshot_part_bytes);
+  store->write_snapshot(3, state);
+  // A later one of an unstored revision is refused; a leftover part of it is ignored.
+  EXPECT_THROW(store->write_snapshot(9, state), StorageError);
+
+  MeshEditor restored(model);
+  auto again = a.open(pillar.meta, {}, claim.epoch);
+  const RecoveryReport report = again->recover(restored);
+  EXPECT_EQ(report.snapshot_revision, 3u);
+  EXPECT_EQ(report.replayed, 0u);
+  EXPECT_TRUE(report.notes.empty()) << report.notes.front();
+  EXPECT_EQ(restored.revision(), 3u);
+  EXPECT_EQ(restored.positions(), editor.positions());
+  EXPECT_EQ(restored.save_state(), state);
+}
+
 TEST_F(SharedStore, ALeaseIsFreeOnceItsHoldersProcessIsKilled) {
   const StoredPillar pillar = stored_pillar("k");
   {
