@@ -8,7 +8,7 @@
 # SECONDS 0 skips the load runs. FAILOVERS: how many times the mesh's owner is killed (default 2,
 # at most instances - 1).
 # Prints, for `deformd load` through the proxy and straight to the mesh's owner (interleaved,
-# twice): command-to-frame latency p50 / p99 with one client dragging at 60 Hz and 15 watching,
+# twice; BENCH_SERVE_FLAGS in the environment: more flags for the instances): command-to-frame latency p50 / p99 with one client dragging at 60 Hz and 15 watching,
 # and with 16 dragging; then, per failover, the time from the owner's SIGKILL to the first
 # command answered through the proxy (the weights cache is in the store), and the new owner.
 set -euo pipefail
@@ -33,7 +33,7 @@ json_field() { python3 -c "import json,sys; d=json.load(sys.stdin); print($1)"; 
 
 mkdir -p "$work/cluster"
 "$here/scripts/cluster.sh" start --dir "$work/cluster" --instances 3 --port 0 --binary "$deformd" \
-  -- --max-connections-per-address 0 >/dev/null 2>"$work/start.log" ||
+  -- --max-connections-per-address 0 ${BENCH_SERVE_FLAGS:-} >/dev/null 2>"$work/start.log" ||
   { cat "$work/start.log" >&2; exit 1; }
 info=$work/cluster/cluster.json
 proxy=$(json_field 'd["proxy_port"]' <"$info")

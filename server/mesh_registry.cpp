@@ -504,9 +504,10 @@ void MeshEntry::run_recovery(const ModelOptions& options) {
       log_line((report.recovered_at ? "error: mesh " : "warning: mesh ") + id_ + ": " + note);
     }
     if (report.replayed > 0 || report.recovered_at) {
-      // Start the next restart from here.
+      // Start the next restart from here (written in the background: the mesh is served
+      // meanwhile).
       store.begin_snapshot(report.revision);
-      store.write_snapshot(report.revision, editor->save_state());
+      write_snapshot_later(report.revision, editor->save_state());
     }
     {
       std::lock_guard lock(mutex_);
@@ -563,20 +564,26 @@ bool MeshEntry::restore_durable() {
   return true;
 }
 
+void MeshEntry::write_snapshot_later(std::uint64_t revision, std::string state) {
+  net::post(context_.background, [store = store_, revision, state = std::move(state)] {
+    const auto start = std::chrono::steady_clock::now();
+    try {
+      store->write_snapshot(revision, state);
+    } catch (const std::exception& e) {
+      log_line(std::string("error: mesh ") + store->id() + ": snapshot " +
+               std::to_string(revision) + " not written: " + e.what());
+    }
+    store->snapshot_written(seconds_since(start));
+  });
+}
+
 void MeshEntry::maybe_snapshot() {
   if (!store_ || !store_->snapshot_due()) return;
   const std::uint64_t revision = editor_->revision();
   try {
     std::string state = editor_->save_state();
     store_->begin_snapshot(revision);
-    net::post(context_.background, [store = store_, revision, state = std::move(state)] {
-      try {
-        store->write_snapshot(revision, state);
-      } catch (const std::exception& e) {
-        log_line(std::string("error: mesh ") + store->id() + ": snapshot " +
-                 std::to_string(revision) + " not written: " + e.what());
-      }
-    });
+    write_snapshot_later(revision, std::move(state));
   } catch (const std::exception& e) {
     log_line(std::string("error: mesh ") + id_ + ": snapshot not started: " + e.what());
   }

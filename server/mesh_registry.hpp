@@ -273,6 +273,9 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   bool restore_durable();
   /// Folds the log into a snapshot when due (strand).
   void maybe_snapshot();
+  /// Writes the snapshot begun at `revision` on the background thread, then tells the store
+  /// how long it took (SnapshotPolicy::write_share).
+  void write_snapshot_later(std::uint64_t revision, std::string state);
   std::vector<std::shared_ptr<WsSession>> subscribers() const;
   /// Charges the editor's history to the budget; over the budget, drops its oldest entries.
   void charge_history();

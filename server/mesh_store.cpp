@@ -55,6 +55,10 @@ std::uint64_t MeshStore::append(std::uint64_t revision, const Command& command,
 }
 
 bool MeshStore::snapshot_due() const {
+  if (writing_.load()) return false;
+  const double since_last =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - begun_).count();
+  if (since_last < min_gap_seconds_.load()) return false;
   return commands_since_ >= policy_.commands || bytes_since_ >= policy_.bytes ||
          seconds_since_ >= policy_.apply_seconds;
 }
@@ -63,6 +67,13 @@ void MeshStore::begin_snapshot(std::uint64_t revision) {
   commands_since_ = bytes_since_ = 0;
   seconds_since_ = 0;
   start_log_after(revision);
+  begun_ = std::chrono::steady_clock::now();
+  writing_ = true;
+}
+
+void MeshStore::snapshot_written(double seconds) {
+  min_gap_seconds_ = policy_.write_share > 0 ? seconds / policy_.write_share : 0;
+  writing_ = false;
 }
 
 void MeshStore::reset_counts(std::size_t replayed) {

@@ -2,6 +2,8 @@
 // A mesh's stored state (MeshStore) and its data-directory form (DirMeshStore): weights cache,
 // command log, snapshots, and recovery from them.
 
+#include <atomic>
+#include <chrono>
 #include <cstdint>
 #include <filesystem>
 #include <memory>
@@ -23,6 +25,11 @@ struct SnapshotPolicy {
   std::size_t commands = 1000;
   std::size_t bytes = std::size_t{8} << 20;
   double apply_seconds = 2.0;
+  /// But snapshots (which hold the undo history: up to --max-history-bytes) take at most this
+  /// share of the time: none while one is being written, and after one took W seconds to
+  /// write, the next one waits W / write_share seconds from its start. Replaying the records
+  /// since the last snapshot then takes at most about that long too.
+  double write_share = 0.1;
 };
 
 /// What recovery found.
@@ -73,8 +80,11 @@ class MeshStore {
   /// True when the policy says the log is due to be folded into a snapshot.
   bool snapshot_due() const;
   /// Starts counting towards the next snapshot, which will be of `revision` (the editor's
-  /// revision now): the records after it go on from here.
+  /// revision now): the records after it go on from here. The snapshot is being written until
+  /// snapshot_written().
   void begin_snapshot(std::uint64_t revision);
+  /// The snapshot begun last was written (or failed) after `seconds` (any thread).
+  void snapshot_written(double seconds);
   /// Stores the snapshot of `revision` durably (any thread), then drops all but the two newest.
   virtual void write_snapshot(std::uint64_t revision, std::string_view state) const = 0;
   /// The whole log as JSON lines (log_record.hpp), only what is durable.
@@ -104,6 +114,9 @@ class MeshStore {
   // Since the last snapshot (strand only).
   std::size_t commands_since_ = 0, bytes_since_ = 0;
   double seconds_since_ = 0;
+  std::chrono::steady_clock::time_point begun_{};  ///< of the last snapshot (strand only)
+  std::atomic<bool> writing_{false};
+  std::atomic<double> min_gap_seconds_{0};  ///< between two snapshots' starts (write_share)
 };
 
 /// How many snapshots a mesh keeps (the newest, and one to fall back on).

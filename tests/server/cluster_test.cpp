@@ -201,7 +201,8 @@ TEST(Cluster, TwelveMeshesEachLandOnOneInstanceAndTheListIsTheSameEverywhere) {
   const std::string body = read_text(write_small_pillar(dir));
   std::map<std::string, std::string> owner;  // mesh -> instance
   for (int k = 0; k < 12; ++k) {
-    const std::string id = "m" + std::to_string(k);
+    std::string id = "m";  // (not "m" + ...: a false -Wrestrict of GCC 12)
+    id += std::to_string(k);
     owner[id] = upload_and_wait(cluster.proxy(), id, body);
     ASSERT_FALSE(owner[id].empty());
   }
@@ -254,6 +255,35 @@ TEST(Cluster, TwelveMeshesEachLandOnOneInstanceAndTheListIsTheSameEverywhere) {
   for (const Instance& i : cluster.instances()) {
     EXPECT_EQ(http_get(i.port, "/api/meshes").body, through_proxy) << i.name;
   }
+
+  // DELETE at an instance that does not hold the mesh: it asks the owner to hand it over
+  // (mesh_moved until then), then removes it from the store.
+  const std::string doomed = "m3";
+  const Instance* elsewhere = nullptr;
+  for (const Instance& i : cluster.instances()) {
+    if (i.name != owner[doomed]) elsewhere = &i;
+  }
+  HttpResult deleted;
+  for (int attempt = 0; attempt < 100; ++attempt) {
+    deleted = http_request(elsewhere->port, http::verb::delete_, "/api/meshes/" + doomed);
+    if (deleted.status != 503) break;
+    EXPECT_EQ(deleted.parsed()["error"]["code"], "mesh_moved") << deleted.body;
+    std::this_thread::sleep_for(50ms);
+  }
+  EXPECT_EQ(deleted.status, 204u) << deleted.body;
+  EXPECT_EQ(http_get(cluster.proxy(), "/api/meshes/" + doomed).status, 404u);
+  EXPECT_EQ(metric_value(http_get(cluster.instance(owner[doomed]).port, "/metrics").body,
+                         "deformd_mesh_commands_total{mesh=\"" + doomed + "\"}"),
+            -1);
+
+  // POST: stored, served by no one until a request reaches the instance the proxy picks.
+  const HttpResult posted =
+      http_request(cluster.proxy(), http::verb::post, "/api/meshes?format=off", body);
+  ASSERT_EQ(posted.status, 201u) << posted.body;
+  EXPECT_EQ(posted.parsed()["state"], "stored");
+  const std::string posted_id = posted.parsed()["id"].get<std::string>();
+  EXPECT_EQ(posted.location, "/api/meshes/" + posted_id);
+  EXPECT_FALSE(wait_ready(cluster.proxy(), posted_id, 30s).empty());
 }
 
 TEST(Cluster, AKilledInstancesMeshesAnswerElsewhereWithEveryAcknowledgedEdit) {
