@@ -255,13 +255,22 @@ TEST(Cluster, TwelveMeshesEachLandOnOneInstanceAndTheListIsTheSameEverywhere) {
   for (const Instance& i : cluster.instances()) {
     EXPECT_EQ(http_get(i.port, "/api/meshes").body, through_proxy) << i.name;
   }
+}
+
+TEST(Cluster, ADeleteAtAnotherInstanceHandsTheMeshOverAndAPostIsLoadedWhereTheProxySendsIt) {
+  Cluster cluster(3, cluster_flags());
+  TempDir dir;
+  const std::string body = read_text(write_small_pillar(dir));
+  const std::string doomed = "doomed";
+  const std::string holder = upload_and_wait(cluster.proxy(), doomed, body);
+  ASSERT_FALSE(holder.empty());
+  ASSERT_EQ(post_until_applied(cluster.proxy(), doomed, move(1, 0.2f), 5s).status, 200u);
 
   // DELETE at an instance that does not hold the mesh: it asks the owner to hand it over
   // (mesh_moved until then), then removes it from the store.
-  const std::string doomed = "m3";
   const Instance* elsewhere = nullptr;
   for (const Instance& i : cluster.instances()) {
-    if (i.name != owner[doomed]) elsewhere = &i;
+    if (i.name != holder) elsewhere = &i;
   }
   HttpResult deleted;
   for (int attempt = 0; attempt < 100; ++attempt) {
@@ -272,9 +281,10 @@ TEST(Cluster, TwelveMeshesEachLandOnOneInstanceAndTheListIsTheSameEverywhere) {
   }
   EXPECT_EQ(deleted.status, 204u) << deleted.body;
   EXPECT_EQ(http_get(cluster.proxy(), "/api/meshes/" + doomed).status, 404u);
-  EXPECT_EQ(metric_value(http_get(cluster.instance(owner[doomed]).port, "/metrics").body,
+  EXPECT_EQ(metric_value(http_get(cluster.instance(holder).port, "/metrics").body,
                          "deformd_mesh_commands_total{mesh=\"" + doomed + "\"}"),
             -1);
+  EXPECT_EQ(cluster.sql("SELECT count(*) FROM deformd.commands WHERE mesh_id = 'doomed'"), "0\n");
 
   // POST: stored, served by no one until a request reaches the instance the proxy picks.
   const HttpResult posted =
