@@ -82,6 +82,22 @@ void MeshStore::reset_counts(std::size_t replayed) {
   seconds_since_ = 0;
 }
 
+std::string replay_record(MeshEditor& editor, const protocol::Result<protocol::LogRecord>& record,
+                          RecoveryReport& report) {
+  if (!record.ok()) return record.error().message;
+  if (record.value().revision != editor.revision() + 1) {
+    return "revision " + std::to_string(record.value().revision) + " after " +
+           std::to_string(editor.revision());
+  }
+  try {
+    editor.apply(record.value().command);
+  } catch (const std::exception& e) {
+    return std::string("it does not apply: ") + e.what();
+  }
+  ++report.replayed;
+  return "";
+}
+
 Mesh load_demo_mesh(const StoredMesh& meta) {
   for (auto& demo : demo_meshes()) {
     if (demo.id == meta.id) return std::move(demo.mesh);
@@ -243,21 +259,10 @@ std::uint64_t DirMeshStore::replay_from(MeshEditor& editor, std::uint64_t snapsh
         break;
       }
       const std::string_view line(bytes.data() + pos, newline - pos);
-      auto record = protocol::decode_log_record(line);
-      if (!record.ok()) {
-        damage = record.error().message;
-      } else if (record.value().revision <= snapshot_revision) {
-        // Before the snapshot: already in the state.
-      } else if (record.value().revision != editor.revision() + 1) {
-        damage = "revision " + std::to_string(record.value().revision) + " after " +
-                 std::to_string(editor.revision());
-      } else {
-        try {
-          editor.apply(record.value().command);
-          ++report.replayed;
-        } catch (const std::exception& e) {
-          damage = std::string("it does not apply: ") + e.what();
-        }
+      const auto record = protocol::decode_log_record(line);
+      // Records before the snapshot are already in the state.
+      if (!record.ok() || record.value().revision > snapshot_revision) {
+        damage = replay_record(editor, record, report);
       }
       if (!damage.empty()) break;
       pos = newline + 1;

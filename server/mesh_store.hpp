@@ -14,6 +14,7 @@
 #include "core/editor.hpp"
 #include "core/mesh_io.hpp"
 #include "core/model.hpp"
+#include "protocol/log_record.hpp"
 #include "server/storage.hpp"
 
 namespace deformd::server {
@@ -134,6 +135,12 @@ std::string encode_snapshot(std::uint64_t revision, std::string_view state);
 /// with *why. The view points into `bytes`.
 std::optional<std::string_view> decode_snapshot(std::string_view bytes, std::uint64_t revision,
                                                 std::string* why);
+
+/// Replays one decoded log record (or its decoding error) on `editor`: it must be the record of
+/// the revision after the editor's, and apply. Returns "" when it applied (and counts it in
+/// report.replayed), else what was wrong with it.
+std::string replay_record(MeshEditor& editor, const protocol::Result<protocol::LogRecord>& record,
+                          RecoveryReport& report);
 
 /// The demo mesh `meta` names (source "demo"). Throws std::runtime_error when this build has none.
 Mesh load_demo_mesh(const StoredMesh& meta);

@@ -251,21 +251,13 @@ class PgMeshStore final : public MeshStore {
         {P::text(id()), P::text(std::to_string(report.snapshot_revision))});
     for (int i = 0; i < rows.rows(); ++i) {
       const auto revision = static_cast<std::uint64_t>(rows.integer(i, 0));
-      std::string damage;
-      auto record = protocol::decode_log_record(rows.get(i, 1));
-      if (!record.ok()) {
-        damage = record.error().message;
-      } else if (revision != editor.revision() + 1 || record.value().revision != revision) {
-        damage = "revision " + std::to_string(revision) + " after " +
-                 std::to_string(editor.revision());
-      } else {
-        try {
-          editor.apply(record.value().command);
-          ++report.replayed;
-        } catch (const std::exception& e) {
-          damage = std::string("it does not apply: ") + e.what();
-        }
-      }
+      const auto record = protocol::decode_log_record(rows.get(i, 1));
+      // The row's key must be the record's own revision.
+      const std::string damage =
+          record.ok() && record.value().revision != revision
+              ? "row " + std::to_string(revision) + " holds the record of revision " +
+                    std::to_string(record.value().revision)
+              : replay_record(editor, record, report);
       if (damage.empty()) continue;
       set_aside_from(*db, revision, damage);
       report.notes.push_back("the record of revision " + std::to_string(revision) + " (" + damage +
@@ -289,9 +281,9 @@ class PgMeshStore final : public MeshStore {
         "revision <= $3 ORDER BY revision",
         {P::text(id()), P::text(std::to_string(snapshot)), P::text(std::to_string(durable))});
     for (int i = 0; i < rows.rows(); ++i) {
-      auto record = protocol::decode_log_record(rows.get(i, 0));
-      if (!record.ok()) throw StorageError("mesh " + id() + ": " + record.error().message);
-      editor.apply(record.value().command);
+      const std::string damage =
+          replay_record(editor, protocol::decode_log_record(rows.get(i, 0)), report);
+      if (!damage.empty()) throw StorageError("mesh " + id() + ": " + damage);
     }
   }
 
