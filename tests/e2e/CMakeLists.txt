@@ -1,6 +1,7 @@
 # Tests of the web client (web_client/):
 #   web_client_unit  its pure parts (frames, normals, tokens, the edits sent again after a
-#                    reconnect, the client against a scripted in-memory server), no server
+#                    reconnect, the client against a scripted in-memory server; transform
+#                    commands, keys, the weights decoder), no server
 #   e2e_client       its protocol client from Node against a real `deformd serve`, without and
 #                    with access tokens (edit, read, none), and the `editor:` line serve prints;
 #                    update commands replayed bit for bit; protocol version 2 and 1 shapes
@@ -12,6 +13,11 @@
 #                    editor; pages of another origin that try to edit (servers without and with
 #                    tokens); the editor with edit, read and no tokens. It saves screenshots in
 #                    test-artifacts/ at the repository root.
+#   e2e_browser_tools  the editor's tools in headless Chromium: transform modes and keys,
+#                    selection, typed and gizmo transforms of several points (one command or
+#                    gesture, bit for bit the API's), Esc, the master's rigid transform, the
+#                    influence view, markers after rotates and twists, camera, layout at 800x600
+#                    and 1280x720, notices, the GLB download.
 #   e2e_browser_restart  the editor in the same Chromium across a server crash: SIGKILL, then
 #                    `deformd serve` again on the same port and --data-dir; the page comes back
 #                    at the same revision, undo and the edit log download work; an
@@ -41,7 +47,8 @@ if(DEFORMD_SANITIZE)
 else()
   add_test(NAME web_client_unit
     COMMAND ${DEFORMD_NODE} --test ${CMAKE_SOURCE_DIR}/web_client/test/unit.test.js
-            ${CMAKE_SOURCE_DIR}/web_client/test/journal.test.js)
+            ${CMAKE_SOURCE_DIR}/web_client/test/journal.test.js
+            ${CMAKE_SOURCE_DIR}/web_client/test/tools.test.js)
   set_tests_properties(web_client_unit PROPERTIES TIMEOUT 60)
 endif()
 
@@ -76,6 +83,14 @@ add_test(NAME e2e_browser
   COMMAND ${DEFORMD_NODE} --test ${CMAKE_CURRENT_SOURCE_DIR}/editor.test.js
   WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
 set_tests_properties(e2e_browser PROPERTIES
+  ENVIRONMENT "DEFORMD_BINARY=$<TARGET_FILE:deformd>;DEFORMD_CHROMIUM=${DEFORMD_CHROMIUM}"
+  FIXTURES_REQUIRED web_client_dist
+  TIMEOUT 300
+  PROCESSORS 2)
+add_test(NAME e2e_browser_tools
+  COMMAND ${DEFORMD_NODE} --test ${CMAKE_CURRENT_SOURCE_DIR}/tools.test.js
+  WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
+set_tests_properties(e2e_browser_tools PROPERTIES
   ENVIRONMENT "DEFORMD_BINARY=$<TARGET_FILE:deformd>;DEFORMD_CHROMIUM=${DEFORMD_CHROMIUM}"
   FIXTURES_REQUIRED web_client_dist
   TIMEOUT 300

@@ -404,7 +404,8 @@ describe('browser editor', { timeout: 240_000 }, () => {
   test('the axis gizmo moves a control point along one axis', async () => {
     const mesh = await ownCopy(PILLAR, 'gizmo-pillar');
     const page = await editorOn(mesh);
-    await page.check('input[name="drag-mode"][value="gizmo"]');
+    assert.equal(await page.isChecked('#show-gizmo'), true, 'the gizmo is on by default');
+    assert.equal(await page.getAttribute('#mode-move', 'aria-pressed'), 'true', 'in move mode');
     const point = await grabbablePoint(page);
     assert.ok(point, 'a control point on screen to select');
     await page.mouse.click(point.x, point.y);
@@ -730,7 +731,7 @@ describe('the editor with access tokens', { timeout: 150_000 }, () => {
     assert.equal(await page.evaluate(() => window.deformd.readOnly()), true);
     assert.equal(await page.evaluate(() => window.deformd.client.role), 'read', 'hello says read');
     for (const selector of ['#undo', '#redo', '#reset', '#twist-angle', '#pick-from', '#pick-to', '#twist-done',
-      '#twist-clear', '#twist-from-x', 'input[name="drag-mode"][value="plane"]', 'input[name="drag-mode"][value="gizmo"]']) {
+      '#twist-clear', '#twist-from-x', '#mode-move', '#mode-rotate', '#mode-scale', '#show-gizmo', '#numeric-apply', '#numeric-move-x']) {
       assert.equal(await page.isDisabled(selector), true, `${selector} is disabled`);
     }
     const stats = await page.evaluate(() => window.deformd.pixelStats());

@@ -54,6 +54,7 @@ const LATENCY_SAMPLES = 64;
  *                                        instead of updates (a connection that fell behind) stands
  *                                        for commands this client was not sent: its `points`
  *                                        event says by 'state'; GET /api/meshes/{id}/history has them.
+ * - `edited`     {op, revision}          this client's own edit was applied (its reply)
  * - `notice`     {message, level}        something the user should know (words, not codes)
  * - `protocolerror` {error}              a server message this client could not use
  */
@@ -205,18 +206,21 @@ export class DeformdClient extends EventTarget {
 
   /**
    * Turns control point `point`'s frame by `angle` radians about `axis` (through the point):
-   * {"op":"rotate","point":12,"axis":[...],"angle":0.5,"id":REQUEST_ID}.
+   * {"op":"rotate","point":12,"axis":[...],"angle":0.5,"id":REQUEST_ID}. With an array of
+   * points and a `pivot` [x,y,z], turns them all about the pivot, positions and frames, in one
+   * command: {"op":"rotate","points":[3,7],"axis":[...],"angle":0.5,"pivot":[...]}.
    */
-  rotate(point, axis, angle, { gesture } = {}) {
-    return this.request(withGesture({ op: 'rotate', point, axis, angle }, gesture));
+  rotate(point, axis, angle, { gesture, pivot } = {}) {
+    return this.request(withGesture({ op: 'rotate', ...pointsField(point), axis, angle, ...pivotField(pivot) }, gesture));
   }
 
   /**
    * Scales control point `point`'s frame by `factor` (a number or [fx, fy, fz]):
-   * {"op":"scale","point":12,"factor":1.2,"id":REQUEST_ID}.
+   * {"op":"scale","point":12,"factor":1.2,"id":REQUEST_ID}; several points about a `pivot` as
+   * rotate().
    */
-  scale(point, factor, { gesture } = {}) {
-    return this.request(withGesture({ op: 'scale', point, factor }, gesture));
+  scale(point, factor, { gesture, pivot } = {}) {
+    return this.request(withGesture({ op: 'scale', ...pointsField(point), factor, ...pivotField(pivot) }, gesture));
   }
 
   /**
@@ -405,7 +409,10 @@ export class DeformdClient extends EventTarget {
       entry.reject(new ProtocolError(error.code ?? 'internal', error.message ?? 'error'));
       return;
     }
-    if (EDIT_OPS.has(entry.message.op)) this.onEditReply_(entry, message);
+    if (EDIT_OPS.has(entry.message.op)) {
+      this.onEditReply_(entry, message);
+      this.emit_('edited', { op: entry.message.op, revision: message.revision });
+    }
     entry.resolve(message);
   }
 
@@ -603,6 +610,14 @@ function wirePoint(p) {
   if (!p || typeof p !== 'object' || p.point !== undefined || p.id === undefined) return p;
   const { id, ...rest } = p;
   return { point: id, ...rest };
+}
+
+function pointsField(point) {
+  return Array.isArray(point) ? { points: [...point] } : { point };
+}
+
+function pivotField(pivot) {
+  return pivot ? { pivot: [...pivot] } : {};
 }
 
 function withGesture(message, gesture) {

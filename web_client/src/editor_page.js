@@ -3,14 +3,25 @@
 // every editing control is disabled.
 
 import { DeformdClient } from './client.js';
-import { LatestStream } from './latest_stream.js';
+import { HelpDialog } from './help_dialog.js';
+import { InfluenceView } from './influence.js';
+import { actionOf, currentLayout, keysFor } from './keymap.js';
 import { describeError, toast } from './messages.js';
+import { TransformTool } from './transform_tool.js';
 import { TwistTool } from './twist_tool.js';
 import { MARKER_KINDS, Viewport } from './viewport.js';
 import { STAGE_WORDS } from './stages.js';
 
+/** The view directions of the view actions (from the mesh towards the camera). */
+const VIEW_DIRECTIONS = {
+  'view-front': [0, 0, 1], 'view-back': [0, 0, -1], 'view-right': [1, 0, 0],
+  'view-left': [-1, 0, 0], 'view-top': [0, 1, 0], 'view-bottom': [0, -1, 0],
+};
+
 const STATUS_WORDS = { idle: '', connecting: 'Connecting…', open: 'Connected', reconnecting: 'Reconnecting…', closed: 'Offline' };
 const CLICK_SLOP_PX = 4;
+// Below this width the panel starts collapsed.
+const NARROW_PX = 900;
 
 export class EditorPage {
   constructor({ meshId, api, access, wsUrl, hooks }) {
@@ -26,13 +37,9 @@ export class EditorPage {
     this.shownPositions = null; // the positions array the viewport draws
     this.markersStale = true;
     this.framed = false;
-    this.drag = null; // {id, gesture, offset, pointerId}
     this.press = null; // pointer down not on a marker: {x, y} to tell clicks from orbits
     this.gestureCount = 0;
-    this.moveStream = new LatestStream(
-      ({ id, to, gesture }) => this.client.move([{ point: id, to }], { gesture }),
-      { onError: (error) => this.reportCommandError_(error) },
-    );
+    this.twisted = false; // a twist changed the surface since the last reset: markers greyed
   }
 
   start() {
@@ -48,8 +55,21 @@ export class EditorPage {
       onError: (error) => this.reportCommandError_(error),
       signal: this.abort.signal,
     });
+    this.transform = new TransformTool({
+      client: this.client,
+      viewport: this.viewport,
+      newGesture: (kind) => this.newGesture_(kind),
+      canEdit: () => this.editable_(),
+      onError: (error) => this.reportCommandError_(error),
+      onHover: (id) => this.setHover_(id),
+      beforeEdit: () => this.twist.endGesture(),
+      onSelect: () => this.influence.refresh(),
+      signal: this.abort.signal,
+    });
+    this.influence = new InfluenceView({ api: this.api, meshId: this.meshId, viewport: this.viewport, client: this.client });
+    this.help = new HelpDialog({ onLayout: () => this.updateKeyTitles_() });
     this.viewport.onFrame(() => {
-      this.moveStream.flush();
+      this.transform.flush();
       this.twist.flush();
     });
     this.bindClient_();
@@ -81,7 +101,10 @@ export class EditorPage {
     clearInterval(this.readoutTimer);
     this.client.close();
     this.twist.dispose();
+    this.transform.dispose();
+    this.influence.dispose();
     this.viewport.dispose();
+    document.body.classList.remove('panel-collapsed');
     this.section.hidden = true;
     document.getElementById('overlay').hidden = true;
     document.getElementById('hover-info').textContent = '';
@@ -101,7 +124,7 @@ export class EditorPage {
       pill.dataset.status = status;
       pill.textContent = status === 'reconnecting' && retryInMs
         ? `Reconnecting in ${Math.max(1, Math.round(retryInMs / 1000))} s…` : STATUS_WORDS[status];
-      if (status !== 'open') this.endDrag_();
+      if (status !== 'open') this.transform.release();
       this.updateButtons_();
     });
     on('connectfailed', () => this.onConnectFailed_());
@@ -121,11 +144,17 @@ export class EditorPage {
     on('points', ({ points }) => {
       if (!this.viewport || this.markersStale) return;
       for (const p of points) { // poses as the server sends them: `point` names the control point
-        if (this.drag?.id === p.point || (this.viewport.gizmoDragging && this.viewport.selected === p.point)) continue;
-        this.viewport.setMarkerPosition(p.point, p.position);
+        if (this.transform.isDragging(p.point)) continue;
+        this.viewport.setMarkerPosition(p.point, p.position, p.frame);
       }
+      this.transform.refreshTyped();
+      this.influence.refresh();
     });
-    on('update', () => this.twist.endGesture()); // another editor's command closed our gesture
+    on('update', ({ commands }) => {
+      this.twist.endGesture(); // another editor's command closed our gesture
+      for (const c of commands) this.noteOp_(c?.op);
+    });
+    on('edited', ({ op }) => this.noteOp_(op));
     on('notice', ({ message, level }) => toast(message, level, 6000));
     on('protocolerror', ({ error }) => {
       console.error('deformd protocol:', error);
@@ -150,7 +179,7 @@ export class EditorPage {
     }
   }
 
-  /** The download links: the current mesh as OBJ and PLY, and its edit log (JSON lines). */
+  /** The download links: the current mesh as OBJ, PLY and GLB, and its edit log (JSON lines). */
   downloads_() {
     const id = this.meshId;
     const mesh = (format) => ({
@@ -160,7 +189,7 @@ export class EditorPage {
       label: `Download the current mesh as ${format.toUpperCase()}`,
       fetch: () => this.api.download(id, format),
     });
-    return [mesh('obj'), mesh('ply'), {
+    return [mesh('obj'), mesh('ply'), mesh('glb'), {
       element: 'download-history',
       url: this.api.historyUrl(id),
       fileName: `${id}-edits.jsonl`,
@@ -208,11 +237,9 @@ export class EditorPage {
     for (const id of ['history-tools', 'drag-tools', 'twist-tools']) document.getElementById(id).disabled = readOnly;
     this.section.classList.toggle('read-only', readOnly);
     if (readOnly) {
-      this.endDrag_();
+      this.transform?.release();
       this.twist?.cancelPick();
-      this.viewport?.setSelected(null);
     }
-    this.viewport?.setGizmoEnabled(!readOnly && this.dragMode_() === 'gizmo');
     if (this.twist) this.updateButtons_();
   }
 
@@ -266,10 +293,23 @@ export class EditorPage {
   }
 
   updateButtons_() {
-    const editable = !this.readOnly && this.client.status === 'open' && this.client.meshState === 'ready' &&
-      Boolean(this.shownPositions);
+    const editable = this.editable_();
     for (const id of ['undo', 'redo', 'reset']) document.getElementById(id).disabled = !editable;
     this.twist.setEnabled(editable);
+    this.transform.updateGizmo();
+    this.transform.refreshTyped();
+  }
+
+  editable_() {
+    return !this.readOnly && this.client.status === 'open' && this.client.meshState === 'ready' && Boolean(this.shownPositions);
+  }
+
+  /** A twist leaves the points where they were while the surface moved: markers go grey. */
+  noteOp_(op) {
+    if (op === 'twist') this.twisted = true;
+    else if (op === 'reset') this.twisted = false;
+    this.viewport.setMarkersDimmed(this.twisted);
+    document.getElementById('markers-note').hidden = !this.twisted;
   }
 
   updateReadout_() {
@@ -289,7 +329,11 @@ export class EditorPage {
     click('undo', () => this.history_('undo'));
     click('redo', () => this.history_('redo'));
     click('reset', () => this.history_('reset'));
-    click('frame', () => this.viewport.frame());
+    click('panel-toggle', () => this.togglePanel_());
+    click('help-button', () => this.help.toggle());
+    for (const button of document.querySelectorAll('.view-tools [data-action]')) {
+      button.addEventListener('click', () => this.run_(button.dataset.action), { signal });
+    }
     for (const kind of MARKER_KINDS) {
       const box = document.getElementById(`show-${kind}`);
       this.viewport.setMarkersVisible(kind, box.checked);
@@ -297,56 +341,100 @@ export class EditorPage {
     }
     const xray = document.getElementById('xray');
     xray.addEventListener('change', () => this.viewport.setXRay(xray.checked), { signal });
-    for (const radio of document.querySelectorAll('input[name="drag-mode"]')) {
-      radio.addEventListener('change', () => this.viewport.setGizmoEnabled(!this.readOnly && this.dragMode_() === 'gizmo'), { signal });
-    }
-    this.viewport.setGizmoEnabled(!this.readOnly && this.dragMode_() === 'gizmo');
-    this.viewport.gizmo.addEventListener('dragging-changed', (event) => {
-      if (event.value) {
-        this.twist.endGesture();
-        this.gizmoGesture = this.newGesture_('gizmo');
-      } else {
-        this.gizmoGesture = null;
-        this.snapMarkerWhenIdle_(this.viewport.selected);
-      }
-    });
-    this.viewport.gizmo.addEventListener('objectChange', () => {
-      const id = this.viewport.selected;
-      if (id === null || !this.gizmoGesture || this.readOnly) return;
-      const to = this.viewport.gizmoTarget.position.toArray();
-      this.viewport.setMarkerPosition(id, to);
-      this.moveStream.push({ id, to, gesture: this.gizmoGesture });
-    });
+    const influence = document.getElementById('influence');
+    influence.addEventListener('change', () => this.influence.setEnabled(influence.checked), { signal });
+    document.getElementById('panel-toggle').hidden = false;
+    this.setPanelOpen_(window.innerWidth >= NARROW_PX);
+    this.updateKeyTitles_();
     window.addEventListener('keydown', (event) => {
       const target = event.target;
       const typing = target instanceof HTMLElement && (target.isContentEditable ||
         (['INPUT', 'TEXTAREA', 'SELECT'].includes(target.tagName) && target.type !== 'range' && target.type !== 'checkbox' && target.type !== 'radio'));
-      if (typing) return;
-      const key = event.key.toLowerCase();
-      const mod = event.ctrlKey || event.metaKey;
-      if (mod && key === 'z') {
-        event.preventDefault();
-        this.history_(event.shiftKey ? 'redo' : 'undo');
-      } else if (mod && key === 'y') {
-        event.preventDefault();
-        this.history_('redo');
-      } else if (!mod && key === 'f') {
-        this.viewport.frame();
-      } else if (key === 'escape') {
-        this.twist.cancelPick();
-        this.viewport.setSelected(null);
-      }
+      if (typing || this.help.isOpen) return;
+      const action = actionOf(event, currentLayout());
+      if (action === null) return;
+      event.preventDefault();
+      this.run_(action);
     }, { signal });
   }
 
-  dragMode_() {
-    return document.querySelector('input[name="drag-mode"]:checked')?.value ?? 'plane';
+  /** Runs a keyboard or toolbar action (keymap.js names them). */
+  run_(action) {
+    const viewport = this.viewport;
+    const toggle = (id) => {
+      const button = document.getElementById(id);
+      const on = button.getAttribute('aria-pressed') !== 'true';
+      button.setAttribute('aria-pressed', String(on));
+      return on;
+    };
+    if (action.startsWith('mode-')) this.transform.setMode(action.slice(5));
+    else if (VIEW_DIRECTIONS[action]) viewport.viewFrom(VIEW_DIRECTIONS[action]);
+    else if (action === 'undo' || action === 'redo') this.history_(action);
+    else if (action === 'cancel') {
+      if (!this.transform.cancel()) {
+        this.twist.cancelPick();
+        this.transform.select([]);
+      }
+    } else if (action === 'select-all') this.transform.selectAll();
+    else if (action === 'select-none') this.transform.select([]);
+    else if (action === 'influence') {
+      const box = document.getElementById('influence');
+      box.checked = !box.checked;
+      this.influence.setEnabled(box.checked);
+    } else if (action === 'frame') viewport.frame();
+    else if (action === 'frame-selection') this.frameSelection_();
+    else if (action === 'ortho') viewport.setOrthographic(toggle('view-ortho'));
+    else if (action === 'wireframe') viewport.setShading({ wireframe: toggle('view-wireframe') });
+    else if (action === 'flat') viewport.setShading({ flat: toggle('view-flat') });
+    else if (action === 'xray') {
+      const box = document.getElementById('xray');
+      box.checked = !box.checked;
+      viewport.setXRay(box.checked);
+    } else if (action === 'panel') this.togglePanel_();
+    else if (action === 'help') this.help.toggle();
+  }
+
+  /** Frames the selected points (with room for their markers), or the shape without a selection. */
+  frameSelection_() {
+    const viewport = this.viewport;
+    if (viewport.selection.size === 0) return viewport.frame();
+    const min = [Infinity, Infinity, Infinity];
+    const max = [-Infinity, -Infinity, -Infinity];
+    for (const id of viewport.selection) {
+      const p = viewport.markerPosition(id).toArray();
+      for (let k = 0; k < 3; ++k) {
+        min[k] = Math.min(min[k], p[k]);
+        max[k] = Math.max(max[k], p[k]);
+      }
+    }
+    const pad = 0.05 * (viewport.diagonal ?? 1);
+    viewport.frame({ min: min.map((c) => c - pad), max: max.map((c) => c + pad) });
+  }
+
+  togglePanel_() {
+    this.setPanelOpen_(document.body.classList.contains('panel-collapsed'));
+  }
+
+  setPanelOpen_(open) {
+    document.body.classList.toggle('panel-collapsed', !open);
+    document.getElementById('panel-toggle').setAttribute('aria-expanded', String(open));
+  }
+
+  /** Buttons' titles name their keys (from the keymap, in the layout chosen). */
+  updateKeyTitles_() {
+    const layout = currentLayout();
+    for (const element of document.querySelectorAll('#editor-page [data-action], #panel-toggle, #help-button, #undo, #redo')) {
+      const action = element.dataset.action ?? { 'panel-toggle': 'panel', 'help-button': 'help', undo: 'undo', redo: 'redo' }[element.id];
+      const keys = keysFor(action, layout);
+      if (!element.dataset.baseTitle) element.dataset.baseTitle = element.title || element.textContent.trim();
+      element.title = keys ? `${element.dataset.baseTitle} (${keys})` : element.dataset.baseTitle;
+    }
   }
 
   async history_(op) {
     if (this.readOnly || this.client.status !== 'open' || this.client.meshState !== 'ready') return;
     this.twist.endGesture();
-    await Promise.all([this.moveStream.whenIdle(), this.twist.whenIdle()]);
+    await Promise.all([this.transform.whenIdle(), this.twist.whenIdle()]);
     try {
       await this.client[op]();
     } catch (error) {
@@ -380,58 +468,32 @@ export class EditorPage {
     view.addEventListener('pointerdown', (event) => this.onPointerDown_(event), { capture: true, signal });
     canvas.addEventListener('pointermove', (event) => this.onPointerMove_(event), { signal });
     canvas.addEventListener('pointerup', (event) => this.onPointerUp_(event), { signal });
-    canvas.addEventListener('pointercancel', () => this.endDrag_(), { signal });
+    canvas.addEventListener('pointercancel', () => this.transform.release(), { signal });
     canvas.addEventListener('pointerleave', () => {
-      if (!this.drag) this.setHover_(null);
+      if (!this.transform.dragging) this.setHover_(null);
     }, { signal });
   }
 
   onPointerDown_(event) {
     if (event.target !== this.viewport.canvas || event.button !== 0) return;
-    this.press = { x: event.clientX, y: event.clientY };
-    if (this.twist.picking || this.viewport.gizmoHot || !this.shownPositions) return;
-    const id = this.viewport.pickControlPoint(event.clientX, event.clientY);
-    if (id === null) return;
+    // A press on the gizmo's handles is the gizmo's, except with Shift/Ctrl (selection clicks).
+    const modified = event.shiftKey || event.ctrlKey || event.metaKey;
+    const gizmo = this.viewport.gizmoHot && !modified;
+    this.press = { x: event.clientX, y: event.clientY, gizmo };
+    if (this.twist.picking || gizmo || !this.shownPositions) return;
+    if (!this.transform.pointerDown(event)) return;
     this.press = null;
-    this.viewport.setSelected(id);
-    if (this.readOnly || this.dragMode_() !== 'plane' || this.client.status !== 'open') return;
-    this.viewport.controls.enabled = false;
-    this.viewport.canvas.setPointerCapture(event.pointerId);
-    this.twist.endGesture();
-    const start = this.viewport.markerPosition(id);
-    const onPlane = this.viewport.pointOnViewPlane(event.clientX, event.clientY, start);
-    this.drag = {
-      id,
-      gesture: this.newGesture_('drag'),
-      planePoint: start,
-      offset: onPlane ? start.clone().sub(onPlane) : start.clone().multiplyScalar(0),
-      pointerId: event.pointerId,
-    };
-    this.viewport.canvas.style.cursor = 'grabbing';
     event.stopPropagation();
   }
 
   onPointerMove_(event) {
-    const drag = this.drag;
-    if (drag) {
-      if (event.pointerId !== drag.pointerId) return;
-      const hit = this.viewport.pointOnViewPlane(event.clientX, event.clientY, drag.planePoint);
-      if (!hit) return;
-      const to = hit.add(drag.offset).toArray();
-      this.viewport.setMarkerPosition(drag.id, to);
-      this.moveStream.push({ id: drag.id, to, gesture: drag.gesture });
-      this.setHover_(drag.id);
-      return;
-    }
+    if (this.transform.pointerMove(event)) return;
     if (event.buttons !== 0 || !this.shownPositions) return;
     this.setHover_(this.twist.picking ? null : this.viewport.pickControlPoint(event.clientX, event.clientY));
   }
 
   onPointerUp_(event) {
-    if (this.drag) {
-      if (event.pointerId === this.drag.pointerId) this.endDrag_();
-      return;
-    }
+    if (this.transform.pointerUp(event)) return;
     const press = this.press;
     this.press = null;
     if (!press || event.button !== 0) return;
@@ -442,30 +504,14 @@ export class EditorPage {
       const point = this.viewport.pickMeshPoint(event.clientX, event.clientY, { inside });
       if (point) this.twist.setPicked(point.toArray());
       else toast('Click on the mesh to place the axis end.', 'warning');
-    } else if (!this.viewport.gizmoHot && !this.viewport.gizmoDragging) {
-      this.viewport.setSelected(null);
+    } else if (!press.gizmo && !this.viewport.gizmoHot && !this.viewport.gizmoDragging) {
+      this.transform.select([]); // a click on empty space
     }
-  }
-
-  endDrag_() {
-    const drag = this.drag;
-    if (!drag) return;
-    this.drag = null;
-    this.viewport.controls.enabled = true;
-    if (this.viewport.canvas.hasPointerCapture?.(drag.pointerId)) this.viewport.canvas.releasePointerCapture(drag.pointerId);
-    this.viewport.canvas.style.cursor = '';
-    this.snapMarkerWhenIdle_(drag.id);
-  }
-
-  /** After a drag: once its last move is answered, show the server's pose of the point. */
-  async snapMarkerWhenIdle_(id) {
-    await this.moveStream.whenIdle();
-    const point = this.client.mesh?.controlPoints[id];
-    if (point && !this.drag && !this.viewport.gizmoDragging) this.viewport.setMarkerPosition(id, point.position);
   }
 
   setHover_(id) {
     this.viewport.setHovered(id);
+    this.influence.setHovered(id);
     const info = document.getElementById('hover-info');
     const point = id === null ? null : this.client.mesh?.controlPoints[id];
     info.textContent = point
@@ -505,9 +551,17 @@ export class EditorPage {
       lastPositionUpdate: () => viewport.lastPositionUpdate ?? null,
       latencyMs: () => client.latencyMs(),
       readOnly: () => this.readOnly,
+      transform: this.transform,
+      influence: this.influence,
+      selection: () => [...viewport.selection].sort((a, b) => a - b),
+      select: (ids) => this.transform.select(ids),
+      /** The last transform: {kind, ids, commands (as sent), cancelled, restoredBy}. */
+      lastTransform: () => this.transform.lastGesture,
+      markersDimmed: () => viewport.markersDimmed,
+      influencedVertices: () => viewport.influencedVertices(),
       /** Resolves with true once every command the page sent has been answered (false after 10 s). */
       idle: async () => {
-        await Promise.all([this.moveStream.whenIdle(), this.twist.whenIdle()]);
+        await Promise.all([this.transform.whenIdle(), this.twist.whenIdle()]);
         for (let i = 0; i < 1000 && client.pendingCount > 0; ++i) await new Promise((r) => setTimeout(r, 10));
         return client.pendingCount === 0;
       },

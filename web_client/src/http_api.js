@@ -104,6 +104,16 @@ export class HttpApi {
     return `${this.base}/api/meshes/${encodeURIComponent(id)}/history`;
   }
 
+  /**
+   * GET /api/meshes/{id}/weights?point=K -> ArrayBuffer: control point K's column of the
+   * weights (PROTOCOL.md 3; influence.js decodes it).
+   */
+  async weights(id, point) {
+    const response = await this.fetch_('GET', `/api/meshes/${encodeURIComponent(id)}/weights?point=${point}`);
+    if (!response.ok) return parseResponse(response.status, await response.text()); // throws
+    return response.arrayBuffer();
+  }
+
   /** GET /api/meshes/{id}/history -> Blob (with the token). */
   downloadHistory(id) {
     return this.blob_(`/api/meshes/${encodeURIComponent(id)}/history`);

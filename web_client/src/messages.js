@@ -21,19 +21,46 @@ const WORDS = {
 /** A sentence for an error from the client or the HTTP API (its code in words plus its message). */
 export function describeError(error) {
   const words = WORDS[error?.code];
-  const detail = error?.message && error.message !== words ? error.message : '';
+  const detail = error?.message && !restates(error.message, words) ? error.message : '';
   if (words && detail) return `${words} (${detail})`;
   return words ?? detail ?? String(error);
 }
 
-/** Shows a short message in the corner. level: info | warning | error. */
+/**
+ * True when `detail` says no more than `words`: the same text, or the same after an "op: "
+ * prefix ("redo: nothing to redo" restates "Nothing to redo.").
+ */
+export function restates(detail, words) {
+  if (!words) return false;
+  const plain = (text) => text.toLowerCase().replace(/[^a-z0-9 ]+/g, ' ').replace(/\s+/g, ' ').trim();
+  const said = plain(words);
+  const text = plain(detail);
+  return text === said || text.replace(/^[a-z_]+ /, '') === said;
+}
+
+/**
+ * Shows a short message in the corner. level: info | warning | error. The same message shown
+ * again while it is on screen is counted ("×2") and kept longer, not repeated.
+ */
 export function toast(message, level = 'info', ms = 4000) {
   const box = document.getElementById('toasts');
+  for (const shown of box.children) {
+    if (shown.dataset.message !== message || shown.dataset.level !== level) continue;
+    const count = Number(shown.dataset.count) + 1;
+    shown.dataset.count = String(count);
+    shown.textContent = `${message} (×${count})`;
+    clearTimeout(Number(shown.dataset.timer));
+    shown.dataset.timer = String(setTimeout(() => shown.remove(), ms));
+    return;
+  }
   const item = document.createElement('div');
+  item.dataset.message = message;
+  item.dataset.level = level;
+  item.dataset.count = '1';
   item.className = `toast ${level}`;
   item.setAttribute('role', level === 'error' ? 'alert' : 'status');
   item.textContent = message;
   box.appendChild(item);
   while (box.children.length > 4) box.firstChild.remove();
-  setTimeout(() => item.remove(), ms);
+  item.dataset.timer = String(setTimeout(() => item.remove(), ms));
 }
