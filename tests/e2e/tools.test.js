@@ -509,6 +509,75 @@ describe('editor tools', { timeout: 300_000 }, () => {
     assert.deepEqual(unexpectedErrors(page), []);
   });
 
+  test('the twist tool: a typed angle with units, Shift for 0.1° steps, limits, and the paper region\'s warning with its measured stretch', async () => {
+    const mesh = await ownCopy('twist-tool-bunny');
+    const page = await editorOn(mesh);
+    const { min, max } = boxOf(await serverPositions(server, mesh));
+    const centre = [0, 1, 2].map((k) => (min[k] + max[k]) / 2);
+    const height = max[1] - min[1];
+    const ends = { from: [centre[0], min[1] + 0.2 * height, centre[2]], to: [centre[0], max[1] - 0.2 * height, centre[2]] };
+    for (const [end, point] of Object.entries(ends)) {
+      for (const [k, axis] of ['x', 'y', 'z'].entries()) await page.fill(`#twist-${end}-${axis}`, String(point[k]));
+      await page.locator(`#twist-${end}-z`).dispatchEvent('change');
+    }
+    await page.waitForFunction(() => !document.getElementById('twist-angle-text').disabled);
+    const lastTwist = async () => {
+      await pageMatchesServer(page, server, mesh);
+      const log = await downloadEditLog(page);
+      return log.records.at(-1);
+    };
+    await page.fill('#twist-angle-text', '1.5 rad');
+    await page.press('#twist-angle-text', 'Enter');
+    let twist = await lastTwist();
+    assert.equal(twist.op, 'twist');
+    assert.equal(twist.end_angle - twist.start_angle, 1.5, 'the typed angle, exactly');
+    assert.equal(await page.inputValue('#twist-angle-text'), `${Number((1.5 * 180 / Math.PI).toFixed(6))}°`);
+    await page.focus('#twist-angle');
+    for (let k = 0; k < 3; ++k) await page.keyboard.press('Shift+ArrowRight');
+    twist = await lastTwist();
+    const degrees = (1.5 * 180) / Math.PI + 0.3;
+    assert.ok(Math.abs((twist.end_angle - twist.start_angle) - (degrees * Math.PI) / 180) < 1e-9, `Shift+arrows: 0.1° steps (${twist.end_angle})`);
+    await page.fill('#twist-limit-lo', '0.2');
+    await page.locator('#twist-limit-lo').dispatchEvent('change');
+    await page.fill('#twist-limit-hi', '0.8');
+    await page.locator('#twist-limit-hi').dispatchEvent('change');
+    twist = await lastTwist();
+    assert.deepEqual(twist.limits, [0.2, 0.8], 'the limits go with the twist');
+    await page.fill('#twist-limit-hi', '0.1');
+    await page.locator('#twist-limit-hi').dispatchEvent('change');
+    await page.fill('#twist-angle-text', '30');
+    await page.press('#twist-angle-text', 'Enter');
+    assert.match(await page.textContent('#twist-hint'), /limits must be two numbers, the first smaller/);
+    await page.fill('#twist-limit-hi', '1');
+    await page.locator('#twist-limit-hi').dispatchEvent('change');
+
+    // The paper's region: a warning before the first angle, then the stretch it measured.
+    await page.click('#twist-done');
+    await page.selectOption('#twist-region', 'paper');
+    assert.match(await page.textContent('#twist-warning'), /may tear at its edge/);
+    await page.fill('#twist-distance', String(0.15 * height));
+    await page.locator('#twist-distance').dispatchEvent('change');
+    const { positions: before } = await pageMatchesServer(page, server, mesh);
+    await page.fill('#twist-angle-text', '120');
+    await page.press('#twist-angle-text', 'Enter');
+    const { positions: after } = await pageMatchesServer(page, server, mesh);
+    assert.ok(maxDifference(after, before) > 0, 'the paper twist changed the mesh');
+    const triangles = await page.evaluate(() => Array.from(window.deformd.client.mesh.triangles));
+    let stretch = 1;
+    for (let f = 0; f < triangles.length; f += 3) {
+      for (let e = 0; e < 3; ++e) {
+        const [a, b] = [triangles[f + e], triangles[f + ((e + 1) % 3)]];
+        const d = (p) => Math.hypot(p[3 * a] - p[3 * b], p[3 * a + 1] - p[3 * b + 1], p[3 * a + 2] - p[3 * b + 2]);
+        if (d(before) > 0) stretch = Math.max(stretch, d(after) / d(before));
+      }
+    }
+    assert.ok(stretch > 1.01, `the paper twist stretched edges (${stretch})`);
+    await page.waitForFunction((s) => Math.abs((window.deformd.twist.stretch?.value ?? 0) - s) < 1e-9, stretch);
+    assert.match(await page.textContent('#twist-warning'), new RegExp(`Largest edge stretch: ${stretch.toFixed(2)}×`));
+    await screenshot(page, 'editor-twist-paper-warning.png');
+    assert.deepEqual(unexpectedErrors(page), []);
+  });
+
   test('the layout: nothing overflows its box at 800x600 and 1280x720, the panel needs no scrolling at 1280x720', async () => {
     const mesh = await ownCopy('layout-bunny');
     const page = await editorOn(mesh, { width: 1280, height: 720 });
@@ -552,6 +621,14 @@ describe('editor tools', { timeout: 300_000 }, () => {
       assert.equal((await overflow()).panelScrolls, false, `no scrolling at 1280x720 in ${mode} mode`);
     }
     await page.click('#mode-move');
+    // With the notes a twist shows: the paper region's warning, the grey points' note.
+    await page.selectOption('#twist-region', 'paper');
+    await page.evaluate(() => { document.getElementById('markers-note').hidden = false; });
+    const noted = await overflow();
+    assert.deepEqual(noted.problems, [], '1280x720 with the notes');
+    assert.equal(noted.panelScrolls, false, 'no scrolling at 1280x720 with the notes shown');
+    await page.selectOption('#twist-region', 'auto');
+    await page.evaluate(() => { document.getElementById('markers-note').hidden = true; });
     await screenshot(page, 'editor-1280x720.png');
     await page.setViewportSize({ width: 800, height: 600 });
     await frames(page);

@@ -270,6 +270,7 @@ export class EditorPage {
       }
     } else {
       this.viewport.updatePositions(ids);
+      this.twist.measureStretch();
     }
     if (this.markersStale) {
       this.viewport.setControlPoints(mesh.controlPoints);
@@ -552,6 +553,7 @@ export class EditorPage {
       latencyMs: () => client.latencyMs(),
       readOnly: () => this.readOnly,
       transform: this.transform,
+      twist: this.twist,
       influence: this.influence,
       selection: () => [...viewport.selection].sort((a, b) => a - b),
       select: (ids) => this.transform.select(ids),

@@ -3,8 +3,31 @@
 // region options. The axis is drawn in the view.
 
 import { LatestStream } from './latest_stream.js';
+import { parseAngle } from './transform_math.js';
 
 const AXES = ['x', 'y', 'z'];
+const FINE_DEGREES_PER_PX = 0.1; // Shift+drag on the slider
+const FINE_STEP_DEGREES = 0.1; // Shift+arrow keys
+const STRETCH_EVERY_MS = 250;
+
+/**
+ * The largest ratio |e'| / |e| over the edges of `triangles` (3F vertex ids) between positions
+ * `before` and `after` (3V floats each); edges of zero length before are skipped. 1 when nothing
+ * stretched. O(F).
+ */
+export function largestStretch(triangles, before, after) {
+  let worst = 1;
+  const length = (p, a, b) => Math.hypot(p[3 * a] - p[3 * b], p[3 * a + 1] - p[3 * b + 1], p[3 * a + 2] - p[3 * b + 2]);
+  for (let f = 0; f < triangles.length; f += 3) {
+    for (let e = 0; e < 3; ++e) {
+      const a = triangles[f + e];
+      const b = triangles[f + ((e + 1) % 3)];
+      const was = length(before, a, b);
+      if (was > 0) worst = Math.max(worst, length(after, a, b) / was);
+    }
+  }
+  return worst;
+}
 
 export class TwistTool {
   constructor({ client, viewport, newGesture, onError, signal }) {
@@ -16,8 +39,13 @@ export class TwistTool {
     this.gesture = null;
     this.picking = null; // 'from' | 'to' | null
     this.enabled = false;
+    this.angle = 0; // degrees: the slider's, or a typed value (finer than the slider)
+    this.radians = 0; // the same angle as sent (a typed radian value exactly)
+    this.stretch = null; // the paper region's largest edge stretch in this gesture, or null
+    this.gestureStart = null; // positions before the gesture's first twist (for the stretch)
     this.el = (id) => document.getElementById(id);
     this.slider = this.el('twist-angle');
+    this.angleText = this.el('twist-angle-text');
     this.stream = new LatestStream(
       (command) => this.client.twist(command.from, command.to, command.angle, command.options),
       { maxInFlight: 1, onError },
@@ -29,8 +57,20 @@ export class TwistTool {
     for (const end of ['from', 'to']) {
       for (const axis of AXES) on(`twist-${end}-${axis}`, 'change', () => this.readTypedEnd_(end));
     }
-    this.slider.addEventListener('input', () => this.onAngle_(), { signal });
-    this.slider.addEventListener('change', () => this.onAngle_(), { signal });
+    this.slider.addEventListener('input', () => this.setAngle_(Number(this.slider.value)), { signal });
+    this.slider.addEventListener('change', () => this.setAngle_(Number(this.slider.value)), { signal });
+    this.slider.addEventListener('pointerdown', (event) => this.startFineDrag_(event), { signal });
+    this.slider.addEventListener('keydown', (event) => {
+      if (!event.shiftKey || (event.key !== 'ArrowLeft' && event.key !== 'ArrowRight')) return;
+      event.preventDefault(); // Shift+arrows: fine steps
+      this.setAngle_(this.angle + (event.key === 'ArrowRight' ? FINE_STEP_DEGREES : -FINE_STEP_DEGREES));
+    }, { signal });
+    on('twist-angle-text', 'change', () => this.readTypedAngle_());
+    on('twist-angle-text', 'keydown', (event) => {
+      if (event.key === 'Enter') this.readTypedAngle_();
+    });
+    on('twist-limit-lo', 'change', () => this.onOptions_());
+    on('twist-limit-hi', 'change', () => this.onOptions_());
     on('twist-region', 'change', () => this.onOptions_());
     on('twist-distance', 'change', () => this.onOptions_());
     on('twist-ramp', 'change', () => this.onOptions_());
@@ -47,6 +87,7 @@ export class TwistTool {
   dispose() {
     this.cancelPick();
     this.stream.drop();
+    clearTimeout(this.stretchTimer);
   }
 
   setEnabled(enabled) {
@@ -61,8 +102,50 @@ export class TwistTool {
   /** Keeps the current twist as it is: the slider starts again from 0 with a new gesture. */
   endGesture() {
     this.gesture = null;
+    this.gestureStart = null;
+    this.angle = 0;
+    this.radians = 0;
     this.slider.value = '0';
     this.showAngle_();
+  }
+
+  /** Shift+drag on the slider: FINE_DEGREES_PER_PX of the pointer's way, not the slider's scale. */
+  startFineDrag_(event) {
+    if (!event.shiftKey || this.slider.disabled) return;
+    event.preventDefault();
+    const startX = event.clientX;
+    const startAngle = this.angle;
+    this.slider.setPointerCapture(event.pointerId);
+    const move = (e) => this.setAngle_(startAngle + (e.clientX - startX) * FINE_DEGREES_PER_PX);
+    const up = () => {
+      this.slider.removeEventListener('pointermove', move);
+      this.slider.removeEventListener('pointerup', up);
+      this.slider.removeEventListener('pointercancel', up);
+    };
+    this.slider.addEventListener('pointermove', move);
+    this.slider.addEventListener('pointerup', up);
+    this.slider.addEventListener('pointercancel', up);
+  }
+
+  readTypedAngle_() {
+    if (this.angleText.value === this.shownText) return; // what the page wrote: nothing typed
+    const radians = parseAngle(this.angleText.value);
+    if (radians === null) {
+      this.el('twist-hint').textContent = 'Type an angle: 90, 90°, -45 deg or 1.2 rad.';
+      this.showAngle_(true);
+      return;
+    }
+    this.setAngle_((radians * 180) / Math.PI, radians);
+  }
+
+  /** The twist angle: degrees, and radians (sent as typed, else from the degrees); twists live. */
+  setAngle_(degrees, radians = (degrees * Math.PI) / 180) {
+    if (!Number.isFinite(degrees) || !Number.isFinite(radians)) return;
+    this.angle = degrees;
+    this.radians = radians;
+    this.slider.value = String(degrees);
+    this.showAngle_(true);
+    this.sendTwist_();
   }
 
   startPick(end) {
@@ -111,28 +194,30 @@ export class TwistTool {
     this.setEnd_(end, numbers);
   }
 
+  /** The twist's options from the fields, or a sentence saying what is wrong. */
   options_() {
     const mode = this.el('twist-region').value;
     if (mode === 'paper') {
       const distance = Number(this.el('twist-distance').value);
-      return Number.isFinite(distance) && distance > 0 ? { region: { mode, distance } } : null;
+      return Number.isFinite(distance) && distance > 0 ? { region: { mode, distance } } : 'The paper region needs a distance greater than 0.';
     }
-    return { region: { mode: 'auto' }, ramp: this.el('twist-ramp').value };
+    const lo = Number(this.el('twist-limit-lo').value);
+    const hi = Number(this.el('twist-limit-hi').value);
+    if (this.el('twist-limit-lo').value === '' || this.el('twist-limit-hi').value === '' || !Number.isFinite(lo) || !Number.isFinite(hi) || !(lo < hi)) {
+      return 'The limits must be two numbers, the first smaller (0 is the axis start, 1 its end).';
+    }
+    return { region: { mode: 'auto' }, limits: [lo, hi], ramp: this.el('twist-ramp').value };
   }
 
   axisReady_() {
     return Boolean(this.from && this.to) && Math.hypot(...this.from.map((c, k) => c - this.to[k])) > 0;
   }
 
-  onAngle_() {
-    this.showAngle_();
-    this.sendTwist_();
-  }
-
   onOptions_() {
     const paper = this.el('twist-region').value === 'paper';
     this.el('twist-distance-row').hidden = !paper;
     this.el('twist-ramp-row').hidden = paper;
+    this.showWarning_();
     this.refresh_();
     if (this.gesture) this.sendTwist_(); // same gesture: the server redoes the twist with these options
   }
@@ -140,21 +225,56 @@ export class TwistTool {
   sendTwist_() {
     if (!this.enabled || !this.axisReady_()) return;
     const options = this.options_();
-    if (!options) {
-      this.el('twist-hint').textContent = 'The paper region needs a distance greater than 0.';
+    if (typeof options === 'string') {
+      this.el('twist-hint').textContent = options;
       return;
     }
-    this.gesture ??= this.newGesture();
+    if (!this.gesture) {
+      this.gesture = this.newGesture();
+      this.gestureStart = this.client.mesh?.positions?.slice() ?? null;
+      this.stretch = null;
+    }
     this.stream.push({
       from: this.from,
       to: this.to,
-      angle: (Number(this.slider.value) * Math.PI) / 180,
+      angle: this.radians,
       options: { ...options, gesture: this.gesture },
     });
   }
 
-  showAngle_() {
-    this.el('twist-angle-value').textContent = `${this.slider.value}°`;
+  showAngle_(typed = false) {
+    if (document.activeElement !== this.angleText || typed) {
+      this.shownText = `${Number(this.angle.toFixed(6))}°`;
+      this.angleText.value = this.shownText;
+    }
+  }
+
+  /**
+   * After positions changed: the paper region's largest edge stretch since the gesture began
+   * (at most every STRETCH_EVERY_MS), shown in the warning.
+   */
+  measureStretch() {
+    if (this.el('twist-region').value !== 'paper' || !this.gestureStart || !this.client.mesh?.triangles) return;
+    const now = performance.now();
+    if (this.stretchAt && now - this.stretchAt < STRETCH_EVERY_MS) {
+      clearTimeout(this.stretchTimer);
+      this.stretchTimer = setTimeout(() => this.measureStretch(), STRETCH_EVERY_MS);
+      return;
+    }
+    this.stretchAt = now;
+    const mesh = this.client.mesh;
+    this.stretch = { value: largestStretch(mesh.triangles, this.gestureStart, mesh.positions), revision: mesh.revision };
+    this.showWarning_();
+  }
+
+  showWarning_() {
+    const paper = this.el('twist-region').value === 'paper';
+    const warning = this.el('twist-warning');
+    warning.hidden = !paper;
+    if (!paper) return;
+    const measured = this.stretch && this.gesture ? ` Largest edge stretch: ${this.stretch.value.toFixed(2)}×.` : '';
+    warning.textContent = `May tear at the region's edge.${measured}`;
+    warning.title = 'Every vertex in the paper\'s region turns by its angle, its neighbours outside do not: the edges between them stretch.';
   }
 
   refresh_() {
@@ -165,6 +285,7 @@ export class TwistTool {
     document.getElementById('view').classList.toggle('picking', this.picking !== null);
     const ready = this.enabled && this.axisReady_();
     this.slider.disabled = !ready;
+    this.angleText.disabled = !ready;
     const hint = this.picking
       ? `Click the mesh to place the axis ${this.picking === 'from' ? 'start' : 'end'} (Esc to stop).`
       : !this.from || !this.to ? 'Pick the axis\'s two ends on the mesh, or type them.'
