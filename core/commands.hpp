@@ -24,17 +24,24 @@ struct MoveCommand {
   std::vector<PointMove> points;
 };
 
-/// Turns a control point's frame about `axis` (through the point) by `angle` radians.
+/// Turns the frames of `points` by R, the rotation about `axis` by `angle` radians: each frame
+/// M <- R M. Without a pivot the points stay where they are (each turns about itself); with one,
+/// each point's position p also turns about it: p <- pivot + R (p - pivot), so that turning
+/// every control point about a pivot turns the whole mesh rigidly about it (rows of W sum to 1).
 struct RotateCommand {
-  std::uint32_t id = 0;
+  std::vector<std::uint32_t> points;  ///< at least one; each once
   Vec3d axis{0, 0, 1};
   double angle = 0;
+  std::optional<Vec3d> pivot;
 };
 
-/// Scales a control point's frame by `factors` (x, y, z; uniform when all equal).
+/// Scales the frames of `points` by `factors` (x, y, z; uniform when all equal): each frame
+/// M <- diag(f) M. With a pivot, each point's position p also scales about it:
+/// p <- pivot + diag(f) (p - pivot); without, the points stay where they are.
 struct ScaleCommand {
-  std::uint32_t id = 0;
+  std::vector<std::uint32_t> points;  ///< at least one; each once
   Vec3d factors{1, 1, 1};
+  std::optional<Vec3d> pivot;
 };
 
 struct TwistCommand {

@@ -1,6 +1,7 @@
 #include "editor.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstring>
 #include <deque>
@@ -407,8 +408,55 @@ struct MeshEditor::State {
     return apply_changes(gesture);
   }
 
+  /// The points of a rotate or scale (`op`): at least one, each known, else CommandError.
+  void check_points(const char* op, const std::vector<std::uint32_t>& points) const {
+    if (points.empty()) {
+      throw CommandError("bad_argument", std::string(op) + ": expected at least one control point");
+    }
+    for (std::size_t i = 0; i < points.size(); ++i) {
+      if (points[i] >= deformer.point_count()) {
+        unknown_point(points.size() == 1 ? "point" : "points[" + std::to_string(i) + "]",
+                      points[i]);
+      }
+    }
+  }
+
+  static void check_pivot(const char* op, const std::optional<Vec3d>& pivot) {
+    if (pivot &&
+        !std::all_of(pivot->begin(), pivot->end(), [](double x) { return std::isfinite(x); })) {
+      throw CommandError("bad_argument", std::string(op) + ": the pivot must be finite");
+    }
+  }
+
+  /// Maps each of `points` (checked by check_points) by A = `map`: its frame M <- A M and, with
+  /// a pivot c, its position p <- c + A (p - c); each in double from the float pose, rounded to
+  /// float once. All in one apply_changes (one entry, one revision). A point named twice is
+  /// bad_argument (`op` names the command); nothing changes then.
+  EditResult map_points(const char* op, const std::vector<std::uint32_t>& points,
+                        const std::array<double, 9>& map, const std::optional<Vec3d>& pivot,
+                        const std::optional<std::string>& gesture) {
+    start_changes();
+    for (const std::uint32_t point : points) {
+      if (slot_mark[point] == slot_epoch) {
+        throw CommandError("bad_argument", std::string(op) + ": control point " +
+                                               std::to_string(point) + " named twice");
+      }
+      PointPose& pose = pending_pose(point);
+      pose.frame = multiply(map, pose.frame);
+      if (!pivot) continue;
+      const Vec3f p = pose.position;
+      const Vec3d& c = *pivot;
+      for (int r = 0; r < 3; ++r) {
+        double sum = c[r];
+        for (int k = 0; k < 3; ++k) sum += map[3 * r + k] * (double(p[k]) - c[k]);
+        pose.position[r] = static_cast<float>(sum);
+      }
+    }
+    return apply_changes(gesture);
+  }
+
   EditResult rotate(const RotateCommand& rotate, const std::optional<std::string>& gesture) {
-    if (rotate.id >= deformer.point_count()) unknown_point("point", rotate.id);
+    check_points("rotate", rotate.points);
     const double scale =
         std::max({std::abs(rotate.axis[0]), std::abs(rotate.axis[1]), std::abs(rotate.axis[2])});
     if (!std::isfinite(scale) || scale == 0 || !std::isfinite(rotate.angle)) {
@@ -416,27 +464,24 @@ struct MeshEditor::State {
                          "rotate: the axis must be finite and not zero, the "
                          "angle finite");
     }
+    check_pivot("rotate", rotate.pivot);
     Vec3d u{rotate.axis[0] / scale, rotate.axis[1] / scale, rotate.axis[2] / scale};
     const double length = std::sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2]);
     for (double& c : u) c /= length;
-    start_changes();
-    PointPose& pose = pending_pose(rotate.id);
-    pose.frame = multiply(rotation(u, rotate.angle), pose.frame);
-    return apply_changes(gesture);
+    return map_points("rotate", rotate.points, rotation(u, rotate.angle), rotate.pivot, gesture);
   }
 
   EditResult scale(const ScaleCommand& scale, const std::optional<std::string>& gesture) {
-    if (scale.id >= deformer.point_count()) unknown_point("point", scale.id);
+    check_points("scale", scale.points);
     for (const double f : scale.factors) {
       if (!std::isfinite(f) || !(f > 0)) {
         throw CommandError("bad_argument", "scale: the factors must be finite and > 0");
       }
     }
-    start_changes();
-    PointPose& pose = pending_pose(scale.id);
+    check_pivot("scale", scale.pivot);
     const auto& f = scale.factors;
-    pose.frame = multiply({f[0], 0, 0, 0, f[1], 0, 0, 0, f[2]}, pose.frame);
-    return apply_changes(gesture);
+    return map_points("scale", scale.points, {f[0], 0, 0, 0, f[1], 0, 0, 0, f[2]}, scale.pivot,
+                      gesture);
   }
 
   TwistRegion region_of(const TwistCommand& command) const {
@@ -598,6 +643,9 @@ const ControlPoints& MeshEditor::control_points() const {
 }
 std::size_t MeshEditor::weight_count() const {
   return state_->deformer.weight_count();
+}
+ControlPointDeformer::Columns MeshEditor::weight_columns() const {
+  return state_->deformer.columns();
 }
 const PrecomputeTimings& MeshEditor::timings() const {
   return state_->timings;

@@ -84,6 +84,10 @@ class MeshEditor {
   const ControlPoints& control_points() const;
   /// Nonzeros of the weights W.
   std::size_t weight_count() const;
+  /// W by control point (CSC, as ControlPointDeformer::columns: point j's vertices, ascending,
+  /// and their weights). Commands never change W: the spans stay valid and their values the
+  /// same for the editor's life (a move or load_state of the editor keeps them).
+  ControlPointDeformer::Columns weight_columns() const;
   const PrecomputeTimings& timings() const;
   /// Current positions, 3*V floats.
   const std::vector<float>& positions() const;
@@ -115,8 +119,11 @@ class MeshEditor {
   /// vertex at a non-finite position (a pose or twist beyond the float range: "bad_argument");
   /// then nothing changed: positions, poses, revision and history (an open gesture stays open).
   /// - move: pose position = old + by, or = to (entries in order, a point may repeat);
-  ///   rotate: frame M <- R(axis, angle) M; scale: M <- diag(f) M. Costs in proportion to the
-  ///   vertices in the changed points' columns.
+  ///   rotate: for each of its points (at least one, each once, else "bad_argument") frame
+  ///   M <- R(axis, angle) M and, with a pivot c, position p <- c + R (p - c); scale: likewise
+  ///   with diag(f). Each new pose is computed in double from the float one and rounded once;
+  ///   all of a command's points change together (one revision, one history entry). Costs in
+  ///   proportion to the vertices in the changed points' columns.
   /// - twist: region (twist_region) on the current positions, then apply_twist.
   /// - Commands carrying the same gesture id as the open entry join it (a drag, a twist scrub;
   ///   before values are recorded at first touch). Within a gesture a twist is absolute: a

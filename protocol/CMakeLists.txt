@@ -10,6 +10,7 @@ add_library(deformd_protocol STATIC
   model_options.cpp
   number_text.cpp
   server_messages.cpp
+  weight_column.cpp
   wire_form.cpp
   wire_json.cpp
 )

@@ -1,5 +1,6 @@
 #include "protocol/command_json.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <exception>
@@ -8,6 +9,7 @@
 #include <optional>
 #include <type_traits>
 #include <utility>
+#include <vector>
 
 #include "protocol/wire_json.hpp"
 
@@ -151,40 +153,95 @@ Status read_move(const json& message, const CommandLimits& limits, PointField fo
   return std::nullopt;
 }
 
-Status read_rotate(const json& message, PointField form, RotateCommand& rotate) {
-  if (auto error = check_fields(message, "", {"op", "gesture", "id", "point", "axis", "angle"})) {
+/// The control points of a rotate or scale: "points", an array of 1 to limits.max_points ids,
+/// each once; or one named as read_point names it (not both "point" and "points").
+Status read_points(const json& message, const CommandLimits& limits, PointField form,
+                   std::vector<std::uint32_t>& out) {
+  const json* points = find(message, "points");
+  if (points == nullptr) {
+    out.resize(1);
+    return read_point(message, "", form, out[0]);
+  }
+  if (find(message, "point") != nullptr) {
+    return bad_argument("points", "not together with \"point\"");
+  }
+  if (!points->is_array()) return bad_argument("points", "expected an array of control point ids");
+  if (points->empty()) return bad_argument("points", "expected at least one id");
+  if (points->size() > limits.max_points) {
+    return make_error(error_code::too_large,
+                      "points: more than " + std::to_string(limits.max_points) + " points");
+  }
+  out.resize(points->size());
+  for (std::size_t i = 0; i < points->size(); ++i) {
+    if (auto error = read_id((*points)[i], indexed("points", i), out[i])) return error;
+  }
+  // Each once: the first entry (in order) that repeats an earlier one is named.
+  std::vector<std::pair<std::uint32_t, std::size_t>> sorted(out.size());
+  for (std::size_t i = 0; i < out.size(); ++i) sorted[i] = {out[i], i};
+  std::sort(sorted.begin(), sorted.end());
+  std::optional<std::size_t> repeat;
+  for (std::size_t k = 1; k < sorted.size(); ++k) {
+    if (sorted[k].first == sorted[k - 1].first && (!repeat || sorted[k].second < *repeat)) {
+      repeat = sorted[k].second;
+    }
+  }
+  if (repeat) {
+    return bad_argument(
+        indexed("points", *repeat),
+        "control point " + std::to_string(out[*repeat]) + " named twice (each point once)");
+  }
+  return std::nullopt;
+}
+
+/// The optional "pivot" of a rotate or scale.
+Status read_pivot(const json& message, std::optional<Vec3d>& pivot) {
+  const json* value = find(message, "pivot");
+  if (value == nullptr) return std::nullopt;
+  Vec3d centre{0, 0, 0};
+  if (auto error = read_vec3(*value, "pivot", centre)) return error;
+  pivot = centre;
+  return std::nullopt;
+}
+
+Status read_rotate(const json& message, const CommandLimits& limits, PointField form,
+                   RotateCommand& rotate) {
+  if (auto error = check_fields(
+          message, "", {"op", "gesture", "id", "point", "points", "pivot", "axis", "angle"})) {
     return error;
   }
   const json *axis = nullptr, *angle = nullptr;
-  if (auto error = read_point(message, "", form, rotate.id)) return error;
+  if (auto error = read_points(message, limits, form, rotate.points)) return error;
   if (auto error = require(message, "", "axis", axis)) return error;
   if (auto error = read_vec3(*axis, "axis", rotate.axis)) return error;
   if (rotate.axis[0] == 0 && rotate.axis[1] == 0 && rotate.axis[2] == 0) {
     return bad_argument("axis", "must not be zero");
   }
   if (auto error = require(message, "", "angle", angle)) return error;
-  return read_number(*angle, "angle", rotate.angle);
+  if (auto error = read_number(*angle, "angle", rotate.angle)) return error;
+  return read_pivot(message, rotate.pivot);
 }
 
-Status read_scale(const json& message, PointField form, ScaleCommand& scale) {
-  if (auto error = check_fields(message, "", {"op", "gesture", "id", "point", "factor"})) {
+Status read_scale(const json& message, const CommandLimits& limits, PointField form,
+                  ScaleCommand& scale) {
+  if (auto error = check_fields(message, "",
+                                {"op", "gesture", "id", "point", "points", "pivot", "factor"})) {
     return error;
   }
   const json* factor = nullptr;
-  if (auto error = read_point(message, "", form, scale.id)) return error;
+  if (auto error = read_points(message, limits, form, scale.points)) return error;
   if (auto error = require(message, "", "factor", factor)) return error;
   if (factor->is_number()) {
     double uniform = 1;
     if (auto error = read_positive(*factor, "factor", uniform)) return error;
     scale.factors = {uniform, uniform, uniform};
-    return std::nullopt;
+  } else {
+    if (!factor->is_array()) return bad_argument("factor", "expected a number or 3 numbers");
+    if (auto error = read_vec3(*factor, "factor", scale.factors)) return error;
+    for (const double f : scale.factors) {
+      if (!(f > 0)) return bad_argument("factor", "expected numbers > 0");
+    }
   }
-  if (!factor->is_array()) return bad_argument("factor", "expected a number or 3 numbers");
-  if (auto error = read_vec3(*factor, "factor", scale.factors)) return error;
-  for (const double f : scale.factors) {
-    if (!(f > 0)) return bad_argument("factor", "expected numbers > 0");
-  }
-  return std::nullopt;
+  return read_pivot(message, scale.pivot);
 }
 
 Status read_mask(const json& mask, const CommandLimits& limits, TwistOptions& options) {
@@ -311,10 +368,13 @@ Status read_twist(const json& message, const CommandLimits& limits, TwistCommand
   return std::nullopt;
 }
 
-/// In the version 1 form a rotate or scale without "point" names its control point with "id",
-/// which is then not a request id.
+/// In the version 1 form a rotate or scale without "point" or "points" names its control point
+/// with "id", which is then not a request id.
 bool id_is_request_id(const json& message, PointField form) {
-  if (form == PointField::point || find(message, "point") != nullptr) return true;
+  if (form == PointField::point || find(message, "point") != nullptr ||
+      find(message, "points") != nullptr) {
+    return true;
+  }
   const json* op = find(message, "op");
   return op == nullptr || !op->is_string() ||
          (op->get_ref<const std::string&>() != "rotate" &&
@@ -328,8 +388,8 @@ Status read_body(const json& message, const CommandLimits& limits, PointField fo
   if (!op->is_string()) return make_error(error_code::unknown_op, "op: expected a string");
   const auto& name = op->get_ref<const std::string&>();
   if (name == "move") return read_move(message, limits, form, body.emplace<MoveCommand>());
-  if (name == "rotate") return read_rotate(message, form, body.emplace<RotateCommand>());
-  if (name == "scale") return read_scale(message, form, body.emplace<ScaleCommand>());
+  if (name == "rotate") return read_rotate(message, limits, form, body.emplace<RotateCommand>());
+  if (name == "scale") return read_scale(message, limits, form, body.emplace<ScaleCommand>());
   if (name == "twist") return read_twist(message, limits, body.emplace<TwistCommand>());
   if (name == "undo") {
     body.emplace<UndoCommand>();
@@ -379,6 +439,17 @@ Error internal_error(const std::exception& error) {
 json command_json(const Command& command) {
   const auto vec = [](const Vec3d& v) { return json::array({v[0], v[1], v[2]}); };
   json out = json::object();
+  // A rotate's or scale's points: one without a pivot as "point" (the shape logs have always
+  // had), else "points" and the pivot when there is one.
+  const auto points_json = [&](const std::vector<std::uint32_t>& points,
+                               const std::optional<Vec3d>& pivot) {
+    if (points.size() == 1 && !pivot) {
+      out["point"] = points.front();
+      return;
+    }
+    out["points"] = points;
+    if (pivot) out["pivot"] = vec(*pivot);
+  };
   std::visit(
       [&](const auto& body) {
         using T = std::decay_t<decltype(body)>;
@@ -390,12 +461,11 @@ json command_json(const Command& command) {
           }
           out["points"] = std::move(points);
         } else if constexpr (std::is_same_v<T, RotateCommand>) {
-          out = {{"op", "rotate"},
-                 {"point", body.id},
-                 {"axis", vec(body.axis)},
-                 {"angle", body.angle}};
+          out = {{"op", "rotate"}, {"axis", vec(body.axis)}, {"angle", body.angle}};
+          points_json(body.points, body.pivot);
         } else if constexpr (std::is_same_v<T, ScaleCommand>) {
-          out = {{"op", "scale"}, {"point", body.id}, {"factor", vec(body.factors)}};
+          out = {{"op", "scale"}, {"factor", vec(body.factors)}};
+          points_json(body.points, body.pivot);
         } else if constexpr (std::is_same_v<T, TwistCommand>) {
           const TwistOptions& o = body.options;
           out = {{"op", "twist"},

@@ -10,6 +10,9 @@
 //   {"op":"rotate","point":3,"axis":[x,y,z],"angle":a}
 //       turns the point's frame about the axis (through the point); axis not zero.
 //   {"op":"scale","point":3,"factor":f}   or   "factor":[fx,fy,fz]      factors > 0.
+//   rotate and scale may name several points, "points":[3,7,9] instead of "point" (not both;
+//       1 to max_points ids, each once), and a "pivot":[x,y,z]: then every point's position
+//       turns (scales) about the pivot too, besides its frame.
 //   {"op":"twist","from":[x,y,z],"to":[x,y,z],"angle":a, ...}
 //       "angle" a = start 0, end a (the paper's theta); or "start_angle"/"end_angle" (a missing
 //       one is 0; not together with "angle"). Optional:
@@ -19,10 +22,10 @@
 //       "mask":{"vertices":[ids...]} and/or {"sphere":{"centre":[x,y,z],"radius":r>0}}.
 //   {"op":"undo"}   {"op":"redo"}   {"op":"reset"}
 // The version 1 form (PointField::point_or_id) also names a control point by "id": a move's
-// points[k].id, and the "id" of a rotate or scale that has no "point" (which then carries no
-// request id). "gesture": null is the same as no gesture. Control point and vertex ids are integers
-// in [0, 2^32). Unknown fields are rejected (bad_argument naming the field), so a typo never passes
-// silently.
+// points[k].id, and the "id" of a rotate or scale that has neither "point" nor "points" (which
+// then carries no request id). "gesture": null is the same as no gesture. Control point and vertex
+// ids are integers in [0, 2^32). Unknown fields are rejected (bad_argument naming the field), so a
+// typo never passes silently.
 
 #include <cstddef>
 #include <string>
@@ -39,9 +42,9 @@ namespace deformd::protocol {
 /// Bounds on one command; over a bound is a too_large error.
 struct CommandLimits {
   std::size_t max_text_bytes = std::size_t{4} << 20;  ///< length of the JSON text
-  std::size_t max_points = 65536;                     ///< entries of a move's "points"
-  std::size_t max_mask_vertices = 1'000'000;          ///< entries of a twist's mask
-  std::size_t max_gesture_bytes = 256;                ///< length of "gesture"
+  std::size_t max_points = 65536;             ///< entries of a move's, rotate's or scale's "points"
+  std::size_t max_mask_vertices = 1'000'000;  ///< entries of a twist's mask
+  std::size_t max_gesture_bytes = 256;        ///< length of "gesture"
   std::size_t max_request_id_bytes = protocol::max_request_id_bytes;  ///< "id" as JSON text
 };
 
@@ -78,7 +81,9 @@ inline Result<ParsedCommand> parse_command(const char* text, const CommandLimits
 
 /// The command as JSON that parse_command reads back to an equal Command (every double written
 /// with enough digits to come back bit for bit; the twist's start and end angle, region and,
-/// in auto mode, limits and ramp always written out; control points as "point"; no "id"). The
+/// in auto mode, limits and ramp always written out; control points as "point", a rotate or
+/// scale of one point without a pivot as "point", of several or with a pivot as "points" and
+/// "pivot"; no "id"). The
 /// command must be one that parse_command could have produced (e.g. a move with at least one
 /// point). Throws only std::bad_alloc.
 nlohmann::json command_json(const Command& command);

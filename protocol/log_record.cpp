@@ -74,8 +74,9 @@ Result<LogRecord> decode_log_record(std::string_view line, const CommandLimits& 
     object.erase("revision");
     object.erase("crc32c");
     if (object.contains("id")) {
+      // Only the version 1 form's id of a rotate or scale naming its one point.
       const auto op = object.find("op");
-      if (op == object.end() || !op->is_string() ||
+      if (op == object.end() || !op->is_string() || object.contains("points") ||
           (op->get<std::string>() != "rotate" && op->get<std::string>() != "scale")) {
         return make_error(error_code::bad_argument, "id: a log record has no request id");
       }

@@ -4,7 +4,9 @@
 #include <chrono>
 #include <cstdio>
 #include <fstream>
+#include <limits>
 #include <map>
+#include <optional>
 #include <utility>
 
 #include <boost/asio/post.hpp>
@@ -17,6 +19,7 @@
 #include "protocol/frames.hpp"
 #include "protocol/glb.hpp"
 #include "protocol/messages.hpp"
+#include "protocol/number_text.hpp"
 #include "protocol/wire_form.hpp"
 #include "server/cluster.hpp"
 #include "server/http_download.hpp"
@@ -910,6 +913,30 @@ void download_mesh(RouteCall& call) {
     export_mesh(entry, call.query, call.req, std::move(call.respond));
 }
 
+/// GET /api/meshes/{id}/weights?point=K: control point K's column of W (MeshEntry::weights).
+void download_weights(RouteCall& call) {
+  const auto entry = find_route_mesh(call);
+  if (!entry) return;
+  std::optional<std::uint32_t> point;
+  for (const auto& [key, value] : call.query) {
+    if (key != "point") {
+      return call.fail(ec::bad_argument, "unknown query parameter (only point)");
+    }
+    if (point) return call.fail(ec::bad_argument, "point: given twice");
+    const auto read = protocol::read_count(value, 0, std::numeric_limits<std::uint32_t>::max());
+    if (!read) {
+      return call.fail(ec::bad_argument, "point: expected a decimal control point id below 2^32");
+    }
+    point = static_cast<std::uint32_t>(*read);
+  }
+  if (!point) return call.fail(ec::bad_argument, "point: missing (?point=K, a control point id)");
+  entry->weights(*point, [v = call.version(), respond = std::move(call.respond)](
+                             protocol::Result<std::string> bytes) {
+    if (!bytes.ok()) return respond(error_response(bytes.error(), v));
+    respond(text_response(200, std::move(bytes).value(), "application/octet-stream", v));
+  });
+}
+
 /// GET /api/meshes/{id}/history: the edit log as JSON lines.
 void download_history(RouteCall& call) {
   const auto entry = find_route_mesh(call);
@@ -942,6 +969,7 @@ const std::vector<Route>& routes() {
       {"/api/meshes/{id}",
        {{verb::get, &mesh_details}, {verb::put, &put_mesh}, {verb::delete_, &delete_mesh}}},
       {"/api/meshes/{id}/mesh", {{verb::get, &download_mesh}}},
+      {"/api/meshes/{id}/weights", {{verb::get, &download_weights}}},
       {"/api/meshes/{id}/history", {{verb::get, &download_history}}},
       {"/api/meshes/{id}/commands", {{verb::post, &post_mesh_commands}}},
   };

@@ -16,6 +16,7 @@
 #include "core/coalesce.hpp"
 #include "protocol/frames.hpp"
 #include "protocol/messages.hpp"
+#include "protocol/weight_column.hpp"
 #include "protocol/wire_form.hpp"
 #include "server/context.hpp"
 #include "server/run_command.hpp"
@@ -1104,6 +1105,38 @@ void MeshEntry::export_mesh(std::optional<std::uint64_t> revision,
       bytes = protocol::make_error(protocol::error_code::internal, e.what());
     }
     self->send_ordered([done, bytes = std::move(bytes)]() mutable { done(std::move(bytes)); });
+  });
+}
+
+void MeshEntry::weights(std::uint32_t point,
+                        std::function<void(protocol::Result<std::string>)> done) {
+  if (state() != MeshState::ready) {
+    return done(protocol::make_error(protocol::session_error_code::not_ready,
+                                     "mesh " + id_ + " is not ready"));
+  }
+  net::post(strand_, [self = shared_from_this(), point, done = std::move(done)] {
+    if (!self->editor_) {
+      return done(protocol::make_error(protocol::session_error_code::not_ready,
+                                       "mesh " + self->id_ + " is not ready"));
+    }
+    protocol::Result<std::string> bytes = std::string();
+    try {
+      const ControlPointDeformer::Columns columns = self->editor_->weight_columns();
+      const std::size_t count = self->editor_->control_points().size();
+      if (point >= count) {
+        bytes = protocol::make_error(protocol::error_code::unknown_control_point,
+                                     "point: no control point " + std::to_string(point) +
+                                         " (mesh has " + std::to_string(count) + ")");
+      } else {
+        const std::uint32_t begin = columns.offsets[point], end = columns.offsets[point + 1];
+        bytes = protocol::encode_weight_column(point, columns.vertices.subspan(begin, end - begin),
+                                               columns.weights.subspan(begin, end - begin));
+      }
+    } catch (const std::exception& e) {
+      log_line("error: mesh " + self->id_ + ": weights failed: " + e.what());
+      bytes = protocol::make_error(protocol::error_code::internal, e.what());
+    }
+    done(std::move(bytes));
   });
 }
 

@@ -163,6 +163,11 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   void export_mesh(std::optional<std::uint64_t> revision,
                    std::function<std::string(const Mesh&)> write,
                    std::function<void(protocol::Result<Export>)> done);
+  /// Control point `point`'s column of the weights W, encoded as protocol/weight_column.hpp
+  /// has it, made on the mesh's strand; `done` runs on the pool. W never changes once the mesh
+  /// is ready, so unlike an export the answer is not held back until earlier commands are
+  /// durable. Errors: not_ready; unknown_control_point for a point >= the mesh's count.
+  void weights(std::uint32_t point, std::function<void(protocol::Result<std::string>)> done);
   /// The command log as JSON lines (only what is durable); `done` runs on the pool. Error
   /// not_found for a mesh without a store.
   void history(std::function<void(protocol::Result<std::string>)> done);

@@ -321,6 +321,18 @@ class Client:
         tag = response_headers.get("ETag") or response_headers.get("Etag")
         return (None if status == 304 else payload), tag
 
+    def weights(self, mesh, point):
+        """Control point `point`'s column of the weights W (PROTOCOL.md 3, Weights): (vertex
+        ids, weights), an array of uint32 (ascending) and an array('f'), one weight (in (0, 1])
+        a vertex; vertices not listed have weight 0 for the point."""
+        _, _, data = self._request("GET", f"/api/meshes/{self._id(mesh)}/weights?point={int(point)}")
+        if len(data) < 12 or data[:4] != b"DWGT":
+            raise DeformdError("bad_frame", "weights: not a DWGT buffer")
+        (count,) = struct.unpack_from("<I", data, 8)
+        if len(data) != 12 + 8 * count:
+            raise DeformdError("bad_frame", f"weights: {len(data)} bytes for {count} vertices")
+        return _uints(data, 12, count), _floats(data, 12 + 4 * count, count)
+
     def positions(self, mesh):
         """The server's current positions as array('f') (x, y, z per vertex), from its PLY."""
         data, _ = self.download(mesh, "ply")
@@ -343,7 +355,8 @@ _TYPES = {"obj": "model/obj", "off": "model/x-off", "ply": "model/x-ply", "stl":
 def _wire_command(command, request_id_allowed=False):
     """`command` as protocol version 2 has it: control points named `point`. The version 1
     forms are rewritten: a move's `points[k].id` and a rotate's or scale's `id` (without
-    `point`) become `point`. Otherwise `id` is a request id: refused unless allowed."""
+    `point` or `points`) become `point`. Otherwise `id` is a request id: refused unless
+    allowed."""
     if not isinstance(command, dict):
         return command
     out = dict(command)
@@ -352,7 +365,7 @@ def _wire_command(command, request_id_allowed=False):
         out["points"] = [
             {("point" if k == "id" and "point" not in p else k): v for k, v in p.items()}
             if isinstance(p, dict) else p for p in out["points"]]
-    if op in ("rotate", "scale") and "point" not in out and "id" in out:
+    if op in ("rotate", "scale") and "point" not in out and "points" not in out and "id" in out:
         out["point"] = out.pop("id")
     if "id" in out and not request_id_allowed:
         raise ValueError("the request id is the session's: leave out \"id\"")

@@ -4,6 +4,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <cmath>
 #include <cstdlib>
 #include <chrono>
 #include <filesystem>
@@ -163,6 +164,44 @@ TEST_F(CliTest, TranslatingEveryControlPointTranslatesTheMesh) {
   const double by[3] = {0.25, -0.5, 1.0};
   for (std::size_t i = 0; i < bunny.positions.size(); ++i) {
     ASSERT_NEAR(moved.positions[i], bunny.positions[i] + by[i % 3], 1e-4) << i;
+  }
+}
+
+// `deformd apply` reads a rotate of several points about a pivot through the same parser: all
+// the control points turned a quarter about the pivot c turn the mesh rigidly, v' = c + R (v - c)
+// (rows of W sum to 1), and a scale of them all about c scales it.
+TEST_F(CliTest, TurningEveryControlPointAboutAPivotTurnsTheMesh) {
+  const nlohmann::json info = info_json({"--inner", "16", "--outer", "24"});
+  nlohmann::json all = nlohmann::json::array();
+  for (const auto& point : info.at("control_point_list")) all.push_back(point.at("id"));
+  const double c[3] = {0.5, 3.0, -1.0};
+  const nlohmann::json pivot = {c[0], c[1], c[2]};
+  write_text(path("turn.jsonl"),
+             nlohmann::json({{"op", "rotate"},
+                             {"points", all},
+                             {"axis", {0, 0, 2}},
+                             {"angle", M_PI / 2},
+                             {"pivot", pivot}})
+                     .dump() +
+                 "\n" +
+                 nlohmann::json({{"op", "scale"}, {"points", all}, {"factor", 1.5}, {"pivot", pivot}})
+                     .dump() +
+                 "\n");
+  const RunResult result =
+      run({"apply", bunny_path(), "--inner", "16", "--outer", "24", "--commands",
+           path("turn.jsonl").string(), "--out", path("turned.off").string()});
+  ASSERT_EQ(result.exit_code, 0) << result.err;
+  const Mesh bunny = test::bunny();
+  const Mesh turned = read_mesh(path("turned.off").string());
+  ASSERT_EQ(turned.positions.size(), bunny.positions.size());
+  for (std::size_t v = 0; v < bunny.vertex_count(); ++v) {
+    const float* p = &bunny.positions[3 * v];
+    // A quarter turn about z: (x, y) - c -> (-(y - cy), x - cx), then scaled by 1.5 about c.
+    const double want[3] = {c[0] - 1.5 * (p[1] - c[1]), c[1] + 1.5 * (p[0] - c[0]),
+                            c[2] + 1.5 * (p[2] - c[2])};
+    for (int k = 0; k < 3; ++k) {
+      ASSERT_NEAR(turned.positions[3 * v + k], want[k], 1e-4) << "vertex " << v << ", " << k;
+    }
   }
 }
 

@@ -148,6 +148,23 @@ class PythonClient(unittest.TestCase):
         # The version 1 form (a rotate's "id" names its point) is rewritten to `point`.
         rotated = self.api.command("py-up", {"op": "rotate", "id": 2, "axis": [0, 0, 1], "angle": 0.2})
         self.assertEqual([p["point"] for p in rotated["points"]], [2])
+        # Several points about a pivot: `id` stays the request id.
+        turned = self.api.command("py-up", {"op": "rotate", "points": [1, 2], "axis": [0, 0, 1],
+                                            "angle": 0.2, "pivot": [0, 0, 0], "id": "t"})
+        self.assertEqual(turned["id"], "t")
+        self.assertEqual(sorted(p["point"] for p in turned["points"]), [1, 2])
+        # Each control point's weights: every vertex's sum to 1 over all points.
+        points = self.api.mesh("py-up")["control_points"]
+        sums = {}
+        for k in range(len(points)):
+            ids, weights = self.api.weights("py-up", k)
+            self.assertEqual(list(ids), sorted(set(ids)))
+            for v, w in zip(ids, weights):
+                self.assertTrue(0 < w <= 1)
+                sums[v] = sums.get(v, 0.0) + w
+        self.assertEqual(len(sums), self.api.mesh("py-up")["vertices"])
+        for total in sums.values():
+            self.assertAlmostEqual(total, 1.0, delta=1e-5)
         self.api.delete("py-up")
         with self.assertRaises(deformd.UnknownMesh):
             self.api.mesh("py-up")

@@ -53,7 +53,7 @@ TEST(Supersedes, OnlyLaterCommandsOfTheSameGestureAndShape) {
   EXPECT_FALSE(supersedes(move_to(3, {0, 0, 1}), move_by(3, {0, 0, 2})));
   EXPECT_FALSE(supersedes(twist(0.5, "scrub", 3.0), twist(0.2)));
   EXPECT_FALSE(supersedes(twist(0.5), move_to(3, {0, 0, 2}, "scrub")));
-  Command rotate{RotateCommand{3, {0, 0, 1}, 0.5}, "drag"};
+  Command rotate{RotateCommand{{3}, {0, 0, 1}, 0.5, std::nullopt}, "drag"};
   EXPECT_FALSE(supersedes(rotate, rotate));
   Command two_points = move_to(3, {0, 0, 1});
   std::get<MoveCommand>(two_points.body).points.push_back(PointMove{4, false, {1, 0, 0}});

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -16,6 +17,7 @@
 #include <vector>
 
 #include "core/generate.hpp"
+#include "test_meshes.hpp"
 
 namespace deformd {
 namespace {
@@ -90,10 +92,18 @@ Command move_to(std::uint32_t id, Vec3d to, std::optional<std::string> gesture =
   return Command{MoveCommand{{PointMove{id, false, to}}}, std::move(gesture)};
 }
 Command rotate(std::uint32_t id, Vec3d axis, double angle) {
-  return Command{RotateCommand{id, axis, angle}, {}};
+  return Command{RotateCommand{{id}, axis, angle, std::nullopt}, {}};
 }
 Command scale(std::uint32_t id, Vec3d factors) {
-  return Command{ScaleCommand{id, factors}, {}};
+  return Command{ScaleCommand{{id}, factors, std::nullopt}, {}};
+}
+Command rotate_points(std::vector<std::uint32_t> points, Vec3d axis, double angle,
+                      std::optional<Vec3d> pivot, std::optional<std::string> gesture = {}) {
+  return Command{RotateCommand{std::move(points), axis, angle, pivot}, std::move(gesture)};
+}
+Command scale_points(std::vector<std::uint32_t> points, Vec3d factors, std::optional<Vec3d> pivot,
+                     std::optional<std::string> gesture = {}) {
+  return Command{ScaleCommand{std::move(points), factors, pivot}, std::move(gesture)};
 }
 Command twist(Vec3d from, Vec3d to, double angle, std::optional<std::string> gesture = {},
               TwistOptions options = {}) {
@@ -242,6 +252,178 @@ TEST(MeshEditor, MovingEveryPointTranslatesTheMesh) {
   }
 }
 
+/// Row-major rotation by `angle` radians about `axis` (any length), in double:
+/// R = cos I + sin [u]x + (1 - cos) u u^T for the unit u along the axis.
+std::array<double, 9> rotation_about(const Vec3d& axis, double angle) {
+  const double length = std::sqrt(axis[0] * axis[0] + axis[1] * axis[1] + axis[2] * axis[2]);
+  const double x = axis[0] / length, y = axis[1] / length, z = axis[2] / length;
+  const double c = std::cos(angle), s = std::sin(angle);
+  const std::array<double, 9> cross{0, -z, y, z, 0, -x, -y, x, 0};
+  const std::array<double, 3> u{x, y, z};
+  std::array<double, 9> r{};
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) {
+      r[3 * i + j] = (i == j ? c : 0) + s * cross[3 * i + j] + (1 - c) * u[i] * u[j];
+    }
+  }
+  return r;
+}
+
+std::array<double, 9> diagonal(const Vec3d& f) {
+  return {f[0], 0, 0, 0, f[1], 0, 0, 0, f[2]};
+}
+
+/// c + A (p - c) for the 3 floats at p, in double.
+Vec3d map_about(const std::array<double, 9>& a, const Vec3d& c, const float* p) {
+  Vec3d out{};
+  for (int r = 0; r < 3; ++r) {
+    out[r] = c[r];
+    for (int k = 0; k < 3; ++k) out[r] += a[3 * r + k] * (double(p[k]) - c[k]);
+  }
+  return out;
+}
+
+/// The bunny with control points and weights from precompute_model (default options), made once.
+const DeformationModel& bunny_model() {
+  static const DeformationModel model = precompute_model(test::bunny());
+  return model;
+}
+
+/// The diagonal of the box around 3*V floats.
+double box_diagonal(const std::vector<float>& positions) {
+  Vec3d lo{INFINITY, INFINITY, INFINITY}, hi{-INFINITY, -INFINITY, -INFINITY};
+  for (std::size_t i = 0; i < positions.size(); ++i) {
+    lo[i % 3] = std::min(lo[i % 3], double(positions[i]));
+    hi[i % 3] = std::max(hi[i % 3], double(positions[i]));
+  }
+  return std::hypot(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]);
+}
+
+// Rows of W sum to 1 (eq. 3: v' = sum_j w_ij (p'_j + M_j (v_i - p_j))), so turning every
+// control point about c (p'_j <- c + R (p'_j - c), M_j <- R M_j) gives v' <- c + R (v' - c):
+// the whole mesh turns rigidly, from rest or from any pose; likewise a scale about c.
+TEST(MeshEditor, TurningOrScalingEveryPointAboutAPivotMovesTheMeshRigidly) {
+  const DeformationModel& model = bunny_model();
+  const double size = box_diagonal(model.mesh.positions);
+  std::vector<std::uint32_t> all(model.points.size());
+  for (std::uint32_t j = 0; j < all.size(); ++j) all[j] = j;
+  const Vec3d pivot{0.3 * size, -0.1 * size, 0.2 * size};
+  const Vec3d axis{0.3, 1, -0.5}, factors{1.3, 0.8, 1.1};
+  const double angle = 0.7;
+  // The largest distance of a vertex of `after` from c + A (v - c) for v of `before`, and the
+  // largest distance a vertex moved.
+  const auto check = [&](const std::vector<float>& before, const std::vector<float>& after,
+                         const std::array<double, 9>& a, const std::string& what) {
+    double worst = 0, moved = 0;
+    for (std::size_t v = 0; v < before.size() / 3; ++v) {
+      const Vec3d want = map_about(a, pivot, &before[3 * v]);
+      const float want_f[3] = {float(want[0]), float(want[1]), float(want[2])};
+      worst = std::max(worst, test::distance(&after[3 * v], want_f));
+      moved = std::max(moved, test::distance(&after[3 * v], &before[3 * v]));
+    }
+    EXPECT_LE(worst, 1e-5 * size) << what;
+    EXPECT_GT(moved, 0.1 * size) << what << ": the test moved nothing";
+  };
+  for (const bool posed_first : {false, true}) {
+    const std::string when = posed_first ? "after other edits" : "from rest";
+    MeshEditor editor(model);
+    if (posed_first) {
+      // A deformation that is not rigid: one point moved, another turned, a third scaled.
+      editor.apply(move_by(3, {0.05 * size, 0.02 * size, 0}));
+      editor.apply(rotate(5, {1, 0, 0}, 0.4));
+      editor.apply(scale(7, {1.2, 1, 0.9}));
+      double bent = 0;
+      for (std::size_t v = 0; v < model.mesh.vertex_count(); ++v) {
+        bent = std::max(bent,
+                        test::distance(&editor.positions()[3 * v], &model.mesh.positions[3 * v]));
+      }
+      ASSERT_GT(bent, 1e-3 * size) << "the prior edits changed nothing";
+    }
+    std::vector<float> before = editor.positions();
+    editor.apply(rotate_points(all, axis, angle, pivot));
+    check(before, editor.positions(), rotation_about(axis, angle), "rotate " + when);
+    before = editor.positions();
+    editor.apply(scale_points(all, factors, pivot));
+    check(before, editor.positions(), diagonal(factors), "scale " + when);
+  }
+}
+
+// Each named point's pose is its own function of its old pose (the double formula, rounded to
+// float once): the same, bit for bit, as one single-point command per point; the others keep
+// theirs. All of it is one revision and one history entry.
+TEST(MeshEditor, RotateAndScaleOfSeveralPointsAboutAPivotAreOneEdit) {
+  const DeformationModel model = pillar_model();
+  const std::vector<std::uint32_t> points{7, 1, 4, master_point};
+  const Vec3d pivot{0.25, -0.5, 1.5}, axis{1, 2, 2}, factors{1.5, 0.75, 1.25};
+  const double angle = 0.6;
+  const auto prelude = [&](MeshEditor& editor) {
+    editor.apply(move_by(4, {0.1, 0.2, 0}));
+    editor.apply(rotate(7, {0, 1, 0}, 0.3));
+  };
+  for (const bool scaling : {false, true}) {
+    for (const bool with_pivot : {true, false}) {
+      const std::string what =
+          std::string(scaling ? "scale" : "rotate") + (with_pivot ? " about a pivot" : " in place");
+      const std::optional<Vec3d> c = with_pivot ? std::optional<Vec3d>(pivot) : std::nullopt;
+      const std::array<double, 9> a = scaling ? diagonal(factors) : rotation_about(axis, angle);
+      const auto command = [&](std::vector<std::uint32_t> which) {
+        return scaling ? scale_points(std::move(which), factors, c)
+                       : rotate_points(std::move(which), axis, angle, c);
+      };
+      MeshEditor editor(model);
+      prelude(editor);
+      const Snapshot before = snapshot(editor);
+      std::vector<PointPose> old;
+      for (std::uint32_t j = 0; j < model.points.size(); ++j) old.push_back(editor.pose(j));
+      const std::uint64_t revision = editor.revision();
+
+      const std::vector<float> positions_before = editor.positions();
+      const EditResult result = editor.apply(command(points));
+      EXPECT_EQ(result.revision, revision + 1) << what;
+      expect_changed_covers(result, positions_before, editor.positions(), what);
+      for (std::uint32_t j = 0; j < model.points.size(); ++j) {
+        const PointPose& pose = editor.pose(j);
+        if (std::find(points.begin(), points.end(), j) == points.end()) {
+          EXPECT_EQ(pose, old[j]) << what << ": point " << j << " was not named";
+          continue;
+        }
+        const Vec3d want = c ? map_about(a, *c, old[j].position.data())
+                             : Vec3d{old[j].position[0], old[j].position[1], old[j].position[2]};
+        for (int k = 0; k < 3; ++k) {
+          EXPECT_EQ(pose.position[k], static_cast<float>(want[k])) << what << ": point " << j;
+        }
+        for (int r = 0; r < 3; ++r) {
+          for (int k = 0; k < 3; ++k) {
+            double sum = 0;
+            for (int m = 0; m < 3; ++m) sum += a[3 * r + m] * double(old[j].frame[3 * m + k]);
+            EXPECT_NEAR(pose.frame[3 * r + k], sum, 1e-6) << what << ": point " << j;
+          }
+        }
+      }
+      const Snapshot after = snapshot(editor);
+
+      MeshEditor one_by_one(model);
+      prelude(one_by_one);
+      for (const std::uint32_t j : points) one_by_one.apply(command({j}));
+      for (std::uint32_t j = 0; j < model.points.size(); ++j) {
+        EXPECT_EQ(one_by_one.pose(j), editor.pose(j)) << what << ": point " << j;
+      }
+      for (std::size_t i = 0; i < after.positions.size(); ++i) {
+        EXPECT_NEAR(one_by_one.positions()[i], after.positions[i], 1e-5) << what << " " << i;
+      }
+
+      editor.apply(undo());
+      expect_same(snapshot(editor), before, what + ": one undo");
+      editor.apply(redo());
+      expect_same(snapshot(editor), after, what + ": one redo");
+      editor.apply(undo());
+      editor.apply(undo());
+      editor.apply(undo());
+      EXPECT_FALSE(editor.can_undo()) << what << ": the command was more than one entry";
+    }
+  }
+}
+
 TEST(MeshEditor, GestureOfFiftyDragsIsOneEntry) {
   const DeformationModel model = pillar_model();
   MeshEditor editor(model);
@@ -370,6 +552,12 @@ TEST(MeshEditor, RejectedCommandsChangeNothing) {
   expect_rejected(scale(0, {1, 0, 1}), "bad_argument");
   expect_rejected(scale(0, {1, -1, 1}), "bad_argument");
   expect_rejected(move_to(0, {1e39, 0, 0}), "bad_argument");
+  expect_rejected(rotate_points({0, 3, 0}, {0, 0, 1}, 1, std::nullopt), "bad_argument");
+  expect_rejected(scale_points({0, 3, 3}, {2, 2, 2}, Vec3d{0, 0, 0}), "bad_argument");
+  expect_rejected(rotate_points({}, {0, 0, 1}, 1, std::nullopt), "bad_argument");
+  expect_rejected(scale_points({0, 99}, {2, 2, 2}, std::nullopt), "unknown_control_point");
+  expect_rejected(rotate_points({0, 1}, {0, 0, 1}, 1, Vec3d{NAN, 0, 0}), "bad_argument");
+  expect_rejected(scale_points({0, 1}, {3, 3, 3}, Vec3d{-3e38, 0, 0}), "bad_argument");
   expect_rejected(twist({1, 1, 1}, {1, 1, 1}, 1), "bad_argument");
   TwistOptions paper;
   paper.region.mode = TwistRegionMode::paper;
@@ -504,8 +692,10 @@ TEST(MeshEditor, RandomEditsUndoToRest) {
     if (kind == 1)
       command = move_to(id, {0.5 * unit(random), 0.5 * unit(random), 2 + unit(random)}, gesture);
     if (kind == 2)
-      command = Command{RotateCommand{id, {unit(random), 1, 0}, unit(random)}, gesture};
-    if (kind == 3) command = Command{ScaleCommand{id, {1 + 0.2 * unit(random), 1, 1}}, gesture};
+      command =
+          Command{RotateCommand{{id}, {unit(random), 1, 0}, unit(random), std::nullopt}, gesture};
+    if (kind == 3)
+      command = Command{ScaleCommand{{id}, {1 + 0.2 * unit(random), 1, 1}, std::nullopt}, gesture};
     if (kind == 4) command = twist({0, 0, 1 + unit(random)}, {0, 0, 3}, unit(random), gesture);
     const std::vector<float> before = editor.positions();
     const EditResult result = editor.apply(command);
@@ -536,8 +726,8 @@ TEST(MeshEditor, ResultsBeyondTheFloatRangeAreRefusedAndChangeNothing) {
   for (std::uint32_t j = 0; j <= master; ++j) poses.push_back(editor.pose(j));
 
   const std::vector<Command> refused{
-      Command{ScaleCommand{master, {3e38, 3e38, 3e38}}, std::nullopt},
-      Command{ScaleCommand{master, {1, 1, 3e38}}, std::string("drag")},
+      Command{ScaleCommand{{master}, {3e38, 3e38, 3e38}, std::nullopt}, std::nullopt},
+      Command{ScaleCommand{{master}, {1, 1, 3e38}, std::nullopt}, std::string("drag")},
   };
   for (const Command& command : refused) {
     try {
@@ -743,13 +933,14 @@ std::vector<Step> random_session(std::uint32_t seed, int count, std::size_t vert
                                 maybe_gesture()));
         break;
       case 2:
-        steps.push_back(Command{RotateCommand{id, {unit(random), 1, unit(random)}, unit(random)},
-                                maybe_gesture()});
+        steps.push_back(Command{
+            RotateCommand{{id}, {unit(random), 1, unit(random)}, unit(random), std::nullopt},
+            maybe_gesture()});
         break;
       case 3:
-        steps.push_back(
-            Command{ScaleCommand{id, {1 + 0.2 * unit(random), 1 + 0.2 * unit(random), 1}},
-                    maybe_gesture()});
+        steps.push_back(Command{
+            ScaleCommand{{id}, {1 + 0.2 * unit(random), 1 + 0.2 * unit(random), 1}, std::nullopt},
+            maybe_gesture()});
         break;
       case 4:
       case 5: {
@@ -810,7 +1001,8 @@ std::vector<Step> random_session(std::uint32_t seed, int count, std::size_t vert
         break;
       case 12:
         if (random() % 2) {
-          steps.push_back(Command{ScaleCommand{master_point, {3e38, 3e38, 3e38}}, twist_gesture});
+          steps.push_back(Command{ScaleCommand{{master_point}, {3e38, 3e38, 3e38}, std::nullopt},
+                                  twist_gesture});
         } else {
           steps.push_back(twist({1, 1, 1}, {1, 1, 1}, 0.5, twist_gesture));
         }

@@ -89,8 +89,8 @@ TEST(ModelCache, DecodedModelEditsExactlyAsTheOriginal) {
   for (std::size_t j = 0; j < model.points.size(); j += 3) {
     commands.push_back(Command{MoveCommand{{PointMove{id(j), true, {0.05, -0.02, 0.01}}}}, {}});
   }
-  commands.push_back(Command{RotateCommand{1, {0, 1, 1}, 0.4}, {}});
-  commands.push_back(Command{ScaleCommand{2, {1.3, 1, 0.8}}, std::string("g")});
+  commands.push_back(Command{RotateCommand{{1}, {0, 1, 1}, 0.4, std::nullopt}, {}});
+  commands.push_back(Command{ScaleCommand{{2}, {1.3, 1, 0.8}, std::nullopt}, std::string("g")});
   TwistCommand twist;
   twist.axis = {{0, 0, -0.8}, {0, 0, 0.8}};
   twist.options.end_angle = 0.9;

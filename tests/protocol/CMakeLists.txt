@@ -1,5 +1,6 @@
 deformd_add_test(test_protocol_command_json command_json_test.cpp LIBS deformd::protocol)
 deformd_add_test(test_protocol_frames frames_test.cpp LIBS deformd::protocol)
+deformd_add_test(test_protocol_weight_column weight_column_test.cpp LIBS deformd::protocol)
 deformd_add_test(test_protocol_messages messages_test.cpp LIBS deformd::protocol)
 deformd_add_test(test_protocol_model_options model_options_test.cpp LIBS deformd::protocol)
 deformd_add_test(test_protocol_server_messages server_messages_test.cpp LIBS deformd::protocol)

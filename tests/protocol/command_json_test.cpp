@@ -51,7 +51,8 @@ TEST(CommandJson, ParsesMoveWithToAndBy) {
 TEST(CommandJson, ParsesRotateAndScale) {
   const auto rotate = parse_ok(R"({"op":"rotate","id":3,"axis":[0,1,0],"angle":0.5})");
   const auto& r = std::get<RotateCommand>(rotate.command.body);
-  EXPECT_EQ(r.id, 3u);
+  EXPECT_EQ(r.points, (std::vector<std::uint32_t>{3}));
+  EXPECT_FALSE(r.pivot.has_value());
   EXPECT_EQ(r.axis, (Vec3d{0, 1, 0}));
   EXPECT_EQ(r.angle, 0.5);
   EXPECT_TRUE(rotate.request_id.is_null()) << "rotate's id is the control point";
@@ -60,7 +61,98 @@ TEST(CommandJson, ParsesRotateAndScale) {
   EXPECT_EQ(std::get<ScaleCommand>(uniform.command.body).factors, (Vec3d{2, 2, 2}));
   const auto axes = parse_ok(R"({"op":"scale","id":4,"factor":[1,2,0.5]})");
   EXPECT_EQ(std::get<ScaleCommand>(axes.command.body).factors, (Vec3d{1, 2, 0.5}));
-  EXPECT_EQ(std::get<ScaleCommand>(axes.command.body).id, 4u);
+  EXPECT_EQ(std::get<ScaleCommand>(axes.command.body).points, (std::vector<std::uint32_t>{4}));
+}
+
+TEST(CommandJson, ParsesRotateAndScaleOfSeveralPointsAboutAPivot) {
+  for (const PointField form : {PointField::point_or_id, PointField::point}) {
+    auto rotate = parse_command(
+        R"({"op":"rotate","points":[3,7,9],"axis":[0,1,0],"angle":0.5,"pivot":[1,2.5,-3],"id":"r2"})",
+        CommandLimits{}, form);
+    ASSERT_TRUE(rotate.ok()) << rotate.error().message;
+    const auto& r = std::get<RotateCommand>(rotate.value().command.body);
+    EXPECT_EQ(r.points, (std::vector<std::uint32_t>{3, 7, 9}));
+    ASSERT_TRUE(r.pivot.has_value());
+    EXPECT_EQ(*r.pivot, (Vec3d{1, 2.5, -3}));
+    EXPECT_EQ(r.angle, 0.5);
+    EXPECT_EQ(rotate.value().request_id, "r2") << "with points, id is the request id";
+
+    auto scale = parse_command(R"({"op":"scale","points":[4],"factor":[1,2,0.5],"id":5})",
+                               CommandLimits{}, form);
+    ASSERT_TRUE(scale.ok()) << scale.error().message;
+    const auto& sc = std::get<ScaleCommand>(scale.value().command.body);
+    EXPECT_EQ(sc.points, (std::vector<std::uint32_t>{4}));
+    EXPECT_FALSE(sc.pivot.has_value());
+    EXPECT_EQ(sc.factors, (Vec3d{1, 2, 0.5}));
+    EXPECT_EQ(scale.value().request_id, 5);
+
+    auto one = parse_command(R"({"op":"scale","point":4,"factor":2,"pivot":[0,0,0]})",
+                             CommandLimits{}, form);
+    ASSERT_TRUE(one.ok()) << one.error().message;
+    EXPECT_EQ(std::get<ScaleCommand>(one.value().command.body).points,
+              (std::vector<std::uint32_t>{4}));
+    EXPECT_EQ(std::get<ScaleCommand>(one.value().command.body).pivot, (Vec3d{0, 0, 0}));
+  }
+  // The largest id, and as many points as a move may have.
+  EXPECT_TRUE(
+      parse_command(R"({"op":"rotate","points":[0,4294967295],"axis":[0,0,1],"angle":1})").ok());
+  CommandLimits limits;
+  limits.max_points = 3;
+  EXPECT_TRUE(
+      parse_command(R"({"op":"scale","points":[1,2,3],"factor":2,"pivot":[0,1,0]})", limits).ok());
+  EXPECT_EQ(request_id_of(json::parse(R"({"op":"rotate","points":[2],"id":3})")), 3);
+  EXPECT_TRUE(request_id_of(json::parse(R"({"op":"rotate","id":3})")).is_null());
+}
+
+TEST(CommandJson, RejectsBadPointListsAndPivots) {
+  const std::string rotate = R"({"op":"rotate","axis":[0,0,1],"angle":1,)";
+  const std::string scale = R"({"op":"scale","factor":2,)";
+  for (const std::string& head : {rotate, scale}) {
+    expect_error(head + R"("point":1,"points":[2]})", error_code::bad_argument,
+                 "points: not together with \"point\"");
+    expect_error(head + R"("points":[]})", error_code::bad_argument,
+                 "points: expected at least one id");
+    expect_error(head + R"("points":[3,5,3,5]})", error_code::bad_argument,
+                 "points[2]: control point 3 named twice");
+    expect_error(head + R"("points":[1,1.5]})", error_code::bad_argument,
+                 "points[1]: expected an integer id");
+    expect_error(head + R"("points":["1"]})", error_code::bad_argument, "points[0]");
+    expect_error(head + R"("points":[-1]})", error_code::bad_argument, "points[0]");
+    expect_error(head + R"("points":[4294967296]})", error_code::bad_argument,
+                 "points[0]: id out of range");
+    expect_error(head + R"("points":[[1]]})", error_code::bad_argument, "points[0]");
+    expect_error(head + R"("points":3})", error_code::bad_argument, "points: expected an array");
+    expect_error(head + R"("points":{"0":1}})", error_code::bad_argument, "points");
+    expect_error(head + R"("points":null})", error_code::bad_argument, "points");
+    expect_error(head + R"("points":[1],"pivot":[1,2]})", error_code::bad_argument,
+                 "pivot: expected an array of 3 numbers");
+    expect_error(head + R"("points":[1],"pivot":"centre"})", error_code::bad_argument, "pivot");
+    expect_error(head + R"("points":[1],"pivot":null})", error_code::bad_argument, "pivot");
+    expect_error(head + R"("points":[1],"pivot":[0,0,1e39]})", error_code::bad_argument,
+                 "pivot: expected finite numbers within the float range");
+    expect_error(head + R"("point":1,"pivot":[0,"0",0]})", error_code::bad_argument, "pivot");
+    expect_error(head + R"("points":[1],"centre":[0,0,0]})", error_code::bad_argument,
+                 "unknown field \"centre\"");
+  }
+  CommandLimits limits;
+  limits.max_points = 2;
+  const Error over = parse_error(rotate + R"("points":[1,2,3]})", limits);
+  EXPECT_EQ(over.code, error_code::too_large);
+  EXPECT_EQ(over.message, "points: more than 2 points");
+  // Never a throw, whatever the bytes.
+  const std::string text =
+      R"({"op":"rotate","points":[3,7,9],"axis":[0,1,0],"angle":0.5,"pivot":[1,2,3],"id":"r"})";
+  for (std::size_t n = 0; n <= text.size(); ++n) {
+    EXPECT_NO_THROW((void)parse_command(std::string_view(text).substr(0, n)));
+  }
+  for (std::size_t i = 0; i < text.size(); ++i) {
+    for (const char c : {'\0', '"', '[', ']', '-', '7', ',', '\xff'}) {
+      std::string mutated = text;
+      mutated[i] = c;
+      EXPECT_NO_THROW((void)parse_command(mutated));
+      EXPECT_NO_THROW((void)parse_command(mutated, CommandLimits{}, PointField::point));
+    }
+  }
 }
 
 TEST(CommandJson, ParsesTwistDefaultsAndEveryOption) {
@@ -331,12 +423,14 @@ TEST(CommandJson, PointFieldNamesTheControlPointInBothForms) {
     auto rotate = parse_command(R"({"op":"rotate","point":4,"axis":[0,1,0],"angle":0.5,"id":"r"})",
                                 CommandLimits{}, form);
     ASSERT_TRUE(rotate.ok()) << rotate.error().message;
-    EXPECT_EQ(std::get<RotateCommand>(rotate.value().command.body).id, 4u);
+    EXPECT_EQ(std::get<RotateCommand>(rotate.value().command.body).points,
+              (std::vector<std::uint32_t>{4}));
     EXPECT_EQ(rotate.value().request_id, "r");
     auto scale =
         parse_command(R"({"op":"scale","point":5,"factor":2,"id":9})", CommandLimits{}, form);
     ASSERT_TRUE(scale.ok()) << scale.error().message;
-    EXPECT_EQ(std::get<ScaleCommand>(scale.value().command.body).id, 5u);
+    EXPECT_EQ(std::get<ScaleCommand>(scale.value().command.body).points,
+              (std::vector<std::uint32_t>{5}));
     EXPECT_EQ(scale.value().request_id, 9);
     auto move = parse_command(R"({"op":"move","points":[{"point":6,"by":[0,1,0]}],"id":1})",
                               CommandLimits{}, form);
@@ -346,7 +440,8 @@ TEST(CommandJson, PointFieldNamesTheControlPointInBothForms) {
   // Version 1 also reads "id" as the point (then no request id); version 2 does not.
   auto v1 = parse_command(R"({"op":"scale","id":5,"factor":2})");
   ASSERT_TRUE(v1.ok());
-  EXPECT_EQ(std::get<ScaleCommand>(v1.value().command.body).id, 5u);
+  EXPECT_EQ(std::get<ScaleCommand>(v1.value().command.body).points,
+            (std::vector<std::uint32_t>{5}));
   EXPECT_TRUE(v1.value().request_id.is_null());
   EXPECT_EQ(point_only(R"({"op":"scale","id":5,"factor":2})").error().message, "point: missing");
   EXPECT_EQ(point_only(R"({"op":"rotate","id":5,"axis":[0,1,0],"angle":1})").error().message,
@@ -367,7 +462,10 @@ TEST(CommandJson, CommandJsonNamesPointsAndReadsBackInBothForms) {
   for (const char* text :
        {R"({"op":"move","points":[{"id":3,"to":[1,2,3]},{"point":4,"by":[0,1,0]}]})",
         R"({"op":"rotate","id":3,"axis":[0,1,0],"angle":0.25,"gesture":"g"})",
-        R"({"op":"scale","id":2,"factor":[1,2,3]})"}) {
+        R"({"op":"scale","id":2,"factor":[1,2,3]})",
+        R"({"op":"rotate","points":[3,1],"axis":[0,1,0],"angle":0.25,"pivot":[0.1,0.2,0.3]})",
+        R"({"op":"scale","points":[2,5,8],"factor":1.5})",
+        R"({"op":"scale","points":[2],"factor":[1,2,3],"pivot":[0,0,1]})"}) {
     auto parsed = parse_command(text);
     ASSERT_TRUE(parsed.ok()) << text;
     const json written = command_json(parsed.value().command);
@@ -378,6 +476,31 @@ TEST(CommandJson, CommandJsonNamesPointsAndReadsBackInBothForms) {
       EXPECT_EQ(command_json(back.value().command), written);
     }
   }
+}
+
+// One point without a pivot keeps the shape logs have always had, bit for bit; several
+// points, or a pivot, are written as "points" (in order) and "pivot".
+TEST(CommandJson, CommandJsonWritesOnePointAsPointAndSeveralAsPoints) {
+  const auto written = [](const std::string& text) {
+    auto parsed = parse_command(text);
+    EXPECT_TRUE(parsed.ok()) << text;
+    return parsed.ok() ? command_json(parsed.value().command).dump() : std::string();
+  };
+  const std::string single = written(R"({"op":"rotate","id":3,"axis":[0,1,0],"angle":0.5})");
+  EXPECT_EQ(single, R"({"angle":0.5,"axis":[0.0,1.0,0.0],"op":"rotate","point":3})");
+  EXPECT_EQ(written(R"({"op":"rotate","points":[3],"axis":[0,1,0],"angle":0.5})"), single);
+  EXPECT_EQ(written(R"({"op":"scale","points":[3],"factor":2})"),
+            R"({"factor":[2.0,2.0,2.0],"op":"scale","point":3})");
+  const json several =
+      json::parse(written(R"({"op":"rotate","points":[9,3],"axis":[0,1,0],"angle":0.5})"));
+  EXPECT_EQ(several["points"], json::array({9, 3}));
+  EXPECT_FALSE(several.contains("point"));
+  EXPECT_FALSE(several.contains("pivot"));
+  const json pivoted =
+      json::parse(written(R"({"op":"scale","point":3,"factor":2,"pivot":[0.1,-2,3e10]})"));
+  EXPECT_EQ(pivoted["points"], json::array({3}));
+  EXPECT_EQ(pivoted["pivot"], json::array({0.1, -2.0, 3e10}));
+  EXPECT_FALSE(pivoted.contains("point"));
 }
 
 }  // namespace

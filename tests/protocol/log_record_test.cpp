@@ -2,9 +2,12 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <optional>
 #include <random>
 #include <string>
 #include <variant>
+#include <vector>
 
 #include "protocol/crc32c.hpp"
 
@@ -41,6 +44,20 @@ Command random_command(std::mt19937& rng) {
   std::uniform_real_distribution<double> value(-10, 10);
   std::uniform_int_distribution<std::uint32_t> id(0, 5000);
   const auto vec = [&] { return Vec3d{value(rng), value(rng), value(rng)}; };
+  // A rotate's or scale's points: 1 to 4 distinct ids (one most often, as editors send).
+  const auto points = [&] {
+    std::vector<std::uint32_t> out{id(rng)};
+    const std::size_t n = rng() % 2 == 0 ? 1 : 1 + rng() % 4;
+    while (out.size() < n) {
+      const std::uint32_t j = id(rng);
+      if (std::find(out.begin(), out.end(), j) == out.end()) out.push_back(j);
+    }
+    return out;
+  };
+  const auto pivot = [&]() -> std::optional<Vec3d> {
+    if (rng() % 2) return std::nullopt;
+    return vec();
+  };
   Command c;
   switch (rng() % 8) {
     case 0: {
@@ -50,12 +67,16 @@ Command random_command(std::mt19937& rng) {
       c.body = move;
       break;
     }
-    case 1:
-      c.body = RotateCommand{id(rng), Vec3d{1, value(rng), 0}, value(rng)};
+    case 1: {
+      RotateCommand rotate{points(), Vec3d{1, value(rng), 0}, value(rng), pivot()};
+      c.body = rotate;
       break;
-    case 2:
-      c.body = ScaleCommand{id(rng), Vec3d{0.5, 2.0 / 3.0, 1e-30}};
+    }
+    case 2: {
+      ScaleCommand scale{points(), Vec3d{0.5, 2.0 / 3.0, 1e-30}, pivot()};
+      c.body = scale;
       break;
+    }
     case 3:
     case 4: {
       TwistCommand twist;
@@ -104,13 +125,15 @@ void expect_same(const Command& a, const Command& b) {
     }
   } else if (const auto* r = std::get_if<RotateCommand>(&a.body)) {
     const auto& s = std::get<RotateCommand>(b.body);
-    EXPECT_EQ(r->id, s.id);
+    EXPECT_EQ(r->points, s.points);
     EXPECT_EQ(r->axis, s.axis);
     EXPECT_EQ(r->angle, s.angle);
+    EXPECT_EQ(r->pivot, s.pivot);
   } else if (const auto* sc = std::get_if<ScaleCommand>(&a.body)) {
     const auto& t = std::get<ScaleCommand>(b.body);
-    EXPECT_EQ(sc->id, t.id);
+    EXPECT_EQ(sc->points, t.points);
     EXPECT_EQ(sc->factors, t.factors);
+    EXPECT_EQ(sc->pivot, t.pivot);
   } else if (const auto* tw = std::get_if<TwistCommand>(&a.body)) {
     const auto& u = std::get<TwistCommand>(b.body);
     EXPECT_EQ(tw->axis.from, u.axis.from);
@@ -209,6 +232,33 @@ TEST(LogRecord, RefusesPlainCommandsAndBadRevisions) {
   EXPECT_EQ(decode_log_record(sign(R"({"revision":3,"op":"undo","id":7)")).error().code,
             "bad_argument");
   EXPECT_EQ(decode_log_record(sign(R"({"revision":3,"op":"jump")")).error().code, "unknown_op");
+  // The version 1 id of a rotate or scale names its one point; beside "points" it would be a
+  // request id, which a record has not.
+  EXPECT_TRUE(
+      decode_log_record(sign(R"({"revision":3,"op":"scale","id":2,"factor":[2.0,2.0,2.0])")).ok());
+  EXPECT_EQ(decode_log_record(
+                sign(R"({"revision":3,"op":"scale","points":[2],"id":2,"factor":[2.0,2.0,2.0])"))
+                .error()
+                .code,
+            "bad_argument");
+}
+
+TEST(LogRecord, OnePointKeepsItsShapeAndSeveralPointsWithAPivotComeBack) {
+  Command one{RotateCommand{{3}, {0, 1, 0}, 0.5, std::nullopt}, std::nullopt};
+  const std::string line = encode_log_record(4, one);
+  // The record of a one-point rotate as every log before "points" has it.
+  EXPECT_EQ(line.substr(0, line.find(",\"crc32c\"")),
+            R"({"revision":4,"angle":0.5,"axis":[0.0,1.0,0.0],"op":"rotate","point":3)");
+
+  Command several{ScaleCommand{{8, 2, 5}, {1.5, 1, 0.25}, Vec3d{0.1, -2, 1e-7}}, "pinch"};
+  const std::string record = encode_log_record(9, several);
+  const auto object = nlohmann::json::parse(record);
+  EXPECT_EQ(object["points"], nlohmann::json::array({8, 2, 5}));
+  EXPECT_EQ(object["pivot"], nlohmann::json::array({0.1, -2.0, 1e-7}));
+  const auto decoded = decode_log_record(std::string_view(record).substr(0, record.size() - 1));
+  ASSERT_TRUE(decoded.ok()) << decoded.error().message;
+  expect_same(several, decoded.value().command);
+  EXPECT_EQ(encode_log_record(9, decoded.value().command), record);
 }
 
 }  // namespace

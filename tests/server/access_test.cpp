@@ -141,7 +141,8 @@ TEST_F(Access, EveryWriteRouteRefusesNoTokenWrongTokenAndReadTokenAndChangesNoth
 TEST_F(Access, ReadRoutesNeedATokenPublicOnesDoNot) {
   start();
   for (const char* target : {"/api/meshes", "/api/meshes/pillar",
-                                   "/api/meshes/pillar/mesh?format=obj", "/metrics",
+                                   "/api/meshes/pillar/mesh?format=obj",
+                                   "/api/meshes/pillar/weights?point=0", "/metrics",
                                    "/api/access"}) {
     SCOPED_TRACE(target);
     expect_error(as("", http::verb::get, target), 401, "unauthorized");

@@ -13,6 +13,7 @@
 
 #include <cstring>
 
+#include "protocol/weight_column.hpp"
 #include "server/gunzip.hpp"
 #include "server_harness.hpp"
 
@@ -492,6 +493,111 @@ TEST_F(HttpTest, LimitsAnswerClearlyAndLoseNothing) {
   EXPECT_EQ(full.parsed()["error"]["code"], "too_many_meshes");
   EXPECT_EQ(http_get(port_, "/api/meshes").parsed()["meshes"].size(), 4u);
   EXPECT_EQ(http_get(port_, "/healthz").status, 200u);
+}
+
+/// The positions of a binary PLY export of `id` (exact float32), through a file in `dir`.
+std::vector<float> exported_positions(const TempDir& dir, std::uint16_t port,
+                                      const std::string& id) {
+  const HttpResult exported = http_get(port, "/api/meshes/" + id + "/mesh?format=ply");
+  EXPECT_EQ(exported.status, 200u) << exported.body;
+  const std::string path = dir.file(id + "-export.ply");
+  std::ofstream(path, std::ios::binary) << exported.body;
+  return read_positions(path);
+}
+
+// GET /api/meshes/{id}/weights?point=K on a demo mesh, every K. Oracles: each buffer decodes as
+// PROTOCOL.md 3 lays it out (protocol/weight_column.hpp: 12 + 8n bytes, ids ascending, weights
+// in (0, 1]); ids below the vertex count; over all columns, each vertex's weights sum to 1 (the
+// partition of unity of eq. 3, which no column alone can fake); and moving point K by d moves
+// exactly the vertices of its column, each by w_iK d (eq. 4), the reply's "changed" being n.
+TEST(HttpWeights, EveryColumnOfADemoMeshDecodesSumsToOneAndIsWhatAMoveMoves) {
+  TempDir dir;
+  ServerProcess server({"--inner", "8", "--outer", "16"});
+  ASSERT_TRUE(server.wait_for_line("mesh bunny ready", 20s)) << server.log();
+  const std::uint16_t port = server.port();
+  const json details = http_get(port, "/api/meshes/bunny").parsed();
+  const std::size_t vertices = details["vertices"].get<std::size_t>();
+  const std::size_t points = details["control_points"].size();
+  ASSERT_GT(points, 2u) << details.dump();
+
+  std::vector<double> row_sum(vertices, 0);
+  std::vector<protocol::DecodedWeightColumn> columns;
+  for (std::size_t k = 0; k < points; ++k) {
+    const std::string target = "/api/meshes/bunny/weights?point=" + std::to_string(k);
+    const HttpResult answer = http_get(port, target);
+    ASSERT_EQ(answer.status, 200u) << target << ": " << answer.body;
+    EXPECT_EQ(answer.content_type, "application/octet-stream");
+    auto decoded = protocol::decode_weight_column(answer.body);
+    ASSERT_TRUE(decoded.ok()) << target << ": " << decoded.error().message;
+    const protocol::DecodedWeightColumn& column = decoded.value();
+    EXPECT_EQ(column.point, k);
+    EXPECT_EQ(answer.body.size(), 12 + 8 * column.vertices.size());
+    for (std::size_t i = 0; i < column.vertices.size(); ++i) {
+      ASSERT_LT(column.vertices[i], vertices) << target;
+      row_sum[column.vertices[i]] += column.weights[i];
+    }
+    columns.push_back(std::move(decoded).value());
+  }
+  for (std::size_t v = 0; v < vertices; ++v) {
+    ASSERT_NEAR(row_sum[v], 1.0, 1e-5) << "vertex " << v << ": its weights over all points";
+  }
+  // HEAD: the same length, no body.
+  const HttpResult head = http_request(port, http::verb::head, "/api/meshes/bunny/weights?point=0");
+  EXPECT_EQ(head.status, 200u);
+  EXPECT_EQ(head.body, "");
+  EXPECT_EQ(head.header("content-length"), std::to_string(12 + 8 * columns[0].vertices.size()));
+
+  // A move of point K by d: the reply's changed is n; the column's vertices move by w_iK d, the
+  // others not at all; undone after.
+  const std::vector<float> rest = exported_positions(dir, port, "bunny");
+  ASSERT_EQ(rest.size(), 3 * vertices);
+  const float d = 0.5f;
+  for (const std::size_t k : {std::size_t{0}, points / 2, points - 1}) {
+    const protocol::DecodedWeightColumn& column = columns[k];
+    const HttpResult moved = http_request(
+        port, http::verb::post, "/api/meshes/bunny/commands",
+        json({{"op", "move"}, {"points", {{{"point", k}, {"by", {0, d, 0}}}}}}).dump());
+    ASSERT_EQ(moved.status, 200u) << moved.body;
+    EXPECT_EQ(moved.parsed()["changed"], column.vertices.size()) << "point " << k;
+    const std::vector<float> after = exported_positions(dir, port, "bunny");
+    std::vector<float> weight(vertices, 0);
+    for (std::size_t i = 0; i < column.vertices.size(); ++i) {
+      weight[column.vertices[i]] = column.weights[i];
+    }
+    for (std::size_t v = 0; v < vertices; ++v) {
+      for (int c = 0; c < 3; ++c) {
+        const double want = c == 1 ? double(weight[v]) * d : 0.0;
+        ASSERT_NEAR(after[3 * v + c] - rest[3 * v + c], want, 1e-5)
+            << "point " << k << ", vertex " << v << ", coordinate " << c;
+      }
+    }
+    ASSERT_EQ(http_request(port, http::verb::post, "/api/meshes/bunny/commands", R"({"op":"undo"})")
+                  .status,
+              200u);
+  }
+
+  // Errors, as JSON with the statuses of PROTOCOL.md 1.4.
+  const auto expect_error = [&](const std::string& target, unsigned status, const char* code) {
+    const HttpResult answer = http_get(port, target);
+    EXPECT_EQ(answer.status, status) << target << ": " << answer.body;
+    EXPECT_EQ(answer.content_type, "application/json") << target;
+    EXPECT_EQ(answer.parsed()["error"]["code"], code) << target << ": " << answer.body;
+  };
+  for (const char* query :
+       {"", "?point=", "?point=x", "?point=-1", "?point=+1", "?point=1.0", "?point=1e2",
+        "?point=%201", "?point=4294967296", "?point=99999999999999999999999", "?point=1&point=2",
+        "?points=1", "?point=1&format=obj"}) {
+    expect_error(std::string("/api/meshes/bunny/weights") + query, 400, "bad_argument");
+  }
+  expect_error("/api/meshes/bunny/weights?point=" + std::to_string(points), 400,
+               "unknown_control_point");
+  expect_error("/api/meshes/bunny/weights?point=4294967295", 400, "unknown_control_point");
+  expect_error("/api/meshes/no-such-mesh/weights?point=0", 404, "unknown_mesh");
+  const HttpResult post =
+      http_request(port, http::verb::post, "/api/meshes/bunny/weights?point=0", "{}");
+  EXPECT_EQ(post.status, 405u);
+  EXPECT_EQ(post.allow, "GET, HEAD");
+  EXPECT_EQ(server.terminate(SIGINT), 0);
 }
 
 TEST(HttpDemo, ServesTheDemoMeshesAndAPlainPageWithoutAWebClient) {

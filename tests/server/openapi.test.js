@@ -311,6 +311,8 @@ test('real responses validate against the document', async () => {
     { op: 'move', points: [{ id: 3, to: [0, 0.1, 0] }], id: 2 },
     { op: 'rotate', point: 3, axis: [0, 1, 0], angle: 0.25, id: 'r1' },
     { op: 'scale', id: 3, factor: [1, 1.1, 1] },
+    { op: 'rotate', points: [3, 4], axis: [0, 1, 0], angle: 0.25, pivot: [0, 5, 0], id: 'r2' },
+    { op: 'scale', points: [4], factor: 1.1, gesture: 'g2' },
     { op: 'twist', from: [0, 0, 0], to: [0, 5, 0], angle: 0.2, ramp: 'smooth' },
     { op: 'undo' },
   ]) {
@@ -397,6 +399,20 @@ test('real responses validate against the document', async () => {
     assert.equal(res.status, status, `?${query}: ${res.text}`);
     assert.equal(json(res).error.code, code);
     assertDocumented('/api/meshes/{id}/mesh', 'get', status, json(res));
+  }
+
+  // One control point's column of W: the binary buffer of the document's 200; its errors.
+  const weights = await request(server, 'GET', `/api/meshes/${MESH}/weights?point=0`);
+  assert.equal(weights.status, 200, weights.text);
+  assert.equal(weights.headers['content-type'], 'application/octet-stream');
+  assert.ok('application/octet-stream' in doc.paths['/api/meshes/{id}/weights'].get.responses['200'].content);
+  assert.equal(weights.bytes.subarray(0, 4).toString('latin1'), 'DWGT');
+  assert.equal(weights.bytes.length, 12 + 8 * weights.bytes.readUInt32LE(8));
+  for (const [query, status, code] of [['', 400, 'bad_argument'], ['?point=x', 400, 'bad_argument'], ['?point=4294967295', 400, 'unknown_control_point']]) {
+    const res = await request(server, 'GET', `/api/meshes/${MESH}/weights${query}`);
+    assert.equal(res.status, status, `weights${query}: ${res.text}`);
+    assert.equal(json(res).error.code, code);
+    assertDocumented('/api/meshes/{id}/weights', 'get', status, json(res));
   }
 
   // The history: JSON lines, each a HistoryRecord.

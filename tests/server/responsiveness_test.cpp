@@ -58,6 +58,9 @@ TEST(Precompute, APrecomputingMeshAnswersAtOnceReportsProgressAndStopsWhenDelete
   EXPECT_EQ(status.parsed()["state"], "precomputing") << status.body;
   EXPECT_TRUE(status.parsed().contains("stage")) << status.body;
   EXPECT_EQ(http_get(server.port(), "/api/meshes/big/mesh").status, 409u);
+  const HttpResult weights = http_get(server.port(), "/api/meshes/big/weights?point=0");
+  EXPECT_EQ(weights.status, 409u);
+  EXPECT_EQ(weights.parsed()["error"]["code"], "not_ready") << weights.body;
   const HttpResult refused =
       http_request(server.port(), http::verb::post, "/api/meshes/big/commands", R"({"op":"undo"})");
   EXPECT_EQ(refused.status, 409u);

@@ -79,6 +79,13 @@ TEST_F(WsTest, EditsMatchTheOfflineToolBitForBit) {
       {{"op", "move"}, {"points", {{{"id", inner}, {"to", {0.0, 0.1, 1.0}}}}}},
       {{"op", "undo"}},
       {{"op", "rotate"}, {"id", inner}, {"axis", {0, 1, 0}}, {"angle", 0.3}},
+      // Several points at once, about a pivot.
+      {{"op", "rotate"},
+       {"points", {inner, inner + 1, 0}},
+       {"axis", {1, 0, 1}},
+       {"angle", -0.4},
+       {"pivot", {0.1, 0.2, 2.0}}},
+      {{"op", "scale"}, {"points", {inner + 1, inner}}, {"factor", {1.25, 1, 0.8}}},
   };
   std::ofstream file(dir_.file("commands.jsonl"));
   std::uint64_t revision = 0;
@@ -216,6 +223,13 @@ TEST_F(WsTest, VersionTwoTypesEveryMessageAndUpdatesCarryAReplayableLog) {
        {"gesture", "t"}, {"id", 4}},
       {{"op", "undo"}, {"id", 5}},
       {{"op", "move"}, {"points", {{{"point", inner}, {"to", {0.0, 0.1, 1.0}}}}}, {"id", 6}},
+      {{"op", "rotate"},
+       {"points", {0, inner}},
+       {"axis", {0, 0, 1}},
+       {"angle", 0.7},
+       {"pivot", {0.5, 0.5, 2}},
+       {"id", 7}},
+      {{"op", "scale"}, {"points", {inner, 1}}, {"factor", 1.2}, {"pivot", {0, 0, 1}}, {"id", 8}},
   };
   std::ofstream log(dir_.file("watched.jsonl"));
   std::uint64_t revision = 0;
@@ -228,6 +242,11 @@ TEST_F(WsTest, VersionTwoTypesEveryMessageAndUpdatesCarryAReplayableLog) {
     for (const json& p : reply["points"]) {
       EXPECT_TRUE(p.contains("point") && !p.contains("id")) << p.dump();
     }
+    if (c.contains("pivot")) {
+      // Every named point's pose changed (its position too: it turned about the pivot), one
+      // revision for all; the update's log names them as the command did.
+      EXPECT_EQ(reply["points"].size(), c["points"].size()) << reply.dump();
+    }
     const json update = watcher.read_json();
     ASSERT_EQ(update["type"], "update") << update.dump();
     EXPECT_FALSE(update.contains("op"));
@@ -237,6 +256,11 @@ TEST_F(WsTest, VersionTwoTypesEveryMessageAndUpdatesCarryAReplayableLog) {
     for (const json& applied : update["commands"]) {
       EXPECT_FALSE(applied.contains("id"));
       log << applied.dump() << '\n';
+    }
+    if (c.contains("pivot")) {
+      ASSERT_EQ(update["commands"].size(), 1u);
+      EXPECT_EQ(update["commands"][0]["points"], c["points"]);
+      EXPECT_EQ(update["commands"][0]["pivot"], c["pivot"]);
     }
     vw.apply(watcher.read()->data);
     const json old_update = old_client.read_json();

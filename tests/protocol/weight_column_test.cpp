@@ -1,0 +1,106 @@
+// protocol/weight_column.hpp: the buffer of GET /api/meshes/{id}/weights against its byte
+// layout in PROTOCOL.md section 3, and its decoder against damaged input.
+
+#include "protocol/weight_column.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <random>
+#include <string>
+#include <vector>
+
+namespace deformd::protocol {
+namespace {
+
+/// Bytes from hex text ("44 57 ..."), spaces ignored.
+std::string bytes_of(const std::string& hex) {
+  std::string out;
+  for (std::size_t i = 0; i < hex.size();) {
+    if (hex[i] == ' ') {
+      ++i;
+      continue;
+    }
+    out.push_back(static_cast<char>(std::stoi(hex.substr(i, 2), nullptr, 16)));
+    i += 2;
+  }
+  return out;
+}
+
+TEST(WeightColumn, BytesAreTheDocumentedLayout) {
+  // Point 5; vertices 2 and 9 with weights 0.5 and 1.0: 12 + 8 * 2 = 28 bytes.
+  const std::vector<std::uint32_t> vertices{2, 9};
+  const std::vector<float> weights{0.5f, 1.0f};
+  const std::string encoded = encode_weight_column(5, vertices, weights);
+  EXPECT_EQ(encoded, bytes_of("44 57 47 54  05 00 00 00  02 00 00 00"  // "DWGT" K=5 n=2
+                              "02 00 00 00  09 00 00 00"               // ids
+                              "00 00 00 3f  00 00 80 3f"));            // 0.5 1.0
+  const auto decoded = decode_weight_column(encoded);
+  ASSERT_TRUE(decoded.ok()) << decoded.error().message;
+  EXPECT_EQ(decoded.value().point, 5u);
+  EXPECT_EQ(decoded.value().vertices, vertices);
+  EXPECT_EQ(decoded.value().weights, weights);
+
+  const std::string empty = encode_weight_column(4294967295u, {}, {});
+  EXPECT_EQ(empty, bytes_of("44 57 47 54  ff ff ff ff  00 00 00 00"));
+  ASSERT_TRUE(decode_weight_column(empty).ok());
+  EXPECT_TRUE(decode_weight_column(empty).value().vertices.empty());
+}
+
+TEST(WeightColumn, ARandomColumnComesBackBitForBit) {
+  std::mt19937 random(3);
+  std::vector<std::uint32_t> vertices;
+  std::vector<float> weights;
+  for (std::uint32_t v = 0; v < 5000; ++v) {
+    if (random() % 3 != 0) continue;
+    vertices.push_back(v);
+    weights.push_back(std::nextafter(0.0f, 1.0f) + float(random() % 1000) / 1000.0f);
+  }
+  const std::string encoded = encode_weight_column(77, vertices, weights);
+  EXPECT_EQ(encoded.size(), 12 + 8 * vertices.size());
+  const auto decoded = decode_weight_column(encoded);
+  ASSERT_TRUE(decoded.ok()) << decoded.error().message;
+  EXPECT_EQ(decoded.value().vertices, vertices);
+  EXPECT_EQ(decoded.value().weights, weights);
+}
+
+TEST(WeightColumn, AnythingElseIsRefusedAndNothingThrows) {
+  const std::string good = encode_weight_column(3, std::vector<std::uint32_t>{1, 4, 6},
+                                                std::vector<float>{0.25f, 1, 0.5f});
+  for (std::size_t cut = 0; cut < good.size(); ++cut) {
+    EXPECT_FALSE(decode_weight_column(good.substr(0, cut)).ok()) << cut;
+  }
+  EXPECT_FALSE(decode_weight_column(good + '\0').ok());
+  EXPECT_FALSE(decode_weight_column(good + std::string(8, '\0')).ok()) << "n says 3";
+  std::string magic = good;
+  magic[0] = 'X';
+  EXPECT_EQ(decode_weight_column(magic).error().code, "bad_frame");
+  const auto refused = [](const std::vector<std::uint32_t>& ids, const std::vector<float>& w) {
+    return !decode_weight_column(encode_weight_column(0, ids, w)).ok();
+  };
+  EXPECT_TRUE(refused({4, 1}, {0.5f, 0.5f})) << "descending";
+  EXPECT_TRUE(refused({4, 4}, {0.5f, 0.5f})) << "repeated";
+  EXPECT_TRUE(refused({1}, {0.0f})) << "weight 0";
+  EXPECT_TRUE(refused({1}, {-0.5f}));
+  EXPECT_TRUE(refused({1}, {std::nextafter(1.0f, 2.0f)})) << "above 1";
+  EXPECT_TRUE(refused({1}, {std::numeric_limits<float>::quiet_NaN()}));
+  EXPECT_TRUE(refused({1}, {std::numeric_limits<float>::infinity()}));
+  EXPECT_FALSE(refused({1}, {1.0f}));
+  // Any byte of a good buffer flipped: an error or a buffer, never a throw; a huge n in a
+  // short buffer allocates nothing.
+  for (std::size_t i = 0; i < good.size(); ++i) {
+    for (const unsigned char bit : {0x01, 0x10, 0x80}) {
+      std::string damaged = good;
+      damaged[i] = static_cast<char>(damaged[i] ^ bit);
+      EXPECT_NO_THROW((void)decode_weight_column(damaged));
+    }
+  }
+  std::string huge = good;
+  huge[11] = '\x7f';
+  EXPECT_FALSE(decode_weight_column(huge).ok());
+}
+
+}  // namespace
+}  // namespace deformd::protocol
