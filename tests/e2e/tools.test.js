@@ -554,7 +554,7 @@ describe('editor tools', { timeout: 300_000 }, () => {
     // The paper's region: a warning before the first angle, then the stretch it measured.
     await page.click('#twist-done');
     await page.selectOption('#twist-region', 'paper');
-    assert.match(await page.textContent('#twist-warning'), /may tear at its edge/);
+    assert.match(await page.textContent('#twist-warning'), /May tear at the region's edge/);
     await page.fill('#twist-distance', String(0.15 * height));
     await page.locator('#twist-distance').dispatchEvent('change');
     const { positions: before } = await pageMatchesServer(page, server, mesh);

@@ -49,7 +49,6 @@ export class InfluenceView {
 
   setEnabled(on) {
     this.enabled = on;
-    this.shown = null;
     this.refresh();
   }
 
