@@ -578,6 +578,55 @@ describe('editor tools', { timeout: 300_000 }, () => {
     assert.deepEqual(unexpectedErrors(page), []);
   });
 
+  test('two editors see each other; the history names who made each entry; the other\'s undo says what it undid', async () => {
+    const mesh = await ownCopy('shared-bunny');
+    const ann = await newPage(browser.context);
+    pages.push(ann);
+    await ann.setViewportSize({ width: 1280, height: 720 });
+    await ann.goto(`${server.url}/`);
+    await ann.evaluate(() => localStorage.setItem('deformd.name', 'Ann'));
+    await openEditor(ann, server, mesh); // Ann's hello carries her name
+    await ann.evaluate(() => localStorage.removeItem('deformd.name')); // the tabs share storage: Bob has none
+    const bob = await editorOn(mesh);
+    const annSession = await ann.evaluate(() => window.deformd.client.session);
+    const bobSession = await bob.evaluate(() => window.deformd.client.session);
+    await ann.waitForFunction(() => window.deformd.presence().length === 2);
+    assert.deepEqual(await ann.evaluate(() => window.deformd.presence().map((s) => s.session)), [annSession, bobSession].sort());
+    await bob.waitForFunction((s) => window.deformd.presence().some((p) => p.session === s && p.name === 'Ann'), annSession);
+    assert.equal(await ann.textContent('#presence'), '1 other');
+    assert.match(await bob.getAttribute('#presence', 'title'), /Ann/);
+
+    // Ann moves a point, Bob twists: two entries, each with its author.
+    const poses = await serverPoses(mesh);
+    await ann.evaluate((id) => window.deformd.client.move([{ point: id, by: [0, 0.05, 0] }]), poses[0].id);
+    const { min, max } = boxOf(await serverPositions(server, mesh));
+    const axis = [[(min[0] + max[0]) / 2, min[1], (min[2] + max[2]) / 2], [(min[0] + max[0]) / 2, max[1], (min[2] + max[2]) / 2]];
+    await bob.evaluate(([from, to]) => window.deformd.client.twist(from, to, 0.8), axis);
+    await pageMatchesServer(ann, server, mesh);
+    await press(ann, 'h');
+    await ann.waitForSelector('#history-dialog[open]');
+    await ann.waitForFunction(() => document.querySelectorAll('#history-undo li').length === 2);
+    const listed = await ann.$$eval('#history-undo li', (items) => items.map((i) => ({ op: i.dataset.op, by: i.dataset.by, text: i.textContent })));
+    assert.deepEqual(listed.map(({ op, by }) => ({ op, by })), [{ op: 'twist', by: bobSession }, { op: 'move', by: annSession }], 'newest first, with authors');
+    assert.match(listed[1].text, /you/);
+    const entries = await getJson(server, `/api/meshes/${mesh}/entries`);
+    assert.deepEqual(entries.undo.map((e) => [e.op, e.by]), [['move', annSession], ['twist', bobSession]]);
+    await screenshot(ann, 'editor-history.png');
+
+    // Ann undoes: it is Bob's twist (shared history), and Bob is told so.
+    await press(ann, 'Control+z');
+    await bob.waitForSelector('.toast:has-text("undid your twist")');
+    assert.match(await bob.textContent('.toast:has-text("undid your twist")'), /Ann/);
+    await ann.waitForSelector(`.toast:has-text("Undid ${bobSession}'s twist")`);
+    await ann.waitForFunction(() => document.querySelectorAll('#history-redo li').length === 1);
+    assert.equal(await ann.getAttribute('#history-redo li', 'data-op'), 'twist');
+    await screenshot(bob, 'editor-undo-notice.png');
+    await bob.close();
+    await ann.waitForFunction(() => window.deformd.presence().length === 1);
+    assert.equal(await ann.textContent('#presence'), 'Only you');
+    assert.deepEqual(unexpectedErrors(ann), []);
+  });
+
   test('the layout: nothing overflows its box at 800x600 and 1280x720, the panel needs no scrolling at 1280x720', async () => {
     const mesh = await ownCopy('layout-bunny');
     const page = await editorOn(mesh, { width: 1280, height: 720 });
@@ -598,7 +647,9 @@ describe('editor tools', { timeout: 300_000 }, () => {
         const box = parent.getBoundingClientRect();
         const clipped = !['visible'].includes(getComputedStyle(parent).overflowX) || parent.id === 'panel';
         if (clipped && (rect.left < box.left - 0.5 || rect.right > box.right + 0.5)) problems.push(`${name} overflows ${parent.id || parent.tagName} sideways`);
-        if (el.scrollWidth > el.clientWidth + 1 && getComputedStyle(el).overflowX !== 'visible') problems.push(`${name} cuts its content`);
+        // A long mesh id may end in an ellipsis: its title holds it whole.
+        const ellipsis = getComputedStyle(el).textOverflow === 'ellipsis' && el.title === el.textContent;
+        if (el.scrollWidth > el.clientWidth + 1 && getComputedStyle(el).overflowX !== 'visible' && !ellipsis) problems.push(`${name} cuts its content`);
         if (el.tagName === 'SELECT' || (el.tagName === 'INPUT' && el.type === 'text') || el.tagName === 'BUTTON') {
           const style = getComputedStyle(el);
           text.style.font = style.font;
@@ -632,9 +683,12 @@ describe('editor tools', { timeout: 300_000 }, () => {
     await screenshot(page, 'editor-1280x720.png');
     await page.setViewportSize({ width: 800, height: 600 });
     await frames(page);
-    assert.deepEqual((await overflow()).problems, [], '800x600');
-    await page.click('#panel-toggle');
-    await frames(page);
+    for (const expanded of ['false', 'true']) { // collapsed, then open
+      if (await page.getAttribute('#panel-toggle', 'aria-expanded') !== expanded) await page.click('#panel-toggle');
+      await frames(page);
+      assert.equal(await page.isVisible('#panel'), expanded === 'true');
+      assert.deepEqual((await overflow()).problems, [], `800x600, panel ${expanded === 'true' ? 'open' : 'collapsed'}`);
+    }
     const open = await overflow();
     assert.deepEqual(open.problems, [], '800x600 with the panel open');
     const share = await page.evaluate(() => document.getElementById('panel').getBoundingClientRect().width / innerWidth);

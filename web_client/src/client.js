@@ -26,7 +26,7 @@ export class ProtocolError extends Error {
 }
 
 const EDIT_OPS = new Set(['move', 'rotate', 'scale', 'twist', 'undo', 'redo', 'reset']);
-const PUSH_TYPES = new Set(['metadata', 'update', 'state', 'mesh_state']);
+const PUSH_TYPES = new Set(['metadata', 'update', 'state', 'mesh_state', 'presence']);
 const ANSWER_TYPES = new Set(['reply', 'error']);
 const LATENCY_SAMPLES = 64;
 
@@ -54,7 +54,10 @@ const LATENCY_SAMPLES = 64;
  *                                        instead of updates (a connection that fell behind) stands
  *                                        for commands this client was not sent: its `points`
  *                                        event says by 'state'; GET /api/meshes/{id}/history has them.
- * - `edited`     {op, revision}          this client's own edit was applied (its reply)
+ * - `edited`     {op, revision, undone, redone}  this client's own edit was applied (its reply;
+ *                                        an undo's `undone` / a redo's `redone`: the history
+ *                                        entry {revision, op, commands, by} it took back / again)
+ * - `presence`   {sessions}              who has the mesh open: [{session, role, name?}]
  * - `notice`     {message, level}        something the user should know (words, not codes)
  * - `protocolerror` {error}              a server message this client could not use
  */
@@ -72,9 +75,11 @@ export class DeformdClient extends EventTarget {
    *   the server never answered when it is at the revision this client last knew (none of them
    *   was applied; see edit_journal.js). Acknowledged edits are never sent again.
    * @param {number} [options.minRetryMs=200] @param {number} [options.maxRetryMs=5000]
+   * @param {string|null} [options.name] a name others see in the mesh's presence (hello's
+   *   `name`, 1-64 bytes); `client.name` may be changed, the next (re)connect sends it
    */
   constructor({ url, mesh, WebSocket: WebSocketImpl = globalThis.WebSocket, token = null, reconnect = true,
-    resendUnacknowledged = true, minRetryMs = 200, maxRetryMs = 5000 } = {}) {
+    resendUnacknowledged = true, minRetryMs = 200, maxRetryMs = 5000, name = null } = {}) {
     super();
     if (!url) throw new TypeError('DeformdClient: options.url is required');
     if (!mesh) throw new TypeError('DeformdClient: options.mesh is required');
@@ -83,6 +88,7 @@ export class DeformdClient extends EventTarget {
     this.meshId = mesh;
     this.WebSocketImpl = WebSocketImpl;
     this.token = token || null;
+    this.name = name || null;
     this.reconnect = reconnect;
     this.resendUnacknowledged = resendUnacknowledged;
     this.minRetryMs = minRetryMs;
@@ -98,6 +104,8 @@ export class DeformdClient extends EventTarget {
     this.limits = {};
     /** What this connection may do, from hello: 'edit' | 'read' (null before, or from a server without access control). */
     this.role = null;
+    /** The sessions that have the mesh open (the last `presence`): [{session, role, name?}]. */
+    this.presence = [];
     /** Mesh state: null until the first METADATA; see the `metadata` event. */
     this.mesh = null;
     /** 'unknown' | 'precomputing' | 'ready' | 'failed' | 'deleted' | 'missing' */
@@ -298,7 +306,7 @@ export class DeformdClient extends EventTarget {
     this.status = 'open';
     this.opening_ = true;
     try {
-      const hello = await this.request({ op: 'hello', version: PROTOCOL_VERSION });
+      const hello = await this.request({ op: 'hello', version: PROTOCOL_VERSION, ...(this.name ? { name: this.name } : {}) });
       this.session = hello.session ?? null;
       this.protocolVersion = hello.version ?? null;
       this.limits = hello.limits ?? {};
@@ -384,6 +392,7 @@ export class DeformdClient extends EventTarget {
         case 'update': this.onUpdate_(message); break;
         case 'state': this.onState_(message); break;
         case 'mesh_state': this.onMeshState_(message); break;
+        case 'presence': this.onPresence_(message); break;
       }
       return;
     }
@@ -411,7 +420,9 @@ export class DeformdClient extends EventTarget {
     }
     if (EDIT_OPS.has(entry.message.op)) {
       this.onEditReply_(entry, message);
-      this.emit_('edited', { op: entry.message.op, revision: message.revision });
+      this.emit_('edited', {
+        op: entry.message.op, revision: message.revision, undone: message.undone ?? null, redone: message.redone ?? null,
+      });
     }
     entry.resolve(message);
   }
@@ -566,6 +577,12 @@ export class DeformdClient extends EventTarget {
     }
     const commands = Array.isArray(message.commands) ? message.commands : [];
     this.emit_('update', { message, commands, revision: message.revision, baseRevision: message.base_revision, by: message.by });
+  }
+
+  onPresence_(message) {
+    if (message.mesh !== this.meshId || !Array.isArray(message.sessions)) return;
+    this.presence = message.sessions;
+    this.emit_('presence', { sessions: message.sessions });
   }
 
   onState_(message) {

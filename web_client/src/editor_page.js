@@ -3,6 +3,7 @@
 // every editing control is disabled.
 
 import { DeformdClient } from './client.js';
+import { Collaboration, storedName } from './collaboration.js';
 import { HelpDialog } from './help_dialog.js';
 import { InfluenceView } from './influence.js';
 import { actionOf, currentLayout, keysFor } from './keymap.js';
@@ -31,7 +32,7 @@ export class EditorPage {
     this.hooks = hooks;
     this.section = document.getElementById('editor-page');
     this.abort = new AbortController();
-    this.client = new DeformdClient({ url: wsUrl, mesh: meshId, token: access.token() });
+    this.client = new DeformdClient({ url: wsUrl, mesh: meshId, token: access.token(), name: storedName() });
     this.readOnly = access.readOnly; // hello's role decides once connected
     this.viewport = null;
     this.shownPositions = null; // the positions array the viewport draws
@@ -47,6 +48,7 @@ export class EditorPage {
     this.hooks.page = 'editor';
     document.title = `deformd: ${this.meshId}`;
     document.getElementById('mesh-title').textContent = this.meshId;
+    document.getElementById('mesh-title').title = this.meshId;
     this.viewport = new Viewport(document.getElementById('view'));
     this.twist = new TwistTool({
       client: this.client,
@@ -67,7 +69,11 @@ export class EditorPage {
       signal: this.abort.signal,
     });
     this.influence = new InfluenceView({ api: this.api, meshId: this.meshId, viewport: this.viewport, client: this.client });
-    this.help = new HelpDialog({ onLayout: () => this.updateKeyTitles_() });
+    this.help = new HelpDialog({
+      onLayout: () => this.updateKeyTitles_(),
+      onName: (name) => { this.client.name = name; }, // sent in the next hello
+    });
+    this.collaboration = new Collaboration({ client: this.client, api: this.api, meshId: this.meshId, signal: this.abort.signal });
     this.viewport.onFrame(() => {
       this.transform.flush();
       this.twist.flush();
@@ -103,6 +109,7 @@ export class EditorPage {
     this.twist.dispose();
     this.transform.dispose();
     this.influence.dispose();
+    this.collaboration.dispose();
     this.viewport.dispose();
     document.body.classList.remove('panel-collapsed');
     this.section.hidden = true;
@@ -393,6 +400,7 @@ export class EditorPage {
       viewport.setXRay(box.checked);
     } else if (action === 'panel') this.togglePanel_();
     else if (action === 'help') this.help.toggle();
+    else if (action === 'history') this.collaboration.toggleHistory();
   }
 
   /** Frames the selected points (with room for their markers), or the shape without a selection. */
@@ -424,8 +432,8 @@ export class EditorPage {
   /** Buttons' titles name their keys (from the keymap, in the layout chosen). */
   updateKeyTitles_() {
     const layout = currentLayout();
-    for (const element of document.querySelectorAll('#editor-page [data-action], #panel-toggle, #help-button, #undo, #redo')) {
-      const action = element.dataset.action ?? { 'panel-toggle': 'panel', 'help-button': 'help', undo: 'undo', redo: 'redo' }[element.id];
+    for (const element of document.querySelectorAll('#editor-page [data-action], #panel-toggle, #help-button, #history-button, #undo, #redo')) {
+      const action = element.dataset.action ?? { 'panel-toggle': 'panel', 'help-button': 'help', 'history-button': 'history', undo: 'undo', redo: 'redo' }[element.id];
       const keys = keysFor(action, layout);
       if (!element.dataset.baseTitle) element.dataset.baseTitle = element.title || element.textContent.trim();
       element.title = keys ? `${element.dataset.baseTitle} (${keys})` : element.dataset.baseTitle;
@@ -555,6 +563,9 @@ export class EditorPage {
       transform: this.transform,
       twist: this.twist,
       influence: this.influence,
+      collaboration: this.collaboration,
+      presence: () => client.presence.map((s) => ({ ...s })),
+      historyEntries: () => this.collaboration.entries,
       selection: () => [...viewport.selection].sort((a, b) => a - b),
       select: (ids) => this.transform.select(ids),
       /** The last transform: {kind, ids, commands (as sent), cancelled, restoredBy}. */

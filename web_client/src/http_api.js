@@ -68,6 +68,15 @@ export class HttpApi {
     return this.json_('GET', `/api/meshes/${encodeURIComponent(id)}`);
   }
 
+  /**
+   * GET /api/meshes/{id}/entries -> the shared history: {mesh, revision, undo: [...oldest
+   * first], redo: [...next first]}, each entry {revision, op, commands, by} (by: the session
+   * that made it, "http", or null when unknown).
+   */
+  entries(id) {
+    return this.json_('GET', `/api/meshes/${encodeURIComponent(id)}/entries`);
+  }
+
   /** DELETE /api/meshes/{id} */
   async deleteMesh(id) {
     await this.json_('DELETE', `/api/meshes/${encodeURIComponent(id)}`);
