@@ -650,7 +650,7 @@ describe('editor tools', { timeout: 300_000 }, () => {
         // A long mesh id may end in an ellipsis: its title holds it whole.
         const ellipsis = getComputedStyle(el).textOverflow === 'ellipsis' && el.title === el.textContent;
         if (el.scrollWidth > el.clientWidth + 1 && getComputedStyle(el).overflowX !== 'visible' && !ellipsis) problems.push(`${name} cuts its content`);
-        if (el.tagName === 'SELECT' || (el.tagName === 'INPUT' && el.type === 'text') || el.tagName === 'BUTTON') {
+        if (el.tagName === 'SELECT' || (el.tagName === 'INPUT' && (el.type === 'text' || el.type === 'number')) || el.tagName === 'BUTTON') {
           const style = getComputedStyle(el);
           text.style.font = style.font;
           text.style.whiteSpace = 'pre';
@@ -663,6 +663,10 @@ describe('editor tools', { timeout: 300_000 }, () => {
       const panel = document.getElementById('panel');
       return { problems, panelScrolls: panel.offsetParent !== null && panel.scrollHeight > panel.clientHeight };
     });
+    // A selection: the position fields hold the selection's centre.
+    const poses = await serverPoses(mesh);
+    await page.evaluate((ids) => window.deformd.select(ids), poses.slice(0, 3).map((p) => p.id));
+    assert.notEqual(await page.inputValue('#numeric-move-x'), '');
     const at1280 = await overflow();
     assert.deepEqual(at1280.problems, [], '1280x720');
     assert.equal(at1280.panelScrolls, false, 'every tool reachable without scrolling at 1280x720');

@@ -15,6 +15,13 @@ import {
 
 const CLICK_SLOP_PX = 4;
 
+/** `value` in at most `length` characters where its size allows (fewer significant digits). */
+export function shortNumber(value, length) {
+  let text = String(value);
+  for (let digits = 6; digits >= 1 && text.length > length; --digits) text = String(Number(value.toPrecision(digits)));
+  return text;
+}
+
 export class TransformTool {
   /**
    * @param {object} options
@@ -368,7 +375,10 @@ export class TransformTool {
     const targets = this.targets_();
     const fields = ['x', 'y', 'z'].map((a) => this.el(`numeric-move-${a}`));
     if (fields.some((f) => f === document.activeElement)) return;
-    fields.forEach((field, k) => { field.value = targets ? String(Number(targets.pivot[k].toPrecision(7))) : ''; });
+    // Shown in at most 7 characters (they fit their boxes); a value left as shown means the
+    // exact centre.
+    this.shownMove = targets ? targets.pivot.map((c) => shortNumber(c, 7)) : null;
+    fields.forEach((field, k) => { field.value = this.shownMove ? this.shownMove[k] : ''; });
     const count = this.viewport.selection.size;
     this.el('selection-info').textContent = count === 0 ? 'Click a point to select it (Shift for more).'
       : targets.rigid ? `The master point: transforms act on all ${targets.ids.length} points (the whole mesh, rigidly).`
@@ -389,7 +399,8 @@ export class TransformTool {
     const { ids, pivot } = targets;
     const several = ids.length > 1;
     if (this.mode === 'move') {
-      const to = vector('numeric-move', 'Position');
+      const to = vector('numeric-move', 'Position')
+        .map((c, k) => (this.el(`numeric-move-${'xyz'[k]}`).value === this.shownMove?.[k] ? pivot[k] : c));
       const start = new Map(ids.map((id) => [id, this.viewport.markerPosition(id).toArray()]));
       if (!several) return { op: 'move', points: [{ point: ids[0], to }] };
       return moveCommand(ids, start, sub(to, pivot));
