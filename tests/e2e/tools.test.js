@@ -12,7 +12,8 @@ import fs from 'node:fs';
 import { GLTFLoader } from '../../web_client/node_modules/three/examples/jsm/loaders/GLTFLoader.js';
 import {
   after, before, describe, downloadEditLog, ensureClientBuilt, getJson, launchBrowser, maxDifference, mouseDrag, newPage,
-  openEditor, pageMatchesServer, postCommands, screenshot, serverPositions, startServer, test, withToken,
+  openEditor, pageMatchesServer, postCommands, screenshot, serverPositions, sphereObj, startServer, test, waitForMeshReady,
+  withToken,
 } from './harness.js';
 
 const BUNNY = 'bunny';
@@ -625,6 +626,43 @@ describe('editor tools', { timeout: 300_000 }, () => {
     await ann.waitForFunction(() => window.deformd.presence().length === 1);
     assert.equal(await ann.textContent('#presence'), 'Only you');
     assert.deepEqual(unexpectedErrors(ann), []);
+  });
+
+  test('markers stay readable from 100 to 5,000 control points: big enough to see, small enough to see the mesh', async () => {
+    const radii = {};
+    for (const [count, rings, segments] of [[100, 30, 40], [5000, 60, 100]]) {
+      const id = `markers-${count}`;
+      const put = await fetch(`${server.url}/api/meshes/${id}?format=obj&inner=${count / 2}&outer=${count / 2}`, {
+        method: 'PUT', headers: withToken(server, { 'Content-Type': 'application/octet-stream' }), body: sphereObj(rings, segments),
+      });
+      assert.equal(put.status, 201, await put.text());
+      await waitForMeshReady(server, id, 120_000);
+      const page = await editorOn(id);
+      const seen = await page.evaluate(() => {
+        const d = window.deformd;
+        const v = d.viewport;
+        const points = d.controlPoints();
+        // A marker's radius on screen, at the distance of each point, and the discs' share of the mesh.
+        let smallest = Infinity;
+        let area = 0;
+        for (const p of points) {
+          const at = v.markerPosition(p.id);
+          const a = v.toPage(at);
+          const b = v.toPage(at.clone().add(v.camera.up.clone().normalize().multiplyScalar(v.markerRadius)));
+          const r = Math.hypot(a.x - b.x, a.y - b.y);
+          smallest = Math.min(smallest, r);
+          area += Math.PI * r * r;
+        }
+        return { count: points.length, smallest, area, meshPixels: d.pixelStats().meshPixels };
+      });
+      assert.ok(seen.count > count, `${seen.count} control points`);
+      assert.ok(seen.smallest >= 1.2, `${count} points: the smallest marker is ${seen.smallest.toFixed(2)} px in radius`);
+      assert.ok(seen.area <= 0.15 * seen.meshPixels, `${count} points: markers cover ${(100 * seen.area / seen.meshPixels).toFixed(1)}% of the mesh's pixels`);
+      radii[count] = seen.smallest;
+      await screenshot(page, `editor-${count}-points.png`);
+      assert.deepEqual(unexpectedErrors(page), []);
+    }
+    assert.ok(radii[100] > 1.5 * radii[5000], 'markers shrink as the points grow');
   });
 
   test('the layout: nothing overflows its box at 800x600 and 1280x720, the panel needs no scrolling at 1280x720', async () => {
