@@ -118,15 +118,23 @@ class Reader {
 
   /// The magic and the format version, which must be `version`.
   void expect_header(std::string_view magic, std::uint32_t version) {
+    expect_header(magic, version, version);
+  }
+
+  /// The magic and the format version, which must be in [oldest, newest]; returns it.
+  std::uint32_t expect_header(std::string_view magic, std::uint32_t oldest, std::uint32_t newest) {
     if (bytes_.size() < magic.size() || bytes_.substr(0, magic.size()) != magic) {
       fail("not a blob of this kind (bad magic)");
     }
     at_ = magic.size();
     const auto stored = get<std::uint32_t>("format version");
-    if (stored != version) {
+    if (stored < oldest || stored > newest) {
       fail("unsupported format version " + std::to_string(stored) + " (this build reads " +
-           std::to_string(version) + ")");
+           (oldest == newest ? std::to_string(newest)
+                             : std::to_string(oldest) + " to " + std::to_string(newest)) +
+           ")");
     }
+    return stored;
   }
 
   void expect_end() const {

@@ -50,12 +50,20 @@ struct Entry {
   /// load_state, the editor's revision when it holds the current state, else unknown_revision.
   std::uint64_t revision = unknown_revision;
 
+  // What the entry is (HistoryEntryInfo), set by State::note_command; unknown for an entry
+  // read from a version 1 blob (made_revision unknown_revision, op unknown_op, commands 0).
+  std::uint64_t made_revision = unknown_revision;  ///< the revision its last command made
+  std::uint8_t op = 0;                             ///< an index of op_names
+  std::uint32_t commands = 0;
+  std::optional<std::string> author;  ///< at most max_author_bytes
+
   /// Bytes held: the struct and its arrays' capacities (closed entries are shrunk to fit, so
-  /// then 16 bytes a vertex and 52 a control point).
+  /// then 16 bytes a vertex and 52 a control point), and an author too long to be held inline.
   std::size_t bytes() const {
     return sizeof(Entry) + vertices.capacity() * sizeof(std::uint32_t) +
            values.capacity() * sizeof(float) + points.capacity() * sizeof(std::uint32_t) +
-           poses.capacity() * sizeof(PointPose);
+           poses.capacity() * sizeof(PointPose) +
+           (author && author->capacity() > std::string().capacity() ? author->capacity() : 0);
   }
 
   /// Gives back what the arrays hold beyond their sizes (entries grow while open).
@@ -69,6 +77,21 @@ struct Entry {
     fit(poses);
   }
 };
+
+/// Entry::op: the op of an entry's first command; 0 (unknown_op) only for entries of a version 1
+/// blob that are not resets.
+constexpr std::uint8_t unknown_op = 0, move_op = 1, rotate_op = 2, scale_op = 3, twist_op = 4,
+                       reset_op = 5;
+constexpr const char* op_names[] = {"", "move", "rotate", "scale", "twist", "reset"};
+
+HistoryEntryInfo info_of(const Entry& entry) {
+  HistoryEntryInfo info;
+  if (entry.made_revision != unknown_revision) info.revision = entry.made_revision;
+  info.op = op_names[entry.op];
+  info.commands = entry.commands;
+  info.author = entry.author;
+  return info;
+}
 
 /// The twist of the open gesture: later twists of the gesture restart from the positions the
 /// region's vertices had before the gesture's first twist (State::twist_source).
@@ -154,6 +177,10 @@ struct MeshEditor::State {
   std::size_t redo_bytes = 0;     ///< of the entries in `redo`
   std::vector<Entry> redo;        ///< next redo at back()
 
+  /// The op and author of the command being applied, which a new entry takes (begin_entry).
+  std::uint8_t command_op = unknown_op;
+  std::optional<std::string> command_author;
+
   bool entry_open = false;    ///< history.back() is still collecting changes
   bool gesture_open = false;  ///< ... and belongs to the gesture `gesture_id`
   std::string gesture_id;
@@ -218,7 +245,9 @@ struct MeshEditor::State {
     close_entry();
     redo.clear();
     redo_bytes = 0;
-    history.emplace_back();
+    Entry& entry = history.emplace_back();
+    entry.op = command_op;
+    entry.author = std::move(command_author);  // moved: nothing here throws once it is placed
     entry_open = true;
     next_epoch(vertex_mark, vertex_epoch);
     next_epoch(point_mark, point_epoch);
@@ -337,12 +366,18 @@ struct MeshEditor::State {
 
   EditResult changed(std::vector<std::uint32_t> vertices) {
     ++revision;
-    return EditResult{revision, false, std::move(vertices)};
+    EditResult result;
+    result.revision = revision;
+    result.changed = std::move(vertices);
+    return result;
   }
 
   EditResult all_changed() {
     ++revision;
-    return EditResult{revision, true, {}};
+    EditResult result;
+    result.revision = revision;
+    result.all_changed = true;
+    return result;
   }
 
   /// changed() of an edit (not undo or redo): the newest entry now shows this revision.
@@ -584,7 +619,9 @@ struct MeshEditor::State {
     history_bytes -= undone.bytes();
     swap_entry(undone, std::move(poses));
     redo_bytes += undone.bytes();
-    return undone.all_vertices ? all_changed() : changed(undone.vertices);
+    EditResult result = undone.all_vertices ? all_changed() : changed(undone.vertices);
+    result.undone = info_of(undone);
+    return result;
   }
 
   EditResult redo_command() {
@@ -597,7 +634,9 @@ struct MeshEditor::State {
     redo_bytes -= redone.bytes();
     swap_entry(redone, std::move(poses));
     history_bytes += redone.bytes();
-    return redone.all_vertices ? all_changed() : changed(redone.vertices);
+    EditResult result = redone.all_vertices ? all_changed() : changed(redone.vertices);
+    result.redone = info_of(redone);
+    return result;
   }
 
   EditResult reset() {
@@ -617,6 +656,15 @@ struct MeshEditor::State {
     EditResult result = all_changed();
     history.back().revision = revision;
     return result;
+  }
+
+  /// After a command was applied into history.back() (the entry it started or joined, which
+  /// begin_entry gave command_op and command_author if it started it): counts it and sets the
+  /// entry's revision. Does not throw.
+  void note_command() {
+    Entry& entry = history.back();
+    ++entry.commands;
+    entry.made_revision = revision;
   }
 
   void write_positions(std::span<const std::uint32_t> vertices, std::span<const float> values) {
@@ -703,22 +751,50 @@ std::optional<std::vector<float>> MeshEditor::positions_at(std::uint64_t revisio
   return std::nullopt;
 }
 
-EditResult MeshEditor::apply(const Command& command) {
+EditResult MeshEditor::apply(const Command& command, std::optional<std::string_view> author) {
   State& s = *state_;
   const auto& gesture = command.gesture;
-  if (const auto* move = std::get_if<MoveCommand>(&command.body)) return s.move(*move, gesture);
-  if (const auto* rotate = std::get_if<RotateCommand>(&command.body)) {
-    return s.rotate(*rotate, gesture);
-  }
-  if (const auto* scale = std::get_if<ScaleCommand>(&command.body)) {
-    return s.scale(*scale, gesture);
-  }
-  if (const auto* twist = std::get_if<TwistCommand>(&command.body)) {
-    return s.twist_command(*twist, gesture);
-  }
   if (std::holds_alternative<UndoCommand>(command.body)) return s.undo();
   if (std::holds_alternative<RedoCommand>(command.body)) return s.redo_command();
-  return s.reset();
+  // The author is copied before anything changes (begin_entry moves it into a new entry), so
+  // that running out of memory changes nothing.
+  s.command_author.reset();
+  if (author) s.command_author.emplace(author->substr(0, max_author_bytes));
+  EditResult result;
+  if (const auto* move = std::get_if<MoveCommand>(&command.body)) {
+    s.command_op = move_op;
+    result = s.move(*move, gesture);
+  } else if (const auto* rotate = std::get_if<RotateCommand>(&command.body)) {
+    s.command_op = rotate_op;
+    result = s.rotate(*rotate, gesture);
+  } else if (const auto* scale = std::get_if<ScaleCommand>(&command.body)) {
+    s.command_op = scale_op;
+    result = s.scale(*scale, gesture);
+  } else if (const auto* twist = std::get_if<TwistCommand>(&command.body)) {
+    s.command_op = twist_op;
+    result = s.twist_command(*twist, gesture);
+  } else {
+    s.command_op = reset_op;
+    result = s.reset();
+  }
+  s.note_command();
+  return result;
+}
+
+std::vector<HistoryEntryInfo> MeshEditor::undo_entries() const {
+  std::vector<HistoryEntryInfo> out;
+  out.reserve(state_->history.size());
+  for (const Entry& entry : state_->history) out.push_back(info_of(entry));
+  return out;
+}
+
+std::vector<HistoryEntryInfo> MeshEditor::redo_entries() const {
+  std::vector<HistoryEntryInfo> out;
+  out.reserve(state_->redo.size());
+  for (auto it = state_->redo.rbegin(); it != state_->redo.rend(); ++it) {
+    out.push_back(info_of(*it));
+  }
+  return out;
 }
 
 std::size_t MeshEditor::history_bytes() const {
@@ -763,8 +839,8 @@ void MeshEditor::end_gesture() {
 
 // --- state blobs ------------------------------------------------------------------------------
 //
-// save_state's blob, version 1: little-endian, packed (no padding), in this order:
-//   char[8] "DFMDEDIT", u32 version = 1
+// save_state's blob, version 2: little-endian, packed (no padding), in this order:
+//   char[8] "DFMDEDIT", u32 version = 2
 //   u32 V (vertex count), u32 P (control point count), u64 revision
 //   f32 positions[3 V]
 //   PointPose poses[P]                  (12 f32 each: position xyz, then the frame row-major)
@@ -777,18 +853,22 @@ void MeshEditor::end_gesture() {
 //   u8 all_vertices
 //   all_vertices: f32 values[3 V]   else: u32 k, u32 vertices[k], f32 values[3 k]
 //   u32 m, u32 points[m], PointPose poses[m]
+//   info (version 2 only): u64 made_revision (2^64 - 1: unknown), u8 op (Entry::op: 0 unknown,
+//   1 move, 2 rotate, 3 scale, 4 twist, 5 reset; 5 exactly for all_vertices), u32 commands,
+//   u8 has_author, u32 a, char author[a] (a <= max_author_bytes; 0 without an author)
 // twist:
 //   f64 from[3], f64 to[3], u8 mode, u8 smooth_ramp,
 //   f64 paper_distance, start_angle, end_angle, lower_limit, upper_limit, falloff,
 //   u32 q, u32 mask_vertices[q], u8 has_sphere, [f64 centre[3], f64 radius],
 //   u32 n, u32 region_vertices[n], f64 t[n], f64 weight[n], f32 source[3 n]
 //   (source: twist_source at the region's vertices, in region order)
-// Nothing follows.
+// Nothing follows. Version 1 is the same without the entries' info (load_state reads both).
 
 namespace {
 
 constexpr std::string_view state_magic{"DFMDEDIT", 8};
-constexpr std::uint32_t state_version = 1;
+constexpr std::uint32_t state_version = 2;
+constexpr std::uint32_t oldest_state_version = 1;  ///< without the entries' info
 constexpr std::size_t pose_bytes = 12 * sizeof(float);
 static_assert(sizeof(PointPose) == pose_bytes && std::is_trivially_copyable_v<PointPose>,
               "PointPose is copied as 12 packed floats");
@@ -800,7 +880,8 @@ constexpr std::size_t twist_region_bytes_per_vertex =
 std::size_t entry_blob_bytes(const Entry& entry) {
   return 1 + (entry.all_vertices ? 0 : 4 + entry.vertices.size() * sizeof(std::uint32_t)) +
          entry.values.size() * sizeof(float) + 4 +
-         entry.points.size() * (sizeof(std::uint32_t) + pose_bytes);
+         entry.points.size() * (sizeof(std::uint32_t) + pose_bytes) + 8 + 1 + 4 + 1 + 4 +
+         (entry.author ? entry.author->size() : 0);
 }
 
 void write_entry(byte_codec::Writer& out, const Entry& entry) {
@@ -813,6 +894,13 @@ void write_entry(byte_codec::Writer& out, const Entry& entry) {
   out.put(static_cast<std::uint32_t>(entry.points.size()));
   out.put_array(entry.points.data(), entry.points.size());
   out.put_array(entry.poses.data(), entry.poses.size());
+  out.put(entry.made_revision);
+  out.put(entry.op);
+  out.put(entry.commands);
+  out.put<std::uint8_t>(entry.author.has_value());
+  const std::string_view author = entry.author ? *entry.author : std::string_view{};
+  out.put(static_cast<std::uint32_t>(author.size()));
+  out.put_bytes(author);
 }
 
 /// Throws unless every id is < limit and none repeats; `marks` (limit entries) and `epoch` are
@@ -885,6 +973,7 @@ void write_twist_region(byte_codec::Writer& out, const TwistRegion& region,
 /// markers it may renew (State::changed_mark for vertex ids, State::slot_mark for control point
 /// ids; every command renews them before use), as check_ids takes them.
 struct LoadContext {
+  std::uint32_t version;  ///< the blob's format version (read_header sets it)
   std::size_t vertex_count;
   std::size_t point_count;
   std::vector<std::uint32_t>& vertex_marks;
@@ -914,7 +1003,7 @@ struct LoadedState {
   std::vector<float> twist_source;
 };
 
-/// load_state's first stage: reads the magic and version, the vertex and control point counts
+/// load_state's first stage (after the magic and version): reads the vertex and control point counts
 /// (which must be context's), the revision, the positions (only located: loaded.positions),
 /// the poses, the flags entry_open, gesture_open and twist_active, and the gesture id. Checks
 /// that an open gesture has an open entry and an active twist an open gesture, and that a
@@ -923,7 +1012,6 @@ struct LoadedState {
 void read_header(byte_codec::Reader& in, const LoadContext& context, LoadedState& loaded) {
   const std::size_t vertex_count = context.vertex_count;
   const std::size_t point_count = context.point_count;
-  in.expect_header(state_magic, state_version);
   const auto stored_vertices = in.get<std::uint32_t>("vertex count");
   const auto stored_points = in.get<std::uint32_t>("control point count");
   if (stored_vertices != vertex_count || stored_points != point_count) {
@@ -975,6 +1063,21 @@ std::size_t read_entries(byte_codec::Reader& in, const LoadContext& context, Ent
     in.get_array(entry.poses, m, "entry poses");
     check_ids(in, entry.points, context.point_count, context.point_marks, context.point_epoch,
               "entry points");
+    if (context.version == oldest_state_version) {
+      entry.op = entry.all_vertices ? reset_op : unknown_op;  // the rest is unknown
+    } else {
+      entry.made_revision = in.get<std::uint64_t>("entry revision");
+      entry.op = in.get<std::uint8_t>("entry op");
+      if (entry.op > reset_op || (entry.op == reset_op) != entry.all_vertices) {
+        in.fail("entry op unknown or not matching its kind");
+      }
+      entry.commands = in.get<std::uint32_t>("entry command count");
+      const bool has_author = in.get_flag("entry has_author");
+      const std::size_t a = in.get_count<std::uint32_t>("entry author", 1);
+      if (a > max_author_bytes) in.fail("entry author longer than the bound");
+      if (a != 0 && !has_author) in.fail("an entry author without has_author");
+      if (has_author) entry.author.emplace(in.take(a, 1, "entry author"), a);
+    }
     bytes += entry.bytes();
   }
   return bytes;
@@ -1142,10 +1245,12 @@ void MeshEditor::State::commit_load(LoadedState& loaded) {
 
 void MeshEditor::load_state(std::string_view blob) {
   State& s = *state_;
-  const LoadContext context{s.mesh.vertex_count(), s.deformer.point_count(),
-                            s.changed_mark,        s.changed_epoch,
-                            s.slot_mark,           s.slot_epoch};
   byte_codec::Reader in(blob, "load_state");
+  const std::uint32_t version =
+      in.expect_header(state_magic, oldest_state_version, state_version);
+  const LoadContext context{version,        s.mesh.vertex_count(), s.deformer.point_count(),
+                            s.changed_mark, s.changed_epoch,       s.slot_mark,
+                            s.slot_epoch};
 
   // Everything is read and checked into `loaded` first; the scratch markers changed_mark and
   // slot_mark (which every command renews before use) are the only state touched before the

@@ -39,11 +39,30 @@ struct EditorOptions {
   std::size_t max_history_bytes = std::size_t{256} << 20;  ///< as history_bytes() counts
 };
 
+/// The longest author a history entry keeps (MeshEditor::apply's `author`): a longer one is cut
+/// to this many bytes (core does not interpret it; callers give short ids).
+inline constexpr std::size_t max_author_bytes = 64;
+
+/// What one undo or redo history entry is (MeshEditor::undo_entries, redo_entries).
+/// The fields are unknown (nullopt, "", 0) only for entries read by load_state from a blob of
+/// format version 1, which did not hold them (a reset's op is known there).
+struct HistoryEntryInfo {
+  /// The revision of the state the entry made: that of its last command (a gesture's last).
+  std::optional<std::uint64_t> revision;
+  std::string op;             ///< its first command's: "move", "rotate", "scale", "twist", "reset"
+  std::uint32_t commands = 0;  ///< the commands it holds (a gesture holds several)
+  std::optional<std::string> author;  ///< its first command's author (cut as above)
+
+  bool operator==(const HistoryEntryInfo&) const = default;
+};
+
 /// What a command changed.
 struct EditResult {
   std::uint64_t revision = 0;  ///< the editor's revision after the command
   bool all_changed = false;    ///< every vertex may have changed (reset, undo of a reset, ...)
   std::vector<std::uint32_t> changed;  ///< otherwise: the vertices that changed, each once
+  /// undo: the entry it took back (now the next redo); redo: the entry it brought back.
+  std::optional<HistoryEntryInfo> undone, redone;
 };
 
 /// Applies commands to one mesh. Order of combination (deterministic): every command acts on
@@ -95,6 +114,11 @@ class MeshEditor {
   std::uint64_t revision() const;
   bool can_undo() const;
   bool can_redo() const;
+  /// The undo stack's entries, oldest first; the last (the open entry of a gesture while it is
+  /// open) is the one the next undo takes back.
+  std::vector<HistoryEntryInfo> undo_entries() const;
+  /// The redo stack's entries, the next redo first.
+  std::vector<HistoryEntryInfo> redo_entries() const;
 
   /// The positions (3*V floats) the mesh had at `revision`, bit for bit, when that state is
   /// still in the history; nullopt otherwise. Changes nothing: the result is a copy, made by
@@ -133,8 +157,12 @@ class MeshEditor {
   ///   anew. A move/rotate/scale in the gesture ends that: a later twist starts from there.
   /// - A command without gesture or with another gesture id, undo, redo and reset close the
   ///   open gesture. reset is an undoable entry (every vertex, all_changed).
+  /// - A command that starts an entry gives it its op and `author` (an opaque name of who sent
+  ///   it, e.g. a session id; core does not interpret it; cut to max_author_bytes); every command
+  ///   applied into an entry counts in its `commands` and sets its revision. undo and redo say
+  ///   which entry they moved (EditResult::undone, redone).
   /// Not thread-safe: one caller at a time per editor.
-  EditResult apply(const Command& command);
+  EditResult apply(const Command& command, std::optional<std::string_view> author = std::nullopt);
 
   /// Closes the open gesture, if any (a later command with the same id starts a new entry).
   void end_gesture();
@@ -151,8 +179,8 @@ class MeshEditor {
 
   /// The editor's whole mutable state as a binary blob, for a snapshot: the revision, the
   /// current positions, every control point's pose, the undo history (the open entry
-  /// included), the redo stack, the open entry and gesture with its id, and the open
-  /// gesture's twist (axis, options with masks, region, and the positions a scrub restarts
+  /// included) with each entry's HistoryEntryInfo, the redo stack, the open entry and gesture
+  /// with its id, and the open gesture's twist (axis, options with masks, region, and the positions a scrub restarts
   /// from). Not the model (rest mesh, control points, weights) nor the EditorOptions: the blob
   /// is for load_state of an editor of the same model. Little-endian, starting with a magic
   /// and a format version (the layout is described in editor.cpp). Cost: one copy of what is
@@ -168,6 +196,8 @@ class MeshEditor {
   /// The history is taken as stored; this editor's EditorOptions bound it from the next entry
   /// that closes. Only the vertex and control point counts identify the model: a blob of
   /// another model with the same counts loads, and later edits then follow this model.
+  /// A blob of format version 1 (before entries held their HistoryEntryInfo) still loads: its
+  /// entries' info is unknown (a reset's op aside).
   /// Validates all of the blob before changing anything: magic, version, the counts, every
   /// length against the bytes left before allocating, every vertex and control point id in
   /// range and once per entry, the flags' consistency (an open gesture has an open entry, a

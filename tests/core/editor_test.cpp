@@ -1207,7 +1207,7 @@ TEST(MeshEditor, StateOfAnotherFormatVersionOrModelIsRefused) {
   blob[0] ^= 1;
   EXPECT_NE(refusal(editor, blob).find("magic"), std::string::npos);
   blob = before;
-  blob[8] = 2;  // the version follows the 8-byte magic
+  blob[8] = 3;  // the version follows the 8-byte magic
   EXPECT_NE(refusal(editor, blob).find("version"), std::string::npos);
 
   MeshEditor more_vertices(
@@ -1356,6 +1356,157 @@ TEST(MeshEditor, PositionsAtMatchesWhatEachRevisionShowedInARandomSession) {
     }
     EXPECT_GT(found, 5 * at.size() / 10) << "seed " << seed;
   }
+}
+
+// --- history entries' info -----------------------------------------------------------------
+
+HistoryEntryInfo entry_info(std::uint64_t revision, std::string op, std::uint32_t commands,
+                            std::optional<std::string> author) {
+  return HistoryEntryInfo{revision, std::move(op), commands, std::move(author)};
+}
+
+TEST(MeshEditor, HistoryEntriesTellRevisionOpCommandCountAndAuthor) {
+  MeshEditor editor(pillar_model());
+  EXPECT_TRUE(editor.undo_entries().empty());
+  EXPECT_TRUE(editor.redo_entries().empty());
+  editor.apply(move_by(0, {0.1, 0, 0}), "s1");                                  // 1
+  editor.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 0.3, "scrub"), "s2");            // 2
+  editor.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 0.6, "scrub"), "s1");            // 3: joins
+  editor.apply(move_by(2, {0, 0.1, 0}, "scrub"), "s1");                         // 4: joins
+  // The open gesture is on the undo stack already, with what it holds so far.
+  EXPECT_EQ(editor.undo_entries().back(), entry_info(4, "twist", 3, "s2"));
+  editor.apply(rotate(3, {0, 0, 1}, 0.2));                                      // 5: no author
+  editor.apply(reset(), "http");                                                // 6
+  editor.apply(scale(1, {1.2, 1, 1}), std::string(100, 'a'));                   // 7: cut to 64
+  const std::vector<HistoryEntryInfo> expected{
+      entry_info(1, "move", 1, "s1"), entry_info(4, "twist", 3, "s2"),
+      entry_info(5, "rotate", 1, std::nullopt), entry_info(6, "reset", 1, "http"),
+      entry_info(7, "scale", 1, std::string(max_author_bytes, 'a'))};
+  EXPECT_EQ(editor.undo_entries(), expected);
+  EXPECT_TRUE(editor.redo_entries().empty());
+
+  // Undo moves the newest entry to the redo stack and says which; redo brings it back.
+  const EditResult undone = editor.apply(undo(), "s9");  // 8
+  ASSERT_TRUE(undone.undone.has_value());
+  EXPECT_FALSE(undone.redone.has_value());
+  EXPECT_EQ(*undone.undone, expected[4]);
+  const EditResult undone_reset = editor.apply(undo());  // 9
+  EXPECT_EQ(*undone_reset.undone, expected[3]);
+  EXPECT_EQ(editor.undo_entries(), std::vector<HistoryEntryInfo>(expected.begin(), expected.begin() + 3));
+  EXPECT_EQ(editor.redo_entries(), (std::vector<HistoryEntryInfo>{expected[3], expected[4]}))
+      << "next redo first";
+  const EditResult redone = editor.apply(redo());  // 10
+  ASSERT_TRUE(redone.redone.has_value());
+  EXPECT_FALSE(redone.undone.has_value());
+  EXPECT_EQ(*redone.redone, expected[3]) << "an entry keeps the revision of the state it made";
+  EXPECT_EQ(editor.redo_entries(), std::vector<HistoryEntryInfo>{expected[4]});
+  // A refused command changes no entry; a new edit clears the redo stack.
+  EXPECT_THROW(editor.apply(move_by(99, {0.1, 0, 0}), "s5"), CommandError);
+  EXPECT_EQ(editor.undo_entries().size(), 4u);
+  editor.apply(move_by(4, {0.1, 0, 0}), "s5");  // 11
+  EXPECT_TRUE(editor.redo_entries().empty());
+  EXPECT_EQ(editor.undo_entries().back(), entry_info(11, "move", 1, "s5"));
+  // Edits and undo results only: a plain edit's result names no entry.
+  EXPECT_FALSE(editor.apply(move_by(4, {0.1, 0, 0})).undone.has_value());
+}
+
+TEST(MeshEditor, HistoryBoundsDropTheOldestEntriesWithTheirInfo) {
+  MeshEditor editor(pillar_model(), EditorOptions{3, std::size_t{1} << 30});
+  const std::vector<std::string> authors{"s0", "s1", "s2", "s3", "s4"};
+  for (std::uint32_t k = 0; k < 5; ++k) editor.apply(move_by(k, {0.1, 0, 0}), authors[k]);
+  EXPECT_EQ(editor.undo_entries(),
+            (std::vector<HistoryEntryInfo>{entry_info(3, "move", 1, "s2"),
+                                           entry_info(4, "move", 1, "s3"),
+                                           entry_info(5, "move", 1, "s4")}));
+  editor.drop_oldest_history(1);
+  EXPECT_EQ(editor.undo_entries().front(), entry_info(4, "move", 1, "s3"));
+}
+
+/// `blob` (save_state's, version 2, without an active twist) as format version 1 wrote it:
+/// the entries without their info.
+std::string as_version_1(const std::string& blob, std::size_t vertex_count, std::size_t point_count) {
+  std::size_t at = 8;
+  std::string out = blob.substr(0, 8);
+  const std::uint32_t version = 1;
+  out.append(reinterpret_cast<const char*>(&version), 4);
+  at += 4;
+  const auto u32 = [&](std::size_t where) {
+    std::uint32_t x;
+    std::memcpy(&x, blob.data() + where, 4);
+    return std::size_t{x};
+  };
+  std::size_t header = 4 + 4 + 8 + 12 * vertex_count + 48 * point_count + 3;
+  header += 4 + u32(at + header);
+  out += blob.substr(at, header);
+  at += header;
+  for (int stack = 0; stack < 2; ++stack) {
+    std::uint64_t count;
+    std::memcpy(&count, blob.data() + at, 8);
+    out += blob.substr(at, 8);
+    at += 8;
+    for (std::uint64_t i = 0; i < count; ++i) {
+      const std::size_t start = at;
+      const bool all = blob[at] != 0;
+      at += 1;
+      if (all) {
+        at += 12 * vertex_count;
+      } else {
+        at += 4 + 16 * u32(at);
+      }
+      at += 4 + 52 * u32(at);
+      out += blob.substr(start, at - start);
+      at += 8 + 1 + 4 + 1;  // the info: revision, op, commands, has_author
+      at += 4 + u32(at);
+    }
+  }
+  EXPECT_EQ(at, blob.size());
+  return out;
+}
+
+TEST(MeshEditor, SavedStateKeepsTheEntriesInfoAndVersion1StatesStillLoad) {
+  const DeformationModel model = pillar_model();
+  MeshEditor editor(model);
+  editor.apply(move_by(0, {0.1, 0, 0}), "s1");
+  editor.apply(move_to(1, {0.2, 0, 1}, "drag"), "s2");
+  editor.apply(move_to(1, {0.3, 0, 1}, "drag"), "s2");
+  editor.apply(reset(), "http");
+  editor.apply(rotate(3, {0, 0, 1}, 0.2));
+  editor.apply(undo());
+  const std::string blob = editor.save_state();
+
+  MeshEditor loaded{DeformationModel(model)};
+  loaded.load_state(blob);
+  EXPECT_EQ(loaded.undo_entries(), editor.undo_entries());
+  EXPECT_EQ(loaded.redo_entries(), editor.redo_entries());
+  EXPECT_EQ(*loaded.apply(undo()).undone, entry_info(4, "reset", 1, "http"));
+  EXPECT_EQ(*loaded.apply(redo()).redone, entry_info(4, "reset", 1, "http"));
+
+  // Version 1: the same state, the entries' info unknown but for a reset's op.
+  const std::string old = as_version_1(blob, model.mesh.vertex_count(), 2 * 5 + 1);
+  MeshEditor from_old{DeformationModel(model)};
+  from_old.load_state(old);
+  EXPECT_TRUE(same_state(editor, from_old));
+  const HistoryEntryInfo unknown{};
+  HistoryEntryInfo unknown_reset;
+  unknown_reset.op = "reset";
+  EXPECT_EQ(from_old.undo_entries(),
+            (std::vector<HistoryEntryInfo>{unknown, unknown, unknown_reset}));
+  EXPECT_EQ(from_old.redo_entries(), std::vector<HistoryEntryInfo>{unknown});
+  // Saved again, it is a version 2 blob that keeps "unknown"; new entries have their info.
+  from_old.apply(move_by(2, {0.1, 0, 0}), "s7");
+  MeshEditor again{DeformationModel(model)};
+  again.load_state(from_old.save_state());
+  EXPECT_EQ(again.undo_entries(), from_old.undo_entries());
+  EXPECT_EQ(again.undo_entries().back(), entry_info(7, "move", 1, "s7"));
+
+  // A version 2 blob with a bad op or an author over the bound is refused.
+  std::string bad = blob;
+  const std::size_t op_at = blob.size() - 4 - 1 - 4 - 1;  // the last entry: no author
+  ASSERT_EQ(bad[op_at], 2) << "the redo entry is a rotate";
+  bad[op_at] = 9;
+  EXPECT_THROW(loaded.load_state(bad), std::invalid_argument);
+  bad[op_at] = 5;  // reset, but not of every vertex
+  EXPECT_THROW(loaded.load_state(bad), std::invalid_argument);
 }
 
 }  // namespace
