@@ -406,6 +406,38 @@ describe('editor tools', { timeout: 300_000 }, () => {
     assert.deepEqual(marker.map(Math.fround), point.position, 'and so is its marker');
     await press(page, 'Control+z');
     await page.waitForSelector('.toast:has-text("Nothing to undo")');
+
+    // The same for a drag of the gizmo (scale mode: its x handle).
+    await page.evaluate((id) => window.deformd.select([id]), point.id);
+    await press(page, 's');
+    const direction = await page.evaluate((p) => {
+      const d = window.deformd;
+      const a = d.pagePositionOfPoint(p);
+      const b = d.pagePositionOfPoint([p[0] + 0.01, p[1], p[2]]);
+      const length = Math.hypot(b.x - a.x, b.y - a.y);
+      return { x: (b.x - a.x) / length, y: (b.y - a.y) / length };
+    }, point.position);
+    let handle = null;
+    for (let step = 12; step < 240 && !handle; step += 4) {
+      const at = { x: point.x + step * direction.x, y: point.y + step * direction.y };
+      await page.mouse.move(at.x, at.y);
+      if (await page.evaluate(() => window.deformd.viewport.gizmo.axis) === 'X') handle = at;
+    }
+    assert.ok(handle, 'the scale gizmo\'s x handle is on screen');
+    await page.mouse.down();
+    for (let k = 1; k <= 6; ++k) {
+      await page.mouse.move(handle.x + 10 * k * direction.x, handle.y + 10 * k * direction.y);
+      await frames(page);
+    }
+    await page.evaluate(() => window.deformd.idle());
+    assert.ok(maxDifference(await serverPositions(server, mesh), rest) > 0, 'the scale changed the mesh before Esc');
+    await page.keyboard.press('Escape');
+    await page.mouse.up();
+    await page.waitForFunction(() => window.deformd.lastTransform()?.kind === 'scale' && window.deformd.lastTransform()?.restoredBy !== undefined);
+    const unscaled = await pageMatchesServer(page, server, mesh);
+    assert.equal(maxDifference(unscaled.positions, rest), 0, 'Esc put the frame back: the rest shape, bit for bit');
+    assert.deepEqual((await serverPoses(mesh))[point.id].frame, [1, 0, 0, 0, 1, 0, 0, 0, 1]);
+    assert.equal(await page.evaluate(() => window.deformd.viewport.gizmoTarget.scale.toArray().join()), '1,1,1', 'the gizmo is back too');
     assert.deepEqual(unexpectedErrors(page), []);
   });
 
