@@ -11,7 +11,7 @@ import assert from 'node:assert/strict';
 import fs from 'node:fs';
 import { GLTFLoader } from '../../web_client/node_modules/three/examples/jsm/loaders/GLTFLoader.js';
 import {
-  after, before, describe, downloadEditLog, ensureClientBuilt, getJson, launchBrowser, maxDifference, mouseDrag, newPage,
+  after, before, beforeEach, describe, downloadEditLog, ensureClientBuilt, getJson, launchBrowser, maxDifference, mouseDrag, newPage,
   openEditor, pageMatchesServer, postCommands, screenshot, serverPositions, sphereObj, startServer, test, waitForMeshReady,
   withToken,
 } from './harness.js';
@@ -105,6 +105,12 @@ describe('editor tools', { timeout: 300_000 }, () => {
     const response = await fetch(`${server.url}/api/meshes/${BUNNY}/mesh?format=obj`);
     assert.equal(response.status, 200);
     restObj = await response.text();
+  });
+
+  // Each test's pages close before the next test: open tabs drawing with a software GL slow the
+  // others down.
+  beforeEach(async () => {
+    for (const page of pages.splice(0)) await page.close().catch(() => {});
   });
 
   after(async () => {
@@ -618,8 +624,11 @@ describe('editor tools', { timeout: 300_000 }, () => {
     await ann.setViewportSize({ width: 1280, height: 720 });
     await ann.goto(`${server.url}/`);
     await ann.evaluate(() => localStorage.setItem('deformd.name', 'Ann'));
-    await openEditor(ann, server, mesh); // Ann's hello carries her name
-    await ann.evaluate(() => localStorage.removeItem('deformd.name')); // the tabs share storage: Bob has none
+    try {
+      await openEditor(ann, server, mesh); // Ann's hello carries her name
+    } finally {
+      await ann.evaluate(() => localStorage.removeItem('deformd.name')); // the tabs share storage: Bob has none
+    }
     const bob = await editorOn(mesh);
     const annSession = await ann.evaluate(() => window.deformd.client.session);
     const bobSession = await bob.evaluate(() => window.deformd.client.session);

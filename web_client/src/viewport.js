@@ -129,6 +129,11 @@ export class Viewport {
   loop_ = (time) => {
     this.animationFrame = requestAnimationFrame(this.loop_);
     for (const fn of this.frameCallbacks) fn(time);
+    if (this.selectionMoved_) {
+      this.selectionMoved_ = false;
+      if (!this.gizmoDragging) this.placeGizmo_();
+      this.updateTriads_();
+    }
     if (!this.needsRender) return;
     this.needsRender = false;
     this.renderer.render(this.scene, this.camera);
@@ -650,10 +655,7 @@ export class Viewport {
     mesh.setMatrixAt(where.index, _matrix);
     mesh.instanceMatrix.needsUpdate = true;
     if (frame !== undefined) this.frames.set(id, frame);
-    if (this.selection.has(id)) {
-      if (!this.gizmoDragging) this.placeGizmo_();
-      this.updateTriads_();
-    }
+    if (this.selection.has(id)) this.selectionMoved_ = true; // gizmo and frames: once per frame
     this.requestRender();
   }
 
