@@ -41,15 +41,36 @@ json close_reply_json(const json& mesh, const json& request_id) {
   return reply_json({{"op", "close"}, {"ok", true}, {"mesh", mesh}}, request_id);
 }
 
+json history_entry_json(const HistoryEntryInfo& entry) {
+  return {{"revision", entry.revision ? json(*entry.revision) : json(nullptr)},
+          {"op", entry.op.empty() ? json(nullptr) : json(entry.op)},
+          {"commands", entry.commands == 0 ? json(nullptr) : json(entry.commands)},
+          {"by", entry.author ? json(*entry.author) : json(nullptr)}};
+}
+
 json edit_reply_json(std::string_view op, std::string_view mesh, std::uint64_t revision,
-                     std::size_t changed, json points, const json& request_id) {
-  return reply_json({{"ok", true},
-                     {"op", op},
-                     {"mesh", mesh},
-                     {"revision", revision},
-                     {"changed", changed},
-                     {"points", std::move(points)}},
-                    request_id);
+                     std::size_t changed, json points, const json& request_id,
+                     const std::optional<HistoryEntryInfo>& undone,
+                     const std::optional<HistoryEntryInfo>& redone) {
+  json reply = reply_json({{"ok", true},
+                           {"op", op},
+                           {"mesh", mesh},
+                           {"revision", revision},
+                           {"changed", changed},
+                           {"points", std::move(points)}},
+                          request_id);
+  if (undone) reply["undone"] = history_entry_json(*undone);
+  if (redone) reply["redone"] = history_entry_json(*redone);
+  return reply;
+}
+
+json history_entries_json(std::string_view mesh, std::uint64_t revision,
+                          const std::vector<HistoryEntryInfo>& undo,
+                          const std::vector<HistoryEntryInfo>& redo) {
+  json u = json::array(), r = json::array();
+  for (const HistoryEntryInfo& entry : undo) u.push_back(history_entry_json(entry));
+  for (const HistoryEntryInfo& entry : redo) r.push_back(history_entry_json(entry));
+  return {{"mesh", mesh}, {"revision", revision}, {"undo", std::move(u)}, {"redo", std::move(r)}};
 }
 
 json state_message_json(std::string_view mesh, std::uint64_t revision, json points) {
@@ -57,14 +78,17 @@ json state_message_json(std::string_view mesh, std::uint64_t revision, json poin
 }
 
 json update_json(const UpdateMessage& u) {
-  return {{"type", "update"},
-          {"mesh", u.mesh},
-          {"revision", u.revision},
-          {"base_revision", u.base_revision},
-          {"by", u.by},
-          {"commands", u.commands},
-          {"changed", u.changed},
-          {"points", u.points}};
+  json j{{"type", "update"},
+         {"mesh", u.mesh},
+         {"revision", u.revision},
+         {"base_revision", u.base_revision},
+         {"by", u.by},
+         {"commands", u.commands},
+         {"changed", u.changed},
+         {"points", u.points}};
+  if (u.undone.is_array() && !u.undone.empty()) j["undone"] = u.undone;
+  if (u.redone.is_array() && !u.redone.empty()) j["redone"] = u.redone;
+  return j;
 }
 
 namespace {

@@ -8,9 +8,11 @@
 #include <optional>
 #include <string>
 #include <string_view>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
+#include "core/editor.hpp"
 #include "protocol/error.hpp"
 
 namespace deformd::protocol {
@@ -41,11 +43,24 @@ nlohmann::json open_reply_json(std::string_view mesh, std::string_view state,
 /// {"type":"reply","op":"close","ok":true,"mesh"}: `mesh` the id closed, or null for none.
 nlohmann::json close_reply_json(const nlohmann::json& mesh, const nlohmann::json& request_id);
 
+/// A history entry (section 1.2, History entries): {"revision","op","commands","by"}, each
+/// null when unknown (`by`: the author; null for an entry replayed from the log).
+nlohmann::json history_entry_json(const HistoryEntryInfo& entry);
+
 /// The reply to an edit command (section 1.2): {"type":"reply","ok":true,"op","mesh",
-/// "revision","changed","points"}; `points` the poses the command changed (pose_json each).
+/// "revision","changed","points"}; `points` the poses the command changed (pose_json each);
+/// an undo adds "undone" and a redo "redone": the entry it moved (history_entry_json).
 nlohmann::json edit_reply_json(std::string_view op, std::string_view mesh, std::uint64_t revision,
                                std::size_t changed, nlohmann::json points,
-                               const nlohmann::json& request_id);
+                               const nlohmann::json& request_id,
+                               const std::optional<HistoryEntryInfo>& undone = std::nullopt,
+                               const std::optional<HistoryEntryInfo>& redone = std::nullopt);
+
+/// GET /api/meshes/{id}/entries (section 3): {"mesh","revision","undo":[...],"redo":[...]},
+/// undo oldest first, redo the next redo first (history_entry_json each).
+nlohmann::json history_entries_json(std::string_view mesh, std::uint64_t revision,
+                                    const std::vector<HistoryEntryInfo>& undo,
+                                    const std::vector<HistoryEntryInfo>& redo);
 
 /// A "state" push: every control point's pose at `revision`, before a full positions frame.
 nlohmann::json state_message_json(std::string_view mesh, std::uint64_t revision,
@@ -61,6 +76,10 @@ struct UpdateMessage {
   nlohmann::json commands = nlohmann::json::array();  ///< command_json of each
   std::size_t changed = 0;                            ///< vertices changed
   nlohmann::json points = nlohmann::json::array();    ///< pose_json of each changed point
+  /// history_entry_json of the entries the batch's undo (redo) commands moved, in order of
+  /// application; each field only written when not empty.
+  nlohmann::json undone = nlohmann::json::array();
+  nlohmann::json redone = nlohmann::json::array();
 };
 nlohmann::json update_json(const UpdateMessage& update);
 

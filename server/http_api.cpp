@@ -950,6 +950,17 @@ void download_history(RouteCall& call) {
   });
 }
 
+/// GET /api/meshes/{id}/entries: the undo and redo history's entries (MeshEntry::entries).
+void history_entries(RouteCall& call) {
+  const auto entry = find_route_mesh(call);
+  if (!entry) return;
+  entry->entries([v = call.version(), respond = std::move(call.respond)](
+                     protocol::Result<json> body) {
+    if (!body.ok()) return respond(error_response(body.error(), v));
+    respond(json_response(200, std::move(body).value(), v));
+  });
+}
+
 /// POST /api/meshes/{id}/commands.
 void post_mesh_commands(RouteCall& call) {
   if (const auto entry = find_route_mesh(call))
@@ -971,6 +982,7 @@ const std::vector<Route>& routes() {
       {"/api/meshes/{id}/mesh", {{verb::get, &download_mesh}}},
       {"/api/meshes/{id}/weights", {{verb::get, &download_weights}}},
       {"/api/meshes/{id}/history", {{verb::get, &download_history}}},
+      {"/api/meshes/{id}/entries", {{verb::get, &history_entries}}},
       {"/api/meshes/{id}/commands", {{verb::post, &post_mesh_commands}}},
   };
   return table;

@@ -808,7 +808,8 @@ CommandOutcome MeshEntry::apply_queued(const Queued& item, BatchApplied& batch) 
     std::this_thread::sleep_for(std::chrono::milliseconds(context_.test_command_delay_ms));
   }
   const auto applying = std::chrono::steady_clock::now();
-  CommandOutcome outcome = run_command(*editor_, parsed, id_, last_poses_);
+  const std::string author = item.origin ? item.origin->session_id() : std::string("http");
+  CommandOutcome outcome = run_command(*editor_, parsed, id_, last_poses_, author);
   const double apply_seconds = seconds_since(applying);
   charge_history();
   if (!outcome.ok) {
@@ -835,7 +836,13 @@ CommandOutcome MeshEntry::apply_queued(const Queued& item, BatchApplied& batch) 
   for (const json& pose : outcome.points)
     batch.changed_points.push_back(pose["point"].get<std::uint32_t>());
   batch.applied.push_back(protocol::command_json(parsed.command));
-  batch.last_by = item.origin ? item.origin->session_id() : std::string("http");
+  batch.last_by = author;
+  if (outcome.result.undone) {
+    batch.undone.push_back(protocol::history_entry_json(*outcome.result.undone));
+  }
+  if (outcome.result.redone) {
+    batch.redone.push_back(protocol::history_entry_json(*outcome.result.redone));
+  }
   return outcome;
 }
 
@@ -897,7 +904,8 @@ MeshEntry::Deliveries MeshEntry::batch_deliveries(const std::vector<Queued>& ite
       if (j < last_poses_.size()) points.push_back(protocol::pose_json(j, last_poses_[j]));
     }
     update.emplace(protocol::update_json({id_, revision, before, batch.last_by,
-                                          std::move(batch.applied), changed, std::move(points)}));
+                                          std::move(batch.applied), changed, std::move(points),
+                                          std::move(batch.undone), std::move(batch.redone)}));
   }
   const auto self = shared_from_this();
   for (auto& s : subs) {
@@ -1105,6 +1113,29 @@ void MeshEntry::export_mesh(std::optional<std::uint64_t> revision,
       bytes = protocol::make_error(protocol::error_code::internal, e.what());
     }
     self->send_ordered([done, bytes = std::move(bytes)]() mutable { done(std::move(bytes)); });
+  });
+}
+
+void MeshEntry::entries(std::function<void(protocol::Result<json>)> done) {
+  if (state() != MeshState::ready) {
+    return done(protocol::make_error(protocol::session_error_code::not_ready,
+                                     "mesh " + id_ + " is not ready"));
+  }
+  net::post(strand_, [self = shared_from_this(), done = std::move(done)] {
+    if (!self->editor_) {
+      return done(protocol::make_error(protocol::session_error_code::not_ready,
+                                       "mesh " + self->id_ + " is not ready"));
+    }
+    protocol::Result<json> body = json();
+    try {
+      body = protocol::history_entries_json(self->id_, self->editor_->revision(),
+                                            self->editor_->undo_entries(),
+                                            self->editor_->redo_entries());
+    } catch (const std::exception& e) {
+      log_line("error: mesh " + self->id_ + ": entries failed: " + e.what());
+      body = protocol::make_error(protocol::error_code::internal, e.what());
+    }
+    done(std::move(body));
   });
 }
 

@@ -168,6 +168,9 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   /// is ready, so unlike an export the answer is not held back until earlier commands are
   /// durable. Errors: not_ready; unknown_control_point for a point >= the mesh's count.
   void weights(std::uint32_t point, std::function<void(protocol::Result<std::string>)> done);
+  /// The undo and redo history's entries (protocol::history_entries_json: who made each, what
+  /// and at which revision), read on the mesh's strand; `done` runs there. Error not_ready.
+  void entries(std::function<void(protocol::Result<nlohmann::json>)> done);
   /// The command log as JSON lines (only what is durable); `done` runs on the pool. Error
   /// not_found for a mesh without a store.
   void history(std::function<void(protocol::Result<std::string>)> done);
@@ -208,6 +211,8 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
     std::vector<std::uint32_t> changed_points;         ///< the points whose poses changed
     nlohmann::json applied = nlohmann::json::array();  ///< the commands applied, for the update
     std::string last_by;  ///< the session id (or "http") of the last command applied
+    /// history_entry_json of the entries its undo (redo) commands moved, in order.
+    nlohmann::json undone = nlohmann::json::array(), redone = nlohmann::json::array();
   };
   /// Per subscriber, what one batch sends it: its replies, the update, the frame.
   using Deliveries = std::vector<std::pair<std::shared_ptr<WsSession>, Delivery>>;

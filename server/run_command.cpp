@@ -31,11 +31,12 @@ const char* op_name(const CommandBody& body) {
 }
 
 CommandOutcome run_command(MeshEditor& editor, const protocol::ParsedCommand& command,
-                           std::string_view mesh_id, std::vector<PointPose>& last_poses) {
+                           std::string_view mesh_id, std::vector<PointPose>& last_poses,
+                           std::optional<std::string_view> author) {
   try {
     CommandOutcome outcome;
     try {
-      outcome.result = editor.apply(command.command);
+      outcome.result = editor.apply(command.command, author);
     } catch (const CommandError& e) {
       return failed(command, e.code(), e.what());
     } catch (const std::bad_alloc&) {
@@ -54,7 +55,8 @@ CommandOutcome run_command(MeshEditor& editor, const protocol::ParsedCommand& co
         outcome.result.all_changed ? editor.positions().size() / 3 : outcome.result.changed.size();
     outcome.reply =
         protocol::edit_reply_json(op_name(command.command.body), mesh_id, editor.revision(),
-                                  outcome.changed, outcome.points, command.request_id);
+                                  outcome.changed, outcome.points, command.request_id,
+                                  outcome.result.undone, outcome.result.redone);
     return outcome;
   } catch (const std::exception& e) {
     return failed(command, protocol::error_code::internal,
