@@ -179,6 +179,91 @@ TEST_F(WsTest, TwoClientsSeeEachOthersEditsAndALateJoinerGetsTheCurrentState) {
   EXPECT_EQ(mismatch["error"]["code"], "mesh_mismatch");
 }
 
+// PROTOCOL.md 1.2, History entries: one history shared by the mesh's editors; an undo names the
+// entry it took back (whoever made it), the others' update says so, GET .../entries lists both
+// stacks with their authors; a gesture and a reset are one entry each.
+TEST_F(WsTest, UndoNamesTheEntryItTookBackAndItsAuthor) {
+  WsClient a(server_->port());
+  WsClient b(server_->port());
+  const std::string a_session = a.request({{"op", "hello"}})["session"];
+  const std::string b_session = b.request({{"op", "hello"}})["session"];
+  MeshView va, vb;
+  open_mesh(a, va, "pillar");
+  open_mesh(b, vb, "pillar");
+  const auto entries = [&] {
+    const HttpResult got = http_get(server_->port(), "/api/meshes/pillar/entries");
+    EXPECT_EQ(got.status, 200u) << got.body;
+    return got.parsed();
+  };
+  const auto entry = [](std::uint64_t revision, const char* op, int commands, const json& by) {
+    return json{{"revision", revision}, {"op", op}, {"commands", commands}, {"by", by}};
+  };
+  EXPECT_EQ(entries(), (json{{"mesh", "pillar"}, {"revision", 0}, {"undo", json::array()},
+                             {"redo", json::array()}}));
+
+  ASSERT_EQ(command(a, va, {{"op", "move"}, {"points", {{{"id", 3}, {"by", {0, 0, 0.3}}}}}})["ok"],
+            true);  // 1
+  b.read_json();    // a's update
+  vb.apply(b.read()->data);
+  ASSERT_EQ(command(b, vb,
+                    {{"op", "twist"}, {"from", {0, 0, 0}}, {"to", {0, 0, 4}}, {"angle", 0.8}})["ok"],
+            true);  // 2
+  a.read_json();
+  va.apply(a.read()->data);
+  json got = entries();
+  EXPECT_EQ(got["revision"], 2);
+  EXPECT_EQ(got["undo"], (json{entry(1, "move", 1, a_session), entry(2, "twist", 1, b_session)}));
+
+  // a's undo takes back b's twist, and says so; b's update says so too.
+  const json undo = command(a, va, {{"op", "undo"}, {"id", "u"}});  // 3
+  ASSERT_EQ(undo["ok"], true) << undo.dump();
+  EXPECT_EQ(undo["undone"], entry(2, "twist", 1, b_session));
+  const json update = b.read_json();
+  EXPECT_EQ(update["op"], "update");
+  EXPECT_EQ(update["by"], a_session);
+  EXPECT_EQ(update["undone"], json::array({entry(2, "twist", 1, b_session)}));
+  EXPECT_FALSE(update.contains("redone"));
+  vb.apply(b.read()->data);
+  got = entries();
+  EXPECT_EQ(got["revision"], 3);
+  EXPECT_EQ(got["undo"], json::array({entry(1, "move", 1, a_session)}));
+  EXPECT_EQ(got["redo"], json::array({entry(2, "twist", 1, b_session)}));
+
+  // Redo over HTTP: the same fields in its reply and in both updates.
+  const HttpResult redo = http_request(server_->port(), http::verb::post,
+                                       "/api/meshes/pillar/commands", R"({"op":"redo"})");
+  ASSERT_EQ(redo.status, 200u) << redo.body;
+  EXPECT_EQ(redo.parsed()["redone"], entry(2, "twist", 1, b_session));
+  for (auto* client : {&a, &b}) {
+    const json u = client->read_json();
+    EXPECT_EQ(u["redone"], json::array({entry(2, "twist", 1, b_session)}));
+    EXPECT_FALSE(u.contains("undone"));
+  }
+  va.apply(a.read()->data);
+  vb.apply(b.read()->data);
+
+  // A gesture of three commands and a reset (over HTTP): one entry each.
+  for (int k = 1; k <= 3; ++k) {
+    ASSERT_EQ(command(b, vb,
+                      {{"op", "move"},
+                       {"points", {{{"id", 2}, {"to", {0.1 * k, 0, 1}}}}},
+                       {"gesture", "drag-1"}})["ok"],
+              true);  // 5, 6, 7
+    a.read_json();
+    va.apply(a.read()->data);
+  }
+  ASSERT_EQ(http_request(server_->port(), http::verb::post, "/api/meshes/pillar/commands",
+                         R"({"op":"reset"})")
+                .status,
+            200u);  // 8
+  got = entries();
+  EXPECT_EQ(got["revision"], 8);
+  EXPECT_EQ(got["undo"], (json{entry(1, "move", 1, a_session), entry(2, "twist", 1, b_session),
+                               entry(7, "move", 3, b_session), entry(8, "reset", 1, "http")}));
+  EXPECT_EQ(got["redo"], json::array());
+  EXPECT_EQ(http_get(server_->port(), "/api/meshes/nothing/entries").status, 404u);
+}
+
 // PROTOCOL.md section 0: a connection that says hello with version 2 gets "type" on every
 // message, names control points by "point" and has every update carry its commands; a version 1
 // connection on the same mesh meanwhile gets the version 1 shapes.
