@@ -683,22 +683,21 @@ describe('editor tools', { timeout: 300_000 }, () => {
         const d = window.deformd;
         const v = d.viewport;
         const points = d.controlPoints();
-        // A marker's radius on screen, at the distance of each point, and the discs' share of the mesh.
+        // A marker's radius on screen at each point's distance, and how much of the mesh's
+        // drawing the markers change.
         let smallest = Infinity;
-        let area = 0;
         for (const p of points) {
           const at = v.markerPosition(p.id);
           const a = v.toPage(at);
           const b = v.toPage(at.clone().add(v.camera.up.clone().normalize().multiplyScalar(v.markerRadius)));
-          const r = Math.hypot(a.x - b.x, a.y - b.y);
-          smallest = Math.min(smallest, r);
-          area += Math.PI * r * r;
+          smallest = Math.min(smallest, Math.hypot(a.x - b.x, a.y - b.y));
         }
-        return { count: points.length, smallest, area, meshPixels: d.pixelStats().meshPixels };
+        return { count: points.length, smallest, covered: v.meshCoveredFraction() };
       });
       assert.ok(seen.count > count, `${seen.count} control points`);
       assert.ok(seen.smallest >= 1.2, `${count} points: the smallest marker is ${seen.smallest.toFixed(2)} px in radius`);
-      assert.ok(seen.area <= 0.15 * seen.meshPixels, `${count} points: markers cover ${(100 * seen.area / seen.meshPixels).toFixed(1)}% of the mesh's pixels`);
+      console.log(`# ${count} points: smallest marker ${seen.smallest.toFixed(2)} px, markers change ${(100 * seen.covered).toFixed(1)}% of the mesh's pixels`);
+      assert.ok(seen.covered <= 0.25, `${count} points: markers change ${(100 * seen.covered).toFixed(1)}% of the mesh's pixels`);
       radii[count] = seen.smallest;
       await screenshot(page, `editor-${count}-points.png`);
       assert.deepEqual(unexpectedErrors(page), []);

@@ -29,6 +29,11 @@ export function markerRadius(count, diagonal) {
   return diagonal * Math.min(0.007, Math.max(0.0028, 0.03 / Math.cbrt(Math.max(1, count))));
 }
 
+/** The opacity of markers behind the surface: fainter as they get many, so the mesh shows. */
+export function hiddenMarkerOpacity(count) {
+  return Math.min(0.3, Math.max(0.12, 0.3 * (200 / Math.max(1, count)) ** 0.3));
+}
+
 export class Viewport {
   /** @param {HTMLElement} container the element the canvas fills */
   constructor(container) {
@@ -625,7 +630,7 @@ export class Viewport {
       });
       // Behind the surface: the same instances, drawn where the depth test fails, faint.
       const hidden = new THREE.InstancedMesh(geometry, new THREE.MeshBasicMaterial({
-        transparent: true, opacity: 0.3, depthWrite: false, depthFunc: THREE.GreaterDepth,
+        transparent: true, opacity: hiddenMarkerOpacity(points.length), depthWrite: false, depthFunc: THREE.GreaterDepth,
       }), ids.length);
       hidden.instanceMatrix = mesh.instanceMatrix;
       hidden.instanceColor = mesh.instanceColor;
@@ -935,6 +940,39 @@ export class Viewport {
     this.gizmo.getHelper().visible = Boolean(this.gizmo.object);
     this.requestRender();
     return { width, height, pixels };
+  }
+
+  /**
+   * Renders everything now (markers, axis, gizmo too) and reads the drawing buffer back, as
+   * readMeshPixels() does for the mesh alone.
+   * @returns {{width, height, pixels: Uint8Array}}
+   */
+  readScenePixels() {
+    this.renderer.render(this.scene, this.camera);
+    const gl = this.renderer.getContext();
+    const width = gl.drawingBufferWidth;
+    const height = gl.drawingBufferHeight;
+    const pixels = new Uint8Array(4 * width * height);
+    gl.readPixels(0, 0, width, height, gl.RGBA, gl.UNSIGNED_BYTE, pixels);
+    return { width, height, pixels };
+  }
+
+  /**
+   * The share of the mesh's pixels that the markers (and whatever else is drawn over the mesh)
+   * change by more than `threshold` (sum of the RGB differences): how much of the mesh they hide.
+   */
+  meshCoveredFraction(threshold = 24) {
+    const mesh = this.readMeshPixels().pixels;
+    const scene = this.readScenePixels().pixels;
+    const [br, bg8, bb] = [(BACKGROUND >> 16) & 255, (BACKGROUND >> 8) & 255, BACKGROUND & 255];
+    let meshPixels = 0;
+    let covered = 0;
+    for (let i = 0; i < mesh.length; i += 4) {
+      if (Math.abs(mesh[i] - br) + Math.abs(mesh[i + 1] - bg8) + Math.abs(mesh[i + 2] - bb) <= 24) continue;
+      meshPixels++;
+      if (Math.abs(mesh[i] - scene[i]) + Math.abs(mesh[i + 1] - scene[i + 1]) + Math.abs(mesh[i + 2] - scene[i + 2]) > threshold) covered++;
+    }
+    return meshPixels ? covered / meshPixels : 0;
   }
 
   /**
