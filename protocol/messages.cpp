@@ -38,7 +38,26 @@ Result<SessionRequest> parse_session_request(const json& message) {
   }
   const std::string op = message.at("op").get<std::string>();
   if (op == "hello") {
-    if (auto error = check_fields(message, "", {"op", "id", "version"})) return *error;
+    if (auto error = check_fields(message, "", {"op", "id", "version", "name"})) return *error;
+    std::optional<std::string> name;
+    if (const auto n = message.find("name"); n != message.end()) {
+      if (!n->is_string()) return bad_argument("name: expected a string");
+      const std::string& text = n->get_ref<const std::string&>();
+      if (text.empty() || text.size() > max_session_name_bytes) {
+        return bad_argument("name: expected 1 to " + std::to_string(max_session_name_bytes) +
+                            " bytes");
+      }
+      // JSON text is UTF-8 (the parser refuses anything else): C0, DEL and C1 controls only.
+      for (std::size_t i = 0; i < text.size(); ++i) {
+        const auto c = static_cast<unsigned char>(text[i]);
+        const bool c1 = c == 0xC2 && i + 1 < text.size() &&
+                        static_cast<unsigned char>(text[i + 1]) <= 0x9F;
+        if (c < 0x20 || c == 0x7F || c1) {
+          return bad_argument("name: control characters are not allowed");
+        }
+      }
+      name = text;
+    }
     const auto it = message.find("version");
     if (it != message.end()) {
       if (!it->is_number_integer()) return bad_argument("version: expected an integer");
@@ -51,9 +70,9 @@ Result<SessionRequest> parse_session_request(const json& message) {
                               std::to_string(oldest_protocol_version) + " to " +
                               std::to_string(newest_protocol_version) + ")");
       }
-      request.body = HelloRequest{static_cast<int>(version)};
+      request.body = HelloRequest{static_cast<int>(version), std::move(name)};
     } else {
-      request.body = HelloRequest{};
+      request.body = HelloRequest{std::nullopt, std::move(name)};
     }
   } else if (op == "list") {
     if (auto error = check_fields(message, "", {"op", "id"})) return *error;

@@ -48,8 +48,14 @@ inline constexpr std::string_view method_not_allowed = "method_not_allowed";
 inline constexpr std::string_view bad_request = "bad_request";
 }  // namespace session_error_code
 
+/// The longest `name` a hello may carry, in bytes.
+inline constexpr std::size_t max_session_name_bytes = 64;
+
 struct HelloRequest {
   std::optional<int> version;  ///< absent: the connection keeps the version it speaks
+  /// Shown to the other sessions of a mesh (presence): 1 to max_session_name_bytes bytes of
+  /// UTF-8 without control characters (U+0000-001F, U+007F-009F); absent: keeps the name it has.
+  std::optional<std::string> name;
 };
 struct ListRequest {};
 struct OpenRequest {
