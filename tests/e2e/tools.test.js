@@ -617,26 +617,15 @@ describe('editor tools', { timeout: 300_000 }, () => {
     assert.deepEqual(unexpectedErrors(page), []);
   });
 
-  test('two editors see each other; the history names who made each entry; the other\'s undo says what it undid', async () => {
+  test('two editors: the history names who made each entry; the other\'s undo says what it undid', async () => {
     const mesh = await ownCopy('shared-bunny');
-    const ann = await newPage(browser.context);
-    pages.push(ann);
-    await ann.setViewportSize({ width: 1280, height: 720 });
-    await ann.goto(`${server.url}/`);
-    await ann.evaluate(() => localStorage.setItem('deformd.name', 'Ann'));
-    try {
-      await openEditor(ann, server, mesh); // Ann's hello carries her name
-    } finally {
-      await ann.evaluate(() => localStorage.removeItem('deformd.name')); // the tabs share storage: Bob has none
-    }
-    const bob = await editorOn(mesh);
+    const ann = await editorOn(mesh);
+    const bob = await newPage(browser.context);
+    pages.push(bob);
+    await bob.setViewportSize({ width: 1280, height: 720 });
+    await openEditor(bob, server, mesh);
     const annSession = await ann.evaluate(() => window.deformd.client.session);
     const bobSession = await bob.evaluate(() => window.deformd.client.session);
-    await ann.waitForFunction(() => window.deformd.presence().length === 2);
-    assert.deepEqual(await ann.evaluate(() => window.deformd.presence().map((s) => s.session)), [annSession, bobSession].sort());
-    await bob.waitForFunction((s) => window.deformd.presence().some((p) => p.session === s && p.name === 'Ann'), annSession);
-    assert.equal(await ann.textContent('#presence'), '1 other');
-    assert.match(await bob.getAttribute('#presence', 'title'), /Ann/);
 
     // Ann moves a point, Bob twists: two entries, each with its author.
     const poses = await serverPoses(mesh);
@@ -650,23 +639,22 @@ describe('editor tools', { timeout: 300_000 }, () => {
     await ann.waitForFunction(() => document.querySelectorAll('#history-undo li').length === 2);
     const listed = await ann.$$eval('#history-undo li', (items) => items.map((i) => ({ op: i.dataset.op, by: i.dataset.by, text: i.textContent })));
     assert.deepEqual(listed.map(({ op, by }) => ({ op, by })), [{ op: 'twist', by: bobSession }, { op: 'move', by: annSession }], 'newest first, with authors');
+    assert.match(listed[0].text, new RegExp(bobSession));
     assert.match(listed[1].text, /you/);
     const entries = await getJson(server, `/api/meshes/${mesh}/entries`);
     assert.deepEqual(entries.undo.map((e) => [e.op, e.by]), [['move', annSession], ['twist', bobSession]]);
     await screenshot(ann, 'editor-history.png');
 
-    // Ann undoes: it is Bob's twist (shared history), and Bob is told so.
+    // Ann undoes: it is Bob's twist (the history is shared), and Bob is told so.
     await press(ann, 'Control+z');
-    await bob.waitForSelector('.toast:has-text("undid your twist")');
-    assert.match(await bob.textContent('.toast:has-text("undid your twist")'), /Ann/);
+    await bob.waitForSelector(`.toast:has-text("${annSession} undid your twist")`);
     await ann.waitForSelector(`.toast:has-text("Undid ${bobSession}'s twist")`);
     await ann.waitForFunction(() => document.querySelectorAll('#history-redo li').length === 1);
     assert.equal(await ann.getAttribute('#history-redo li', 'data-op'), 'twist');
+    assert.equal(await ann.$$eval('#history-undo li', (items) => items.length), 1);
     await screenshot(bob, 'editor-undo-notice.png');
-    await bob.close();
-    await ann.waitForFunction(() => window.deformd.presence().length === 1);
-    assert.equal(await ann.textContent('#presence'), 'Only you');
     assert.deepEqual(unexpectedErrors(ann), []);
+    assert.deepEqual(unexpectedErrors(bob), []);
   });
 
   test('markers stay readable from 100 to 5,000 control points: big enough to see, small enough to see the mesh', async () => {

@@ -26,7 +26,7 @@ export class ProtocolError extends Error {
 }
 
 const EDIT_OPS = new Set(['move', 'rotate', 'scale', 'twist', 'undo', 'redo', 'reset']);
-const PUSH_TYPES = new Set(['metadata', 'update', 'state', 'mesh_state', 'presence']);
+const PUSH_TYPES = new Set(['metadata', 'update', 'state', 'mesh_state']);
 const ANSWER_TYPES = new Set(['reply', 'error']);
 const LATENCY_SAMPLES = 64;
 
@@ -57,7 +57,6 @@ const LATENCY_SAMPLES = 64;
  * - `edited`     {op, revision, undone, redone}  this client's own edit was applied (its reply;
  *                                        an undo's `undone` / a redo's `redone`: the history
  *                                        entry {revision, op, commands, by} it took back / again)
- * - `presence`   {sessions}              who has the mesh open: [{session, role, name?}]
  * - `notice`     {message, level}        something the user should know (words, not codes)
  * - `protocolerror` {error}              a server message this client could not use
  */
@@ -75,11 +74,9 @@ export class DeformdClient extends EventTarget {
    *   the server never answered when it is at the revision this client last knew (none of them
    *   was applied; see edit_journal.js). Acknowledged edits are never sent again.
    * @param {number} [options.minRetryMs=200] @param {number} [options.maxRetryMs=5000]
-   * @param {string|null} [options.name] a name others see in the mesh's presence (hello's
-   *   `name`, 1-64 bytes); `client.name` may be changed, the next (re)connect sends it
    */
   constructor({ url, mesh, WebSocket: WebSocketImpl = globalThis.WebSocket, token = null, reconnect = true,
-    resendUnacknowledged = true, minRetryMs = 200, maxRetryMs = 5000, name = null } = {}) {
+    resendUnacknowledged = true, minRetryMs = 200, maxRetryMs = 5000 } = {}) {
     super();
     if (!url) throw new TypeError('DeformdClient: options.url is required');
     if (!mesh) throw new TypeError('DeformdClient: options.mesh is required');
@@ -88,7 +85,6 @@ export class DeformdClient extends EventTarget {
     this.meshId = mesh;
     this.WebSocketImpl = WebSocketImpl;
     this.token = token || null;
-    this.name = name || null;
     this.reconnect = reconnect;
     this.resendUnacknowledged = resendUnacknowledged;
     this.minRetryMs = minRetryMs;
@@ -104,8 +100,6 @@ export class DeformdClient extends EventTarget {
     this.limits = {};
     /** What this connection may do, from hello: 'edit' | 'read' (null before, or from a server without access control). */
     this.role = null;
-    /** The sessions that have the mesh open (the last `presence`): [{session, role, name?}]. */
-    this.presence = [];
     /** Mesh state: null until the first METADATA; see the `metadata` event. */
     this.mesh = null;
     /** 'unknown' | 'precomputing' | 'ready' | 'failed' | 'deleted' | 'missing' */
@@ -306,7 +300,7 @@ export class DeformdClient extends EventTarget {
     this.status = 'open';
     this.opening_ = true;
     try {
-      const hello = await this.request({ op: 'hello', version: PROTOCOL_VERSION, ...(this.name ? { name: this.name } : {}) });
+      const hello = await this.request({ op: 'hello', version: PROTOCOL_VERSION });
       this.session = hello.session ?? null;
       this.protocolVersion = hello.version ?? null;
       this.limits = hello.limits ?? {};
@@ -392,7 +386,6 @@ export class DeformdClient extends EventTarget {
         case 'update': this.onUpdate_(message); break;
         case 'state': this.onState_(message); break;
         case 'mesh_state': this.onMeshState_(message); break;
-        case 'presence': this.onPresence_(message); break;
       }
       return;
     }
@@ -577,12 +570,6 @@ export class DeformdClient extends EventTarget {
     }
     const commands = Array.isArray(message.commands) ? message.commands : [];
     this.emit_('update', { message, commands, revision: message.revision, baseRevision: message.base_revision, by: message.by });
-  }
-
-  onPresence_(message) {
-    if (message.mesh !== this.meshId || !Array.isArray(message.sessions)) return;
-    this.presence = message.sessions;
-    this.emit_('presence', { sessions: message.sessions });
   }
 
   onState_(message) {

@@ -1,35 +1,10 @@
-// Who else has the mesh open, the mesh's history (shared by every editor: Undo takes back the
-// newest entry, whoever made it) and notices when another client's undo or redo takes back or
-// brings again an entry.
+// The mesh's history (shared by every editor: Undo takes back the newest entry, whoever made
+// it; GET /api/meshes/{id}/entries) and notices when another client's undo or redo takes back
+// or brings again an entry, naming it and who made it.
 
 import { toast } from './messages.js';
 
-const NAME_KEY = 'deformd.name';
 const REFRESH_MS = 250;
-const MAX_NAME_BYTES = 64;
-
-/** The name this browser shows to others (localStorage), or null. */
-export function storedName(storage = globalThis.localStorage) {
-  try {
-    return validName(storage?.getItem(NAME_KEY) ?? '') ?? null;
-  } catch {
-    return null;
-  }
-}
-
-/** `text` trimmed when it is a name the server takes (1-64 bytes, no control characters), else null. */
-export function validName(text) {
-  const name = String(text ?? '').trim();
-  if (name === '' || new TextEncoder().encode(name).length > MAX_NAME_BYTES || /\p{Cc}/u.test(name)) return null;
-  return name;
-}
-
-export function storeName(name, storage = globalThis.localStorage) {
-  try {
-    if (name) storage?.setItem(NAME_KEY, name);
-    else storage?.removeItem(NAME_KEY);
-  } catch { /* private mode: this page only */ }
-}
 
 /**
  * How a history entry reads: "Ann's twist (3 commands, revision 12)".
@@ -47,10 +22,8 @@ export class Collaboration {
     this.entries = null; // the last GET entries
     this.el = (id) => document.getElementById(id);
     const on = (type, fn) => client.addEventListener(type, (event) => fn(event.detail), { signal });
-    on('presence', () => this.showPresence_());
     on('status', ({ status }) => {
       if (status === 'open') this.refresh();
-      this.showPresence_();
     });
     on('edited', ({ undone, redone }) => {
       if (undone) toast(`Undid ${describeEntry(undone, (by) => this.whose_(by))}.`);
@@ -62,54 +35,30 @@ export class Collaboration {
       for (const entry of message.redone ?? []) toast(`${this.who_(by)} redid ${describeEntry(entry, (b) => this.whose_(b))}.`, 'warning', 6000);
       this.refresh();
     });
-    this.el('presence').addEventListener('click', () => this.toggleHistory(), { signal });
     this.el('history-button').addEventListener('click', () => this.toggleHistory(), { signal });
     this.el('history-close').addEventListener('click', () => this.el('history-dialog').close(), { signal });
-    this.el('presence').hidden = false;
     this.el('history-button').hidden = false;
   }
 
   dispose() {
     clearTimeout(this.timer);
-    this.el('presence').hidden = true;
     this.el('history-button').hidden = true;
     if (this.el('history-dialog').open) this.el('history-dialog').close();
   }
 
-  /** A session's name for a sentence: "You", "Ann", "s5", "An HTTP client". */
+  /** A session for a sentence: "You", "s5", "An HTTP client". */
   who_(by) {
     if (by === this.client.session) return 'You';
     if (by === 'http') return 'An HTTP client';
     if (by === null || by === undefined) return 'Someone';
-    return this.nameOf_(by);
+    return by;
   }
 
   whose_(by) {
     if (by === this.client.session) return 'your';
     if (by === 'http') return 'an HTTP client\'s';
     if (by === null || by === undefined) return 'an earlier';
-    return `${this.nameOf_(by)}'s`;
-  }
-
-  nameOf_(session) {
-    const seen = this.client.presence.find((s) => s.session === session);
-    return seen?.name ? `${seen.name} (${session})` : session;
-  }
-
-  showPresence_() {
-    const sessions = this.client.status === 'open' ? this.client.presence : [];
-    const others = sessions.filter((s) => s.session !== this.client.session);
-    const pill = this.el('presence');
-    pill.textContent = others.length === 0 ? 'Only you' : `${others.length} other${others.length === 1 ? '' : 's'}`;
-    const names = sessions.map((s) => `${s.name ?? s.session}${s.session === this.client.session ? ' (you)' : ''}${s.role === 'read' ? ', view only' : ''}`);
-    pill.title = `On this mesh: ${names.join('; ') || 'nobody connected'}. Click for the history.`;
-    const list = this.el('presence-list');
-    list.replaceChildren(...sessions.map((s) => {
-      const item = document.createElement('li');
-      item.textContent = `${s.name ?? s.session}${s.name ? ` (${s.session})` : ''}${s.session === this.client.session ? ' (you)' : ''}${s.role === 'read' ? ' · view only' : ''}`;
-      item.dataset.session = s.session;
-      return item;
-    }));
+    return `${by}'s`;
   }
 
   toggleHistory() {
@@ -144,7 +93,7 @@ export class Collaboration {
       item.dataset.revision = String(entry.revision);
       item.dataset.op = entry.op;
       item.dataset.by = entry.by ?? '';
-      const who = entry.by === this.client.session ? 'you' : entry.by === 'http' ? 'HTTP' : entry.by === null || entry.by === undefined ? '—' : this.nameOf_(entry.by);
+      const who = entry.by === this.client.session ? 'you' : entry.by === 'http' ? 'HTTP' : entry.by ?? '—';
       item.textContent = `r${entry.revision} · ${entry.op}${entry.commands > 1 ? ` ×${entry.commands}` : ''} · ${who}`;
       return item;
     };

@@ -3,7 +3,7 @@
 // every editing control is disabled.
 
 import { DeformdClient } from './client.js';
-import { Collaboration, storedName } from './collaboration.js';
+import { Collaboration } from './collaboration.js';
 import { HelpDialog } from './help_dialog.js';
 import { InfluenceView } from './influence.js';
 import { actionOf, currentLayout, keysFor } from './keymap.js';
@@ -32,7 +32,7 @@ export class EditorPage {
     this.hooks = hooks;
     this.section = document.getElementById('editor-page');
     this.abort = new AbortController();
-    this.client = new DeformdClient({ url: wsUrl, mesh: meshId, token: access.token(), name: storedName() });
+    this.client = new DeformdClient({ url: wsUrl, mesh: meshId, token: access.token() });
     this.readOnly = access.readOnly; // hello's role decides once connected
     this.viewport = null;
     this.shownPositions = null; // the positions array the viewport draws
@@ -69,10 +69,7 @@ export class EditorPage {
       signal: this.abort.signal,
     });
     this.influence = new InfluenceView({ api: this.api, meshId: this.meshId, viewport: this.viewport, client: this.client });
-    this.help = new HelpDialog({
-      onLayout: () => this.updateKeyTitles_(),
-      onName: (name) => { this.client.name = name; }, // sent in the next hello
-    });
+    this.help = new HelpDialog({ onLayout: () => this.updateKeyTitles_() });
     this.collaboration = new Collaboration({ client: this.client, api: this.api, meshId: this.meshId, signal: this.abort.signal });
     this.viewport.onFrame(() => {
       this.transform.flush();
@@ -564,7 +561,6 @@ export class EditorPage {
       twist: this.twist,
       influence: this.influence,
       collaboration: this.collaboration,
-      presence: () => client.presence.map((s) => ({ ...s })),
       historyEntries: () => this.collaboration.entries,
       selection: () => [...viewport.selection].sort((a, b) => a - b),
       select: (ids) => this.transform.select(ids),

@@ -1,11 +1,10 @@
 // The shortcut help (`?`): every key of the keymap table, grouped, in the layout chosen, and the
 // choice of layout (Blender's G/R/S or the three.js editor's W/E/R).
 
-import { storedName, storeName, validName } from './collaboration.js';
 import { currentLayout, KEY_LAYOUTS, keyText, shortcuts, storeLayout } from './keymap.js';
 
 export class HelpDialog {
-  constructor({ onLayout, onName }) {
+  constructor({ onLayout }) {
     this.dialog = document.getElementById('help-dialog');
     document.getElementById('transform-help').onclick = (event) => {
       event.preventDefault();
@@ -13,14 +12,7 @@ export class HelpDialog {
     };
     this.select = document.getElementById('key-layout');
     this.onLayout = onLayout;
-    this.nameInput = document.getElementById('your-name');
-    this.nameInput.value = storedName() ?? '';
-    this.nameInput.onchange = () => {
-      const name = validName(this.nameInput.value);
-      storeName(name);
-      this.nameInput.value = name ?? '';
-      onName?.(name);
-    };
+
     if (!this.select.options.length) {
       for (const [name, layout] of Object.entries(KEY_LAYOUTS)) this.select.add(new Option(layout.label, name));
       this.select.addEventListener('change', () => {

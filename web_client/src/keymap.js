@@ -55,7 +55,7 @@ export function shortcuts(layout = 'blender') {
     { group: 'View', action: 'flat', text: 'Flat shading on/off', keys: [k('z', { shift: true })] },
     { group: 'View', action: 'xray', text: 'X-ray on/off', keys: [k('z', { alt: true })] },
     { group: 'Page', action: 'panel', text: 'Show / hide the tool panel', keys: [k('t')] },
-    { group: 'Page', action: 'history', text: 'The history, and who has the mesh open', keys: [k('h')] },
+    { group: 'Page', action: 'history', text: 'The history: its entries and who made them', keys: [k('h')] },
     { group: 'Page', action: 'help', text: 'This help', keys: [k('?')] },
   ];
 }
