@@ -8,7 +8,7 @@ import assert from 'node:assert/strict';
 import fs from 'node:fs';
 import http from 'node:http';
 import {
-  after, assertEditLog, before, describe, downloadEditLog, ensureClientBuilt, getJson, grabbablePoint, launchBrowser, maxDifference, metricSum,
+  after, assertEditLog, before, describe, downloadEditLog, ensureClientBuilt, findGizmoXHandle, getJson, grabbablePoint, launchBrowser, maxDifference, metricSum,
   mouseDrag, newPage, openEditor, objToOff, pageMatchesServer, postCommands, randomToken, screenshot, serverPositions,
   sphereObj, startOriginServer, startServer, test, waitForEditorReady, withToken,
 } from './harness.js';
@@ -411,19 +411,7 @@ describe('browser editor', { timeout: 240_000 }, () => {
     await page.mouse.click(point.x, point.y);
     assert.equal(await page.evaluate(() => window.deformd.viewport.selected), point.id);
     // Find the gizmo's x handle along the screen direction of +x.
-    const direction = await page.evaluate((p) => {
-      const d = window.deformd;
-      const a = d.pagePositionOfPoint(p);
-      const b = d.pagePositionOfPoint([p[0] + 0.01, p[1], p[2]]);
-      const length = Math.hypot(b.x - a.x, b.y - a.y);
-      return { x: (b.x - a.x) / length, y: (b.y - a.y) / length };
-    }, point.position);
-    let handle = null;
-    for (let step = 12; step < 240 && !handle; step += 4) {
-      const at = { x: point.x + step * direction.x, y: point.y + step * direction.y };
-      await page.mouse.move(at.x, at.y);
-      if (await page.evaluate(() => window.deformd.viewport.gizmo.axis) === 'X') handle = at;
-    }
+    const { direction, handle } = await findGizmoXHandle(page, point);
     assert.ok(handle, 'the gizmo\'s x handle is on screen');
     const before = await assertPageMatchesServer(page, mesh);
     await mouseDrag(page, handle, 40 * direction.x, 40 * direction.y, 8);

@@ -542,6 +542,28 @@ export async function grabbablePoint(page, kinds = ['outer', 'inner']) {
   }, kinds);
 }
 
+/**
+ * The gizmo's x handle of the selected control point `point` ({x, y, position}: on the page and
+ * in the mesh): walks from the point along the screen direction of +x until the gizmo says its
+ * pointer is over 'X'. Returns {direction (unit, page px), handle ({x, y}, or null)}.
+ */
+export async function findGizmoXHandle(page, point) {
+  const direction = await page.evaluate((p) => {
+    const d = window.deformd;
+    const a = d.pagePositionOfPoint(p);
+    const b = d.pagePositionOfPoint([p[0] + 0.01, p[1], p[2]]);
+    const length = Math.hypot(b.x - a.x, b.y - a.y);
+    return { x: (b.x - a.x) / length, y: (b.y - a.y) / length };
+  }, point.position);
+  let handle = null;
+  for (let step = 12; step < 240 && !handle; step += 4) {
+    const at = { x: point.x + step * direction.x, y: point.y + step * direction.y };
+    await page.mouse.move(at.x, at.y);
+    if (await page.evaluate(() => window.deformd.viewport.gizmo.axis) === 'X') handle = at;
+  }
+  return { direction, handle };
+}
+
 /** Drags with the mouse from (x, y) by (dx, dy) pixels in `steps` moves, one animation frame each. */
 export async function mouseDrag(page, { x, y }, dx, dy, steps = 12) {
   await page.mouse.move(x, y);

@@ -11,7 +11,7 @@ import assert from 'node:assert/strict';
 import fs from 'node:fs';
 import { GLTFLoader } from '../../web_client/node_modules/three/examples/jsm/loaders/GLTFLoader.js';
 import {
-  after, before, beforeEach, describe, downloadEditLog, ensureClientBuilt, getJson, launchBrowser, maxDifference, mouseDrag, newPage,
+  after, before, beforeEach, describe, downloadEditLog, ensureClientBuilt, findGizmoXHandle, getJson, launchBrowser, maxDifference, mouseDrag, newPage,
   openEditor, pageMatchesServer, postCommands, screenshot, serverPositions, sphereObj, startServer, test, waitForMeshReady,
   withToken,
 } from './harness.js';
@@ -416,19 +416,7 @@ describe('editor tools', { timeout: 300_000 }, () => {
     // The same for a drag of the gizmo (scale mode: its x handle).
     await page.evaluate((id) => window.deformd.select([id]), point.id);
     await press(page, 's');
-    const direction = await page.evaluate((p) => {
-      const d = window.deformd;
-      const a = d.pagePositionOfPoint(p);
-      const b = d.pagePositionOfPoint([p[0] + 0.01, p[1], p[2]]);
-      const length = Math.hypot(b.x - a.x, b.y - a.y);
-      return { x: (b.x - a.x) / length, y: (b.y - a.y) / length };
-    }, point.position);
-    let handle = null;
-    for (let step = 12; step < 240 && !handle; step += 4) {
-      const at = { x: point.x + step * direction.x, y: point.y + step * direction.y };
-      await page.mouse.move(at.x, at.y);
-      if (await page.evaluate(() => window.deformd.viewport.gizmo.axis) === 'X') handle = at;
-    }
+    const { direction, handle } = await findGizmoXHandle(page, point);
     assert.ok(handle, 'the scale gizmo\'s x handle is on screen');
     await page.mouse.down();
     for (let k = 1; k <= 6; ++k) {
