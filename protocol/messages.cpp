@@ -38,7 +38,8 @@ Result<SessionRequest> parse_session_request(const json& message) {
   }
   const std::string op = message.at("op").get<std::string>();
   if (op == "hello") {
-    if (auto error = check_fields(message, "", {"op", "id", "version", "name"})) return *error;
+    if (auto error = check_fields(message, "", {"op", "id", "version", "name", "presence"}))
+      return *error;
     std::optional<std::string> name;
     if (const auto n = message.find("name"); n != message.end()) {
       if (!n->is_string()) return bad_argument("name: expected a string");
@@ -50,13 +51,18 @@ Result<SessionRequest> parse_session_request(const json& message) {
       // JSON text is UTF-8 (the parser refuses anything else): C0, DEL and C1 controls only.
       for (std::size_t i = 0; i < text.size(); ++i) {
         const auto c = static_cast<unsigned char>(text[i]);
-        const bool c1 = c == 0xC2 && i + 1 < text.size() &&
-                        static_cast<unsigned char>(text[i + 1]) <= 0x9F;
+        const bool c1 =
+            c == 0xC2 && i + 1 < text.size() && static_cast<unsigned char>(text[i + 1]) <= 0x9F;
         if (c < 0x20 || c == 0x7F || c1) {
           return bad_argument("name: control characters are not allowed");
         }
       }
       name = text;
+    }
+    std::optional<bool> presence;
+    if (const auto p = message.find("presence"); p != message.end()) {
+      if (!p->is_boolean()) return bad_argument("presence: expected true or false");
+      presence = p->get<bool>();
     }
     const auto it = message.find("version");
     if (it != message.end()) {
@@ -70,9 +76,9 @@ Result<SessionRequest> parse_session_request(const json& message) {
                               std::to_string(oldest_protocol_version) + " to " +
                               std::to_string(newest_protocol_version) + ")");
       }
-      request.body = HelloRequest{static_cast<int>(version), std::move(name)};
+      request.body = HelloRequest{static_cast<int>(version), std::move(name), presence};
     } else {
-      request.body = HelloRequest{std::nullopt, std::move(name)};
+      request.body = HelloRequest{std::nullopt, std::move(name), presence};
     }
   } else if (op == "list") {
     if (auto error = check_fields(message, "", {"op", "id"})) return *error;

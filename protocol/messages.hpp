@@ -56,6 +56,9 @@ struct HelloRequest {
   /// Shown to the other sessions of a mesh (presence): 1 to max_session_name_bytes bytes of
   /// UTF-8 without control characters (U+0000-001F, U+007F-009F); absent: keeps the name it has.
   std::optional<std::string> name;
+  /// true: the connection is sent a "presence" push whenever the sessions that have its open
+  /// mesh open change (section 1.3); false: no more; absent: keeps what it had (off at first).
+  std::optional<bool> presence;
 };
 struct ListRequest {};
 struct OpenRequest {

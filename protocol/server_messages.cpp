@@ -41,6 +41,16 @@ json close_reply_json(const json& mesh, const json& request_id) {
   return reply_json({{"op", "close"}, {"ok", true}, {"mesh", mesh}}, request_id);
 }
 
+json presence_json(std::string_view mesh, const std::vector<PresenceSession>& sessions) {
+  json list = json::array();
+  for (const PresenceSession& s : sessions) {
+    list.push_back({{"session", s.session},
+                    {"name", s.name ? json(*s.name) : json(nullptr)},
+                    {"role", s.role}});
+  }
+  return {{"type", "presence"}, {"mesh", mesh}, {"sessions", std::move(list)}};
+}
+
 json history_entry_json(const HistoryEntryInfo& entry) {
   return {{"revision", entry.revision ? json(*entry.revision) : json(nullptr)},
           {"op", entry.op.empty() ? json(nullptr) : json(entry.op)},

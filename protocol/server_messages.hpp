@@ -43,6 +43,17 @@ nlohmann::json open_reply_json(std::string_view mesh, std::string_view state,
 /// {"type":"reply","op":"close","ok":true,"mesh"}: `mesh` the id closed, or null for none.
 nlohmann::json close_reply_json(const nlohmann::json& mesh, const nlohmann::json& request_id);
 
+/// One session of a "presence" push: its id, the name its hello gave (none: null) and its role
+/// ("read" or "edit").
+struct PresenceSession {
+  std::string session;
+  std::optional<std::string> name;
+  std::string role;
+};
+/// The "presence" push of section 1.3: {"type":"presence","mesh","sessions":[{"session","name",
+/// "role"}...]}, every session that has `mesh` open (the receiver included), in the order given.
+nlohmann::json presence_json(std::string_view mesh, const std::vector<PresenceSession>& sessions);
+
 /// A history entry (section 1.2, History entries): {"revision","op","commands","by"}, each
 /// null when unknown (`by`: the author; null for an entry replayed from the log).
 nlohmann::json history_entry_json(const HistoryEntryInfo& entry);

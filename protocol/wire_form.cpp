@@ -8,7 +8,8 @@ namespace {
 using nlohmann::json;
 
 bool is_push(std::string_view type) {
-  return type == "metadata" || type == "update" || type == "state" || type == "mesh_state";
+  return type == "metadata" || type == "update" || type == "state" || type == "mesh_state" ||
+         type == "presence";
 }
 
 /// In every element of message[key] (an array of objects): "point" renamed to "id" (v1) or

@@ -2,7 +2,8 @@
 // The shapes of the server's JSON messages in each protocol version (PROTOCOL.md, "Versions").
 //
 // The server builds every message once, in the version 2 shape: a "type" on every message
-// ("reply", "error", "metadata", "update", "state", "mesh_state"), "op" only on replies (the
+// ("reply", "error", "metadata", "update", "state", "mesh_state",
+// "presence"), "op" only on replies (the
 // request's op), control points named by "point" (in "points" and "control_points"), and an
 // update's "commands" as the array of the commands it applied. wire_message derives the other
 // shapes from it, so each rule has one home:

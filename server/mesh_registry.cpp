@@ -593,9 +593,9 @@ void MeshEntry::maybe_snapshot() {
 json MeshEntry::metadata_json() const {
   // The editor's revision, which the poses are of (it may be ahead of the last one published:
   // what sends this orders it after that revision's commit).
-  json j = protocol::mesh_metadata_json(editor_->rest_mesh(), editor_->control_points(),
-                                        last_poses_, editor_->timings(), load_ms_,
-                                        editor_->revision());
+  json j =
+      protocol::mesh_metadata_json(editor_->rest_mesh(), editor_->control_points(), last_poses_,
+                                   editor_->timings(), load_ms_, editor_->revision());
   j["type"] = "metadata";
   j["mesh"] = id_;
   return j;
@@ -660,15 +660,52 @@ void MeshEntry::open(std::shared_ptr<WsSession> session, json request_id) {
           {shared_message(self->state_json(), session->wire_form()), false, false});
       session->deliver(std::move(first));
     }
+    self->broadcast_presence();
   });
 }
 
 void MeshEntry::unsubscribe(const WsSession* session) {
   // No weak_ptr::lock() here: the strong reference it makes could be a closing session's last
   // one, and its destructor would then unsubscribe on this thread, under this lock.
-  std::lock_guard lock(mutex_);
-  std::erase_if(sessions_,
-                [&](const Subscriber& s) { return s.key == session || s.session.expired(); });
+  {
+    std::lock_guard lock(mutex_);
+    std::erase_if(sessions_,
+                  [&](const Subscriber& s) { return s.key == session || s.session.expired(); });
+  }
+  broadcast_presence();
+}
+
+void MeshEntry::broadcast_presence() {
+  {
+    std::lock_guard lock(mutex_);
+    if (presence_posted_ || deleted_) return;
+    presence_posted_ = true;
+  }
+  net::post(strand_, [self = shared_from_this()] {
+    {
+      std::lock_guard lock(self->mutex_);
+      self->presence_posted_ = false;
+    }
+    const auto subs = self->subscribers();
+    std::vector<protocol::PresenceSession> list;
+    list.reserve(subs.size());
+    bool anyone = false;
+    for (const auto& s : subs) {
+      list.push_back(s->presence_entry());
+      anyone = anyone || s->wants_presence();
+    }
+    if (!anyone) return;
+    SharedMessage message(protocol::presence_json(self->id_, list));
+    for (const auto& s : subs) {
+      if (!s->wants_presence()) continue;
+      Delivery d;
+      d.kind = Delivery::Kind::presence;
+      d.mesh = self;
+      d.items.push_back({message.text(s->wire_form()), false, false});
+      // After the open's reply and state, which wait for earlier commands to be durable.
+      self->send_ordered([s, d = std::move(d)]() mutable { s->deliver(std::move(d)); });
+    }
+  });
 }
 
 void MeshEntry::request_full_state(std::shared_ptr<WsSession> session) {
@@ -994,7 +1031,8 @@ void MeshEntry::commit_batch(std::vector<Queued> items, std::vector<json> replie
         }
         answer_only(items, replies);
         if (moved) {
-          log_line("mesh " + id_ + ": another instance holds its lease; it is no longer served here");
+          log_line("mesh " + id_ +
+                   ": another instance holds its lease; it is no longer served here");
           if (context_.registry.remove_if(id_, self.get())) self->evict("its lease was lost");
           return;
         }
@@ -1016,11 +1054,11 @@ void MeshEntry::drain() {
       std::lock_guard lock(mutex_);
       moved = moved_;
     }
-    return refuse_batch(std::move(items),
-                        moved ? protocol::make_error(mesh_moved, "mesh " + id_ +
-                                                                     " is served elsewhere now")
-                              : protocol::make_error(protocol::error_code::unknown_mesh,
-                                                     "mesh " + id_ + " was deleted"));
+    return refuse_batch(
+        std::move(items),
+        moved ? protocol::make_error(mesh_moved, "mesh " + id_ + " is served elsewhere now")
+              : protocol::make_error(protocol::error_code::unknown_mesh,
+                                     "mesh " + id_ + " was deleted"));
   }
   if (!restore_durable()) {
     return refuse_batch(

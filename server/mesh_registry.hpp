@@ -45,6 +45,7 @@ struct Outgoing {
   bool binary = false;
   bool droppable = false;  ///< an update or position frame: may be replaced by a full state
   std::chrono::steady_clock::time_point queued_at{};  ///< set by the session that queues it
+  bool presence = false;  ///< a presence push: a newer one replaces it while it waits
   /// Set by the session: a POSITIONS or DELTA frame of its open mesh, bringing it to `revision`.
   bool positions_frame = false;
   std::uint64_t revision = 0;
@@ -58,6 +59,7 @@ struct Delivery {
     change,      ///< a command's result: DELTA (base_revision = revision - 1) or POSITIONS
     full_state,  ///< STATE + POSITIONS answering the session's request
     deleted,     ///< the mesh is gone: the session closes it
+    presence,    ///< a presence push: sent if about the open mesh, replacing one still queued
   };
   Kind kind = Kind::plain;
   std::shared_ptr<MeshEntry> mesh;
@@ -143,7 +145,12 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
 
   /// Subscribes `session` and sends it the open reply, then (when ready) the mesh's state.
   void open(std::shared_ptr<WsSession> session, nlohmann::json request_id);
+  /// Unsubscribes `session` (any thread; safe from its destructor), then tells the others.
   void unsubscribe(const WsSession* session);
+  /// Sends every session with the mesh open that asked for presence (WsSession::wants_presence)
+  /// the list of the sessions that have it open (PROTOCOL.md 1.3), once the strand runs: calls
+  /// made before that are sent as one. Any thread.
+  void broadcast_presence();
   /// Sends `session` STATE + POSITIONS of the current revision (for a session that coalesced).
   void request_full_state(std::shared_ptr<WsSession> session);
   /// Sends the sessions that have the mesh open a mesh_state with its progress (while it
@@ -313,6 +320,7 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   std::size_t pending_ = 0;  ///< commands in the inbox
   std::vector<Queued> inbox_;
   bool drain_posted_ = false;
+  bool presence_posted_ = false;  ///< a broadcast_presence waits for the strand
   PrecomputeProgress progress_;
   bool in_lane_ = false;  ///< a lane job for this mesh is running
   std::function<void(std::optional<protocol::Error>)> delete_after_lane_;

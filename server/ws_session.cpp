@@ -26,11 +26,28 @@ constexpr std::size_t max_queued_replies = 1024;
 
 }  // namespace
 
+protocol::PresenceSession WsSession::presence_entry() const {
+  protocol::PresenceSession entry;
+  entry.session = id_;
+  entry.role = std::string(role_name(role_));
+  std::lock_guard lock(name_mutex_);
+  entry.name = name_;
+  return entry;
+}
+
+bool WsSession::set_name(const std::optional<std::string>& name) {
+  if (!name) return false;
+  std::lock_guard lock(name_mutex_);
+  if (name_ == name) return false;
+  name_ = name;
+  return true;
+}
+
 template <class Stream>
 WsSessionOn<Stream>::WsSessionOn(ServerContext& context, ConnectionSlot slot, Stream stream,
                                  std::optional<std::string> url_mesh, std::string peer,
                                  WsAccess access)
-    : WsSession("s" + std::to_string(context.next_session.fetch_add(1))),
+    : WsSession("s" + std::to_string(context.next_session.fetch_add(1)), access.role),
       context_(context),
       slot_(std::move(slot)),
       ws_(std::move(stream)),
@@ -230,6 +247,9 @@ void WsSessionOn<Stream>::handle_session_request(const protocol::SessionRequest&
     if (hello->version) {
       form_.store(protocol::wire_form_of(*hello->version), std::memory_order_release);
     }
+    const bool renamed = set_name(hello->name);
+    const bool asked = hello->presence.value_or(false) && !wants_presence();
+    if (hello->presence) presence_.store(*hello->presence, std::memory_order_release);
     protocol::HelloReply hello_reply;
     hello_reply.version = wire_form() == protocol::WireForm::v2 ? 2 : 1;
     hello_reply.server = "deformd " DEFORMD_VERSION;
@@ -237,6 +257,8 @@ void WsSessionOn<Stream>::handle_session_request(const protocol::SessionRequest&
     hello_reply.role = std::string(role_name(access_.role));
     hello_reply.limits = hello_limits(o);
     reply_now(protocol::hello_reply_json(hello_reply, request_id));
+    // After the reply: the others see the new name, this session (if it just asked) the list.
+    if (open_mesh_ && (renamed || asked)) open_mesh_->broadcast_presence();
   } else if (std::holds_alternative<protocol::ListRequest>(request.body)) {
     json meshes;
     try {
@@ -516,6 +538,25 @@ void WsSessionOn<Stream>::on_delivery(Delivery d) {
         sent_revision_ = d.revision;
         mark_positions_frame(d);
         for (auto& item : d.items) enqueue(std::move(item));
+      }
+      break;
+    case Delivery::Kind::presence:
+      if (!about_open) break;
+      // Only the newest list matters: one still waiting (not being written) gives way.
+      for (std::size_t i = writing_ ? 1 : 0; i < queue_.size();) {
+        if (!queue_[i].presence) {
+          ++i;
+          continue;
+        }
+        const std::size_t size = queue_[i].data->size();
+        queued_bytes_ -= size;
+        queued_reply_bytes_ -= size;
+        context_.memory.release(MemoryUse::send_queues, size);
+        queue_.erase(queue_.begin() + static_cast<std::ptrdiff_t>(i));
+      }
+      for (auto& item : d.items) {
+        item.presence = true;
+        enqueue(std::move(item));
       }
       break;
     case Delivery::Kind::deleted:

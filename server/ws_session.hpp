@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <deque>
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <string>
 
@@ -20,6 +21,7 @@
 #include <nlohmann/json.hpp>
 
 #include "protocol/client_message.hpp"
+#include "protocol/server_messages.hpp"
 #include "protocol/wire_form.hpp"
 #include "server/context.hpp"
 
@@ -35,7 +37,7 @@ struct WsAccess {
 /// A WebSocket connection as the meshes see it (whatever its transport).
 class WsSession : public Closable, public std::enable_shared_from_this<WsSession> {
  public:
-  explicit WsSession(std::string id) : id_(std::move(id)) {}
+  WsSession(std::string id, Role role) : id_(std::move(id)), role_(role) {}
   /// Thread-safe: queues what a mesh sends this session.
   virtual void deliver(Delivery delivery) = 0;
   /// Closes the connection with 1012 (service restart), reason "mesh moved": its mesh is served
@@ -45,10 +47,23 @@ class WsSession : public Closable, public std::enable_shared_from_this<WsSession
   /// The shapes of the JSON it is sent: its protocol version's (v1 until its hello asks for 2).
   /// Thread-safe.
   protocol::WireForm wire_form() const { return form_.load(std::memory_order_acquire); }
+  /// What a presence push (PROTOCOL.md 1.3) shows of it: id, hello's name, role. Thread-safe.
+  protocol::PresenceSession presence_entry() const;
+  /// Its hello asked for presence pushes. Thread-safe.
+  bool wants_presence() const { return presence_.load(std::memory_order_acquire); }
 
  protected:
+  /// Records what a hello set (thread-safe); true when the name changed.
+  bool set_name(const std::optional<std::string>& name);
+
   const std::string id_;
+  const Role role_;
   std::atomic<protocol::WireForm> form_{protocol::WireForm::v1};
+  std::atomic<bool> presence_{false};
+
+ private:
+  mutable std::mutex name_mutex_;
+  std::optional<std::string> name_;  // guarded by name_mutex_
 };
 
 /// One WebSocket connection over `Stream` (PlainStream or TlsStream, as HttpSession).

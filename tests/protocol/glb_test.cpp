@@ -44,8 +44,8 @@ TEST(Glb, TheContainerIsAsTheSpecSays) {
   const std::string glb = write_glb(test_mesh());
   ASSERT_GE(glb.size(), 28u);
   EXPECT_EQ(glb.substr(0, 4), "glTF");
-  EXPECT_EQ(u32_at(glb, 4), 2u);           // version
-  EXPECT_EQ(u32_at(glb, 8), glb.size());   // total length
+  EXPECT_EQ(u32_at(glb, 4), 2u);          // version
+  EXPECT_EQ(u32_at(glb, 8), glb.size());  // total length
   const std::uint32_t json_length = u32_at(glb, 12);
   EXPECT_EQ(glb.substr(16, 4), "JSON");
   EXPECT_EQ(json_length % 4, 0u);

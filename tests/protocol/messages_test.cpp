@@ -35,6 +35,19 @@ TEST(Messages, ParsesValidRequestsAndKeepsTheId) {
   auto bare = parse(R"({"op":"hello"})");
   ASSERT_TRUE(bare.ok());
   EXPECT_FALSE(std::get<HelloRequest>(bare.value().body).version.has_value());
+  EXPECT_FALSE(std::get<HelloRequest>(bare.value().body).presence.has_value());
+  for (const bool on : {true, false}) {
+    auto presence =
+        parse(on ? R"({"op":"hello","presence":true})" : R"({"op":"hello","presence":false})");
+    ASSERT_TRUE(presence.ok()) << presence.error().message;
+    EXPECT_EQ(std::get<HelloRequest>(presence.value().body).presence, on);
+  }
+  for (const char* wrong : {R"({"op":"hello","presence":1})", R"({"op":"hello","presence":"yes"})",
+                            R"({"op":"hello","presence":null})"}) {
+    auto refused = parse(wrong);
+    ASSERT_FALSE(refused.ok()) << wrong;
+    EXPECT_EQ(refused.error().code, "bad_argument") << wrong;
+  }
 
   auto open = parse(R"({"op":"open","mesh":"bunny","id":3})");
   ASSERT_TRUE(open.ok());

@@ -55,7 +55,7 @@ const MESH = 'pillar'; // a demo mesh (129 control points: 0..128; axis along z 
 const SESSION_OPS = ['hello', 'list', 'open', 'close', 'ack'];
 const COMMAND_OPS = ['move', 'rotate', 'scale', 'twist', 'undo', 'redo', 'reset'];
 const CLIENT_OPS = new Set([...SESSION_OPS, ...COMMAND_OPS]);
-const PUSH_OPS = new Set(['metadata', 'update', 'state', 'mesh_state']);
+const PUSH_OPS = new Set(['metadata', 'update', 'state', 'mesh_state', 'presence']);
 const PARSE_CODES = new Set(['bad_json', 'unknown_op', 'bad_argument', 'too_large', 'unsupported_version']);
 // Errors with a parse code that a well-formed request gets from the mesh or the session, not
 // from the parser: core/editor.cpp's checks of a command's result and core/twist.cpp's (their

@@ -72,6 +72,13 @@ TEST(ServerMessages, ProgressFieldsOnlyWhilePrecomputingAndPositionOnlyWhenQueue
   }
   EXPECT_EQ(s["vertices"], 10);
   EXPECT_EQ(s["progress"], 1.0);
+  EXPECT_EQ(presence_json("m", {{"s3", "Ann", "edit"}, {"s4", std::nullopt, "read"}}),
+            (json{{"type", "presence"},
+                  {"mesh", "m"},
+                  {"sessions",
+                   {{{"session", "s3"}, {"name", "Ann"}, {"role", "edit"}},
+                    {{"session", "s4"}, {"name", nullptr}, {"role", "read"}}}}}));
+  EXPECT_EQ(presence_json("m", {})["sessions"], json::array());
   EXPECT_EQ(mesh_state_json(ready),
             (json{{"type", "mesh_state"}, {"mesh", "m"}, {"state", "ready"}, {"progress", 1.0}}));
 

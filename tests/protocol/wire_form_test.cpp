@@ -31,7 +31,7 @@ TEST(WireForm, VersionOneRepliesLoseTypeAndNamePointsById) {
 }
 
 TEST(WireForm, VersionOnePushesHaveTheirTypeAsOp) {
-  for (const char* type : {"metadata", "state", "mesh_state"}) {
+  for (const char* type : {"metadata", "state", "mesh_state", "presence"}) {
     const json v1 = wire_message({{"type", type}, {"mesh", "m"}}, WireForm::v1);
     EXPECT_EQ(v1, json({{"op", type}, {"mesh", "m"}}));
   }

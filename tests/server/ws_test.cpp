@@ -198,16 +198,19 @@ TEST_F(WsTest, UndoNamesTheEntryItTookBackAndItsAuthor) {
   const auto entry = [](std::uint64_t revision, const char* op, int commands, const json& by) {
     return json{{"revision", revision}, {"op", op}, {"commands", commands}, {"by", by}};
   };
-  EXPECT_EQ(entries(), (json{{"mesh", "pillar"}, {"revision", 0}, {"undo", json::array()},
-                             {"redo", json::array()}}));
+  EXPECT_EQ(
+      entries(),
+      (json{
+          {"mesh", "pillar"}, {"revision", 0}, {"undo", json::array()}, {"redo", json::array()}}));
 
   ASSERT_EQ(command(a, va, {{"op", "move"}, {"points", {{{"id", 3}, {"by", {0, 0, 0.3}}}}}})["ok"],
             true);  // 1
   b.read_json();    // a's update
   vb.apply(b.read()->data);
-  ASSERT_EQ(command(b, vb,
-                    {{"op", "twist"}, {"from", {0, 0, 0}}, {"to", {0, 0, 4}}, {"angle", 0.8}})["ok"],
-            true);  // 2
+  ASSERT_EQ(
+      command(b, vb,
+              {{"op", "twist"}, {"from", {0, 0, 0}}, {"to", {0, 0, 4}}, {"angle", 0.8}})["ok"],
+      true);  // 2
   a.read_json();
   va.apply(a.read()->data);
   json got = entries();
@@ -264,6 +267,79 @@ TEST_F(WsTest, UndoNamesTheEntryItTookBackAndItsAuthor) {
   EXPECT_EQ(http_get(server_->port(), "/api/meshes/nothing/entries").status, 404u);
 }
 
+/// The next presence push `client` receives (other messages are skipped); null after 5 s.
+json next_presence(WsClient& client) {
+  const auto until = std::chrono::steady_clock::now() + 5s;
+  while (std::chrono::steady_clock::now() < until) {
+    const auto m = client.read(1s);
+    if (!m || m->binary) continue;
+    const json message = json::parse(m->data);
+    if (message.value("type", message.value("op", "")) == "presence") return message;
+  }
+  ADD_FAILURE() << "no presence push within 5 s";
+  return nullptr;
+}
+
+json who(const std::string& session, const json& name) {
+  return {{"session", session}, {"name", name}, {"role", "edit"}};
+}
+
+// PROTOCOL.md 1.3: a connection whose hello asked for presence is told who has its mesh open,
+// by name, on every open, close, rename and disconnection; the others never see such a push.
+TEST_F(WsTest, PresenceListsWhoHasTheMeshOpenToTheConnectionsThatAskedForIt) {
+  WsClient a(server_->port()), c(server_->port());
+  auto b = std::make_unique<WsClient>(server_->port());
+  const json a_hello =
+      a.request({{"op", "hello"}, {"version", 2}, {"name", "Ann"}, {"presence", true}});
+  ASSERT_EQ(a_hello["type"], "reply") << a_hello.dump();
+  const std::string sa = a_hello["session"];
+  const std::string sb =
+      b->request({{"op", "hello"}, {"name", "Bob"}, {"presence", true}})["session"];
+  const std::string sc = c.request({{"op", "hello"}})["session"];
+  MeshView va, vb, vc;
+
+  open_mesh(a, va, "pillar");
+  EXPECT_EQ(next_presence(a), (json{{"type", "presence"},
+                                    {"mesh", "pillar"},
+                                    {"sessions", json::array({who(sa, "Ann")})}}));
+  open_mesh(*b, vb, "pillar");
+  // Version 1 names the push by "op".
+  const json both = json::array({who(sa, "Ann"), who(sb, "Bob")});
+  EXPECT_EQ(next_presence(*b), (json{{"op", "presence"}, {"mesh", "pillar"}, {"sessions", both}}));
+  EXPECT_EQ(next_presence(a)["sessions"], both);
+
+  open_mesh(c, vc, "pillar");
+  const json three = json::array({who(sa, "Ann"), who(sb, "Bob"), who(sc, nullptr)});
+  EXPECT_EQ(next_presence(a)["sessions"], three);
+  EXPECT_EQ(next_presence(*b)["sessions"], three);
+
+  // A rename reaches the others (and the renamed); a hello without a name keeps it.
+  EXPECT_EQ(b->request({{"op", "hello"}, {"name", "Robert"}})["op"], "hello");
+  const json renamed = json::array({who(sa, "Ann"), who(sb, "Robert"), who(sc, nullptr)});
+  EXPECT_EQ(next_presence(a)["sessions"], renamed);
+  EXPECT_EQ(next_presence(*b)["sessions"], renamed);
+  EXPECT_EQ(b->request({{"op", "hello"}})["op"], "hello");
+
+  // c never asked: the next message after all this is the reply to its own request.
+  EXPECT_EQ(c.request({{"op", "list"}, {"id", "l"}})["id"], "l");
+
+  // A close and a dropped connection both leave the list.
+  EXPECT_EQ(c.request({{"op", "close"}})["ok"], true);
+  const json without_c = json::array({who(sa, "Ann"), who(sb, "Robert")});
+  EXPECT_EQ(next_presence(a)["sessions"], without_c);
+  EXPECT_EQ(next_presence(*b)["sessions"], without_c);
+  b.reset();
+  EXPECT_EQ(next_presence(a)["sessions"], json::array({who(sa, "Ann")}));
+
+  // presence false: no more pushes.
+  EXPECT_EQ(a.request({{"op", "hello"}, {"presence", false}})["type"], "reply");
+  open_mesh(c, vc, "pillar");
+  EXPECT_EQ(a.request({{"op", "list"}, {"id", "after"}})["id"], "after");
+
+  // A wrong type is refused.
+  EXPECT_EQ(c.request({{"op", "hello"}, {"presence", 1}})["error"]["code"], "bad_argument");
+}
+
 // PROTOCOL.md section 0: a connection that says hello with version 2 gets "type" on every
 // message, names control points by "point" and has every update carry its commands; a version 1
 // connection on the same mesh meanwhile gets the version 1 shapes.
@@ -302,10 +378,18 @@ TEST_F(WsTest, VersionTwoTypesEveryMessageAndUpdatesCarryAReplayableLog) {
       {{"op", "move"}, {"points", {{{"point", inner}, {"by", {0.05, -0.1, 0.2}}}}}, {"id", 0}},
       {{"op", "rotate"}, {"point", inner}, {"axis", {0, 1, 0}}, {"angle", 0.3}, {"id", "r"}},
       {{"op", "scale"}, {"point", inner}, {"factor", {1.1, 1, 0.9}}, {"id", 2}},
-      {{"op", "twist"}, {"from", {0, 0, 0.5}}, {"to", {0, 0, 3.5}}, {"angle", 0.4},
-       {"gesture", "t"}, {"id", 3}},
-      {{"op", "twist"}, {"from", {0, 0, 0.5}}, {"to", {0, 0, 3.5}}, {"angle", 0.9},
-       {"gesture", "t"}, {"id", 4}},
+      {{"op", "twist"},
+       {"from", {0, 0, 0.5}},
+       {"to", {0, 0, 3.5}},
+       {"angle", 0.4},
+       {"gesture", "t"},
+       {"id", 3}},
+      {{"op", "twist"},
+       {"from", {0, 0, 0.5}},
+       {"to", {0, 0, 3.5}},
+       {"angle", 0.9},
+       {"gesture", "t"},
+       {"id", 4}},
       {{"op", "undo"}, {"id", 5}},
       {{"op", "move"}, {"points", {{{"point", inner}, {"to", {0.0, 0.1, 1.0}}}}}, {"id", 6}},
       {{"op", "rotate"},
@@ -336,8 +420,8 @@ TEST_F(WsTest, VersionTwoTypesEveryMessageAndUpdatesCarryAReplayableLog) {
     ASSERT_EQ(update["type"], "update") << update.dump();
     EXPECT_FALSE(update.contains("op"));
     EXPECT_EQ(update["points"], reply["points"]);
-    ASSERT_EQ(update["commands"].size(),
-              update["revision"].get<std::uint64_t>() - update["base_revision"].get<std::uint64_t>());
+    ASSERT_EQ(update["commands"].size(), update["revision"].get<std::uint64_t>() -
+                                             update["base_revision"].get<std::uint64_t>());
     for (const json& applied : update["commands"]) {
       EXPECT_FALSE(applied.contains("id"));
       log << applied.dump() << '\n';
@@ -372,8 +456,8 @@ TEST_F(WsTest, VersionTwoTypesEveryMessageAndUpdatesCarryAReplayableLog) {
   EXPECT_EQ(read_positions(out), ve.positions);
 
   // Errors are typed and carry the request id; version 2 reads no control point from "id".
-  const json error = editor.request(
-      {{"op", "move"}, {"points", {{{"id", inner}, {"by", {0, 0, 0}}}}}, {"id", 7}});
+  const json error =
+      editor.request({{"op", "move"}, {"points", {{{"id", inner}, {"by", {0, 0, 0}}}}}, {"id", 7}});
   EXPECT_EQ(error["type"], "error");
   EXPECT_EQ(error["id"], 7);
   EXPECT_EQ(error["error"]["code"], "bad_argument");
@@ -384,11 +468,9 @@ TEST_F(WsTest, VersionTwoTypesEveryMessageAndUpdatesCarryAReplayableLog) {
   EXPECT_TRUE(!old_error.contains("id") || old_error.at("id").is_null()) << old_error.dump();
 
   // The HTTP API gains "type" and both names of a point.
-  const HttpResult http = http_request(server_->port(), http::verb::post,
-                                       "/api/meshes/pillar/commands",
-                                       json{{"op", "scale"}, {"point", inner}, {"factor", 1.5},
-                                            {"id", "x"}}
-                                           .dump());
+  const HttpResult http =
+      http_request(server_->port(), http::verb::post, "/api/meshes/pillar/commands",
+                   json{{"op", "scale"}, {"point", inner}, {"factor", 1.5}, {"id", "x"}}.dump());
   ASSERT_EQ(http.status, 200u) << http.body;
   EXPECT_EQ(http.parsed()["type"], "reply");
   EXPECT_EQ(http.parsed()["id"], "x");
