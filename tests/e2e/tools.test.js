@@ -605,7 +605,7 @@ describe('editor tools', { timeout: 300_000 }, () => {
     assert.deepEqual(unexpectedErrors(page), []);
   });
 
-  test('two editors: the history names who made each entry; the other\'s undo says what it undid', async () => {
+  test('two editors: each sees who else is here by name, the history names who made each entry, the other\'s undo says what it undid', async () => {
     const mesh = await ownCopy('shared-bunny');
     const ann = await editorOn(mesh);
     const bob = await newPage(browser.context);
@@ -614,6 +614,21 @@ describe('editor tools', { timeout: 300_000 }, () => {
     await openEditor(bob, server, mesh);
     const annSession = await ann.evaluate(() => window.deformd.client.session);
     const bobSession = await bob.evaluate(() => window.deformd.client.session);
+    // Each names itself in the History dialog's field (the two tabs share localStorage, so one
+    // after the other); the presence pushes carry the names to the other tab.
+    for (const [page, name] of [[ann, 'Ann'], [bob, 'Bob']]) {
+      await press(page, 'h');
+      await page.waitForSelector('#history-dialog[open]');
+      await page.fill('#session-name', name);
+      await page.press('#session-name', 'Enter');
+      await page.click('#history-close');
+      await page.waitForFunction(() => !document.querySelector('#history-dialog').open);
+    }
+    for (const [page, other] of [[ann, 'Bob'], [bob, 'Ann']]) {
+      await page.waitForFunction((o) => document.querySelector('#presence-button').textContent === '2 here' &&
+        document.querySelector('#presence-button').title.includes(o), other);
+    }
+    assert.deepEqual(await ann.evaluate(() => window.deformd.client.presence.map((s) => s.name).sort()), ['Ann', 'Bob']);
 
     // Ann moves a point, Bob twists: two entries, each with its author.
     const poses = await serverPoses(mesh);
@@ -627,22 +642,28 @@ describe('editor tools', { timeout: 300_000 }, () => {
     await ann.waitForFunction(() => document.querySelectorAll('#history-undo li').length === 2);
     const listed = await ann.$$eval('#history-undo li', (items) => items.map((i) => ({ op: i.dataset.op, by: i.dataset.by, text: i.textContent })));
     assert.deepEqual(listed.map(({ op, by }) => ({ op, by })), [{ op: 'twist', by: bobSession }, { op: 'move', by: annSession }], 'newest first, with authors');
-    assert.match(listed[0].text, new RegExp(bobSession));
+    assert.match(listed[0].text, /Bob/);
     assert.match(listed[1].text, /you/);
+    assert.deepEqual(await ann.$$eval('#presence-list li', (items) => items.map((i) => i.textContent)), ['Ann (you)', 'Bob']);
     const entries = await getJson(server, `/api/meshes/${mesh}/entries`);
     assert.deepEqual(entries.undo.map((e) => [e.op, e.by]), [['move', annSession], ['twist', bobSession]]);
     await screenshot(ann, 'editor-history.png');
 
     // Ann undoes: it is Bob's twist (the history is shared), and Bob is told so.
     await press(ann, 'Control+z');
-    await bob.waitForSelector(`.toast:has-text("${annSession} undid your twist")`);
-    await ann.waitForSelector(`.toast:has-text("Undid ${bobSession}'s twist")`);
+    await bob.waitForSelector('.toast:has-text("Ann undid your twist")');
+    await ann.waitForSelector('.toast:has-text("Undid Bob\'s twist")');
     await ann.waitForFunction(() => document.querySelectorAll('#history-redo li').length === 1);
     assert.equal(await ann.getAttribute('#history-redo li', 'data-op'), 'twist');
     assert.equal(await ann.$$eval('#history-undo li', (items) => items.length), 1);
     await screenshot(bob, 'editor-undo-notice.png');
     assert.deepEqual(unexpectedErrors(ann), []);
     assert.deepEqual(unexpectedErrors(bob), []);
+
+    // Bob leaves: Ann is alone again.
+    await bob.close();
+    await ann.waitForFunction(() => document.querySelector('#presence-button').textContent === 'Only you');
+    assert.deepEqual(await ann.$$eval('#presence-list li', (items) => items.map((i) => i.textContent)), ['Ann (you)']);
   });
 
   test('markers stay readable from 100 to 5,000 control points: big enough to see, small enough to see the mesh', async () => {

@@ -4,7 +4,8 @@
 // Each connection starts with {"op":"hello","version":2}. On the wire a control point is always
 // `point` (in commands and in the server's poses) and `id` is always a request id; every server
 // text message has a `type`: "reply" and "error" answer the oldest request not answered yet
-// (the server answers in order), "metadata", "update", "state" and "mesh_state" are pushes.
+// (the server answers in order), "metadata", "update", "state", "mesh_state" and "presence" are
+// pushes.
 // Works in browsers and in Node (pass a WebSocket constructor, e.g. from the `ws` package or
 // Node 22's global one). The page uses it; other tools may import it.
 
@@ -26,7 +27,7 @@ export class ProtocolError extends Error {
 }
 
 const EDIT_OPS = new Set(['move', 'rotate', 'scale', 'twist', 'undo', 'redo', 'reset']);
-const PUSH_TYPES = new Set(['metadata', 'update', 'state', 'mesh_state']);
+const PUSH_TYPES = new Set(['metadata', 'update', 'state', 'mesh_state', 'presence']);
 const ANSWER_TYPES = new Set(['reply', 'error']);
 const LATENCY_SAMPLES = 64;
 
@@ -58,6 +59,8 @@ const LATENCY_SAMPLES = 64;
  *                                        an undo's `undone` / a redo's `redone`: the history
  *                                        entry {revision, op, commands, by} it took back / again)
  * - `notice`     {message, level}        something the user should know (words, not codes)
+ * - `presence`   {sessions}              who has the mesh open ([{session, name, role}], this
+ *                                        client included; only with options.presence)
  * - `protocolerror` {error}              a server message this client could not use
  */
 export class DeformdClient extends EventTarget {
@@ -73,10 +76,13 @@ export class DeformdClient extends EventTarget {
    * @param {boolean} [options.resendUnacknowledged=true] after a reconnect, send again the edits
    *   the server never answered when it is at the revision this client last knew (none of them
    *   was applied; see edit_journal.js). Acknowledged edits are never sent again.
+   * @param {string|null} [options.name] a name the others see in their presence lists (1 to
+   *   64 bytes, no control characters); `setName()` changes it
+   * @param {boolean} [options.presence=false] ask for presence pushes (the `presence` event)
    * @param {number} [options.minRetryMs=200] @param {number} [options.maxRetryMs=5000]
    */
   constructor({ url, mesh, WebSocket: WebSocketImpl = globalThis.WebSocket, token = null, reconnect = true,
-    resendUnacknowledged = true, minRetryMs = 200, maxRetryMs = 5000 } = {}) {
+    resendUnacknowledged = true, name = null, presence = false, minRetryMs = 200, maxRetryMs = 5000 } = {}) {
     super();
     if (!url) throw new TypeError('DeformdClient: options.url is required');
     if (!mesh) throw new TypeError('DeformdClient: options.mesh is required');
@@ -89,6 +95,10 @@ export class DeformdClient extends EventTarget {
     this.resendUnacknowledged = resendUnacknowledged;
     this.minRetryMs = minRetryMs;
     this.maxRetryMs = maxRetryMs;
+    this.name = name || null;
+    this.wantsPresence = presence;
+    /** Who has the mesh open (the last presence push): [{session, name, role}], [] before. */
+    this.presence = [];
 
     /** 'idle' | 'connecting' | 'open' | 'reconnecting' | 'closed' */
     this.status = 'idle';
@@ -158,6 +168,16 @@ export class DeformdClient extends EventTarget {
       this.addEventListener('meshstate', onState);
       this.addEventListener('status', onStatus);
     });
+  }
+
+  /**
+   * Sets the name the others see (null keeps the server's; it holds for later reconnects).
+   * Resolves with the hello reply, or at once when not connected.
+   */
+  async setName(name) {
+    this.name = name || null;
+    if (this.status !== 'open' || !this.session || !this.name) return null;
+    return this.request({ op: 'hello', name: this.name });
   }
 
   /** Closes the connection for good (no reconnect). */
@@ -300,7 +320,10 @@ export class DeformdClient extends EventTarget {
     this.status = 'open';
     this.opening_ = true;
     try {
-      const hello = await this.request({ op: 'hello', version: PROTOCOL_VERSION });
+      const hello = await this.request({
+        op: 'hello', version: PROTOCOL_VERSION,
+        ...(this.name ? { name: this.name } : {}), ...(this.wantsPresence ? { presence: true } : {}),
+      });
       this.session = hello.session ?? null;
       this.protocolVersion = hello.version ?? null;
       this.limits = hello.limits ?? {};
@@ -329,6 +352,10 @@ export class DeformdClient extends EventTarget {
     this.socket_ = null;
     this.session = null;
     this.opening_ = false;
+    if (this.presence.length > 0) {
+      this.presence = [];
+      this.emit_('presence', { sessions: this.presence });
+    }
     this.journal_.dropped(this.pending_.filter((entry) => EDIT_OPS.has(entry.message.op)).map((entry) => entry.message));
     this.failPending_('the connection to the server was lost');
     if (this.stopped_) return;
@@ -386,6 +413,12 @@ export class DeformdClient extends EventTarget {
         case 'update': this.onUpdate_(message); break;
         case 'state': this.onState_(message); break;
         case 'mesh_state': this.onMeshState_(message); break;
+        case 'presence':
+          if (message.mesh === this.meshId && Array.isArray(message.sessions)) {
+            this.presence = message.sessions;
+            this.emit_('presence', { sessions: this.presence });
+          }
+          break;
       }
       return;
     }

@@ -3,7 +3,7 @@
 // every editing control is disabled.
 
 import { DeformdClient } from './client.js';
-import { Collaboration } from './collaboration.js';
+import { Collaboration, storedName } from './collaboration.js';
 import { HelpDialog } from './help_dialog.js';
 import { InfluenceView } from './influence.js';
 import { actionOf, currentLayout, keysFor } from './keymap.js';
@@ -32,7 +32,9 @@ export class EditorPage {
     this.hooks = hooks;
     this.section = document.getElementById('editor-page');
     this.abort = new AbortController();
-    this.client = new DeformdClient({ url: wsUrl, mesh: meshId, token: access.token() });
+    this.client = new DeformdClient({
+      url: wsUrl, mesh: meshId, token: access.token(), name: storedName(), presence: true,
+    });
     this.readOnly = access.readOnly; // hello's role decides once connected
     this.viewport = null;
     this.shownPositions = null; // the positions array the viewport draws

@@ -1,8 +1,10 @@
 // Unit tests of the editor's pure parts for transforms, keys, the weights decoder and
-// messages: transform_math.js, keymap.js, influence.js (decodeWeights), messages.js (restates).
+// messages: transform_math.js, keymap.js, influence.js (decodeWeights), messages.js (restates),
+// collaboration.js (names).
 
 import assert from 'node:assert/strict';
 import { test } from 'node:test';
+import { presenceLabel, validName } from '../src/collaboration.js';
 import { decodeWeights } from '../src/influence.js';
 import { actionOf, KEY_LAYOUTS, keysFor, shortcuts } from '../src/keymap.js';
 import { restates } from '../src/messages.js';
@@ -138,4 +140,18 @@ test('an error message that only restates its code is not repeated', () => {
   assert.equal(restates('Nothing to redo.', 'Nothing to redo.'), true);
   assert.equal(restates('points[0].point: 99 is not a control point', 'Nothing to redo.'), false);
   assert.equal(restates('anything', undefined), false);
+});
+
+test('a session name is what the server takes: 1 to 64 bytes of UTF-8, no control characters, trimmed', () => {
+  assert.equal(validName('  Ann '), 'Ann');
+  assert.equal(validName(''), null);
+  assert.equal(validName('   '), null);
+  assert.equal(validName('a'.repeat(64)), 'a'.repeat(64));
+  assert.equal(validName('a'.repeat(65)), null);
+  assert.equal(validName('é'.repeat(32)), 'é'.repeat(32)); // 64 bytes
+  assert.equal(validName('é'.repeat(33)), null); // 66 bytes, 33 characters
+  for (const control of ['a\u0000b', 'a\u001fb', 'a\u007fb', 'a\u0085b', 'a\u009fb']) assert.equal(validName(control), null);
+  assert.equal(validName('a\u00a0b'), 'a\u00a0b');
+  assert.equal(presenceLabel(1), 'Only you');
+  assert.equal(presenceLabel(3), '3 here');
 });
