@@ -158,9 +158,10 @@ class ArrayImporter final : public omio::BaseImporter {
   VertexHandle add_vertex() override {
     const std::size_t count = vertex_count();
     if (count >= limits_.max_vertices || count >= std::size_t(INT_MAX)) {
-      throw MeshError(std::string(source_), "more than " + std::to_string(limits_.max_vertices) +
-                                                " vertices, over the vertex limit",
-                    MeshError::Kind::over_limit);
+      throw MeshError(
+          std::string(source_),
+          "more than " + std::to_string(limits_.max_vertices) + " vertices, over the vertex limit",
+          MeshError::Kind::over_limit);
     }
     positions.insert(positions.end(), {0.0f, 0.0f, 0.0f});
     return VertexHandle(static_cast<int>(count));
@@ -199,16 +200,16 @@ class ArrayImporter final : public omio::BaseImporter {
 
   void reserve(unsigned int vertices, unsigned int /*edges*/, unsigned int faces) override {
     if (vertices > limits_.max_vertices) {
-      throw MeshError(std::string(source_), "the header declares " + std::to_string(vertices) +
-                                                " vertices, over the limit of " +
-                                                std::to_string(limits_.max_vertices),
-                    MeshError::Kind::over_limit);
+      throw MeshError(std::string(source_),
+                      "the header declares " + std::to_string(vertices) +
+                          " vertices, over the limit of " + std::to_string(limits_.max_vertices),
+                      MeshError::Kind::over_limit);
     }
     if (faces > limits_.max_faces) {
-      throw MeshError(std::string(source_), "the header declares " + std::to_string(faces) +
-                                                " faces, over the limit of " +
-                                                std::to_string(limits_.max_faces),
-                    MeshError::Kind::over_limit);
+      throw MeshError(std::string(source_),
+                      "the header declares " + std::to_string(faces) +
+                          " faces, over the limit of " + std::to_string(limits_.max_faces),
+                      MeshError::Kind::over_limit);
     }
     // A header may claim more than the data holds: reserve no more than the bytes can carry
     // (a vertex or a face takes at least six bytes even as text).
@@ -262,9 +263,10 @@ class ArrayImporter final : public omio::BaseImporter {
   std::size_t face_count() const { return triangles.size() / 3; }
 
   [[noreturn]] void throw_face_limit() const {
-    throw MeshError(std::string(source_), "more than " + std::to_string(limits_.max_faces) +
-                                              " triangles, over the face limit",
-                    MeshError::Kind::over_limit);
+    throw MeshError(
+        std::string(source_),
+        "more than " + std::to_string(limits_.max_faces) + " triangles, over the face limit",
+        MeshError::Kind::over_limit);
   }
 
  private:
@@ -453,9 +455,10 @@ ObjScan scan_obj(std::string_view text, std::string_view source, const MeshLimit
     if (keyword == "v") {
       check_coordinates(rest, source, number, "a vertex");
       if (++scan.vertex_lines > limits.max_vertices) {
-        throw MeshError(std::string(source), "more than " + std::to_string(limits.max_vertices) +
-                                                 " vertices, over the vertex limit",
-                    MeshError::Kind::over_limit);
+        throw MeshError(
+            std::string(source),
+            "more than " + std::to_string(limits.max_vertices) + " vertices, over the vertex limit",
+            MeshError::Kind::over_limit);
       }
     } else if (keyword == "f") {
       std::size_t corners = 0;
@@ -480,9 +483,10 @@ ObjScan scan_obj(std::string_view text, std::string_view source, const MeshLimit
       ++scan.face_lines;
       if (corners >= 3) triangle_count += corners - 2;
       if (triangle_count > limits.max_faces) {
-        throw MeshError(std::string(source), "more than " + std::to_string(limits.max_faces) +
-                                                 " triangles, over the face limit",
-                    MeshError::Kind::over_limit);
+        throw MeshError(
+            std::string(source),
+            "more than " + std::to_string(limits.max_faces) + " triangles, over the face limit",
+            MeshError::Kind::over_limit);
       }
     } else if (keyword == "mtllib") {
       if (!scan.has_patch) scan.patched.assign(text);
@@ -554,8 +558,7 @@ OffText prepare_off(std::string_view bytes, std::string_view source) {
     std::uint64_t value = 0;
     const auto [end, ec] = std::from_chars(token.data(), token.data() + token.size(), value);
     if (token.empty() || ec != std::errc() || end != token.data() + token.size()) {
-      throw MeshError(std::string(source), std::string("the ") + what + " count " +
-                                               quoted(token) +
+      throw MeshError(std::string(source), std::string("the ") + what + " count " + quoted(token) +
                                                " after the OFF header is not a count (an "
                                                "integer >= 0)");
     }
@@ -845,9 +848,9 @@ std::size_t check_binary_stl(std::string_view bytes, std::string_view source,
                              const MeshLimits& limits) {
   const std::size_t count = load_u32_le(bytes.data() + 80);
   if (count > limits.max_faces) {
-    throw MeshError(std::string(source), "the header declares " + std::to_string(count) +
-                                             " triangles, over the limit of " +
-                                             std::to_string(limits.max_faces),
+    throw MeshError(std::string(source),
+                    "the header declares " + std::to_string(count) +
+                        " triangles, over the limit of " + std::to_string(limits.max_faces),
                     MeshError::Kind::over_limit);
   }
   for (std::size_t t = 0; t < count; ++t) {
@@ -876,9 +879,10 @@ std::size_t check_ascii_stl(std::string_view text, std::string_view source,
       continue;
     }
     if (++facets > limits.max_faces) {
-      throw MeshError(std::string(source), "more than " + std::to_string(limits.max_faces) +
-                                               " triangles, over the face limit",
-                    MeshError::Kind::over_limit);
+      throw MeshError(
+          std::string(source),
+          "more than " + std::to_string(limits.max_faces) + " triangles, over the face limit",
+          MeshError::Kind::over_limit);
     }
     for (int corner = 0; corner < 3; ++corner) {
       if (!lines.next(line)) {
@@ -1043,6 +1047,14 @@ void validate_for_writing(const Mesh& mesh, const std::string& target) {
                       "vertex " + std::to_string(i / 3) + " has a NaN or infinite coordinate");
     }
   }
+  if (mesh.normals.size() == mesh.positions.size()) {
+    for (std::size_t i = 0; i < mesh.normals.size(); ++i) {
+      if (!std::isfinite(mesh.normals[i])) {
+        throw MeshError(target,
+                        "vertex " + std::to_string(i / 3) + " has a NaN or infinite normal");
+      }
+    }
+  }
   for (std::size_t f = 0; f < mesh.triangles.size(); ++f) {
     if (mesh.triangles[f] >= vertex_count) {
       throw MeshError(target, "face " + std::to_string(f / 3) + " refers to a missing vertex " +
@@ -1065,10 +1077,12 @@ void append_index(std::string& out, std::uint64_t value) {
 
 /// OBJ and OFF as text. Coordinates are printed as the shortest decimal that reads back as the
 /// same float32 (std::to_chars), so "1.301895" stays "1.301895" and every value round-trips.
+/// OBJ with normals (3 a vertex): a `vn` after each `v` and faces `f a//a b//b c//c`.
 std::string serialise_text(const Mesh& mesh, MeshFormat format) {
-  std::string out;
-  out.reserve(mesh.positions.size() * 10 + mesh.triangles.size() * 8 + 64);
   const bool obj = format == MeshFormat::obj;
+  const bool normals = obj && mesh.normals.size() == mesh.positions.size();
+  std::string out;
+  out.reserve(mesh.positions.size() * (normals ? 20 : 10) + mesh.triangles.size() * 8 + 64);
   if (obj) {
     out += "# deformd\n";
   } else {
@@ -1085,12 +1099,25 @@ std::string serialise_text(const Mesh& mesh, MeshFormat format) {
       append_float(out, mesh.positions[3 * i + k]);
     }
     out += '\n';
+    if (normals) {
+      out += "vn";
+      for (int k = 0; k < 3; ++k) {
+        out += ' ';
+        append_float(out, mesh.normals[3 * i + k]);
+      }
+      out += '\n';
+    }
   }
   for (std::size_t f = 0; f < mesh.face_count(); ++f) {
     out += obj ? "f" : "3";
     for (int k = 0; k < 3; ++k) {
       out += ' ';
-      append_index(out, std::uint64_t{mesh.triangles[3 * f + k]} + (obj ? 1 : 0));
+      const std::uint64_t index = std::uint64_t{mesh.triangles[3 * f + k]} + (obj ? 1 : 0);
+      append_index(out, index);
+      if (normals) {
+        out += "//";
+        append_index(out, index);
+      }
     }
     out += '\n';
   }
@@ -1312,8 +1339,9 @@ Mesh read_mesh(const std::string& path, const MeshLimits& limits, MeshReadReport
   const std::uintmax_t size = std::filesystem::file_size(path, error);
   if (error) throw MeshError(path, "cannot read the file size: " + error.message());
   if (size > limits.max_bytes) {
-    throw MeshError(path, "file size " + std::to_string(size) + " bytes is over the limit of " +
-                              std::to_string(limits.max_bytes) + " bytes",
+    throw MeshError(path,
+                    "file size " + std::to_string(size) + " bytes is over the limit of " +
+                        std::to_string(limits.max_bytes) + " bytes",
                     MeshError::Kind::over_limit);
   }
   std::ifstream in(path, std::ios_base::binary);

@@ -97,10 +97,11 @@ void validate_mesh_bytes(std::string_view bytes, MeshFormat format, std::string_
 /// Writes `mesh` to `path` (format from the extension: obj, off or ply; ply is binary
 /// little-endian, written by OpenMesh; obj and off text print each coordinate as the shortest
 /// decimal that reads back as the same float32, so positions round-trip exactly and values read
-/// from a file are written as they were).
+/// from a file are written as they were). obj also writes mesh.normals when it holds 3 floats a
+/// vertex (`vn` lines, faces `f a//a b//b c//c`); ply and off write positions and faces only.
 /// Writes a temporary file beside it, flushes it to disk and renames it, so no partial file is
 /// ever left at `path`. Throws MeshError for an unknown extension or stl, a mesh with an index
-/// out of range or a NaN/Inf position, or a file system error.
+/// out of range or a NaN/Inf position (or normal, when it has 3 a vertex), or a file system error.
 void write_mesh(const Mesh& mesh, const std::string& path);
 
 /// Serialises `mesh` (obj, off or ply) to bytes. Throws MeshError for stl.

@@ -11,6 +11,7 @@
 #include <fstream>
 #include <limits>
 #include <random>
+#include <sstream>
 #include <string>
 #include <thread>
 #include <vector>
@@ -227,6 +228,61 @@ TEST(MeshIo, GeneratedMeshesRoundTripExactlyThroughEveryWritableFormat) {
       EXPECT_EQ(back.triangles, mesh.triangles);
     }
   }
+}
+
+// OBJ carries the vertex normals: a `vn` per vertex, faces `f a//a ...`; read independently
+// line by line, every value is the mesh's float exactly, and the file reads back as it was.
+TEST(MeshIo, ObjWritesTheVertexNormalsAndFacesThatNameThem) {
+  Mesh mesh = make_torus();
+  compute_vertex_normals(mesh);
+  ASSERT_EQ(mesh.normals.size(), mesh.positions.size());
+  const std::string text = write_mesh(mesh, MeshFormat::obj);
+  std::istringstream lines(text);
+  std::vector<float> positions, normals;
+  std::vector<std::uint32_t> triangles;
+  std::string line;
+  while (std::getline(lines, line)) {
+    std::istringstream in(line);
+    std::string tag;
+    in >> tag;
+    if (tag == "v" || tag == "vn") {
+      for (int k = 0; k < 3; ++k) {
+        std::string value;
+        in >> value;
+        (tag == "v" ? positions : normals).push_back(std::strtof(value.c_str(), nullptr));
+      }
+    } else if (tag == "f") {
+      for (int k = 0; k < 3; ++k) {
+        std::string corner;
+        in >> corner;
+        const std::size_t slashes = corner.find("//");
+        ASSERT_NE(slashes, std::string::npos) << line;
+        EXPECT_EQ(corner.substr(0, slashes), corner.substr(slashes + 2)) << line;
+        triangles.push_back(static_cast<std::uint32_t>(std::stoul(corner.substr(0, slashes)) - 1));
+      }
+    }
+  }
+  EXPECT_EQ(positions, mesh.positions);
+  EXPECT_EQ(normals, mesh.normals);
+  EXPECT_EQ(triangles, mesh.triangles);
+  const Mesh back = read_mesh(text, MeshFormat::obj, "normals");
+  EXPECT_EQ(back.positions, mesh.positions);
+  EXPECT_EQ(back.triangles, mesh.triangles);
+
+  // Without normals (or with the wrong count) no vn; a non-finite normal is refused.
+  Mesh bare = mesh;
+  bare.normals.clear();
+  const std::string plain = write_mesh(bare, MeshFormat::obj);
+  EXPECT_EQ(plain.find("vn"), std::string::npos);
+  EXPECT_EQ(plain.find("//"), std::string::npos);
+  bare.normals.assign(3, 0.0f);
+  EXPECT_EQ(write_mesh(bare, MeshFormat::obj), plain);
+  Mesh broken = mesh;
+  broken.normals[7] = std::numeric_limits<float>::quiet_NaN();
+  EXPECT_THROW(write_mesh(broken, MeshFormat::obj), MeshError);
+  // OFF and PLY keep positions and faces only.
+  EXPECT_EQ(write_mesh(mesh, MeshFormat::off),
+            write_mesh(Mesh{mesh.positions, mesh.triangles, {}}, MeshFormat::off));
 }
 
 TEST(MeshIo, WritesFilesThatReadBack) {
@@ -645,10 +701,10 @@ TEST(MeshIo, ConcurrentReadsAgree) {
   EXPECT_EQ(agreed, (std::vector<int>{5, 5, 5, 5}));
 }
 
-
 TEST(MeshIo, IndicesAndCountsThatDoNotFitAreRefusedNamingTheLine) {
   const std::string obj_head = "v 0 0 0\nv 1 0 0\nv 0 1 0\n";
-  for (const std::string corner : {"2147483648", "-2147483648", "99999999999999999999", "4294967297"}) {
+  for (const std::string corner :
+       {"2147483648", "-2147483648", "99999999999999999999", "4294967297"}) {
     SCOPED_TRACE(corner);
     const std::string text = obj_head + "f 1 2 " + corner + "\n";
     expect_mesh_error([&] { read_mesh(text, MeshFormat::obj, "upload"); }, "upload", "line 4");
@@ -675,8 +731,8 @@ TEST(MeshIo, CoordinatesBeyondTheLimitAreRefused) {
     expect_mesh_error([&] { read_mesh(off, MeshFormat::off, "upload", limits); }, "upload",
                       "beyond");
   }
-  EXPECT_NO_THROW(read_mesh("v 0 0 0\nv 1e15 0 0\nv 0 1 0\nf 1 2 3\n", MeshFormat::obj, "u",
-                            limits));
+  EXPECT_NO_THROW(
+      read_mesh("v 0 0 0\nv 1e15 0 0\nv 0 1 0\nf 1 2 3\n", MeshFormat::obj, "u", limits));
   // Without the bound every float is read (the round trips of extreme values rely on it).
   EXPECT_NO_THROW(read_mesh("v 0 0 0\nv 1e30 0 0\nv 0 1 0\nf 1 2 3\n", MeshFormat::obj, "u"));
 }

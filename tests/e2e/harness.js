@@ -645,10 +645,10 @@ export function sphereObj(rings, segments, radius = 1) {
   return `${lines.join('\n')}\n`;
 }
 
-/** The same mesh as OFF text, from OBJ text with only `v x y z` and `f a b c` lines. */
+/** The same mesh as OFF text, from OBJ text of `v x y z` lines and triangles `f a b c` (or `f a//a ...`; `vn` lines are left out). */
 export function objToOff(obj) {
   const lines = obj.split('\n');
   const vertices = lines.filter((l) => l.startsWith('v ')).map((l) => l.slice(2));
-  const faces = lines.filter((l) => l.startsWith('f ')).map((l) => `3 ${l.slice(2).split(' ').map((i) => Number(i) - 1).join(' ')}`);
+  const faces = lines.filter((l) => l.startsWith('f ')).map((l) => `3 ${l.slice(2).split(' ').map((i) => Number(i.split('/')[0]) - 1).join(' ')}`);
   return `OFF\n${vertices.length} ${faces.length} 0\n${vertices.join('\n')}\n${faces.join('\n')}\n`;
 }
