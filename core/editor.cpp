@@ -186,6 +186,14 @@ struct MeshEditor::State {
   std::string gesture_id;
   GestureTwist twist;
   std::vector<float> twist_source;  ///< 3V floats, valid at twist.region's vertices
+  /// twist_preview()'s last region and what it was found for (MeshEditor::twist_preview).
+  struct TwistPreview {
+    std::uint64_t revision = 0;
+    TwistAxis axis;
+    TwistRegionOptions options;
+    TwistRegion region;
+  };
+  std::optional<TwistPreview> preview;
 
   /// vertex_mark[v] == vertex_epoch: v is in the open entry (its before value is recorded).
   std::vector<std::uint32_t> vertex_mark;
@@ -569,11 +577,18 @@ struct MeshEditor::State {
       if (joins) twist.region.vertices = std::move(restored);
     };
     TwistRegion region;
-    try {
-      region = region_of(command);
-    } catch (const CommandError&) {
-      put_back();
-      throw;
+    if (!joins && preview && preview->revision == revision &&
+        same_twist_axis(preview->axis, command.axis) &&
+        preview->options == command.options.region) {
+      region = std::move(preview->region);  // found on these very positions by twist_preview
+      preview.reset();
+    } else {
+      try {
+        region = region_of(command);
+      } catch (const CommandError&) {
+        put_back();
+        throw;
+      }
     }
     save(region.vertices, saved_second);
     if (gesture) {
@@ -828,9 +843,30 @@ EditorMemory MeshEditor::memory() const {
   m.markers = held(s.vertex_mark) + held(s.changed_mark) + held(s.point_mark) + held(s.slot_mark) +
               held(s.slot_index);
   m.twist = held(s.twist_source);
+  if (s.preview) {
+    m.twist += held(s.preview->region.vertices) + held(s.preview->region.t) +
+               held(s.preview->region.weight);
+  }
   m.history = history_bytes();
   m.fixed = sizeof(State);
   return m;
+}
+
+const TwistRegion& MeshEditor::twist_preview(const TwistCommand& command) {
+  State& s = *state_;
+  if (s.preview && s.preview->revision == s.revision &&
+      same_twist_axis(s.preview->axis, command.axis) &&
+      s.preview->options == command.options.region) {
+    return s.preview->region;
+  }
+  TwistRegion region = s.region_of(command);
+  s.preview.reset();
+  s.preview.emplace();
+  s.preview->revision = s.revision;
+  s.preview->axis = command.axis;
+  s.preview->options = command.options.region;
+  s.preview->region = std::move(region);
+  return s.preview->region;
 }
 
 void MeshEditor::end_gesture() {
@@ -1003,8 +1039,8 @@ struct LoadedState {
   std::vector<float> twist_source;
 };
 
-/// load_state's first stage (after the magic and version): reads the vertex and control point counts
-/// (which must be context's), the revision, the positions (only located: loaded.positions),
+/// load_state's first stage (after the magic and version): reads the vertex and control point
+/// counts (which must be context's), the revision, the positions (only located: loaded.positions),
 /// the poses, the flags entry_open, gesture_open and twist_active, and the gesture id. Checks
 /// that an open gesture has an open entry and an active twist an open gesture, and that a
 /// gesture id is at most max_saved_gesture_bytes long and only there with an open gesture.
@@ -1227,6 +1263,7 @@ void MeshEditor::State::commit_load(LoadedState& loaded) {
   gesture_open = loaded.gesture_open;
   gesture_id.swap(loaded.gesture_id);
   twist = std::move(loaded.twist);
+  preview.reset();  // found on positions this state replaces (its revision may come again)
   if (!loaded.twist_source.empty()) twist_source.swap(loaded.twist_source);
   for (std::size_t i = 0; i < twist.region.vertices.size(); ++i) {
     std::memcpy(twist_source.data() + 3 * std::size_t{twist.region.vertices[i]},
@@ -1246,8 +1283,7 @@ void MeshEditor::State::commit_load(LoadedState& loaded) {
 void MeshEditor::load_state(std::string_view blob) {
   State& s = *state_;
   byte_codec::Reader in(blob, "load_state");
-  const std::uint32_t version =
-      in.expect_header(state_magic, oldest_state_version, state_version);
+  const std::uint32_t version = in.expect_header(state_magic, oldest_state_version, state_version);
   const LoadContext context{version,        s.mesh.vertex_count(), s.deformer.point_count(),
                             s.changed_mark, s.changed_epoch,       s.slot_mark,
                             s.slot_epoch};

@@ -49,7 +49,7 @@ inline constexpr std::size_t max_author_bytes = 64;
 struct HistoryEntryInfo {
   /// The revision of the state the entry made: that of its last command (a gesture's last).
   std::optional<std::uint64_t> revision;
-  std::string op;             ///< its first command's: "move", "rotate", "scale", "twist", "reset"
+  std::string op;              ///< its first command's: "move", "rotate", "scale", "twist", "reset"
   std::uint32_t commands = 0;  ///< the commands it holds (a gesture holds several)
   std::optional<std::string> author;  ///< its first command's author (cut as above)
 
@@ -164,6 +164,17 @@ class MeshEditor {
   /// Not thread-safe: one caller at a time per editor.
   EditResult apply(const Command& command, std::optional<std::string_view> author = std::nullopt);
 
+  /// The region `command` (a twist; its angles are not used) would have on the current
+  /// positions: twist_region as apply() finds it for a twist outside a gesture's twist. Kept
+  /// until the revision changes: the next twist at this revision with the same axis and region
+  /// options (==) that does not join a gesture's twist takes it instead of finding it again
+  /// (the positions it is found on are those it would be found on), so a preview costs the
+  /// first twist nothing. A second call for the same twist returns the kept region. Throws
+  /// CommandError as apply() does for the region ("bad_argument", "too_large"); changes no
+  /// positions, poses, revision or history. The reference is valid until the next call of a
+  /// non-const member.
+  const TwistRegion& twist_preview(const TwistCommand& command);
+
   /// Closes the open gesture, if any (a later command with the same id starts a new entry).
   void end_gesture();
 
@@ -180,12 +191,12 @@ class MeshEditor {
   /// The editor's whole mutable state as a binary blob, for a snapshot: the revision, the
   /// current positions, every control point's pose, the undo history (the open entry
   /// included) with each entry's HistoryEntryInfo, the redo stack, the open entry and gesture
-  /// with its id, and the open gesture's twist (axis, options with masks, region, and the positions a scrub restarts
-  /// from). Not the model (rest mesh, control points, weights) nor the EditorOptions: the blob
-  /// is for load_state of an editor of the same model. Little-endian, starting with a magic
-  /// and a format version (the layout is described in editor.cpp). Cost: one copy of what is
-  /// held, about 12 bytes a vertex plus 48 a control point plus what history_bytes() counts.
-  /// Throws std::length_error when the open gesture's id is longer than
+  /// with its id, and the open gesture's twist (axis, options with masks, region, and the positions
+  /// a scrub restarts from). Not the model (rest mesh, control points, weights) nor the
+  /// EditorOptions: the blob is for load_state of an editor of the same model. Little-endian,
+  /// starting with a magic and a format version (the layout is described in editor.cpp). Cost: one
+  /// copy of what is held, about 12 bytes a vertex plus 48 a control point plus what
+  /// history_bytes() counts. Throws std::length_error when the open gesture's id is longer than
   /// max_saved_gesture_bytes.
   std::string save_state() const;
 

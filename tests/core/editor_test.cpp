@@ -512,6 +512,70 @@ TEST(MeshEditor, TwistAfterAMoveInAGestureStartsFromTheMovedMesh) {
   EXPECT_TRUE(same_bits(gesture.positions(), model.mesh.positions));
 }
 
+// twist_preview is twist_region on the current positions; the twist that follows at that
+// revision gives exactly what it gives without a preview (in a scrub too); a preview made
+// before an edit, or before load_state of another state at the same revision, is not used.
+TEST(MeshEditor, TwistPreviewIsTheRegionTheNextTwistUses) {
+  const DeformationModel model = pillar_model();
+  const Command first = twist({0, 0, 0.5}, {0, 0, 3.5}, 1.2);
+  const TwistCommand& command = std::get<TwistCommand>(first.body);
+  MeshEditor previewed(model), plain(model);
+  previewed.apply(move_by(1, {0.1, 0, 0}));
+  plain.apply(move_by(1, {0.1, 0, 0}));
+  const TwistRegion expected =
+      twist_region(plain.positions().data(), model.mesh.vertex_count(), model.mesh.triangles,
+                   command.axis, command.options.region);
+  ASSERT_FALSE(expected.vertices.empty());
+  const TwistRegion& region = previewed.twist_preview(command);
+  EXPECT_EQ(region.vertices, expected.vertices);
+  EXPECT_EQ(region.weight, expected.weight);
+  EXPECT_EQ(region.t, expected.t);
+  EXPECT_EQ(previewed.revision(), plain.revision());
+  EXPECT_TRUE(same_bits(previewed.positions(), plain.positions())) << "a preview moves nothing";
+  EXPECT_GT(previewed.memory().twist, plain.memory().twist) << "the kept region is counted";
+  EXPECT_EQ(&previewed.twist_preview(command), &region) << "asked again: the kept region";
+
+  // A scrub after the preview: each step as without it.
+  for (int i = 1; i <= 3; ++i) {
+    const Command step = twist({0, 0, 0.5}, {0, 0, 3.5}, 0.4 * i, "scrub");
+    previewed.apply(step);
+    plain.apply(step);
+    EXPECT_TRUE(same_bits(previewed.positions(), plain.positions())) << "step " << i;
+  }
+  previewed.end_gesture();
+  plain.end_gesture();
+
+  // Previewed, then an edit: the twist finds its region on the moved mesh.
+  previewed.twist_preview(command);
+  previewed.apply(move_by(3, {0, 0.3, 0}));
+  plain.apply(move_by(3, {0, 0.3, 0}));
+  previewed.apply(first);
+  plain.apply(first);
+  EXPECT_TRUE(same_bits(previewed.positions(), plain.positions()));
+
+  // Previewed, then another state of the same revision loaded: the preview is not used. The
+  // loaded state is the whole mesh moved off the axis, so its twist moves nothing.
+  MeshEditor away(model);
+  while (away.revision() + 1 < previewed.revision()) away.apply(move_by(0, {1e-3, 0, 0}));
+  MoveCommand all;
+  for (std::uint32_t j = 0; j < model.points.size(); ++j) all.points.push_back({j, true, {30, 0, 0}});
+  away.apply(Command{all, {}});
+  ASSERT_EQ(away.revision(), previewed.revision());
+  ASSERT_TRUE(twist_region(away.positions().data(), model.mesh.vertex_count(), model.mesh.triangles,
+                           command.axis, command.options.region)
+                  .vertices.empty());
+  previewed.twist_preview(command);
+  previewed.load_state(away.save_state());
+  away.apply(first);
+  previewed.apply(first);
+  EXPECT_TRUE(same_bits(previewed.positions(), away.positions()));
+
+  // A bad axis is refused as the command would be, and nothing changes.
+  const Command bad = twist({0, 0, 1}, {0, 0, 1}, 1.0);
+  EXPECT_THROW(previewed.twist_preview(std::get<TwistCommand>(bad.body)), CommandError);
+  EXPECT_EQ(previewed.revision(), away.revision());
+}
+
 TEST(MeshEditor, SameCommandsGiveBitIdenticalResults) {
   const DeformationModel model = pillar_model();
   MeshEditor a(model), b(model);
@@ -1369,15 +1433,15 @@ TEST(MeshEditor, HistoryEntriesTellRevisionOpCommandCountAndAuthor) {
   MeshEditor editor(pillar_model());
   EXPECT_TRUE(editor.undo_entries().empty());
   EXPECT_TRUE(editor.redo_entries().empty());
-  editor.apply(move_by(0, {0.1, 0, 0}), "s1");                                  // 1
-  editor.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 0.3, "scrub"), "s2");            // 2
-  editor.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 0.6, "scrub"), "s1");            // 3: joins
-  editor.apply(move_by(2, {0, 0.1, 0}, "scrub"), "s1");                         // 4: joins
+  editor.apply(move_by(0, {0.1, 0, 0}), "s1");                        // 1
+  editor.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 0.3, "scrub"), "s2");  // 2
+  editor.apply(twist({0, 0, 0.5}, {0, 0, 3.5}, 0.6, "scrub"), "s1");  // 3: joins
+  editor.apply(move_by(2, {0, 0.1, 0}, "scrub"), "s1");               // 4: joins
   // The open gesture is on the undo stack already, with what it holds so far.
   EXPECT_EQ(editor.undo_entries().back(), entry_info(4, "twist", 3, "s2"));
-  editor.apply(rotate(3, {0, 0, 1}, 0.2));                                      // 5: no author
-  editor.apply(reset(), "http");                                                // 6
-  editor.apply(scale(1, {1.2, 1, 1}), std::string(100, 'a'));                   // 7: cut to 64
+  editor.apply(rotate(3, {0, 0, 1}, 0.2));                     // 5: no author
+  editor.apply(reset(), "http");                               // 6
+  editor.apply(scale(1, {1.2, 1, 1}), std::string(100, 'a'));  // 7: cut to 64
   const std::vector<HistoryEntryInfo> expected{
       entry_info(1, "move", 1, "s1"), entry_info(4, "twist", 3, "s2"),
       entry_info(5, "rotate", 1, std::nullopt), entry_info(6, "reset", 1, "http"),
@@ -1392,7 +1456,8 @@ TEST(MeshEditor, HistoryEntriesTellRevisionOpCommandCountAndAuthor) {
   EXPECT_EQ(*undone.undone, expected[4]);
   const EditResult undone_reset = editor.apply(undo());  // 9
   EXPECT_EQ(*undone_reset.undone, expected[3]);
-  EXPECT_EQ(editor.undo_entries(), std::vector<HistoryEntryInfo>(expected.begin(), expected.begin() + 3));
+  EXPECT_EQ(editor.undo_entries(),
+            std::vector<HistoryEntryInfo>(expected.begin(), expected.begin() + 3));
   EXPECT_EQ(editor.redo_entries(), (std::vector<HistoryEntryInfo>{expected[3], expected[4]}))
       << "next redo first";
   const EditResult redone = editor.apply(redo());  // 10
@@ -1414,17 +1479,17 @@ TEST(MeshEditor, HistoryBoundsDropTheOldestEntriesWithTheirInfo) {
   MeshEditor editor(pillar_model(), EditorOptions{3, std::size_t{1} << 30});
   const std::vector<std::string> authors{"s0", "s1", "s2", "s3", "s4"};
   for (std::uint32_t k = 0; k < 5; ++k) editor.apply(move_by(k, {0.1, 0, 0}), authors[k]);
-  EXPECT_EQ(editor.undo_entries(),
-            (std::vector<HistoryEntryInfo>{entry_info(3, "move", 1, "s2"),
-                                           entry_info(4, "move", 1, "s3"),
-                                           entry_info(5, "move", 1, "s4")}));
+  EXPECT_EQ(editor.undo_entries(), (std::vector<HistoryEntryInfo>{entry_info(3, "move", 1, "s2"),
+                                                                  entry_info(4, "move", 1, "s3"),
+                                                                  entry_info(5, "move", 1, "s4")}));
   editor.drop_oldest_history(1);
   EXPECT_EQ(editor.undo_entries().front(), entry_info(4, "move", 1, "s3"));
 }
 
 /// `blob` (save_state's, version 2, without an active twist) as format version 1 wrote it:
 /// the entries without their info.
-std::string as_version_1(const std::string& blob, std::size_t vertex_count, std::size_t point_count) {
+std::string as_version_1(const std::string& blob, std::size_t vertex_count,
+                         std::size_t point_count) {
   std::size_t at = 8;
   std::string out = blob.substr(0, 8);
   const std::uint32_t version = 1;

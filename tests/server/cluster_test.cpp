@@ -182,15 +182,6 @@ std::vector<float> applied_positions(const TempDir& dir, const std::string& mesh
   return read_positions(out);
 }
 
-std::vector<float> downloaded_positions(std::uint16_t port, const std::string& id,
-                                        const TempDir& dir) {
-  const HttpResult r = http_get(port, "/api/meshes/" + id + "/mesh?format=off");
-  EXPECT_EQ(r.status, 200u) << r.body;
-  const std::string path = dir.file("download-" + id + ".off");
-  std::ofstream(path, std::ios::binary) << r.body;
-  return read_positions(path);
-}
-
 TEST(Cluster, TwelveMeshesEachLandOnOneInstanceAndTheListIsTheSameEverywhere) {
   Cluster cluster(3, cluster_flags());
   EXPECT_NE(cluster.start_output().find("editor: http://127.0.0.1:" +
@@ -356,8 +347,8 @@ TEST(Cluster, AKilledInstancesMeshesAnswerElsewhereWithEveryAcknowledgedEdit) {
   }
   EXPECT_EQ(expected - 1, last);
   EXPECT_EQ(applied_positions(dir, mesh_file, history.body),
-            downloaded_positions(cluster.proxy(), id, dir));
-  EXPECT_EQ(view.positions, downloaded_positions(cluster.proxy(), id, dir));
+            downloaded_positions(cluster.proxy(), id));
+  EXPECT_EQ(view.positions, downloaded_positions(cluster.proxy(), id));
   // The store's key is (mesh, revision): each revision has one row, written by whichever owner
   // held the lease then.
   EXPECT_EQ(cluster.sql("SELECT count(*), count(DISTINCT revision), min(revision), max(revision) "

@@ -496,15 +496,6 @@ TEST_F(HttpTest, LimitsAnswerClearlyAndLoseNothing) {
 }
 
 /// The positions of a binary PLY export of `id` (exact float32), through a file in `dir`.
-std::vector<float> exported_positions(const TempDir& dir, std::uint16_t port,
-                                      const std::string& id) {
-  const HttpResult exported = http_get(port, "/api/meshes/" + id + "/mesh?format=ply");
-  EXPECT_EQ(exported.status, 200u) << exported.body;
-  const std::string path = dir.file(id + "-export.ply");
-  std::ofstream(path, std::ios::binary) << exported.body;
-  return read_positions(path);
-}
-
 // GET /api/meshes/{id}/weights?point=K on a demo mesh, every K. Oracles: each buffer decodes as
 // PROTOCOL.md 3 lays it out (protocol/weight_column.hpp: 12 + 8n bytes, ids ascending, weights
 // in (0, 1]); ids below the vertex count; over all columns, each vertex's weights sum to 1 (the
@@ -549,7 +540,7 @@ TEST(HttpWeights, EveryColumnOfADemoMeshDecodesSumsToOneAndIsWhatAMoveMoves) {
 
   // A move of point K by d: the reply's changed is n; the column's vertices move by w_iK d, the
   // others not at all; undone after.
-  const std::vector<float> rest = exported_positions(dir, port, "bunny");
+  const std::vector<float> rest = downloaded_positions(port, "bunny");
   ASSERT_EQ(rest.size(), 3 * vertices);
   const float d = 0.5f;
   for (const std::size_t k : {std::size_t{0}, points / 2, points - 1}) {
@@ -559,7 +550,7 @@ TEST(HttpWeights, EveryColumnOfADemoMeshDecodesSumsToOneAndIsWhatAMoveMoves) {
         json({{"op", "move"}, {"points", {{{"point", k}, {"by", {0, d, 0}}}}}}).dump());
     ASSERT_EQ(moved.status, 200u) << moved.body;
     EXPECT_EQ(moved.parsed()["changed"], column.vertices.size()) << "point " << k;
-    const std::vector<float> after = exported_positions(dir, port, "bunny");
+    const std::vector<float> after = downloaded_positions(port, "bunny");
     std::vector<float> weight(vertices, 0);
     for (std::size_t i = 0; i < column.vertices.size(); ++i) {
       weight[column.vertices[i]] = column.weights[i];

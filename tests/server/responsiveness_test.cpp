@@ -34,15 +34,6 @@ std::string read_file(const std::string& path) {
 }
 
 /// The positions of a binary PLY export (GET .../mesh?format=ply).
-std::vector<float> exported_positions(const TempDir& dir, std::uint16_t port,
-                                      const std::string& id) {
-  const HttpResult exported = http_get(port, "/api/meshes/" + id + "/mesh?format=ply");
-  EXPECT_EQ(exported.status, 200u) << exported.body;
-  const std::string path = dir.file(id + "-export.ply");
-  std::ofstream(path, std::ios::binary) << exported.body;
-  return read_positions(path);
-}
-
 TEST(Precompute, APrecomputingMeshAnswersAtOnceReportsProgressAndStopsWhenDeleted) {
   TempDir dir;
   ServerProcess server({"--inner", "64", "--outer", "64"});
@@ -241,7 +232,7 @@ TEST(Coalescing, ADragBurstAppliesItsLastCommandsAndAnswersEveryOneInOrder) {
   }
   EXPECT_LE(watcher_updates, previous);
   EXPECT_EQ(watched.positions, view.positions);
-  EXPECT_EQ(exported_positions(dir, server.port(), "pillar"), view.positions);
+  EXPECT_EQ(downloaded_positions(server.port(), "pillar"), view.positions);
 
   // The log holds what was applied; replaying it offline gives the same positions bit for bit,
   // as does applying the last command of each revision.

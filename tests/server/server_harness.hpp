@@ -190,6 +190,15 @@ inline std::vector<float> read_positions(const std::string& path) {
   return read_mesh(path).positions;
 }
 
+/// The current positions of mesh `id` as its download gives them (binary PLY: exact floats);
+/// fails the test (and returns none) when the download fails.
+inline std::vector<float> downloaded_positions(std::uint16_t port, const std::string& id) {
+  const HttpResult r = http_get(port, "/api/meshes/" + id + "/mesh?format=ply");
+  EXPECT_EQ(r.status, 200u) << r.body;
+  if (r.status != 200u) return {};
+  return read_mesh(r.body, MeshFormat::ply, "download of " + id).positions;
+}
+
 /// The value of a Prometheus sample line "NAME VALUE" in `text` (-1 when missing).
 double metric_value(const std::string& text, const std::string& name);
 
