@@ -214,8 +214,8 @@ StoredMesh upload_record(const std::string& id, MeshFormat format, const std::st
 /// An upload in a cluster (read and checked): stored in the shared store (201 promises it is
 /// committed). A PUT, which the proxy routed here by its id, is claimed at once (its precompute
 /// starts here); a POST's mesh is loaded by the instance that gets the first request for it.
-void share_upload(ServerContext& context, const StoredMesh& meta, const std::string& body,
-                  bool put, unsigned v, const Respond& respond) {
+void share_upload(ServerContext& context, const StoredMesh& meta, const std::string& body, bool put,
+                  unsigned v, const Respond& respond) {
   StoredMesh existing;
   bool created = false;
   try {
@@ -930,10 +930,40 @@ void download_weights(RouteCall& call) {
     point = static_cast<std::uint32_t>(*read);
   }
   if (!point) return call.fail(ec::bad_argument, "point: missing (?point=K, a control point id)");
-  entry->weights(*point, [v = call.version(), respond = std::move(call.respond)](
-                             protocol::Result<std::string> bytes) {
+  entry->weights(*point, [v = call.version(),
+                          respond = std::move(call.respond)](protocol::Result<std::string> bytes) {
     if (!bytes.ok()) return respond(error_response(bytes.error(), v));
     respond(text_response(200, std::move(bytes).value(), "application/octet-stream", v));
+  });
+}
+
+/// POST /api/meshes/{id}/twist-region: the region the twist command in the body would twist now
+/// (MeshEntry::twist_region), with the revision it was found at.
+void twist_region(RouteCall& call) {
+  const auto entry = find_route_mesh(call);
+  if (!entry) return;
+  const unsigned v = call.version();
+  if (media_type(call.req[http::field::content_type]) != "application/json") {
+    return call.respond(error_response(
+        protocol::make_error(sc::bad_format, "a twist region needs Content-Type: application/json"),
+        v));
+  }
+  protocol::CommandLimits limits;
+  limits.max_text_bytes = call.context.options.max_message_bytes;
+  auto parsed = protocol::parse_command(std::string_view(call.req.body()), limits);
+  if (!parsed.ok()) return call.respond(error_response(parsed.error(), v));
+  auto* twist = std::get_if<TwistCommand>(&parsed.value().command.body);
+  if (!twist) {
+    return call.fail(ec::bad_argument,
+                     "op: a twist region needs a twist command (\"op\":\"twist\")");
+  }
+  entry->twist_region(std::move(*twist), [v, respond = std::move(call.respond)](
+                                             protocol::Result<MeshEntry::Export> region) {
+    if (!region.ok()) return respond(error_response(region.error(), v));
+    HttpResponse res =
+        text_response(200, std::move(region.value().bytes), "application/octet-stream", v);
+    res.set("X-Deformd-Revision", std::to_string(region.value().revision));
+    respond(std::move(res));
   });
 }
 
@@ -954,11 +984,11 @@ void download_history(RouteCall& call) {
 void history_entries(RouteCall& call) {
   const auto entry = find_route_mesh(call);
   if (!entry) return;
-  entry->entries([v = call.version(), respond = std::move(call.respond)](
-                     protocol::Result<json> body) {
-    if (!body.ok()) return respond(error_response(body.error(), v));
-    respond(json_response(200, std::move(body).value(), v));
-  });
+  entry->entries(
+      [v = call.version(), respond = std::move(call.respond)](protocol::Result<json> body) {
+        if (!body.ok()) return respond(error_response(body.error(), v));
+        respond(json_response(200, std::move(body).value(), v));
+      });
 }
 
 /// POST /api/meshes/{id}/commands.
@@ -984,6 +1014,7 @@ const std::vector<Route>& routes() {
       {"/api/meshes/{id}/history", {{verb::get, &download_history}}},
       {"/api/meshes/{id}/entries", {{verb::get, &history_entries}}},
       {"/api/meshes/{id}/commands", {{verb::post, &post_mesh_commands}}},
+      {"/api/meshes/{id}/twist-region", {{verb::post, &twist_region}}},
   };
   return table;
 }

@@ -1154,6 +1154,35 @@ void MeshEntry::export_mesh(std::optional<std::uint64_t> revision,
   });
 }
 
+void MeshEntry::twist_region(TwistCommand twist,
+                             std::function<void(protocol::Result<Export>)> done) {
+  if (state() != MeshState::ready) {
+    return done(protocol::make_error(protocol::session_error_code::not_ready,
+                                     "mesh " + id_ + " is not ready"));
+  }
+  net::post(strand_, [self = shared_from_this(), twist = std::move(twist), done = std::move(done)] {
+    if (!self->editor_) {
+      done(protocol::make_error(protocol::session_error_code::not_ready,
+                                "mesh " + self->id_ + " is not ready"));
+      return;
+    }
+    protocol::Result<Export> bytes = Export{};
+    try {
+      const Watchdog::Scope watching(self->context_.watchdog,
+                                     "mesh " + self->id_ + ": twist region");
+      const TwistRegion& region = self->editor_->twist_preview(twist);
+      bytes = Export{protocol::encode_twist_region(region.vertices, region.weight),
+                     self->editor_->revision()};
+    } catch (const CommandError& e) {
+      bytes = protocol::make_error(e.code(), e.what());
+    } catch (const std::exception& e) {
+      log_line("error: mesh " + self->id_ + ": twist region failed: " + e.what());
+      bytes = protocol::make_error(protocol::error_code::internal, e.what());
+    }
+    self->send_ordered([done, bytes = std::move(bytes)]() mutable { done(std::move(bytes)); });
+  });
+}
+
 void MeshEntry::entries(std::function<void(protocol::Result<json>)> done) {
   if (state() != MeshState::ready) {
     return done(protocol::make_error(protocol::session_error_code::not_ready,

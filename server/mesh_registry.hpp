@@ -175,6 +175,13 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   /// is ready, so unlike an export the answer is not held back until earlier commands are
   /// durable. Errors: not_ready; unknown_control_point for a point >= the mesh's count.
   void weights(std::uint32_t point, std::function<void(protocol::Result<std::string>)> done);
+  /// The region `twist` would twist now (MeshEditor::twist_preview on the current positions,
+  /// kept so that the next twist at this revision with the same axis and region options does
+  /// not find it again), encoded by protocol::encode_twist_region, and the editor's revision
+  /// it was found at; made on the mesh's strand (watched by the watchdog), sent once what was
+  /// applied before is durable; `done` runs on the pool. Errors: not_ready; the twist's own
+  /// (bad_argument for an axis or options the twist would refuse, too_large).
+  void twist_region(TwistCommand twist, std::function<void(protocol::Result<Export>)> done);
   /// The undo and redo history's entries (protocol::history_entries_json: who made each, what
   /// and at which revision), read on the mesh's strand; `done` runs there. Error not_ready.
   void entries(std::function<void(protocol::Result<nlohmann::json>)> done);

@@ -1,5 +1,6 @@
-// protocol/weight_column.hpp: the buffer of GET /api/meshes/{id}/weights against its byte
-// layout in PROTOCOL.md section 3, and its decoder against damaged input.
+// protocol/weight_column.hpp: the buffers of GET /api/meshes/{id}/weights and POST
+// /api/meshes/{id}/twist-region against their byte layout in PROTOCOL.md section 3, and their
+// decoders against damaged input.
 
 #include "protocol/weight_column.hpp"
 
@@ -100,6 +101,48 @@ TEST(WeightColumn, AnythingElseIsRefusedAndNothingThrows) {
   std::string huge = good;
   huge[11] = '\x7f';
   EXPECT_FALSE(decode_weight_column(huge).ok());
+}
+
+TEST(TwistRegionBuffer, BytesAreTheDocumentedLayoutAndWeightsAreRoundedToFloat) {
+  const std::vector<std::uint32_t> vertices{2, 9, 10};
+  const std::vector<double> weights{0.5, 1.0, 1e-300};  // the last below float's range
+  const std::string encoded = encode_twist_region(vertices, weights);
+  EXPECT_EQ(encoded, bytes_of("44 54 57 52  00 00 00 00  03 00 00 00"     // "DTWR" 0 n=3
+                              "02 00 00 00  09 00 00 00  0a 00 00 00"     // ids
+                              "00 00 00 3f  00 00 80 3f  01 00 00 00"));  // 0.5 1.0 denorm_min
+  const auto decoded = decode_twist_region(encoded);
+  ASSERT_TRUE(decoded.ok()) << decoded.error().message;
+  EXPECT_EQ(decoded.value().vertices, vertices);
+  EXPECT_EQ(decoded.value().weights,
+            (std::vector<float>{0.5f, 1.0f, std::numeric_limits<float>::denorm_min()}));
+  EXPECT_EQ(encode_twist_region({}, {}), bytes_of("44 54 57 52  00 00 00 00  00 00 00 00"));
+}
+
+TEST(TwistRegionBuffer, AnythingElseIsRefused) {
+  const std::string good =
+      encode_twist_region(std::vector<std::uint32_t>{1, 4, 6}, std::vector<double>{0.25, 1, 0.5});
+  ASSERT_TRUE(decode_twist_region(good).ok());
+  for (std::size_t cut = 0; cut < good.size(); ++cut) {
+    EXPECT_FALSE(decode_twist_region(good.substr(0, cut)).ok()) << cut;
+  }
+  EXPECT_FALSE(decode_twist_region(good + '\0').ok());
+  std::string tagged = good;
+  tagged[4] = 1;
+  EXPECT_EQ(decode_twist_region(tagged).error().code, "bad_frame");
+  // The two kinds are not mistaken for each other.
+  EXPECT_FALSE(decode_weight_column(good).ok());
+  EXPECT_FALSE(decode_twist_region(
+                   encode_weight_column(0, std::vector<std::uint32_t>{1}, std::vector<float>{1.0f}))
+                   .ok());
+  EXPECT_FALSE(decode_twist_region(
+                   encode_twist_region(std::vector<std::uint32_t>{3, 2}, std::vector<double>{1, 1}))
+                   .ok())
+      << "descending";
+  for (std::size_t i = 0; i < good.size(); ++i) {
+    std::string damaged = good;
+    damaged[i] = static_cast<char>(damaged[i] ^ 0x80);
+    EXPECT_NO_THROW((void)decode_twist_region(damaged));
+  }
 }
 
 }  // namespace

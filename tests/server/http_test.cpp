@@ -13,6 +13,8 @@
 
 #include <cstring>
 
+#include "core/twist.hpp"
+#include "protocol/command_json.hpp"
 #include "protocol/weight_column.hpp"
 #include "server/gunzip.hpp"
 #include "server_harness.hpp"
@@ -589,6 +591,103 @@ TEST(HttpWeights, EveryColumnOfADemoMeshDecodesSumsToOneAndIsWhatAMoveMoves) {
   EXPECT_EQ(post.status, 405u);
   EXPECT_EQ(post.allow, "GET, HEAD");
   EXPECT_EQ(server.terminate(SIGINT), 0);
+}
+
+// POST /api/meshes/{id}/twist-region. Oracles: core's twist_region on the mesh as downloaded
+// (positions and triangles) gives the same ids and weights (rounded to float); the twist then
+// sent changes that many vertices ("changed") and moves none outside the region; after an edit
+// the header's revision and the region follow the mesh.
+TEST(HttpTwistRegion, IsTheRegionCoreFindsAndWhatTheNextTwistMoves) {
+  ServerProcess server({"--inner", "8", "--outer", "16"});
+  ASSERT_TRUE(server.wait_for_line("mesh bunny ready", 20s)) << server.log();
+  const std::uint16_t port = server.port();
+  const auto download = [&] {
+    const HttpResult r = http_get(port, "/api/meshes/bunny/mesh?format=ply");
+    EXPECT_EQ(r.status, 200u);
+    return read_mesh(r.body, MeshFormat::ply, "download");
+  };
+  const Box3 box = bounding_box(download());
+  const double cx = (box.min[0] + box.max[0]) / 2, cz = (box.min[2] + box.max[2]) / 2;
+  const double height = box.max[1] - box.min[1];
+  const json from = {cx, box.min[1], cz}, to = {cx, box.max[1], cz};
+  const std::vector<json> twists{
+      {{"op", "twist"}, {"from", from}, {"to", to}, {"angle", 0}, {"limits", {0.2, 0.8}}},
+      {{"op", "twist"},
+       {"from", from},
+       {"to", to},
+       {"angle", 0},
+       {"region", {{"mode", "paper"}, {"distance", 0.2 * height}}}},
+      {{"op", "twist"},
+       {"from", from},
+       {"to", to},
+       {"start_angle", 0.1},
+       {"end_angle", 0.2},
+       {"falloff", 0},
+       {"gesture", "ignored"},
+       {"id", 5}}};
+  std::uint64_t revision = 0;
+  for (const json& twist : twists) {
+    SCOPED_TRACE(twist.dump());
+    const Mesh before = download();
+    const HttpResult r =
+        http_request(port, http::verb::post, "/api/meshes/bunny/twist-region", twist.dump());
+    ASSERT_EQ(r.status, 200u) << r.body;
+    EXPECT_EQ(r.content_type, "application/octet-stream");
+    EXPECT_EQ(r.header("x-deformd-revision"), std::to_string(revision));
+    const auto decoded = protocol::decode_twist_region(r.body);
+    ASSERT_TRUE(decoded.ok()) << decoded.error().message;
+    const auto parsed = protocol::parse_command(twist);
+    ASSERT_TRUE(parsed.ok());
+    const TwistCommand& command = std::get<TwistCommand>(parsed.value().command.body);
+    const TwistRegion expected =
+        twist_region(before.positions.data(), before.vertex_count(), before.triangles, command.axis,
+                     command.options.region);
+    ASSERT_FALSE(expected.vertices.empty());
+    EXPECT_EQ(decoded.value().vertices, expected.vertices);
+    const std::vector<float> weights(expected.weight.begin(), expected.weight.end());
+    EXPECT_EQ(decoded.value().weights, weights);
+    EXPECT_EQ(download().positions, before.positions) << "asking moves nothing";
+
+    json applied = twist;
+    applied.erase("gesture");
+    if (applied.contains("angle")) applied["angle"] = 0.6;
+    const HttpResult done =
+        http_request(port, http::verb::post, "/api/meshes/bunny/commands", applied.dump());
+    ASSERT_EQ(done.status, 200u) << done.body;
+    EXPECT_EQ(done.parsed()["changed"], expected.vertices.size());
+    ++revision;
+    const Mesh after = download();
+    std::vector<bool> in_region(before.vertex_count(), false);
+    for (const std::uint32_t v : expected.vertices) in_region[v] = true;
+    std::size_t moved = 0;
+    for (std::size_t v = 0; v < before.vertex_count(); ++v) {
+      const bool changed =
+          std::memcmp(&after.positions[3 * v], &before.positions[3 * v], 3 * sizeof(float)) != 0;
+      moved += changed ? 1 : 0;
+      EXPECT_TRUE(!changed || in_region[v]) << "vertex " << v << " moved outside the region";
+    }
+    EXPECT_GT(moved, 0u);
+  }
+
+  // Refused as the twist would be; a command that is not a twist; not JSON; no such mesh.
+  const auto post = [&](const std::string& target, const std::string& body,
+                        const std::string& type) {
+    return http_request(port, http::verb::post, target, body, type);
+  };
+  json flat = twists[0];
+  flat["to"] = flat["from"];
+  const HttpResult zero = post("/api/meshes/bunny/twist-region", flat.dump(), "");
+  EXPECT_EQ(zero.status, 400u);
+  EXPECT_EQ(zero.parsed()["error"]["code"], "bad_argument") << zero.body;
+  const HttpResult move = post("/api/meshes/bunny/twist-region",
+                               R"({"op":"move","points":[{"point":1,"by":[0,1,0]}]})", "");
+  EXPECT_EQ(move.status, 400u);
+  EXPECT_EQ(move.parsed()["error"]["code"], "bad_argument");
+  EXPECT_EQ(post("/api/meshes/bunny/twist-region", twists[0].dump(), "text/plain").status, 415u);
+  EXPECT_EQ(post("/api/meshes/bunny/twist-region", "{", "").parsed()["error"]["code"], "bad_json");
+  EXPECT_EQ(post("/api/meshes/nothing/twist-region", twists[0].dump(), "").status, 404u);
+  EXPECT_EQ(http_get(port, "/api/meshes/bunny").parsed()["revision"], revision)
+      << "nothing the previews did is an edit";
 }
 
 TEST(HttpDemo, ServesTheDemoMeshesAndAPlainPageWithoutAWebClient) {

@@ -415,6 +415,27 @@ test('real responses validate against the document', async () => {
     assertDocumented('/api/meshes/{id}/weights', 'get', status, json(res));
   }
 
+  // A twist's region: the "DTWR" buffer of the document's 200 with the revision; its errors.
+  const twistBody = doc.paths['/api/meshes/{id}/twist-region'].post.requestBody.content['application/json'].examples.auto.value;
+  const region = await request(server, 'POST', `/api/meshes/${MESH}/twist-region`, { headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(twistBody) });
+  assert.equal(region.status, 200, region.text);
+  assert.equal(region.headers['content-type'], 'application/octet-stream');
+  assert.match(region.headers['x-deformd-revision'], /^\d+$/);
+  assert.equal(region.bytes.subarray(0, 4).toString('latin1'), 'DTWR');
+  assert.equal(region.bytes.length, 12 + 8 * region.bytes.readUInt32LE(8));
+  for (const [body, type, status, code] of [
+    [{ op: 'undo' }, 'application/json', 400, 'bad_argument'],
+    [{ ...twistBody, to: twistBody.from }, 'application/json', 400, 'bad_argument'],
+    [{ op: 'twist' }, 'application/json', 400, 'bad_argument'],
+    ['{"op":', 'application/json', 400, 'bad_json'],
+    [twistBody, 'text/plain', 415, 'bad_format'],
+  ]) {
+    const res = await request(server, 'POST', `/api/meshes/${MESH}/twist-region`, { headers: { 'Content-Type': type }, body: typeof body === 'string' ? body : JSON.stringify(body) });
+    assert.equal(res.status, status, `twist-region ${JSON.stringify(body)}: ${res.text}`);
+    assert.equal(json(res).error.code, code);
+    assertDocumented('/api/meshes/{id}/twist-region', 'post', status, json(res));
+  }
+
   // The history: JSON lines, each a HistoryRecord.
   const history = await request(server, 'GET', `/api/meshes/${MESH}/history`);
   assert.equal(history.status, 200, history.text);

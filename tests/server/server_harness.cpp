@@ -301,7 +301,10 @@ json command(WsClient& client, MeshView& view, const json& cmd) {
 
 std::string natural_content_type(http::verb method, const std::string& target) {
   if (method != http::verb::post && method != http::verb::put) return "";
-  if (target.find("/commands") != std::string::npos) return "application/json";
+  if (target.find("/commands") != std::string::npos ||
+      target.find("/twist-region") != std::string::npos) {
+    return "application/json";
+  }
   if (target.find("format=") != std::string::npos) return "application/octet-stream";
   return "";
 }

@@ -170,7 +170,7 @@ struct HttpResult {
   }
 };
 
-/// The Content-Type a request of the API needs: application/json for commands,
+/// The Content-Type a request of the API needs: application/json for commands and twist regions,
 /// application/octet-stream for an upload that names its ?format=, none otherwise.
 std::string natural_content_type(http::verb method, const std::string& target);
 
