@@ -605,6 +605,73 @@ describe('editor tools', { timeout: 300_000 }, () => {
     assert.deepEqual(unexpectedErrors(page), []);
   });
 
+  test('the twist tool shows the region before the first angle: the vertices the server names, coloured; the twist then moves no other', async () => {
+    const mesh = await ownCopy('twist-preview-bunny');
+    const page = await editorOn(mesh);
+    const { min, max } = boxOf(await serverPositions(server, mesh));
+    const centre = [0, 1, 2].map((k) => (min[k] + max[k]) / 2);
+    const height = max[1] - min[1];
+    const ends = { from: [centre[0], min[1] + 0.1 * height, centre[2]], to: [centre[0], max[1] - 0.3 * height, centre[2]] };
+    for (const [end, point] of Object.entries(ends)) {
+      for (const [k, axis] of ['x', 'y', 'z'].entries()) await page.fill(`#twist-${end}-${axis}`, String(point[k]));
+      await page.locator(`#twist-${end}-z`).dispatchEvent('change');
+    }
+    const shown = async () => {
+      await page.waitForFunction(() => window.deformd.twist.preview !== null && document.getElementById('twist-hint').textContent.includes('would turn'));
+      return page.evaluate(() => ({ region: Array.from(window.deformd.twist.preview.ids), coloured: window.deformd.viewport.influencedVertices(), hint: document.getElementById('twist-hint').textContent }));
+    };
+    // What the page shows is what the server answers for the same twist, and what it colours.
+    const regionOf = async (options) => {
+      const response = await fetch(`${server.url}/api/meshes/${mesh}/twist-region`, {
+        method: 'POST', headers: withToken(server, { 'Content-Type': 'application/json' }),
+        body: JSON.stringify({ op: 'twist', from: ends.from, to: ends.to, angle: 0, ...options }),
+      });
+      if (response.status !== 200) assert.fail(`twist-region: ${response.status} ${await response.text()}`);
+      const bytes = new DataView(await response.arrayBuffer());
+      const n = bytes.getUint32(8, true);
+      return Array.from({ length: n }, (_, k) => bytes.getUint32(12 + 4 * k, true));
+    };
+    let seen = await shown();
+    const auto = await regionOf({ region: { mode: 'auto' }, limits: [0, 1], ramp: 'linear' });
+    assert.ok(auto.length > 0);
+    assert.deepEqual(seen.region, auto, 'the page\'s preview is the server\'s region');
+    assert.deepEqual(seen.coloured, auto, 'exactly the region is coloured');
+    assert.match(seen.hint, new RegExp(`^${auto.length} vertices would turn`));
+    await screenshot(page, 'editor-twist-preview.png');
+
+    // Other options: the preview follows them.
+    await page.selectOption('#twist-region', 'paper');
+    await page.fill('#twist-distance', String(0.1 * height));
+    await page.locator('#twist-distance').dispatchEvent('change');
+    const paper = await regionOf({ region: { mode: 'paper', distance: 0.1 * height } });
+    await page.waitForFunction((n) => window.deformd.twist.preview?.ids.length === n, paper.length);
+    seen = await shown();
+    assert.deepEqual(seen.region, paper);
+    assert.deepEqual(seen.coloured, paper);
+    assert.notDeepEqual(paper, auto);
+
+    // The first angle: the preview goes, and the twist moves region vertices only.
+    const { positions: before } = await pageMatchesServer(page, server, mesh);
+    await page.fill('#twist-angle-text', '40');
+    await page.press('#twist-angle-text', 'Enter');
+    await page.waitForFunction(() => window.deformd.twist.preview === null);
+    const { positions: after } = await pageMatchesServer(page, server, mesh);
+    const inRegion = new Set(paper);
+    let moved = 0;
+    for (let v = 0; v < before.length / 3; ++v) {
+      const changed = [0, 1, 2].some((k) => before[3 * v + k] !== after[3 * v + k]);
+      if (changed) ++moved;
+      assert.ok(!changed || inRegion.has(v), `vertex ${v} moved outside the previewed region`);
+    }
+    assert.ok(moved > 0);
+    assert.deepEqual(await page.evaluate(() => window.deformd.viewport.influencedVertices()), [], 'no colours once the twist is applied');
+    // "New twist": the next twist's region on the twisted mesh is shown again.
+    await page.click('#twist-done');
+    seen = await shown();
+    assert.deepEqual(seen.region, await regionOf({ region: { mode: 'paper', distance: 0.1 * height } }));
+    assert.deepEqual(unexpectedErrors(page), []);
+  });
+
   test('two editors: each sees who else is here by name, the history names who made each entry, the other\'s undo says what it undid', async () => {
     const mesh = await ownCopy('shared-bunny');
     const ann = await editorOn(mesh);

@@ -58,6 +58,9 @@ export class EditorPage {
       newGesture: () => this.newGesture_('twist'),
       onError: (error) => this.reportCommandError_(error),
       signal: this.abort.signal,
+      api: this.api,
+      meshId: this.meshId,
+      onPreview: (region) => this.showTwistPreview_(region),
     });
     this.transform = new TransformTool({
       client: this.client,
@@ -528,6 +531,13 @@ export class EditorPage {
   }
 
   // ---- hooks for tests and scripts (web_client/README.md) -----------------------------------
+
+  /** The twist tool's region before its first angle (null: none): it takes the mesh's colours from the influence view meanwhile. */
+  showTwistPreview_(region) {
+    this.influence.setSuspended(region !== null);
+    if (region) this.viewport.setInfluence({ ids: region.ids, weights: region.weights });
+    this.viewport.requestRender();
+  }
 
   exposeHooks_() {
     const client = this.client;

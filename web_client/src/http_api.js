@@ -123,6 +123,17 @@ export class HttpApi {
     return response.arrayBuffer();
   }
 
+  /**
+   * POST /api/meshes/{id}/twist-region -> {buffer: ArrayBuffer, revision}: the region the twist
+   * `command` ({op:'twist', from, to, angle, ...options}) would turn now (a "DTWR" buffer,
+   * decodeTwistRegion), found on the positions of `revision`; nothing changes.
+   */
+  async twistRegion(id, command) {
+    const response = await this.fetch_('POST', `/api/meshes/${encodeURIComponent(id)}/twist-region`, command);
+    if (!response.ok) return parseResponse(response.status, await response.text()); // throws
+    return { buffer: await response.arrayBuffer(), revision: Number(response.headers.get('X-Deformd-Revision')) };
+  }
+
   /** GET /api/meshes/{id}/history -> Blob (with the token). */
   downloadHistory(id) {
     return this.blob_(`/api/meshes/${encodeURIComponent(id)}/history`);

@@ -1,7 +1,11 @@
 // The twist tool: an axis (two ends picked on the mesh or typed), an angle slider that twists
 // live while it moves (one gesture: within it a twist is absolute, PROTOCOL.md 1.2), and the
-// region options. The axis is drawn in the view.
+// region options. The axis is drawn in the view. Before the first angle the vertices the twist
+// would turn are shown (the server's POST /api/meshes/{id}/twist-region, coloured by how much of
+// the angle each takes); the server keeps that region for the twist, so the preview costs it
+// nothing.
 
+import { decodeTwistRegion } from './influence.js';
 import { LatestStream } from './latest_stream.js';
 import { parseAngle } from './transform_math.js';
 
@@ -9,6 +13,7 @@ const AXES = ['x', 'y', 'z'];
 const FINE_DEGREES_PER_PX = 0.1; // Shift+drag on the slider
 const FINE_STEP_DEGREES = 0.1; // Shift+arrow keys
 const STRETCH_EVERY_MS = 250;
+const PREVIEW_DELAY_MS = 200; // after the last change of the axis or options
 
 /**
  * The largest ratio |e'| / |e| over the edges of `triangles` (3F vertex ids) between positions
@@ -30,9 +35,21 @@ export function largestStretch(triangles, before, after) {
 }
 
 export class TwistTool {
-  constructor({ client, viewport, newGesture, onError, signal }) {
+  /**
+   * @param {object} options
+   * @param {object} [options.api] HttpApi for the region preview (none: no preview)
+   * @param {string} [options.meshId]
+   * @param {(region: {ids, weights, revision}|null) => void} [options.onPreview] the region to
+   *   show before the first angle, or null when none is to be shown any more
+   */
+  constructor({ client, viewport, newGesture, onError, signal, api = null, meshId = null, onPreview = null }) {
     this.client = client;
     this.viewport = viewport;
+    this.api = api;
+    this.meshId = meshId;
+    this.onPreview = onPreview;
+    this.preview = null; // the region shown before the first angle: {ids, weights, revision}
+    this.previewGeneration = 0;
     this.newGesture = newGesture;
     this.from = null;
     this.to = null;
@@ -88,12 +105,15 @@ export class TwistTool {
     this.cancelPick();
     this.stream.drop();
     clearTimeout(this.stretchTimer);
+    clearTimeout(this.previewTimer);
+    this.previewGeneration++;
   }
 
   setEnabled(enabled) {
     this.enabled = enabled;
     if (!enabled) this.cancelPick();
     this.refresh_();
+    this.schedulePreview_();
   }
 
   flush() { this.stream.flush(); }
@@ -107,6 +127,47 @@ export class TwistTool {
     this.radians = 0;
     this.slider.value = '0';
     this.showAngle_();
+    this.schedulePreview_(); // the next twist starts from the mesh as it is now
+  }
+
+  /** Asks for the preview once the axis and options have held still for PREVIEW_DELAY_MS. */
+  schedulePreview_() {
+    clearTimeout(this.previewTimer);
+    this.previewGeneration++; // an answer on its way is for an older axis or mesh
+    if (!this.wantsPreview_()) {
+      this.showPreview_(null);
+      return;
+    }
+    this.previewTimer = setTimeout(() => this.loadPreview_(), PREVIEW_DELAY_MS);
+  }
+
+  wantsPreview_() {
+    return Boolean(this.api && this.enabled && !this.gesture && this.axisReady_() && typeof this.options_() !== 'string' && this.client.mesh);
+  }
+
+  async loadPreview_() {
+    if (!this.wantsPreview_()) return this.showPreview_(null);
+    const generation = ++this.previewGeneration;
+    const command = { op: 'twist', from: this.from, to: this.to, angle: 0, ...this.options_() };
+    let region;
+    try {
+      const answer = await this.api.twistRegion(this.meshId, command);
+      region = { ...decodeTwistRegion(answer.buffer, this.client.mesh.vertexCount), revision: answer.revision };
+    } catch (error) {
+      if (generation !== this.previewGeneration) return;
+      this.showPreview_(null);
+      this.el('twist-hint').textContent = `No preview of the region: ${error.message}`;
+      return;
+    }
+    if (generation !== this.previewGeneration || !this.wantsPreview_()) return;
+    this.showPreview_(region);
+  }
+
+  showPreview_(region) {
+    const had = this.preview !== null;
+    this.preview = region;
+    if (region || had) this.onPreview?.(region);
+    this.refresh_();
   }
 
   /** Shift+drag on the slider: FINE_DEGREES_PER_PX of the pointer's way, not the slider's scale. */
@@ -178,6 +239,7 @@ export class TwistTool {
       this.el('twist-distance').value = formatCoordinate(0.1 * this.viewport.diagonal);
     }
     this.refresh_();
+    this.schedulePreview_();
   }
 
   readTypedEnd_(end) {
@@ -220,6 +282,7 @@ export class TwistTool {
     this.showWarning_();
     this.refresh_();
     if (this.gesture) this.sendTwist_(); // same gesture: the server redoes the twist with these options
+    else this.schedulePreview_();
   }
 
   sendTwist_() {
@@ -230,6 +293,9 @@ export class TwistTool {
       return;
     }
     if (!this.gesture) {
+      clearTimeout(this.previewTimer);
+      this.previewGeneration++;
+      this.showPreview_(null); // from the first angle on, the mesh itself shows the twist
       this.gesture = this.newGesture();
       this.gestureStart = this.client.mesh?.positions?.slice() ?? null;
       this.stretch = null;
@@ -290,7 +356,9 @@ export class TwistTool {
       ? `Click the mesh to place the axis ${this.picking === 'from' ? 'start' : 'end'} (Esc to stop).`
       : !this.from || !this.to ? 'Pick the axis\'s two ends on the mesh, or type them.'
         : !this.axisReady_() ? 'The two ends of the axis must differ.'
-          : 'Move the slider to twist about the axis; "New twist" keeps it and starts again.';
+          : this.preview && this.preview.ids.length === 0 && !this.gesture ? 'No vertex would turn: the axis runs outside the mesh.'
+            : this.preview && !this.gesture ? `${this.preview.ids.length} vertices would turn (coloured by their share of the angle). Move the slider or type an angle.`
+              : 'Move the slider to twist about the axis; "New twist" keeps it and starts again.';
     this.el('twist-hint').textContent = hint;
   }
 }

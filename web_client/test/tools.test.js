@@ -5,7 +5,7 @@
 import assert from 'node:assert/strict';
 import { test } from 'node:test';
 import { presenceLabel, validName } from '../src/collaboration.js';
-import { decodeWeights } from '../src/influence.js';
+import { decodeTwistRegion, decodeWeights } from '../src/influence.js';
 import { actionOf, KEY_LAYOUTS, keysFor, shortcuts } from '../src/keymap.js';
 import { restates } from '../src/messages.js';
 import {
@@ -101,10 +101,10 @@ test('keys: each layout maps its mode keys, every action has a key, no key means
   assert.equal(keysFor('redo'), 'Ctrl+Shift+Z or Ctrl+Y');
 });
 
-function weightsBuffer(point, ids, weights) {
+function weightsBuffer(point, ids, weights, magic = 'DWGT') {
   const buffer = new ArrayBuffer(12 + 8 * ids.length);
   const view = new DataView(buffer);
-  [...'DWGT'].forEach((c, k) => view.setUint8(k, c.charCodeAt(0)));
+  [...magic].forEach((c, k) => view.setUint8(k, c.charCodeAt(0)));
   view.setUint32(4, point, true);
   view.setUint32(8, ids.length, true);
   ids.forEach((id, k) => view.setUint32(12 + 4 * k, id, true));
@@ -133,6 +133,18 @@ test('the weights decoder reads a column and refuses every truncation and bad va
   const magic = new Uint8Array(weightsBuffer(0, [], []));
   magic[0] = 0x58;
   assert.throws(() => decodeWeights(magic.buffer, 10), /not a DWGT/);
+});
+
+test('the twist region decoder reads a DTWR buffer and refuses the rest', () => {
+  const good = weightsBuffer(0, [2, 3, 8], [1, 0.5, 0.125], 'DTWR');
+  const region = decodeTwistRegion(good, 10);
+  assert.deepEqual([...region.ids], [2, 3, 8]);
+  assert.deepEqual([...region.weights], [1, 0.5, 0.125]);
+  for (let n = 0; n < good.byteLength; ++n) assert.throws(() => decodeTwistRegion(good.slice(0, n), 10), /twist region/, `${n} bytes`);
+  assert.throws(() => decodeTwistRegion(weightsBuffer(1, [2], [1], 'DTWR'), 10), /bytes 4..7/);
+  assert.throws(() => decodeTwistRegion(weightsBuffer(0, [2], [1]), 10), /not a DTWR/, 'a weights buffer is not a region');
+  assert.throws(() => decodeWeights(good, 10), /not a DWGT/);
+  assert.throws(() => decodeTwistRegion(weightsBuffer(0, [3, 2], [1, 1], 'DTWR'), 10), /ascending/);
 });
 
 test('an error message that only restates its code is not repeated', () => {
