@@ -19,11 +19,18 @@ bool is_lower_hex(char c) {
 
 }  // namespace
 
-std::string encode_log_record(std::uint64_t revision, const Command& command) {
-  // command_json's dump starts with '{' and ends with '}': splice the revision in front.
+std::string encode_log_record(std::uint64_t revision, const Command& command,
+                              std::optional<std::string_view> author) {
+  // command_json's dump starts with '{' and ends with '}': splice the revision (and author) in
+  // front.
   const std::string fields =
       command_json(command).dump(-1, ' ', false, json::error_handler_t::replace);
   std::string line = "{\"revision\":" + std::to_string(revision) + ",";
+  if (author) {
+    line += "\"by\":";
+    line += json(std::string(*author)).dump(-1, ' ', false, json::error_handler_t::replace);
+    line += ',';
+  }
   line.append(fields, 1, fields.size() - 2);
   char crc[16];
   std::snprintf(crc, sizeof crc, "%08x", static_cast<unsigned>(crc32c(line)));
@@ -73,6 +80,11 @@ Result<LogRecord> decode_log_record(std::string_view line, const CommandLimits& 
     record.revision = revision->get<std::uint64_t>();
     object.erase("revision");
     object.erase("crc32c");
+    if (const auto by = object.find("by"); by != object.end()) {
+      if (!by->is_string()) return make_error(error_code::bad_argument, "by: expected a string");
+      record.author = by->get<std::string>();
+      object.erase(by);
+    }
     if (object.contains("id")) {
       // Only the version 1 form's id of a rotate or scale naming its one point.
       const auto op = object.find("op");

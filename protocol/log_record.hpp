@@ -2,15 +2,19 @@
 // The command log's records: one applied command a line, as `deformd apply` reads it, with its
 // revision and a checksum so that a torn or damaged line is told from a good one.
 //
-//   {"revision":R,<the command's fields, command_json>,"crc32c":"hhhhhhhh"}\n
+//   {"revision":R,"by":"s3",<the command's fields, command_json>,"crc32c":"hhhhhhhh"}\n
 //
 // R is the mesh's revision after the command (the first command of a mesh is revision 1).
+// "by", when the command had an author (MeshEditor::apply's: a session id, "http"), names it;
+// it is absent otherwise.
 // hhhhhhhh: 8 lower-case hex digits, the CRC-32C of the line's bytes before `,"crc32c":` (from
 // the `{` on). A record counts only with its newline: a line cut anywhere, even just before
 // the newline, is torn. Every line of a log is also plain JSON, and its command fields are
-// exactly a command of PROTOCOL.md 1.2 (parse_command after removing "revision" and "crc32c").
+// exactly a command of PROTOCOL.md 1.2 (parse_command after removing "revision", "by" and
+// "crc32c").
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <string_view>
 
@@ -23,9 +27,10 @@ namespace deformd::protocol {
 /// The suffix after the checksummed part: `,"crc32c":"` + 8 hex + `"}` + newline.
 inline constexpr std::size_t log_record_suffix_bytes = 22;
 
-/// The record of `command` applied as revision `revision`, newline included. Throws only
-/// std::bad_alloc.
-std::string encode_log_record(std::uint64_t revision, const Command& command);
+/// The record of `command` applied as revision `revision` by `author` (none: no "by"), newline
+/// included. Text that is not UTF-8 in the author is replaced. Throws only std::bad_alloc.
+std::string encode_log_record(std::uint64_t revision, const Command& command,
+                              std::optional<std::string_view> author = std::nullopt);
 
 /// True when `line` (without its newline) ends in a well-formed `"crc32c"` field: a line in log
 /// form, as opposed to a plain command.
@@ -34,11 +39,13 @@ bool looks_like_log_record(std::string_view line);
 struct LogRecord {
   std::uint64_t revision = 0;
   Command command;
+  std::optional<std::string> author;  ///< its "by"
 };
 
 /// Checks and parses one record; `line` without its newline. Errors: bad_json "checksum ..."
 /// when the line is not in log form or its CRC does not match; bad_argument for a bad
-/// "revision"; the errors of parse_command for the command. Never throws.
+/// "revision" or a "by" that is not a string; the errors of parse_command for the command.
+/// Never throws.
 Result<LogRecord> decode_log_record(std::string_view line, const CommandLimits& limits = {});
 
 }  // namespace deformd::protocol

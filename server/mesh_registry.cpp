@@ -857,7 +857,7 @@ CommandOutcome MeshEntry::apply_queued(const Queued& item, BatchApplied& batch) 
   }
   if (store_) {
     try {
-      batch.generation = store_->append(editor_->revision(), parsed.command, apply_seconds);
+      batch.generation = store_->append(editor_->revision(), parsed.command, author, apply_seconds);
       batch.appended = true;
     } catch (const std::exception& e) {
       log_line(std::string("error: mesh ") + id_ + ": " + e.what());

@@ -45,8 +45,8 @@ void truncate_file(const fs::path& path, std::uint64_t size, const StorageFaults
 }  // namespace
 
 std::uint64_t MeshStore::append(std::uint64_t revision, const Command& command,
-                                double apply_seconds) {
-  const std::string record = protocol::encode_log_record(revision, command);
+                                std::optional<std::string_view> author, double apply_seconds) {
+  const std::string record = protocol::encode_log_record(revision, command, author);
   const std::uint64_t generation = log_->append(revision, record);
   ++commands_since_;
   bytes_since_ += record.size();
@@ -90,7 +90,7 @@ std::string replay_record(MeshEditor& editor, const protocol::Result<protocol::L
            std::to_string(editor.revision());
   }
   try {
-    editor.apply(record.value().command);
+    editor.apply(record.value().command, record.value().author);
   } catch (const std::exception& e) {
     return std::string("it does not apply: ") + e.what();
   }
@@ -205,7 +205,7 @@ void DirMeshStore::open_new_log() {
 }
 
 std::uint64_t DirMeshStore::load_newest_snapshot(MeshEditor& editor, RecoveryReport& report,
-                                              bool repair) {
+                                                 bool repair) {
   const MeshFiles files = dir_.list_files(id());
   for (auto it = files.snapshots.rbegin(); it != files.snapshots.rend(); ++it) {
     const std::string name = snapshot_name(*it);
@@ -231,7 +231,7 @@ std::uint64_t DirMeshStore::load_newest_snapshot(MeshEditor& editor, RecoveryRep
 }
 
 std::uint64_t DirMeshStore::replay_from(MeshEditor& editor, std::uint64_t snapshot_revision,
-                                     RecoveryReport& report, bool repair) {
+                                        RecoveryReport& report, bool repair) {
   const fs::path dir = dir_.mesh_dir(id());
   const MeshFiles files = dir_.list_files(id());
   if (files.segments.empty() || files.segments.front() != 0) {
@@ -248,7 +248,8 @@ std::uint64_t DirMeshStore::replay_from(MeshEditor& editor, std::uint64_t snapsh
     const fs::path path = dir / name;
     // The current segment: only what is durable (the rest is being cut back).
     std::string bytes = read_whole_file(path);
-    if (!repair && log_ && files.segments[i] == segments().segment()) bytes.resize(segments().durable_size());
+    if (!repair && log_ && files.segments[i] == segments().segment())
+      bytes.resize(segments().durable_size());
     const bool last = i + 1 == files.segments.size();
     std::size_t pos = 0;
     std::string damage;

@@ -174,11 +174,12 @@ describe('protocol client in Node', { timeout: 60_000 }, () => {
     assert.ok(recorded.every((command) => command.id === undefined && command.mesh === undefined), 'no request id, no mesh');
     assert.deepEqual(recorded.find((c) => c.op === 'rotate'), { op: 'rotate', point: 3, axis: [0, 1, 0], angle: 0.6 });
 
-    // They are the command log's records, without the log's revision and checksum.
+    // They are the command log's records, without the log's revision, author and checksum.
     const history = (await (await fetch(`${server.url}/api/meshes/log-edited/history`)).text()).trim().split('\n')
       .map((line) => JSON.parse(line));
     assert.deepEqual(history.map((record) => record.revision), recorded.map((_, k) => start + k + 1));
-    assert.deepEqual(history.map(({ revision, crc32c, ...command }) => command), recorded);
+    assert.deepEqual(history.map(({ revision, crc32c, by, ...command }) => command), recorded);
+    assert.ok(history.every((record) => record.by === editor.session), `each record names the session that sent it (${editor.session}): ${history.map((r) => r.by)}`);
 
     // Replayed one by one on the twin mesh (as applied: no coalescing on the way), bit for bit.
     let replayed;

@@ -194,6 +194,37 @@ TEST(LogRecord, RoundTripAndPlainJson) {
   }
 }
 
+// "by" names the command's author right after the revision; without one there is none, and
+// what is read back writes the same bytes again.
+TEST(LogRecord, TheAuthorIsKeptAndLeftOutWhenThereIsNone) {
+  Command command;
+  command.body = UndoCommand{};
+  const std::string line = encode_log_record(7, command, "s12");
+  EXPECT_EQ(line.rfind(R"({"revision":7,"by":"s12","op":"undo",)", 0), 0u) << line;
+  const std::string_view text(line.data(), line.size() - 1);
+  const auto record = decode_log_record(text);
+  ASSERT_TRUE(record.ok()) << record.error().message;
+  EXPECT_EQ(record.value().author, "s12");
+  EXPECT_EQ(encode_log_record(7, record.value().command, record.value().author), line);
+  const std::string quoted = encode_log_record(8, command, "a \"b\"\n");
+  const auto back = decode_log_record(std::string_view(quoted.data(), quoted.size() - 1));
+  ASSERT_TRUE(back.ok()) << quoted;
+  EXPECT_EQ(back.value().author, "a \"b\"\n");
+  const std::string none = encode_log_record(7, command);
+  EXPECT_EQ(none.find("\"by\""), std::string::npos);
+  EXPECT_FALSE(
+      decode_log_record(std::string_view(none.data(), none.size() - 1)).value().author.has_value());
+  auto sign = [](std::string body) {
+    char crc[16];
+    std::snprintf(crc, sizeof crc, "%08x", static_cast<unsigned>(crc32c(body)));
+    return body + R"(,"crc32c":")" + crc + "\"}";
+  };
+  EXPECT_EQ(decode_log_record(sign(R"({"revision":3,"by":5,"op":"undo")")).error().code,
+            "bad_argument");
+  EXPECT_EQ(decode_log_record(sign(R"({"revision":3,"by":null,"op":"undo")")).error().code,
+            "bad_argument");
+}
+
 TEST(LogRecord, EveryCutAndEveryFlippedByteIsRefused) {
   Command command;
   TwistCommand twist;
@@ -201,7 +232,7 @@ TEST(LogRecord, EveryCutAndEveryFlippedByteIsRefused) {
   twist.options.end_angle = 1.25;
   command.body = twist;
   command.gesture = "scrub-1";
-  const std::string line = encode_log_record(42, command);
+  const std::string line = encode_log_record(42, command, "s3");
   const std::string_view text(line.data(), line.size() - 1);
   for (std::size_t cut = 0; cut < text.size(); ++cut) {
     EXPECT_FALSE(decode_log_record(text.substr(0, cut)).ok()) << cut;

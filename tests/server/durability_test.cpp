@@ -4,14 +4,14 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <atomic>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <random>
 #include <set>
 #include <sstream>
-#include <algorithm>
-#include <atomic>
-#include <iterator>
 
 #include "server_harness.hpp"
 
@@ -334,6 +334,12 @@ TEST(Durability, RestartKeepsUndoAndRedoAndDeleteLeavesNoFiles) {
   TempDir dir;
   const fs::path data = dir.file("data");
   std::vector<float> after_twist, after_move;
+  json entries_before;
+  const auto entries = [](std::uint16_t port) {
+    const HttpResult r = http_get(port, "/api/meshes/keep/entries");
+    EXPECT_EQ(r.status, 200u) << r.body;
+    return r.parsed();
+  };
   {
     auto server = start(data);
     upload(server->port(), dir, "keep");
@@ -342,6 +348,8 @@ TEST(Durability, RestartKeepsUndoAndRedoAndDeleteLeavesNoFiles) {
     ASSERT_EQ(post(server->port(), "keep", five_commands[0]).status, 200);
     after_move = server_positions(server->port(), "keep", dir);
     ASSERT_EQ(post(server->port(), "keep", {{"op", "undo"}}).status, 200);
+    entries_before = entries(server->port());
+    ASSERT_EQ(entries_before["undo"][0]["by"], "http") << entries_before.dump();
     // A clean stop (SIGTERM) is a restart as well as a crash is.
     EXPECT_EQ(server->terminate(SIGTERM), 0);
   }
@@ -356,6 +364,8 @@ TEST(Durability, RestartKeepsUndoAndRedoAndDeleteLeavesNoFiles) {
   EXPECT_FALSE(fs::exists(data / "meshes" / "keep" /
                           "snapshot-00000000000000000009.bin.tmp-1797439540-abcd"));
   EXPECT_EQ(server_positions(server->port(), "keep", dir), after_twist);
+  // The history's entries, who made each included (the log's "by"), are as they were.
+  EXPECT_EQ(entries(server->port()), entries_before);
   // Redo right after the restart gives the moved positions back, bit for bit; undo again.
   HttpResult r = post(server->port(), "keep", {{"op", "redo"}});
   ASSERT_EQ(r.status, 200) << r.body;
