@@ -595,7 +595,7 @@ export async function downloadEditLog(page) {
 }
 
 /**
- * Checks that an edit log's records are commands with a revision and a checksum, the revisions
+ * Checks that an edit log's records are commands with a revision, an author and a checksum, the revisions
  * strictly increasing and, as the log holds every acknowledged command, exactly 1, 2, 3, ...
  * Returns the revisions.
  */
@@ -605,6 +605,7 @@ export function assertEditLog(records) {
     assert.equal(typeof record.op, 'string', `line ${k + 1} is a command: ${JSON.stringify(record)}`);
     assert.ok(Number.isSafeInteger(record.revision), `line ${k + 1} has a revision: ${JSON.stringify(record)}`);
     assert.match(String(record.crc32c), /^[0-9a-f]{8}$/, `line ${k + 1} has a CRC-32C`);
+    assert.equal(typeof record.by, 'string', `line ${k + 1} names who sent it: ${JSON.stringify(record)}`);
     if (k > 0) assert.ok(record.revision > revisions[k - 1], `revisions increase: ${revisions.join(' ')}`);
   }
   assert.deepEqual(revisions, revisions.map((_, k) => k + 1), 'one line for every revision from 1 on');

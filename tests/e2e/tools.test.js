@@ -323,8 +323,9 @@ describe('editor tools', { timeout: 300_000 }, () => {
     const expected = { op: 'rotate', points: [...ids].sort((a, b) => a - b), axis: [0.2, 1, 0.1], angle: (35 * Math.PI) / 180, pivot };
     const log = await downloadEditLog(page);
     assert.equal(log.records.length, 1);
-    const { revision: _r, crc32c: _c, ...logged } = log.records[0];
+    const { revision: _r, crc32c: _c, by, ...logged } = log.records[0];
     assert.deepEqual(logged, expected, 'the log holds the command the test expects');
+    assert.equal(by, await page.evaluate(() => window.deformd.client.session), 'the log names the page\'s session as its author');
     // The same command through the API on a copy: the same shape, bit for bit.
     await postCommands(server, twin, expected);
     assert.equal(maxDifference(positions, await serverPositions(server, twin)), 0, 'page = API, bit for bit');
@@ -375,7 +376,7 @@ describe('editor tools', { timeout: 300_000 }, () => {
     assert.ok(gesture.commands.length >= 1 && gesture.commands.every((c) => c.op === 'rotate' && c.points?.length === 2 && c.pivot));
     const log = await downloadEditLog(page);
     assert.equal(log.records.length, gesture.commands.length, 'every command of the gesture is logged');
-    const replay = log.records.map(({ revision: _r, crc32c: _c, ...command }) => command);
+    const replay = log.records.map(({ revision: _r, crc32c: _c, by: _b, ...command }) => command);
     await postCommands(server, twin, replay);
     assert.equal(maxDifference(turned.positions, await serverPositions(server, twin)), 0, 'replayed through the API: bit for bit');
     await screenshot(page, 'editor-gizmo-rotate.png');

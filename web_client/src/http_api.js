@@ -106,7 +106,7 @@ export class HttpApi {
 
   /**
    * URL of the mesh's edit log: its commands as JSON lines (application/x-ndjson), each with
-   * its `revision` and `crc32c`, replayable with `deformd apply`. It carries no token: with
+   * its `revision`, `by` (who sent it) and `crc32c`, replayable with `deformd apply`. It carries no token: with
    * one, use downloadHistory().
    */
   historyUrl(id) {
