@@ -679,6 +679,11 @@ TEST(HttpTwistRegion, IsTheRegionCoreFindsAndWhatTheNextTwistMoves) {
   const HttpResult zero = post("/api/meshes/bunny/twist-region", flat.dump(), "");
   EXPECT_EQ(zero.status, 400u);
   EXPECT_EQ(zero.parsed()["error"]["code"], "bad_argument") << zero.body;
+  json tiny = twists[1];
+  tiny["region"]["distance"] = 1e-9;  // d_l / (0.8 d) influence points: far over the bound
+  const HttpResult many = post("/api/meshes/bunny/twist-region", tiny.dump(), "");
+  EXPECT_EQ(many.status, 413u) << many.body;
+  EXPECT_EQ(many.parsed()["error"]["code"], "too_large") << many.body;
   const HttpResult move = post("/api/meshes/bunny/twist-region",
                                R"({"op":"move","points":[{"point":1,"by":[0,1,0]}]})", "");
   EXPECT_EQ(move.status, 400u);

@@ -427,6 +427,7 @@ test('real responses validate against the document', async () => {
     [{ op: 'undo' }, 'application/json', 400, 'bad_argument'],
     [{ ...twistBody, to: twistBody.from }, 'application/json', 400, 'bad_argument'],
     [{ op: 'twist' }, 'application/json', 400, 'bad_argument'],
+    [{ op: 'twist', from: twistBody.from, to: twistBody.to, angle: 0, region: { mode: 'paper', distance: 1e-9 } }, 'application/json', 413, 'too_large'],
     ['{"op":', 'application/json', 400, 'bad_json'],
     [twistBody, 'text/plain', 415, 'bad_format'],
   ]) {
