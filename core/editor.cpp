@@ -859,13 +859,12 @@ const TwistRegion& MeshEditor::twist_preview(const TwistCommand& command) {
       s.preview->options == command.options.region) {
     return s.preview->region;
   }
-  TwistRegion region = s.region_of(command);
-  s.preview.reset();
-  s.preview.emplace();
-  s.preview->revision = s.revision;
-  s.preview->axis = command.axis;
-  s.preview->options = command.options.region;
-  s.preview->region = std::move(region);
+  State::TwistPreview preview;
+  preview.region = s.region_of(command);
+  preview.revision = s.revision;
+  preview.axis = command.axis;
+  preview.options = command.options.region;
+  s.preview = std::move(preview);
   return s.preview->region;
 }
 
