@@ -1047,14 +1047,6 @@ void validate_for_writing(const Mesh& mesh, const std::string& target) {
                       "vertex " + std::to_string(i / 3) + " has a NaN or infinite coordinate");
     }
   }
-  if (mesh.normals.size() == mesh.positions.size()) {
-    for (std::size_t i = 0; i < mesh.normals.size(); ++i) {
-      if (!std::isfinite(mesh.normals[i])) {
-        throw MeshError(target,
-                        "vertex " + std::to_string(i / 3) + " has a NaN or infinite normal");
-      }
-    }
-  }
   for (std::size_t f = 0; f < mesh.triangles.size(); ++f) {
     if (mesh.triangles[f] >= vertex_count) {
       throw MeshError(target, "face " + std::to_string(f / 3) + " refers to a missing vertex " +
@@ -1077,7 +1069,8 @@ void append_index(std::string& out, std::uint64_t value) {
 
 /// OBJ and OFF as text. Coordinates are printed as the shortest decimal that reads back as the
 /// same float32 (std::to_chars), so "1.301895" stays "1.301895" and every value round-trips.
-/// OBJ with normals (3 a vertex): a `vn` after each `v` and faces `f a//a b//b c//c`.
+/// OBJ with normals (3 a vertex): a `vn` after each `v` (0 0 0 for a normal that is not
+/// finite) and faces `f a//a b//b c//c`.
 std::string serialise_text(const Mesh& mesh, MeshFormat format) {
   const bool obj = format == MeshFormat::obj;
   const bool normals = obj && mesh.normals.size() == mesh.positions.size();
@@ -1100,10 +1093,13 @@ std::string serialise_text(const Mesh& mesh, MeshFormat format) {
     }
     out += '\n';
     if (normals) {
+      // A normal that overflowed (coordinates near float's range) is written as none: 0 0 0.
+      const float* n = &mesh.normals[3 * i];
+      const bool finite = std::isfinite(n[0]) && std::isfinite(n[1]) && std::isfinite(n[2]);
       out += "vn";
       for (int k = 0; k < 3; ++k) {
         out += ' ';
-        append_float(out, mesh.normals[3 * i + k]);
+        append_float(out, finite ? n[k] : 0.0f);
       }
       out += '\n';
     }

@@ -101,7 +101,8 @@ void validate_mesh_bytes(std::string_view bytes, MeshFormat format, std::string_
 /// vertex (`vn` lines, faces `f a//a b//b c//c`); ply and off write positions and faces only.
 /// Writes a temporary file beside it, flushes it to disk and renames it, so no partial file is
 /// ever left at `path`. Throws MeshError for an unknown extension or stl, a mesh with an index
-/// out of range or a NaN/Inf position (or normal, when it has 3 a vertex), or a file system error.
+/// out of range or a NaN/Inf position, or a file system error (a normal that is not finite, as
+/// from coordinates near float's range, is written as 0 0 0).
 void write_mesh(const Mesh& mesh, const std::string& path);
 
 /// Serialises `mesh` (obj, off or ply) to bytes. Throws MeshError for stl.

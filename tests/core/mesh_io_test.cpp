@@ -269,7 +269,7 @@ TEST(MeshIo, ObjWritesTheVertexNormalsAndFacesThatNameThem) {
   EXPECT_EQ(back.positions, mesh.positions);
   EXPECT_EQ(back.triangles, mesh.triangles);
 
-  // Without normals (or with the wrong count) no vn; a non-finite normal is refused.
+  // Without normals (or with the wrong count) no vn.
   Mesh bare = mesh;
   bare.normals.clear();
   const std::string plain = write_mesh(bare, MeshFormat::obj);
@@ -277,9 +277,20 @@ TEST(MeshIo, ObjWritesTheVertexNormalsAndFacesThatNameThem) {
   EXPECT_EQ(plain.find("//"), std::string::npos);
   bare.normals.assign(3, 0.0f);
   EXPECT_EQ(write_mesh(bare, MeshFormat::obj), plain);
+  // A normal that overflowed (coordinates near float's range) is written as 0 0 0, and the
+  // other formats do not mind it.
   Mesh broken = mesh;
   broken.normals[7] = std::numeric_limits<float>::quiet_NaN();
-  EXPECT_THROW(write_mesh(broken, MeshFormat::obj), MeshError);
+  std::istringstream again(write_mesh(broken, MeshFormat::obj));
+  std::size_t k = 0;
+  while (std::getline(again, line)) {
+    if (line.rfind("vn ", 0) != 0) continue;
+    if (k == 2) EXPECT_EQ(line, "vn 0 0 0");
+    if (k != 2) EXPECT_NE(line, "vn 0 0 0") << k;
+    ++k;
+  }
+  EXPECT_EQ(k, mesh.vertex_count());
+  EXPECT_NO_THROW(write_mesh(broken, MeshFormat::ply));
   // OFF and PLY keep positions and faces only.
   EXPECT_EQ(write_mesh(mesh, MeshFormat::off),
             write_mesh(Mesh{mesh.positions, mesh.triangles, {}}, MeshFormat::off));
