@@ -46,6 +46,7 @@ find_package(Boost 1.74 REQUIRED COMPONENTS system)
 find_package(OpenSSL 3 REQUIRED)
 find_package(ZLIB REQUIRED)
 find_package(TinyGLTF 2.7 REQUIRED)
+find_package(meshoptimizer 0.18 REQUIRED)
 
 # Test data: the Stanford bunny from the npm package `bunny` (fetched by scripts/setup.sh),
 # converted to OFF at build time.

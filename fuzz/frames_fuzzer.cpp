@@ -1,6 +1,7 @@
 // libFuzzer target: protocol::decode_frame on any bytes. A decoded frame must encode back to
-// exactly the input (the decoder accepts only frames as the encoders write them), and a refused
-// one must be a "bad_frame" error with a message.
+// exactly the input (the decoder accepts only frames as the encoders write them; a COMPACT
+// frame's codec data may be written otherwise by another encoder, so its offsets must survive
+// an encode and decode instead), and a refused one must be a "bad_frame" error with a message.
 
 #include <cstddef>
 #include <cstdint>
@@ -69,6 +70,20 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
       encoded = deformd::protocol::encode_delta_frame(frame.mesh, frame.revision,
                                                       frame.base_revision, all, frame.indices);
       break;
+    }
+    case FrameType::compact: {
+      if (!frame.positions.empty() || !frame.indices.empty()) fail("COMPACT with arrays");
+      if (frame.base_revision >= frame.revision) fail("COMPACT base_revision not before revision");
+      const std::size_t count = frame.compact.q.size() / 4;
+      if (count == 0 || frame.compact.first + std::uint64_t{count} > frame.vertex_count)
+        fail("COMPACT range beyond the vertex count");
+      const auto again = deformd::protocol::decode_frame(deformd::protocol::encode_compact_frame(
+          frame.mesh, frame.revision, frame.base_revision, frame.vertex_count, frame.compact,
+          frame.chunk_vertices));
+      if (!again.ok() || again.value().compact.q != frame.compact.q ||
+          again.value().compact.step != frame.compact.step)
+        fail("a decoded COMPACT frame does not survive an encode and decode");
+      return 0;
     }
     default:
       fail("decoded an unknown frame type");

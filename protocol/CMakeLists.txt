@@ -17,4 +17,4 @@ add_library(deformd_protocol STATIC
 add_library(deformd::protocol ALIAS deformd_protocol)
 target_include_directories(deformd_protocol PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(deformd_protocol PUBLIC deformd::core nlohmann_json::nlohmann_json Boost::headers)
-target_link_libraries(deformd_protocol PRIVATE TinyGLTF::TinyGLTF)
+target_link_libraries(deformd_protocol PRIVATE TinyGLTF::TinyGLTF meshoptimizer::meshoptimizer TBB::tbb)

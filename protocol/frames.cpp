@@ -1,8 +1,13 @@
 #include "protocol/frames.hpp"
 
+#include <algorithm>
 #include <bit>
 #include <cmath>
 #include <cstring>
+#include <stdexcept>
+
+#include <meshoptimizer.h>
+#include <tbb/parallel_for.h>
 
 namespace deformd::protocol {
 namespace {
@@ -57,11 +62,84 @@ Error bad_frame(std::string message) {
   return make_error("bad_frame", std::move(message));
 }
 
+/// COMPACT: bytes after the header before the chunk table (first, chunk_vertices, step[3]).
+constexpr std::size_t compact_fixed_bytes = 20;
+constexpr std::uint32_t max_chunk_vertices = 1u << 20;
+/// The codec's 8-byte vertices.
+constexpr std::size_t compact_vertex_bytes = 8;
+
+std::uint64_t chunk_count(std::uint64_t vertices, std::uint64_t chunk) {
+  return (vertices + chunk - 1) / chunk;
+}
+
+Result<DecodedFrame> decode_compact(DecodedFrame frame, std::uint32_t count,
+                                    std::string_view arrays);
+
 bool all_finite(const std::vector<float>& values) {
   for (float v : values) {
     if (!std::isfinite(v)) return false;
   }
   return true;
+}
+
+Result<DecodedFrame> decode_compact(DecodedFrame frame, std::uint32_t count,
+                                    std::string_view arrays) {
+  if (arrays.size() < compact_fixed_bytes) return bad_frame("compact frame shorter than its fields");
+  CompactOffsets& c = frame.compact;
+  c.first = get<std::uint32_t>(arrays, 0);
+  frame.chunk_vertices = get<std::uint32_t>(arrays, 4);
+  for (int a = 0; a < 3; ++a) c.step[a] = get<float>(arrays, 8 + 4 * a);
+  if (count == 0) return bad_frame("compact frame of no vertices");
+  if (std::uint64_t{c.first} + count > frame.vertex_count) {
+    return bad_frame("compact range beyond the vertex count");
+  }
+  if (frame.chunk_vertices == 0 || frame.chunk_vertices > max_chunk_vertices) {
+    return bad_frame("compact chunk size not in 1..2^20");
+  }
+  for (const float step : c.step) {
+    if (!std::isfinite(step) || step < 0) return bad_frame("a compact step is not finite and >= 0");
+  }
+  const std::uint64_t chunks = chunk_count(count, frame.chunk_vertices);
+  const std::uint64_t table_end = compact_fixed_bytes + 4 * chunks;
+  if (table_end > arrays.size()) return bad_frame("compact frame shorter than its chunk table");
+  // Each chunk: its size, at least 1 byte per 8 vertices (so the decoded offsets are at most 64
+  // times the input), and the whole frame exactly as long as its chunks padded to 4.
+  std::uint64_t end = table_end;
+  for (std::uint64_t k = 0; k < chunks; ++k) {
+    const std::uint64_t size = get<std::uint32_t>(arrays, compact_fixed_bytes + 4 * k);
+    const std::uint64_t vertices =
+        std::min<std::uint64_t>(frame.chunk_vertices, count - k * frame.chunk_vertices);
+    if (size == 0 || vertices > 8 * size) return bad_frame("a compact chunk is too short");
+    end += padded(size);
+    if (end > arrays.size()) return bad_frame("compact chunks run past the frame");
+  }
+  if (end != arrays.size()) {
+    return bad_frame("frame has " + std::to_string(arrays.size()) +
+                     " bytes of compact arrays, its chunks say " + std::to_string(end));
+  }
+  c.q.resize(4 * std::size_t{count});
+  std::size_t at = table_end;
+  for (std::uint64_t k = 0; k < chunks; ++k) {
+    const std::size_t size = get<std::uint32_t>(arrays, compact_fixed_bytes + 4 * k);
+    const std::size_t begin = k * frame.chunk_vertices;
+    const std::size_t vertices = std::min<std::size_t>(frame.chunk_vertices, count - begin);
+    const auto* data = reinterpret_cast<const unsigned char*>(arrays.data() + at);
+    if (meshopt_decodeVertexBuffer(c.q.data() + 4 * begin, vertices, compact_vertex_bytes, data,
+                                   size) != 0) {
+      return bad_frame("compact chunk " + std::to_string(k) + " is not valid codec data");
+    }
+    for (std::size_t i = at + size; i < at + padded(size); ++i) {
+      if (arrays[i] != '\0') return bad_frame("compact chunk padding is not zero");
+    }
+    at += padded(size);
+  }
+  for (std::size_t k = 0; k < count; ++k) {
+    if (c.q[4 * k + 3] != 0) return bad_frame("compact vertex padding is not zero");
+    for (int a = 0; a < 3; ++a) {
+      if (c.q[4 * k + a] == -32768) return bad_frame("compact offset -32768");
+    }
+  }
+  return frame;
 }
 
 }  // namespace
@@ -118,6 +196,114 @@ std::string encode_delta_frame(std::string_view mesh, std::uint64_t revision,
   return out;
 }
 
+std::optional<CompactOffsets> quantize_offsets(std::span<const float> base,
+                                               std::span<const float> positions,
+                                               std::uint32_t first, std::uint32_t count,
+                                               int bits) {
+  if (bits < 2 || bits > 16) throw std::invalid_argument("quantize_offsets: bits not in 2..16");
+  if (base.size() != positions.size() || base.size() % 3 != 0 ||
+      std::uint64_t{first} + count > base.size() / 3) {
+    throw std::invalid_argument("quantize_offsets: arrays and range do not match");
+  }
+  const float q_max = static_cast<float>((1 << (bits - 1)) - 1);
+  const float* b = base.data() + 3 * std::size_t{first};
+  const float* p = positions.data() + 3 * std::size_t{first};
+  float largest[3] = {0, 0, 0};
+  for (std::size_t i = 0; i < 3 * std::size_t{count}; ++i) {
+    const float d = std::fabs(p[i] - b[i]);
+    if (!std::isfinite(d)) return std::nullopt;
+    largest[i % 3] = std::max(largest[i % 3], d);
+  }
+  CompactOffsets out;
+  out.first = first;
+  float inverse[3];
+  for (int a = 0; a < 3; ++a) {
+    out.step[a] = largest[a] / q_max;
+    if (!std::isfinite(out.step[a])) return std::nullopt;
+    inverse[a] = out.step[a] > 0 ? 1.0f / out.step[a] : 0.0f;
+  }
+  out.q.assign(4 * std::size_t{count}, 0);
+  for (std::size_t k = 0; k < count; ++k) {
+    for (int a = 0; a < 3; ++a) {
+      const float scaled = (p[3 * k + a] - b[3 * k + a]) * inverse[a];
+      out.q[4 * k + a] = static_cast<std::int16_t>(
+          std::clamp(std::nearbyint(scaled), -q_max, q_max));
+    }
+  }
+  return out;
+}
+
+std::string encode_compact_frame(std::string_view mesh, std::uint64_t revision,
+                                 std::uint64_t base_revision, std::uint32_t vertex_count,
+                                 const CompactOffsets& offsets, std::uint32_t chunk_vertices) {
+  const std::size_t count = offsets.q.size() / 4;
+  if (offsets.q.size() % 4 != 0 || count == 0 || count > vertex_count ||
+      std::uint64_t{offsets.first} + count > vertex_count || chunk_vertices == 0 ||
+      chunk_vertices > max_chunk_vertices) {
+    throw std::invalid_argument("encode_compact_frame: offsets, range or chunk size invalid");
+  }
+  for (const float step : offsets.step) {
+    if (!std::isfinite(step) || step < 0) {
+      throw std::invalid_argument("encode_compact_frame: a step is not finite and >= 0");
+    }
+  }
+  for (std::size_t k = 0; k < count; ++k) {
+    if (offsets.q[4 * k + 3] != 0 || offsets.q[4 * k] == -32768 ||
+        offsets.q[4 * k + 1] == -32768 || offsets.q[4 * k + 2] == -32768) {
+      throw std::invalid_argument("encode_compact_frame: q out of range or padding not zero");
+    }
+  }
+  const std::size_t chunks = chunk_count(count, chunk_vertices);
+  std::vector<std::vector<unsigned char>> coded(chunks);
+  tbb::parallel_for(std::size_t{0}, chunks, [&](std::size_t c) {
+    const std::size_t begin = c * chunk_vertices;
+    const std::size_t n = std::min<std::size_t>(chunk_vertices, count - begin);
+    coded[c].resize(meshopt_encodeVertexBufferBound(n, compact_vertex_bytes));
+    const std::size_t size = meshopt_encodeVertexBuffer(
+        coded[c].data(), coded[c].size(), offsets.q.data() + 4 * begin, n, compact_vertex_bytes);
+    coded[c].resize(size);
+  });
+  std::size_t array_bytes = compact_fixed_bytes + 4 * chunks;
+  for (const auto& chunk : coded) array_bytes += padded(chunk.size());
+  std::string out = start_frame(FrameType::compact, mesh, revision, base_revision, vertex_count,
+                                static_cast<std::uint32_t>(count), array_bytes);
+  std::size_t at = frame_header_size(mesh.size());
+  put<std::uint32_t>(out, at, offsets.first);
+  put<std::uint32_t>(out, at + 4, chunk_vertices);
+  for (int a = 0; a < 3; ++a) put<float>(out, at + 8 + 4 * a, offsets.step[a]);
+  at += compact_fixed_bytes;
+  for (const auto& chunk : coded) {
+    put<std::uint32_t>(out, at, static_cast<std::uint32_t>(chunk.size()));
+    at += 4;
+  }
+  for (const auto& chunk : coded) {
+    copy_bytes(out.data() + at, chunk.data(), chunk.size());
+    at += padded(chunk.size());
+  }
+  return out;
+}
+
+bool apply_compact(const DecodedFrame& frame, std::span<const float> base, std::span<float> out) {
+  const std::size_t values = 3 * std::size_t{frame.vertex_count};
+  const CompactOffsets& c = frame.compact;
+  const std::size_t count = c.q.size() / 4;
+  if (frame.type != FrameType::compact || base.size() != values || out.size() != values ||
+      std::uint64_t{c.first} + count > frame.vertex_count) {
+    return false;
+  }
+  const float* b = base.data() + 3 * std::size_t{c.first};
+  for (std::size_t i = 0; i < 3 * count; ++i) {
+    const float v = b[i] + static_cast<float>(c.q[4 * (i / 3) + i % 3]) * c.step[i % 3];
+    if (!std::isfinite(v)) return false;
+  }
+  if (out.data() != base.data()) std::copy(base.begin(), base.end(), out.begin());
+  float* o = out.data() + 3 * std::size_t{c.first};
+  for (std::size_t i = 0; i < 3 * count; ++i) {
+    o[i] += static_cast<float>(c.q[4 * (i / 3) + i % 3]) * c.step[i % 3];
+  }
+  return true;
+}
+
 Result<DecodedFrame> decode_frame(std::string_view bytes) {
   if (bytes.size() < 12) return bad_frame("frame shorter than its fixed header (12 bytes)");
   if (std::memcmp(bytes.data(), magic, 4) != 0) return bad_frame("bad magic (expected DFMD)");
@@ -125,7 +311,7 @@ Result<DecodedFrame> decode_frame(std::string_view bytes) {
     return bad_frame("unsupported frame version " + std::to_string(get<std::uint8_t>(bytes, 4)));
   }
   const auto type_byte = get<std::uint8_t>(bytes, 5);
-  if (type_byte < 1 || type_byte > 3) {
+  if (type_byte < 1 || type_byte > 4) {
     return bad_frame("unknown frame type " + std::to_string(type_byte));
   }
   if (get<std::uint16_t>(bytes, 6) != 0) return bad_frame("reserved flags are not zero");
@@ -148,6 +334,12 @@ Result<DecodedFrame> decode_frame(std::string_view bytes) {
   frame.vertex_count = get<std::uint32_t>(bytes, at + 16);
   const std::uint32_t count = get<std::uint32_t>(bytes, at + 20);
   const std::uint64_t arrays = bytes.size() - header;
+  if (frame.type == FrameType::compact) {
+    if (frame.base_revision >= frame.revision) {
+      return bad_frame("compact base_revision is not before its revision");
+    }
+    return decode_compact(std::move(frame), count, bytes.substr(header));
+  }
 
   // Sizes as 64-bit products of 32-bit counts: no overflow.
   std::uint64_t expected = 0;
@@ -161,6 +353,8 @@ Result<DecodedFrame> decode_frame(std::string_view bytes) {
     case FrameType::delta:
       expected = std::uint64_t{16} * count;
       break;
+    case FrameType::compact:
+      break;  // decoded above
   }
   if (arrays != expected) {
     return bad_frame("frame has " + std::to_string(arrays) + " bytes of arrays, its counts say " +
@@ -202,6 +396,8 @@ Result<DecodedFrame> decode_frame(std::string_view bytes) {
       copy_bytes(frame.positions.data(), data + std::size_t{4} * count, std::size_t{12} * count);
       break;
     }
+    case FrameType::compact:
+      break;  // decoded above
   }
   if (!all_finite(frame.positions)) return bad_frame("a position is not finite");
   return frame;

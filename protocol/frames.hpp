@@ -1,9 +1,12 @@
 #pragma once
-// Binary WebSocket frames (protocol/PROTOCOL.md section 2): triangles, full positions and
-// changed positions of one mesh, little-endian, with a small versioned header.
+// Binary WebSocket frames (protocol/PROTOCOL.md section 2): triangles, full positions,
+// changed positions and compact (quantised, coded) offsets of one mesh, little-endian, with a
+// small versioned header.
 
+#include <array>
 #include <cstddef>
 #include <cstdint>
+#include <optional>
 #include <span>
 #include <string>
 #include <string_view>
@@ -16,7 +19,7 @@ namespace deformd::protocol {
 inline constexpr std::uint8_t frame_version = 1;
 inline constexpr std::size_t max_mesh_id_length = 64;
 
-enum class FrameType : std::uint8_t { triangles = 1, positions = 2, delta = 3 };
+enum class FrameType : std::uint8_t { triangles = 1, positions = 2, delta = 3, compact = 4 };
 
 /// True for 1..64 characters of [A-Za-z0-9._-] not starting with '.'.
 bool is_valid_mesh_id(std::string_view id);
@@ -46,9 +49,49 @@ std::string encode_delta_frame(std::string_view mesh, std::uint64_t revision,
                                std::uint64_t base_revision, std::span<const float> positions,
                                std::span<const std::uint32_t> ids);
 
+/// Settings of a COMPACT frame (PROTOCOL.md section 2).
+struct CompactOptions {
+  /// Quantisation: each offset is a multiple q of its axis' step with |q| <= 2^(bits-1) - 1
+  /// (2..16). 12 bits keep every vertex within 1/8190 of the largest offset of its axis.
+  int bits = 12;
+  /// Vertices per chunk; each chunk is coded on its own (in parallel), 1..2^20.
+  std::uint32_t chunk_vertices = 32768;
+};
+
+/// The offsets of the vertices first .. first + count - 1 from a base state, quantised:
+/// vertex first + k is at base + q[4k + a] * step[a] on axis a (q[4k + 3] = 0, padding).
+struct CompactOffsets {
+  std::uint32_t first = 0;
+  std::array<float, 3> step{};
+  std::vector<std::int16_t> q;  ///< 4 per vertex
+};
+
+/// Quantises positions - base over [first, first + count) (both arrays 3*V floats, first +
+/// count <= V, checked: std::invalid_argument; bits outside 2..16 too). Each axis' step is its
+/// largest |offset| / (2^(bits-1) - 1) (0 when nothing moves on it), each q the offset / step
+/// rounded to nearest, so every decoded coordinate is within step / 2 of the position (up to
+/// float rounding of base + q * step) and an unmoved vertex decodes to its base exactly.
+/// nullopt when an offset or step is not finite (positions near float's range): send the
+/// exact frame instead.
+std::optional<CompactOffsets> quantize_offsets(std::span<const float> base,
+                                               std::span<const float> positions,
+                                               std::uint32_t first, std::uint32_t count,
+                                               int bits = CompactOptions{}.bits);
+
+/// COMPACT frame of `offsets` (from the state of base_revision < revision) for a mesh of
+/// `vertex_count` vertices: each chunk of `chunk_vertices` coded with meshoptimizer's vertex
+/// codec (8-byte vertices: the four int16 of each), chunks coded in parallel. Pre-conditions
+/// (checked: std::invalid_argument): offsets.q.size() is a multiple of 4, first + count <=
+/// vertex_count, count >= 1, chunk_vertices in 1..2^20, steps finite and >= 0, q[4k + 3] = 0.
+std::string encode_compact_frame(std::string_view mesh, std::uint64_t revision,
+                                 std::uint64_t base_revision, std::uint32_t vertex_count,
+                                 const CompactOffsets& offsets,
+                                 std::uint32_t chunk_vertices = CompactOptions{}.chunk_vertices);
+
 /// A decoded frame. TRIANGLES: indices = 3F vertex indices, positions empty. POSITIONS:
 /// positions = 3V floats, indices empty. DELTA: indices = the N changed vertex ids,
-/// positions = their 3N floats.
+/// positions = their 3N floats. COMPACT: compact = its N vertices' quantised offsets, indices
+/// and positions empty (apply_compact makes positions of them).
 struct DecodedFrame {
   FrameType type = FrameType::positions;
   std::string mesh;
@@ -57,13 +100,22 @@ struct DecodedFrame {
   std::uint32_t vertex_count = 0;
   std::vector<std::uint32_t> indices;
   std::vector<float> positions;
+  CompactOffsets compact;
+  std::uint32_t chunk_vertices = 0;  ///< COMPACT: as encoded
 };
+
+/// out = base, with every vertex of a COMPACT frame's range at base + q * step (each product
+/// and sum in float). base and out: 3*V floats for the frame's V (may be the same array).
+/// Returns false, out untouched, when a sizes differs or a result is not finite (a frame for
+/// another base: PROTOCOL.md 1.2).
+bool apply_compact(const DecodedFrame& frame, std::span<const float> base, std::span<float> out);
 
 /// Decodes one frame. Safe for any input: every size is checked before it is read or
 /// allocated, and anything that is not exactly a frame as documented (magic, version, type,
-/// flags, id, padding, size, index range, id order, finite floats) is an Error with code
-/// "bad_frame". Never throws for wire data (std::bad_alloc only if the process is out of memory
-/// for an array no larger than the input).
+/// flags, id, padding, size, index range, id order, finite floats, a COMPACT frame's chunk
+/// table and codec data) is an Error with code "bad_frame". Never throws for wire data
+/// (std::bad_alloc only if the process is out of memory for arrays no larger than 64 times the
+/// input).
 Result<DecodedFrame> decode_frame(std::string_view bytes);
 
 }  // namespace deformd::protocol

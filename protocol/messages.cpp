@@ -38,7 +38,7 @@ Result<SessionRequest> parse_session_request(const json& message) {
   }
   const std::string op = message.at("op").get<std::string>();
   if (op == "hello") {
-    if (auto error = check_fields(message, "", {"op", "id", "version", "name", "presence"}))
+    if (auto error = check_fields(message, "", {"op", "id", "version", "name", "presence", "compact"}))
       return *error;
     std::optional<std::string> name;
     if (const auto n = message.find("name"); n != message.end()) {
@@ -64,6 +64,11 @@ Result<SessionRequest> parse_session_request(const json& message) {
       if (!p->is_boolean()) return bad_argument("presence: expected true or false");
       presence = p->get<bool>();
     }
+    std::optional<bool> compact;
+    if (const auto c = message.find("compact"); c != message.end()) {
+      if (!c->is_boolean()) return bad_argument("compact: expected true or false");
+      compact = c->get<bool>();
+    }
     const auto it = message.find("version");
     if (it != message.end()) {
       if (!it->is_number_integer()) return bad_argument("version: expected an integer");
@@ -76,9 +81,9 @@ Result<SessionRequest> parse_session_request(const json& message) {
                               std::to_string(oldest_protocol_version) + " to " +
                               std::to_string(newest_protocol_version) + ")");
       }
-      request.body = HelloRequest{static_cast<int>(version), std::move(name), presence};
+      request.body = HelloRequest{static_cast<int>(version), std::move(name), presence, compact};
     } else {
-      request.body = HelloRequest{std::nullopt, std::move(name), presence};
+      request.body = HelloRequest{std::nullopt, std::move(name), presence, compact};
     }
   } else if (op == "list") {
     if (auto error = check_fields(message, "", {"op", "id"})) return *error;

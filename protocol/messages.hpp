@@ -59,6 +59,10 @@ struct HelloRequest {
   /// true: the connection is sent a "presence" push whenever the sessions that have its open
   /// mesh open change (section 1.3); false: no more; absent: keeps what it had (off at first).
   std::optional<bool> presence;
+  /// true: gestures that move many vertices are streamed to the connection as COMPACT frames
+  /// (PROTOCOL.md 1.2), then settled exactly; false: exact frames only; absent: keeps what it
+  /// had (off at first).
+  std::optional<bool> compact;
 };
 struct ListRequest {};
 struct OpenRequest {

@@ -13,7 +13,7 @@ here=$(cd "$(dirname "$0")/.." && pwd)
 
 packages=(
   build-essential cmake pkg-config git ca-certificates curl
-  libboost-dev libboost-system-dev libssl-dev openssl zlib1g-dev libtinygltf-dev python3
+  libboost-dev libboost-system-dev libssl-dev openssl zlib1g-dev libtinygltf-dev libmeshoptimizer-dev python3
   libopenmesh-dev nlohmann-json3-dev libflann-dev liblz4-dev
   libcgal-dev libgmp-dev libmpfr-dev libeigen3-dev libtbb-dev
   libgtest-dev libgmock-dev libbenchmark-dev libpq-dev

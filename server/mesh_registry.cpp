@@ -128,9 +128,11 @@ MeshEntry::MeshEntry(ServerContext& context, std::string id, std::string source,
       strand_(net::make_strand(context.compute.get_executor())),
       vertices_(vertices),
       faces_(faces),
-      store_(std::move(store)) {}
+      store_(std::move(store)),
+      settle_timer_(strand_) {}
 
 MeshEntry::~MeshEntry() {
+  end_epoch();
   release_memory();
 }
 
@@ -545,6 +547,7 @@ bool MeshEntry::restore_durable() {
     needs_restore_ = false;
     for (std::uint32_t j = 0; j < last_poses_.size(); ++j) last_poses_[j] = editor_->pose(j);
     full_frame_.reset();
+    end_epoch();  // every session gets the stored state below
     {
       std::lock_guard lock(mutex_);
       revision_ = editor_->revision();
@@ -711,6 +714,7 @@ void MeshEntry::broadcast_presence() {
 void MeshEntry::request_full_state(std::shared_ptr<WsSession> session) {
   net::post(strand_, [self = shared_from_this(), session = std::move(session)] {
     if (!self->editor_) return;
+    if (self->epoch_) std::erase(self->epoch_->members, session->session_id());
     // The editor's state now: its revision may be ahead of the last one published (commands
     // applied, their commit queued). send_ordered delivers it after that commit and after the
     // frames of the revisions before it, so the session goes on from here with the next delta.
@@ -873,6 +877,17 @@ CommandOutcome MeshEntry::apply_queued(const Queued& item, BatchApplied& batch) 
   for (const json& pose : outcome.points)
     batch.changed_points.push_back(pose["point"].get<std::uint32_t>());
   batch.applied.push_back(protocol::command_json(parsed.command));
+  const bool gesture_kind = std::holds_alternative<MoveCommand>(parsed.command.body) ||
+                            std::holds_alternative<RotateCommand>(parsed.command.body) ||
+                            std::holds_alternative<ScaleCommand>(parsed.command.body) ||
+                            std::holds_alternative<TwistCommand>(parsed.command.body);
+  const std::optional<std::string> gesture =
+      gesture_kind ? parsed.command.gesture : std::optional<std::string>();
+  if (batch.applied.size() == 1) {
+    batch.gesture = gesture;
+  } else if (batch.gesture != gesture) {
+    batch.gesture.reset();
+  }
   batch.last_by = author;
   if (outcome.result.undone) {
     batch.undone.push_back(protocol::history_entry_json(*outcome.result.undone));
@@ -923,8 +938,18 @@ MeshEntry::Deliveries MeshEntry::batch_deliveries(const std::vector<Queued>& ite
   SharedText frame;
   std::optional<SharedMessage> update;
   const bool delta = !all_changed && protocol::delta_is_smaller(changed, vertex_count);
+  EpochFrame epoch = epoch_frame(subs, batch);
+  const auto member = [&](const std::shared_ptr<WsSession>& s) {
+    return epoch.frame && std::find(epoch.members.begin(), epoch.members.end(),
+                                    s->session_id()) != epoch.members.end();
+  };
+  // The batch's own frame, for everyone the epoch's frame is not for.
+  const bool others_need_frame =
+      std::any_of(subs.begin(), subs.end(), [&](const auto& s) { return !member(s); });
   if (!subs.empty()) {
-    if (delta) {
+    if (!others_need_frame) {
+      // Only the epoch's frame goes out.
+    } else if (delta) {
       frame = shared_bytes(
           protocol::encode_delta_frame(id_, revision, before, positions, changed_.sorted()));
     } else {
@@ -951,6 +976,11 @@ MeshEntry::Deliveries MeshEntry::batch_deliveries(const std::vector<Queued>& ite
     d.mesh = self;
     d.revision = revision;
     d.base_revision = delta ? before : revision;
+    const bool in_epoch = member(s);
+    if (in_epoch) {
+      d.base_revision = epoch.base_revision;
+      d.compact = epoch.compact;
+    }
     bool others = false;
     for (std::size_t k = 0; k < items.size(); ++k) {
       if (items[k].origin == s) {
@@ -961,10 +991,119 @@ MeshEntry::Deliveries MeshEntry::batch_deliveries(const std::vector<Queued>& ite
       }
     }
     if (others) d.items.push_back({update->text(s->wire_form()), false, true});
-    d.items.push_back({frame, true, true});
+    d.items.push_back({in_epoch ? epoch.frame : frame, true, true});
     out.emplace_back(std::move(s), std::move(d));
   }
   return out;
+}
+
+MeshEntry::EpochFrame MeshEntry::epoch_frame(const std::vector<std::shared_ptr<WsSession>>& subs,
+                                             const BatchApplied& batch) {
+  const std::uint64_t revision = editor_->revision();
+  const std::vector<float>& positions = editor_->positions();
+  const auto vertex_count = static_cast<std::uint32_t>(positions.size() / 3);
+  EpochFrame out;
+  if (epoch_) {
+    // Members that closed the mesh are gone; an epoch without members ends unseen.
+    std::erase_if(epoch_->members, [&](const std::string& id) {
+      return std::none_of(subs.begin(), subs.end(),
+                          [&](const auto& s) { return s->session_id() == id; });
+    });
+    if (epoch_->members.empty()) end_epoch();
+  }
+  if (epoch_) {
+    CompactEpoch& e = *epoch_;
+    if (changed_.all()) {
+      e.changed.add_all();
+    } else {
+      e.changed.add(changed_.sorted());
+    }
+    out.base_revision = e.base_revision;
+    out.members = e.members;
+    std::optional<protocol::CompactOffsets> offsets;
+    if (batch.gesture == e.gesture && e.changed.size() > 0) {
+      const std::vector<std::uint32_t>& ids = e.changed.sorted();
+      offsets = protocol::quantize_offsets(e.base, positions, ids.front(),
+                                           ids.back() - ids.front() + 1);
+    }
+    if (offsets) {
+      out.frame = shared_bytes(
+          protocol::encode_compact_frame(id_, revision, e.base_revision, vertex_count, *offsets));
+      out.compact = true;
+      e.revision = revision;
+      settle_epoch_later();
+      return out;
+    }
+    // The gesture ends here (or cannot be carried): everything since the base, exactly.
+    const std::size_t changed = e.changed.size();
+    if (!e.changed.all() && protocol::delta_is_smaller(changed, vertex_count)) {
+      out.frame = shared_bytes(protocol::encode_delta_frame(id_, revision, e.base_revision,
+                                                            positions, e.changed.sorted()));
+    } else {
+      out.frame = shared_bytes(protocol::encode_positions_frame(id_, revision, positions));
+    }
+    end_epoch();
+  }
+  // A new epoch from this revision: every subscriber is (or, for the old members, will be) at
+  // its exact positions once this batch's frames are out.
+  const std::size_t from = context_.options.compact_from_vertices;
+  if (!batch.gesture || from == 0 || changed_.size() < from) return out;
+  CompactEpoch e;
+  for (const auto& s : subs) {
+    if (s->wants_compact()) e.members.push_back(s->session_id());
+  }
+  const std::size_t bytes = positions.size() * sizeof(float);
+  if (e.members.empty() || !context_.memory.try_reserve(MemoryUse::meshes, bytes)) return out;
+  e.gesture = *batch.gesture;
+  e.base_revision = e.revision = revision;
+  e.base = positions;
+  e.changed.reset(vertex_count);
+  epoch_ = std::move(e);
+  return out;
+}
+
+void MeshEntry::end_epoch() {
+  if (!epoch_) return;
+  context_.memory.release(MemoryUse::meshes, epoch_->base.size() * sizeof(float));
+  epoch_.reset();
+  settle_timer_.cancel();
+}
+
+void MeshEntry::settle_epoch_later() {
+  settle_timer_.expires_after(compact_settle_time);
+  settle_timer_.async_wait([weak = weak_from_this()](const boost::system::error_code& ec) {
+    const auto self = weak.lock();
+    if (ec || !self || !self->epoch_ || !self->editor_) return;
+    CompactEpoch& e = *self->epoch_;
+    // A batch applied since (its commit still queued) ends or goes on with the epoch itself.
+    if (e.revision != self->editor_->revision()) return;
+    const std::vector<float>& positions = self->editor_->positions();
+    const std::size_t vertex_count = positions.size() / 3;
+    SharedText frame;
+    if (!e.changed.all() && protocol::delta_is_smaller(e.changed.size(), vertex_count)) {
+      frame = shared_bytes(protocol::encode_delta_frame(self->id_, e.revision, e.base_revision,
+                                                        positions, e.changed.sorted()));
+    } else {
+      frame = shared_bytes(protocol::encode_positions_frame(self->id_, e.revision, positions));
+    }
+    Deliveries out;
+    for (auto& s : self->subscribers()) {
+      if (std::find(e.members.begin(), e.members.end(), s->session_id()) == e.members.end()) {
+        continue;
+      }
+      Delivery d;
+      d.kind = Delivery::Kind::change;
+      d.mesh = self;
+      d.revision = e.revision;
+      d.base_revision = e.base_revision;
+      d.items.push_back({frame, true, true});
+      out.emplace_back(std::move(s), std::move(d));
+    }
+    self->end_epoch();
+    self->send_ordered([out = std::move(out)]() mutable {
+      for (auto& [s, d] : out) s->deliver(std::move(d));
+    });
+  });
 }
 
 std::function<void()> MeshEntry::batch_publisher(const std::vector<Queued>& items,

@@ -14,6 +14,7 @@
 #include <string>
 #include <vector>
 
+#include <boost/asio/steady_timer.hpp>
 #include <boost/asio/strand.hpp>
 #include <boost/asio/thread_pool.hpp>
 #include <nlohmann/json.hpp>
@@ -70,9 +71,16 @@ struct Delivery {
   /// The first `answers` items are replies to that many of the session's commands, in the
   /// order it sent them (kinds plain and change).
   std::size_t answers = 0;
+  /// kind change: its frame is COMPACT (approximate positions of `revision` relative to the
+  /// exact ones of base_revision, which the session keeps: PROTOCOL.md 1.2).
+  bool compact = false;
 };
 
 enum class MeshState { precomputing, ready, failed };
+
+/// A gesture streamed as COMPACT frames settles (its exact positions are sent) once no step of
+/// it came for this long (PROTOCOL.md 1.2).
+inline constexpr std::chrono::milliseconds compact_settle_time{150};
 
 /// Where a precompute is: queued in the lane, or running one of its stages.
 struct PrecomputeProgress {
@@ -227,6 +235,20 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
     std::string last_by;  ///< the session id (or "http") of the last command applied
     /// history_entry_json of the entries its undo (redo) commands moved, in order.
     nlohmann::json undone = nlohmann::json::array(), redone = nlohmann::json::array();
+    /// The gesture every command applied belongs to; nullopt when one has none, another one,
+    /// or is an undo, redo or reset (such a batch is never streamed as COMPACT).
+    std::optional<std::string> gesture;
+  };
+  /// A gesture streamed as COMPACT frames (PROTOCOL.md 1.2, strand only). Its members hold the
+  /// exact positions of base_revision; each of its batches sends them the offsets from there,
+  /// and its end (another command, or --compact settle time without one) every change exactly.
+  struct CompactEpoch {
+    std::string gesture;
+    std::uint64_t base_revision = 0;
+    std::vector<float> base;           ///< the positions at base_revision (charged to meshes)
+    IdSet changed;                     ///< the vertices changed since base_revision
+    std::vector<std::string> members;  ///< session ids
+    std::uint64_t revision = 0;        ///< of its newest COMPACT frame
   };
   /// Per subscriber, what one batch sends it: its replies, the update, the frame.
   using Deliveries = std::vector<std::pair<std::shared_ptr<WsSession>, Delivery>>;
@@ -250,6 +272,23 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   Deliveries batch_deliveries(const std::vector<Queued>& items,
                               const std::vector<nlohmann::json>& replies, std::uint64_t before,
                               BatchApplied& batch);
+  /// The frame an epoch's members get for this batch (revision, the epoch's base): COMPACT
+  /// while the gesture goes on, else (it ends here) the exact DELTA or POSITIONS of everything
+  /// since the base, ending the epoch. Null when there is no epoch. Then starts an epoch when
+  /// this batch is one of a gesture that moved --compact-from-vertices and a subscriber asked.
+  struct EpochFrame {
+    SharedText frame;
+    bool compact = false;
+    std::uint64_t base_revision = 0;
+    std::vector<std::string> members;
+  };
+  EpochFrame epoch_frame(const std::vector<std::shared_ptr<WsSession>>& subs,
+                         const BatchApplied& batch);
+  /// Ends the epoch (its base given back to the budget).
+  void end_epoch();
+  /// Sends the epoch's members the exact frame of everything since its base, once no batch
+  /// came for the settle time (PROTOCOL.md 1.2), and ends it (strand).
+  void settle_epoch_later();
   /// What to run once the batch is durable: the deliveries, the other replies (answer_only),
   /// the revision and the command metrics.
   std::function<void()> batch_publisher(const std::vector<Queued>& items,
@@ -361,6 +400,8 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   SharedText triangles_frame_;
   SharedText full_frame_;  ///< POSITIONS of full_frame_revision_, built on demand
   std::uint64_t full_frame_revision_ = 0;
+  std::optional<CompactEpoch> epoch_;
+  boost::asio::steady_timer settle_timer_;
 };
 
 /// The meshes by id (thread-safe).

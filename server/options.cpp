@@ -53,6 +53,9 @@ const ServerOptionSpec table[] = {
      "unsent bytes a WebSocket socket may hold; more wait in its\nqueue (0: the system's default)",
      Kind::count, 0, double(std::uint64_t{1} << 30), false, "",
      DEFORMD_FIELD(max_socket_unsent_bytes)},
+    {"--compact-from-vertices", "N",
+     "a gesture's steps go to connections that asked as\nCOMPACT frames once one moves N vertices "
+     "(0: never)", Kind::count, 0, 1e9, false, "", DEFORMD_FIELD(compact_from_vertices)},
     {"--max-message-bytes", "N", "WebSocket text message", Kind::count, 256, big, false,
      "max_message_bytes", DEFORMD_FIELD(max_message_bytes)},
     {"--max-upload-bytes", "N", "HTTP body", Kind::count, 256, big, false, "max_upload_bytes",

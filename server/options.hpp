@@ -43,6 +43,10 @@ struct ServerOptions {
   /// frames wait in the connection's own queue, where the lag and queue bounds see them and
   /// can coalesce them (0: the system's default, which can hide megabytes).
   std::size_t max_socket_unsent_bytes = 131072;
+  /// A gesture whose step moves at least this many vertices is streamed, to the connections
+  /// whose hello asked for it, as COMPACT frames (quantised offsets) until it settles
+  /// (PROTOCOL.md 1.2); 0: never.
+  std::size_t compact_from_vertices = 4096;
   std::size_t max_message_bytes = std::size_t{1} << 20;  ///< one WebSocket text message
   std::size_t max_upload_bytes = std::size_t{64} << 20;  ///< one HTTP request body
   std::size_t max_vertices = 2'000'000;                  ///< vertices of an uploaded mesh

@@ -250,6 +250,7 @@ void WsSessionOn<Stream>::handle_session_request(const protocol::SessionRequest&
     const bool renamed = set_name(hello->name);
     const bool asked = hello->presence.value_or(false) && !wants_presence();
     if (hello->presence) presence_.store(*hello->presence, std::memory_order_release);
+    if (hello->compact) compact_.store(*hello->compact, std::memory_order_release);
     protocol::HelloReply hello_reply;
     hello_reply.version = wire_form() == protocol::WireForm::v2 ? 2 : 1;
     hello_reply.server = "deformd " DEFORMD_VERSION;
@@ -412,11 +413,11 @@ void WsSessionOn<Stream>::handle_ack(const protocol::AckRequest& ack) {
   // An ack of a mesh no longer open is late, not wrong: frames queued before a close may still
   // have arrived.
   if (!open_mesh_ || ack.mesh != open_mesh_->id()) return;
-  if (!have_positions_ || ack.revision > sent_revision_) {
+  if (!have_positions_ || ack.revision > frame_revision_) {
     reply_error(protocol::error_code::bad_argument,
                 "revision: " + std::to_string(ack.revision) +
                     " is beyond the last frame sent on this connection (" +
-                    (have_positions_ ? std::to_string(sent_revision_) : std::string("none")) + ")",
+                    (have_positions_ ? std::to_string(frame_revision_) : std::string("none")) + ")",
                 nullptr);
     return;
   }
@@ -499,7 +500,7 @@ void WsSessionOn<Stream>::on_delivery(Delivery d) {
     case Delivery::Kind::opened:
       if (about_open) {
         have_positions_ = true;
-        sent_revision_ = d.revision;
+        sent_revision_ = frame_revision_ = d.revision;
         need_full_state_ = full_state_requested_ = false;
         mark_positions_frame(d);
         for (auto& item : d.items) enqueue(std::move(item));
@@ -528,14 +529,18 @@ void WsSessionOn<Stream>::on_delivery(Delivery d) {
       for (auto& item : d.items) {
         if (!item.droppable || send_droppable) enqueue(std::move(item));
       }
-      if (send_droppable) sent_revision_ = d.revision;
+      if (send_droppable) {
+        // A COMPACT frame leaves the client's exact positions at its base (PROTOCOL.md 1.2).
+        if (!d.compact) sent_revision_ = d.revision;
+        frame_revision_ = d.revision;
+      }
       break;
     }
     case Delivery::Kind::full_state:
       if (about_open) {
         have_positions_ = true;
         need_full_state_ = full_state_requested_ = false;
-        sent_revision_ = d.revision;
+        sent_revision_ = frame_revision_ = d.revision;
         mark_positions_frame(d);
         for (auto& item : d.items) enqueue(std::move(item));
       }

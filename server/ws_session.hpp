@@ -51,6 +51,8 @@ class WsSession : public Closable, public std::enable_shared_from_this<WsSession
   protocol::PresenceSession presence_entry() const;
   /// Its hello asked for presence pushes. Thread-safe.
   bool wants_presence() const { return presence_.load(std::memory_order_acquire); }
+  /// Its hello asked for COMPACT frames during gestures (PROTOCOL.md 1.2). Thread-safe.
+  bool wants_compact() const { return compact_.load(std::memory_order_acquire); }
 
  protected:
   /// Records what a hello set (thread-safe); true when the name changed.
@@ -60,6 +62,7 @@ class WsSession : public Closable, public std::enable_shared_from_this<WsSession
   const Role role_;
   std::atomic<protocol::WireForm> form_{protocol::WireForm::v1};
   std::atomic<bool> presence_{false};
+  std::atomic<bool> compact_{false};
 
  private:
   mutable std::mutex name_mutex_;
@@ -152,7 +155,9 @@ class WsSessionOn : public WsSession {
 
   std::shared_ptr<MeshEntry> open_mesh_;
   bool have_positions_ = false;      // the client has the open mesh's positions
-  std::uint64_t sent_revision_ = 0;  // revision of the positions the queue brings it to
+  // Revision of the exact positions the queue brings it to: a COMPACT frame's base must be it.
+  std::uint64_t sent_revision_ = 0;
+  std::uint64_t frame_revision_ = 0;  // of its newest position frame, COMPACT ones included
   bool need_full_state_ = false;     // position frames were dropped
   bool full_state_requested_ = false;
   // Acknowledgements (PROTOCOL.md 1.2): from the first `ack` on, the frames sent and not yet

@@ -6,6 +6,7 @@
 #include <cstring>
 #include <limits>
 #include <random>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -26,13 +27,45 @@ Sample sample(std::uint32_t vertices) {
   return s;
 }
 
+/// `base` moved by a smooth field (a turn about z growing with z), as a twist moves a mesh.
+std::vector<float> twisted(const std::vector<float>& base, float angle) {
+  std::vector<float> out = base;
+  for (std::size_t i = 0; i < base.size() / 3; ++i) {
+    const float t = angle * base[3 * i + 2] * 0.01f;
+    const float x = base[3 * i], y = base[3 * i + 1];
+    out[3 * i] = std::cos(t) * x - std::sin(t) * y;
+    out[3 * i + 1] = std::sin(t) * x + std::cos(t) * y;
+  }
+  return out;
+}
+
+/// Points on a helix-like strip: neighbours in index order are neighbours in space.
+std::vector<float> strip(std::uint32_t vertices) {
+  std::vector<float> out;
+  for (std::uint32_t i = 0; i < vertices; ++i) {
+    out.insert(out.end(), {std::cos(0.01f * i) * (2.0f + (i % 7) * 0.01f),
+                           std::sin(0.01f * i) * 2.0f, 0.05f * i});
+  }
+  return out;
+}
+
+std::string compact_frame(std::string_view mesh, std::uint64_t revision, std::uint64_t base,
+                          std::uint32_t vertices, std::uint32_t first, std::uint32_t count,
+                          std::uint32_t chunk) {
+  const std::vector<float> rest = strip(vertices);
+  const auto offsets = quantize_offsets(rest, twisted(rest, 0.7f), first, count);
+  return encode_compact_frame(mesh, revision, base, vertices, *offsets, chunk);
+}
+
 std::vector<std::string> frames_of_every_type() {
   const Sample s = sample(9);
   const std::vector<std::uint32_t> ids{0, 3, 8};
   return {encode_triangles_frame("pillar", 4, 9, s.triangles),
           encode_positions_frame("m", 4, s.positions),
           encode_delta_frame("mesh-12.a_b", 5, 4, s.positions, ids),
-          encode_delta_frame("abcd", 2, 1, s.positions, {})};
+          encode_delta_frame("abcd", 2, 1, s.positions, {}),
+          compact_frame("twist", 6, 3, 40, 5, 30, 12),
+          compact_frame("m", 2, 1, 9, 0, 9, 32768)};
 }
 
 // A decoded frame must satisfy everything the decoder promises, whatever its input.
@@ -58,6 +91,33 @@ void expect_invariants(const DecodedFrame& f) {
       }
       EXPECT_LT(f.base_revision, f.revision);
       break;
+    case FrameType::compact: {
+      EXPECT_TRUE(f.indices.empty());
+      EXPECT_TRUE(f.positions.empty());
+      EXPECT_LT(f.base_revision, f.revision);
+      const std::size_t count = f.compact.q.size() / 4;
+      EXPECT_EQ(f.compact.q.size() % 4, 0u);
+      EXPECT_GE(count, 1u);
+      EXPECT_LE(f.compact.first + count, f.vertex_count);
+      EXPECT_GE(f.chunk_vertices, 1u);
+      for (float step : f.compact.step) {
+        EXPECT_TRUE(std::isfinite(step));
+        EXPECT_GE(step, 0.0f);
+      }
+      for (std::size_t k = 0; k < count; ++k) {
+        EXPECT_EQ(f.compact.q[4 * k + 3], 0);
+        for (int a = 0; a < 3; ++a) EXPECT_NE(f.compact.q[4 * k + a], -32768);
+      }
+      // What it decodes to can be encoded again and gives the same offsets.
+      const auto again = decode_frame(encode_compact_frame(f.mesh, f.revision, f.base_revision,
+                                                           f.vertex_count, f.compact,
+                                                           f.chunk_vertices));
+      EXPECT_TRUE(again.ok());
+      if (again.ok()) {
+        EXPECT_EQ(again.value().compact.q, f.compact.q);
+      }
+      break;
+    }
   }
   for (float v : f.positions) EXPECT_TRUE(std::isfinite(v));
 }
@@ -204,6 +264,125 @@ TEST(Frames, RejectsSpecificLies) {
   EXPECT_FALSE(decode_frame(encode_delta_frame("m", 2, 1, s.positions, out_of_range)).ok());
   const std::vector<std::uint32_t> triangle_out_of_range{0, 1, 4};
   EXPECT_FALSE(decode_frame(encode_triangles_frame("m", 1, 4, triangle_out_of_range)).ok());
+}
+
+TEST(Frames, CompactDecodesWithinHalfAStepAndLeavesTheRestExact) {
+  constexpr std::uint32_t vertices = 20000, first = 3000, count = 15000;
+  const std::vector<float> base = strip(vertices);
+  std::vector<float> moved = twisted(base, 1.3f);
+  // Outside the range nothing moves; inside it, one vertex stays put.
+  for (std::uint32_t i = 0; i < vertices; ++i) {
+    if (i < first || i >= first + count || i == first + 77) {
+      for (int a = 0; a < 3; ++a) moved[3 * i + a] = base[3 * i + a];
+    }
+  }
+  for (int bits : {8, 12, 16}) {
+    const auto offsets = quantize_offsets(base, moved, first, count, bits);
+    ASSERT_TRUE(offsets.has_value());
+    const std::string bytes = encode_compact_frame("scan", 12, 10, vertices, *offsets, 4096);
+    const auto r = decode_frame(bytes);
+    ASSERT_TRUE(r.ok()) << r.error().message;
+    const DecodedFrame& f = r.value();
+    EXPECT_EQ(f.type, FrameType::compact);
+    EXPECT_EQ(f.revision, 12u);
+    EXPECT_EQ(f.base_revision, 10u);
+    EXPECT_EQ(f.vertex_count, vertices);
+    EXPECT_EQ(f.compact.first, first);
+    EXPECT_EQ(f.compact.q, offsets->q);
+    // The twist is about z: nothing moves along it.
+    EXPECT_EQ(f.compact.step[2], 0.0f);
+    std::vector<float> out(base.size(), -1.0f);
+    ASSERT_TRUE(apply_compact(f, base, out));
+    for (std::uint32_t i = 0; i < vertices; ++i) {
+      for (int a = 0; a < 3; ++a) {
+        const float got = out[3 * i + a], want = moved[3 * i + a];
+        if (i < first || i >= first + count || i == first + 77) {
+          EXPECT_EQ(got, base[3 * i + a]) << "vertex " << i;  // exact, bit for bit
+        } else {
+          const float bound = 0.5f * f.compact.step[a] * 1.0001f +
+                              4 * std::numeric_limits<float>::epsilon() * std::fabs(want);
+          EXPECT_LE(std::fabs(got - want), bound) << "vertex " << i << " axis " << a;
+        }
+      }
+    }
+    // A smooth field codes to well under the 8 bytes a vertex of its int16 offsets.
+    EXPECT_LT(bytes.size(), std::size_t{6} * count) << bits << " bits";
+  }
+  // In place (base and out the same array).
+  const auto offsets = quantize_offsets(base, moved, first, count);
+  const auto f = decode_frame(encode_compact_frame("scan", 2, 1, vertices, *offsets));
+  ASSERT_TRUE(f.ok());
+  std::vector<float> in_place = base, copied(base.size());
+  ASSERT_TRUE(apply_compact(f.value(), in_place, in_place));
+  ASSERT_TRUE(apply_compact(f.value(), base, copied));
+  EXPECT_EQ(in_place, copied);
+}
+
+TEST(Frames, CompactRefusesWhatItCannotCarry) {
+  const std::vector<float> base = strip(10);
+  std::vector<float> far = base;
+  far[0] = 3e38f;
+  std::vector<float> far_base = base;
+  far_base[0] = -3e38f;
+  EXPECT_FALSE(quantize_offsets(far_base, far, 0, 10).has_value());  // offset overflows
+  EXPECT_THROW(quantize_offsets(base, base, 5, 6), std::invalid_argument);
+  EXPECT_THROW(quantize_offsets(base, base, 0, 10, 17), std::invalid_argument);
+  EXPECT_THROW(quantize_offsets(base, strip(11), 0, 10), std::invalid_argument);
+  const auto offsets = quantize_offsets(base, twisted(base, 1), 0, 10);
+  ASSERT_TRUE(offsets.has_value());
+  EXPECT_THROW(encode_compact_frame("m", 2, 1, 9, *offsets), std::invalid_argument);
+  EXPECT_THROW(encode_compact_frame("m", 2, 1, 10, *offsets, 0), std::invalid_argument);
+  CompactOffsets bad = *offsets;
+  bad.q[3] = 1;
+  EXPECT_THROW(encode_compact_frame("m", 2, 1, 10, bad), std::invalid_argument);
+  bad = *offsets;
+  bad.step[1] = -1;
+  EXPECT_THROW(encode_compact_frame("m", 2, 1, 10, bad), std::invalid_argument);
+  // apply_compact: another vertex count's base, or a result beyond float.
+  const auto f = decode_frame(encode_compact_frame("m", 2, 1, 10, *offsets));
+  ASSERT_TRUE(f.ok());
+  std::vector<float> out(30, 0.0f), wrong(33, 0.0f);
+  EXPECT_FALSE(apply_compact(f.value(), wrong, out));
+  DecodedFrame huge = f.value();
+  huge.compact.step = {3e38f, 3e38f, 3e38f};
+  huge.compact.q[0] = 100;
+  std::vector<float> kept(30, 7.0f);
+  EXPECT_FALSE(apply_compact(huge, base, kept));
+  EXPECT_EQ(kept, std::vector<float>(30, 7.0f));  // untouched
+}
+
+TEST(Frames, CompactRejectsSpecificLies) {
+  const std::string ok = compact_frame("m", 5, 4, 100, 10, 80, 16);  // 5 chunks
+  ASSERT_TRUE(decode_frame(ok).ok());
+  const std::size_t at = frame_header_size(1);  // first, chunk, step[3], sizes[5]
+  auto with = [&](std::size_t offset, std::uint32_t value) {
+    std::string f = ok;
+    std::memcpy(f.data() + offset, &value, 4);
+    return f;
+  };
+  auto with_float = [&](std::size_t offset, float value) {
+    std::string f = ok;
+    std::memcpy(f.data() + offset, &value, 4);
+    return f;
+  };
+  EXPECT_FALSE(decode_frame(with(at, 21)).ok());                 // first + N > V
+  EXPECT_FALSE(decode_frame(with(at + 4, 0)).ok());              // chunk size 0
+  EXPECT_FALSE(decode_frame(with(at + 4, (1u << 20) + 1)).ok());  // chunk size too big
+  EXPECT_FALSE(decode_frame(with(at + 4, 32)).ok());             // other chunk count
+  EXPECT_FALSE(decode_frame(with_float(at + 8, -1.0f)).ok());     // negative step
+  EXPECT_FALSE(decode_frame(with_float(at + 12, std::numeric_limits<float>::infinity())).ok());
+  EXPECT_FALSE(decode_frame(with(at + 20, 1)).ok());             // chunk shorter than 16/8
+  EXPECT_FALSE(decode_frame(with(at + 20, 0xfffffff0u)).ok());   // chunk past the frame
+  EXPECT_FALSE(decode_frame(with(frame_header_size(1) - 4, 0)).ok());  // N = 0
+  const std::size_t rev = 12 + 4;
+  EXPECT_FALSE(decode_frame(with(rev + 8, 5)).ok());  // base_revision = revision
+  // A claim of 2^20 vertices per chunk and 2^32-1 vertices: refused before anything is
+  // allocated (the chunk sizes cannot cover it).
+  std::string huge = with(at + 4, 1u << 20);
+  std::uint32_t v = 0xffffffffu;
+  std::memcpy(huge.data() + rev + 16, &v, 4);
+  std::memcpy(huge.data() + rev + 20, &v, 4);
+  EXPECT_FALSE(decode_frame(huge).ok());
 }
 
 TEST(Frames, DeltaIsSmallerRule) {

@@ -252,18 +252,26 @@ void MeshView::apply(const std::string& bytes) {
       triangles = f.indices;
       break;
     case protocol::FrameType::positions:
-      positions = f.positions;
-      revision = f.revision;
+      positions = exact = f.positions;
+      revision = exact_revision = f.revision;
       have_positions = true;
       break;
     case protocol::FrameType::delta:
       ASSERT_TRUE(have_positions);
-      ASSERT_EQ(f.base_revision, revision) << "delta does not follow the client's state";
-      ASSERT_EQ(positions.size(), 3u * f.vertex_count);
+      ASSERT_EQ(f.base_revision, exact_revision) << "delta does not follow the client's state";
+      ASSERT_EQ(exact.size(), 3u * f.vertex_count);
       for (std::size_t k = 0; k < f.indices.size(); ++k) {
-        for (int c = 0; c < 3; ++c) positions[3 * f.indices[k] + c] = f.positions[3 * k + c];
+        for (int c = 0; c < 3; ++c) exact[3 * f.indices[k] + c] = f.positions[3 * k + c];
       }
+      positions = exact;
+      revision = exact_revision = f.revision;
+      break;
+    case protocol::FrameType::compact:
+      ASSERT_TRUE(have_positions);
+      ASSERT_EQ(f.base_revision, exact_revision) << "compact frame of another base";
+      ASSERT_TRUE(protocol::apply_compact(f, exact, positions));
       revision = f.revision;
+      ++compact_frames;
       break;
   }
 }

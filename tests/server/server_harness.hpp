@@ -141,10 +141,15 @@ class WsClient {
 
 /// A client's copy of a mesh's positions, kept by the binary frames it receives.
 struct MeshView {
-  std::vector<float> positions;
+  std::vector<float> positions;  ///< what the client shows (approximate after a COMPACT frame)
   std::vector<std::uint32_t> triangles;
   std::uint64_t revision = 0;
   bool have_positions = false;
+  /// The exact positions of exact_revision: those of the last POSITIONS or DELTA (PROTOCOL.md
+  /// 1.2; equal to `positions` unless a COMPACT frame came after them).
+  std::vector<float> exact;
+  std::uint64_t exact_revision = 0;
+  std::size_t compact_frames = 0;  ///< COMPACT frames applied
 
   /// Applies one binary frame; fails the test for a frame that does not fit.
   void apply(const std::string& bytes);

@@ -482,6 +482,154 @@ TEST_F(WsTest, VersionTwoTypesEveryMessageAndUpdatesCarryAReplayableLog) {
   EXPECT_EQ(update["commands"][0]["point"], inner);
 }
 
+// PROTOCOL.md 1.2, Compact frames: a connection whose hello asked gets a gesture's later steps as
+// COMPACT frames (offsets from the exact positions of the gesture's first step, within half a
+// step of the server's), then, when the gesture settles or another command ends it, the exact
+// positions, bit for bit. Others, and a connection that opened during the gesture, get exact
+// frames throughout.
+TEST(WsCompact, GesturesStreamCompactFramesThenSettleExactly) {
+  TempDir dir;
+  ServerProcess server({"--mesh", write_small_pillar(dir), "--inner", "16", "--outer", "32",
+                        "--compact-from-vertices", "1"});
+  ASSERT_TRUE(server.wait_for_line("mesh pillar ready")) << server.log();
+  WsClient a(server.port()), w(server.port());
+  ASSERT_EQ(a.request({{"op", "hello"}, {"compact", true}})["op"], "hello");
+  EXPECT_EQ(a.request({{"op", "hello"}, {"compact", 1}})["error"]["code"], "bad_argument");
+  MeshView va, vw;
+  open_mesh(a, va, "pillar");
+  open_mesh(w, vw, "pillar");
+  const auto twist = [](double angle, const char* gesture) {
+    json t = {{"op", "twist"}, {"from", {0, 0, 0}}, {"to", {0, 0, 4}}, {"angle", angle}};
+    if (gesture) t["gesture"] = gesture;
+    return t;
+  };
+  // The watcher's update and exact frame of each of a's commands.
+  const auto watch = [&] {
+    EXPECT_EQ(w.read_json()["op"], "update");
+    const auto m = w.read();
+    ASSERT_TRUE(m && m->binary);
+    vw.apply(m->data);
+    EXPECT_EQ(vw.compact_frames, 0u);
+  };
+
+  // The gesture's first step is exact, the next ones COMPACT from it.
+  ASSERT_EQ(command(a, va, twist(0.3, "g"))["ok"], true);
+  watch();
+  EXPECT_EQ(va.compact_frames, 0u);
+  EXPECT_EQ(va.positions, vw.positions);
+  for (const double angle : {0.6, 0.9}) {
+    const json reply = a.request(twist(angle, "g"));
+    ASSERT_EQ(reply["ok"], true) << reply.dump();
+    const auto m = a.read();
+    ASSERT_TRUE(m && m->binary);
+    const auto frame = protocol::decode_frame(m->data);
+    ASSERT_TRUE(frame.ok()) << frame.error().message;
+    ASSERT_EQ(frame.value().type, protocol::FrameType::compact);
+    EXPECT_EQ(frame.value().base_revision, 1u);
+    EXPECT_EQ(frame.value().revision, reply["revision"].get<std::uint64_t>());
+    va.apply(m->data);
+    watch();
+    ASSERT_EQ(va.revision, vw.revision);
+    EXPECT_NE(va.positions, vw.positions);  // approximate...
+    double worst = 0;
+    for (std::size_t i = 0; i < va.positions.size(); ++i) {
+      const double bound = 0.5 * frame.value().compact.step[i % 3] * 1.0001 + 1e-6;
+      worst = std::max(worst, std::fabs(va.positions[i] - vw.positions[i]) / bound);
+    }
+    EXPECT_LE(worst, 1.0) << "...within half a step of the exact positions";
+  }
+  EXPECT_EQ(va.compact_frames, 2u);
+  // Nothing more for a while: the gesture settles with the exact positions of revision 3.
+  const auto settled = a.read(2s);
+  ASSERT_TRUE(settled && settled->binary);
+  va.apply(settled->data);
+  EXPECT_EQ(va.exact_revision, 3u);
+  EXPECT_EQ(va.positions, vw.positions);
+  EXPECT_EQ(va.positions, downloaded_positions(server.port(), "pillar"));
+
+  // Another command ends a gesture: its frame brings the exact positions since the base.
+  ASSERT_EQ(command(a, va, twist(-0.4, "h"))["ok"], true);
+  watch();
+  ASSERT_EQ(command(a, va, twist(-0.8, "h"))["ok"], true);
+  watch();
+  EXPECT_EQ(va.compact_frames, 3u);
+  // c opens during the gesture: it gets exact frames, as does a connection that did not ask.
+  WsClient c(server.port());
+  ASSERT_EQ(c.request({{"op", "hello"}, {"compact", true}})["op"], "hello");
+  MeshView vc;
+  open_mesh(c, vc, "pillar");
+  ASSERT_EQ(command(a, va, twist(-1.2, "h"))["ok"], true);
+  watch();
+  EXPECT_EQ(c.read_json()["op"], "update");
+  vc.apply(c.read()->data);
+  EXPECT_EQ(vc.compact_frames, 0u);
+  EXPECT_EQ(vc.positions, vw.positions);
+  EXPECT_EQ(va.compact_frames, 4u);
+  const json move = {{"op", "move"}, {"points", {{{"id", 3}, {"by", {0, 0, 0.2}}}}}};
+  ASSERT_EQ(command(a, va, move)["ok"], true);
+  watch();
+  EXPECT_EQ(c.read_json()["op"], "update");
+  vc.apply(c.read()->data);
+  EXPECT_EQ(va.compact_frames, 4u);
+  EXPECT_EQ(va.exact_revision, 7u);
+  EXPECT_EQ(va.positions, vw.positions);
+  EXPECT_EQ(vc.positions, vw.positions);
+  // The epoch ended with that frame: no settle frame follows.
+  EXPECT_EQ(a.request({{"op", "list"}, {"id", "after"}})["id"], "after");
+}
+
+// A COMPACT client that falls behind is caught up with STATE + exact POSITIONS as any other.
+TEST(WsCompact, ASlowCompactClientIsCaughtUpExactly) {
+  TempDir dir;
+  SphereOptions sphere;
+  sphere.subdivisions = 5;  // 10242 vertices
+  const std::string path = dir.file("sphere.off");
+  write_mesh(make_sphere(sphere), path);
+  ServerProcess server({"--mesh", path, "--inner", "8", "--outer", "16", "--max-send-queue-bytes",
+                        "262144", "--max-lag-ms", "50"});
+  ASSERT_TRUE(server.wait_for_line("mesh sphere ready", 20s)) << server.log();
+  WsClient slow(server.port(), "/ws", 4096);
+  ASSERT_EQ(slow.request({{"op", "hello"}, {"compact", true}})["op"], "hello");
+  MeshView slow_view;
+  const json metadata = open_mesh(slow, slow_view, "sphere");
+  const std::uint32_t master = metadata["control_points"].back()["id"];
+  WsClient fast(server.port());
+  ASSERT_EQ(fast.request({{"op", "hello"}, {"compact", true}})["op"], "hello");
+  MeshView fast_view;
+  open_mesh(fast, fast_view, "sphere");
+  // A drag of the master point moves every vertex: a gesture of COMPACT frames.
+  constexpr int commands = 150;
+  for (int k = 1; k <= commands; ++k) {
+    const json reply = command(fast, fast_view,
+                               {{"op", "move"},
+                                {"points", {{{"id", master}, {"to", {0.001 * k, 0, 0.002 * k}}}}},
+                                {"gesture", "drag"}});
+    ASSERT_EQ(reply["ok"], true) << reply.dump();
+  }
+  EXPECT_GT(fast_view.compact_frames, 100u);
+  // The fast client's gesture settles; the slow one catches up.
+  const auto settled = fast.read(2s);
+  ASSERT_TRUE(settled && settled->binary);
+  fast_view.apply(settled->data);
+  const auto deadline = std::chrono::steady_clock::now() + 15s;
+  bool saw_state = false;
+  while ((slow_view.revision < static_cast<std::uint64_t>(commands) ||
+          slow_view.exact_revision < slow_view.revision) &&
+         std::chrono::steady_clock::now() < deadline) {
+    auto m = slow.read(5s);
+    ASSERT_TRUE(m.has_value()) << "the slow client stopped at revision " << slow_view.revision;
+    if (m->binary) {
+      slow_view.apply(m->data);
+    } else {
+      saw_state = saw_state || m->parsed()["op"] == "state";
+    }
+  }
+  EXPECT_TRUE(saw_state) << "the slow client should have been sent a coalesced STATE";
+  EXPECT_EQ(slow_view.exact_revision, static_cast<std::uint64_t>(commands));
+  EXPECT_EQ(slow_view.positions, fast_view.positions);
+  EXPECT_EQ(fast_view.positions, downloaded_positions(server.port(), "sphere"));
+}
+
 TEST(WsSlowClient, DoesNotStallAFastClientAndEndsWithTheServersState) {
   TempDir dir;
   SphereOptions sphere;
