@@ -31,3 +31,6 @@ add_executable(bench_inside bench_inside.cpp)
 target_link_libraries(bench_inside PRIVATE deformd::core TBB::tbb)
 target_compile_definitions(bench_inside PRIVATE DEFORMD_TESTDATA_DIR="${DEFORMD_TESTDATA_DIR}")
 add_dependencies(bench_inside deformd_testdata)
+
+add_executable(bench_frames bench_frames.cpp)
+target_link_libraries(bench_frames PRIVATE deformd::core deformd::protocol TBB::tbb)

@@ -139,18 +139,38 @@ std::optional<FrameProblem> MeshReplica::apply(const protocol::DecodedFrame& fra
       positions_ = frame.positions;
       revision_ = frame.revision;
       has_positions_ = true;
+      approximate_ = false;
       return std::nullopt;
     case protocol::FrameType::delta:
-      if (!has_positions_) return FrameProblem{"frame", "a DELTA before any POSITIONS"};
-      if (frame.base_revision != revision_) {
-        return FrameProblem{"gap", "DELTA " + std::to_string(frame.base_revision) + " -> " +
-                                       std::to_string(frame.revision) + " at revision " +
-                                       std::to_string(revision_)};
+    case protocol::FrameType::compact: {
+      const char* type = frame.type == protocol::FrameType::delta ? "DELTA" : "COMPACT";
+      if (!has_positions_)
+        return FrameProblem{"frame", std::string("a ") + type + " before any POSITIONS"};
+      if (frame.base_revision != exact_revision()) {
+        return FrameProblem{"gap", type + (" " + std::to_string(frame.base_revision)) + " -> " +
+                                       std::to_string(frame.revision) + " at exact revision " +
+                                       std::to_string(exact_revision())};
       }
       if (positions_.size() != 3 * std::size_t{frame.vertex_count}) {
-        return FrameProblem{"frame", "DELTA of a " + std::to_string(frame.vertex_count) +
+        return FrameProblem{"frame", type + (" of a " + std::to_string(frame.vertex_count)) +
                                          "-vertex mesh, the positions have " +
                                          std::to_string(positions_.size() / 3)};
+      }
+      if (frame.type == protocol::FrameType::compact) {
+        if (!approximate_) {
+          exact_ = positions_;
+          exact_revision_ = revision_;
+        }
+        if (!protocol::apply_compact(frame, exact_, positions_)) {
+          return FrameProblem{"frame", "a COMPACT frame whose positions are not finite"};
+        }
+        approximate_ = true;
+        revision_ = frame.revision;
+        return std::nullopt;
+      }
+      if (approximate_) {
+        positions_.swap(exact_);
+        approximate_ = false;
       }
       // decode_frame checked: ids ascending, each < vertex_count, 3 floats each.
       for (std::size_t k = 0; k < frame.indices.size(); ++k) {
@@ -159,6 +179,7 @@ std::optional<FrameProblem> MeshReplica::apply(const protocol::DecodedFrame& fra
       }
       revision_ = frame.revision;
       return std::nullopt;
+    }
   }
   return FrameProblem{"frame", "an unknown frame type"};
 }
@@ -241,7 +262,9 @@ void LoadClient::on_handshake(beast::error_code ec) {
   phase_ = Phase::opening;
   read_next();
   // Version 2 (PROTOCOL.md section 0): "type" on every message, "point" for control points.
-  send(json{{"op", "hello"}, {"version", 2}, {"id", "hello"}}.dump());
+  json hello{{"op", "hello"}, {"version", 2}, {"id", "hello"}};
+  if (config_.compact) hello["compact"] = true;
+  send(hello.dump());
   send(json{{"op", "open"}, {"mesh", config_.mesh}, {"id", "open"}}.dump());
 }
 
@@ -581,6 +604,7 @@ void LoadClient::fail(const std::string& kind, const std::string& message) {
 void LoadClient::publish() {
   unsettled_ = pending_.size() + awaiting_.size();
   revision_ = replica_.revision();
+  exact_ = replica_.exact();
 }
 
 }  // namespace deformd::load

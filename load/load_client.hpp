@@ -54,19 +54,26 @@ struct FrameProblem {
 };
 
 /// A client's copy of one mesh's positions: the last POSITIONS frame with every later DELTA
-/// applied in order (PROTOCOL.md 1.2).
+/// applied in order (PROTOCOL.md 1.2), and over them the newest COMPACT frame, if one came
+/// after them.
 class MeshReplica {
  public:
   explicit MeshReplica(std::string mesh) : mesh_(std::move(mesh)) {}
 
   /// Applies a decoded frame: POSITIONS replaces the positions (its revision not below the
-  /// replica's); DELTA needs base_revision == revision() and the replica's vertex count;
-  /// TRIANGLES changes nothing (its vertex count must match the positions' once there are
-  /// any). On a problem the replica stays as it was.
+  /// replica's); DELTA needs base_revision == exact_revision() and the replica's vertex count;
+  /// COMPACT the same, and shows its offsets from those exact positions; TRIANGLES changes
+  /// nothing (its vertex count must match the positions' once there are any). On a problem the
+  /// replica stays as it was.
   std::optional<FrameProblem> apply(const protocol::DecodedFrame& frame);
 
   bool has_positions() const { return has_positions_; }
+  /// The revision of the newest frame applied (a COMPACT one included).
   std::uint64_t revision() const { return revision_; }
+  /// The revision of the exact positions (of the last POSITIONS or DELTA).
+  std::uint64_t exact_revision() const { return approximate_ ? exact_revision_ : revision_; }
+  /// positions() are exact: no COMPACT frame since the last POSITIONS or DELTA.
+  bool exact() const { return !approximate_; }
   const std::vector<float>& positions() const { return positions_; }
   const std::string& mesh() const { return mesh_; }
 
@@ -75,6 +82,9 @@ class MeshReplica {
   std::vector<float> positions_;
   std::uint64_t revision_ = 0;
   bool has_positions_ = false;
+  bool approximate_ = false;  ///< positions_ came from a COMPACT frame over exact_
+  std::vector<float> exact_;  ///< while approximate_: the exact positions
+  std::uint64_t exact_revision_ = 0;
 };
 
 struct ClientConfig {
@@ -89,6 +99,8 @@ struct ClientConfig {
   /// at most every ack_interval_ms, and that long after the last frame at the latest.
   bool ack = false;
   double ack_interval_ms = default_ack_interval_ms;
+  /// Its hello asks for COMPACT frames during gestures (PROTOCOL.md 1.2).
+  bool compact = false;
   /// The largest message accepted: METADATA and STATE list every control point, POSITIONS is
   /// 12 bytes a vertex.
   std::size_t read_message_max = std::size_t{64} << 20;
@@ -160,6 +172,8 @@ class LoadClient : public std::enable_shared_from_this<LoadClient> {
   std::size_t unsettled() const { return unsettled_.load(); }
   /// The replica's revision.
   std::uint64_t revision() const { return revision_.load(); }
+  /// The replica's positions are exact (no COMPACT frame waits for its settling frame).
+  bool exact() const { return exact_.load(); }
   bool closed() const { return closed_.load(); }
 
  private:
@@ -225,6 +239,7 @@ class LoadClient : public std::enable_shared_from_this<LoadClient> {
   std::atomic<bool> sending_done_{false};
   std::atomic<std::size_t> unsettled_{0};
   std::atomic<std::uint64_t> revision_{0};
+  std::atomic<bool> exact_{true};
   std::atomic<bool> closed_{false};
 };
 

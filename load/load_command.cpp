@@ -232,6 +232,7 @@ ClientConfig client_config(const LoadOptions& o, const std::vector<MeshInfo>& me
   config.token = o.token;
   config.rate_hz = o.rate_hz;
   config.ack = o.ack;
+  config.compact = o.compact;
   config.read_message_max =
       (std::size_t{4} << 20) + 16 * mesh.vertices + 1024 * mesh.control_points;
   return config;
@@ -319,6 +320,10 @@ Clock::time_point settle(const Clients& clients, const std::vector<MeshInfo>& me
         oldest = std::min(oldest, c->revision());
       }
       if (oldest != std::numeric_limits<std::uint64_t>::max() && oldest < newest) return false;
+    }
+    // COMPACT frames settle with the exact positions shortly after the last one.
+    for (const auto& c : clients) {
+      if (c->phase() != LoadClient::Phase::failed && !c->exact()) return false;
     }
     return true;
   });

@@ -265,6 +265,8 @@ std::string load_usage() {
          " ms): the server's lag bound then counts what waits in\n"
          "                      their buffers too (default: no acks; the bound sees the\n"
          "                      server's queue)\n"
+         "  --compact           clients ask for COMPACT frames during gestures (hello's\n"
+         "                      \"compact\"): quantised offsets, settled by exact frames\n"
          "\n"
          "After the duration the clients stop sending and the tool waits at most " +
          number_text(drain_timeout_seconds) +
@@ -277,7 +279,7 @@ std::string load_usage() {
 }
 
 LoadOptions parse_load_options(std::span<const std::string_view> args, std::string_view env_token) {
-  const app::ArgumentSpec spec{{"--json", "--allow-remote", "--ack"},
+  const app::ArgumentSpec spec{{"--json", "--allow-remote", "--ack", "--compact"},
                                {"--url", "--mesh", "--upload", "--clients", "--duration", "--rate",
                                 "--mode", "--watchers", "--meshes", "--token"}};
   const app::Arguments parsed = app::parse_arguments(args, spec);
@@ -293,6 +295,7 @@ LoadOptions parse_load_options(std::span<const std::string_view> args, std::stri
   o.url = parse_server_url(required("--url"));
   o.allow_remote = parsed.has("--allow-remote");
   o.ack = parsed.has("--ack");
+  o.compact = parsed.has("--compact");
   if (!o.allow_remote && !is_loopback_host(o.url.host)) {
     throw UsageError("--url: " + o.url.host +
                      " is not a loopback address (127.0.0.0/8, ::1, localhost); give "

@@ -63,6 +63,7 @@ struct LoadOptions {
   std::string token;                        ///< --token or DEFORMD_TOKEN: empty for none
   bool allow_remote = false;                ///< --allow-remote: a host beyond loopback
   bool ack = false;                         ///< --ack: clients acknowledge the frames they apply
+  bool compact = false;                     ///< --compact: clients ask for COMPACT frames
 };
 
 /// Usage text of `deformd load` (`deformd help load`).

@@ -4,6 +4,7 @@
 #include <bit>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <stdexcept>
 
 #include <meshoptimizer.h>
@@ -84,7 +85,8 @@ bool all_finite(const std::vector<float>& values) {
 
 Result<DecodedFrame> decode_compact(DecodedFrame frame, std::uint32_t count,
                                     std::string_view arrays) {
-  if (arrays.size() < compact_fixed_bytes) return bad_frame("compact frame shorter than its fields");
+  if (arrays.size() < compact_fixed_bytes)
+    return bad_frame("compact frame shorter than its fields");
   CompactOffsets& c = frame.compact;
   c.first = get<std::uint32_t>(arrays, 0);
   frame.chunk_vertices = get<std::uint32_t>(arrays, 4);
@@ -198,8 +200,7 @@ std::string encode_delta_frame(std::string_view mesh, std::uint64_t revision,
 
 std::optional<CompactOffsets> quantize_offsets(std::span<const float> base,
                                                std::span<const float> positions,
-                                               std::uint32_t first, std::uint32_t count,
-                                               int bits) {
+                                               std::uint32_t first, std::uint32_t count, int bits) {
   if (bits < 2 || bits > 16) throw std::invalid_argument("quantize_offsets: bits not in 2..16");
   if (base.size() != positions.size() || base.size() % 3 != 0 ||
       std::uint64_t{first} + count > base.size() / 3) {
@@ -208,27 +209,35 @@ std::optional<CompactOffsets> quantize_offsets(std::span<const float> base,
   const float q_max = static_cast<float>((1 << (bits - 1)) - 1);
   const float* b = base.data() + 3 * std::size_t{first};
   const float* p = positions.data() + 3 * std::size_t{first};
+  // Pass 1: the largest |offset| of each axis; any offset NaN or infinite: nullopt.
   float largest[3] = {0, 0, 0};
-  for (std::size_t i = 0; i < 3 * std::size_t{count}; ++i) {
-    const float d = std::fabs(p[i] - b[i]);
-    if (!std::isfinite(d)) return std::nullopt;
-    largest[i % 3] = std::max(largest[i % 3], d);
+  bool finite = true;
+  for (std::size_t k = 0; k < count; ++k) {
+    for (std::size_t a = 0; a < 3; ++a) {
+      const float d = std::fabs(p[3 * k + a] - b[3 * k + a]);
+      finite &= d <= std::numeric_limits<float>::max();
+      largest[a] = d > largest[a] ? d : largest[a];
+    }
   }
+  if (!finite) return std::nullopt;
   CompactOffsets out;
   out.first = first;
   float inverse[3];
-  for (int a = 0; a < 3; ++a) {
+  for (std::size_t a = 0; a < 3; ++a) {
     out.step[a] = largest[a] / q_max;
     if (!std::isfinite(out.step[a])) return std::nullopt;
     inverse[a] = out.step[a] > 0 ? 1.0f / out.step[a] : 0.0f;
   }
-  out.q.assign(4 * std::size_t{count}, 0);
+  // Pass 2: q = offset / step rounded to nearest (half away from zero), within +-q_max.
+  out.q.resize(4 * std::size_t{count});
+  std::int16_t* q = out.q.data();
   for (std::size_t k = 0; k < count; ++k) {
-    for (int a = 0; a < 3; ++a) {
-      const float scaled = (p[3 * k + a] - b[3 * k + a]) * inverse[a];
-      out.q[4 * k + a] = static_cast<std::int16_t>(
-          std::clamp(std::nearbyint(scaled), -q_max, q_max));
+    for (std::size_t a = 0; a < 3; ++a) {
+      const float scaled =
+          std::min(std::max((p[3 * k + a] - b[3 * k + a]) * inverse[a], -q_max), q_max);
+      q[4 * k + a] = static_cast<std::int16_t>(scaled + std::copysign(0.5f, scaled));
     }
+    q[4 * k + 3] = 0;
   }
   return out;
 }
@@ -248,8 +257,8 @@ std::string encode_compact_frame(std::string_view mesh, std::uint64_t revision,
     }
   }
   for (std::size_t k = 0; k < count; ++k) {
-    if (offsets.q[4 * k + 3] != 0 || offsets.q[4 * k] == -32768 ||
-        offsets.q[4 * k + 1] == -32768 || offsets.q[4 * k + 2] == -32768) {
+    if (offsets.q[4 * k + 3] != 0 || offsets.q[4 * k] == -32768 || offsets.q[4 * k + 1] == -32768 ||
+        offsets.q[4 * k + 2] == -32768) {
       throw std::invalid_argument("encode_compact_frame: q out of range or padding not zero");
     }
   }
@@ -291,15 +300,29 @@ bool apply_compact(const DecodedFrame& frame, std::span<const float> base, std::
       std::uint64_t{c.first} + count > frame.vertex_count) {
     return false;
   }
+  // Finite everywhere when the largest |base| + |q| step of each axis is: |q| <= 32767.
   const float* b = base.data() + 3 * std::size_t{c.first};
-  for (std::size_t i = 0; i < 3 * count; ++i) {
-    const float v = b[i] + static_cast<float>(c.q[4 * (i / 3) + i % 3]) * c.step[i % 3];
-    if (!std::isfinite(v)) return false;
+  float largest[3] = {0, 0, 0};
+  bool finite = true;
+  for (std::size_t k = 0; k < count; ++k) {
+    for (std::size_t a = 0; a < 3; ++a) {
+      const float v = std::fabs(b[3 * k + a]);
+      finite &= v <= std::numeric_limits<float>::max();
+      largest[a] = std::max(largest[a], v);
+    }
   }
+  for (std::size_t a = 0; a < 3; ++a) {
+    finite &= static_cast<double>(largest[a]) + 32767.0 * c.step[a] <=
+              static_cast<double>(std::numeric_limits<float>::max());
+  }
+  if (!finite) return false;
   if (out.data() != base.data()) std::copy(base.begin(), base.end(), out.begin());
   float* o = out.data() + 3 * std::size_t{c.first};
-  for (std::size_t i = 0; i < 3 * count; ++i) {
-    o[i] += static_cast<float>(c.q[4 * (i / 3) + i % 3]) * c.step[i % 3];
+  const std::int16_t* q = c.q.data();
+  for (std::size_t k = 0; k < count; ++k) {
+    o[3 * k] += static_cast<float>(q[4 * k]) * c.step[0];
+    o[3 * k + 1] += static_cast<float>(q[4 * k + 1]) * c.step[1];
+    o[3 * k + 2] += static_cast<float>(q[4 * k + 2]) * c.step[2];
   }
   return true;
 }

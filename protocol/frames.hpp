@@ -69,9 +69,9 @@ struct CompactOffsets {
 /// Quantises positions - base over [first, first + count) (both arrays 3*V floats, first +
 /// count <= V, checked: std::invalid_argument; bits outside 2..16 too). Each axis' step is its
 /// largest |offset| / (2^(bits-1) - 1) (0 when nothing moves on it), each q the offset / step
-/// rounded to nearest, so every decoded coordinate is within step / 2 of the position (up to
-/// float rounding of base + q * step) and an unmoved vertex decodes to its base exactly.
-/// nullopt when an offset or step is not finite (positions near float's range): send the
+/// rounded to nearest (halves away from zero), so every decoded coordinate is within step / 2 of
+/// the position (up to float rounding of base + q * step) and an unmoved vertex decodes to its base
+/// exactly. nullopt when an offset or step is not finite (positions near float's range): send the
 /// exact frame instead.
 std::optional<CompactOffsets> quantize_offsets(std::span<const float> base,
                                                std::span<const float> positions,
@@ -106,8 +106,9 @@ struct DecodedFrame {
 
 /// out = base, with every vertex of a COMPACT frame's range at base + q * step (each product
 /// and sum in float). base and out: 3*V floats for the frame's V (may be the same array).
-/// Returns false, out untouched, when a sizes differs or a result is not finite (a frame for
-/// another base: PROTOCOL.md 1.2).
+/// Returns false, out untouched, when a size differs or a result could leave float's range
+/// (the largest |base| of an axis in the range plus 32767 of its steps is beyond it: a frame
+/// for another base, PROTOCOL.md 1.2).
 bool apply_compact(const DecodedFrame& frame, std::span<const float> base, std::span<float> out);
 
 /// Decodes one frame. Safe for any input: every size is checked before it is read or

@@ -38,7 +38,8 @@ Result<SessionRequest> parse_session_request(const json& message) {
   }
   const std::string op = message.at("op").get<std::string>();
   if (op == "hello") {
-    if (auto error = check_fields(message, "", {"op", "id", "version", "name", "presence", "compact"}))
+    if (auto error =
+            check_fields(message, "", {"op", "id", "version", "name", "presence", "compact"}))
       return *error;
     std::optional<std::string> name;
     if (const auto n = message.find("name"); n != message.end()) {

@@ -940,8 +940,8 @@ MeshEntry::Deliveries MeshEntry::batch_deliveries(const std::vector<Queued>& ite
   const bool delta = !all_changed && protocol::delta_is_smaller(changed, vertex_count);
   EpochFrame epoch = epoch_frame(subs, batch);
   const auto member = [&](const std::shared_ptr<WsSession>& s) {
-    return epoch.frame && std::find(epoch.members.begin(), epoch.members.end(),
-                                    s->session_id()) != epoch.members.end();
+    return epoch.frame && std::find(epoch.members.begin(), epoch.members.end(), s->session_id()) !=
+                              epoch.members.end();
   };
   // The batch's own frame, for everyone the epoch's frame is not for.
   const bool others_need_frame =
@@ -1013,18 +1013,16 @@ MeshEntry::EpochFrame MeshEntry::epoch_frame(const std::vector<std::shared_ptr<W
   }
   if (epoch_) {
     CompactEpoch& e = *epoch_;
-    if (changed_.all()) {
-      e.changed.add_all();
-    } else {
-      e.changed.add(changed_.sorted());
+    if (changed_.size() > 0) {
+      const std::vector<std::uint32_t>& ids = changed_.sorted();
+      e.first = std::min(e.first, ids.front());
+      e.last = std::max(e.last, ids.back());
     }
     out.base_revision = e.base_revision;
     out.members = e.members;
     std::optional<protocol::CompactOffsets> offsets;
-    if (batch.gesture == e.gesture && e.changed.size() > 0) {
-      const std::vector<std::uint32_t>& ids = e.changed.sorted();
-      offsets = protocol::quantize_offsets(e.base, positions, ids.front(),
-                                           ids.back() - ids.front() + 1);
+    if (batch.gesture == e.gesture && e.first <= e.last) {
+      offsets = protocol::quantize_offsets(e.base, positions, e.first, e.last - e.first + 1);
     }
     if (offsets) {
       out.frame = shared_bytes(
@@ -1035,13 +1033,7 @@ MeshEntry::EpochFrame MeshEntry::epoch_frame(const std::vector<std::shared_ptr<W
       return out;
     }
     // The gesture ends here (or cannot be carried): everything since the base, exactly.
-    const std::size_t changed = e.changed.size();
-    if (!e.changed.all() && protocol::delta_is_smaller(changed, vertex_count)) {
-      out.frame = shared_bytes(protocol::encode_delta_frame(id_, revision, e.base_revision,
-                                                            positions, e.changed.sorted()));
-    } else {
-      out.frame = shared_bytes(protocol::encode_positions_frame(id_, revision, positions));
-    }
+    out.frame = exact_since_base(e);
     end_epoch();
   }
   // A new epoch from this revision: every subscriber is (or, for the old members, will be) at
@@ -1057,9 +1049,25 @@ MeshEntry::EpochFrame MeshEntry::epoch_frame(const std::vector<std::shared_ptr<W
   e.gesture = *batch.gesture;
   e.base_revision = e.revision = revision;
   e.base = positions;
-  e.changed.reset(vertex_count);
   epoch_ = std::move(e);
   return out;
+}
+
+SharedText MeshEntry::exact_since_base(const CompactEpoch& epoch) const {
+  const std::vector<float>& positions = editor_->positions();
+  const std::size_t vertex_count = positions.size() / 3;
+  std::vector<std::uint32_t> ids;
+  for (std::size_t i = epoch.first; i <= epoch.last && i < vertex_count; ++i) {
+    if (std::memcmp(&positions[3 * i], &epoch.base[3 * i], 3 * sizeof(float)) != 0) {
+      ids.push_back(static_cast<std::uint32_t>(i));
+    }
+  }
+  const std::uint64_t revision = editor_->revision();
+  if (protocol::delta_is_smaller(ids.size(), vertex_count)) {
+    return shared_bytes(
+        protocol::encode_delta_frame(id_, revision, epoch.base_revision, positions, ids));
+  }
+  return shared_bytes(protocol::encode_positions_frame(id_, revision, positions));
 }
 
 void MeshEntry::end_epoch() {
@@ -1077,15 +1085,7 @@ void MeshEntry::settle_epoch_later() {
     CompactEpoch& e = *self->epoch_;
     // A batch applied since (its commit still queued) ends or goes on with the epoch itself.
     if (e.revision != self->editor_->revision()) return;
-    const std::vector<float>& positions = self->editor_->positions();
-    const std::size_t vertex_count = positions.size() / 3;
-    SharedText frame;
-    if (!e.changed.all() && protocol::delta_is_smaller(e.changed.size(), vertex_count)) {
-      frame = shared_bytes(protocol::encode_delta_frame(self->id_, e.revision, e.base_revision,
-                                                        positions, e.changed.sorted()));
-    } else {
-      frame = shared_bytes(protocol::encode_positions_frame(self->id_, e.revision, positions));
-    }
+    const SharedText frame = self->exact_since_base(e);
     Deliveries out;
     for (auto& s : self->subscribers()) {
       if (std::find(e.members.begin(), e.members.end(), s->session_id()) == e.members.end()) {

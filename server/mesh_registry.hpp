@@ -245,8 +245,9 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   struct CompactEpoch {
     std::string gesture;
     std::uint64_t base_revision = 0;
-    std::vector<float> base;           ///< the positions at base_revision (charged to meshes)
-    IdSet changed;                     ///< the vertices changed since base_revision
+    std::vector<float> base;  ///< the positions at base_revision (charged to meshes)
+    /// The vertices changed since base_revision lie in [first, last] (empty: first > last).
+    std::uint32_t first = UINT32_MAX, last = 0;
     std::vector<std::string> members;  ///< session ids
     std::uint64_t revision = 0;        ///< of its newest COMPACT frame
   };
@@ -284,6 +285,9 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   };
   EpochFrame epoch_frame(const std::vector<std::shared_ptr<WsSession>>& subs,
                          const BatchApplied& batch);
+  /// The exact frame of everything the epoch's gesture changed, for its members: a DELTA from
+  /// its base of the vertices that differ from it (bitwise), or POSITIONS when that is smaller.
+  SharedText exact_since_base(const CompactEpoch& epoch) const;
   /// Ends the epoch (its base given back to the budget).
   void end_epoch();
   /// Sends the epoch's members the exact frame of everything since its base, once no batch

@@ -55,7 +55,8 @@ const ServerOptionSpec table[] = {
      DEFORMD_FIELD(max_socket_unsent_bytes)},
     {"--compact-from-vertices", "N",
      "a gesture's steps go to connections that asked as\nCOMPACT frames once one moves N vertices "
-     "(0: never)", Kind::count, 0, 1e9, false, "", DEFORMD_FIELD(compact_from_vertices)},
+     "(0: never)",
+     Kind::count, 0, 1e9, false, "", DEFORMD_FIELD(compact_from_vertices)},
     {"--max-message-bytes", "N", "WebSocket text message", Kind::count, 256, big, false,
      "max_message_bytes", DEFORMD_FIELD(max_message_bytes)},
     {"--max-upload-bytes", "N", "HTTP body", Kind::count, 256, big, false, "max_upload_bytes",
@@ -100,7 +101,8 @@ const ServerOptionSpec table[] = {
      true, "", DEFORMD_FIELD(snapshot_seconds)},
     {"--lease-seconds", "S",
      "with --store-url: a mesh's lease not renewed for S\nseconds may be taken by another "
-     "instance", Kind::number, 0.2, 3600, true, "", DEFORMD_FIELD(lease_seconds)},
+     "instance",
+     Kind::number, 0.2, 3600, true, "", DEFORMD_FIELD(lease_seconds)},
 };
 #undef DEFORMD_FIELD
 

@@ -73,14 +73,14 @@ struct ServerOptions {
   std::string tls_key;   ///< --tls-key: PEM private key
 
   // Durability (PROTOCOL.md 6).
-  std::string data_dir = "deformd-data";   ///< --data-dir: meshes, logs, snapshots, caches
-  bool ephemeral = false;                  ///< --ephemeral: memory only, nothing stored
-  bool data_dir_given = false;             ///< --data-dir was on the command line
+  std::string data_dir = "deformd-data";  ///< --data-dir: meshes, logs, snapshots, caches
+  bool ephemeral = false;                 ///< --ephemeral: memory only, nothing stored
+  bool data_dir_given = false;            ///< --data-dir was on the command line
   /// --store-url: the shared store (PostgreSQL, pg_store.hpp) instead of the data directory;
   /// the instance is then one of a cluster (docs/SCALING.md).
   std::string store_url;
-  std::string instance_name;  ///< --instance-name (default: HOST-PID)
-  double lease_seconds = 10;  ///< --lease-seconds: a mesh's lease in the shared store
+  std::string instance_name;               ///< --instance-name (default: HOST-PID)
+  double lease_seconds = 10;               ///< --lease-seconds: a mesh's lease in the shared store
   std::size_t max_history_entries = 1000;  ///< undo entries per mesh
   std::size_t max_history_bytes = std::size_t{64} << 20;       ///< undo + redo bytes per mesh
   std::size_t max_history_total_bytes = std::size_t{1} << 30;  ///< of all meshes together

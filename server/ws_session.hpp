@@ -154,11 +154,11 @@ class WsSessionOn : public WsSession {
   bool writing_ = false;
 
   std::shared_ptr<MeshEntry> open_mesh_;
-  bool have_positions_ = false;      // the client has the open mesh's positions
+  bool have_positions_ = false;  // the client has the open mesh's positions
   // Revision of the exact positions the queue brings it to: a COMPACT frame's base must be it.
   std::uint64_t sent_revision_ = 0;
   std::uint64_t frame_revision_ = 0;  // of its newest position frame, COMPACT ones included
-  bool need_full_state_ = false;     // position frames were dropped
+  bool need_full_state_ = false;      // position frames were dropped
   bool full_state_requested_ = false;
   // Acknowledgements (PROTOCOL.md 1.2): from the first `ack` on, the frames sent and not yet
   // acknowledged count toward the lag bound, wherever they wait (the client's buffers too).

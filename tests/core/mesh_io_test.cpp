@@ -285,8 +285,11 @@ TEST(MeshIo, ObjWritesTheVertexNormalsAndFacesThatNameThem) {
   std::size_t k = 0;
   while (std::getline(again, line)) {
     if (line.rfind("vn ", 0) != 0) continue;
-    if (k == 2) EXPECT_EQ(line, "vn 0 0 0");
-    if (k != 2) EXPECT_NE(line, "vn 0 0 0") << k;
+    if (k == 2) {
+      EXPECT_EQ(line, "vn 0 0 0");
+    } else {
+      EXPECT_NE(line, "vn 0 0 0") << k;
+    }
     ++k;
   }
   EXPECT_EQ(k, mesh.vertex_count());

@@ -85,6 +85,44 @@ describe('protocol client in Node', { timeout: 60_000 }, () => {
     assert.ok(a.latencyMs() > 0);
   });
 
+  test('COMPACT frames: a twist scrub shows within half a step, then settles on the server\'s positions', async () => {
+    // Every gesture step of the pillar goes out COMPACT (--compact-from-vertices 1): the server's
+    // meshoptimizer encoder, this client's decoder.
+    const own = await startServer({ args: ['--ephemeral', '--compact-from-vertices', '1'] });
+    const url = `${own.url.replace('http', 'ws')}/ws`;
+    const compact = new DeformdClient({ url, mesh: MESH });
+    const exact = new DeformdClient({ url, mesh: MESH, compact: false });
+    try {
+      await Promise.all([compact.connect(), exact.connect()]);
+      const kinds = [];
+      compact.addEventListener('positions', () => kinds.push(compact.mesh.exact ? 'compact' : 'exact'));
+      let reply;
+      for (const angle of [0.2, 0.4, 0.6, 0.8]) {
+        reply = await compact.twist([0, 0, 0.5], [0, 0, 3.5], angle, { gesture: 'scrub' });
+      }
+      const waitFor = async (condition) => {
+        const deadline = Date.now() + 5000;
+        while (!condition() && Date.now() < deadline) await new Promise((resolve) => setTimeout(resolve, 10));
+        assert.ok(condition());
+      };
+      await waitFor(() => compact.mesh.revision === reply.revision && exact.mesh.revision === reply.revision);
+      assert.ok(compact.mesh.exact, 'the last step is shown approximately');
+      assert.ok(exact.mesh.exact == null, 'a client that did not ask gets exact frames');
+      const error = maxDifference(compact.mesh.positions, exact.mesh.positions);
+      assert.ok(error > 0 && error < 1e-3, `COMPACT within half a step of the positions (${error})`);
+      // The gesture settles: exact, bit for bit.
+      await waitFor(() => !compact.mesh.exact);
+      assert.deepEqual(kinds, ['exact', 'compact', 'compact', 'compact', 'exact']);
+      const served = await serverPositions(own, MESH);
+      assert.equal(maxDifference(compact.mesh.positions, served), 0);
+      assert.equal(maxDifference(exact.mesh.positions, served), 0);
+    } finally {
+      compact.close();
+      exact.close();
+      await own.stop();
+    }
+  });
+
   test('the GLB download reads in three.js GLTFLoader with the PLY\'s positions', async () => {
     await waitForMeshReady(server, MESH);
     const response = await fetch(`${server.url}/api/meshes/${MESH}/mesh?format=glb`);

@@ -109,9 +109,8 @@ void expect_invariants(const DecodedFrame& f) {
         for (int a = 0; a < 3; ++a) EXPECT_NE(f.compact.q[4 * k + a], -32768);
       }
       // What it decodes to can be encoded again and gives the same offsets.
-      const auto again = decode_frame(encode_compact_frame(f.mesh, f.revision, f.base_revision,
-                                                           f.vertex_count, f.compact,
-                                                           f.chunk_vertices));
+      const auto again = decode_frame(encode_compact_frame(
+          f.mesh, f.revision, f.base_revision, f.vertex_count, f.compact, f.chunk_vertices));
       EXPECT_TRUE(again.ok());
       if (again.ok()) {
         EXPECT_EQ(again.value().compact.q, f.compact.q);
@@ -365,14 +364,14 @@ TEST(Frames, CompactRejectsSpecificLies) {
     std::memcpy(f.data() + offset, &value, 4);
     return f;
   };
-  EXPECT_FALSE(decode_frame(with(at, 21)).ok());                 // first + N > V
-  EXPECT_FALSE(decode_frame(with(at + 4, 0)).ok());              // chunk size 0
+  EXPECT_FALSE(decode_frame(with(at, 21)).ok());                  // first + N > V
+  EXPECT_FALSE(decode_frame(with(at + 4, 0)).ok());               // chunk size 0
   EXPECT_FALSE(decode_frame(with(at + 4, (1u << 20) + 1)).ok());  // chunk size too big
-  EXPECT_FALSE(decode_frame(with(at + 4, 32)).ok());             // other chunk count
+  EXPECT_FALSE(decode_frame(with(at + 4, 32)).ok());              // other chunk count
   EXPECT_FALSE(decode_frame(with_float(at + 8, -1.0f)).ok());     // negative step
   EXPECT_FALSE(decode_frame(with_float(at + 12, std::numeric_limits<float>::infinity())).ok());
-  EXPECT_FALSE(decode_frame(with(at + 20, 1)).ok());             // chunk shorter than 16/8
-  EXPECT_FALSE(decode_frame(with(at + 20, 0xfffffff0u)).ok());   // chunk past the frame
+  EXPECT_FALSE(decode_frame(with(at + 20, 1)).ok());                   // chunk shorter than 16/8
+  EXPECT_FALSE(decode_frame(with(at + 20, 0xfffffff0u)).ok());         // chunk past the frame
   EXPECT_FALSE(decode_frame(with(frame_header_size(1) - 4, 0)).ok());  // N = 0
   const std::size_t rev = 12 + 4;
   EXPECT_FALSE(decode_frame(with(rev + 8, 5)).ok());  // base_revision = revision

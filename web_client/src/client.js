@@ -10,10 +10,15 @@
 // Node 22's global one). The page uses it; other tools may import it.
 
 import { EditJournal } from './edit_journal.js';
-import { decodeFrame, FRAME_DELTA, FRAME_POSITIONS, FRAME_TRIANGLES } from './frames.js';
+import {
+  applyCompact, compactFramesReady, decodeFrame, FRAME_COMPACT, FRAME_DELTA, FRAME_POSITIONS, FRAME_TRIANGLES,
+} from './frames.js';
 import { redactToken, webSocketProtocols } from './token.js';
 
-export { decodeFrame, FrameError, FRAME_DELTA, FRAME_POSITIONS, FRAME_TRIANGLES } from './frames.js';
+export {
+  applyCompact, compactFramesReady, decodeFrame, FrameError, FRAME_COMPACT, FRAME_DELTA, FRAME_POSITIONS,
+  FRAME_TRIANGLES,
+} from './frames.js';
 
 export const PROTOCOL_VERSION = 2;
 
@@ -79,10 +84,14 @@ export class DeformdClient extends EventTarget {
    * @param {string|null} [options.name] a name the others see in their presence lists (1 to
    *   64 bytes, no control characters); `setName()` changes it
    * @param {boolean} [options.presence=false] ask for presence pushes (the `presence` event)
+   * @param {boolean} [options.compact=true] ask for COMPACT frames during gestures (PROTOCOL.md
+   *   1.2: quantised offsets while a big drag or twist goes on, exact positions once it
+   *   settles), when this runtime can decode them (compactFramesReady)
    * @param {number} [options.minRetryMs=200] @param {number} [options.maxRetryMs=5000]
    */
   constructor({ url, mesh, WebSocket: WebSocketImpl = globalThis.WebSocket, token = null, reconnect = true,
-    resendUnacknowledged = true, name = null, presence = false, minRetryMs = 200, maxRetryMs = 5000 } = {}) {
+    resendUnacknowledged = true, name = null, presence = false, compact = true, minRetryMs = 200,
+    maxRetryMs = 5000 } = {}) {
     super();
     if (!url) throw new TypeError('DeformdClient: options.url is required');
     if (!mesh) throw new TypeError('DeformdClient: options.mesh is required');
@@ -97,6 +106,7 @@ export class DeformdClient extends EventTarget {
     this.maxRetryMs = maxRetryMs;
     this.name = name || null;
     this.wantsPresence = presence;
+    this.wantsCompact = compact;
     /** Who has the mesh open (the last presence push): [{session, name, role}], [] before. */
     this.presence = [];
 
@@ -320,9 +330,11 @@ export class DeformdClient extends EventTarget {
     this.status = 'open';
     this.opening_ = true;
     try {
+      const compact = this.wantsCompact && await compactFramesReady;
       const hello = await this.request({
         op: 'hello', version: PROTOCOL_VERSION,
         ...(this.name ? { name: this.name } : {}), ...(this.wantsPresence ? { presence: true } : {}),
+        ...(compact ? { compact: true } : {}),
       });
       this.session = hello.session ?? null;
       this.protocolVersion = hello.version ?? null;
@@ -520,18 +532,38 @@ export class DeformdClient extends EventTarget {
       if (!mesh.positions) mesh.positions = new Float32Array(3 * mesh.vertexCount);
       mesh.positions.set(frame.positions);
       mesh.revision = frame.revision;
+      mesh.exact = null;
       this.frameApplied_(frame.revision, null);
       return;
     }
-    if (frame.type === FRAME_DELTA) {
-      if (!mesh.positions || frame.baseRevision !== mesh.revision) {
-        // PROTOCOL.md 1.2: a gap is a bug. Get a clean state by opening again.
-        this.emit_('protocolerror', { error: new Error(`DELTA from revision ${frame.baseRevision} while at ${mesh.revision}: reopening`) });
-        this.request({ op: 'open', mesh: this.meshId }).catch(() => {});
+    // The exact positions: after a COMPACT frame they are kept apart from the shown ones
+    // (PROTOCOL.md 1.2), and DELTA and COMPACT frames apply to them.
+    const exactRevision = mesh.exact ? mesh.exactRevision : mesh.revision;
+    if (!mesh.positions || frame.baseRevision !== exactRevision) {
+      // PROTOCOL.md 1.2: a gap is a bug. Get a clean state by opening again.
+      this.emit_('protocolerror', { error: new Error(`frame from revision ${frame.baseRevision} while at ${exactRevision}: reopening`) });
+      this.request({ op: 'open', mesh: this.meshId }).catch(() => {});
+      return;
+    }
+    if (frame.type === FRAME_COMPACT) {
+      if (!mesh.exact) {
+        mesh.exact = mesh.positions.slice();
+        mesh.exactRevision = mesh.revision;
+      }
+      if (!applyCompact(frame, mesh.exact, mesh.positions)) {
+        this.emit_('protocolerror', { error: new Error('COMPACT frame beyond the float range') });
         return;
       }
+      mesh.revision = frame.revision;
+      // The shown positions differ from the exact ones in the frame's range only.
+      const count = frame.q.length / 4;
+      const ids = 2 * count < mesh.vertexCount ? rangeIds(frame.first, count) : null;
+      this.frameApplied_(frame.revision, ids);
+      return;
+    }
+    if (frame.type === FRAME_DELTA) {
       const { ids, positions } = frame;
-      const target = mesh.positions;
+      const target = mesh.exact ?? mesh.positions;
       for (let k = 0; k < ids.length; ++k) {
         const i = 3 * ids[k];
         target[i] = positions[3 * k];
@@ -539,6 +571,13 @@ export class DeformdClient extends EventTarget {
         target[i + 2] = positions[3 * k + 2];
       }
       mesh.revision = frame.revision;
+      if (mesh.exact) {
+        // The gesture settled: what was shown approximately is exact again everywhere.
+        mesh.positions.set(mesh.exact);
+        mesh.exact = null;
+        this.frameApplied_(frame.revision, null);
+        return;
+      }
       this.frameApplied_(frame.revision, ids);
     }
   }
@@ -664,6 +703,12 @@ function withGesture(message, gesture) {
 
 function plural(count, noun) {
   return `${count} ${noun}${count === 1 ? '' : 's'}`;
+}
+
+function rangeIds(first, count) {
+  const ids = new Uint32Array(count);
+  for (let k = 0; k < count; ++k) ids[k] = first + k;
+  return ids;
 }
 
 function equalArrays(a, b) {

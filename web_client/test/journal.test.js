@@ -248,7 +248,8 @@ test('the client says hello version 2 and names control points `point`; every re
   const client = connectedClient(server);
   await client.connect();
   assert.equal(client.protocolVersion, 2);
-  assert.deepEqual(server.requests[0], { op: 'hello', version: 2, id: server.requests[0].id });
+  // COMPACT frames are asked for by default where they can be decoded (Node has WebAssembly).
+  assert.deepEqual(server.requests[0], { op: 'hello', version: 2, compact: true, id: server.requests[0].id });
   const moved = await client.move([{ point: 0, to: [1, 2, 3] }, { id: 0, by: [0, 0, 1] }], { gesture: 'drag-1' });
   const [rotated, scaled] = await Promise.all([client.rotate(0, [0, 1, 0], 0.5), client.scale(0, [1, 2, 1])]);
   await client.twist([0, 0, 0], [0, 0, 1], 0.25, { gesture: 'twist-1' });

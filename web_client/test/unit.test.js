@@ -1,10 +1,15 @@
-// Unit tests of the web client's pure parts: frame decoding (against PROTOCOL.md's example),
+// Unit tests of the web client's pure parts: frame decoding (against PROTOCOL.md's example;
+// COMPACT frames coded by meshoptimizer's own encoder, both codec versions),
 // local normal updates, buffer update runs, access tokens (the URL fragment, storage, how they
 // travel). Run: node --test web_client/test/
 
 import assert from 'node:assert/strict';
 import { test } from 'node:test';
-import { decodeFrame, FrameError, FRAME_DELTA, FRAME_POSITIONS, FRAME_TRIANGLES } from '../src/frames.js';
+import { MeshoptEncoder } from 'meshoptimizer/encoder';
+import {
+  applyCompact, compactFramesReady, decodeFrame, FrameError, FRAME_COMPACT, FRAME_DELTA, FRAME_POSITIONS,
+  FRAME_TRIANGLES,
+} from '../src/frames.js';
 import { VertexNormals, vertexRuns } from '../src/normals.js';
 import {
   authorizationHeaders, isValidToken, redactToken, takeTokenFromHash, takeTokenFromUrl, TOKEN_STORAGE_KEY,
@@ -82,6 +87,108 @@ test('rejects malformed frames', () => {
   for (const frame of [...broken, flagged, wrongMagic, wrongVersion]) {
     assert.throws(() => decodeFrame(frame), FrameError);
   }
+});
+
+/**
+ * A COMPACT frame as PROTOCOL.md section 2 lays it out: the int16 offsets q (4 a vertex) of the
+ * vertices first .. first + q.length / 4 - 1, chunks of `chunk` vertices coded by meshoptimizer
+ * (codec `version` 0, as the server writes, or 1).
+ */
+function encodeCompact({ mesh, revision, baseRevision, vertexCount, first, step, q, chunk, version = 0 }) {
+  const count = q.length / 4;
+  const coded = [];
+  for (let begin = 0; begin < count; begin += chunk) {
+    const part = new Uint8Array(q.buffer, 8 * begin, 8 * Math.min(chunk, count - begin));
+    coded.push(MeshoptEncoder.encodeVertexBufferLevel(part, part.length / 8, 8, 2, version));
+  }
+  const padded = (mesh.length + 3) & ~3;
+  const header = 12 + padded + 24;
+  const arrays = 20 + 4 * coded.length + coded.reduce((sum, c) => sum + ((c.length + 3) & ~3), 0);
+  const buffer = encode({ type: FRAME_COMPACT, mesh, revision, baseRevision, vertexCount, count, u32: [] });
+  const out = new Uint8Array(header + arrays);
+  out.set(new Uint8Array(buffer, 0, header));
+  const dv = new DataView(out.buffer);
+  dv.setUint32(header, first, true);
+  dv.setUint32(header + 4, chunk, true);
+  step.forEach((s, a) => dv.setFloat32(header + 8 + 4 * a, s, true));
+  let at = header + 20;
+  for (const c of coded) { dv.setUint32(at, c.length, true); at += 4; }
+  for (const c of coded) { out.set(c, at); at += (c.length + 3) & ~3; }
+  return out.buffer;
+}
+
+test('decodes COMPACT frames and shows them within half a step of the positions', async () => {
+  assert.equal(await compactFramesReady, true);
+  await MeshoptEncoder.ready;
+  const vertexCount = 3000, first = 200, count = 2500;
+  const base = new Float32Array(3 * vertexCount);
+  const moved = new Float32Array(3 * vertexCount);
+  for (let i = 0; i < vertexCount; ++i) {
+    base.set([Math.cos(0.01 * i) * 2, Math.sin(0.01 * i) * 2, 0.05 * i], 3 * i);
+    const t = i >= first && i < first + count ? 0.002 * (i - first) : 0;
+    moved.set([base[3 * i] * Math.cos(t) - base[3 * i + 1] * Math.sin(t),
+      base[3 * i] * Math.sin(t) + base[3 * i + 1] * Math.cos(t), base[3 * i + 2]], 3 * i);
+  }
+  // Quantised as the server does: 12 bits, step = largest |offset| / 2047 per axis.
+  const step = [0, 1, 2].map((a) => {
+    let largest = 0;
+    for (let i = first; i < first + count; ++i) largest = Math.max(largest, Math.abs(moved[3 * i + a] - base[3 * i + a]));
+    return Math.fround(largest / 2047);
+  });
+  const q = new Int16Array(4 * count);
+  for (let k = 0; k < count; ++k) {
+    for (let a = 0; a < 3; ++a) {
+      const i = 3 * (first + k) + a;
+      q[4 * k + a] = step[a] > 0 ? Math.round((moved[i] - base[i]) / step[a]) : 0;
+    }
+  }
+  for (const version of [0, 1]) {
+    const buffer = encodeCompact({ mesh: 'scan', revision: 9, baseRevision: 4, vertexCount, first, step, q, chunk: 1000, version });
+    const frame = decodeFrame(buffer);
+    assert.equal(frame.type, FRAME_COMPACT);
+    assert.equal(frame.baseRevision, 4);
+    assert.equal(frame.first, first);
+    assert.deepEqual(frame.q, q);
+    const shown = new Float32Array(base.length);
+    assert.ok(applyCompact(frame, base, shown));
+    for (let i = 0; i < vertexCount; ++i) {
+      for (let a = 0; a < 3; ++a) {
+        const j = 3 * i + a;
+        if (i < first || i >= first + count) assert.equal(shown[j], base[j]);
+        else assert.ok(Math.abs(shown[j] - moved[j]) <= 0.5 * step[a] * 1.001 + 1e-6, `vertex ${i} axis ${a}`);
+      }
+    }
+    assert.equal(applyCompact(frame, base.subarray(3), shown), false); // another vertex count
+  }
+
+  // Every truncation, a trailing byte and random corruptions: a FrameError or a frame that keeps
+  // its promises, never another exception.
+  const good = new Uint8Array(encodeCompact({ mesh: 'm', revision: 2, baseRevision: 1, vertexCount, first, step, q, chunk: 700 }));
+  for (let n = 0; n < good.length; ++n) {
+    assert.throws(() => decodeFrame(good.slice(0, n).buffer), FrameError, `prefix of ${n} bytes`);
+  }
+  const longer = new Uint8Array(good.length + 1);
+  longer.set(good);
+  assert.throws(() => decodeFrame(longer.buffer), FrameError);
+  let seed = 7;
+  const random = () => { seed = (seed * 1103515245 + 12345) >>> 0; return seed; };
+  let refused = 0;
+  for (let trial = 0; trial < 2000; ++trial) {
+    const bad = good.slice();
+    for (let f = 0; f < 1 + (random() % 4); ++f) bad[random() % bad.length] = random() & 255;
+    try {
+      const frame = decodeFrame(bad.buffer);
+      assert.equal(frame.q.length % 4, 0);
+      assert.ok(frame.first + frame.q.length / 4 <= frame.vertexCount);
+      for (let k = 0; k < frame.q.length / 4; ++k) assert.equal(frame.q[4 * k + 3], 0);
+    } catch (error) {
+      assert.ok(error instanceof FrameError, String(error));
+      ++refused;
+    }
+  }
+  // The codec data carries no checksum: most flips inside it decode to other offsets, which is
+  // safe (the gesture settles exactly). Flips in the header, the table and padding are refused.
+  assert.ok(refused > 50, `${refused} of 2000 corruptions refused`);
 });
 
 /** A bumpy grid of n x n vertices in two triangles per cell. */
