@@ -83,11 +83,14 @@ void measure(const std::string& name, const Mesh& mesh) {
   std::string compact;
   const double encode_ms = median_ms(
       9, [&] { compact = protocol::encode_compact_frame("m", 2, 1, vertices, *offsets); });
-  double encode_1t_ms = 0;
+  // What the server runs: quantising and coding fused, per chunk, in parallel.
+  const double fused_ms = median_ms(
+      9, [&] { compact = *protocol::encode_compact_frame("m", 2, 1, base, now, first, count); });
+  double fused_1t_ms = 0;
   {
     tbb::global_control one(tbb::global_control::max_allowed_parallelism, 1);
-    encode_1t_ms = median_ms(
-        9, [&] { compact = protocol::encode_compact_frame("m", 2, 1, vertices, *offsets); });
+    fused_1t_ms = median_ms(
+        9, [&] { compact = *protocol::encode_compact_frame("m", 2, 1, base, now, first, count); });
   }
   protocol::Result<protocol::DecodedFrame> decoded = protocol::decode_frame(compact);
   const double decode_ms = median_ms(9, [&] { decoded = protocol::decode_frame(compact); });
@@ -105,11 +108,12 @@ void measure(const std::string& name, const Mesh& mesh) {
   std::printf(
       "%s: %u vertices, %zu moved (range %u)\n"
       "  exact %s: %.3f MB, %.2f ms to encode\n"
-      "  compact: %.3f MB (%.2f B a moved vertex), quantise %.2f ms, encode %.2f ms (1 thread "
-      "%.2f), decode %.2f ms, apply %.2f ms; largest error %.2e of the box diagonal\n",
+      "  compact: %.3f MB (%.2f B a moved vertex); quantise %.2f ms then code %.2f ms; both "
+      "fused as the server does %.2f ms (1 thread %.2f); decode %.2f ms, apply %.2f ms; largest "
+      "error %.2e of the box diagonal\n",
       name.c_str(), vertices, moved.size(), count, delta ? "DELTA" : "POSITIONS",
       exact.size() / 1e6, exact_ms, compact.size() / 1e6, double(compact.size()) / moved.size(),
-      quantize_ms, encode_ms, encode_1t_ms, decode_ms, apply_ms, worst / diagonal);
+      quantize_ms, encode_ms, fused_ms, fused_1t_ms, decode_ms, apply_ms, worst / diagonal);
 }
 
 }  // namespace

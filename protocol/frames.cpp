@@ -1,6 +1,7 @@
 #include "protocol/frames.hpp"
 
 #include <algorithm>
+#include <array>
 #include <bit>
 #include <cmath>
 #include <cstring>
@@ -198,47 +199,121 @@ std::string encode_delta_frame(std::string_view mesh, std::uint64_t revision,
   return out;
 }
 
-std::optional<CompactOffsets> quantize_offsets(std::span<const float> base,
-                                               std::span<const float> positions,
-                                               std::uint32_t first, std::uint32_t count, int bits) {
-  if (bits < 2 || bits > 16) throw std::invalid_argument("quantize_offsets: bits not in 2..16");
+namespace {
+
+/// The quantisation of one frame: steps and their inverses (PROTOCOL.md 2, COMPACT).
+struct Quantiser {
+  std::array<float, 3> step{};
+  float inverse[3] = {0, 0, 0};
+  float q_max = 0;
+};
+
+void check_range(std::span<const float> base, std::span<const float> positions,
+                 std::uint32_t first, std::uint32_t count, int bits, const char* who) {
+  if (bits < 2 || bits > 16) throw std::invalid_argument(std::string(who) + ": bits not in 2..16");
   if (base.size() != positions.size() || base.size() % 3 != 0 ||
       std::uint64_t{first} + count > base.size() / 3) {
-    throw std::invalid_argument("quantize_offsets: arrays and range do not match");
+    throw std::invalid_argument(std::string(who) + ": arrays and range do not match");
   }
-  const float q_max = static_cast<float>((1 << (bits - 1)) - 1);
-  const float* b = base.data() + 3 * std::size_t{first};
-  const float* p = positions.data() + 3 * std::size_t{first};
-  // Pass 1: the largest |offset| of each axis; any offset NaN or infinite: nullopt.
-  float largest[3] = {0, 0, 0};
+}
+
+/// Stage 1: each axis' largest |offset| over n vertices from b to p (max-combined into
+/// `largest`); false when an offset is NaN or infinite.
+bool largest_offsets(const float* b, const float* p, std::size_t n, float largest[3]) {
   bool finite = true;
-  for (std::size_t k = 0; k < count; ++k) {
+  for (std::size_t k = 0; k < n; ++k) {
     for (std::size_t a = 0; a < 3; ++a) {
       const float d = std::fabs(p[3 * k + a] - b[3 * k + a]);
       finite &= d <= std::numeric_limits<float>::max();
       largest[a] = d > largest[a] ? d : largest[a];
     }
   }
-  if (!finite) return std::nullopt;
-  CompactOffsets out;
-  out.first = first;
-  float inverse[3];
+  return finite;
+}
+
+/// Stage 2: the steps; nullopt when one is not finite.
+std::optional<Quantiser> make_quantiser(const float largest[3], int bits) {
+  Quantiser z;
+  z.q_max = static_cast<float>((1 << (bits - 1)) - 1);
   for (std::size_t a = 0; a < 3; ++a) {
-    out.step[a] = largest[a] / q_max;
-    if (!std::isfinite(out.step[a])) return std::nullopt;
-    inverse[a] = out.step[a] > 0 ? 1.0f / out.step[a] : 0.0f;
+    z.step[a] = largest[a] / z.q_max;
+    if (!std::isfinite(z.step[a])) return std::nullopt;
+    z.inverse[a] = z.step[a] > 0 ? 1.0f / z.step[a] : 0.0f;
   }
-  // Pass 2: q = offset / step rounded to nearest (half away from zero), within +-q_max.
-  out.q.resize(4 * std::size_t{count});
-  std::int16_t* q = out.q.data();
-  for (std::size_t k = 0; k < count; ++k) {
+  return z;
+}
+
+/// Stage 3: q = offset / step rounded to nearest (halves away from zero), within +-q_max, and
+/// the padding 0: four int16 a vertex into q.
+void quantise(const Quantiser& z, const float* b, const float* p, std::size_t n, std::int16_t* q) {
+  for (std::size_t k = 0; k < n; ++k) {
     for (std::size_t a = 0; a < 3; ++a) {
       const float scaled =
-          std::min(std::max((p[3 * k + a] - b[3 * k + a]) * inverse[a], -q_max), q_max);
+          std::min(std::max((p[3 * k + a] - b[3 * k + a]) * z.inverse[a], -z.q_max), z.q_max);
       q[4 * k + a] = static_cast<std::int16_t>(scaled + std::copysign(0.5f, scaled));
     }
     q[4 * k + 3] = 0;
   }
+}
+
+/// Stage 4: one chunk's n vertices (q: 4n int16) coded.
+std::vector<unsigned char> code_chunk(const std::int16_t* q, std::size_t n) {
+  std::vector<unsigned char> coded(meshopt_encodeVertexBufferBound(n, compact_vertex_bytes));
+  coded.resize(meshopt_encodeVertexBuffer(coded.data(), coded.size(), q, n, compact_vertex_bytes));
+  return coded;
+}
+
+/// Stage 5: the frame of coded chunks.
+std::string assemble_compact(std::string_view mesh, std::uint64_t revision,
+                             std::uint64_t base_revision, std::uint32_t vertex_count,
+                             std::uint32_t first, std::size_t count,
+                             const std::array<float, 3>& step, std::uint32_t chunk_vertices,
+                             const std::vector<std::vector<unsigned char>>& coded) {
+  std::size_t array_bytes = compact_fixed_bytes + 4 * coded.size();
+  for (const auto& chunk : coded) array_bytes += padded(chunk.size());
+  std::string out = start_frame(FrameType::compact, mesh, revision, base_revision, vertex_count,
+                                static_cast<std::uint32_t>(count), array_bytes);
+  std::size_t at = frame_header_size(mesh.size());
+  put<std::uint32_t>(out, at, first);
+  put<std::uint32_t>(out, at + 4, chunk_vertices);
+  for (int a = 0; a < 3; ++a) put<float>(out, at + 8 + 4 * a, step[a]);
+  at += compact_fixed_bytes;
+  for (const auto& chunk : coded) {
+    put<std::uint32_t>(out, at, static_cast<std::uint32_t>(chunk.size()));
+    at += 4;
+  }
+  for (const auto& chunk : coded) {
+    copy_bytes(out.data() + at, chunk.data(), chunk.size());
+    at += padded(chunk.size());
+  }
+  return out;
+}
+
+void check_chunking(std::uint32_t vertex_count, std::uint64_t first, std::size_t count,
+                    std::uint32_t chunk_vertices) {
+  if (count == 0 || count > vertex_count || first + count > vertex_count || chunk_vertices == 0 ||
+      chunk_vertices > max_chunk_vertices) {
+    throw std::invalid_argument("encode_compact_frame: range or chunk size invalid");
+  }
+}
+
+}  // namespace
+
+std::optional<CompactOffsets> quantize_offsets(std::span<const float> base,
+                                               std::span<const float> positions,
+                                               std::uint32_t first, std::uint32_t count, int bits) {
+  check_range(base, positions, first, count, bits, "quantize_offsets");
+  const float* b = base.data() + 3 * std::size_t{first};
+  const float* p = positions.data() + 3 * std::size_t{first};
+  float largest[3] = {0, 0, 0};
+  if (!largest_offsets(b, p, count, largest)) return std::nullopt;
+  const auto z = make_quantiser(largest, bits);
+  if (!z) return std::nullopt;
+  CompactOffsets out;
+  out.first = first;
+  out.step = z->step;
+  out.q.resize(4 * std::size_t{count});
+  quantise(*z, b, p, count, out.q.data());
   return out;
 }
 
@@ -246,11 +321,8 @@ std::string encode_compact_frame(std::string_view mesh, std::uint64_t revision,
                                  std::uint64_t base_revision, std::uint32_t vertex_count,
                                  const CompactOffsets& offsets, std::uint32_t chunk_vertices) {
   const std::size_t count = offsets.q.size() / 4;
-  if (offsets.q.size() % 4 != 0 || count == 0 || count > vertex_count ||
-      std::uint64_t{offsets.first} + count > vertex_count || chunk_vertices == 0 ||
-      chunk_vertices > max_chunk_vertices) {
-    throw std::invalid_argument("encode_compact_frame: offsets, range or chunk size invalid");
-  }
+  if (offsets.q.size() % 4 != 0) throw std::invalid_argument("encode_compact_frame: q size");
+  check_chunking(vertex_count, offsets.first, count, chunk_vertices);
   for (const float step : offsets.step) {
     if (!std::isfinite(step) || step < 0) {
       throw std::invalid_argument("encode_compact_frame: a step is not finite and >= 0");
@@ -262,34 +334,54 @@ std::string encode_compact_frame(std::string_view mesh, std::uint64_t revision,
       throw std::invalid_argument("encode_compact_frame: q out of range or padding not zero");
     }
   }
-  const std::size_t chunks = chunk_count(count, chunk_vertices);
+  std::vector<std::vector<unsigned char>> coded(chunk_count(count, chunk_vertices));
+  tbb::parallel_for(std::size_t{0}, coded.size(), [&](std::size_t c) {
+    const std::size_t begin = c * chunk_vertices;
+    coded[c] = code_chunk(offsets.q.data() + 4 * begin,
+                          std::min<std::size_t>(chunk_vertices, count - begin));
+  });
+  return assemble_compact(mesh, revision, base_revision, vertex_count, offsets.first, count,
+                          offsets.step, chunk_vertices, coded);
+}
+
+std::optional<std::string> encode_compact_frame(std::string_view mesh, std::uint64_t revision,
+                                                std::uint64_t base_revision,
+                                                std::span<const float> base,
+                                                std::span<const float> positions,
+                                                std::uint32_t first, std::uint32_t count,
+                                                const CompactOptions& options) {
+  check_range(base, positions, first, count, options.bits, "encode_compact_frame");
+  const auto vertex_count = static_cast<std::uint32_t>(base.size() / 3);
+  check_chunking(vertex_count, first, count, options.chunk_vertices);
+  const std::size_t chunk = options.chunk_vertices;
+  const std::size_t chunks = chunk_count(count, chunk);
+  const float* b = base.data() + 3 * std::size_t{first};
+  const float* p = positions.data() + 3 * std::size_t{first};
+  // Stage 1 per chunk in parallel, then the steps; stages 3 and 4 per chunk in parallel, each
+  // quantising into a buffer of its own that stays in cache for the codec.
+  std::vector<std::array<float, 3>> largest(chunks, std::array<float, 3>{0, 0, 0});
+  std::vector<char> finite(chunks, 1);
+  tbb::parallel_for(std::size_t{0}, chunks, [&](std::size_t c) {
+    const std::size_t begin = c * chunk, n = std::min(chunk, count - begin);
+    finite[c] = largest_offsets(b + 3 * begin, p + 3 * begin, n, largest[c].data());
+  });
+  float all[3] = {0, 0, 0};
+  for (std::size_t c = 0; c < chunks; ++c) {
+    if (!finite[c]) return std::nullopt;
+    for (std::size_t a = 0; a < 3; ++a) all[a] = std::max(all[a], largest[c][a]);
+  }
+  const auto z = make_quantiser(all, options.bits);
+  if (!z) return std::nullopt;
   std::vector<std::vector<unsigned char>> coded(chunks);
   tbb::parallel_for(std::size_t{0}, chunks, [&](std::size_t c) {
-    const std::size_t begin = c * chunk_vertices;
-    const std::size_t n = std::min<std::size_t>(chunk_vertices, count - begin);
-    coded[c].resize(meshopt_encodeVertexBufferBound(n, compact_vertex_bytes));
-    const std::size_t size = meshopt_encodeVertexBuffer(
-        coded[c].data(), coded[c].size(), offsets.q.data() + 4 * begin, n, compact_vertex_bytes);
-    coded[c].resize(size);
+    thread_local std::vector<std::int16_t> q;
+    const std::size_t begin = c * chunk, n = std::min(chunk, count - begin);
+    q.resize(4 * n);
+    quantise(*z, b + 3 * begin, p + 3 * begin, n, q.data());
+    coded[c] = code_chunk(q.data(), n);
   });
-  std::size_t array_bytes = compact_fixed_bytes + 4 * chunks;
-  for (const auto& chunk : coded) array_bytes += padded(chunk.size());
-  std::string out = start_frame(FrameType::compact, mesh, revision, base_revision, vertex_count,
-                                static_cast<std::uint32_t>(count), array_bytes);
-  std::size_t at = frame_header_size(mesh.size());
-  put<std::uint32_t>(out, at, offsets.first);
-  put<std::uint32_t>(out, at + 4, chunk_vertices);
-  for (int a = 0; a < 3; ++a) put<float>(out, at + 8 + 4 * a, offsets.step[a]);
-  at += compact_fixed_bytes;
-  for (const auto& chunk : coded) {
-    put<std::uint32_t>(out, at, static_cast<std::uint32_t>(chunk.size()));
-    at += 4;
-  }
-  for (const auto& chunk : coded) {
-    copy_bytes(out.data() + at, chunk.data(), chunk.size());
-    at += padded(chunk.size());
-  }
-  return out;
+  return assemble_compact(mesh, revision, base_revision, vertex_count, first, count, z->step,
+                          options.chunk_vertices, coded);
 }
 
 bool apply_compact(const DecodedFrame& frame, std::span<const float> base, std::span<float> out) {

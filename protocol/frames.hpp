@@ -88,6 +88,17 @@ std::string encode_compact_frame(std::string_view mesh, std::uint64_t revision,
                                  const CompactOffsets& offsets,
                                  std::uint32_t chunk_vertices = CompactOptions{}.chunk_vertices);
 
+/// The COMPACT frame of the offsets positions - base over [first, first + count) (both arrays
+/// 3*V floats): quantize_offsets then the encoder above, in one pass per chunk, in parallel
+/// (the same bytes). Pre-conditions as theirs (checked: std::invalid_argument); nullopt when an
+/// offset or step is not finite.
+std::optional<std::string> encode_compact_frame(std::string_view mesh, std::uint64_t revision,
+                                                std::uint64_t base_revision,
+                                                std::span<const float> base,
+                                                std::span<const float> positions,
+                                                std::uint32_t first, std::uint32_t count,
+                                                const CompactOptions& options = {});
+
 /// A decoded frame. TRIANGLES: indices = 3F vertex indices, positions empty. POSITIONS:
 /// positions = 3V floats, indices empty. DELTA: indices = the N changed vertex ids,
 /// positions = their 3N floats. COMPACT: compact = its N vertices' quantised offsets, indices

@@ -1020,13 +1020,13 @@ MeshEntry::EpochFrame MeshEntry::epoch_frame(const std::vector<std::shared_ptr<W
     }
     out.base_revision = e.base_revision;
     out.members = e.members;
-    std::optional<protocol::CompactOffsets> offsets;
+    std::optional<std::string> compact;
     if (batch.gesture == e.gesture && e.first <= e.last) {
-      offsets = protocol::quantize_offsets(e.base, positions, e.first, e.last - e.first + 1);
+      compact = protocol::encode_compact_frame(id_, revision, e.base_revision, e.base, positions,
+                                               e.first, e.last - e.first + 1);
     }
-    if (offsets) {
-      out.frame = shared_bytes(
-          protocol::encode_compact_frame(id_, revision, e.base_revision, vertex_count, *offsets));
+    if (compact) {
+      out.frame = shared_bytes(std::move(*compact));
       out.compact = true;
       e.revision = revision;
       settle_epoch_later();
@@ -1038,8 +1038,12 @@ MeshEntry::EpochFrame MeshEntry::epoch_frame(const std::vector<std::shared_ptr<W
   }
   // A new epoch from this revision: every subscriber is (or, for the old members, will be) at
   // its exact positions once this batch's frames are out.
+  // A COMPACT frame covers a range of vertex ids: worth it when the changed ones fill at least
+  // half of theirs (a twist's region); a drag's scattered ones go as DELTAs.
   const std::size_t from = context_.options.compact_from_vertices;
   if (!batch.gesture || from == 0 || changed_.size() < from) return out;
+  const std::vector<std::uint32_t>& ids = changed_.sorted();
+  if (2 * ids.size() < std::size_t{ids.back()} - ids.front() + 1) return out;
   CompactEpoch e;
   for (const auto& s : subs) {
     if (s->wants_compact()) e.members.push_back(s->session_id());

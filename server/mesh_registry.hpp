@@ -276,7 +276,9 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   /// The frame an epoch's members get for this batch (revision, the epoch's base): COMPACT
   /// while the gesture goes on, else (it ends here) the exact DELTA or POSITIONS of everything
   /// since the base, ending the epoch. Null when there is no epoch. Then starts an epoch when
-  /// this batch is one of a gesture that moved --compact-from-vertices and a subscriber asked.
+  /// this batch is one of a gesture that moved --compact-from-vertices, at least half of the ids
+  /// between its lowest and highest (a twist's region, not a drag's scattered vertices), and a
+  /// subscriber asked.
   struct EpochFrame {
     SharedText frame;
     bool compact = false;

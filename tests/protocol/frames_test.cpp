@@ -307,6 +307,13 @@ TEST(Frames, CompactDecodesWithinHalfAStepAndLeavesTheRestExact) {
     // A smooth field codes to well under the 8 bytes a vertex of its int16 offsets.
     EXPECT_LT(bytes.size(), std::size_t{6} * count) << bits << " bits";
   }
+  // From the positions in one pass: the same bytes as quantising, then encoding.
+  for (std::uint32_t chunk : {1u, 999u, 4096u, 1u << 20}) {
+    const auto once = encode_compact_frame("scan", 12, 10, base, moved, first, count, {12, chunk});
+    ASSERT_TRUE(once.has_value());
+    EXPECT_EQ(*once, encode_compact_frame("scan", 12, 10, vertices,
+                                          *quantize_offsets(base, moved, first, count), chunk));
+  }
   // In place (base and out the same array).
   const auto offsets = quantize_offsets(base, moved, first, count);
   const auto f = decode_frame(encode_compact_frame("scan", 2, 1, vertices, *offsets));
@@ -324,6 +331,13 @@ TEST(Frames, CompactRefusesWhatItCannotCarry) {
   std::vector<float> far_base = base;
   far_base[0] = -3e38f;
   EXPECT_FALSE(quantize_offsets(far_base, far, 0, 10).has_value());  // offset overflows
+  EXPECT_FALSE(encode_compact_frame("m", 2, 1, far_base, far, 0, 10).has_value());
+  std::vector<float> nan = base;
+  nan[4] = std::numeric_limits<float>::quiet_NaN();
+  EXPECT_FALSE(quantize_offsets(base, nan, 0, 10).has_value());
+  EXPECT_FALSE(encode_compact_frame("m", 2, 1, base, nan, 0, 10).has_value());
+  EXPECT_THROW(encode_compact_frame("m", 2, 1, base, base, 0, 10, {12, 0}), std::invalid_argument);
+  EXPECT_THROW(encode_compact_frame("m", 2, 1, base, base, 0, 0), std::invalid_argument);
   EXPECT_THROW(quantize_offsets(base, base, 5, 6), std::invalid_argument);
   EXPECT_THROW(quantize_offsets(base, base, 0, 10, 17), std::invalid_argument);
   EXPECT_THROW(quantize_offsets(base, strip(11), 0, 10), std::invalid_argument);
