@@ -1001,7 +1001,6 @@ MeshEntry::EpochFrame MeshEntry::epoch_frame(const std::vector<std::shared_ptr<W
                                              const BatchApplied& batch) {
   const std::uint64_t revision = editor_->revision();
   const std::vector<float>& positions = editor_->positions();
-  const auto vertex_count = static_cast<std::uint32_t>(positions.size() / 3);
   EpochFrame out;
   if (epoch_) {
     // Members that closed the mesh are gone; an epoch without members ends unseen.
