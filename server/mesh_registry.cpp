@@ -1036,9 +1036,9 @@ MeshEntry::EpochFrame MeshEntry::epoch_frame(const std::vector<std::shared_ptr<W
     end_epoch();
   }
   // A new epoch from this revision: every subscriber is (or, for the old members, will be) at
-  // its exact positions once this batch's frames are out.
-  // A COMPACT frame covers a range of vertex ids: worth it when the changed ones fill at least
-  // half of theirs (a twist's region); a drag's scattered ones go as DELTAs.
+  // its exact positions once this batch's frames are out. A COMPACT frame covers a range of
+  // vertex ids: worth it when the changed ones fill at least half of theirs (a twist's region);
+  // a drag's scattered ones go as DELTAs.
   const std::size_t from = context_.options.compact_from_vertices;
   if (!batch.gesture || from == 0 || changed_.size() < from) return out;
   const std::vector<std::uint32_t>& ids = changed_.sorted();
