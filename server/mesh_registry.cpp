@@ -1251,133 +1251,106 @@ void MeshEntry::details(std::function<void(json)> done) {
   });
 }
 
+template <class T>
+void MeshEntry::read_on_strand(const char* what, bool ordered,
+                               std::function<protocol::Result<T>(MeshEditor&)> work,
+                               std::function<void(protocol::Result<T>)> done) {
+  const auto not_ready = [this] {
+    return protocol::make_error(protocol::session_error_code::not_ready,
+                                "mesh " + id_ + " is not ready");
+  };
+  if (state() != MeshState::ready) return done(not_ready());
+  net::post(strand_, [self = shared_from_this(), what, ordered, not_ready, work = std::move(work),
+                      done = std::move(done)]() mutable {
+    protocol::Result<T> result = not_ready();
+    if (self->editor_) {
+      try {
+        const Watchdog::Scope watching(self->context_.watchdog, "mesh " + self->id_ + ": " + what);
+        result = work(*self->editor_);
+      } catch (const std::exception& e) {
+        log_line("error: mesh " + self->id_ + ": " + what + " failed: " + e.what());
+        result = protocol::make_error(protocol::error_code::internal, e.what());
+      }
+    }
+    if (!ordered) return done(std::move(result));
+    self->send_ordered([done = std::move(done), result = std::move(result)]() mutable {
+      done(std::move(result));
+    });
+  });
+}
+
 void MeshEntry::export_mesh(std::optional<std::uint64_t> revision,
                             std::function<std::string(const Mesh&)> write,
                             std::function<void(protocol::Result<Export>)> done) {
-  if (state() != MeshState::ready) {
-    return done(protocol::make_error(protocol::session_error_code::not_ready,
-                                     "mesh " + id_ + " is not ready"));
-  }
-  net::post(strand_, [self = shared_from_this(), revision, write = std::move(write),
-                      done = std::move(done)] {
-    if (!self->editor_) {
-      done(protocol::make_error(protocol::session_error_code::not_ready,
-                                "mesh " + self->id_ + " is not ready"));
-      return;
-    }
-    protocol::Result<Export> bytes = Export{};
-    try {
-      const Watchdog::Scope watching(self->context_.watchdog, "mesh " + self->id_ + ": export");
-      Mesh mesh;
-      std::optional<std::vector<float>> positions;
-      if (revision) positions = self->editor_->positions_at(*revision);
-      if (revision && !positions) {
-        const std::uint64_t current = self->editor_->revision();
-        bytes = *revision > current
-                    ? protocol::make_error(protocol::error_code::nothing_to_redo,
-                                           "revision " + std::to_string(*revision) +
-                                               " is above the current revision " +
-                                               std::to_string(current))
-                    : protocol::make_error(protocol::error_code::nothing_to_undo,
-                                           "revision " + std::to_string(*revision) +
-                                               " is not in the undo history (current " +
-                                               std::to_string(current) + ")");
-      } else {
-        mesh.positions = positions ? std::move(*positions) : self->editor_->positions();
-        mesh.triangles = self->editor_->rest_mesh().triangles;
+  read_on_strand<Export>(
+      "export", true,
+      [this, revision, write = std::move(write)](MeshEditor& editor) -> protocol::Result<Export> {
+        std::optional<std::vector<float>> positions;
+        if (revision) positions = editor.positions_at(*revision);
+        if (revision && !positions) {
+          const std::uint64_t current = editor.revision();
+          return *revision > current
+                     ? protocol::make_error(protocol::error_code::nothing_to_redo,
+                                            "revision " + std::to_string(*revision) +
+                                                " is above the current revision " +
+                                                std::to_string(current))
+                     : protocol::make_error(protocol::error_code::nothing_to_undo,
+                                            "revision " + std::to_string(*revision) +
+                                                " is not in the undo history (current " +
+                                                std::to_string(current) + ")");
+        }
+        Mesh mesh;
+        mesh.positions = positions ? std::move(*positions) : editor.positions();
+        mesh.triangles = editor.rest_mesh().triangles;
         compute_vertex_normals(mesh);
-        bytes = Export{write(mesh), revision ? *revision : self->revision_};
-      }
-    } catch (const std::exception& e) {
-      log_line("error: mesh " + self->id_ + ": export failed: " + e.what());
-      bytes = protocol::make_error(protocol::error_code::internal, e.what());
-    }
-    self->send_ordered([done, bytes = std::move(bytes)]() mutable { done(std::move(bytes)); });
-  });
+        return Export{write(mesh), revision ? *revision : revision_};
+      },
+      std::move(done));
 }
 
 void MeshEntry::twist_region(TwistCommand twist,
                              std::function<void(protocol::Result<Export>)> done) {
-  if (state() != MeshState::ready) {
-    return done(protocol::make_error(protocol::session_error_code::not_ready,
-                                     "mesh " + id_ + " is not ready"));
-  }
-  net::post(strand_, [self = shared_from_this(), twist = std::move(twist), done = std::move(done)] {
-    if (!self->editor_) {
-      done(protocol::make_error(protocol::session_error_code::not_ready,
-                                "mesh " + self->id_ + " is not ready"));
-      return;
-    }
-    protocol::Result<Export> bytes = Export{};
-    try {
-      const Watchdog::Scope watching(self->context_.watchdog,
-                                     "mesh " + self->id_ + ": twist region");
-      const TwistRegion& region = self->editor_->twist_preview(twist);
-      bytes = Export{protocol::encode_twist_region(region.vertices, region.weight),
-                     self->editor_->revision()};
-    } catch (const CommandError& e) {
-      bytes = protocol::make_error(e.code(), e.what());
-    } catch (const std::exception& e) {
-      log_line("error: mesh " + self->id_ + ": twist region failed: " + e.what());
-      bytes = protocol::make_error(protocol::error_code::internal, e.what());
-    }
-    self->send_ordered([done, bytes = std::move(bytes)]() mutable { done(std::move(bytes)); });
-  });
+  read_on_strand<Export>(
+      "twist region", true,
+      [twist = std::move(twist)](MeshEditor& editor) -> protocol::Result<Export> {
+        try {
+          const TwistRegion& region = editor.twist_preview(twist);
+          return Export{protocol::encode_twist_region(region.vertices, region.weight),
+                        editor.revision()};
+        } catch (const CommandError& e) {
+          return protocol::make_error(e.code(), e.what());
+        }
+      },
+      std::move(done));
 }
 
 void MeshEntry::entries(std::function<void(protocol::Result<json>)> done) {
-  if (state() != MeshState::ready) {
-    return done(protocol::make_error(protocol::session_error_code::not_ready,
-                                     "mesh " + id_ + " is not ready"));
-  }
-  net::post(strand_, [self = shared_from_this(), done = std::move(done)] {
-    if (!self->editor_) {
-      return done(protocol::make_error(protocol::session_error_code::not_ready,
-                                       "mesh " + self->id_ + " is not ready"));
-    }
-    protocol::Result<json> body = json();
-    try {
-      body = protocol::history_entries_json(self->id_, self->editor_->revision(),
-                                            self->editor_->undo_entries(),
-                                            self->editor_->redo_entries());
-    } catch (const std::exception& e) {
-      log_line("error: mesh " + self->id_ + ": entries failed: " + e.what());
-      body = protocol::make_error(protocol::error_code::internal, e.what());
-    }
-    done(std::move(body));
-  });
+  read_on_strand<json>(
+      "entries", false,
+      [this](MeshEditor& editor) -> protocol::Result<json> {
+        return protocol::history_entries_json(id_, editor.revision(), editor.undo_entries(),
+                                              editor.redo_entries());
+      },
+      std::move(done));
 }
 
 void MeshEntry::weights(std::uint32_t point,
                         std::function<void(protocol::Result<std::string>)> done) {
-  if (state() != MeshState::ready) {
-    return done(protocol::make_error(protocol::session_error_code::not_ready,
-                                     "mesh " + id_ + " is not ready"));
-  }
-  net::post(strand_, [self = shared_from_this(), point, done = std::move(done)] {
-    if (!self->editor_) {
-      return done(protocol::make_error(protocol::session_error_code::not_ready,
-                                       "mesh " + self->id_ + " is not ready"));
-    }
-    protocol::Result<std::string> bytes = std::string();
-    try {
-      const ControlPointDeformer::Columns columns = self->editor_->weight_columns();
-      const std::size_t count = self->editor_->control_points().size();
-      if (point >= count) {
-        bytes = protocol::make_error(protocol::error_code::unknown_control_point,
-                                     "point: no control point " + std::to_string(point) +
-                                         " (mesh has " + std::to_string(count) + ")");
-      } else {
+  read_on_strand<std::string>(
+      "weights", false,
+      [point](MeshEditor& editor) -> protocol::Result<std::string> {
+        const ControlPointDeformer::Columns columns = editor.weight_columns();
+        const std::size_t count = editor.control_points().size();
+        if (point >= count) {
+          return protocol::make_error(protocol::error_code::unknown_control_point,
+                                      "point: no control point " + std::to_string(point) +
+                                          " (mesh has " + std::to_string(count) + ")");
+        }
         const std::uint32_t begin = columns.offsets[point], end = columns.offsets[point + 1];
-        bytes = protocol::encode_weight_column(point, columns.vertices.subspan(begin, end - begin),
-                                               columns.weights.subspan(begin, end - begin));
-      }
-    } catch (const std::exception& e) {
-      log_line("error: mesh " + self->id_ + ": weights failed: " + e.what());
-      bytes = protocol::make_error(protocol::error_code::internal, e.what());
-    }
-    done(std::move(bytes));
-  });
+        return protocol::encode_weight_column(point, columns.vertices.subspan(begin, end - begin),
+                                              columns.weights.subspan(begin, end - begin));
+      },
+      std::move(done));
 }
 
 void MeshEntry::history(std::function<void(protocol::Result<std::string>)> done) {

@@ -331,6 +331,14 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   /// Runs `send` after every command applied so far is durable (at once without a store), so
   /// that nothing leaves the mesh ahead of an acknowledgement, nor shows an unstored state.
   void send_ordered(std::function<void()> send);
+  /// A read of a ready mesh (export, twist region, entries, weights): not_ready at once when it
+  /// is not ready, else `work(editor)` on the strand (watched by the watchdog as `what`; not_ready
+  /// if the editor is gone by then; an exception becomes internal, logged), its result to `done`,
+  /// after what was applied before is durable when `ordered`.
+  template <class T>
+  void read_on_strand(const char* what, bool ordered,
+                      std::function<protocol::Result<T>(MeshEditor&)> work,
+                      std::function<void(protocol::Result<T>)> done);
   /// The editor is ready: poses, frames, memory, log line, sessions told.
   void become_ready(std::unique_ptr<MeshEditor> editor, double load_ms, const std::string& how);
   /// The read, precompute or recovery (`stage`: "read", "precompute", "load") failed (strand):
