@@ -194,6 +194,12 @@ struct MeshEditor::State {
     TwistRegion region;
   };
   std::optional<TwistPreview> preview;
+  /// The kept preview is the region `command` would find now (same revision, axis, options).
+  bool preview_fits(const TwistCommand& command) const {
+    return preview && preview->revision == revision &&
+           same_twist_axis(preview->axis, command.axis) &&
+           preview->options == command.options.region;
+  }
 
   /// vertex_mark[v] == vertex_epoch: v is in the open entry (its before value is recorded).
   std::vector<std::uint32_t> vertex_mark;
@@ -577,9 +583,7 @@ struct MeshEditor::State {
       if (joins) twist.region.vertices = std::move(restored);
     };
     TwistRegion region;
-    if (!joins && preview && preview->revision == revision &&
-        same_twist_axis(preview->axis, command.axis) &&
-        preview->options == command.options.region) {
+    if (!joins && preview_fits(command)) {
       region = std::move(preview->region);  // found on these very positions by twist_preview
       preview.reset();
     } else {
@@ -854,9 +858,7 @@ EditorMemory MeshEditor::memory() const {
 
 const TwistRegion& MeshEditor::twist_preview(const TwistCommand& command) {
   State& s = *state_;
-  if (s.preview && s.preview->revision == s.revision &&
-      same_twist_axis(s.preview->axis, command.axis) &&
-      s.preview->options == command.options.region) {
+  if (s.preview_fits(command)) {
     return s.preview->region;
   }
   State::TwistPreview preview;
