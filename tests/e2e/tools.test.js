@@ -67,6 +67,14 @@ function pickablePoints(page, kinds = ['outer', 'inner'], margin = 60) {
   }, { kinds, margin });
 }
 
+/** Types the twist axis' ends ({from: [x,y,z], to: [x,y,z]}) into the twist tool's fields. */
+async function typeTwistAxis(page, ends) {
+  for (const [end, point] of Object.entries(ends)) {
+    for (const [k, axis] of ['x', 'y', 'z'].entries()) await page.fill(`#twist-${end}-${axis}`, String(point[k]));
+    await page.locator(`#twist-${end}-z`).dispatchEvent('change');
+  }
+}
+
 /** pivot + R(axis, angle) (p - pivot), in double (Rodrigues). */
 function rotatedAbout(p, pivot, axis, angle) {
   const n = Math.hypot(...axis);
@@ -544,10 +552,7 @@ describe('editor tools', { timeout: 300_000 }, () => {
     const centre = [0, 1, 2].map((k) => (min[k] + max[k]) / 2);
     const height = max[1] - min[1];
     const ends = { from: [centre[0], min[1] + 0.2 * height, centre[2]], to: [centre[0], max[1] - 0.2 * height, centre[2]] };
-    for (const [end, point] of Object.entries(ends)) {
-      for (const [k, axis] of ['x', 'y', 'z'].entries()) await page.fill(`#twist-${end}-${axis}`, String(point[k]));
-      await page.locator(`#twist-${end}-z`).dispatchEvent('change');
-    }
+    await typeTwistAxis(page, ends);
     await page.waitForFunction(() => !document.getElementById('twist-angle-text').disabled);
     const lastTwist = async () => {
       await pageMatchesServer(page, server, mesh);
@@ -613,10 +618,7 @@ describe('editor tools', { timeout: 300_000 }, () => {
     const centre = [0, 1, 2].map((k) => (min[k] + max[k]) / 2);
     const height = max[1] - min[1];
     const ends = { from: [centre[0], min[1] + 0.1 * height, centre[2]], to: [centre[0], max[1] - 0.3 * height, centre[2]] };
-    for (const [end, point] of Object.entries(ends)) {
-      for (const [k, axis] of ['x', 'y', 'z'].entries()) await page.fill(`#twist-${end}-${axis}`, String(point[k]));
-      await page.locator(`#twist-${end}-z`).dispatchEvent('change');
-    }
+    await typeTwistAxis(page, ends);
     const shown = async () => {
       await page.waitForFunction(() => window.deformd.twist.preview !== null && document.getElementById('twist-hint').textContent.includes('would turn'));
       return page.evaluate(() => ({ region: Array.from(window.deformd.twist.preview.ids), coloured: window.deformd.viewport.influencedVertices(), hint: document.getElementById('twist-hint').textContent }));
