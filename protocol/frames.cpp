@@ -208,8 +208,8 @@ struct Quantiser {
   float q_max = 0;
 };
 
-void check_range(std::span<const float> base, std::span<const float> positions,
-                 std::uint32_t first, std::uint32_t count, int bits, const char* who) {
+void check_range(std::span<const float> base, std::span<const float> positions, std::uint32_t first,
+                 std::uint32_t count, int bits, const char* who) {
   if (bits < 2 || bits > 16) throw std::invalid_argument(std::string(who) + ": bits not in 2..16");
   if (base.size() != positions.size() || base.size() % 3 != 0 ||
       std::uint64_t{first} + count > base.size() / 3) {
@@ -237,8 +237,9 @@ std::optional<Quantiser> make_quantiser(const float largest[3], int bits) {
   z.q_max = static_cast<float>((1 << (bits - 1)) - 1);
   for (std::size_t a = 0; a < 3; ++a) {
     z.step[a] = largest[a] / z.q_max;
-    if (!std::isfinite(z.step[a])) return std::nullopt;
     z.inverse[a] = z.step[a] > 0 ? 1.0f / z.step[a] : 0.0f;
+    // A step that overflows, or one so small (subnormal) that its inverse does.
+    if (!std::isfinite(z.step[a]) || !std::isfinite(z.inverse[a])) return std::nullopt;
   }
   return z;
 }

@@ -71,8 +71,8 @@ struct CompactOffsets {
 /// largest |offset| / (2^(bits-1) - 1) (0 when nothing moves on it), each q the offset / step
 /// rounded to nearest (halves away from zero), so every decoded coordinate is within step / 2 of
 /// the position (up to float rounding of base + q * step) and an unmoved vertex decodes to its base
-/// exactly. nullopt when an offset or step is not finite (positions near float's range): send the
-/// exact frame instead.
+/// exactly. nullopt when an offset, a step or its inverse is not finite (positions near float's
+/// range, or offsets of at most about 1e-35 on an axis): send the exact frame instead.
 std::optional<CompactOffsets> quantize_offsets(std::span<const float> base,
                                                std::span<const float> positions,
                                                std::uint32_t first, std::uint32_t count,

@@ -336,6 +336,12 @@ TEST(Frames, CompactRefusesWhatItCannotCarry) {
   nan[4] = std::numeric_limits<float>::quiet_NaN();
   EXPECT_FALSE(quantize_offsets(base, nan, 0, 10).has_value());
   EXPECT_FALSE(encode_compact_frame("m", 2, 1, base, nan, 0, 10).has_value());
+  // Offsets so small that the step is subnormal and its inverse overflows.
+  std::vector<float> zero_base = base, tiny = base;
+  zero_base[0] = 0.0f;
+  tiny[0] = 1e-40f;
+  EXPECT_FALSE(quantize_offsets(zero_base, tiny, 0, 10).has_value());
+  EXPECT_FALSE(encode_compact_frame("m", 2, 1, zero_base, tiny, 0, 10).has_value());
   EXPECT_THROW(encode_compact_frame("m", 2, 1, base, base, 0, 10, {12, 0}), std::invalid_argument);
   EXPECT_THROW(encode_compact_frame("m", 2, 1, base, base, 0, 0), std::invalid_argument);
   EXPECT_THROW(quantize_offsets(base, base, 5, 6), std::invalid_argument);
