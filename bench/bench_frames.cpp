@@ -22,34 +22,15 @@
 #include "core/twist.hpp"
 #include "protocol/frames.hpp"
 
+#include "bench_axes.hpp"
+#include "bench_timing.hpp"
+
 namespace {
 
 using namespace deformd;
 
-double median_ms(int runs, const std::function<void()>& body) {
-  std::vector<double> ms;
-  for (int i = 0; i < runs; ++i) {
-    const auto start = std::chrono::steady_clock::now();
-    body();
-    ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start)
-                     .count());
-  }
-  std::nth_element(ms.begin(), ms.begin() + ms.size() / 2, ms.end());
-  return ms[ms.size() / 2];
-}
-
-TwistAxis long_axis(const Mesh& mesh) {
-  const Box3 box = bounding_box(mesh);
-  int longest = 0;
-  for (int k = 1; k < 3; ++k) {
-    if (box.max[k] - box.min[k] > box.max[longest] - box.min[longest]) longest = k;
-  }
-  TwistAxis axis;
-  for (int k = 0; k < 3; ++k) axis.from[k] = axis.to[k] = 0.5 * (box.min[k] + box.max[k]);
-  axis.from[longest] = box.min[longest];
-  axis.to[longest] = box.max[longest];
-  return axis;
-}
+using bench::long_axis;
+using bench::median_ms;
 
 void measure(const std::string& name, const Mesh& mesh) {
   const TwistAxis axis = long_axis(mesh);
