@@ -100,6 +100,9 @@ struct GestureTwist {
   TwistAxis axis;
   TwistOptions options;
   TwistRegion region;
+  /// The revision its latest step made: while it is the editor's, the region is the one the
+  /// next twist about the same axis takes (State::gesture_region_fits).
+  std::uint64_t revision = unknown_revision;
 };
 
 bool is_rest(const PointPose& pose, const float* rest_position) {
@@ -186,20 +189,29 @@ struct MeshEditor::State {
   std::string gesture_id;
   GestureTwist twist;
   std::vector<float> twist_source;  ///< 3V floats, valid at twist.region's vertices
-  /// twist_preview()'s last region and what it was found for (MeshEditor::twist_preview).
-  struct TwistPreview {
+  /// A region kept for the next twist at `revision` about `axis` with these region options:
+  /// twist_preview()'s (found on the current positions), or the region of the twist that made
+  /// this revision (MeshEditor::apply). Dropped when the revision changes.
+  struct KeptRegion {
     std::uint64_t revision = 0;
     TwistAxis axis;
     TwistRegionOptions options;
     TwistRegion region;
   };
-  std::optional<TwistPreview> preview;
-  /// The kept preview is the region `command` would find now (same revision, axis, options).
-  bool preview_fits(const TwistCommand& command) const {
-    return preview && preview->revision == revision &&
-           same_twist_axis(preview->axis, command.axis) &&
-           preview->options == command.options.region;
+  std::optional<KeptRegion> kept;
+  /// The kept region is the one `command` takes now (same revision, axis, region options).
+  bool kept_fits(const TwistCommand& command) const {
+    return kept && kept->revision == revision && same_twist_axis(kept->axis, command.axis) &&
+           kept->options == command.options.region;
   }
+  /// The open gesture's twist made this revision about `command`'s axis with its region
+  /// options: a twist that does not join it takes its region.
+  bool gesture_region_fits(const TwistCommand& command) const {
+    return twist_made_revision() && same_twist_axis(twist.axis, command.axis) &&
+           twist.options.region == command.options.region;
+  }
+  /// The open gesture's twist is active and its latest step made the current revision.
+  bool twist_made_revision() const { return twist.active && twist.revision == revision; }
 
   /// vertex_mark[v] == vertex_epoch: v is in the open entry (its before value is recorded).
   std::vector<std::uint32_t> vertex_mark;
@@ -290,7 +302,16 @@ struct MeshEditor::State {
     }
     entry_open = false;
     gesture_open = false;
-    twist.active = false;
+    end_twist();
+  }
+
+  /// The open gesture's twist ends: its region is kept (KeptRegion) when its latest step made
+  /// the current revision, else freed.
+  void end_twist() {
+    if (twist_made_revision()) {
+      kept = KeptRegion{revision, twist.axis, twist.options.region, std::move(twist.region)};
+    }
+    twist = GestureTwist{};
   }
 
   void record_point(Entry& entry, std::uint32_t point) {
@@ -380,6 +401,7 @@ struct MeshEditor::State {
 
   EditResult changed(std::vector<std::uint32_t> vertices) {
     ++revision;
+    kept.reset();  // of the revision before
     EditResult result;
     result.revision = revision;
     result.changed = std::move(vertices);
@@ -388,6 +410,7 @@ struct MeshEditor::State {
 
   EditResult all_changed() {
     ++revision;
+    kept.reset();  // of the revision before
     EditResult result;
     result.revision = revision;
     result.all_changed = true;
@@ -561,7 +584,9 @@ struct MeshEditor::State {
         non_finite_result("twist");
       }
       twist.options = command.options;
-      return edited(twist.region.vertices);
+      EditResult result = edited(twist.region.vertices);
+      twist.revision = revision;
+      return result;
     }
     // saved_first: the gesture's twisted vertices before this command; saved_second: the new
     // region's vertices before it is twisted. Writing back second, then first, restores all.
@@ -577,15 +602,26 @@ struct MeshEditor::State {
       }
       restored = std::move(twist.region.vertices);
     }
+    // Where the region comes from: found now, or taken from the kept region or from the twist
+    // of a gesture this command does not join (given back if the command fails).
+    TwistRegion region;
+    bool from_gesture = false;
     auto put_back = [&] {
       restore(saved_second);
       restore(saved_first);
       if (joins) twist.region.vertices = std::move(restored);
+      if (from_gesture) {
+        twist.region = std::move(region);
+        twist.active = true;
+      }
     };
-    TwistRegion region;
-    if (!joins && preview_fits(command)) {
-      region = std::move(preview->region);  // found on these very positions by twist_preview
-      preview.reset();
+    if (!joins && kept_fits(command)) {
+      region = std::move(kept->region);
+      kept.reset();
+    } else if (!joins && gesture_region_fits(command)) {
+      region = std::move(twist.region);
+      twist.active = false;  // its region is taken; close_entry keeps nothing of it
+      from_gesture = true;
     } else {
       try {
         region = region_of(command);
@@ -622,9 +658,19 @@ struct MeshEditor::State {
         if (changed_mark[v] != changed_epoch) changed_vertices.push_back(v);
       }
     }
+    const TwistAxis axis = command.axis;
+    const TwistRegionOptions region_options = command.options.region;
     if (gesture) twist = GestureTwist{true, command.axis, command.options, std::move(region)};
     finish_command(gesture);
-    return edited(std::move(changed_vertices));
+    EditResult result = edited(std::move(changed_vertices));
+    // The next twist about this axis with these options, if it comes at this revision, takes
+    // this twist's region instead of finding it on the twisted positions.
+    if (gesture) {
+      twist.revision = revision;
+    } else {
+      kept = KeptRegion{revision, axis, region_options, std::move(region)};
+    }
+    return result;
   }
 
   EditResult undo() {
@@ -846,11 +892,11 @@ EditorMemory MeshEditor::memory() const {
   m.deformer = s.deformer.memory_bytes() - m.weights;
   m.markers = held(s.vertex_mark) + held(s.changed_mark) + held(s.point_mark) + held(s.slot_mark) +
               held(s.slot_index);
-  m.twist = held(s.twist_source);
-  if (s.preview) {
-    m.twist += held(s.preview->region.vertices) + held(s.preview->region.t) +
-               held(s.preview->region.weight);
-  }
+  auto region_held = [&](const TwistRegion& region) {
+    return held(region.vertices) + held(region.t) + held(region.weight);
+  };
+  m.twist = held(s.twist_source) + region_held(s.twist.region);
+  if (s.kept) m.twist += region_held(s.kept->region);
   m.history = history_bytes();
   m.fixed = sizeof(State);
   return m;
@@ -858,16 +904,15 @@ EditorMemory MeshEditor::memory() const {
 
 const TwistRegion& MeshEditor::twist_preview(const TwistCommand& command) {
   State& s = *state_;
-  if (s.preview_fits(command)) {
-    return s.preview->region;
-  }
-  State::TwistPreview preview;
-  preview.region = s.region_of(command);
-  preview.revision = s.revision;
-  preview.axis = command.axis;
-  preview.options = command.options.region;
-  s.preview = std::move(preview);
-  return s.preview->region;
+  if (s.kept_fits(command)) return s.kept->region;
+  if (s.gesture_region_fits(command)) return s.twist.region;
+  State::KeptRegion kept;
+  kept.region = s.region_of(command);
+  kept.revision = s.revision;
+  kept.axis = command.axis;
+  kept.options = command.options.region;
+  s.kept = std::move(kept);
+  return s.kept->region;
 }
 
 void MeshEditor::end_gesture() {
@@ -877,7 +922,7 @@ void MeshEditor::end_gesture() {
 // --- state blobs ------------------------------------------------------------------------------
 //
 // save_state's blob, version 2: little-endian, packed (no padding), in this order:
-//   char[8] "DFMDEDIT", u32 version = 2
+//   char[8] "DFMDEDIT", u32 version = 3
 //   u32 V (vertex count), u32 P (control point count), u64 revision
 //   f32 positions[3 V]
 //   PointPose poses[P]                  (12 f32 each: position xyz, then the frame row-major)
@@ -886,6 +931,7 @@ void MeshEditor::end_gesture() {
 //   u64 U, entry undo[U]                (oldest first; the last is the open one if entry_open)
 //   u64 R, entry redo[R]                (the next redo last)
 //   twist                               (only if twist_active)
+//   u8 has_kept, kept                   (version 3; kept only if has_kept)
 // entry:
 //   u8 all_vertices
 //   all_vertices: f32 values[3 V]   else: u32 k, u32 vertices[k], f32 values[3 k]
@@ -898,21 +944,28 @@ void MeshEditor::end_gesture() {
 //   f64 paper_distance, start_angle, end_angle, lower_limit, upper_limit, falloff,
 //   u32 q, u32 mask_vertices[q], u8 has_sphere, [f64 centre[3], f64 radius],
 //   u32 n, u32 region_vertices[n], f64 t[n], f64 weight[n], f32 source[3 n]
-//   (source: twist_source at the region's vertices, in region order)
-// Nothing follows. Version 1 is the same without the entries' info (load_state reads both).
+//   (source: twist_source at the region's vertices, in region order),
+//   u8 made_revision (version 3: its latest step made the state's revision)
+// kept (State::kept, saved only when it is of the state's revision):
+//   the axis and options as in twist (the angles unused),
+//   u32 n, u32 region_vertices[n], f64 t[n], f64 weight[n]
+// Nothing follows. Version 2 is the same without has_kept, kept and the twist's made_revision;
+// version 1 also without the entries' info (load_state reads all three).
 
 namespace {
 
 constexpr std::string_view state_magic{"DFMDEDIT", 8};
-constexpr std::uint32_t state_version = 2;
+constexpr std::uint32_t state_version = 3;
 constexpr std::uint32_t oldest_state_version = 1;  ///< without the entries' info
+constexpr std::uint32_t first_kept_version = 3;    ///< with the kept region
 constexpr std::size_t pose_bytes = 12 * sizeof(float);
 static_assert(sizeof(PointPose) == pose_bytes && std::is_trivially_copyable_v<PointPose>,
               "PointPose is copied as 12 packed floats");
 /// The fewest bytes an entry takes (an empty one that is not a reset).
 constexpr std::size_t min_entry_bytes = 1 + 4 + 4;
+constexpr std::size_t kept_region_bytes_per_vertex = sizeof(std::uint32_t) + 2 * sizeof(double);
 constexpr std::size_t twist_region_bytes_per_vertex =
-    sizeof(std::uint32_t) + 2 * sizeof(double) + 3 * sizeof(float);
+    kept_region_bytes_per_vertex + 3 * sizeof(float);
 
 std::size_t entry_blob_bytes(const Entry& entry) {
   return 1 + (entry.all_vertices ? 0 : 4 + entry.vertices.size() * sizeof(std::uint32_t)) +
@@ -955,12 +1008,16 @@ void check_ids(byte_codec::Reader& in, std::span<const std::uint32_t> ids, std::
   }
 }
 
-/// The bytes write_twist_options and write_twist_region write for `twist`: 0 unless active.
+/// The bytes write_twist_options writes for an axis and options `o`.
+std::size_t twist_options_blob_bytes(const TwistRegionOptions& o) {
+  return 6 * 8 + 2 + 6 * 8 + 4 + o.mask_vertices.size() * 4 + 1 + (o.mask_sphere ? 4 * 8 : 0);
+}
+
+/// The bytes the blob's twist part takes for `twist`: 0 unless active.
 std::size_t twist_blob_bytes(const GestureTwist& twist) {
   if (!twist.active) return 0;
-  return 6 * 8 + 2 + 6 * 8 + 4 + twist.options.region.mask_vertices.size() * 4 + 1 +
-         (twist.options.region.mask_sphere ? 4 * 8 : 0) + 4 +
-         twist.region.vertices.size() * twist_region_bytes_per_vertex;
+  return twist_options_blob_bytes(twist.options.region) + 4 +
+         twist.region.vertices.size() * twist_region_bytes_per_vertex + 1;
 }
 
 /// Writes a u64 count, then each of `entries` in order (write_entry): the blob's undo history
@@ -971,12 +1028,12 @@ void write_entries(byte_codec::Writer& out, const Entries& entries) {
   for (const Entry& entry : entries) write_entry(out, entry);
 }
 
-/// Writes the first part of an active twist: the axis, then the options (mode, smooth_ramp, the
-/// six doubles, the mask vertices, the sphere mask). The mirror of read_twist_options.
-void write_twist_options(byte_codec::Writer& out, const GestureTwist& twist) {
-  const TwistOptions& o = twist.options;
-  out.put_array(twist.axis.from.data(), 3);
-  out.put_array(twist.axis.to.data(), 3);
+/// Writes the first part of an active twist or of the kept region: the axis, then the options
+/// (mode, smooth_ramp, the six doubles, the mask vertices, the sphere mask). The mirror of
+/// read_twist_options.
+void write_twist_options(byte_codec::Writer& out, const TwistAxis& axis, const TwistOptions& o) {
+  out.put_array(axis.from.data(), 3);
+  out.put_array(axis.to.data(), 3);
   out.put(static_cast<std::uint8_t>(o.region.mode));
   out.put<std::uint8_t>(o.region.smooth_ramp);
   for (const double x : {o.region.paper_distance, o.start_angle, o.end_angle, o.region.lower_limit,
@@ -992,18 +1049,24 @@ void write_twist_options(byte_codec::Writer& out, const GestureTwist& twist) {
   }
 }
 
-/// Writes the second part of an active twist: its region (size, vertices, t, weights), then
-/// `twist_source` (3 V floats) at the region's vertices, in region order. The mirror of
-/// read_twist_region.
-void write_twist_region(byte_codec::Writer& out, const TwistRegion& region,
-                        const std::vector<float>& twist_source) {
+/// Writes a region: its size, vertices, t and weights. The mirror of read_region.
+void write_region(byte_codec::Writer& out, const TwistRegion& region) {
   out.put(static_cast<std::uint32_t>(region.vertices.size()));
   out.put_array(region.vertices.data(), region.vertices.size());
   out.put_array(region.t.data(), region.t.size());
   out.put_array(region.weight.data(), region.weight.size());
+}
+
+/// Writes the second part of an active twist: its region (write_region), then `twist_source`
+/// (3 V floats) at the region's vertices, in region order, then whether its latest step made
+/// the current revision. The mirror of read_twist_region.
+void write_twist_region(byte_codec::Writer& out, const TwistRegion& region,
+                        const std::vector<float>& twist_source, bool made_revision) {
+  write_region(out, region);
   for (const std::uint32_t v : region.vertices) {
     out.put_array(twist_source.data() + 3 * std::size_t{v}, 3);
   }
+  out.put<std::uint8_t>(made_revision);
 }
 
 /// What load_state needs of the editor before its commit: the model's counts, and the scratch
@@ -1034,7 +1097,12 @@ struct LoadedState {
   std::vector<Entry> redo;
   std::size_t redo_bytes = 0;
   GestureTwist twist;
-  const char* source = nullptr;  ///< 3 floats a vertex of twist.region, in region order
+  bool twist_made_revision = false;  ///< its latest step made `revision`
+  const char* source = nullptr;      ///< 3 floats a vertex of twist.region, in region order
+  bool has_kept = false;             ///< then the kept region of `revision`:
+  TwistAxis kept_axis;
+  TwistOptions kept_options;  ///< its region options (the angles are not used)
+  TwistRegion kept_region;
   /// 3 V floats when the editor's twist_source has not that size yet (then swapped in), else
   /// empty: allocated before the commit, which must not allocate.
   std::vector<float> twist_source;
@@ -1138,17 +1206,16 @@ void read_history(byte_codec::Reader& in, const LoadContext& context, LoadedStat
   }
 }
 
-/// load_state's third stage, first part (only for an active twist): reads the axis and the
-/// options (mode, smooth_ramp, the six doubles, the mask vertices, the sphere mask) into
-/// `twist`, marked active. Checks them as a twist command is checked: a known mode, mask
+/// load_state's third stage, first part (for an active twist, and for the kept region): reads
+/// the axis and the options (mode, smooth_ramp, the six doubles, the mask vertices, the sphere
+/// mask) into `axis` and `o`. Checks them as a twist command is checked: a known mode, mask
 /// vertices below `vertex_count`, a finite sphere mask of radius >= 0, a finite distance > 0 in
 /// paper mode, a finite falloff, then apply_twist's checks of the axis, angles and limits (its
-/// message after "gesture "). Throws std::invalid_argument (byte_codec::Reader::fail).
-void read_twist_options(byte_codec::Reader& in, std::size_t vertex_count, GestureTwist& twist) {
-  twist.active = true;
-  for (double& x : twist.axis.from) x = in.get<double>("twist axis");
-  for (double& x : twist.axis.to) x = in.get<double>("twist axis");
-  TwistOptions& o = twist.options;
+/// message after `what` and a space). Throws std::invalid_argument (byte_codec::Reader::fail).
+void read_twist_options(byte_codec::Reader& in, std::size_t vertex_count, TwistAxis& axis,
+                        TwistOptions& o, const char* what) {
+  for (double& x : axis.from) x = in.get<double>("twist axis");
+  for (double& x : axis.to) x = in.get<double>("twist axis");
   const auto mode = in.get<std::uint8_t>("twist mode");
   if (mode > static_cast<std::uint8_t>(TwistRegionMode::paper)) in.fail("unknown twist mode");
   o.region.mode = static_cast<TwistRegionMode>(mode);
@@ -1178,36 +1245,48 @@ void read_twist_options(byte_codec::Reader& in, std::size_t vertex_count, Gestur
   // apply_twist checks the axis, angles and limits before it turns anything; on an empty
   // region that is all it does: the test a later scrub's apply_twist would make.
   try {
-    apply_twist(TwistRegion{}, twist.axis, o, nullptr, nullptr);
+    apply_twist(TwistRegion{}, axis, o, nullptr, nullptr);
   } catch (const std::invalid_argument& error) {
-    in.fail(std::string("gesture ") + error.what());
+    in.fail(std::string(what) + " " + error.what());
+  }
+}
+
+/// Reads a region (size, vertices, t, weights) into `region`, its size counted at
+/// `bytes_per_vertex` (what the rest of its part takes a vertex). Checks the vertices ascending
+/// distinct ids below `vertex_count` (which apply_twist relies on). Throws
+/// std::invalid_argument (byte_codec::Reader::fail).
+void read_region(byte_codec::Reader& in, std::size_t vertex_count, std::size_t bytes_per_vertex,
+                 TwistRegion& region) {
+  const std::size_t n = in.get_count<std::uint32_t>("twist region size", bytes_per_vertex);
+  in.get_array(region.vertices, n, "twist region vertices");
+  in.get_array(region.t, n, "twist region t");
+  in.get_array(region.weight, n, "twist region weights");
+  for (std::size_t i = 0; i < n; ++i) {
+    const std::uint32_t v = region.vertices[i];
+    if (v >= vertex_count || (i > 0 && v <= region.vertices[i - 1])) {
+      in.fail("twist region vertices not ascending ids in range");
+    }
   }
 }
 
 /// load_state's third stage, second part: reads the twist region (size, vertices, t, weights)
-/// into `region` and returns where its source values (3 floats a vertex, in region order) are
-/// in the blob. Checks the vertices ascending distinct ids below context.vertex_count (which
-/// apply_twist relies on), each in `open`, the open entry (whose values undo the twist); uses
-/// context's vertex markers. Throws std::invalid_argument (byte_codec::Reader::fail).
+/// into `region` (read_region) and returns where its source values (3 floats a vertex, in
+/// region order) are in the blob; from version 3 on, then reads whether its latest step made
+/// the state's revision into `made_revision` (false before). Checks each vertex in `open`, the
+/// open entry (whose values undo the twist); uses context's vertex markers. Throws
+/// std::invalid_argument (byte_codec::Reader::fail).
 const char* read_twist_region(byte_codec::Reader& in, const LoadContext& context, const Entry& open,
-                              TwistRegion& region) {
-  const std::size_t n =
-      in.get_count<std::uint32_t>("twist region size", twist_region_bytes_per_vertex);
-  in.get_array(region.vertices, n, "twist region vertices");
-  in.get_array(region.t, n, "twist region t");
-  in.get_array(region.weight, n, "twist region weights");
-  const char* source = in.take(3 * n, sizeof(float), "twist source positions");
+                              TwistRegion& region, bool& made_revision) {
+  read_region(in, context.vertex_count, twist_region_bytes_per_vertex, region);
+  const char* source = in.take(3 * region.vertices.size(), sizeof(float), "twist source positions");
   next_epoch(context.vertex_marks, context.vertex_epoch);
   for (const std::uint32_t v : open.vertices) context.vertex_marks[v] = context.vertex_epoch;
-  for (std::size_t i = 0; i < n; ++i) {
-    const std::uint32_t v = region.vertices[i];
-    if (v >= context.vertex_count || (i > 0 && v <= region.vertices[i - 1])) {
-      in.fail("twist region vertices not ascending ids in range");
-    }
+  for (const std::uint32_t v : region.vertices) {
     if (context.vertex_marks[v] != context.vertex_epoch) {
       in.fail("twist region vertex not in the open entry");
     }
   }
+  made_revision = context.version >= first_kept_version && in.get_flag("twist made_revision");
   return source;
 }
 
@@ -1227,6 +1306,10 @@ std::string MeshEditor::save_state() const {
   for (const Entry& entry : s.history) size += entry_blob_bytes(entry);
   for (const Entry& entry : s.redo) size += entry_blob_bytes(entry);
   size += twist_blob_bytes(s.twist);
+  const bool has_kept = s.kept && s.kept->revision == s.revision;
+  size += 1 + (has_kept ? twist_options_blob_bytes(s.kept->options) + 4 +
+                              s.kept->region.vertices.size() * kept_region_bytes_per_vertex
+                        : 0);
 
   std::string blob;
   blob.reserve(size);
@@ -1246,8 +1329,15 @@ std::string MeshEditor::save_state() const {
   write_entries(out, s.history);
   write_entries(out, s.redo);
   if (s.twist.active) {
-    write_twist_options(out, s.twist);
-    write_twist_region(out, s.twist.region, s.twist_source);
+    write_twist_options(out, s.twist.axis, s.twist.options);
+    write_twist_region(out, s.twist.region, s.twist_source, s.twist_made_revision());
+  }
+  out.put<std::uint8_t>(has_kept);
+  if (has_kept) {
+    TwistOptions options;
+    options.region = s.kept->options;
+    write_twist_options(out, s.kept->axis, options);
+    write_region(out, s.kept->region);
   }
   return blob;
 }
@@ -1264,7 +1354,12 @@ void MeshEditor::State::commit_load(LoadedState& loaded) {
   gesture_open = loaded.gesture_open;
   gesture_id.swap(loaded.gesture_id);
   twist = std::move(loaded.twist);
-  preview.reset();  // found on positions this state replaces (its revision may come again)
+  twist.revision = loaded.twist_made_revision ? revision : unknown_revision;
+  kept.reset();  // of positions this state replaces (its revision may come again)
+  if (loaded.has_kept) {
+    kept.emplace(KeptRegion{revision, loaded.kept_axis, std::move(loaded.kept_options.region),
+                            std::move(loaded.kept_region)});
+  }
   if (!loaded.twist_source.empty()) twist_source.swap(loaded.twist_source);
   for (std::size_t i = 0; i < twist.region.vertices.size(); ++i) {
     std::memcpy(twist_source.data() + 3 * std::size_t{twist.region.vertices[i]},
@@ -1296,11 +1391,19 @@ void MeshEditor::load_state(std::string_view blob) {
   read_header(in, context, loaded);
   read_history(in, context, loaded);
   if (loaded.twist_active) {
-    read_twist_options(in, context.vertex_count, loaded.twist);
-    loaded.source = read_twist_region(in, context, loaded.history.back(), loaded.twist.region);
+    loaded.twist.active = true;
+    read_twist_options(in, context.vertex_count, loaded.twist.axis, loaded.twist.options,
+                       "gesture");
+    loaded.source = read_twist_region(in, context, loaded.history.back(), loaded.twist.region,
+                                      loaded.twist_made_revision);
     if (s.twist_source.size() != 3 * context.vertex_count) {
       loaded.twist_source.resize(3 * context.vertex_count);
     }
+  }
+  loaded.has_kept = version >= first_kept_version && in.get_flag("has_kept");
+  if (loaded.has_kept) {
+    read_twist_options(in, context.vertex_count, loaded.kept_axis, loaded.kept_options, "kept");
+    read_region(in, context.vertex_count, kept_region_bytes_per_vertex, loaded.kept_region);
   }
   in.expect_end();
   s.commit_load(loaded);

@@ -83,7 +83,9 @@ struct EditorMemory {
   /// and its per-vertex touch markers (4 V).
   std::size_t deformer = 0;
   std::size_t markers = 0;  ///< the editor's per-vertex (8 V) and per-point markers
-  std::size_t twist = 0;    ///< the gesture twist's source positions (12 V once a twist ran)
+  /// The gesture twist's source positions (12 V once a twist ran), its region and the region
+  /// kept for the next twist (20 B a region vertex each).
+  std::size_t twist = 0;
   std::size_t history = 0;  ///< undo and redo entries (history_bytes())
   std::size_t fixed = 0;    ///< the editor's state object itself
 
@@ -148,7 +150,14 @@ class MeshEditor {
   ///   with diag(f). Each new pose is computed in double from the float one and rounded once;
   ///   all of a command's points change together (one revision, one history entry). Costs in
   ///   proportion to the vertices in the changed points' columns.
-  /// - twist: region (twist_region) on the current positions, then apply_twist.
+  /// - twist: region (twist_region) on the current positions, then apply_twist. A twist that
+  ///   does not join a gesture's twist and comes right after a twist (the revision that twist
+  ///   made) about the same axis (same_twist_axis) with the same region options (==) takes that
+  ///   twist's region instead of finding it on the twisted positions (a twist about an axis keeps
+  ///   every vertex's t and distance from it, and the region's weights stay those of the first
+  ///   twist: two twists in a row act as one of their summed angles, up to rounding). So does
+  ///   the first twist of a new gesture after a scrub about the same axis. Otherwise a kept
+  ///   twist_preview() region of this revision is taken, else the region is found.
   /// - Commands carrying the same gesture id as the open entry join it (a drag, a twist scrub;
   ///   before values are recorded at first touch). Within a gesture a twist is absolute: a
   ///   later twist with the same axis and the same options except start/end angle re-applies
@@ -164,15 +173,15 @@ class MeshEditor {
   /// Not thread-safe: one caller at a time per editor.
   EditResult apply(const Command& command, std::optional<std::string_view> author = std::nullopt);
 
-  /// The region `command` (a twist; its angles are not used) would have on the current
-  /// positions: twist_region as apply() finds it for a twist outside a gesture's twist. Kept
-  /// until the revision changes: the next twist at this revision with the same axis and region
-  /// options (==) that does not join a gesture's twist takes it instead of finding it again
-  /// (the positions it is found on are those it would be found on), so a preview costs the
-  /// first twist nothing. A second call for the same twist returns the kept region. Throws
-  /// CommandError as apply() does for the region ("bad_argument", "too_large"); changes no
-  /// positions, poses, revision or history. The reference is valid until the next call of a
-  /// non-const member.
+  /// The region `command` (a twist; its angles are not used) would take now if it does not join
+  /// a gesture's twist: the previous twist's region when apply() would take it, else
+  /// twist_region as apply() finds it on the current positions. Kept until the revision changes:
+  /// the next twist at this revision with the same axis and region options (==) that does not
+  /// join a gesture's twist takes it instead of finding it again (the positions it is found on
+  /// are those it would be found on), so a preview costs the first twist nothing. A second call
+  /// for the same twist returns the kept region. Throws CommandError as apply() does for the
+  /// region ("bad_argument", "too_large"); changes no positions, poses, revision or history.
+  /// The reference is valid until the next call of a non-const member.
   const TwistRegion& twist_preview(const TwistCommand& command);
 
   /// Closes the open gesture, if any (a later command with the same id starts a new entry).
@@ -191,8 +200,9 @@ class MeshEditor {
   /// The editor's whole mutable state as a binary blob, for a snapshot: the revision, the
   /// current positions, every control point's pose, the undo history (the open entry
   /// included) with each entry's HistoryEntryInfo, the redo stack, the open entry and gesture
-  /// with its id, and the open gesture's twist (axis, options with masks, region, and the positions
-  /// a scrub restarts from). Not the model (rest mesh, control points, weights) nor the
+  /// with its id, the open gesture's twist (axis, options with masks, region, and the positions
+  /// a scrub restarts from), and the region kept for the next twist (apply, twist_preview) when
+  /// it is of the current revision. Not the model (rest mesh, control points, weights) nor the
   /// EditorOptions: the blob is for load_state of an editor of the same model. Little-endian,
   /// starting with a magic and a format version (the layout is described in editor.cpp). Cost: one
   /// copy of what is held, about 12 bytes a vertex plus 48 a control point plus what

@@ -558,7 +558,8 @@ TEST(MeshEditor, TwistPreviewIsTheRegionTheNextTwistUses) {
   MeshEditor away(model);
   while (away.revision() + 1 < previewed.revision()) away.apply(move_by(0, {1e-3, 0, 0}));
   MoveCommand all;
-  for (std::uint32_t j = 0; j < model.points.size(); ++j) all.points.push_back({j, true, {30, 0, 0}});
+  for (std::uint32_t j = 0; j < model.points.size(); ++j)
+    all.points.push_back({j, true, {30, 0, 0}});
   away.apply(Command{all, {}});
   ASSERT_EQ(away.revision(), previewed.revision());
   ASSERT_TRUE(twist_region(away.positions().data(), model.mesh.vertex_count(), model.mesh.triangles,
@@ -574,6 +575,218 @@ TEST(MeshEditor, TwistPreviewIsTheRegionTheNextTwistUses) {
   const Command bad = twist({0, 0, 1}, {0, 0, 1}, 1.0);
   EXPECT_THROW(previewed.twist_preview(std::get<TwistCommand>(bad.body)), CommandError);
   EXPECT_EQ(previewed.revision(), away.revision());
+}
+
+/// `region` applied to `positions` with `command`'s axis and options: the twist with a given
+/// region, as the oracle of which region a twist took.
+std::vector<float> twisted_with(const TwistRegion& region, const Command& command,
+                                std::vector<float> positions) {
+  const TwistCommand& t = std::get<TwistCommand>(command.body);
+  apply_twist(region, t.axis, t.options, positions.data(), positions.data());
+  return positions;
+}
+
+TwistRegion region_on(const std::vector<float>& positions, const DeformationModel& model,
+                      const Command& command) {
+  const TwistCommand& t = std::get<TwistCommand>(command.body);
+  return twist_region(positions.data(), model.mesh.vertex_count(), model.mesh.triangles, t.axis,
+                      t.options.region);
+}
+
+// A twist right after a twist about the same axis with the same region options takes the
+// first one's region (found before it); after anything else in between, or with other
+// options, the region is found on the current positions. Twists in a row then act as one
+// twist of their summed angles.
+TEST(MeshEditor, TwistAfterATwistAboutTheSameAxisTakesItsRegion) {
+  const DeformationModel model = pillar_model();
+  const Vec3d from{0, 0, 0.5}, to{0, 0, 3.5};
+  // Limits with a falloff band below the lower one, where the twist turns by start_angle: the
+  // twisted band's geodesic distances, so its weights, differ from the first twist's.
+  TwistOptions limited;
+  limited.region.lower_limit = 0.1;
+  limited.region.upper_limit = 0.9;
+  limited.region.falloff = 0.3;
+  limited.start_angle = 0.4;
+  for (const TwistOptions& options : {TwistOptions{}, limited}) {
+    MeshEditor editor(model);
+    editor.apply(move_by(1, {0.1, 0, 0}));
+    const std::vector<float> before = editor.positions();
+    const Command first = twist(from, to, 0.7, std::nullopt, options);
+    const TwistRegion region = region_on(before, model, first);
+    ASSERT_FALSE(region.vertices.empty());
+    editor.apply(first);
+    const std::vector<float> after_first = editor.positions();
+    ASSERT_TRUE(same_bits(after_first, twisted_with(region, first, before)));
+    ASSERT_FALSE(same_bits(after_first, before));
+    const std::size_t kept_bytes = editor.memory().twist;
+
+    // The second twist takes the first's region: the oracle is apply_twist with it.
+    const Command second = twist(from, to, 0.5, std::nullopt, options);
+    EXPECT_EQ(editor.twist_preview(std::get<TwistCommand>(second.body)).vertices, region.vertices)
+        << "the preview is the region the twist takes";
+    editor.apply(second);
+    EXPECT_TRUE(same_bits(editor.positions(), twisted_with(region, second, after_first)));
+    // ... which is one twist of the summed angles up to rounding.
+    TwistOptions summed = options;
+    summed.start_angle *= 2;
+    const std::vector<float> once =
+        twisted_with(region, twist(from, to, 1.2, std::nullopt, summed), before);
+    for (std::size_t i = 0; i < once.size(); ++i) {
+      ASSERT_NEAR(editor.positions()[i], once[i], 1e-5) << "coordinate " << i;
+    }
+    EXPECT_GE(kept_bytes, 20 * region.vertices.size()) << "the kept region is counted";
+
+    // A move in between: the third twist finds its region on the moved positions.
+    editor.apply(move_by(3, {0, 0.2, 0}));
+    const std::vector<float> moved = editor.positions();
+    const Command third = twist(from, to, 0.4, std::nullopt, options);
+    editor.apply(third);
+    const std::vector<float> after_third = editor.positions();
+    EXPECT_TRUE(same_bits(after_third, twisted_with(region_on(moved, model, third), third, moved)));
+
+    // Other region options, or another axis: found anew.
+    TwistOptions other = options;
+    other.region.falloff = options.region.falloff + 0.2;
+    const Command other_options = twist(from, to, 0.4, std::nullopt, other);
+    editor.apply(other_options);
+    EXPECT_TRUE(same_bits(
+        editor.positions(),
+        twisted_with(region_on(after_third, model, other_options), other_options, after_third)));
+    const std::vector<float> after_other = editor.positions();
+    const Command other_axis = twist(from, {0, 0.05, 3.5}, 0.4, std::nullopt, other);
+    editor.apply(other_axis);
+    EXPECT_TRUE(same_bits(
+        editor.positions(),
+        twisted_with(region_on(after_other, model, other_axis), other_axis, after_other)));
+
+    // Undone and redone in between: found anew.
+    const std::vector<float> before_undo = editor.positions();
+    editor.apply(undo());
+    editor.apply(redo());
+    ASSERT_TRUE(same_bits(editor.positions(), before_undo));
+    editor.apply(other_axis);
+    EXPECT_TRUE(same_bits(
+        editor.positions(),
+        twisted_with(region_on(before_undo, model, other_axis), other_axis, before_undo)));
+  }
+}
+
+// After a scrub, the first twist about the same axis that does not join it (no gesture, or a
+// new gesture) takes the scrub's region (found before the scrub's first step); the scrub's own
+// steps are unchanged; a state saved between them carries it.
+TEST(MeshEditor, TwistAfterAScrubAboutTheSameAxisTakesItsRegion) {
+  const DeformationModel model = pillar_model();
+  const Vec3d from{0, 0, 0.5}, to{0, 0, 3.5};
+  // A falloff band where the twist turns by start_angle: its weights (geodesic distances)
+  // differ when found again on the twisted mesh.
+  TwistOptions o;
+  o.region.lower_limit = 0.1;
+  o.region.upper_limit = 0.9;
+  o.region.falloff = 0.3;
+  o.start_angle = 0.4;
+  const auto banded = [&](double angle, std::optional<std::string> gesture = {}) {
+    return twist(from, to, angle, std::move(gesture), o);
+  };
+  for (const std::optional<std::string>& next_gesture :
+       {std::optional<std::string>{}, std::optional<std::string>{"scrub2"}}) {
+    MeshEditor editor(model);
+    editor.apply(move_by(2, {0.1, 0, 0}));
+    const std::vector<float> before = editor.positions();
+    const TwistRegion region = region_on(before, model, banded(0, "scrub"));
+    for (const double angle : {0.2, 0.5, 0.9}) editor.apply(banded(angle, "scrub"));
+    const std::vector<float> scrubbed = editor.positions();
+    ASSERT_TRUE(same_bits(scrubbed, twisted_with(region, banded(0.9), before)));
+
+    MeshEditor loaded{DeformationModel(model)};
+    loaded.load_state(editor.save_state());
+    const Command next = banded(0.3, next_gesture);
+    for (MeshEditor* e : {&editor, &loaded}) {
+      e->apply(next);
+      EXPECT_TRUE(same_bits(e->positions(), twisted_with(region, next, scrubbed)));
+    }
+    // Its scrub goes on from there with the same region.
+    const Command step = banded(0.6, next_gesture);
+    editor.apply(step);
+    if (next_gesture) {
+      EXPECT_TRUE(same_bits(editor.positions(), twisted_with(region, step, scrubbed)));
+    } else {
+      EXPECT_TRUE(same_bits(editor.positions(),
+                            twisted_with(region, step, twisted_with(region, next, scrubbed))));
+    }
+  }
+  // end_gesture between them keeps it too; a move between them does not.
+  MeshEditor editor(model);
+  const TwistRegion region = region_on(editor.positions(), model, banded(0));
+  editor.apply(banded(0.5, "scrub"));
+  editor.end_gesture();
+  const std::vector<float> scrubbed = editor.positions();
+  editor.apply(banded(0.3));
+  EXPECT_TRUE(same_bits(editor.positions(), twisted_with(region, banded(0.3), scrubbed)));
+  editor.apply(banded(0.5, "scrub3"));
+  editor.apply(move_by(2, {0.1, 0, 0}, "scrub3"));
+  const std::vector<float> moved = editor.positions();
+  editor.apply(banded(0.3));
+  EXPECT_TRUE(same_bits(editor.positions(),
+                        twisted_with(region_on(moved, model, banded(0)), banded(0.3), moved)));
+}
+
+// The region kept after a twist is in the saved state only while it is of the state's
+// revision; a loaded state twists as the editor it was saved from would.
+TEST(MeshEditor, SavedStateKeepsTheRegionForTheNextTwist) {
+  const DeformationModel model = pillar_model();
+  const Vec3d from{0, 0, 0.5}, to{0, 0, 3.5};
+  MeshEditor editor(model);
+  const std::string bare = editor.save_state();
+  editor.apply(twist(from, to, 0.7));
+  const std::string with_kept = editor.save_state();
+  const TwistRegion region = region_on(model.mesh.positions, model, twist(from, to, 0));
+  EXPECT_GT(with_kept.size(), bare.size() + 20 * region.vertices.size());
+  MeshEditor loaded{DeformationModel(model)};
+  loaded.load_state(with_kept);
+  EXPECT_TRUE(loaded.save_state() == with_kept);
+  const Command second = twist(from, to, 0.4);
+  editor.apply(second);
+  loaded.apply(second);
+  EXPECT_TRUE(same_bits(loaded.positions(), editor.positions()));
+  editor.apply(move_by(1, {0.1, 0, 0}));
+  EXPECT_EQ(editor.save_state().back(), '\0') << "has_kept 0: no region kept after the move";
+
+  // Corrupt kept parts are refused: an id out of range, ids not ascending, a truncation.
+  const std::size_t n = region.vertices.size();
+  const std::size_t ids_at = with_kept.size() - 16 * n - 4 * n;
+  std::string bad = with_kept;
+  std::memset(bad.data() + ids_at, 0xff, 4);
+  EXPECT_THROW(loaded.load_state(bad), std::invalid_argument);
+  bad = with_kept;
+  std::memcpy(bad.data() + ids_at, with_kept.data() + ids_at + 4, 4);
+  EXPECT_THROW(loaded.load_state(bad), std::invalid_argument);
+  for (std::size_t cut = bare.size() - 1; cut < with_kept.size(); cut += 7) {
+    EXPECT_THROW(loaded.load_state(std::string_view(with_kept).substr(0, cut)),
+                 std::invalid_argument)
+        << "cut at " << cut;
+  }
+
+  // A version 2 state of an open scrub (no made_revision, no has_kept) still loads: its scrub
+  // goes on, and the next twist that does not join it finds its region anew.
+  MeshEditor scrubbing(model);
+  scrubbing.apply(twist(from, to, 0.5, "scrub"));
+  const std::string v3 = scrubbing.save_state();
+  ASSERT_EQ(v3.substr(v3.size() - 2), std::string("\x01\x00", 2)) << "made_revision, has_kept";
+  std::string v2 = v3.substr(0, v3.size() - 2);
+  v2[8] = 2;
+  MeshEditor old{DeformationModel(model)};
+  old.load_state(v2);
+  const std::vector<float> scrubbed = old.positions();
+  EXPECT_TRUE(same_bits(scrubbed, scrubbing.positions()));
+  const Command step = twist(from, to, 0.8, "scrub");
+  old.apply(step);
+  scrubbing.apply(step);
+  EXPECT_TRUE(same_bits(old.positions(), scrubbing.positions()));
+  const std::vector<float> stepped = old.positions();
+  const Command apart = twist(from, to, 0.3);
+  old.apply(apart);
+  EXPECT_TRUE(
+      same_bits(old.positions(), twisted_with(region_on(stepped, model, apart), apart, stepped)));
 }
 
 TEST(MeshEditor, SameCommandsGiveBitIdenticalResults) {
@@ -964,8 +1177,8 @@ std::string run(MeshEditor& editor, const Step& step) {
   return ::testing::AssertionSuccess();
 }
 
-bool is_gesture_twist(const Step& step) {
-  return step && step->gesture && std::holds_alternative<TwistCommand>(step->body);
+bool is_twist(const Step& step) {
+  return step && std::holds_alternative<TwistCommand>(step->body);
 }
 
 /// A random session of every kind of step: moves, rotates and scales with and without
@@ -1048,7 +1261,10 @@ std::vector<Step> random_session(std::uint32_t seed, int count, std::size_t vert
         if (last_twist) {
           TwistCommand t = *last_twist;
           t.options.end_angle = 1.5 * unit(random);
-          steps.push_back(Command{t, twist_gesture});
+          // Half of them without a gesture: right after a twist of the same axis, it takes
+          // that twist's region.
+          steps.push_back(
+              Command{t, random() % 2 ? std::optional<std::string>(twist_gesture) : std::nullopt});
         }
         break;
       case 8:
@@ -1079,7 +1295,7 @@ std::vector<Step> random_session(std::uint32_t seed, int count, std::size_t vert
   return steps;
 }
 
-/// Saves an editor at many points of a random session (after twists of an open gesture among
+/// Saves an editor at many points of a random session (after twists, in or out of a gesture, among
 /// them), loads the state into another editor of a copy of the model (a fresh one, or one with
 /// its own history and open gesture), and runs the rest of the session on both, then undoes
 /// everything on both: every step must give the same outcome and the same state.
@@ -1089,7 +1305,7 @@ TEST(MeshEditor, LoadedStateBehavesExactlyAsTheSavedEditor) {
   std::vector<std::size_t> save_points;
   int twist_points = 0;
   for (std::size_t at = 0; at <= steps.size(); ++at) {
-    const bool after_twist = at > 0 && is_gesture_twist(steps[at - 1]) && twist_points < 16;
+    const bool after_twist = at > 0 && is_twist(steps[at - 1]) && twist_points < 20;
     twist_points += after_twist;
     if (at % 20 == 0 || at == steps.size() || after_twist) save_points.push_back(at);
   }
@@ -1271,7 +1487,7 @@ TEST(MeshEditor, StateOfAnotherFormatVersionOrModelIsRefused) {
   blob[0] ^= 1;
   EXPECT_NE(refusal(editor, blob).find("magic"), std::string::npos);
   blob = before;
-  blob[8] = 3;  // the version follows the 8-byte magic
+  blob[8] = 4;  // the version follows the 8-byte magic
   EXPECT_NE(refusal(editor, blob).find("version"), std::string::npos);
 
   MeshEditor more_vertices(
@@ -1524,7 +1740,8 @@ std::string as_version_1(const std::string& blob, std::size_t vertex_count,
       at += 4 + u32(at);
     }
   }
-  EXPECT_EQ(at, blob.size());
+  EXPECT_EQ(blob[at], 0) << "has_kept (version 3)";
+  EXPECT_EQ(at + 1, blob.size());
   return out;
 }
 
@@ -1557,16 +1774,17 @@ TEST(MeshEditor, SavedStateKeepsTheEntriesInfoAndVersion1StatesStillLoad) {
   EXPECT_EQ(from_old.undo_entries(),
             (std::vector<HistoryEntryInfo>{unknown, unknown, unknown_reset}));
   EXPECT_EQ(from_old.redo_entries(), std::vector<HistoryEntryInfo>{unknown});
-  // Saved again, it is a version 2 blob that keeps "unknown"; new entries have their info.
+  // Saved again, it is a version 3 blob that keeps "unknown"; new entries have their info.
   from_old.apply(move_by(2, {0.1, 0, 0}), "s7");
   MeshEditor again{DeformationModel(model)};
   again.load_state(from_old.save_state());
   EXPECT_EQ(again.undo_entries(), from_old.undo_entries());
   EXPECT_EQ(again.undo_entries().back(), entry_info(7, "move", 1, "s7"));
 
-  // A version 2 blob with a bad op or an author over the bound is refused.
+  // A version 3 blob with a bad op or an author over the bound is refused.
   std::string bad = blob;
-  const std::size_t op_at = blob.size() - 4 - 1 - 4 - 1;  // the last entry: no author
+  // The last entry, no author, then has_kept.
+  const std::size_t op_at = blob.size() - 1 - 4 - 1 - 4 - 1;
   ASSERT_EQ(bad[op_at], 2) << "the redo entry is a rotate";
   bad[op_at] = 9;
   EXPECT_THROW(loaded.load_state(bad), std::invalid_argument);
