@@ -1,7 +1,8 @@
 // Mesh file reading: how much of read_mesh is the pre-scan that keeps OpenMesh's readers from
 // input they would crash, loop on or misread (validate_mesh_bytes), and how much is the whole
-// read (pre-scan, OpenMesh's parse, degenerate faces, normals). Files are read into memory once;
-// each figure is the median of --runs runs on those bytes.
+// read (pre-scan, the parse, degenerate faces, normals), and for OFF the same read through
+// OpenMesh's reader (read_mesh reads a plain OFF in one pass of its own). Files are read into
+// memory once; each figure is the median of --runs runs on those bytes.
 //
 // Usage: bench_mesh_io [--runs N] FILE...
 //        bench_mesh_io --write IN DIR
@@ -25,13 +26,14 @@
 #include <string>
 #include <vector>
 
+#include "bench_timing.hpp"
 #include "core/mesh.hpp"
 #include "core/mesh_io.hpp"
 
 namespace {
 
 using namespace deformd;
-using Clock = std::chrono::steady_clock;
+using bench::median_ms;
 
 [[noreturn]] void usage() {
   std::fprintf(stderr,
@@ -160,18 +162,6 @@ void write_formats(const std::string& in, const std::string& dir) {
               mesh.face_count(), dir.c_str());
 }
 
-template <typename Work>
-double median_ms(int runs, Work&& work) {
-  std::vector<double> ms;
-  for (int r = 0; r < runs; ++r) {
-    const auto start = Clock::now();
-    work();
-    ms.push_back(std::chrono::duration<double, std::milli>(Clock::now() - start).count());
-  }
-  std::sort(ms.begin(), ms.end());
-  return ms.size() % 2 ? ms[ms.size() / 2] : (ms[ms.size() / 2 - 1] + ms[ms.size() / 2]) / 2;
-}
-
 /// "ascii" or "binary" for PLY and STL (as the reader decides), empty for OBJ and OFF.
 const char* encoding(const std::string& bytes, MeshFormat format) {
   if (format == MeshFormat::ply) {
@@ -207,8 +197,14 @@ void measure(const std::string& path, int runs) {
   if (*format != MeshFormat::ply) {
     std::snprintf(validate_rate, sizeof validate_rate, "%.0f", mb / (validate / 1e3));
   }
-  std::printf("%-11s %8zu %8.1f %10.3f %8s %9.1f %7.0f %6.1f%%\n", name.c_str(), vertices, mb,
+  std::printf("%-13s %8zu %8.1f %10.3f %8s %9.1f %7.0f %6.1f%%\n", name.c_str(), vertices, mb,
               validate, validate_rate, read, mb / (read / 1e3), 100 * validate / read);
+  if (*format == MeshFormat::off) {
+    // The same file through OpenMesh's OFF reader (read_mesh reads a plain OFF without it).
+    const double openmesh = median_ms(runs, [&] { read_off_with_openmesh(bytes, path); });
+    std::printf("%-13s %8zu %8.1f %10s %8s %9.1f %7.0f %7s\n", "off openmesh", vertices, mb, "-",
+                "-", openmesh, mb / (openmesh / 1e3), "-");
+  }
   std::fflush(stdout);
 }
 
@@ -236,7 +232,7 @@ int main(int argc, char** argv) {
       "Median of %d runs on bytes in memory. validate: validate_mesh_bytes (the pre-scan);\n"
       "read: read_mesh, pre-scan included; share: validate / read.\n",
       runs);
-  std::printf("%-11s %8s %8s %10s %8s %9s %7s %7s\n", "format", "vertices", "MB", "valid. ms",
+  std::printf("%-13s %8s %8s %10s %8s %9s %7s %7s\n", "format", "vertices", "MB", "valid. ms",
               "MB/s", "read ms", "MB/s", "share");
   for (const std::string& file : files) measure(file, runs);
   return 0;

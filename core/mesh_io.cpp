@@ -503,11 +503,30 @@ ObjScan scan_obj(std::string_view text, std::string_view source, const MeshLimit
 struct OffText {
   std::string patched;
   std::string_view text;
-  std::size_t first_line = 1;  ///< line number of text's first line in the original
-  std::size_t first_byte = 0;  ///< where text starts in the original
+  std::size_t first_line = 1;   ///< line number of text's first line in the original
+  std::size_t first_byte = 0;   ///< where text starts in the original
+  std::string_view keyword;     ///< "OFF", "COFF", "NOFF", ...
+  std::size_t keyword_end = 0;  ///< where it ends in text (and in the original's part)
 };
 
-OffText prepare_off(std::string_view bytes, std::string_view source) {
+/// One of the three counts after the OFF header keyword (`what`: "vertex", "face", "edge"):
+/// an integer >= 0, else a MeshError naming it (OpenMesh reads them as unsigned, so "-3" would
+/// become 4294967293).
+std::uint64_t off_count(std::string_view token, const char* what, std::string_view source) {
+  std::uint64_t value = 0;
+  const auto [end, ec] = std::from_chars(token.data(), token.data() + token.size(), value);
+  if (token.empty() || ec != std::errc() || end != token.data() + token.size()) {
+    throw MeshError(std::string(source), std::string("the ") + what + " count " + quoted(token) +
+                                             " after the OFF header is not a count (an "
+                                             "integer >= 0)");
+  }
+  return value;
+}
+
+/// Finds the OFF header: skips blank and comment lines, checks the keyword (refusing OFF
+/// BINARY) and sets first_line, first_byte, keyword and keyword_end, with `text` the original
+/// from the keyword on (not patched).
+OffText find_off_header(std::string_view bytes, std::string_view source) {
   OffText off;
   std::string_view rest = bytes;
   // Skip blank and comment lines before the header.
@@ -539,6 +558,16 @@ OffText prepare_off(std::string_view bytes, std::string_view source) {
   }
   off.first_byte = std::size_t(rest.data() - bytes.data());
   off.text = rest;
+  off.keyword = keyword;
+  off.keyword_end = keyword_end;
+  return off;
+}
+
+OffText prepare_off(std::string_view bytes, std::string_view source) {
+  OffText off = find_off_header(bytes, source);
+  const std::string_view rest = off.text;
+  const std::size_t keyword_end = off.keyword_end;
+  std::string_view header_line = rest.substr(keyword_end, rest.find('\n') - keyword_end);
   // Counts on the header line ("OFF 8 6 0") go to the next line, where OpenMesh looks.
   const bool counts_on_header_line = !trim(header_line).empty();
   if (counts_on_header_line || rest.find('#') != std::string_view::npos || rest.back() != '\n') {
@@ -551,18 +580,8 @@ OffText prepare_off(std::string_view bytes, std::string_view source) {
     if (off.patched.back() != '\n') off.patched.push_back('\n');
     off.text = off.patched;
   }
-  // The counts: OpenMesh reads them as unsigned, so "-3" would become 4294967293.
   std::string_view counts = off.text.substr(keyword_end);
-  for (const char* what : {"vertex", "face", "edge"}) {
-    const std::string_view token = next_token(counts);
-    std::uint64_t value = 0;
-    const auto [end, ec] = std::from_chars(token.data(), token.data() + token.size(), value);
-    if (token.empty() || ec != std::errc() || end != token.data() + token.size()) {
-      throw MeshError(std::string(source), std::string("the ") + what + " count " + quoted(token) +
-                                               " after the OFF header is not a count (an "
-                                               "integer >= 0)");
-    }
-  }
+  for (const char* what : {"vertex", "face", "edge"}) off_count(next_token(counts), what, source);
   return off;
 }
 
@@ -934,6 +953,145 @@ std::string describe_stream_failure(std::string_view data, std::size_t offset,
   return "cannot read " + quoted(token) + " at line " + line;
 }
 
+/// The plain ascii OFF reader: one pass over the text, no OpenMesh, no copy. It reads what
+/// OpenMesh's OFF reader reads from a file with the keyword "OFF" alone (no ST, C, N, 4 or n
+/// prefix), number for number: after the keyword the three counts; then per vertex three
+/// floats (rounded as istream >> float rounds them: correctly; a leading '+' allowed; an
+/// underflow is the zero or denormal it rounds to), the rest of its line ignored; then per face
+/// its corner count and that many corner indices as a stream of numbers (lines do not matter;
+/// an index read as unsigned, so "-1" is the missing vertex -1), anything after the last face
+/// ignored. '#' starts a comment to the end of its line. Stricter than the stream only on
+/// malformed text: a number must end at whitespace, '#' or the end (the stream would read
+/// "3abc" as 3 and go on). Every failure throws the MeshError the OpenMesh path gives for the
+/// same place (describe_stream_failure).
+class PlainOffReader {
+ public:
+  /// `off`: find_off_header's, of the plain keyword "OFF".
+  PlainOffReader(const OffText& off, std::string_view source, ArrayImporter& importer)
+      : text_(off.text), pos_(off.keyword_end), off_(off), source_(source), importer_(importer) {}
+
+  void read() {
+    const std::uint32_t vertex_count = next_count("vertex");
+    const std::uint32_t face_count = next_count("face");
+    next_count("edge");  // unused
+    importer_.reserve(vertex_count, 3 * vertex_count, face_count);
+    for (std::uint32_t i = 0; i < vertex_count; ++i) {
+      OpenMesh::Vec3f point;
+      for (int k = 0; k < 3; ++k) point[k] = next_float();
+      importer_.add_vertex(point);
+      const std::size_t end = text_.find('\n', pos_);
+      pos_ = end == std::string_view::npos ? text_.size() : end + 1;
+    }
+    omio::BaseImporter::VHandles corners;
+    for (std::uint32_t f = 0; f < face_count; ++f) {
+      const std::uint32_t n = next_index();
+      skip_space();
+      // Each corner takes at least two bytes ("0 "): a count beyond that cannot be read.
+      if (n > (text_.size() - pos_ + 1) / 2) fail();
+      corners.resize(n);
+      for (std::uint32_t k = 0; k < n; ++k) corners[k] = VertexHandle(int(next_index()));
+      importer_.add_face(corners);
+    }
+  }
+
+ private:
+  /// isspace in the C locale, inline (the stream's whitespace).
+  static bool blank(char c) { return c == ' ' || (c >= '\t' && c <= '\r'); }
+
+  /// Skips whitespace and comments ('#' to the end of its line).
+  void skip_space() {
+    while (pos_ < text_.size()) {
+      const char c = text_[pos_];
+      if (c == '#') {
+        const std::size_t end = text_.find('\n', pos_);
+        pos_ = end == std::string_view::npos ? text_.size() : end;
+      } else if (blank(c)) {
+        ++pos_;
+      } else {
+        return;
+      }
+    }
+  }
+
+  /// The token that starts at pos_ (after skip_space), up to whitespace, '#' or the end.
+  std::string_view token() const {
+    std::size_t end = pos_;
+    while (end < text_.size() && !blank(text_[end]) && text_[end] != '#') ++end;
+    return text_.substr(pos_, end - pos_);
+  }
+
+  [[noreturn]] void fail() const {
+    throw MeshError(std::string(source_),
+                    describe_stream_failure(text_, pos_, off_.first_line, off_.first_byte, false));
+  }
+
+  /// A count after the keyword (off_count's rule and message; beyond 32 bits the stream fails).
+  std::uint32_t next_count(const char* what) {
+    skip_space();
+    const std::string_view t = token();
+    const std::uint64_t value = off_count(t, what, source_);
+    if (value > std::numeric_limits<std::uint32_t>::max()) fail();
+    pos_ += t.size();
+    return static_cast<std::uint32_t>(value);
+  }
+
+  /// An unsigned 32-bit number as istream >> unsigned reads it: digits after an optional '+',
+  /// or after '-' the value negated modulo 2^32.
+  std::uint32_t next_index() {
+    skip_space();
+    const char* first = text_.data() + pos_;
+    const char* const last = text_.data() + text_.size();
+    const bool negative = first != last && *first == '-';
+    if (first != last && (*first == '+' || negative)) ++first;
+    std::uint32_t value = 0;
+    const auto [end, ec] = std::from_chars(first, last, value);
+    if (ec != std::errc() || !ends_number(end)) fail();
+    pos_ = std::size_t(end - text_.data());
+    return negative ? std::uint32_t(0u - value) : value;
+  }
+
+  /// A number ends at whitespace, '#' or the end of the text.
+  bool ends_number(const char* end) const {
+    return end == text_.data() + text_.size() || blank(*end) || *end == '#';
+  }
+
+  /// A float as istream >> float reads a well-formed one (see the class comment); "inf",
+  /// "nan", hexadecimal and a value beyond the float range fail, as they do there.
+  float next_float() {
+    skip_space();
+    const char* first = text_.data() + pos_;
+    const char* const last = text_.data() + text_.size();
+    if (first != last && *first == '+') {
+      ++first;
+      if (first != last && *first == '-') fail();
+    }
+    // Digits, a point or a minus first: from_chars would also take "inf" and "nan".
+    if (first == last ||
+        !(std::isdigit(static_cast<unsigned char>(*first)) || *first == '.' || *first == '-')) {
+      fail();
+    }
+    float value = 0;
+    const auto [end, ec] = std::from_chars(first, last, value, std::chars_format::general);
+    if (!ends_number(end)) fail();
+    if (ec == std::errc::result_out_of_range) {
+      // Underflow is the number strtof rounds it to (as the stream, which uses strtof);
+      // overflow fails.
+      value = std::strtof(std::string(first, end).c_str(), nullptr);
+      if (!std::isfinite(value)) fail();
+    } else if (ec != std::errc() || !std::isfinite(value)) {
+      fail();
+    }
+    pos_ = std::size_t(end - text_.data());
+    return value;
+  }
+
+  std::string_view text_;
+  std::size_t pos_;
+  const OffText& off_;
+  std::string_view source_;
+  ArrayImporter& importer_;
+};
+
 /// Removes degenerate triangles (a repeated corner or zero area) in place; returns how many.
 std::size_t remove_degenerate_triangles(const std::vector<float>& positions,
                                         std::vector<std::uint32_t>& triangles) {
@@ -1235,8 +1393,11 @@ void validate_mesh_bytes(std::string_view bytes, MeshFormat format, std::string_
   }
 }
 
-Mesh read_mesh(std::string_view bytes, MeshFormat format, std::string_view source,
-               const MeshLimits& limits, MeshReadReport* report) {
+namespace {
+
+/// read_mesh(bytes, ...); `openmesh_off`: ascii OFF through OpenMesh's reader even when plain.
+Mesh read_mesh_bytes(std::string_view bytes, MeshFormat format, std::string_view source,
+                     const MeshLimits& limits, MeshReadReport* report, bool openmesh_off) {
   const std::string source_name(source);
   check_byte_count(bytes, source, limits);
 
@@ -1258,6 +1419,14 @@ Mesh read_mesh(std::string_view bytes, MeshFormat format, std::string_view sourc
       break;
     }
     case MeshFormat::off: {
+      if (!openmesh_off) {
+        const OffText header = find_off_header(bytes, source);
+        if (header.keyword == "OFF") {
+          PlainOffReader(header, source, importer).read();
+          faces_in_file = importer.polygon_count;
+          break;
+        }
+      }
       const OffText off = prepare_off(bytes, source);
       run_openmesh_reader({.head = off.text,
                            .body = {},
@@ -1321,6 +1490,18 @@ Mesh read_mesh(std::string_view bytes, MeshFormat format, std::string_view sourc
     report->unreferenced_vertices = count_unreferenced(mesh.vertex_count(), mesh.triangles);
   }
   return mesh;
+}
+
+}  // namespace
+
+Mesh read_mesh(std::string_view bytes, MeshFormat format, std::string_view source,
+               const MeshLimits& limits, MeshReadReport* report) {
+  return read_mesh_bytes(bytes, format, source, limits, report, false);
+}
+
+Mesh read_off_with_openmesh(std::string_view bytes, std::string_view source,
+                            const MeshLimits& limits, MeshReadReport* report) {
+  return read_mesh_bytes(bytes, MeshFormat::off, source, limits, report, true);
 }
 
 Mesh read_mesh(const std::string& path, const MeshLimits& limits, MeshReadReport* report) {

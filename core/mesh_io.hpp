@@ -11,6 +11,9 @@
 // no face colours in plain OFF); PLY ascii and binary little-endian (any scalar vertex or face
 // properties, face corner list "vertex_indices" before other face properties; not big-endian);
 // STL ascii and binary (binary when the size is 84 + 50 x the header's triangle count).
+// A plain "OFF" file is read without OpenMesh, in one pass that reads the same numbers as its
+// OFF reader (about 30 times faster; read_off_with_openmesh is the reference it is tested
+// against).
 // OpenMesh calls are serialised by a mutex (its reader and writer modules are singletons with
 // per-call state); everything else runs in parallel. OpenMesh's console output is disabled.
 
@@ -86,6 +89,14 @@ Mesh read_mesh(const std::string& path, const MeshLimits& limits = {},
 /// Same, from bytes in memory (an upload). `source` names the data in error messages.
 Mesh read_mesh(std::string_view bytes, MeshFormat format, std::string_view source,
                const MeshLimits& limits = {}, MeshReadReport* report = nullptr);
+
+/// read_mesh(bytes, ...) of ascii OFF, always with OpenMesh's reader: read_mesh reads a plain
+/// "OFF" file (no ST, C, N, 4 or n before the keyword) with its own one-pass reader, which this
+/// is its reference for (the same arrays and report for a well-formed file; for a malformed one
+/// a MeshError from both, or from the one-pass reader alone where the stream would read "3abc"
+/// as 3). Throws as read_mesh.
+Mesh read_off_with_openmesh(std::string_view bytes, std::string_view source,
+                            const MeshLimits& limits = {}, MeshReadReport* report = nullptr);
 
 /// The checks read_mesh(bytes, ...) makes before OpenMesh parses anything (the size, then the
 /// pre-scan: OBJ vertex and face lines, the OFF or PLY header, the STL size and ascii corners

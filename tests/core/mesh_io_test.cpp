@@ -751,5 +751,162 @@ TEST(MeshIo, CoordinatesBeyondTheLimitAreRefused) {
   EXPECT_NO_THROW(read_mesh("v 0 0 0\nv 1e30 0 0\nv 0 1 0\nf 1 2 3\n", MeshFormat::obj, "u"));
 }
 
+namespace off_reference {
+
+/// What reading `text` as OFF gives: the mesh and report, or that it failed and how.
+struct Outcome {
+  bool ok = false;
+  MeshError::Kind kind = MeshError::Kind::malformed;
+  Mesh mesh;
+  MeshReadReport report;
+};
+
+Outcome read_with(const std::string& text, bool openmesh) {
+  Outcome out;
+  try {
+    out.mesh = openmesh ? read_off_with_openmesh(text, "t.off", {}, &out.report)
+                        : read_mesh(text, MeshFormat::off, "t.off", {}, &out.report);
+    out.ok = true;
+  } catch (const MeshError& error) {
+    out.kind = error.kind();
+  }
+  return out;
+}
+
+bool same_floats(const std::vector<float>& a, const std::vector<float>& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0;
+}
+
+/// The one-pass reader and OpenMesh's agree on `text`: both read the same arrays and report,
+/// or both fail with the same kind. With `stricter_allowed`, the one-pass reader may also fail
+/// alone (on malformed numbers the stream reads partly), but never read what OpenMesh does not.
+::testing::AssertionResult agree(const std::string& text, bool stricter_allowed = false) {
+  const Outcome native = read_with(text, false);
+  const Outcome reference = read_with(text, true);
+  if (!native.ok && !reference.ok) {
+    if (native.kind == reference.kind) return ::testing::AssertionSuccess();
+    return ::testing::AssertionFailure() << "both fail, of different kinds";
+  }
+  if (!native.ok && stricter_allowed) return ::testing::AssertionSuccess();
+  if (native.ok != reference.ok) {
+    return ::testing::AssertionFailure()
+           << (native.ok ? "only the one-pass reader reads it" : "only OpenMesh reads it");
+  }
+  if (!same_floats(native.mesh.positions, reference.mesh.positions) ||
+      native.mesh.triangles != reference.mesh.triangles ||
+      !same_floats(native.mesh.normals, reference.mesh.normals)) {
+    return ::testing::AssertionFailure() << "different arrays";
+  }
+  if (native.report.polygons_triangulated != reference.report.polygons_triangulated ||
+      native.report.degenerate_faces_removed != reference.report.degenerate_faces_removed ||
+      native.report.unreferenced_vertices != reference.report.unreferenced_vertices) {
+    return ::testing::AssertionFailure() << "different reports";
+  }
+  return ::testing::AssertionSuccess();
+}
+
+/// A random plain OFF file in the forms a well-formed file takes: comments anywhere, counts on
+/// the header line or not, any whitespace (CRLF, tabs, faces over several lines), numbers with
+/// signs, exponents, many digits, underflowing and denormal values, extra values on vertex
+/// lines, polygons, short and degenerate faces, no final newline.
+std::string random_off(std::mt19937& random) {
+  auto pick = [&](int n) { return int(random() % unsigned(n)); };
+  const char* spaces[] = {" ", "  ", "\t", " \t "};
+  const char* breaks[] = {"\n", "\r\n", " # note\n", "\n\n", "\n# a comment line\n"};
+  auto space = [&] { return std::string(spaces[pick(4)]); };
+  auto line_break = [&] { return std::string(breaks[pick(5)]); };
+  auto number = [&]() -> std::string {
+    std::uniform_real_distribution<double> unit(-1, 1);
+    char buffer[64];
+    switch (pick(8)) {
+      case 0:
+        return std::to_string(pick(10) - 5);
+      case 1:
+        std::snprintf(buffer, sizeof buffer, "%.3e", unit(random) * 1e4);
+        return buffer;
+      case 2:
+        std::snprintf(buffer, sizeof buffer, "+%.9f", std::abs(unit(random)));
+        return buffer;
+      case 3:
+        std::snprintf(buffer, sizeof buffer, "%.25f", unit(random));  // beyond float's digits
+        return buffer;
+      case 4:
+        return pick(2) ? "1e-50" : "-1.4e-45";  // underflow to zero, the least denormal
+      case 5:
+        return pick(2) ? ".5" : "-3.";
+      default:
+        std::snprintf(buffer, sizeof buffer, "%.9g", unit(random));
+        return buffer;
+    }
+  };
+  const int vertices = 3 + pick(12);
+  const int faces = 1 + pick(10);
+  std::string text = pick(3) == 0 ? "# header comment\n" : "";
+  text += "OFF";
+  text += pick(2) ? space() + std::to_string(vertices) + space() + std::to_string(faces) + " 0"
+                  : line_break() + std::to_string(vertices) + space() + std::to_string(faces) +
+                        space() + "0";
+  text += line_break();
+  for (int v = 0; v < vertices; ++v) {
+    text += number() + space() + number() + (pick(6) == 0 ? "\n" : space()) + number();
+    if (pick(4) == 0) text += space() + std::to_string(pick(256)) + " 0 0";  // colours, ignored
+    text += line_break();
+  }
+  for (int f = 0; f < faces; ++f) {
+    const int corners = pick(8) == 0 ? pick(3) : 3 + pick(3);
+    text += (pick(5) == 0 ? "+" : "") + std::to_string(corners);
+    for (int k = 0; k < corners; ++k) {
+      text += (pick(10) == 0 ? line_break() : space()) + std::to_string(pick(vertices));
+    }
+    if (f + 1 < faces || pick(2)) text += line_break();
+  }
+  return text;
+}
+
+}  // namespace off_reference
+
+// The one-pass plain OFF reader reads what OpenMesh's reads: the test meshes, a written scan-like
+// mesh, 3,000 random well-formed files; every truncation of some of them; corruptions that keep
+// the numbers well-formed (whitespace, '#', a digit for a digit) agree exactly, any other byte may
+// make the one-pass reader refuse what the stream reads partly, never read something else.
+TEST(MeshIo, PlainOffReaderReadsWhatOpenMeshReads) {
+  using off_reference::agree;
+  for (const char* name : {"bunny.off"}) {
+    EXPECT_TRUE(agree(slurp(test::testdata_path(name)))) << name;
+  }
+  EXPECT_TRUE(agree(write_mesh(subdivide_midpoint(make_torus(), 1), MeshFormat::off)));
+
+  std::mt19937 random(7);
+  int read_by_both = 0;
+  for (int i = 0; i < 3000; ++i) {
+    const std::string text = off_reference::random_off(random);
+    const auto result = agree(text);
+    ASSERT_TRUE(result) << text;
+    read_by_both += off_reference::read_with(text, false).ok;
+  }
+  EXPECT_GT(read_by_both, 1500) << "most random files are meshes (some only degenerate faces)";
+
+  // Bytes that keep a file well-formed token by token: whitespace or '#' for any byte, a digit
+  // for a digit (a digit for a space could join "1" and "-7" into "1-7", which the stream reads
+  // as two numbers).
+  const std::string blanks = " \t\n#";
+  for (int i = 0; i < 40; ++i) {
+    const std::string text = off_reference::random_off(random);
+    for (std::size_t cut = 0; cut < text.size(); ++cut) {
+      ASSERT_TRUE(agree(text.substr(0, cut))) << "cut at " << cut << " of\n" << text;
+    }
+    for (int c = 0; c < 200; ++c) {
+      std::string bad = text;
+      const std::size_t at = random() % bad.size();
+      bad[at] = std::isdigit(static_cast<unsigned char>(text[at])) && random() % 2
+                    ? char('0' + random() % 10)
+                    : blanks[random() % blanks.size()];
+      ASSERT_TRUE(agree(bad)) << "byte " << at << " of\n" << bad;
+      bad[at] = char(random() % 256);
+      ASSERT_TRUE(agree(bad, true)) << "byte " << at << " of\n" << bad;
+    }
+  }
+}
+
 }  // namespace
 }  // namespace deformd
