@@ -9,8 +9,9 @@ import fs from 'node:fs';
 import http from 'node:http';
 import {
   after, assertEditLog, before, describe, downloadEditLog, ensureClientBuilt, findGizmoXHandle, getJson, grabbablePoint, launchBrowser, maxDifference, metricSum,
-  mouseDrag, newPage, openEditor, objToOff, pageMatchesServer, postCommands, randomToken, screenshot, serverPositions,
-  sphereObj, startOriginServer, startServer, test, waitForEditorReady, withToken,
+  mouseDrag, newPage, openEditor, objToOff, pageMatchesServer, postCommands, randomToken, recordTimings, screenshot,
+  serverPositions, sphereObj, startOriginServer, startServer, test, waitForEditorReady, waitForMeshReady, withToken,
+  editorTimings,
 } from './harness.js';
 
 const BUNNY = 'bunny';
@@ -98,6 +99,37 @@ describe('browser editor', { timeout: 240_000 }, () => {
     assert.ok(stats.distinctColours > 20, `shaded: ${stats.distinctColours} colours`);
     await assertPageMatchesServer(editor, BUNNY);
     await screenshot(editor, 'editor-before-edit.png');
+    assert.deepEqual(unexpectedErrors(editor), []);
+    await editor.close();
+  });
+
+  // The figures of the editor's User Timing measures (editor_page.js onPositions_) go to
+  // test-artifacts/editor-timings.json; a benchmark run opens a big mesh the same way.
+  test('the editor measures open to the first frame and each update it applies, and the figures are recorded', async () => {
+    const mesh = 'timed-sphere';
+    const rings = 161, segments = 160; // 25,602 vertices
+    const put = await fetch(`${server.url}/api/meshes/${mesh}?format=obj`, {
+      method: 'PUT', headers: withToken(server, { 'Content-Type': 'application/octet-stream' }), body: sphereObj(rings, segments),
+    });
+    assert.equal(put.status, 201, await put.text());
+    await waitForMeshReady(server, mesh, 120_000);
+    const editor = await editorOn(mesh);
+    const opened = (await editorTimings(editor)).openToFirstFrame;
+    assert.ok(opened, 'open to the first frame is measured');
+    assert.equal(opened.vertices, 2 + (rings - 1) * segments);
+    assert.ok(opened.ms > 0 && Number.isFinite(opened.ms), `open took ${opened.ms} ms`);
+
+    // A twist about the poles from another client moves every vertex: one update of them all.
+    const before = await editor.evaluate(() => window.deformd.revision());
+    const [reply] = await postCommands(server, mesh, [{ op: 'twist', from: [0, -1.2, 0], to: [0, 1.2, 0], angle: 0.4 }]);
+    assert.ok(reply.ok && reply.changed >= 20000, JSON.stringify(reply));
+    await editor.waitForFunction((r) => window.deformd.revision() > r, before);
+    await assertPageMatchesServer(editor, mesh);
+    const { deltas } = await editorTimings(editor);
+    const big = deltas.filter((d) => d.changed >= 20000);
+    assert.equal(big.length, 1, `one update of the twist's ${reply.changed} vertices: ${JSON.stringify(deltas)}`);
+    assert.ok(big[0].ms > 0 && Number.isFinite(big[0].ms));
+    recordTimings(`${mesh} (${opened.vertices} vertices)`, { openToFirstFrameMs: opened.ms, updateMs: big[0].ms, updateVertices: big[0].changed });
     assert.deepEqual(unexpectedErrors(editor), []);
     await editor.close();
   });

@@ -618,6 +618,31 @@ export async function pagePositions(page) {
   return Float32Array.from(values);
 }
 
+/**
+ * The page's editor timings (User Timing measures the editor leaves, editor_page.js
+ * onPositions_): {openToFirstFrame: {ms, vertices} or null, deltas: [{ms, changed}]}.
+ */
+export async function editorTimings(page) {
+  return page.evaluate(() => {
+    const measures = (name) => performance.getEntriesByName(name, 'measure');
+    const open = measures('deformd:open-to-first-frame').at(-1);
+    return {
+      openToFirstFrame: open ? { ms: open.duration, vertices: open.detail?.vertices } : null,
+      deltas: measures('deformd:delta').map((m) => ({ ms: m.duration, changed: m.detail?.changed })),
+    };
+  });
+}
+
+/** Adds `figures` under `key` to test-artifacts/editor-timings.json (the recorded figures). */
+export function recordTimings(key, figures) {
+  fs.mkdirSync(artifactsDir, { recursive: true });
+  const file = path.join(artifactsDir, 'editor-timings.json');
+  const all = fs.existsSync(file) ? JSON.parse(fs.readFileSync(file, 'utf8')) : {};
+  all[key] = figures;
+  fs.writeFileSync(file, `${JSON.stringify(all, null, 2)}\n`);
+  console.log(`editor timings, ${key}: ${JSON.stringify(figures)}`);
+}
+
 export async function screenshot(page, name) {
   fs.mkdirSync(artifactsDir, { recursive: true });
   await page.screenshot({ path: path.join(artifactsDir, name) });

@@ -509,6 +509,7 @@ export class DeformdClient extends EventTarget {
   }
 
   onBinary_(buffer) {
+    const receivedAt = now();
     let frame;
     try {
       frame = decodeFrame(buffer);
@@ -533,7 +534,7 @@ export class DeformdClient extends EventTarget {
       mesh.positions.set(frame.positions);
       mesh.revision = frame.revision;
       mesh.exact = null;
-      this.frameApplied_(frame.revision, null);
+      this.frameApplied_(frame.revision, null, receivedAt);
       return;
     }
     // The exact positions: after a COMPACT frame they are kept apart from the shown ones
@@ -558,7 +559,7 @@ export class DeformdClient extends EventTarget {
       // The shown positions differ from the exact ones in the frame's range only.
       const count = frame.q.length / 4;
       const ids = 2 * count < mesh.vertexCount ? rangeIds(frame.first, count) : null;
-      this.frameApplied_(frame.revision, ids);
+      this.frameApplied_(frame.revision, ids, receivedAt);
       return;
     }
     if (frame.type === FRAME_DELTA) {
@@ -575,14 +576,15 @@ export class DeformdClient extends EventTarget {
         // The gesture settled: what was shown approximately is exact again everywhere.
         mesh.positions.set(mesh.exact);
         mesh.exact = null;
-        this.frameApplied_(frame.revision, null);
+        this.frameApplied_(frame.revision, null, receivedAt);
         return;
       }
-      this.frameApplied_(frame.revision, ids);
+      this.frameApplied_(frame.revision, ids, receivedAt);
     }
   }
 
-  frameApplied_(revision, ids) {
+  /** `receivedAt`: now() when the frame arrived; the 'positions' event carries it. */
+  frameApplied_(revision, ids, receivedAt) {
     this.frameTimes_.push(now());
     if (this.frameTimes_.length > 1000) this.frameTimes_.shift();
     if (this.meshState !== 'ready') this.setMeshState_({ state: 'ready', progress: 1 });
@@ -590,7 +592,7 @@ export class DeformdClient extends EventTarget {
       this.metadataRevision_ = null;
       this.afterOpen_();
     }
-    this.emit_('positions', { revision, ids });
+    this.emit_('positions', { revision, ids, receivedAt });
   }
 
   /**

@@ -99,6 +99,9 @@ export class EditorPage {
     this.applyReadOnly_();
     this.readoutTimer = setInterval(() => this.updateReadout_(), 500);
     this.showOverlay_('Connecting to the server…');
+    // Performance marks (see onPositions_): from here to the mesh's first rendered frame.
+    performance.clearMarks('deformd:open');
+    performance.mark('deformd:open');
     this.client.connect().catch(() => {}); // states are shown through the client's events
   }
 
@@ -149,7 +152,7 @@ export class EditorPage {
       this.showEditLogIfStored_();
     });
     on('triangles', () => { this.shownPositions = null; });
-    on('positions', ({ ids }) => this.onPositions_(ids));
+    on('positions', ({ ids, receivedAt }) => this.onPositions_(ids, receivedAt));
     on('points', ({ points }) => {
       if (!this.viewport || this.markersStale) return;
       for (const p of points) { // poses as the server sends them: `point` names the control point
@@ -267,9 +270,23 @@ export class EditorPage {
     this.updateButtons_();
   }
 
-  onPositions_(ids) {
+  /**
+   * Shows the client's new positions: a new mesh whole, else the changed `ids` (null: all).
+   * Leaves two kinds of performance measures (User Timing, for tests and benchmarks):
+   * 'deformd:open-to-first-frame' from the page's 'deformd:open' mark to the first frame
+   * rendered with this mesh, and per update 'deformd:delta' from the frame's arrival
+   * (`receivedAt`, performance.now()) to after the vertex buffer and normals were updated and
+   * handed to WebGL, with detail {changed} (the vertex count).
+   */
+  onPositions_(ids, receivedAt) {
     const mesh = this.client.mesh;
     if (this.shownPositions !== mesh.positions || !this.viewport.mesh) {
+      if (!this.firstFrameMarked && performance.getEntriesByName('deformd:open').length) {
+        this.firstFrameMarked = true;
+        this.viewport.afterNextRender(() => {
+          performance.measure('deformd:open-to-first-frame', { start: 'deformd:open', detail: { vertices: mesh.vertexCount } });
+        });
+      }
       this.viewport.setMesh(mesh);
       this.shownPositions = mesh.positions;
       this.markersStale = true;
@@ -280,6 +297,9 @@ export class EditorPage {
     } else {
       this.viewport.updatePositions(ids);
       this.twist.measureStretch();
+      if (receivedAt !== undefined) {
+        performance.measure('deformd:delta', { start: receivedAt, end: performance.now(), detail: { changed: ids ? ids.length : mesh.vertexCount } });
+      }
     }
     if (this.markersStale) {
       this.viewport.setControlPoints(mesh.controlPoints);

@@ -99,6 +99,7 @@ export class Viewport {
     this.needsRender = true;
     this.frameCallbacks = [];
     this.renderTimes = [];
+    this.afterRender = []; // afterNextRender callbacks
     this.animationFrame = requestAnimationFrame(this.loop_);
     this.resizeObserver = new ResizeObserver(() => this.resize_());
     this.resizeObserver.observe(container);
@@ -120,6 +121,12 @@ export class Viewport {
   }
 
   requestRender() { this.needsRender = true; }
+
+  /** Calls fn() once, right after the next frame is rendered (and asks for one). */
+  afterNextRender(fn) {
+    this.afterRender.push(fn);
+    this.requestRender();
+  }
 
   /** Calls fn(time) once per displayed frame (before rendering). */
   onFrame(fn) { this.frameCallbacks.push(fn); }
@@ -143,6 +150,7 @@ export class Viewport {
     this.needsRender = false;
     this.renderer.render(this.scene, this.camera);
     this.renderTimes.push(performance.now());
+    for (const fn of this.afterRender.splice(0)) fn();
   };
 
   resize_() {
