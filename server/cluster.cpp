@@ -38,7 +38,8 @@ ModelOptions stored_options(const StoredMesh& meta) {
   return options;
 }
 
-protocol::Result<std::shared_ptr<MeshEntry>> find_mesh(ServerContext& c, const std::string& id) {
+protocol::Result<std::shared_ptr<MeshEntry>> find_mesh(ServerContext& c, const std::string& id,
+                                                       std::shared_ptr<Mesh> parsed) {
   using Found = protocol::Result<std::shared_ptr<MeshEntry>>;
   if (auto entry = c.registry.find(id)) return entry;
   const auto unknown = [&] {
@@ -72,7 +73,7 @@ protocol::Result<std::shared_ptr<MeshEntry>> find_mesh(ServerContext& c, const s
     log_line("mesh " + id + ": " + std::to_string(meta->vertices) + " vertices (" +
              meta->source + ", shared store, lease epoch " + std::to_string(claim.epoch) +
              "); restoring");
-    entry->start_recovery(options);
+    entry->start_recovery(options, std::move(parsed));
     return entry;
   } catch (const std::exception& e) {
     log_line("error: mesh " + id + " could not be claimed: " + e.what());

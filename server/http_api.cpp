@@ -214,8 +214,8 @@ StoredMesh upload_record(const std::string& id, MeshFormat format, const std::st
 /// An upload in a cluster (read and checked): stored in the shared store (201 promises it is
 /// committed). A PUT, which the proxy routed here by its id, is claimed at once (its precompute
 /// starts here); a POST's mesh is loaded by the instance that gets the first request for it.
-void share_upload(ServerContext& context, const StoredMesh& meta, const std::string& body, bool put,
-                  unsigned v, const Respond& respond) {
+void share_upload(ServerContext& context, const StoredMesh& meta, const std::string& body,
+                  Mesh&& mesh, bool put, unsigned v, const Respond& respond) {
   StoredMesh existing;
   bool created = false;
   try {
@@ -238,7 +238,9 @@ void share_upload(ServerContext& context, const StoredMesh& meta, const std::str
            std::to_string(body.size()) + " bytes)");
   json summary;
   if (put) {
-    auto found = find_mesh(context, meta.id);
+    // This instance takes the mesh: its restore precomputes from the mesh read above (the
+    // file just stored) instead of reading it from the store again.
+    auto found = find_mesh(context, meta.id, std::make_shared<Mesh>(std::move(mesh)));
     if (!found.ok()) return respond(error_response(found.error(), v));
     summary = found.value()->summary();
   } else {
@@ -270,7 +272,9 @@ void store_upload(ServerContext& context, const std::string& id, MeshFormat form
   const double load_ms =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
   const StoredMesh meta = upload_record(id, format, body, fingerprint, mesh, options);
-  if (context.shared_store) return share_upload(context, meta, body, put, v, respond);
+  if (context.shared_store) {
+    return share_upload(context, meta, body, std::move(mesh), put, v, respond);
+  }
   auto store = context.make_store(meta);
   auto entry = std::make_shared<MeshEntry>(context, id, "upload", fingerprint, mesh.vertex_count(),
                                            mesh.face_count(), store);

@@ -477,14 +477,14 @@ void MeshEntry::start_precompute(Mesh mesh, const ModelOptions& options, double 
   });
 }
 
-void MeshEntry::start_recovery(const ModelOptions& options) {
-  context_.lane.post(id_, [self = shared_from_this(), options](bool stopping) {
+void MeshEntry::start_recovery(const ModelOptions& options, std::shared_ptr<Mesh> parsed) {
+  context_.lane.post(id_, [self = shared_from_this(), options, parsed](bool stopping) {
     if (!self->begin_lane_job(stopping)) return;
-    self->run_recovery(options);
+    self->run_recovery(options, parsed);
   });
 }
 
-void MeshEntry::run_recovery(const ModelOptions& options) {
+void MeshEntry::run_recovery(const ModelOptions& options, std::shared_ptr<Mesh> parsed) {
   on_progress("load", 0, 0);
   const auto start = std::chrono::steady_clock::now();
   MeshStore& store = *store_;
@@ -498,8 +498,14 @@ void MeshEntry::run_recovery(const ModelOptions& options) {
       MeshLimits limits;
       limits.max_vertices = context_.options.max_vertices;
       limits.max_coordinate = max_model_coordinate;
-      model = precompute_in_lane(store.load_mesh(limits), options);
-      how = ", precomputed";
+      if (parsed) {
+        model = precompute_in_lane(std::move(*parsed), options);
+        parsed.reset();
+        how = ", precomputed from the upload";
+      } else {
+        model = precompute_in_lane(store.load_mesh(limits), options);
+        how = ", precomputed";
+      }
     }
     editor = std::make_unique<MeshEditor>(std::move(*model), history_options(context_.options));
     const RecoveryReport report = store.recover(*editor);

@@ -140,7 +140,9 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   void start_precompute(Mesh mesh, const ModelOptions& options, double load_ms);
   /// A stored mesh on a restart (on the precompute lane): the weights cache (or a precompute of the
   /// stored mesh when it is missing or invalid), then the newest snapshot and the log after it.
-  void start_recovery(const ModelOptions& options);
+  /// `parsed`: the stored file's mesh as already read (an upload just stored), which that
+  /// precompute takes instead of reading the file from the store again.
+  void start_recovery(const ModelOptions& options, std::shared_ptr<Mesh> parsed = nullptr);
 
   /// Queues commands (they apply in order, on the compute pool, coalesced: PROTOCOL.md 1.2).
   /// origin: the WebSocket session that sent them (its replies go to it, Delivery::answers), or
@@ -309,7 +311,7 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   void run_precompute(Mesh mesh, ModelOptions options, double load_ms);
   /// The lane job of a restart: the weights cache (or a precompute without it), the log
   /// replayed; the editor (or failure) handed to the strand.
-  void run_recovery(const ModelOptions& options);
+  void run_recovery(const ModelOptions& options, std::shared_ptr<Mesh> parsed);
   /// precompute_model in the lane (an arena of --precompute-threads, progress reported, stopped
   /// by a deletion or the server stopping: throws PrecomputeCancelled), weights cache written.
   DeformationModel precompute_in_lane(Mesh mesh, const ModelOptions& options);

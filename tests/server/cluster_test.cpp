@@ -230,6 +230,14 @@ TEST(Cluster, TwelveMeshesEachLandOnOneInstanceAndTheListIsTheSameEverywhere) {
     }
   }
   for (const auto& [id, instance] : owner) EXPECT_EQ(held_by[id], instance) << id;
+  // A PUT's instance precomputed from the upload it read, not from a second read of the store.
+  for (const auto& [id, instance] : owner) {
+    const std::string log = cluster.log_of(cluster.instance(instance));
+    const std::size_t at = log.find("mesh " + id + " ready (");
+    ASSERT_NE(at, std::string::npos) << instance << ": " << log;
+    const std::string line = log.substr(at, log.find('\n', at) - at);
+    EXPECT_NE(line.find("precomputed from the upload"), std::string::npos) << line;
+  }
   // The list is the store's: the same through every instance and through the proxy.
   const std::string through_proxy = http_get(cluster.proxy(), "/api/meshes").body;
   const json list = json::parse(through_proxy)["meshes"];
