@@ -854,7 +854,8 @@ std::string random_off(std::mt19937& random) {
   }
   for (int f = 0; f < faces; ++f) {
     const int corners = pick(8) == 0 ? pick(3) : 3 + pick(3);
-    text += (pick(5) == 0 ? "+" : "") + std::to_string(corners);
+    if (pick(5) == 0) text += '+';
+    text += std::to_string(corners);
     for (int k = 0; k < corners; ++k) {
       text += (pick(10) == 0 ? line_break() : space()) + std::to_string(pick(vertices));
     }

@@ -138,7 +138,7 @@ TEST(ModelOptions, HelpHasALinePerOptionWithItsDefault) {
     const std::size_t at = help.find(head);
     ASSERT_NE(at, std::string::npos) << help;
     const std::string line = help.substr(at, help.find('\n', at) - at);
-    EXPECT_EQ(line.substr(29, spec.help.size() + 1), " " + std::string(spec.help)) << line;
+    EXPECT_EQ(line.substr(29, spec.help.size() + 1), std::string(" ").append(spec.help)) << line;
     EXPECT_NE(line.find("(default " + model_option_default_text(spec) + ")"), std::string::npos)
         << line;
   }
@@ -186,7 +186,7 @@ TEST(ModelOptions, ProtocolStatesEveryRange) {
   for (char& c : text) c = c == '\n' ? ' ' : c;
   for (const ModelOptionSpec& spec : model_option_table()) {
     SCOPED_TRACE(std::string(spec.name));
-    const std::string name = "`" + std::string(spec.name) + "`";
+    const std::string name = std::string("`").append(spec.name).append("`");
     std::string stated;
     switch (spec.kind) {
       case ModelOptionKind::count:
