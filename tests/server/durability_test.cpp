@@ -144,7 +144,8 @@ json random_command(std::mt19937& rng, int client, int& gesture_count) {
   // Half of the moves and twists join a gesture of this client (a drag, a scrub).
   if ((c["op"] == "move" || c["op"] == "twist") && rng() % 2) {
     if (rng() % 4 == 0) ++gesture_count;
-    c["gesture"] = "c" + std::to_string(client) + "-g" + std::to_string(gesture_count);
+    c["gesture"] = std::string("c").append(std::to_string(client)).append("-g").append(
+        std::to_string(gesture_count));
   }
   return c;
 }
