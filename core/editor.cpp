@@ -605,19 +605,20 @@ struct MeshEditor::State {
     // Where the region comes from: found now, or taken from the kept region or from the twist
     // of a gesture this command does not join (given back if the command fails).
     TwistRegion region;
-    bool from_gesture = false;
+    bool from_kept = false, from_gesture = false;
     auto put_back = [&] {
       restore(saved_second);
       restore(saved_first);
       if (joins) twist.region.vertices = std::move(restored);
+      if (from_kept) kept->region = std::move(region);
       if (from_gesture) {
         twist.region = std::move(region);
         twist.active = true;
       }
     };
     if (!joins && kept_fits(command)) {
-      region = std::move(kept->region);
-      kept.reset();
+      region = std::move(kept->region);  // (kept is dropped with the revision it is of)
+      from_kept = true;
     } else if (!joins && gesture_region_fits(command)) {
       region = std::move(twist.region);
       twist.active = false;  // its region is taken; close_entry keeps nothing of it

@@ -730,6 +730,42 @@ TEST(MeshEditor, TwistAfterAScrubAboutTheSameAxisTakesItsRegion) {
                         twisted_with(region_on(moved, model, banded(0)), banded(0.3), moved)));
 }
 
+// A twist refused for a non-finite result, which would have taken the kept region or a scrub's,
+// leaves it where it was: the saved state is the same bytes, so a replay (which never sees the
+// refused command) goes on as the editor does.
+TEST(MeshEditor, ARefusedTwistLeavesTheRegionItWouldHaveTaken) {
+  const DeformationModel model = pillar_model();
+  // The whole mesh moved to about (3e38, 3e38, z): a quarter turn about the z axis through the
+  // origin takes y beyond the float range. Paper mode's one influence point (at the origin)
+  // reaches every vertex.
+  MoveCommand all;
+  for (std::uint32_t j = 0; j < model.points.size(); ++j) {
+    all.points.push_back({j, true, {3e38, 3e38, 0}});
+  }
+  TwistOptions far;
+  far.region.mode = TwistRegionMode::paper;
+  far.region.paper_distance = 5e38;
+  const Vec3d from{0, 0, -3.4e38}, to{0, 0, 3.4e38};
+  for (const std::optional<std::string>& first_gesture :
+       {std::optional<std::string>{}, std::optional<std::string>{"scrub"}}) {
+    MeshEditor editor(model);
+    editor.apply(Command{all, {}});
+    ASSERT_EQ(editor.apply(twist(from, to, 1e-6, first_gesture, far)).changed.size(),
+              model.mesh.vertex_count());
+    const std::string before = editor.save_state();
+    EXPECT_THROW(editor.apply(twist(from, to, 1.6, std::nullopt, far)), CommandError);
+    EXPECT_TRUE(editor.save_state() == before)
+        << "first twist in a gesture: " << bool(first_gesture);
+    // ... and the next twist takes that region.
+    MeshEditor replayed{DeformationModel(model)};
+    replayed.load_state(before);
+    const Command next = twist(from, to, 2e-6, std::nullopt, far);
+    editor.apply(next);
+    replayed.apply(next);
+    EXPECT_TRUE(same_bits(editor.positions(), replayed.positions()));
+  }
+}
+
 // The region kept after a twist is in the saved state only while it is of the state's
 // revision; a loaded state twists as the editor it was saved from would.
 TEST(MeshEditor, SavedStateKeepsTheRegionForTheNextTwist) {
