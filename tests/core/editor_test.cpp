@@ -593,6 +593,18 @@ TwistRegion region_on(const std::vector<float>& positions, const DeformationMode
                       t.options.region);
 }
 
+/// Limits with a falloff band below the lower one, where the twist turns by start_angle: the
+/// band's weights (geodesic distances) differ when its region is found again on the twisted
+/// mesh, so a test can tell a kept region from one found anew.
+TwistOptions banded_options() {
+  TwistOptions o;
+  o.region.lower_limit = 0.1;
+  o.region.upper_limit = 0.9;
+  o.region.falloff = 0.3;
+  o.start_angle = 0.4;
+  return o;
+}
+
 // A twist right after a twist about the same axis with the same region options takes the
 // first one's region (found before it); after anything else in between, or with other
 // options, the region is found on the current positions. Twists in a row then act as one
@@ -600,14 +612,7 @@ TwistRegion region_on(const std::vector<float>& positions, const DeformationMode
 TEST(MeshEditor, TwistAfterATwistAboutTheSameAxisTakesItsRegion) {
   const DeformationModel model = pillar_model();
   const Vec3d from{0, 0, 0.5}, to{0, 0, 3.5};
-  // Limits with a falloff band below the lower one, where the twist turns by start_angle: the
-  // twisted band's geodesic distances, so its weights, differ from the first twist's.
-  TwistOptions limited;
-  limited.region.lower_limit = 0.1;
-  limited.region.upper_limit = 0.9;
-  limited.region.falloff = 0.3;
-  limited.start_angle = 0.4;
-  for (const TwistOptions& options : {TwistOptions{}, limited}) {
+  for (const TwistOptions& options : {TwistOptions{}, banded_options()}) {
     MeshEditor editor(model);
     editor.apply(move_by(1, {0.1, 0, 0}));
     const std::vector<float> before = editor.positions();
@@ -677,13 +682,7 @@ TEST(MeshEditor, TwistAfterATwistAboutTheSameAxisTakesItsRegion) {
 TEST(MeshEditor, TwistAfterAScrubAboutTheSameAxisTakesItsRegion) {
   const DeformationModel model = pillar_model();
   const Vec3d from{0, 0, 0.5}, to{0, 0, 3.5};
-  // A falloff band where the twist turns by start_angle: its weights (geodesic distances)
-  // differ when found again on the twisted mesh.
-  TwistOptions o;
-  o.region.lower_limit = 0.1;
-  o.region.upper_limit = 0.9;
-  o.region.falloff = 0.3;
-  o.start_angle = 0.4;
+  const TwistOptions o = banded_options();
   const auto banded = [&](double angle, std::optional<std::string> gesture = {}) {
     return twist(from, to, angle, std::move(gesture), o);
   };
