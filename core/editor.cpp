@@ -659,8 +659,6 @@ struct MeshEditor::State {
         if (changed_mark[v] != changed_epoch) changed_vertices.push_back(v);
       }
     }
-    const TwistAxis axis = command.axis;
-    const TwistRegionOptions region_options = command.options.region;
     if (gesture) twist = GestureTwist{true, command.axis, command.options, std::move(region)};
     finish_command(gesture);
     EditResult result = edited(std::move(changed_vertices));
@@ -669,7 +667,7 @@ struct MeshEditor::State {
     if (gesture) {
       twist.revision = revision;
     } else {
-      kept = KeptRegion{revision, axis, region_options, std::move(region)};
+      kept = KeptRegion{revision, command.axis, command.options.region, std::move(region)};
     }
     return result;
   }
@@ -907,12 +905,8 @@ const TwistRegion& MeshEditor::twist_preview(const TwistCommand& command) {
   State& s = *state_;
   if (s.kept_fits(command)) return s.kept->region;
   if (s.gesture_region_fits(command)) return s.twist.region;
-  State::KeptRegion kept;
-  kept.region = s.region_of(command);
-  kept.revision = s.revision;
-  kept.axis = command.axis;
-  kept.options = command.options.region;
-  s.kept = std::move(kept);
+  s.kept =
+      State::KeptRegion{s.revision, command.axis, command.options.region, s.region_of(command)};
   return s.kept->region;
 }
 
