@@ -27,6 +27,8 @@ constexpr std::size_t max_reported_errors = 20;
 struct CommandLine {
   std::size_t line = 0;  ///< 1-based line number in the file
   Command command;
+  /// A log record without "kept_region" makes its twist find its region anew (log_record.hpp).
+  KeptRegions kept_regions = KeptRegions::taken;
 };
 
 bool blank(std::string_view text) {
@@ -69,7 +71,9 @@ bool read_commands(const std::string& path, std::vector<CommandLine>& commands) 
         revision = record.value().revision;
       } else {
         revision = record.value().revision;
-        commands.push_back(CommandLine{line, std::move(record.value().command)});
+        commands.push_back(
+            CommandLine{line, std::move(record.value().command),
+                        record.value().kept_region ? KeptRegions::taken : KeptRegions::ignored});
       }
       continue;
     }
@@ -131,7 +135,7 @@ int run_apply(std::span<const std::string_view> args) {
   MeshEditor editor(load_model(std::string(parsed.positional[0]), options).model, history);
   for (const CommandLine& line : commands) {
     try {
-      editor.apply(line.command);
+      editor.apply(line.command, std::nullopt, line.kept_regions);
     } catch (const CommandError& error) {
       std::fprintf(stderr, "%s:%zu: %s: %s\n", commands_file.c_str(), line.line,
                    error.code().c_str(), error.what());

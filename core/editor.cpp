@@ -567,7 +567,8 @@ struct MeshEditor::State {
     }
   }
 
-  EditResult twist_command(const TwistCommand& command, const std::optional<std::string>& gesture) {
+  EditResult twist_command(const TwistCommand& command, const std::optional<std::string>& gesture,
+                           KeptRegions kept_regions) {
     if (!std::isfinite(command.options.start_angle) || !std::isfinite(command.options.end_angle)) {
       throw CommandError("bad_argument", "twist: the angles must be finite");
     }
@@ -616,10 +617,11 @@ struct MeshEditor::State {
         twist.active = true;
       }
     };
-    if (!joins && kept_fits(command)) {
+    const bool may_take = !joins && kept_regions == KeptRegions::taken;
+    if (may_take && kept_fits(command)) {
       region = std::move(kept->region);  // (kept is dropped with the revision it is of)
       from_kept = true;
-    } else if (!joins && gesture_region_fits(command)) {
+    } else if (may_take && gesture_region_fits(command)) {
       region = std::move(twist.region);
       twist.active = false;  // its region is taken; close_entry keeps nothing of it
       from_gesture = true;
@@ -662,6 +664,7 @@ struct MeshEditor::State {
     if (gesture) twist = GestureTwist{true, command.axis, command.options, std::move(region)};
     finish_command(gesture);
     EditResult result = edited(std::move(changed_vertices));
+    result.kept_region = from_kept || from_gesture;
     // The next twist about this axis with these options, if it comes at this revision, takes
     // this twist's region instead of finding it on the twisted positions.
     if (gesture) {
@@ -815,7 +818,8 @@ std::optional<std::vector<float>> MeshEditor::positions_at(std::uint64_t revisio
   return std::nullopt;
 }
 
-EditResult MeshEditor::apply(const Command& command, std::optional<std::string_view> author) {
+EditResult MeshEditor::apply(const Command& command, std::optional<std::string_view> author,
+                             KeptRegions kept_regions) {
   State& s = *state_;
   const auto& gesture = command.gesture;
   if (std::holds_alternative<UndoCommand>(command.body)) return s.undo();
@@ -836,7 +840,7 @@ EditResult MeshEditor::apply(const Command& command, std::optional<std::string_v
     result = s.scale(*scale, gesture);
   } else if (const auto* twist = std::get_if<TwistCommand>(&command.body)) {
     s.command_op = twist_op;
-    result = s.twist_command(*twist, gesture);
+    result = s.twist_command(*twist, gesture, kept_regions);
   } else {
     s.command_op = reset_op;
     result = s.reset();

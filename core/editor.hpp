@@ -63,6 +63,18 @@ struct EditResult {
   std::vector<std::uint32_t> changed;  ///< otherwise: the vertices that changed, each once
   /// undo: the entry it took back (now the next redo); redo: the entry it brought back.
   std::optional<HistoryEntryInfo> undone, redone;
+  /// A twist took a kept region (the previous twist's, its gesture's or twist_preview()'s)
+  /// instead of finding it. A command log records this, so that a replay takes it too.
+  bool kept_region = false;
+};
+
+/// Whether a twist may take a kept region (MeshEditor::apply).
+enum class KeptRegions {
+  /// The editor's rule: a twist that fits a kept region takes it (commands as they come).
+  taken,
+  /// Every twist finds its region anew, as before the rule existed: the replay of a log
+  /// record without "kept_region" (protocol/log_record.hpp).
+  ignored,
 };
 
 /// Applies commands to one mesh. Order of combination (deterministic): every command acts on
@@ -171,7 +183,10 @@ class MeshEditor {
   ///   applied into an entry counts in its `commands` and sets its revision. undo and redo say
   ///   which entry they moved (EditResult::undone, redone).
   /// Not thread-safe: one caller at a time per editor.
-  EditResult apply(const Command& command, std::optional<std::string_view> author = std::nullopt);
+  /// `kept_regions`: KeptRegions::ignored makes a twist find its region anew even where it
+  /// fits a kept one (the replay of a record that says it did not take one).
+  EditResult apply(const Command& command, std::optional<std::string_view> author = std::nullopt,
+                   KeptRegions kept_regions = KeptRegions::taken);
 
   /// The region `command` (a twist; its angles are not used) would take now if it does not join
   /// a gesture's twist: the previous twist's region when apply() would take it, else

@@ -2,6 +2,7 @@
 
 #include <cstdio>
 #include <exception>
+#include <variant>
 
 #include "protocol/crc32c.hpp"
 #include "protocol/wire_json.hpp"
@@ -20,7 +21,7 @@ bool is_lower_hex(char c) {
 }  // namespace
 
 std::string encode_log_record(std::uint64_t revision, const Command& command,
-                              std::optional<std::string_view> author) {
+                              std::optional<std::string_view> author, bool kept_region) {
   // command_json's dump starts with '{' and ends with '}': splice the revision (and author) in
   // front.
   const std::string fields =
@@ -31,6 +32,7 @@ std::string encode_log_record(std::uint64_t revision, const Command& command,
     line += json(std::string(*author)).dump(-1, ' ', false, json::error_handler_t::replace);
     line += ',';
   }
+  if (kept_region) line += "\"kept_region\":true,";
   line.append(fields, 1, fields.size() - 2);
   char crc[16];
   std::snprintf(crc, sizeof crc, "%08x", static_cast<unsigned>(crc32c(line)));
@@ -85,6 +87,13 @@ Result<LogRecord> decode_log_record(std::string_view line, const CommandLimits& 
       record.author = by->get<std::string>();
       object.erase(by);
     }
+    if (const auto kept = object.find("kept_region"); kept != object.end()) {
+      if (!kept->is_boolean() || !kept->get<bool>()) {
+        return make_error(error_code::bad_argument, "kept_region: expected true (or no field)");
+      }
+      record.kept_region = true;
+      object.erase(kept);
+    }
     if (object.contains("id")) {
       // Only the version 1 form's id of a rotate or scale naming its one point.
       const auto op = object.find("op");
@@ -96,6 +105,9 @@ Result<LogRecord> decode_log_record(std::string_view line, const CommandLimits& 
     auto parsed = parse_command(object, limits);
     if (!parsed.ok()) return parsed.error();
     record.command = std::move(parsed.value().command);
+    if (record.kept_region && !std::holds_alternative<TwistCommand>(record.command.body)) {
+      return make_error(error_code::bad_argument, "kept_region: only a twist takes a region");
+    }
     return record;
   } catch (const std::exception& e) {
     return make_error(error_code::internal,

@@ -158,19 +158,29 @@ std::optional<protocol::Error> MeshEntry::reserve_memory(const ModelOptions& opt
 void MeshEntry::release_memory() {
   context_.memory.release(MemoryUse::meshes, std::exchange(reserved_bytes_, 0));
   context_.memory.release(MemoryUse::history, std::exchange(history_charged_, 0));
+  context_.memory.release(MemoryUse::meshes, std::exchange(twist_charged_, 0));
 }
 
-void MeshEntry::charge_history() {
+namespace {
+
+/// Moves the charge of `use` from `charged` to `bytes`.
+void recharge(MemoryBudget& budget, MemoryUse use, std::size_t& charged, std::size_t bytes) {
+  if (bytes > charged) {
+    budget.add(use, bytes - charged);
+  } else {
+    budget.release(use, charged - bytes);
+  }
+  charged = bytes;
+}
+
+}  // namespace
+
+void MeshEntry::charge_edit_memory() {
   if (!editor_) return;
   auto charge = [&] {
-    const std::size_t bytes = editor_->history_bytes();
-    if (bytes > history_charged_) {
-      context_.memory.add(MemoryUse::history, bytes - history_charged_);
-    } else {
-      context_.memory.release(MemoryUse::history, history_charged_ - bytes);
-    }
-    history_charged_ = bytes;
     const EditorMemory memory = editor_->memory();
+    recharge(context_.memory, MemoryUse::history, history_charged_, memory.history);
+    recharge(context_.memory, MemoryUse::meshes, twist_charged_, memory.twist);
     std::lock_guard lock(mutex_);
     memory_.editor = memory;
   };
@@ -292,15 +302,15 @@ void MeshEntry::become_ready(std::unique_ptr<MeshEditor> editor, double load_ms,
   // From the estimate to what the model holds (and a full frame, built on demand).
   Memory memory{rest.vertex_count(), e.memory(), triangles_frame_->size(),
                 12 * rest.vertex_count()};
-  const std::size_t held = memory.total() - memory.editor.history;
+  const std::size_t held = memory.total() - memory.editor.history - memory.editor.twist;
   context_.memory.release(MemoryUse::meshes, reserved_bytes_);
   context_.memory.add(MemoryUse::meshes, held);
   reserved_bytes_ = held;
-  charge_history();
+  charge_edit_memory();
   {
     std::lock_guard lock(mutex_);
     memory_ = memory;
-    memory_.editor = e.memory();  // after charge_history, which may have dropped history
+    memory_.editor = e.memory();  // after charge_edit_memory, which may have dropped history
     state_ = MeshState::ready;
     control_points_ = points.size();
     vertices_ = rest.vertex_count();
@@ -558,7 +568,7 @@ bool MeshEntry::restore_durable() {
       std::lock_guard lock(mutex_);
       revision_ = editor_->revision();
     }
-    charge_history();
+    charge_edit_memory();
     log_line("mesh " + id_ + ": storage failed; back at the stored revision " +
              std::to_string(editor_->revision()));
     // Sessions were never sent what is undone now; they get the stored state anyway, in case.
@@ -858,7 +868,7 @@ CommandOutcome MeshEntry::apply_queued(const Queued& item, BatchApplied& batch) 
   const std::string author = item.origin ? item.origin->session_id() : std::string("http");
   CommandOutcome outcome = run_command(*editor_, parsed, id_, last_poses_, author);
   const double apply_seconds = seconds_since(applying);
-  charge_history();
+  charge_edit_memory();
   if (!outcome.ok) {
     if (outcome.reply["error"]["code"] == protocol::error_code::internal) {
       log_line("error: mesh " + id_ + ": " + outcome.reply["error"]["message"].get<std::string>());
@@ -867,7 +877,8 @@ CommandOutcome MeshEntry::apply_queued(const Queued& item, BatchApplied& batch) 
   }
   if (store_) {
     try {
-      batch.generation = store_->append(editor_->revision(), parsed.command, author, apply_seconds);
+      batch.generation = store_->append(editor_->revision(), parsed.command, author,
+                                        outcome.result.kept_region, apply_seconds);
       batch.appended = true;
     } catch (const std::exception& e) {
       log_line(std::string("error: mesh ") + id_ + ": " + e.what());
@@ -1318,11 +1329,13 @@ void MeshEntry::twist_region(TwistCommand twist,
                              std::function<void(protocol::Result<Export>)> done) {
   read_on_strand<Export>(
       "twist region", true,
-      [twist = std::move(twist)](MeshEditor& editor) -> protocol::Result<Export> {
+      [this, twist = std::move(twist)](MeshEditor& editor) -> protocol::Result<Export> {
         try {
           const TwistRegion& region = editor.twist_preview(twist);
-          return Export{protocol::encode_twist_region(region.vertices, region.weight),
+          Export answer{protocol::encode_twist_region(region.vertices, region.weight),
                         editor.revision()};
+          charge_edit_memory();  // the region is kept for the next twist
+          return answer;
         } catch (const CommandError& e) {
           return protocol::make_error(e.code(), e.what());
         }

@@ -356,9 +356,11 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   /// how long it took (SnapshotPolicy::write_share).
   void write_snapshot_later(std::uint64_t revision, std::string state);
   std::vector<std::shared_ptr<WsSession>> subscribers() const;
-  /// Charges the editor's history to the budget; over the budget, drops its oldest entries.
-  void charge_history();
-  /// Gives back the mesh's reservation and history charge (the editor is gone).
+  /// Charges what commands make the editor hold to the budget: its history (MemoryUse::history)
+  /// and its twist state (MemoryUse::meshes: a gesture's source positions and region, the kept
+  /// region; EditorMemory::twist). Over the budget, drops the oldest history entries.
+  void charge_edit_memory();
+  /// Gives back the mesh's reservation and edit charges (the editor is gone).
   void release_memory();
   void send_opened(const std::shared_ptr<WsSession>& session, Delivery reply_first);
   nlohmann::json metadata_json() const;
@@ -400,9 +402,10 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   std::vector<Subscriber> sessions_;
 
   // The memory budget: the mesh's reservation (precompute estimate, then what the finished
-  // model holds) and the history's charge; set before the precompute, then on strand_ only.
+  // model holds) and the charges of the history and the twist state; set before the
+  // precompute, then on strand_ only.
   std::size_t reserved_bytes_ = 0;
-  std::size_t history_charged_ = 0;
+  std::size_t history_charged_ = 0, twist_charged_ = 0;
   std::size_t max_weights_ = 0;
 
   const std::shared_ptr<MeshStore> store_;

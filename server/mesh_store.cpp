@@ -45,8 +45,9 @@ void truncate_file(const fs::path& path, std::uint64_t size, const StorageFaults
 }  // namespace
 
 std::uint64_t MeshStore::append(std::uint64_t revision, const Command& command,
-                                std::optional<std::string_view> author, double apply_seconds) {
-  const std::string record = protocol::encode_log_record(revision, command, author);
+                                std::optional<std::string_view> author, bool kept_region,
+                                double apply_seconds) {
+  const std::string record = protocol::encode_log_record(revision, command, author, kept_region);
   const std::uint64_t generation = log_->append(revision, record);
   ++commands_since_;
   bytes_since_ += record.size();
@@ -90,7 +91,8 @@ std::string replay_record(MeshEditor& editor, const protocol::Result<protocol::L
            std::to_string(editor.revision());
   }
   try {
-    editor.apply(record.value().command, record.value().author);
+    editor.apply(record.value().command, record.value().author,
+                 record.value().kept_region ? KeptRegions::taken : KeptRegions::ignored);
   } catch (const std::exception& e) {
     return std::string("it does not apply: ") + e.what();
   }

@@ -74,10 +74,12 @@ class MeshStore {
   /// After a storage failure: puts `editor` back in the state of what is durable (reads only).
   virtual void restore_durable(MeshEditor& editor) = 0;
 
-  /// Appends the record of `command` applied as `revision` by `author` (it took
-  /// apply_seconds); returns the log's generation (CommandLog::append).
+  /// Appends the record of `command` applied as `revision` by `author`, which took a kept
+  /// region when `kept_region` (EditResult::kept_region), in apply_seconds; returns the log's
+  /// generation (CommandLog::append).
   std::uint64_t append(std::uint64_t revision, const Command& command,
-                       std::optional<std::string_view> author, double apply_seconds);
+                       std::optional<std::string_view> author, bool kept_region,
+                       double apply_seconds);
   const std::shared_ptr<CommandLog>& log() const { return log_; }
   /// True when the policy says the log is due to be folded into a snapshot.
   bool snapshot_due() const;

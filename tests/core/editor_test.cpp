@@ -679,6 +679,40 @@ TEST(MeshEditor, TwistAfterATwistAboutTheSameAxisTakesItsRegion) {
 // After a scrub, the first twist about the same axis that does not join it (no gesture, or a
 // new gesture) takes the scrub's region (found before the scrub's first step); the scrub's own
 // steps are unchanged; a state saved between them carries it.
+// apply() says when a twist took a kept region (a command log records it), and
+// KeptRegions::ignored, the replay of a record written without it, finds every region anew as
+// before the rule existed.
+TEST(MeshEditor, ATwistSaysWhenItTookAKeptRegionAndAReplayMayFindItAnew) {
+  const DeformationModel model = pillar_model();
+  const Vec3d from{0, 0, 0.5}, to{0, 0, 3.5};
+  const TwistOptions options = banded_options();
+  const Command first = twist(from, to, 0.7, std::nullopt, options);
+  const Command second = twist(from, to, 0.5, std::nullopt, options);
+  MeshEditor live(model), replay(model);
+  EXPECT_FALSE(live.apply(first).kept_region);
+  const std::vector<float> after_first = live.positions();
+  EXPECT_TRUE(live.apply(second).kept_region);
+  EXPECT_FALSE(replay.apply(first, std::nullopt, KeptRegions::ignored).kept_region);
+  ASSERT_TRUE(same_bits(replay.positions(), after_first));
+  EXPECT_FALSE(replay.apply(second, std::nullopt, KeptRegions::ignored).kept_region);
+  EXPECT_TRUE(same_bits(replay.positions(),
+                        twisted_with(region_on(after_first, model, second), second, after_first)));
+  EXPECT_FALSE(same_bits(replay.positions(), live.positions())) << "the rule matters here";
+
+  // A scrub's steps join its region (not a kept one); the next gesture's first twist takes it.
+  MeshEditor scrubbed(model);
+  EXPECT_FALSE(scrubbed.apply(twist(from, to, 0.3, "g1", options)).kept_region);
+  EXPECT_FALSE(scrubbed.apply(twist(from, to, 0.6, "g1", options)).kept_region);
+  EXPECT_TRUE(scrubbed.apply(twist(from, to, 0.2, "g2", options)).kept_region);
+
+  // A preview's region is taken (and said so) and is the one a replay without the preview finds.
+  MeshEditor previewed(model), plain(model);
+  previewed.twist_preview(std::get<TwistCommand>(first.body));
+  EXPECT_TRUE(previewed.apply(first).kept_region);
+  EXPECT_FALSE(plain.apply(first).kept_region);
+  EXPECT_TRUE(same_bits(previewed.positions(), plain.positions()));
+}
+
 TEST(MeshEditor, TwistAfterAScrubAboutTheSameAxisTakesItsRegion) {
   const DeformationModel model = pillar_model();
   const Vec3d from{0, 0, 0.5}, to{0, 0, 3.5};

@@ -225,6 +225,40 @@ TEST(LogRecord, TheAuthorIsKeptAndLeftOutWhenThereIsNone) {
             "bad_argument");
 }
 
+// "kept_region":true marks a twist that took a kept region; it is left out otherwise, and
+// anything but true, or on another command, is refused.
+TEST(LogRecord, AKeptRegionIsMarkedOnTheTwistThatTookIt) {
+  Command command;
+  command.body = TwistCommand{TwistAxis{{0, 0, 0}, {0, 0, 1}}, TwistOptions{}};
+  const std::string line = encode_log_record(4, command, "s1", true);
+  EXPECT_EQ(line.rfind(R"({"revision":4,"by":"s1","kept_region":true,)", 0), 0u) << line;
+  const auto record = decode_log_record(std::string_view(line.data(), line.size() - 1));
+  ASSERT_TRUE(record.ok()) << record.error().message;
+  EXPECT_TRUE(record.value().kept_region);
+  EXPECT_EQ(encode_log_record(4, record.value().command, record.value().author, true), line);
+  const std::string plain = encode_log_record(4, command, "s1");
+  EXPECT_EQ(plain.find("kept_region"), std::string::npos);
+  const auto plain_record = decode_log_record(std::string_view(plain.data(), plain.size() - 1));
+  ASSERT_TRUE(plain_record.ok());
+  EXPECT_FALSE(plain_record.value().kept_region);
+  auto sign = [](std::string body) {
+    char crc[16];
+    std::snprintf(crc, sizeof crc, "%08x", static_cast<unsigned>(crc32c(body)));
+    return body + R"(,"crc32c":")" + crc + "\"}";
+  };
+  const std::string twist_fields = R"("op":"twist","from":[0,0,0],"to":[0,0,1],"angle":0.5)";
+  ASSERT_TRUE(decode_log_record(sign(R"({"revision":3,"kept_region":true,)" + twist_fields)).ok());
+  for (const std::string bad : {R"("kept_region":false,)", R"("kept_region":1,)",
+                                R"("kept_region":"true",)", R"("kept_region":null,)"}) {
+    const auto refused = decode_log_record(sign(R"({"revision":3,)" + bad + twist_fields));
+    ASSERT_FALSE(refused.ok()) << bad;
+    EXPECT_EQ(refused.error().code, "bad_argument") << bad;
+  }
+  const auto on_undo = decode_log_record(sign(R"({"revision":3,"kept_region":true,"op":"undo")"));
+  ASSERT_FALSE(on_undo.ok());
+  EXPECT_EQ(on_undo.error().code, "bad_argument");
+}
+
 TEST(LogRecord, EveryCutAndEveryFlippedByteIsRefused) {
   Command command;
   TwistCommand twist;

@@ -13,6 +13,7 @@
 #include <set>
 #include <sstream>
 
+#include "protocol/log_record.hpp"
 #include "server_harness.hpp"
 
 namespace deformd::test {
@@ -282,6 +283,77 @@ TEST(Durability, TornLastRecordIsCutAtEveryByte) {
     EXPECT_EQ(history(server->port(), "torn").size(), expected + 1);
     fs::remove_all(data);
   }
+}
+
+// Twists in a row about one axis: the second takes the first's region and its record says so
+// ("kept_region"), so a restart (after SIGKILL, no snapshot) and `deformd apply` of the log give
+// the acknowledged positions. A log written before the rule (the same records without
+// "kept_region") replays as it was made then: each twist finds its region anew.
+TEST(Durability, TwistsInARowReplayAsTheyWereMadeWithOrWithoutTheKeptRegionRule) {
+  TempDir dir;
+  const fs::path data = dir.file("data");
+  // A falloff band below the lower limit, turned by start_angle: a region found again on the
+  // twisted mesh has other band weights, so the two rules give other positions.
+  const json banded = {{"op", "twist"},        {"from", {0, 0, 0.5}}, {"to", {0, 0, 3.5}},
+                       {"limits", {0.1, 0.9}}, {"falloff", 0.6},      {"start_angle", 0.4}};
+  prepare(dir, data, {"rows"}, {});
+  std::vector<float> acknowledged;
+  std::string log_text;
+  {
+    auto server = start(data, {"--snapshot-commands", "100000"});
+    ASSERT_EQ(wait_ready(server->port(), "rows")["state"], "ready") << server->log();
+    for (const double angle : {0.7, 0.5, 0.3}) {
+      json twist = banded;
+      twist["end_angle"] = angle;
+      ASSERT_EQ(post(server->port(), "rows", twist).status, 200);
+    }
+    acknowledged = server_positions(server->port(), "rows", dir);
+    const std::vector<json> records = history(server->port(), "rows");
+    ASSERT_EQ(records.size(), 3u);
+    EXPECT_FALSE(records[0].contains("kept_region")) << records[0].dump();
+    EXPECT_EQ(records[1].value("kept_region", false), true) << records[1].dump();
+    EXPECT_EQ(records[2].value("kept_region", false), true) << records[2].dump();
+    log_text = history_text(server->port(), "rows");
+    kill(server->pid(), SIGKILL);
+  }
+  const std::string mesh_file = dir.file("rows.off");
+  EXPECT_EQ(applied_positions(mesh_file, log_text, dir), acknowledged);
+  const fs::path mesh_dir = data / "meshes" / "rows";
+  const auto no_snapshots = [&] {
+    for (const auto& entry : fs::directory_iterator(mesh_dir)) {
+      if (entry.path().filename().string().rfind("snapshot-", 0) == 0) fs::remove(entry.path());
+    }
+  };
+  no_snapshots();
+  {
+    auto server = start(data, {"--snapshot-commands", "100000"});
+    ASSERT_EQ(wait_ready(server->port(), "rows")["revision"], 3) << server->log();
+    EXPECT_EQ(server_positions(server->port(), "rows", dir), acknowledged);
+    kill(server->pid(), SIGKILL);
+  }
+
+  // The log as a version without the rule wrote it: the same records, no "kept_region".
+  std::string old_log;
+  std::istringstream lines(log_text);
+  for (std::string line; std::getline(lines, line);) {
+    const auto record = protocol::decode_log_record(line);
+    ASSERT_TRUE(record.ok()) << line;
+    old_log += protocol::encode_log_record(record.value().revision, record.value().command,
+                                           record.value().author);
+  }
+  ASSERT_EQ(old_log.find("kept_region"), std::string::npos);
+  const std::vector<float> as_made = applied_positions(mesh_file, old_log, dir);
+  EXPECT_NE(as_made, acknowledged) << "the rule changes these positions";
+  write_file(mesh_dir / "log-00000000000000000000.jsonl", old_log);
+  no_snapshots();
+  auto server = start(data, {"--snapshot-commands", "100000"});
+  ASSERT_EQ(wait_ready(server->port(), "rows")["revision"], 3) << server->log();
+  EXPECT_EQ(server_positions(server->port(), "rows", dir), as_made);
+  // A twist after the replay takes the region of the replayed one, as it would have live.
+  json next = banded;
+  next["end_angle"] = 0.2;
+  ASSERT_EQ(post(server->port(), "rows", next).status, 200);
+  EXPECT_EQ(history(server->port(), "rows").back().value("kept_region", false), true);
 }
 
 TEST(Durability, DamagedMiddleRecordStopsThatMeshOnlyAndSaysSo) {

@@ -286,6 +286,56 @@ TEST_F(Hardening, UploadsOverTheMemoryBudgetAreRefusedBeforeTheyAllocate) {
   expect_alive();
 }
 
+// The budget holds what each mesh holds: the reservation is what the model holds, and what
+// commands make the editor hold (the history; a twist's state: a gesture's source positions and
+// region, the region kept for the next twist) is charged as it grows and given back as it goes.
+TEST_F(Hardening, TheBudgetFollowsWhatAMeshHoldsThroughTwistsAndEdits) {
+  start();
+  const auto charged = [&](const std::string& after) {
+    const std::string metrics = http_get(server_->port(), "/metrics").body;
+    const auto part = [&](const std::string& name) {
+      return metric_value(metrics,
+                          "deformd_mesh_memory_bytes{mesh=\"pillar\",part=\"" + name + "\"}");
+    };
+    EXPECT_EQ(metric_value(metrics, "deformd_memory_budget_used_bytes{use=\"meshes\"}"),
+              part("total") - part("history"))
+        << after << "\n"
+        << metrics;
+    EXPECT_EQ(metric_value(metrics, "deformd_memory_budget_used_bytes{use=\"history\"}"),
+              part("history"))
+        << after;
+    return part("twist");
+  };
+  const auto post = [&](const json& command) {
+    const HttpResult r = http_request(server_->port(), http::verb::post,
+                                      "/api/meshes/pillar/commands", command.dump());
+    ASSERT_EQ(r.status, 200u) << command.dump() << ": " << r.body;
+  };
+  EXPECT_EQ(charged("ready"), 0);
+  const json twist = {{"op", "twist"}, {"from", {0, 0, 0.5}}, {"to", {0, 0, 3.5}}, {"angle", 0.6}};
+  const HttpResult preview = http_request(server_->port(), http::verb::post,
+                                          "/api/meshes/pillar/twist-region", twist.dump());
+  ASSERT_EQ(preview.status, 200u) << preview.body;
+  EXPECT_GT(charged("a twist region preview (kept for the next twist)"), 0);
+  post(twist);
+  const double kept = charged("a twist (its region kept for the next)");
+  EXPECT_GT(kept, 0);
+  json scrub = twist;
+  scrub["gesture"] = "g1";
+  post(scrub);
+  scrub["angle"] = 0.8;
+  post(scrub);
+  EXPECT_GT(charged("a scrub (its source positions and region)"), kept);
+  post({{"op", "move"}, {"points", {{{"id", 1}, {"by", {0.1, 0, 0}}}}}});
+  charged("a move (the kept region dropped)");
+  post({{"op", "undo"}});
+  post({{"op", "undo"}});
+  charged("two undos");
+  post({{"op", "reset"}});
+  charged("a reset");
+  expect_alive();
+}
+
 TEST_F(Hardening, RefusedWorkLeavesMemoryBounded) {
   start();
   const std::size_t rss_before = rss_bytes_of(server_->pid());

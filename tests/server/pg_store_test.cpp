@@ -158,7 +158,7 @@ TEST_F(SharedStore, ALostLeaseFencesItsHolderAndTheKeyRefusesASecondWrite) {
   ASSERT_TRUE(first.taken);
   auto store_a = a.open(pillar.meta, {}, first.epoch);
   store_a->open_new_log();
-  store_a->append(1, move_to(1, 0.5), std::nullopt, 0);
+  store_a->append(1, move_to(1, 0.5), std::nullopt, false, 0);
   EXPECT_TRUE(store_a->log()->sync());
 
   // Held and live: b is told who holds it (and asks for it).
@@ -173,7 +173,7 @@ TEST_F(SharedStore, ALostLeaseFencesItsHolderAndTheKeyRefusesASecondWrite) {
   EXPECT_GT(second.epoch, first.epoch);
 
   // a's next write is refused by the lease check and a learns it lost the mesh.
-  store_a->append(2, move_to(2, 0.6), std::nullopt, 0);
+  store_a->append(2, move_to(2, 0.6), std::nullopt, false, 0);
   EXPECT_FALSE(store_a->log()->sync());
   EXPECT_FALSE(store_a->owned());
   EXPECT_THROW(store_a->log()->rollback(), StorageError);
@@ -187,7 +187,7 @@ TEST_F(SharedStore, ALostLeaseFencesItsHolderAndTheKeyRefusesASecondWrite) {
   EXPECT_EQ(report.revision, 1u);
   EXPECT_EQ(report.replayed, 1u);
   editor_b.apply(move_to(2, 0.7));
-  store_b->append(2, move_to(2, 0.7), std::nullopt, 0);
+  store_b->append(2, move_to(2, 0.7), std::nullopt, false, 0);
   EXPECT_TRUE(store_b->log()->sync());
   EXPECT_TRUE(store_b->owned());
 
@@ -195,7 +195,7 @@ TEST_F(SharedStore, ALostLeaseFencesItsHolderAndTheKeyRefusesASecondWrite) {
   // on the (mesh, revision) key and is fenced like a lost lease.
   auto forked = b.open(pillar.meta, {}, second.epoch);
   forked->open_new_log();
-  forked->append(1, move_to(3, 0.1), std::nullopt, 0);
+  forked->append(1, move_to(3, 0.1), std::nullopt, false, 0);
   EXPECT_FALSE(forked->log()->sync());
   EXPECT_FALSE(forked->owned());
 
@@ -221,7 +221,7 @@ TEST_F(SharedStore, ASnapshotInManyPartsRestoresTheEditorBitForBit) {
   for (std::uint64_t r = 1; r <= 3; ++r) {
     const Command command = move_to(static_cast<std::uint32_t>(r), 0.2 * double(r));
     editor.apply(command);
-    store->append(r, command, std::nullopt, 0);
+    store->append(r, command, std::nullopt, false, 0);
   }
   store->begin_snapshot(3);  // stores the records first
   const std::string state = editor.save_state();

@@ -3,7 +3,9 @@
 // client that gets nothing and does not hurt the server.
 
 #include <sys/wait.h>
+#include <chrono>
 #include <stdexcept>
+#include <thread>
 
 #include "tls_client.hpp"
 
@@ -82,9 +84,16 @@ TEST_F(Tls, PlainClientsGetNothingAndDoNotHurt) {
   untrusting.set_verify_mode(ssl::verify_peer);
   EXPECT_THROW(https_request(port, untrusting, http::verb::get, "/healthz", ""),
                std::runtime_error);
-  const HttpResult metrics = https_request(port, *ctx_, http::verb::get, "/metrics", token);
-  ASSERT_EQ(metrics.status, 200u);
-  EXPECT_GE(metric_value(metrics.body, "deformd_tls_handshake_failures_total"), 2);
+  // The untrusting client gives up on its side first; the server counts the failure when it
+  // sees the connection go, which may be a moment later.
+  double failures = 0;
+  for (int i = 0; i < 100 && failures < 2; ++i) {
+    if (i > 0) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    const HttpResult metrics = https_request(port, *ctx_, http::verb::get, "/metrics", token);
+    ASSERT_EQ(metrics.status, 200u);
+    failures = metric_value(metrics.body, "deformd_tls_handshake_failures_total");
+  }
+  EXPECT_GE(failures, 2);
   EXPECT_EQ(https_request(port, *ctx_, http::verb::get, "/healthz", "").status, 200u);
 }
 
