@@ -194,6 +194,7 @@ void HttpSession<Stream>::send_continue() {
 
 template <class Stream>
 void HttpSession<Stream>::read_body() {
+  if (buffer_.capacity() < body_read_bytes) buffer_.reserve(body_read_bytes);
   const std::size_t received = parser_->get().body().size();
   lowest().expires_at(body_started_ + body_grace +
                       std::chrono::milliseconds(received * 1000 / body_min_rate));
@@ -236,6 +237,8 @@ void HttpSession<Stream>::on_read(beast::error_code ec) {
     return;
   }
   HttpRequest request = parser_->release();
+  // Back to a header's size; bytes of a next request read ahead stay.
+  if (buffer_.capacity() > body_read_bytes / 4) buffer_.shrink_to_fit();
   if (context_.stopping) {
     send(error_response(protocol::make_error(protocol::error_code::busy, "the server is stopping"),
                         request.version()),

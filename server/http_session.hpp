@@ -42,6 +42,10 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
  public:
   static constexpr std::chrono::seconds body_grace{30};
   static constexpr std::size_t body_min_rate = 32 * 1024;  ///< bytes per second
+  /// Bytes a body is read in at a time: the read buffer grows to this while a body arrives (it
+  /// would stay at the few hundred bytes of a header otherwise, a system call per 512 bytes of
+  /// an upload) and shrinks back when the request is in.
+  static constexpr std::size_t body_read_bytes = 64 * 1024;
   static constexpr bool tls = std::is_same_v<Stream, TlsStream>;
 
   /// stream: the accepted connection (TLS: its handshake not done yet). slot: the connection's
