@@ -53,14 +53,18 @@ async function fetchOpened(port, id) {
   const ws = new WebSocket(`ws://127.0.0.1:${port}/ws`);
   const got = { binary: [] };
   await new Promise((resolve, reject) => {
-    ws.on('open', () => ws.send(JSON.stringify({ op: 'open', mesh: id })));
+    ws.on('open', () => {
+      // Version 2, as `deformd load` speaks it: the METADATA message the Node server forwards.
+      ws.send(JSON.stringify({ op: 'hello', version: 2 }));
+      ws.send(JSON.stringify({ op: 'open', mesh: id }));
+    });
     ws.on('message', (data, isBinary) => {
       if (isBinary) {
         got.binary.push(Buffer.from(data));
         if (got.binary.length === 2) resolve();
       } else {
         const message = JSON.parse(data.toString());
-        if (message.op === 'metadata') got.metadata = message;
+        if (message.type === 'metadata') got.metadata = message;
       }
     });
     ws.on('error', reject);
@@ -143,7 +147,7 @@ function startNode(id, opened) {
       const message = JSON.parse(data.toString());
       const reply = (body) => ws.send(JSON.stringify(message.id === undefined ? body : { ...body, id: message.id }));
       if (message.op === 'hello') {
-        reply({ op: 'hello', version: 1, server: 'node-ws', session: 'n' });
+        reply({ op: 'hello', version: 2, server: 'node-ws', session: 'n' });
       } else if (message.op === 'open') {
         reply({ op: 'open', ok: true, mesh: id, state: 'ready' });
         ws.send(JSON.stringify({ ...opened.metadata, revision }));
