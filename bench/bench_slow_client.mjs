@@ -9,7 +9,8 @@
 // medians, and the largest memory growth against the lag bound.
 //   node bench/bench_slow_client.mjs DEFORMD MESH [--pairs N] [--seconds S] [--clients N]
 //     [-- SERVE_FLAG ...]
-import { spawn, execFile } from 'node:child_process';
+import { execFile } from 'node:child_process';
+import { startServe, loadJson } from './deformd_process.mjs';
 import { promisify } from 'node:util';
 import { readFileSync } from 'node:fs';
 import { WebSocket } from 'ws';
@@ -31,23 +32,6 @@ const [binary, mesh] = args;
 if (!binary || !mesh || !(pairs >= 1) || !(seconds > 0) || !(clients >= 1)) {
   console.error('usage: node bench/bench_slow_client.mjs DEFORMD MESH [--pairs N] [--seconds S] [--clients N] [-- SERVE_FLAG ...]');
   process.exit(2);
-}
-
-/** Starts `deformd serve` on MESH; resolves with {child, port, id} once the mesh is ready. */
-function startDeformd() {
-  const child = spawn(binary, ['serve', '--host', '127.0.0.1', '--port', '0', '--ephemeral', '--mesh', mesh, ...serveFlags],
-    { stdio: ['ignore', 'ignore', 'pipe'] });
-  return new Promise((resolve, reject) => {
-    let log = '';
-    child.stderr.on('data', (chunk) => {
-      log += chunk;
-      const port = /listening on http:\/\/127\.0\.0\.1:(\d+)\//.exec(log);
-      const ready = /mesh (\S+) ready/.exec(log);
-      if (port && ready) resolve({ child, port: Number(port[1]), id: ready[1] });
-      if (/ failed/.test(log)) reject(new Error(log));
-    });
-    child.on('exit', (code) => reject(new Error(`deformd exited ${code}: ${log}`)));
-  });
 }
 
 /** The resident memory of process `pid` in bytes (VmRSS). */
@@ -75,20 +59,13 @@ function slowClient(port, id) {
 async function runLoad(server) {
   let peak = rssOf(server.child.pid);
   const sampler = setInterval(() => { peak = Math.max(peak, rssOf(server.child.pid)); }, 50);
-  const loadArgs = ['load', '--url', `ws://127.0.0.1:${server.port}/ws`, '--mesh', server.id, '--mode', 'drag',
-    '--clients', String(clients), '--rate', '60', '--duration', String(seconds), '--json'];
-  let summary;
   try {
-    const { stdout } = await promisify(execFile)(binary, loadArgs, { encoding: 'utf8', maxBuffer: 1 << 24 });
-    summary = JSON.parse(stdout);
-  } catch (error) {
-    // Exit status 1: errors or inconsistent copies, still a summary (shown as such).
-    if (error.code !== 1 || !error.stdout) throw error;
-    summary = JSON.parse(error.stdout);
+    const summary = await loadJson(binary, ['--url', `ws://127.0.0.1:${server.port}/ws`, '--mesh', server.id,
+      '--mode', 'drag', '--clients', String(clients), '--rate', '60', '--duration', String(seconds)]);
+    return { summary, peak };
   } finally {
     clearInterval(sampler);
   }
-  return { summary, peak };
 }
 
 const median = (values) => {
@@ -101,7 +78,7 @@ const median = (values) => {
 const queueFlag = serveFlags.indexOf('--max-send-queue-bytes');
 const queueBound = queueFlag >= 0 ? Number(serveFlags[queueFlag + 1])
   : Number(/--max-send-queue-bytes N.*\((\d+)\)/.exec((await promisify(execFile)(binary, ['help', 'serve'])).stdout)[1]);
-const server = await startDeformd();
+const server = await startServe(binary, mesh, serveFlags);
 console.log(`slow client: ${clients} clients dragging at 60 Hz on ${server.id}, ${seconds} s a run, ${pairs} pairs; ` +
   'p99 in ms, RSS = the server\'s largest resident memory during the run');
 await runLoad(server); // warm-up, not counted

@@ -8,8 +8,7 @@
 // nothing: the figure is what a server that only forwards frames reaches.
 //   node bench/bench_stream.mjs BUILD/app/deformd MESH [MESH ...] [--watchers N] [--seconds S]
 // Prints frames/s and MB/s received for each server and mesh.
-import { spawn, execFile } from 'node:child_process';
-import { promisify } from 'node:util';
+import { startServe, loadJson } from './deformd_process.mjs';
 import { readFileSync } from 'node:fs';
 import http from 'node:http';
 import { WebSocketServer } from 'ws';
@@ -28,23 +27,6 @@ const [binary, ...meshes] = args;
 if (!binary || meshes.length === 0) {
   console.error('usage: node bench/bench_stream.mjs DEFORMD MESH [MESH ...] [--watchers N] [--seconds S]');
   process.exit(2);
-}
-
-/** Starts `deformd serve` on MESH; resolves with {child, port, id} once the mesh is ready. */
-function startDeformd(mesh) {
-  const child = spawn(binary, ['serve', '--host', '127.0.0.1', '--port', '0', '--ephemeral', '--mesh', mesh,
-    '--precompute-threads', '2'], { stdio: ['ignore', 'ignore', 'pipe'] });
-  return new Promise((resolve, reject) => {
-    let log = '';
-    child.stderr.on('data', (chunk) => {
-      log += chunk;
-      const port = /listening on http:\/\/127\.0\.0\.1:(\d+)\//.exec(log);
-      const ready = /mesh (\S+) ready/.exec(log);
-      if (port && ready) resolve({ child, port: Number(port[1]), id: ready[1] });
-      if (/ failed/.test(log)) reject(new Error(log));
-    });
-    child.on('exit', (code) => reject(new Error(`deformd exited ${code}: ${log}`)));
-  });
 }
 
 /** The mesh as deformd serves it: METADATA, TRIANGLES and POSITIONS of revision 0. */
@@ -167,25 +149,16 @@ function startNode(id, opened) {
   return new Promise((resolve) => server.listen(0, '127.0.0.1', () => resolve({ server, wss, port: server.address().port })));
 }
 
-/** Runs `deformd load` against PORT; resolves with its --json summary. Asynchronous: the Node
- *  server it may be measuring runs in this process's event loop. */
-async function runLoad(port, id) {
-  const args = ['load', '--url', `ws://127.0.0.1:${port}/ws`, '--mesh', id, '--mode', 'twist', '--clients', '1',
-    '--watchers', String(watchers), '--duration', String(seconds), '--rate', '1000', '--json'];
-  try {
-    const { stdout } = await promisify(execFile)(binary, args, { encoding: 'utf8', maxBuffer: 1 << 24 });
-    return JSON.parse(stdout);
-  } catch (error) {
-    // Exit status 1: errors or inconsistent copies, still a summary (shown as such).
-    if (error.code === 1 && error.stdout) return JSON.parse(error.stdout);
-    throw error;
-  }
+/** The load run of both servers: 1 client twisting at up to 1000 Hz, the watchers. */
+function runLoad(port, id) {
+  return loadJson(binary, ['--url', `ws://127.0.0.1:${port}/ws`, '--mesh', id, '--mode', 'twist', '--clients', '1',
+    '--watchers', String(watchers), '--duration', String(seconds), '--rate', '1000']);
 }
 
 console.log(`streaming: 1 client twisting at up to 1000 Hz + ${watchers} watchers, ${seconds} s a run; ` +
   'frames/s = binary frames received per second by all clients together');
 for (const mesh of meshes) {
-  const deformd = await startDeformd(mesh);
+  const deformd = await startServe(binary, mesh, ['--precompute-threads', '2']);
   const opened = await fetchOpened(deformd.port, deformd.id);
   const frameMb = opened.positions.length / 1e6;
   const ours = await runLoad(deformd.port, deformd.id);
