@@ -303,9 +303,7 @@ void MeshEntry::become_ready(std::unique_ptr<MeshEditor> editor, double load_ms,
   Memory memory{rest.vertex_count(), e.memory(), triangles_frame_->size(),
                 12 * rest.vertex_count()};
   const std::size_t held = memory.total() - memory.editor.history - memory.editor.twist;
-  context_.memory.release(MemoryUse::meshes, reserved_bytes_);
-  context_.memory.add(MemoryUse::meshes, held);
-  reserved_bytes_ = held;
+  recharge(context_.memory, MemoryUse::meshes, reserved_bytes_, held);
   charge_edit_memory();
   {
     std::lock_guard lock(mutex_);
