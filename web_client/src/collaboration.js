@@ -47,8 +47,16 @@ export class Collaboration {
     this.names = new Map(); // session id -> name, of everyone seen here (kept after they leave)
     this.el = (id) => document.getElementById(id);
     const on = (type, fn) => client.addEventListener(type, (event) => fn(event.detail), { signal });
+    // The history is asked for only while the mesh is ready: from its METADATA, which comes on
+    // every (re)open once it is, until the connection goes. Before, a refresh due from the last
+    // edits could reach a restarted server still restoring the mesh (409 not_ready).
+    this.meshReady = false;
     on('status', ({ status }) => {
-      if (status === 'open') this.refresh();
+      if (status !== 'open') this.meshReady = false;
+    });
+    on('metadata', () => {
+      this.meshReady = true;
+      this.refresh();
     });
     on('edited', ({ undone, redone }) => {
       if (undone) toast(`Undid ${describeEntry(undone, (by) => this.whose_(by))}.`);
@@ -153,6 +161,7 @@ export class Collaboration {
   }
 
   async load_() {
+    if (!this.meshReady) return; // asked again when the mesh's METADATA comes
     try {
       this.entries = await this.api.entries(this.meshId);
     } catch {
