@@ -13,7 +13,6 @@
 #include <limits>
 #include <numbers>
 #include <optional>
-#include <queue>
 #include <stdexcept>
 #include <string>
 #include <utility>
@@ -108,32 +107,51 @@ Incidence incidence(const std::vector<std::uint32_t>& triangles,
   return inc;
 }
 
-/// Moller-Trumbore, slightly inclusive at triangle edges so that a segment through a shared
-/// edge or vertex is caught by one of the triangles there: whether the segment p -> p + d
-/// crosses triangle f before its end, leaving out the triangles of `endpoint` (the vertex at
-/// the end) and hits within a 1e-7 share of the length of the end (a different vertex at the
-/// same place).
+/// Triangle f prepared for segment tests against it (segment_crosses): its corners' ids, its
+/// first corner and its edges, read once for many segments.
+struct PreparedTriangle {
+  const std::uint32_t* corner;
+  Vec3d a, e1, e2;
+  double e1e1, e2e2;
+
+  PreparedTriangle(const float* positions, const std::vector<std::uint32_t>& triangles,
+                   std::uint32_t f)
+      : corner(triangles.data() + 3 * std::size_t{f}) {
+    a = vertex_at(positions, corner[0]);
+    e1 = sub(vertex_at(positions, corner[1]), a);
+    e2 = sub(vertex_at(positions, corner[2]), a);
+    e1e1 = dot(e1, e1);
+    e2e2 = dot(e2, e2);
+  }
+
+  /// Moller-Trumbore, slightly inclusive at triangle edges so that a segment through a shared
+  /// edge or vertex is caught by one of the triangles there: whether the segment p -> p + d
+  /// crosses the triangle before its end, leaving out the triangles of `endpoint` (the vertex at
+  /// the end) and hits within a 1e-7 share of the length of the end (a different vertex at the
+  /// same place).
+  bool crosses(const Vec3d& p, const Vec3d& d, std::uint32_t endpoint) const {
+    if (corner[0] == endpoint || corner[1] == endpoint || corner[2] == endpoint) return false;
+    const Vec3d pv = cross(d, e2);
+    const double det = dot(e1, pv);
+    // Parallel: |det| <= 1e-14 |e1| |e2| |d|, squared (no square roots per test).
+    if (det * det <= 1e-28 * e1e1 * e2e2 * dot(d, d)) return false;
+    const double inv = 1 / det;
+    const Vec3d tv = sub(p, a);
+    const double bu = dot(tv, pv) * inv;
+    constexpr double edge_slack = 1e-9;
+    if (bu < -edge_slack || bu > 1 + edge_slack) return false;
+    const Vec3d qv = cross(tv, e1);
+    const double bv = dot(d, qv) * inv;
+    if (bv < -edge_slack || bu + bv > 1 + edge_slack) return false;
+    const double s = dot(e2, qv) * inv;
+    return s >= 0 && s <= 1 - 1e-7;
+  }
+};
+
+/// Whether the segment p -> p + d crosses triangle f (PreparedTriangle::crosses).
 bool segment_crosses(const float* positions, const std::vector<std::uint32_t>& triangles,
                      const Vec3d& p, const Vec3d& d, std::uint32_t f, std::uint32_t endpoint) {
-  const std::uint32_t* t = triangles.data() + 3 * std::size_t{f};
-  if (t[0] == endpoint || t[1] == endpoint || t[2] == endpoint) return false;
-  const Vec3d a = vertex_at(positions, t[0]), b = vertex_at(positions, t[1]),
-              c = vertex_at(positions, t[2]);
-  const Vec3d e1 = sub(b, a), e2 = sub(c, a);
-  const Vec3d pv = cross(d, e2);
-  const double det = dot(e1, pv);
-  // Parallel: |det| <= 1e-14 |e1| |e2| |d|, squared (no square roots per test).
-  if (det * det <= 1e-28 * dot(e1, e1) * dot(e2, e2) * dot(d, d)) return false;
-  const double inv = 1 / det;
-  const Vec3d tv = sub(p, a);
-  const double bu = dot(tv, pv) * inv;
-  constexpr double edge_slack = 1e-9;
-  if (bu < -edge_slack || bu > 1 + edge_slack) return false;
-  const Vec3d qv = cross(tv, e1);
-  const double bv = dot(d, qv) * inv;
-  if (bv < -edge_slack || bu + bv > 1 + edge_slack) return false;
-  const double s = dot(e2, qv) * inv;
-  return s >= 0 && s <= 1 - 1e-7;
+  return PreparedTriangle(positions, triangles, f).crosses(p, d, endpoint);
 }
 
 /// Uniform grid over a set of triangles, answering "does this segment cross one of them".
@@ -538,19 +556,24 @@ class RadialVisibility {
     });
     slots_.resize(tested.size());
     fill_rows(offsets_, [&](auto&& slot) {
-      for (const std::uint32_t v : tested) slots_[slot(cell_of(v))] = {t[v], planar_[v].phi, v};
+      for (const std::uint32_t v : tested) {
+        slots_[slot(cell_of(v))] = {t[v], planar_[v].phi, std::hypot(planar_[v].x, planar_[v].y),
+                                    v};
+      }
     });
   }
 
   /// blocked[v] = 1 for each tested vertex whose segment one of `faces` crosses (blocked: one
   /// entry a vertex of the mesh, zeroed by the caller).
   void mark_blocked(const std::vector<std::uint32_t>& faces, std::vector<char>& blocked) const {
+    std::vector<char> marks(slots_.size(), 0);  // by slot: a cell's vertices side by side
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, faces.size(), 4096),
                       [&](const tbb::blocked_range<std::size_t>& range) {
                         for (std::size_t i = range.begin(); i != range.end(); ++i) {
-                          test_face(faces[i], blocked);
+                          test_face(faces[i], marks);
                         }
                       });
+    for (std::size_t k = 0; k < slots_.size(); ++k) blocked[slots_[k].vertex] = marks[k];
   }
 
  private:
@@ -574,9 +597,16 @@ class RadialVisibility {
     return static_cast<std::size_t>(row_of(t_[v]) * columns_ + column_of(planar_[v].phi));
   }
 
-  /// The angular range [lo, hi] (radians, lo in [-pi, pi], hi - lo < 2 pi) of triangle f about
-  /// the axis, padded; none when it may surround the axis (every angle).
-  std::optional<std::pair<double, double>> angular_range(const std::uint32_t* corner) const {
+  /// Where a triangle lies about the axis: its angular range [lo, hi] (radians, lo in [-pi, pi],
+  /// hi - lo < 2 pi), padded, or none when it may surround the axis (every angle); and `reach`,
+  /// a distance from the axis that every point of it where a segment may cross lies beyond
+  /// (its projection's distance to the axis less the padding; 0 when it may surround the axis).
+  struct Around {
+    std::optional<std::pair<double, double>> angles;
+    double reach = 0;
+  };
+
+  Around around(const std::uint32_t* corner) const {
     double x[3], y[3], a[3], extent = 0;
     for (int k = 0; k < 3; ++k) {
       const Planar& p = planar_[corner[k]];
@@ -588,10 +618,11 @@ class RadialVisibility {
     // The axis inside the projected triangle (or on its edge): every angle.
     const double o0 = x[0] * y[1] - x[1] * y[0], o1 = x[1] * y[2] - x[2] * y[1],
                  o2 = x[2] * y[0] - x[0] * y[2];
-    if ((o0 >= 0 && o1 >= 0 && o2 >= 0) || (o0 <= 0 && o1 <= 0 && o2 <= 0)) return std::nullopt;
+    if ((o0 >= 0 && o1 >= 0 && o2 >= 0) || (o0 <= 0 && o1 <= 0 && o2 <= 0)) return {};
     // Rounding (of the float corners, the frame, the segment) and the segment test's slack at
     // triangle edges move a crossing by about 1e-7 x extent, so its angle by that over the
-    // triangle's distance to the axis in projection (its nearest edge's).
+    // triangle's distance to the axis in projection (its nearest edge's), and its distance to
+    // the axis by that.
     double near = std::numeric_limits<double>::max();
     for (int k = 0; k < 3; ++k) {
       const int j = (k + 1) % 3;
@@ -600,8 +631,11 @@ class RadialVisibility {
       const double s = length2 > 0 ? std::clamp(-(x[k] * ex + y[k] * ey) / length2, 0.0, 1.0) : 0.0;
       near = std::min(near, std::hypot(x[k] + s * ex, y[k] + s * ey));
     }
-    const double pad = 1e-9 + 1e-6 * (extent + line_.length) / std::max(near, 1e-300);
-    if (!(pad < 0.5)) return std::nullopt;
+    const double slack = 1e-6 * (extent + line_.length);
+    Around out;
+    out.reach = std::max(0.0, near - slack);
+    const double pad = 1e-9 + slack / std::max(near, 1e-300);
+    if (!(pad < 0.5)) return out;
     std::sort(a, a + 3);
     // The arc holding the three directions is the circle less its widest gap.
     const double gaps[3] = {a[1] - a[0], a[2] - a[1], a[0] + 2 * std::numbers::pi - a[2]};
@@ -611,17 +645,22 @@ class RadialVisibility {
     double hi = widest == 0   ? a[0] + 2 * std::numbers::pi
                 : widest == 1 ? a[1] + 2 * std::numbers::pi
                               : a[2];
-    if (hi - lo + 2 * pad >= 2 * std::numbers::pi) return std::nullopt;
-    return std::pair{lo - pad, hi + pad};
+    if (hi - lo + 2 * pad >= 2 * std::numbers::pi) return out;
+    out.angles = std::pair{lo - pad, hi + pad};
+    return out;
   }
 
-  /// Tests triangle f against the vertices of the cells its t and angular ranges cover.
-  void test_face(std::uint32_t f, std::vector<char>& blocked) const {
+  /// Tests triangle f against the vertices of the cells its t and angular ranges cover, that
+  /// lie farther from the axis than it (a segment from the axis to a nearer vertex stays
+  /// nearer); marks[k] for slot k.
+  void test_face(std::uint32_t f, std::vector<char>& marks) const {
     const std::uint32_t* corner = triangles_.data() + 3 * std::size_t{f};
     const auto [t_min, t_max] = padded_t_range(corner, t_);
     if (t_max < t_lo_ || t_min > t_hi_) return;
     const long row_lo = row_of(t_min), row_hi = row_of(t_max);
-    const auto range = angular_range(corner);
+    const Around place = around(corner);
+    const auto& range = place.angles;
+    std::optional<PreparedTriangle> prepared;
     // Column spans [c0, c1] with their angles [lo, hi] (one, or two when the range wraps past
     // pi; every angle when the triangle may surround the axis).
     struct Span {
@@ -649,15 +688,17 @@ class RadialVisibility {
         const std::size_t last = static_cast<std::size_t>(row * columns_ + span.last);
         for (std::uint32_t k = offsets_[first]; k < offsets_[last + 1]; ++k) {
           const Slot& slot = slots_[k];
-          if (slot.t < t_min || slot.t > t_max || slot.phi < span.lo || slot.phi > span.hi) {
+          if (slot.t < t_min || slot.t > t_max || slot.phi < span.lo || slot.phi > span.hi ||
+              slot.r < place.reach) {
             continue;
           }
           const std::uint32_t v = slot.vertex;
           if (v == corner[0] || v == corner[1] || v == corner[2]) continue;  // its own triangle
-          std::atomic_ref<char> mark(blocked[v]);
+          std::atomic_ref<char> mark(marks[k]);
           if (mark.load(std::memory_order_relaxed)) continue;
           const Segment segment = candidate_segment(positions_, line_, slot.t, v);
-          if (segment_crosses(positions_, triangles_, segment.foot, segment.d, f, v)) {
+          if (!prepared) prepared.emplace(positions_, triangles_, f);
+          if (prepared->crosses(segment.foot, segment.d, v)) {
             mark.store(1, std::memory_order_relaxed);
           }
         }
@@ -673,9 +714,10 @@ class RadialVisibility {
   std::vector<Planar> planar_;  ///< per vertex of the mesh
   double t_lo_ = 0, t_hi_ = 0;
   long rows_ = 1, columns_ = 1;
-  /// A tested vertex in its cell, with what the triangles filter on.
+  /// A tested vertex in its cell, with what the triangles filter on: t, its angle and its
+  /// distance about the axis.
   struct Slot {
-    double t, phi;
+    double t, phi, r;
     std::uint32_t vertex;
   };
   std::vector<std::uint32_t> offsets_;
@@ -800,12 +842,12 @@ bool touches_full(const std::vector<std::uint32_t>& triangles, const Incidence& 
   return false;
 }
 
-/// Step 3: adds to `full` (weight 1 in `weight`) the candidates with t > 1 joined by edges to
-/// one of them through such candidates: those touching a weight-1 vertex, then breadth first
+/// Step 3: gives weight 1 the candidates with t > 1 joined by edges to a weight-1 vertex
+/// through such candidates: those touching a weight-1 vertex, then breadth first
 /// through the others (only candidates past `to` are looked at, not every weight-1 vertex).
 void join_past_to(const std::vector<std::uint32_t>& triangles, const Incidence& inc,
                   const std::vector<double>& t, const Candidates& candidates,
-                  std::vector<double>& weight, std::vector<std::uint32_t>& full) {
+                  std::vector<double>& weight) {
   auto joins = [&](std::uint32_t n) { return weight[n] == 0 && t[n] > 1; };
   std::vector<std::uint32_t> reached;
   for (const std::uint32_t n : candidates.vertices) {
@@ -825,20 +867,24 @@ void join_past_to(const std::vector<std::uint32_t>& triangles, const Incidence& 
       }
     }
   }
-  full.insert(full.end(), reached.begin(), reached.end());
 }
 
-/// Step 4, the band: Dijkstra along edges from the weight-1 vertices, up to `falloff` (> 0),
-/// over vertices that pass the masks; sets their weight to 1 - smoothstep(g / falloff) and
-/// returns them. The vertices next to a weight-1 vertex start at their shortest edge to one
-/// (found in parallel, over the vertices that are not weight 1 only); the distances are those
-/// of any Dijkstra order, as a vertex's is the least of its settled neighbours' plus the edge.
-std::vector<std::uint32_t> falloff_band(const float* positions,
-                                        const std::vector<std::uint32_t>& triangles,
-                                        const Incidence& inc, const std::vector<char>& pass,
-                                        double falloff, std::vector<double>& weight) {
+/// Step 4, the band: the geodesic distance along edges from the weight-1 vertices, up to
+/// `falloff` (> 0), over vertices that pass the masks; sets their weight to 1 -
+/// smoothstep(g / falloff). The vertices next to a weight-1 vertex start at their shortest edge
+/// to one (found in parallel, over the vertices that are not weight 1 only).
+/// The distances are found by a bucketed label-correcting pass (buckets falloff / 256 wide,
+/// taken in increasing order, a vertex taken again when its distance drops while its bucket is
+/// open). Any relaxation order run to its end gives what Dijkstra gives, bit for bit: a label
+/// is always some path's sum, added edge by edge from its seed, and since rounded addition of a
+/// length >= 0 is monotone and never decreases, the least such sum over the paths is the one
+/// fixed point both reach (a path over `falloff` is cut at the same prefix in both).
+void falloff_band(const float* positions, const std::vector<std::uint32_t>& triangles,
+                  const Incidence& inc, const std::vector<char>& pass, double falloff,
+                  std::vector<double>& weight) {
   const std::size_t vertex_count = weight.size();
-  std::vector<double> dist(vertex_count, std::numeric_limits<double>::infinity());
+  constexpr double unreached = std::numeric_limits<double>::infinity();
+  std::vector<double> dist(vertex_count, unreached);
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, vertex_count, 16384),
                     [&](const tbb::blocked_range<std::size_t>& range) {
                       for (std::size_t n = range.begin(); n != range.end(); ++n) {
@@ -847,7 +893,7 @@ std::vector<std::uint32_t> falloff_band(const float* positions,
                           continue;
                         }
                         const Vec3d q = vertex_at(positions, n);
-                        double best = std::numeric_limits<double>::infinity();
+                        double best = unreached;
                         for (std::uint32_t j = inc.offsets[n]; j < inc.offsets[n + 1]; ++j) {
                           const std::uint32_t* c = triangles.data() + 3 * std::size_t{inc.faces[j]};
                           for (int k = 0; k < 3; ++k) {
@@ -858,48 +904,52 @@ std::vector<std::uint32_t> falloff_band(const float* positions,
                         if (best < falloff) dist[n] = best;
                       }
                     });
-  using Entry = std::pair<double, std::uint32_t>;
-  std::vector<Entry> seeds;
+  constexpr std::size_t bucket_count = 256;
+  auto bucket_of = [&](double d) {  // d in [0, falloff): d / falloff in [0, 1]
+    return std::min(static_cast<std::size_t>(d / falloff * bucket_count), bucket_count - 1);
+  };
+  std::vector<std::vector<std::uint32_t>> buckets(bucket_count);
   std::vector<std::uint32_t> band;
   for (std::size_t n = 0; n < vertex_count; ++n) {
-    if (dist[n] == std::numeric_limits<double>::infinity()) continue;
-    seeds.emplace_back(dist[n], static_cast<std::uint32_t>(n));
+    if (dist[n] == unreached) continue;
+    buckets[bucket_of(dist[n])].push_back(static_cast<std::uint32_t>(n));
     band.push_back(static_cast<std::uint32_t>(n));
   }
-  std::priority_queue<Entry, std::vector<Entry>, std::greater<>> heap(std::greater<>{},
-                                                                      std::move(seeds));
-  while (!heap.empty()) {
-    const auto [g, v] = heap.top();
-    heap.pop();
-    if (g > dist[v]) continue;
-    const Vec3d p = vertex_at(positions, v);
-    for (std::uint32_t j = inc.offsets[v]; j < inc.offsets[v + 1]; ++j) {
-      const std::uint32_t* c = triangles.data() + 3 * std::size_t{inc.faces[j]};
-      for (int k = 0; k < 3; ++k) {
-        const std::uint32_t n = c[k];
-        if (weight[n] == 1 || !passes_masks(pass, n)) continue;
-        const double d = g + norm(sub(vertex_at(positions, n), p));
-        if (d < dist[n] && d < falloff) {
-          if (dist[n] == std::numeric_limits<double>::infinity()) band.push_back(n);
-          dist[n] = d;
-          heap.emplace(d, n);
+  // done[v]: the distance v's neighbours were last relaxed from (unreached: never).
+  std::vector<double> done(vertex_count, unreached);
+  for (std::size_t b = 0; b < bucket_count; ++b) {
+    std::vector<std::uint32_t>& open = buckets[b];
+    for (std::size_t head = 0; head < open.size(); ++head) {
+      const std::uint32_t v = open[head];
+      const double g = dist[v];
+      if (g == done[v]) continue;  // taken already at this distance
+      done[v] = g;
+      const Vec3d p = vertex_at(positions, v);
+      for (std::uint32_t j = inc.offsets[v]; j < inc.offsets[v + 1]; ++j) {
+        const std::uint32_t* c = triangles.data() + 3 * std::size_t{inc.faces[j]};
+        for (int k = 0; k < 3; ++k) {
+          const std::uint32_t n = c[k];
+          if (weight[n] == 1 || !passes_masks(pass, n)) continue;
+          const double d = g + norm(sub(vertex_at(positions, n), p));
+          if (d < dist[n] && d < falloff) {
+            if (dist[n] == unreached) band.push_back(n);
+            dist[n] = d;
+            buckets[bucket_of(d)].push_back(n);
+          }
         }
       }
     }
+    std::vector<std::uint32_t>().swap(open);
   }
   for (const std::uint32_t v : band) weight[v] = 1 - smoothstep(dist[v] / falloff);
-  return band;
 }
 
-/// The region of the weight-1 vertices and the band's vertices of weight > 0, ascending.
-TwistRegion collect_region(std::vector<std::uint32_t> full, const std::vector<std::uint32_t>& band,
-                           const std::vector<double>& t, const std::vector<double>& weight) {
-  for (const std::uint32_t v : band) {
-    if (weight[v] > 0) full.push_back(v);
-  }
-  std::sort(full.begin(), full.end());
+/// The region: the vertices of weight > 0 (weight 1, and the band's), ascending.
+TwistRegion collect_region(const std::vector<double>& t, const std::vector<double>& weight) {
   TwistRegion region;
-  region.vertices = std::move(full);
+  for (std::size_t v = 0; v < weight.size(); ++v) {
+    if (weight[v] > 0) region.vertices.push_back(static_cast<std::uint32_t>(v));
+  }
   region.t.reserve(region.vertices.size());
   region.weight.reserve(region.vertices.size());
   for (const std::uint32_t v : region.vertices) {
@@ -929,21 +979,20 @@ TwistRegion automatic_region(const float* positions, std::size_t vertex_count,
       o.falloff >= 0 ? o.falloff : automatic_falloff(positions, line, t, candidates, seen);
   // Weight 1: seen, plus the part past `to` joined to them through candidates with t > 1.
   std::vector<double> weight(vertex_count, 0.0);
-  std::vector<std::uint32_t> full;
+  bool any_seen = false;
   for (std::size_t i = 0; i < candidates.vertices.size(); ++i) {
     if (seen[i]) {
       weight[candidates.vertices[i]] = 1;
-      full.push_back(candidates.vertices[i]);
+      any_seen = true;
     }
   }
-  if (full.empty()) return {};
+  if (!any_seen) return {};
   // A geodesic distance >= the distance along the axis: the band lies in t >= t_cut - margin.
   const Incidence inc = incidence(
       triangles, faces_reaching(triangles, t, t_cut - falloff / line.length), vertex_count);
-  join_past_to(triangles, inc, t, candidates, weight, full);
-  std::vector<std::uint32_t> band;
-  if (falloff > 0) band = falloff_band(positions, triangles, inc, pass, falloff, weight);
-  return collect_region(std::move(full), band, t, weight);
+  join_past_to(triangles, inc, t, candidates, weight);
+  if (falloff > 0) falloff_band(positions, triangles, inc, pass, falloff, weight);
+  return collect_region(t, weight);
 }
 
 /// The angle profile of apply_twist in a form the per-frame loop inlines: theta(t) = start +

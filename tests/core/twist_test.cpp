@@ -4,8 +4,10 @@
 
 #include <algorithm>
 #include <cmath>
+#include <functional>
 #include <limits>
 #include <numbers>
+#include <queue>
 #include <stdexcept>
 #include <string>
 #include <tuple>
@@ -520,6 +522,114 @@ TEST(TwistAutomatic, SeenVerticesMatchABruteForceSegmentTest) {
     }
     EXPECT_EQ(region.vertices, expected) << "case " << k;
   }
+}
+
+/// Step 4 by a textbook Dijkstra (a binary heap, every edge of the mesh): the region's
+/// weight-1 vertices are the sources at distance 0, paths run over the vertices that pass
+/// `pass` (all when empty) and end before `falloff`; the band vertex at geodesic distance g
+/// gets weight 1 - smoothstep(g / falloff). Returns the whole region this gives: the weight-1
+/// vertices and the band's vertices of weight > 0, ascending.
+TwistRegion band_by_dijkstra(const Mesh& mesh, const TwistRegion& region, double falloff,
+                             const std::vector<char>& pass) {
+  const std::size_t n = mesh.vertex_count();
+  std::vector<char> full(n, 0);
+  for (std::size_t i = 0; i < region.vertices.size(); ++i) {
+    if (region.weight[i] == 1) full[region.vertices[i]] = 1;
+  }
+  const VertexAdjacency adjacency = vertex_adjacency(mesh.triangles, n);
+  std::vector<double> dist(n, std::numeric_limits<double>::infinity());
+  using Entry = std::pair<double, std::uint32_t>;
+  std::priority_queue<Entry, std::vector<Entry>, std::greater<>> heap;
+  for (std::uint32_t v = 0; v < n; ++v) {
+    if (full[v]) {
+      dist[v] = 0;
+      heap.emplace(0.0, v);
+    }
+  }
+  while (!heap.empty()) {
+    const auto [g, v] = heap.top();
+    heap.pop();
+    if (g > dist[v]) continue;
+    for (std::uint32_t j = adjacency.offsets[v]; j < adjacency.offsets[v + 1]; ++j) {
+      const std::uint32_t w = adjacency.neighbours[j];
+      if (full[w] || (!pass.empty() && !pass[w])) continue;
+      const double d = g + norm(sub(vertex(mesh.positions, w), vertex(mesh.positions, v)));
+      if (d < dist[w] && d < falloff) {
+        dist[w] = d;
+        heap.emplace(d, w);
+      }
+    }
+  }
+  TwistRegion expected;
+  for (std::uint32_t v = 0; v < n; ++v) {
+    double weight = 0;
+    if (full[v]) {
+      weight = 1;
+    } else if (dist[v] < falloff) {
+      const double x = dist[v] / falloff;
+      weight = 1 - x * x * (3 - 2 * x);
+    }
+    if (weight <= 0) continue;
+    expected.vertices.push_back(v);
+    expected.weight.push_back(weight);
+  }
+  return expected;
+}
+
+TEST(TwistAutomatic, FalloffBandIsATextbookDijkstraBitForBit) {
+  // The band is found by a bucketed label-correcting pass over the part of the mesh the band
+  // can reach; a heap over every edge must give the same distances exactly. A subdivided,
+  // jittered bunny (scan-like: neighbours far apart in id order), short and long falloffs (at
+  // 20 h a bucket is wider than the edges, so vertices are taken again as their distances
+  // drop), limits, an off-centre tilted axis and a sphere mask.
+  Mesh scan = subdivide_to(test::bunny(), 7000);
+  for (std::size_t i = 0; i < scan.positions.size(); ++i) {
+    scan.positions[i] += 1e-3f * static_cast<float>(std::sin(12.9898 * static_cast<double>(i)));
+  }
+  const Box3 box = bounding_box(scan);
+  const Vec3d c = box.centre();
+  const double h = box.max[1] - box.min[1];
+  const TwistAxis upright{{c[0], box.min[1] - 0.1 * h, c[2]}, {c[0], box.max[1], c[2]}};
+  const TwistAxis tilted{{c[0] - 0.2 * h, box.min[1], c[2] + 0.1 * h},
+                         {c[0] + 0.1 * h, box.max[1], c[2] - 0.1 * h}};
+  struct Case {
+    TwistAxis axis;
+    TwistRegionOptions options;
+  };
+  std::vector<Case> cases;
+  for (const TwistAxis& axis : {upright, tilted, test::bunny_ear_axis(test::bunny())}) {
+    for (const double falloff : {0.05 * h, 0.3 * h, 2.0 * h, 20.0 * h}) {
+      Case k{axis, {}};
+      k.options.falloff = falloff;
+      cases.push_back(k);
+    }
+  }
+  cases.push_back(cases[1]);
+  cases.back().options.lower_limit = 0.4;
+  cases.back().options.upper_limit = 0.6;
+  cases.push_back(cases[5]);
+  cases.back().options.mask_sphere = TwistSphereMask{c, 0.4 * h};
+  std::size_t band_vertices = 0;
+  for (std::size_t k = 0; k < cases.size(); ++k) {
+    const TwistRegionOptions& o = cases[k].options;
+    const TwistRegion region =
+        twist_region(scan.positions.data(), scan.vertex_count(), scan.triangles, cases[k].axis, o);
+    std::vector<char> pass;
+    if (o.mask_sphere) {
+      pass.assign(scan.vertex_count(), 0);
+      for (std::size_t v = 0; v < scan.vertex_count(); ++v) {
+        const Vec3d d = sub(vertex(scan.positions, v), o.mask_sphere->centre);
+        pass[v] = dot(d, d) <= o.mask_sphere->radius * o.mask_sphere->radius;
+      }
+    }
+    const TwistRegion expected = band_by_dijkstra(scan, region, o.falloff, pass);
+    ASSERT_FALSE(region.vertices.empty()) << "case " << k;
+    EXPECT_EQ(region.vertices, expected.vertices) << "case " << k;
+    EXPECT_EQ(region.weight, expected.weight) << "case " << k;
+    band_vertices += static_cast<std::size_t>(
+        std::count_if(region.weight.begin(), region.weight.end(), [](double w) { return w < 1; }));
+  }
+  EXPECT_GT(band_vertices, scan.vertex_count());  // the bands are not empty
 }
 
 TEST(TwistSeam, DefaultKeepsStretchBelowOneAndAHalfWherePaperModeTears) {
