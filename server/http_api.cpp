@@ -788,7 +788,8 @@ std::string mesh_memory_metrics(const MeshRegistry& registry) {
                                       {"history", e.history},
                                       {"fixed", e.fixed},
                                       {"triangles_frame", memory->triangles_frame},
-                                      {"positions_frame", memory->positions_frame}}) {
+                                      {"positions_frame", memory->positions_frame},
+                                      {"compact_base", memory->compact_base}}) {
       bytes += "deformd_mesh_memory_bytes" + mesh + ",part=\"" + part + "\"} " +
                std::to_string(value) + "\n";
     }

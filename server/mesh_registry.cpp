@@ -1068,6 +1068,8 @@ MeshEntry::EpochFrame MeshEntry::epoch_frame(const std::vector<std::shared_ptr<W
   e.base_revision = e.revision = revision;
   e.base = positions;
   epoch_ = std::move(e);
+  std::lock_guard lock(mutex_);
+  memory_.compact_base = bytes;
   return out;
 }
 
@@ -1093,6 +1095,8 @@ void MeshEntry::end_epoch() {
   context_.memory.release(MemoryUse::meshes, epoch_->base.size() * sizeof(float));
   epoch_.reset();
   settle_timer_.cancel();
+  std::lock_guard lock(mutex_);
+  memory_.compact_base = 0;
 }
 
 void MeshEntry::settle_epoch_later() {

@@ -123,13 +123,16 @@ class MeshEntry : public std::enable_shared_from_this<MeshEntry> {
   nlohmann::json summary() const;
   /// What a ready mesh holds, by part, for /metrics (thread-safe): its editor's arrays (as
   /// when the history was last charged to the budget, after every batch) and the frames kept
-  /// for new clients.
+  /// for new clients and, during a COMPACT epoch, its base positions.
   struct Memory {
     std::size_t vertices = 0;
     EditorMemory editor;
     std::size_t triangles_frame = 0;  ///< the encoded triangles frame every open sends
     std::size_t positions_frame = 0;  ///< reserved for a full positions frame (12 V)
-    std::size_t total() const { return editor.total() + triangles_frame + positions_frame; }
+    std::size_t compact_base = 0;     ///< a COMPACT epoch's base positions (12 V), while it lasts
+    std::size_t total() const {
+      return editor.total() + triangles_frame + positions_frame + compact_base;
+    }
   };
   /// Empty unless the mesh is ready.
   std::optional<Memory> memory() const;

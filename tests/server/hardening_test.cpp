@@ -35,8 +35,9 @@ class Hardening : public ::testing::Test {
       part[line.substr(prefix.size(), end - prefix.size())] = std::stod(line.substr(end + 3));
     }
     double sum = 0;
-    for (const char* name : {"rest_mesh", "positions", "weights", "deformer", "markers", "twist",
-                             "history", "fixed", "triangles_frame", "positions_frame"}) {
+    for (const char* name :
+         {"rest_mesh", "positions", "weights", "deformer", "markers", "twist", "history", "fixed",
+          "triangles_frame", "positions_frame", "compact_base"}) {
       ASSERT_TRUE(part.count(name)) << name << "\n" << metrics;
       sum += part[name];
     }

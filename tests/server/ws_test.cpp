@@ -551,6 +551,19 @@ TEST(WsCompact, GesturesStreamCompactFramesThenSettleExactly) {
   ASSERT_EQ(command(a, va, twist(-0.4, "h"))["ok"], true);
   watch();
   ASSERT_EQ(command(a, va, twist(-0.8, "h"))["ok"], true);
+  // The epoch's base copy is part of what the mesh holds (and of its budget) while it lasts.
+  const auto compact_base = [&] {
+    const std::string metrics = http_get(server.port(), "/metrics").body;
+    const auto part = [&](const std::string& name) {
+      return metric_value(metrics,
+                          "deformd_mesh_memory_bytes{mesh=\"pillar\",part=\"" + name + "\"}");
+    };
+    EXPECT_EQ(metric_value(metrics, "deformd_memory_budget_used_bytes{use=\"meshes\"}"),
+              part("total") - part("history"))
+        << metrics;
+    return part("compact_base");
+  };
+  EXPECT_EQ(compact_base(), 4.0 * static_cast<double>(va.positions.size()));
   watch();
   EXPECT_EQ(va.compact_frames, 3u);
   // c opens during the gesture: it gets exact frames, as does a connection that did not ask.
@@ -576,6 +589,7 @@ TEST(WsCompact, GesturesStreamCompactFramesThenSettleExactly) {
   EXPECT_EQ(vc.positions, vw.positions);
   // The epoch ended with that frame: no settle frame follows.
   EXPECT_EQ(a.request({{"op", "list"}, {"id", "after"}})["id"], "after");
+  EXPECT_EQ(compact_base(), 0);
 }
 
 // A COMPACT client that falls behind is caught up with STATE + exact POSITIONS as any other.
