@@ -82,6 +82,10 @@ protocol::Result<std::shared_ptr<MeshEntry>> find_mesh(ServerContext& c, const s
   }
 }
 
+bool claims_from_store(ServerContext& c, const std::string& id) {
+  return c.shared_store && !c.stopping && !c.registry.find(id);
+}
+
 std::optional<protocol::Error> delete_stored_mesh(ServerContext& c, const std::string& id) {
   std::lock_guard claiming(c.claim_mutex);
   try {

@@ -22,11 +22,16 @@ ModelOptions stored_options(const StoredMesh& meta);
 /// held: claimed (its lease taken, its restore from the store started on the precompute lane;
 /// it answers precomputing meanwhile). Errors: unknown_mesh (not held, not stored), mesh_moved
 /// (another live instance holds it; it was asked to hand it over: retry), storage_failed.
-/// Blocks for the store's round trips when it claims (a few milliseconds on a local network).
+/// Blocks for the store's round trips when it claims (a few milliseconds on a local network):
+/// the HTTP routes and WebSocket sessions call it on c.claims then (claims_from_store).
 /// `parsed`: the stored file's mesh as the caller has just read it (a PUT that stored it): a
 /// claim's restore precomputes from it instead of reading the file from the store again.
 protocol::Result<std::shared_ptr<MeshEntry>> find_mesh(ServerContext& c, const std::string& id,
                                                        std::shared_ptr<Mesh> parsed = nullptr);
+
+/// Whether find_mesh(c, id) would go to the shared store: a cluster, and the mesh not held here.
+/// Callers then run it on c.claims, not on an I/O thread.
+bool claims_from_store(ServerContext& c, const std::string& id);
 
 /// DELETE of a mesh this instance does not hold, with a shared store: removed from the store
 /// when its lease can be taken (without loading it). Errors: unknown_mesh, mesh_moved (another

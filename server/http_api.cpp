@@ -1055,6 +1055,34 @@ std::string allow_header(const Route& route) {
   return allow;
 }
 
+/// Runs a route about a mesh this instance does not hold (it claims the mesh, or deletes it,
+/// from the shared store) on the claims thread: the store's round trips never hold up this I/O
+/// thread's other connections. The request and its query live until the answer goes.
+void route_on_claims_thread(RouteCall call, HttpRequest&& req, Query query, RouteHandler handler) {
+  struct Held {
+    HttpRequest req;
+    Query query;
+  };
+  auto held = std::make_shared<Held>(Held{std::move(req), std::move(query)});
+  Respond respond = [held, respond = std::move(call.respond)](HttpResponse r) {
+    respond(std::move(r));
+  };
+  ServerContext& context = call.context;
+  net::post(context.claims, [&context, held, id = std::move(call.id), role = call.role, handler,
+                             respond = std::move(respond)]() mutable {
+    const unsigned v = held->req.version();
+    const Respond fallback = respond;  // answers once: ignored if the route answered
+    try {
+      RouteCall later{context, held->req, held->query, std::move(id), role, std::move(respond)};
+      handler(later);
+    } catch (const std::exception& e) {
+      log_line(std::string("error: HTTP request failed: ") + e.what());
+      fallback(error_response(
+          protocol::make_error(ec::internal, "the request could not be handled"), v));
+    }
+  });
+}
+
 /// Routes one request, after the access rules: the table's route (404 for another /api/ path,
 /// 400 for a bad mesh id, 405 with Allow for a method the route lacks), else a static file.
 void route_http_request(ServerContext& context, HttpRequest&& req, Respond respond) {
@@ -1088,6 +1116,10 @@ void route_http_request(ServerContext& context, HttpRequest&& req, Respond respo
                      [&](const RouteMethod& m) { return route.any_method || m.verb == method; });
     if (handler == route.methods.end()) {
       return call.respond(method_not_allowed(allow_header(route), v));
+    }
+    if (!call.id.empty() && claims_from_store(context, call.id)) {
+      return route_on_claims_thread(std::move(call), std::move(req), std::move(*query),
+                                    handler->handler);
     }
     return handler->handler(call);
   }

@@ -465,6 +465,7 @@ void join_work(ServerContext& c) {
   std::promise<void> drained;
   std::future<void> compute_done = drained.get_future();
   std::thread joiner([&c, &drained] {
+    c.claims.join();  // before the lane: a claim starts a restore there
     c.uploads.join();
     c.lane.join();  // a running precompute stops at its next progress report
     c.compute.join();

@@ -161,7 +161,8 @@ bool WsSessionOn<Stream>::replies_backlogged() const {
 
 template <class Stream>
 void WsSessionOn<Stream>::read_next() {
-  if (reading_ || awaiting_reply_ || deferred_ || closed_ || replies_backlogged()) return;
+  if (reading_ || awaiting_reply_ || deferred_ || claiming_ || closed_ || replies_backlogged())
+    return;
   reading_ = true;
   ws_.async_read_some(buffer_, 64 * 1024, [self = self()](beast::error_code ec, std::size_t bytes) {
     self->on_read(ec, bytes);
@@ -281,12 +282,13 @@ void WsSessionOn<Stream>::handle_session_request(const protocol::SessionRequest&
                   "this connection is bound to mesh " + *url_mesh_ + " by its URL", request_id);
       return;
     }
-    auto found = find_mesh(context_, *name);
-    if (!found.ok()) {
-      reply_error(found.error().code, found.error().message, request_id);
+    auto found = find_or_claim(*name, [this, request] { handle_session_request(request); });
+    if (!found) return;  // handled again once the claim ends
+    if (!found->ok()) {
+      reply_error(found->error().code, found->error().message, request_id);
       return;
     }
-    auto entry = std::move(found).value();
+    auto entry = std::move(*found).value();
     if (entry->state() == MeshState::failed) {
       reply_error(protocol::session_error_code::not_ready,
                   "mesh " + *name + " failed to precompute", request_id);
@@ -326,12 +328,15 @@ void WsSessionOn<Stream>::handle_command(protocol::CommandMessage message,
   }
   std::shared_ptr<MeshEntry> target = open_mesh_;
   if (name && (!open_mesh_ || open_mesh_->id() != *name)) {
-    auto found = find_mesh(context_, *name);
-    if (!found.ok()) {
-      reply_error(found.error().code, found.error().message, request_id);
+    auto waiting = std::make_shared<protocol::CommandMessage>(message);
+    auto found = find_or_claim(
+        *name, [this, waiting, received] { handle_command(std::move(*waiting), received); });
+    if (!found) return;  // handled again once the claim ends
+    if (!found->ok()) {
+      reply_error(found->error().code, found->error().message, request_id);
       return;
     }
-    target = std::move(found).value();
+    target = std::move(*found).value();
   }
   if (!target) {
     reply_error(protocol::session_error_code::no_mesh_open,
@@ -393,6 +398,34 @@ void WsSessionOn<Stream>::flush_ready_replies() {
     for (auto& item : reply_slots_.front().items) enqueue(std::move(item));
     reply_slots_.pop_front();
   }
+}
+
+template <class Stream>
+std::optional<typename WsSessionOn<Stream>::Found> WsSessionOn<Stream>::find_or_claim(
+    const std::string& name, std::function<void()> again) {
+  if (claimed_ && claimed_->first == name) return std::move(claimed_->second);
+  if (!claims_from_store(context_, name)) return find_mesh(context_, name);
+  claiming_ = true;
+  net::post(context_.claims, [self = self(), name, again = std::move(again)]() mutable {
+    Found found = find_mesh(self->context_, name);
+    net::post(self->ws_.get_executor(), [self, name = std::move(name), found = std::move(found),
+                                         again = std::move(again)]() mutable {
+      self->claiming_ = false;
+      if (!self->closed_) {
+        self->claimed_.emplace(std::move(name), std::move(found));
+        try {
+          again();
+        } catch (const std::exception& e) {
+          log_line("error: connection " + self->id_ + ": message failed: " + e.what());
+          self->reply_error(protocol::error_code::internal, "the message could not be handled",
+                            nullptr);
+        }
+        self->claimed_.reset();
+      }
+      self->read_next();
+    });
+  });
+  return std::nullopt;
 }
 
 template <class Stream>

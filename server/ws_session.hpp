@@ -95,6 +95,11 @@ class WsSessionOn : public WsSession {
   boost::beast::tcp_stream& lowest() { return boost::beast::get_lowest_layer(ws_); }
 
   void read_next();
+  using Found = protocol::Result<std::shared_ptr<MeshEntry>>;
+  /// find_mesh for a request of this connection: at once when no claim is needed; otherwise
+  /// the claim runs on the claims thread (no message is read meanwhile), then `again` runs on
+  /// this connection's strand and this gives the claim's result. nullopt: the claim started.
+  std::optional<Found> find_or_claim(const std::string& name, std::function<void()> again);
   void on_read(boost::beast::error_code ec, std::size_t bytes);
   void handle_message(std::string_view text);
   void handle_session_request(const protocol::SessionRequest& request);
@@ -144,6 +149,8 @@ class WsSessionOn : public WsSession {
   // A message that must wait until in_flight_ is 0 (an open, a command to another mesh):
   // reading stops until it ran.
   std::function<void()> deferred_;
+  bool claiming_ = false;  // a claim from the shared store runs: reading stops until it ends
+  std::optional<std::pair<std::string, Found>> claimed_;  // its result, for `again`
   bool closed_ = false;
   bool accepted_ = false;
   std::string close_reason_;

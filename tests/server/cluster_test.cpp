@@ -12,6 +12,7 @@
 #include <set>
 #include <sstream>
 #include <stdexcept>
+#include <thread>
 
 #include "server_harness.hpp"
 
@@ -293,6 +294,57 @@ TEST(Cluster, ADeleteAtAnotherInstanceHandsTheMeshOverAndAPostIsLoadedWhereThePr
   const std::string posted_id = posted.parsed()["id"].get<std::string>();
   EXPECT_EQ(posted.location, "/api/meshes/" + posted_id);
   EXPECT_FALSE(wait_ready(cluster.proxy(), posted_id, 30s).empty());
+}
+
+// A claim waits for the store's round trips (here: for a lock on the meshes table). It runs
+// on the claims thread, so the instance's single I/O thread keeps answering everything else:
+// HTTP and WebSocket, while an HTTP request and a WebSocket open each wait for their claim.
+TEST(Cluster, AClaimWaitingOnTheStoreHoldsUpNoOtherRequest) {
+  std::vector<std::string> flags = cluster_flags();
+  flags.insert(flags.end(), {"--io-threads", "1"});
+  Cluster cluster(1, flags);
+  const Instance& only = cluster.instances().front();
+  TempDir dir;
+  const std::string body = read_text(write_small_pillar(dir));
+  // POSTs: stored, loaded by no one until a request for them.
+  std::vector<std::string> ids;
+  for (int k = 0; k < 2; ++k) {
+    const HttpResult posted =
+        http_request(only.port, http::verb::post, "/api/meshes?format=off", body);
+    ASSERT_EQ(posted.status, 201u) << posted.body;
+    ids.push_back(posted.parsed()["id"].get<std::string>());
+  }
+  WsClient opener(only.port), other(only.port);
+  ASSERT_EQ(opener.request({{"op", "hello"}, {"version", 2}})["op"], "hello");
+  std::thread locker([&] {
+    cluster.sql(
+        "BEGIN; LOCK TABLE deformd.meshes IN ACCESS EXCLUSIVE MODE; SELECT pg_sleep(3); COMMIT;");
+  });
+  for (int i = 0; i < 200; ++i) {
+    const std::string held = cluster.sql(
+        "SELECT count(*) FROM pg_locks WHERE relation = 'deformd.meshes'::regclass AND "
+        "mode = 'AccessExclusiveLock' AND granted");
+    if (held == "1\n") break;
+    std::this_thread::sleep_for(10ms);
+  }
+  const auto locked_at = std::chrono::steady_clock::now();
+  HttpResult claimed;
+  std::thread claimer([&] { claimed = http_get(only.port, "/api/meshes/" + ids[0]); });
+  opener.send(json{{"op", "open"}, {"mesh", ids[1]}, {"id", "o"}});
+  std::this_thread::sleep_for(300ms);  // both claims wait for the lock now
+  const auto asked = std::chrono::steady_clock::now();
+  EXPECT_EQ(http_get(only.port, "/healthz").status, 200u);
+  EXPECT_EQ(other.request({{"op", "hello"}, {"version", 2}})["op"], "hello");
+  const auto answered = std::chrono::steady_clock::now();
+  EXPECT_LT(answered - asked, 1500ms) << "another request waited for the claims";
+  EXPECT_LT(answered - locked_at, 2500ms) << "the lock was gone before the answers came";
+  // The claims end once the lock goes: both meshes are served here.
+  claimer.join();
+  locker.join();
+  EXPECT_EQ(claimed.status, 200u) << claimed.body;
+  const json opened = opener.read_json(10s);
+  EXPECT_EQ(opened["id"], "o") << opened.dump();
+  EXPECT_EQ(opened["ok"], true) << opened.dump();
 }
 
 TEST(Cluster, AKilledInstancesMeshesAnswerElsewhereWithEveryAcknowledgedEdit) {
