@@ -1073,10 +1073,10 @@ void route_on_claims_thread(RouteCall call, HttpRequest&& req, Query query, Rout
     const unsigned v = held->req.version();
     const Respond fallback = respond;  // answers once: ignored if the route answered
     try {
-      RouteCall later{context, held->req, held->query, std::move(id), role, std::move(respond)};
+      RouteCall later{context, held->req, held->query, id, role, std::move(respond)};
       handler(later);
-    } catch (const std::exception& e) {
-      log_line(std::string("error: HTTP request failed: ") + e.what());
+    } catch (...) {
+      log_line("error: HTTP request about mesh " + id + " failed on the claims thread");
       fallback(error_response(
           protocol::make_error(ec::internal, "the request could not be handled"), v));
     }

@@ -407,7 +407,12 @@ std::optional<typename WsSessionOn<Stream>::Found> WsSessionOn<Stream>::find_or_
   if (!claims_from_store(context_, name)) return find_mesh(context_, name);
   claiming_ = true;
   net::post(context_.claims, [self = self(), name, again = std::move(again)]() mutable {
-    Found found = find_mesh(self->context_, name);
+    Found found = protocol::make_error(protocol::error_code::internal, "the claim failed");
+    try {
+      found = find_mesh(self->context_, name);
+    } catch (...) {
+      log_line("error: connection " + self->id_ + ": mesh " + name + " could not be claimed");
+    }
     net::post(self->ws_.get_executor(), [self, name = std::move(name), found = std::move(found),
                                          again = std::move(again)]() mutable {
       self->claiming_ = false;
