@@ -503,6 +503,13 @@ std::pair<double, double> padded_t_range(const std::uint32_t* corner,
   return {std::min({t0, t1, t2}) - pad, std::max({t0, t1, t2}) + pad};
 }
 
+/// The distance of (x, y) from the origin. A square root of the sum of squares, not std::hypot
+/// (a library call several times slower): the coordinates come from floats, whose squares stay
+/// far inside double's range.
+inline double radius(double x, double y) {
+  return std::sqrt(x * x + y * y);
+}
+
 /// The visibility test of the candidates whose foot is their own projection on the axis (t in
 /// [foot_margin, 1 - foot_margin]): each segment runs at right angles to the axis, at the
 /// vertex's axis parameter t and angle phi about the axis, so only a triangle whose t range and
@@ -541,7 +548,7 @@ class RadialVisibility {
     for (const std::uint32_t v : tested) {
       t_lo_ = std::min(t_lo_, t[v]);
       t_hi_ = std::max(t_hi_, t[v]);
-      radius_sum += std::hypot(planar_[v].x, planar_[v].y);
+      radius_sum += radius(planar_[v].x, planar_[v].y);
     }
     // Cells about as long along the axis as around it, about one vertex a cell.
     const double n = std::max<double>(1, static_cast<double>(tested.size()));
@@ -557,7 +564,7 @@ class RadialVisibility {
     slots_.resize(tested.size());
     fill_rows(offsets_, [&](auto&& slot) {
       for (const std::uint32_t v : tested) {
-        slots_[slot(cell_of(v))] = {t[v], planar_[v].phi, std::hypot(planar_[v].x, planar_[v].y),
+        slots_[slot(cell_of(v))] = {t[v], planar_[v].phi, radius(planar_[v].x, planar_[v].y),
                                     v};
       }
     });
@@ -629,7 +636,7 @@ class RadialVisibility {
       const double ex = x[j] - x[k], ey = y[j] - y[k];
       const double length2 = ex * ex + ey * ey;
       const double s = length2 > 0 ? std::clamp(-(x[k] * ex + y[k] * ey) / length2, 0.0, 1.0) : 0.0;
-      near = std::min(near, std::hypot(x[k] + s * ex, y[k] + s * ey));
+      near = std::min(near, radius(x[k] + s * ex, y[k] + s * ey));
     }
     const double slack = 1e-6 * (extent + line_.length);
     Around out;
