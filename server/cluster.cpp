@@ -50,7 +50,7 @@ protocol::Result<std::shared_ptr<MeshEntry>> find_mesh(ServerContext& c, const s
   std::lock_guard claiming(c.claim_mutex);
   if (auto entry = c.registry.find(id)) return entry;
   try {
-    std::optional<StoredMesh> meta = c.shared_store->find(id);
+    std::optional<StoredMesh> meta = c.storage->find(id);
     if (!meta) return unknown();
     const ModelOptions options = stored_options(*meta);
     const Claim claim = c.shared_store->acquire(id);
@@ -61,7 +61,7 @@ protocol::Result<std::shared_ptr<MeshEntry>> find_mesh(ServerContext& c, const s
     }
     auto entry = std::make_shared<MeshEntry>(
         c, id, meta->source, meta->fingerprint, meta->vertices, meta->faces,
-        c.shared_store->open(*meta, c.snapshot_policy(), claim.epoch));
+        c.storage->open(*meta, c.snapshot_policy(), claim.epoch));
     if (auto error = entry->reserve_memory(options)) {
       c.shared_store->release(id, claim.epoch);
       return Found(*error);
@@ -89,7 +89,7 @@ bool claims_from_store(ServerContext& c, const std::string& id) {
 std::optional<protocol::Error> delete_stored_mesh(ServerContext& c, const std::string& id) {
   std::lock_guard claiming(c.claim_mutex);
   try {
-    if (!c.shared_store->find(id)) {
+    if (!c.storage->find(id)) {
       return protocol::make_error(protocol::error_code::unknown_mesh, "no mesh " + id);
     }
     const Claim claim = c.shared_store->acquire(id);
@@ -98,7 +98,7 @@ std::optional<protocol::Error> delete_stored_mesh(ServerContext& c, const std::s
                                                   claim.holder +
                                                   ", which was asked to hand it over; retry");
     }
-    c.shared_store->remove_mesh(id);
+    c.storage->remove_mesh(id);
     return std::nullopt;
   } catch (const std::exception& e) {
     return protocol::make_error(storage_failed,

@@ -79,8 +79,8 @@ SnapshotPolicy ServerContext::snapshot_policy() const {
 }
 
 std::shared_ptr<MeshStore> ServerContext::make_store(StoredMesh meta) const {
-  if (!data_dir) return nullptr;
-  return std::make_shared<DirMeshStore>(*data_dir, std::move(meta), snapshot_policy());
+  if (!storage || storage->shared()) return nullptr;
+  return storage->open(std::move(meta), snapshot_policy(), 0);
 }
 
 }  // namespace deformd::server

@@ -123,8 +123,12 @@ struct ServerContext {
   boost::asio::thread_pool claims{1};
   /// --data-dir opened (Server::start); null with --ephemeral or --store-url.
   std::unique_ptr<DataDir> data_dir;
-  /// --store-url connected (Server::start): this instance is one of a cluster. Null otherwise.
-  std::unique_ptr<PgStore> shared_store;
+  /// Where meshes are stored (Server::start): a DataDirStorage of data_dir, or the shared store
+  /// (--store-url); null with --ephemeral. Declared after data_dir: goes first.
+  std::unique_ptr<MeshStorage> storage;
+  /// storage when it is the shared store (this instance is one of a cluster: its leases);
+  /// null otherwise.
+  PgStore* shared_store = nullptr;
   /// --instance-name, or the host name and the process id.
   std::string instance_name;
   /// Held while a mesh is claimed from the shared store or given up (cluster.cpp).

@@ -219,7 +219,7 @@ void share_upload(ServerContext& context, const StoredMesh& meta, const std::str
   StoredMesh existing;
   bool created = false;
   try {
-    created = context.shared_store->create_mesh(meta, body, &existing);
+    created = context.storage->create_mesh(meta, body, &existing);
   } catch (const std::exception& e) {
     log_line(std::string("error: upload ") + meta.id + " not stored: " + e.what());
     return respond(error_response(
@@ -295,7 +295,9 @@ void store_upload(ServerContext& context, const std::string& id, MeshFormat form
   if (store) {
     // 201 promises the mesh is stored: the file, fsync'd and renamed into place, first.
     try {
-      context.data_dir->create_mesh(meta, body);
+      if (!context.storage->create_mesh(meta, body, nullptr)) {
+        throw StorageError("mesh " + id + ": a stored mesh has this id");
+      }
     } catch (const StorageError& e) {
       context.registry.remove(id);
       log_line(std::string("error: upload ") + id + " not stored: " + e.what());

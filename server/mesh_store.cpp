@@ -355,4 +355,29 @@ void DirMeshStore::remove() const {
   dir_.remove_mesh(id());
 }
 
+std::optional<StoredMesh> DataDirStorage::find(const std::string& id) {
+  std::error_code ec;
+  if (!std::filesystem::exists(dir_.mesh_dir(id) / "meta.json", ec)) return std::nullopt;
+  return dir_.read_meta(id);
+}
+
+bool DataDirStorage::create_mesh(const StoredMesh& meta, std::string_view file,
+                                 StoredMesh* existing) {
+  if (std::optional<StoredMesh> stored = find(meta.id)) {
+    if (existing) *existing = std::move(*stored);
+    return false;
+  }
+  dir_.create_mesh(meta, file);
+  return true;
+}
+
+void DataDirStorage::remove_mesh(const std::string& id) {
+  dir_.remove_mesh(id);
+}
+
+std::shared_ptr<MeshStore> DataDirStorage::open(StoredMesh meta, SnapshotPolicy policy,
+                                                std::uint64_t /*epoch*/) {
+  return std::make_shared<DirMeshStore>(dir_, std::move(meta), policy);
+}
+
 }  // namespace deformd::server

@@ -1,6 +1,7 @@
 #pragma once
-// A mesh's stored state (MeshStore) and its data-directory form (DirMeshStore): weights cache,
-// command log, snapshots, and recovery from them.
+// Where meshes are stored (MeshStorage: the data directory or the shared store), a mesh's
+// stored state (MeshStore) and their data-directory forms (DataDirStorage, DirMeshStore):
+// weights cache, command log, snapshots, and recovery from them.
 
 #include <atomic>
 #include <chrono>
@@ -182,6 +183,43 @@ class DirMeshStore final : public MeshStore {
                             RecoveryReport& report, bool repair);
   std::uint64_t load_newest_snapshot(MeshEditor& editor, RecoveryReport& report, bool repair);
 
+  const DataDir& dir_;
+};
+
+/// The store of every mesh, as the server's API, its start and its claims use it, with two
+/// implementations: the data directory of one instance (DataDirStorage, below) and the shared
+/// store of a cluster (PgStore, pg_store.hpp). Thread-safe. Every operation that fails throws
+/// StorageError naming what failed.
+class MeshStorage {
+ public:
+  virtual ~MeshStorage() = default;
+  /// True when other instances reach it too: a mesh is then served under a lease (cluster.hpp).
+  virtual bool shared() const = 0;
+  /// The stored mesh `id`, or nullopt when there is none.
+  virtual std::optional<StoredMesh> find(const std::string& id) = 0;
+  /// Stores a new mesh and its file (`file` empty: none, a demo mesh) durably. False when the
+  /// id is taken: nothing written, and *existing (when given) holds the stored mesh's meta.
+  virtual bool create_mesh(const StoredMesh& meta, std::string_view file, StoredMesh* existing) = 0;
+  /// Removes a mesh with everything stored of it.
+  virtual void remove_mesh(const std::string& id) = 0;
+  /// The stored state of the mesh `meta`, for the MeshEntry that serves it; `epoch`: the lease
+  /// its writes carry (a shared store's; 0 for one that is not shared).
+  virtual std::shared_ptr<MeshStore> open(StoredMesh meta, SnapshotPolicy policy,
+                                          std::uint64_t epoch) = 0;
+};
+
+/// MeshStorage in a data directory (one instance): meshes are DataDir's directories.
+class DataDirStorage final : public MeshStorage {
+ public:
+  explicit DataDirStorage(const DataDir& dir) : dir_(dir) {}
+  bool shared() const override { return false; }
+  std::optional<StoredMesh> find(const std::string& id) override;
+  bool create_mesh(const StoredMesh& meta, std::string_view file, StoredMesh* existing) override;
+  void remove_mesh(const std::string& id) override;
+  std::shared_ptr<MeshStore> open(StoredMesh meta, SnapshotPolicy policy,
+                                  std::uint64_t epoch) override;
+
+ private:
   const DataDir& dir_;
 };
 

@@ -67,7 +67,9 @@ struct Claim {
 using LostLease =
     std::function<void(const std::string& id, std::uint64_t epoch, bool wanted)>;
 
-class PgStore {
+/// MeshStorage shared by the instances of a cluster, with the leases that say which one serves
+/// a mesh.
+class PgStore final : public MeshStorage {
  public:
   /// Connects (the renewal connection, whose session identifies this instance's leases) and
   /// creates the schema when missing. Throws PgError.
@@ -78,16 +80,15 @@ class PgStore {
   PgStore& operator=(const PgStore&) = delete;
 
   const SharedStoreOptions& options() const { return options_; }
+  bool shared() const override { return true; }
 
   /// Every stored mesh, by id.
   std::vector<StoredListing> list();
   /// The stored mesh `id`, or nullopt.
-  std::optional<StoredMesh> find(const std::string& id);
-  /// Stores a new mesh and its file (empty: none, a demo mesh) in one transaction. False when
-  /// the id is taken (nothing written; *existing then holds the stored one's meta).
-  bool create_mesh(const StoredMesh& meta, std::string_view file, StoredMesh* existing);
-  /// Removes the mesh and everything of it.
-  void remove_mesh(const std::string& id);
+  std::optional<StoredMesh> find(const std::string& id) override;
+  /// In one transaction.
+  bool create_mesh(const StoredMesh& meta, std::string_view file, StoredMesh* existing) override;
+  void remove_mesh(const std::string& id) override;
 
   /// Takes the lease of `id` when it is free, expired, its holder's session ended, or already
   /// this instance's (a new epoch each time). When another live instance holds it, asks it to
@@ -105,7 +106,8 @@ class PgStore {
   void start_renewals(LostLease lost);
 
   /// The stored state of a mesh whose lease this instance holds under `epoch`.
-  std::shared_ptr<MeshStore> open(StoredMesh meta, SnapshotPolicy policy, std::uint64_t epoch);
+  std::shared_ptr<MeshStore> open(StoredMesh meta, SnapshotPolicy policy,
+                                  std::uint64_t epoch) override;
 
   PgPool& pool() { return pool_; }
 

@@ -181,7 +181,7 @@ void store_meshes(ServerContext& c, std::vector<Loaded> loaded) {
       l.meta.faces = l.mesh->face_count();
     }
     StoredMesh existing;
-    if (c.shared_store->create_mesh(l.meta, l.bytes, &existing)) {
+    if (c.storage->create_mesh(l.meta, l.bytes, &existing)) {
       log_line("mesh " + l.id + ": stored in the shared store (" + l.source + ")");
     } else if (existing.model_key() != l.meta.model_key() || existing.source != l.source) {
       log_line("warning: the shared store's mesh " + l.id + " has other content or options than " +
@@ -219,7 +219,9 @@ void load_meshes(ServerContext& c) {
     }
     if (!l.mesh) throw std::runtime_error("mesh " + l.id + ": not read");
     auto store = c.make_store(l.meta);
-    if (store) c.data_dir->create_mesh(l.meta, "");
+    if (store && !c.storage->create_mesh(l.meta, "", nullptr)) {
+      throw StorageError("mesh " + l.id + ": stored already");
+    }
     auto entry = std::make_shared<MeshEntry>(c, l.id, l.source, 0, l.mesh->vertex_count(),
                                              l.mesh->face_count(), store);
     if (auto error = entry->reserve_memory(o.model)) throw std::runtime_error(error->message);
@@ -282,7 +284,9 @@ void Server::start() {
     store.instance = c.instance_name;
     store.lease_seconds = o.lease_seconds;
     try {
-      c.shared_store = std::make_unique<PgStore>(store);
+      auto shared = std::make_unique<PgStore>(store);
+      c.shared_store = shared.get();
+      c.storage = std::move(shared);
     } catch (const StorageError& e) {
       throw std::runtime_error(std::string("--store-url: ") + e.what());
     }
@@ -296,6 +300,7 @@ void Server::start() {
                fault + " exists");
     }
     c.data_dir = std::make_unique<DataDir>(o.data_dir, faults);
+    c.storage = std::make_unique<DataDirStorage>(*c.data_dir);
     log_line("data directory: " + c.data_dir->root().string());
   } else {
     log_line("--ephemeral: nothing is stored; a restart forgets every mesh and edit");

@@ -1,7 +1,8 @@
 // The shared store (server/pg_store.hpp) against a real PostgreSQL started here on a free
 // loopback port: leases, the fence of a lost lease and of the (mesh, revision) key, recovery of
-// another instance's log, and a lease freed by its holder's session ending. PostgreSQL comes
-// from scripts/setup.sh --services.
+// another instance's log, a lease freed by its holder's session ending, and the MeshStorage
+// contract that it and the data directory keep. PostgreSQL comes from scripts/setup.sh
+// --services.
 
 #include "server/pg_store.hpp"
 
@@ -10,11 +11,13 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <glob.h>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
-#include <glob.h>
+#include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 #include <thread>
 
@@ -145,6 +148,58 @@ class SharedStore : public ::testing::Test {
  protected:
   Postgres pg_;
 };
+
+/// What the server needs of a MeshStorage, checked the same way on `storage`: a mesh created
+/// is found with its meta, a second create of its id is refused and names the stored one, the
+/// store opened for it reads its file back, and after its removal it is gone and can be made
+/// again. `epoch`: a lease the storage's writes may carry (0 where there is none).
+void expect_mesh_storage_contract(MeshStorage& storage,
+                                  const std::function<std::uint64_t()>& epoch) {
+  const StoredPillar p = stored_pillar("contract");
+  EXPECT_FALSE(storage.find("contract"));
+  StoredMesh existing;
+  ASSERT_TRUE(storage.create_mesh(p.meta, p.bytes, &existing));
+  const std::optional<StoredMesh> found = storage.find("contract");
+  ASSERT_TRUE(found);
+  EXPECT_EQ(found->format, "off");
+  EXPECT_EQ(found->mesh_crc32c, p.meta.mesh_crc32c);
+  EXPECT_EQ(found->mesh_bytes, p.bytes.size());
+
+  StoredPillar other = stored_pillar("contract");
+  other.meta.mesh_crc32c ^= 1;
+  EXPECT_FALSE(storage.create_mesh(other.meta, other.bytes, &existing));
+  EXPECT_EQ(existing.mesh_crc32c, p.meta.mesh_crc32c) << "the stored one, unchanged";
+  EXPECT_FALSE(storage.create_mesh(other.meta, other.bytes, nullptr));
+
+  const std::shared_ptr<MeshStore> store = storage.open(*found, SnapshotPolicy{}, epoch());
+  ASSERT_TRUE(store);
+  EXPECT_EQ(store->id(), "contract");
+  const Mesh mesh = store->load_mesh(MeshLimits{});
+  EXPECT_EQ(write_mesh(mesh, MeshFormat::off), p.bytes);
+
+  storage.remove_mesh("contract");
+  EXPECT_FALSE(storage.find("contract"));
+  EXPECT_TRUE(storage.create_mesh(p.meta, p.bytes, nullptr)) << "made again after its removal";
+}
+
+// The two implementations of MeshStorage keep one contract: the data directory of a single
+// instance and the shared store of a cluster.
+TEST_F(SharedStore, TheDataDirectoryAndTheSharedStoreKeepOneStorageContract) {
+  char pattern[] = "/tmp/deformd-storage-XXXXXX";
+  ASSERT_TRUE(::mkdtemp(pattern));
+  const fs::path root = pattern;
+  {
+    const DataDir dir(root / "data", StorageFaults{});
+    DataDirStorage local(dir);
+    EXPECT_FALSE(local.shared());
+    expect_mesh_storage_contract(local, [] { return std::uint64_t{0}; });
+  }
+  PgStore shared(options_for(pg_, "a", 5));
+  EXPECT_TRUE(shared.shared());
+  expect_mesh_storage_contract(shared, [&] { return shared.acquire("contract").epoch; });
+  std::error_code ignored;
+  fs::remove_all(root, ignored);
+}
 
 TEST_F(SharedStore, ALostLeaseFencesItsHolderAndTheKeyRefusesASecondWrite) {
   PgStore a(options_for(pg_, "a", 0.5)), b(options_for(pg_, "b", 0.5));
