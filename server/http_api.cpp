@@ -1057,9 +1057,10 @@ std::string allow_header(const Route& route) {
   return allow;
 }
 
-/// Runs a route about a mesh this instance does not hold (it claims the mesh, or deletes it,
-/// from the shared store) on the claims thread: the store's round trips never hold up this I/O
-/// thread's other connections. The request and its query live until the answer goes.
+/// Runs a route that goes to the shared store (about a mesh this instance does not hold: it
+/// claims the mesh, or deletes it; or the mesh list) on the claims thread: the store's round
+/// trips never hold up this I/O thread's other connections. The request and its query live
+/// until the answer goes.
 void route_on_claims_thread(RouteCall call, HttpRequest&& req, Query query, RouteHandler handler) {
   struct Held {
     HttpRequest req;
@@ -1119,7 +1120,9 @@ void route_http_request(ServerContext& context, HttpRequest&& req, Respond respo
     if (handler == route.methods.end()) {
       return call.respond(method_not_allowed(allow_header(route), v));
     }
-    if (!call.id.empty() && claims_from_store(context, call.id)) {
+    // A round trip to the shared store (a claim, a delete, the list) goes off this I/O thread.
+    if ((!call.id.empty() && claims_from_store(context, call.id)) ||
+        (context.shared_store && handler->handler == &list_meshes)) {
       return route_on_claims_thread(std::move(call), std::move(req), std::move(*query),
                                     handler->handler);
     }

@@ -262,14 +262,28 @@ void WsSessionOn<Stream>::handle_session_request(const protocol::SessionRequest&
     // After the reply: the others see the new name, this session (if it just asked) the list.
     if (open_mesh_ && (renamed || asked)) open_mesh_->broadcast_presence();
   } else if (std::holds_alternative<protocol::ListRequest>(request.body)) {
-    json meshes;
-    try {
-      meshes = mesh_list_json(context_);
-    } catch (const std::exception& e) {
-      reply_error(storage_failed, std::string("the shared store failed: ") + e.what(), request_id);
-      return;
+    // With a shared store the list is read from it: off this I/O thread.
+    struct Listed {
+      json meshes;
+      std::string failure;
+    };
+    auto listed = std::make_shared<Listed>();
+    auto list = [this, listed] {
+      try {
+        listed->meshes = mesh_list_json(context_);
+      } catch (const std::exception& e) {
+        listed->failure = std::string("the shared store failed: ") + e.what();
+      }
+    };
+    auto answer = [this, listed, request_id] {
+      if (!listed->failure.empty()) return reply_error(storage_failed, listed->failure, request_id);
+      reply_now(protocol::list_reply_json(std::move(listed->meshes), request_id));
+    };
+    if (!context_.shared_store) {
+      list();
+      return answer();
     }
-    reply_now(protocol::list_reply_json(std::move(meshes), request_id));
+    after_store_work(std::move(list), std::move(answer));
   } else if (const auto* open = std::get_if<protocol::OpenRequest>(&request.body)) {
     const std::optional<std::string> name =
         open->mesh.empty() ? url_mesh_ : std::optional<std::string>(open->mesh);
@@ -405,32 +419,42 @@ std::optional<typename WsSessionOn<Stream>::Found> WsSessionOn<Stream>::find_or_
     const std::string& name, std::function<void()> again) {
   if (claimed_ && claimed_->first == name) return std::move(claimed_->second);
   if (!claims_from_store(context_, name)) return find_mesh(context_, name);
+  auto found = std::make_shared<Found>(
+      protocol::make_error(protocol::error_code::internal, "the claim failed"));
+  after_store_work([this, name, found] { *found = find_mesh(context_, name); },
+                   [this, name, found, again = std::move(again)] {
+                     claimed_.emplace(name, std::move(*found));
+                     again();
+                     claimed_.reset();
+                   });
+  return std::nullopt;
+}
+
+template <class Stream>
+void WsSessionOn<Stream>::after_store_work(std::function<void()> work, std::function<void()> then) {
   claiming_ = true;
-  net::post(context_.claims, [self = self(), name, again = std::move(again)]() mutable {
-    Found found = protocol::make_error(protocol::error_code::internal, "the claim failed");
+  net::post(context_.claims, [self = self(), work = std::move(work),
+                              then = std::move(then)]() mutable {
     try {
-      found = find_mesh(self->context_, name);
+      work();
     } catch (...) {
-      log_line("error: connection " + self->id_ + ": mesh " + name + " could not be claimed");
+      log_line("error: connection " + self->id_ + ": a request to the shared store failed");
     }
-    net::post(self->ws_.get_executor(), [self, name = std::move(name), found = std::move(found),
-                                         again = std::move(again)]() mutable {
+    net::post(self->ws_.get_executor(), [self, then = std::move(then)]() mutable {
       self->claiming_ = false;
       if (!self->closed_) {
-        self->claimed_.emplace(std::move(name), std::move(found));
         try {
-          again();
+          then();
         } catch (const std::exception& e) {
+          self->claimed_.reset();
           log_line("error: connection " + self->id_ + ": message failed: " + e.what());
           self->reply_error(protocol::error_code::internal, "the message could not be handled",
                             nullptr);
         }
-        self->claimed_.reset();
       }
       self->read_next();
     });
   });
-  return std::nullopt;
 }
 
 template <class Stream>

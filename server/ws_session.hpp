@@ -100,6 +100,9 @@ class WsSessionOn : public WsSession {
   /// the claim runs on the claims thread (no message is read meanwhile), then `again` runs on
   /// this connection's strand and this gives the claim's result. nullopt: the claim started.
   std::optional<Found> find_or_claim(const std::string& name, std::function<void()> again);
+  /// Runs `work` (a round trip to the shared store) on the claims thread, then `then` on this
+  /// connection's strand; no message is read in between, so replies keep their order.
+  void after_store_work(std::function<void()> work, std::function<void()> then);
   void on_read(boost::beast::error_code ec, std::size_t bytes);
   void handle_message(std::string_view text);
   void handle_session_request(const protocol::SessionRequest& request);

@@ -296,10 +296,11 @@ TEST(Cluster, ADeleteAtAnotherInstanceHandsTheMeshOverAndAPostIsLoadedWhereThePr
   EXPECT_FALSE(wait_ready(cluster.proxy(), posted_id, 30s).empty());
 }
 
-// A claim waits for the store's round trips (here: for a lock on the meshes table). It runs
-// on the claims thread, so the instance's single I/O thread keeps answering everything else:
-// HTTP and WebSocket, while an HTTP request and a WebSocket open each wait for their claim.
-TEST(Cluster, AClaimWaitingOnTheStoreHoldsUpNoOtherRequest) {
+// A claim waits for the store's round trips (here: for a lock on the meshes table), as does the
+// mesh list. They run on the claims thread, so the instance's single I/O thread keeps answering
+// everything else, HTTP and WebSocket, while an HTTP request and a WebSocket open wait for their
+// claims and an HTTP and a WebSocket list for theirs.
+TEST(Cluster, AClaimOrAListWaitingOnTheStoreHoldsUpNoOtherRequest) {
   std::vector<std::string> flags = cluster_flags();
   flags.insert(flags.end(), {"--io-threads", "1"});
   Cluster cluster(1, flags);
@@ -314,8 +315,9 @@ TEST(Cluster, AClaimWaitingOnTheStoreHoldsUpNoOtherRequest) {
     ASSERT_EQ(posted.status, 201u) << posted.body;
     ids.push_back(posted.parsed()["id"].get<std::string>());
   }
-  WsClient opener(only.port), other(only.port);
+  WsClient opener(only.port), other(only.port), lister(only.port);
   ASSERT_EQ(opener.request({{"op", "hello"}, {"version", 2}})["op"], "hello");
+  ASSERT_EQ(lister.request({{"op", "hello"}, {"version", 2}})["op"], "hello");
   std::thread locker([&] {
     cluster.sql(
         "BEGIN; LOCK TABLE deformd.meshes IN ACCESS EXCLUSIVE MODE; SELECT pg_sleep(3); COMMIT;");
@@ -328,20 +330,34 @@ TEST(Cluster, AClaimWaitingOnTheStoreHoldsUpNoOtherRequest) {
     std::this_thread::sleep_for(10ms);
   }
   const auto locked_at = std::chrono::steady_clock::now();
-  HttpResult claimed;
+  HttpResult claimed, listed;
   std::thread claimer([&] { claimed = http_get(only.port, "/api/meshes/" + ids[0]); });
+  std::thread http_lister([&] { listed = http_get(only.port, "/api/meshes"); });
   opener.send(json{{"op", "open"}, {"mesh", ids[1]}, {"id", "o"}});
+  lister.send(json{{"op", "list"}, {"id", "l"}});
   std::this_thread::sleep_for(300ms);  // both claims wait for the lock now
   const auto asked = std::chrono::steady_clock::now();
   EXPECT_EQ(http_get(only.port, "/healthz").status, 200u);
   EXPECT_EQ(other.request({{"op", "hello"}, {"version", 2}})["op"], "hello");
   const auto answered = std::chrono::steady_clock::now();
-  EXPECT_LT(answered - asked, 1500ms) << "another request waited for the claims";
+  EXPECT_LT(answered - asked, 1500ms) << "another request waited for the store";
   EXPECT_LT(answered - locked_at, 2500ms) << "the lock was gone before the answers came";
   // The claims end once the lock goes: both meshes are served here.
   claimer.join();
+  http_lister.join();
   locker.join();
   EXPECT_EQ(claimed.status, 200u) << claimed.body;
+  const auto listed_ids = [](const json& meshes) {
+    std::set<std::string> out;
+    for (const json& m : meshes) out.insert(m["id"].get<std::string>());
+    return out;
+  };
+  ASSERT_EQ(listed.status, 200u) << listed.body;
+  const std::set<std::string> stored = listed_ids(listed.parsed()["meshes"]);
+  EXPECT_TRUE(stored.count(ids[0]) && stored.count(ids[1])) << listed.body;
+  const json list = lister.read_json(10s);
+  EXPECT_EQ(list["id"], "l") << list.dump();
+  EXPECT_EQ(listed_ids(list["meshes"]), stored) << list.dump();
   const json opened = opener.read_json(10s);
   EXPECT_EQ(opened["id"], "o") << opened.dump();
   EXPECT_EQ(opened["ok"], true) << opened.dump();
