@@ -118,8 +118,8 @@ struct ServerContext {
   Journal journal;
   /// Snapshot and cache writes, off the compute threads.
   boost::asio::thread_pool background{1};
-  /// Claims of meshes from the shared store, and deletes of meshes not held (cluster.cpp):
-  /// their round trips to the store never wait on an I/O thread.
+  /// Claims of meshes from the shared store, deletes of meshes not held and the mesh list read
+  /// from it (cluster.cpp): their round trips to the store never wait on an I/O thread.
   boost::asio::thread_pool claims{1};
   /// --data-dir opened (Server::start); null with --ephemeral or --store-url.
   std::unique_ptr<DataDir> data_dir;
