@@ -161,7 +161,8 @@ bool WsSessionOn<Stream>::replies_backlogged() const {
 
 template <class Stream>
 void WsSessionOn<Stream>::read_next() {
-  if (reading_ || awaiting_reply_ || deferred_ || claiming_ || closed_ || replies_backlogged())
+  if (reading_ || awaiting_reply_ || deferred_ || awaiting_store_ || closed_ ||
+      replies_backlogged())
     return;
   reading_ = true;
   ws_.async_read_some(buffer_, 64 * 1024, [self = self()](beast::error_code ec, std::size_t bytes) {
@@ -296,7 +297,8 @@ void WsSessionOn<Stream>::handle_session_request(const protocol::SessionRequest&
                   "this connection is bound to mesh " + *url_mesh_ + " by its URL", request_id);
       return;
     }
-    auto found = find_or_claim(*name, [this, request] { handle_session_request(request); });
+    auto found = find_or_claim(
+        *name, [this, &request] { return [this, request] { handle_session_request(request); }; });
     if (!found) return;  // handled again once the claim ends
     if (!found->ok()) {
       reply_error(found->error().code, found->error().message, request_id);
@@ -342,9 +344,11 @@ void WsSessionOn<Stream>::handle_command(protocol::CommandMessage message,
   }
   std::shared_ptr<MeshEntry> target = open_mesh_;
   if (name && (!open_mesh_ || open_mesh_->id() != *name)) {
-    auto waiting = std::make_shared<protocol::CommandMessage>(message);
-    auto found = find_or_claim(
-        *name, [this, waiting, received] { handle_command(std::move(*waiting), received); });
+    // The message is copied only when a claim starts.
+    auto found = find_or_claim(*name, [this, &message, received] {
+      auto waiting = std::make_shared<protocol::CommandMessage>(message);
+      return [this, waiting, received] { handle_command(std::move(*waiting), received); };
+    });
     if (!found) return;  // handled again once the claim ends
     if (!found->ok()) {
       reply_error(found->error().code, found->error().message, request_id);
@@ -415,14 +419,15 @@ void WsSessionOn<Stream>::flush_ready_replies() {
 }
 
 template <class Stream>
+template <class MakeAgain>
 std::optional<typename WsSessionOn<Stream>::Found> WsSessionOn<Stream>::find_or_claim(
-    const std::string& name, std::function<void()> again) {
+    const std::string& name, MakeAgain&& make_again) {
   if (claimed_ && claimed_->first == name) return std::move(claimed_->second);
   if (!claims_from_store(context_, name)) return find_mesh(context_, name);
   auto found = std::make_shared<Found>(
       protocol::make_error(protocol::error_code::internal, "the claim failed"));
   after_store_work([this, name, found] { *found = find_mesh(context_, name); },
-                   [this, name, found, again = std::move(again)] {
+                   [this, name, found, again = std::function<void()>(make_again())] {
                      claimed_.emplace(name, std::move(*found));
                      again();
                      claimed_.reset();
@@ -432,7 +437,7 @@ std::optional<typename WsSessionOn<Stream>::Found> WsSessionOn<Stream>::find_or_
 
 template <class Stream>
 void WsSessionOn<Stream>::after_store_work(std::function<void()> work, std::function<void()> then) {
-  claiming_ = true;
+  awaiting_store_ = true;
   net::post(context_.claims, [self = self(), work = std::move(work),
                               then = std::move(then)]() mutable {
     try {
@@ -441,7 +446,7 @@ void WsSessionOn<Stream>::after_store_work(std::function<void()> work, std::func
       log_line("error: connection " + self->id_ + ": a request to the shared store failed");
     }
     net::post(self->ws_.get_executor(), [self, then = std::move(then)]() mutable {
-      self->claiming_ = false;
+      self->awaiting_store_ = false;
       if (!self->closed_) {
         try {
           then();

@@ -99,7 +99,9 @@ class WsSessionOn : public WsSession {
   /// find_mesh for a request of this connection: at once when no claim is needed; otherwise
   /// the claim runs on the claims thread (no message is read meanwhile), then `again` runs on
   /// this connection's strand and this gives the claim's result. nullopt: the claim started.
-  std::optional<Found> find_or_claim(const std::string& name, std::function<void()> again);
+  /// `make_again()` gives `again`; it is called only when a claim starts.
+  template <class MakeAgain>
+  std::optional<Found> find_or_claim(const std::string& name, MakeAgain&& make_again);
   /// Runs `work` (a round trip to the shared store) on the claims thread, then `then` on this
   /// connection's strand; no message is read in between, so replies keep their order.
   void after_store_work(std::function<void()> work, std::function<void()> then);
@@ -152,8 +154,9 @@ class WsSessionOn : public WsSession {
   // A message that must wait until in_flight_ is 0 (an open, a command to another mesh):
   // reading stops until it ran.
   std::function<void()> deferred_;
-  bool claiming_ = false;  // a claim from the shared store runs: reading stops until it ends
-  std::optional<std::pair<std::string, Found>> claimed_;  // its result, for `again`
+  // after_store_work runs (a claim, a list): reading stops until it ends.
+  bool awaiting_store_ = false;
+  std::optional<std::pair<std::string, Found>> claimed_;  // a claim's result, for `again`
   bool closed_ = false;
   bool accepted_ = false;
   std::string close_reason_;
